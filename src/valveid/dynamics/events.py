@@ -1,0 +1,128 @@
+"""Events read off a simulated revolution: separation, seating, bounce.
+
+A contact is *separated* where its force is zero. Event angles are located by linear
+interpolation of the contact's elastic force (preload plus stiffness times compression, which
+changes sign where the bodies part or meet) between output points, so they are found to a
+small fraction of the output step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Interval:
+    """An angular interval, cam degrees, ``start < end`` (may pass the revolution's end)."""
+
+    start_deg: float
+    end_deg: float
+
+    @property
+    def span_deg(self) -> float:
+        """Length of the interval in cam degrees."""
+        return self.end_deg - self.start_deg
+
+
+@dataclass(frozen=True)
+class Events:
+    """What happened during the simulated revolution.
+
+    Attributes
+    ----------
+    separation : dict
+        Contact name (``cam``, ``tappet``, ``valve``) to its separation (jump) intervals.
+    valve_open : Interval or None
+        From the valve leaving the seat to its first return.
+    seating_angle_deg, seating_velocity_m_s : float or None
+        First seat impact after the lift event, and the valve velocity there (negative: closing).
+    bounces : list of Interval
+        Times the valve left the seat again after the first seating.
+    """
+
+    separation: dict[str, list[Interval]]
+    valve_open: Interval | None
+    seating_angle_deg: float | None
+    seating_velocity_m_s: float | None
+    bounces: list[Interval]
+
+    @property
+    def bounce_count(self) -> int:
+        """Number of valve bounces after seating."""
+        return len(self.bounces)
+
+    @property
+    def jump(self) -> list[Interval]:
+        """Cam-contact separations that begin while the valve is open: the follower has jumped
+        off the cam during the lift event (separations after seating belong to bounce)."""
+        if self.valve_open is None:
+            return []
+        end = self.seating_angle_deg if self.seating_angle_deg is not None else np.inf
+        return [i for i in self.separation["cam"] if self.valve_open.start_deg <= i.start_deg < end]
+
+    def separated(self, contact: str | None = None) -> bool:
+        """Whether a contact (or any contact) separated during the revolution."""
+        names = [contact] if contact else list(self.separation)
+        return any(self.separation[n] for n in names)
+
+    def to_dict(self) -> dict:
+        """Plain-dict form for JSON."""
+        return asdict(self)
+
+
+def _crossings(angle: np.ndarray, indicator: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Angles where ``indicator > 0`` switches, and the direction (+1 closes, -1 opens)."""
+    closed = indicator > 0.0
+    idx = np.flatnonzero(closed[1:] != closed[:-1])
+    a0, a1 = angle[idx], angle[idx + 1]
+    f0, f1 = indicator[idx], indicator[idx + 1]
+    where = a0 + (a1 - a0) * f0 / (f0 - f1)
+    return where, np.where(closed[idx + 1], 1, -1)
+
+
+def _open_intervals(angle: np.ndarray, indicator: np.ndarray) -> list[Interval]:
+    where, direction = _crossings(angle, indicator)
+    out = []
+    start = angle[0] if indicator[0] <= 0.0 else None
+    for a, d in zip(where, direction):
+        if d < 0:
+            start = a
+        elif start is not None:
+            out.append(Interval(float(start), float(a)))
+            start = None
+    if start is not None:
+        out.append(Interval(float(start), float(angle[-1])))
+    return out
+
+
+def find_events(
+    angle_deg: np.ndarray,
+    elastic: dict[str, np.ndarray],
+    seat_elastic: np.ndarray,
+    valve_velocity: np.ndarray,
+) -> Events:
+    """Locate separations, seating and bounces on a revolution sampled in angle order.
+
+    Parameters
+    ----------
+    angle_deg : numpy.ndarray
+        Increasing cam angles of the revolution, starting on the base circle.
+    elastic : dict
+        Contact name to its elastic force (N); positive while in contact.
+    seat_elastic : numpy.ndarray
+        Seat elastic force (N); positive while the valve is closed.
+    valve_velocity : numpy.ndarray
+        Valve velocity (m/s) at each angle.
+    """
+    separation = {name: _open_intervals(angle_deg, force) for name, force in elastic.items()}
+    lifts = _open_intervals(angle_deg, seat_elastic)
+    if not lifts:
+        return Events(separation, None, None, None, [])
+    first = lifts[0]
+    seating = first.end_deg if first.end_deg < angle_deg[-1] else None
+    seat_v = None
+    if seating is not None:
+        seat_v = float(np.interp(seating, angle_deg, valve_velocity))
+    return Events(separation, first, seating, seat_v, lifts[1:])

@@ -1,0 +1,227 @@
+"""The 6-DOF equations of motion: the one definition of the physics.
+
+State ``y`` (SI): ``[Yv, Yt, Yf, theta_f, Ys1, Ys2]`` and their time derivatives. ``Yv`` valve
+lift, ``Yt`` plunger travel into the lash adjuster, ``Yf`` vertical travel of the follower's
+mass centre, ``theta_f`` follower rotation, ``Ys1``, ``Ys2`` valve-spring masses. All are
+measured from the static equilibrium on the base circle and positive in the valve-opening
+direction (docs/model.md derives every term).
+
+The functions here are written once, in plain Python on arrays, and decorated with numba's
+``register_jitable``: called from Python they run as Python (the reference solver and the
+"hand-written" benchmark path use them so), and called from compiled code they are compiled
+into it (the compiled solver). There is no second copy of the equations.
+
+Parameter vector ``p``: indices are the module constants below; :func:`build_vector` fills it
+from registry values. Table ``tab`` (``NTAB`` columns over a uniform periodic cam-angle grid):
+effective cam lift ``e``, its derivative ``de/dtheta``, and the lever arms (tappet, cam, valve)
+with their derivatives, for cubic Hermite interpolation.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Mapping
+
+import numpy as np
+from numba.extending import register_jitable
+from scipy.interpolate import CubicSpline
+
+from valveid.dynamics.spring import TwoMassSpring
+from valveid.errors import GeometryError
+from valveid.kinematics.table import KinematicsTable
+
+(MV, MT, MF, IF, M1, M2, K1, K2, K3, C1, C2, C3, F0, KC, CC, KT, CT, KV, CV, KS, CS, KH,
+ CH_DOWN, CH_UP, FH, FC0, FT0, FV0, FS0, OMEGA, THETA0, GRID0, DGRID, NGRID) = range(34)
+NPAR = 34
+NSTATE = 12
+# Columns of the force vector written by contact_forces.
+(F_CAM, F_TAPPET, F_VALVE, F_SEAT, F_HLA, F_SPRING1, F_SPRING2, F_SPRING3, ARM_T, ARM_C,
+ ARM_V, CAM_E, CAM_DE) = range(13)
+NFORCE = 13
+# Table columns.
+(T_E, T_DE, T_AT, T_DAT, T_AC, T_DAC, T_AV, T_DAV) = range(8)
+NTAB = 8
+
+
+@register_jitable
+def _hermite(tab, i0, i1, s, h, col):
+    """Cubic Hermite value and slope of table column ``col`` (value, derivative columns)."""
+    v0, v1 = tab[i0, col], tab[i1, col]
+    d0, d1 = tab[i0, col + 1] * h, tab[i1, col + 1] * h
+    s2 = s * s
+    s3 = s2 * s
+    value = (2 * s3 - 3 * s2 + 1) * v0 + (s3 - 2 * s2 + s) * d0 + (3 * s2 - 2 * s3) * v1 + (s3 - s2) * d1
+    slope = ((6 * s2 - 6 * s) * v0 + (3 * s2 - 4 * s + 1) * d0 + (6 * s - 6 * s2) * v1 + (3 * s2 - 2 * s) * d1) / h
+    return value, slope
+
+
+@register_jitable
+def _compression_force(elastic, damping):
+    """Compression-only contact: no force while open, never a pull."""
+    if elastic <= 0.0:
+        return 0.0
+    total = elastic + damping
+    return total if total > 0.0 else 0.0
+
+
+@register_jitable
+def contact_forces(t, y, p, tab, f):
+    """Write every internal force of the model at time ``t`` into ``f`` (``NFORCE``)."""
+    theta = p[THETA0] + p[OMEGA] * t
+    n = int(p[NGRID])
+    h = p[DGRID]
+    u = (theta - p[GRID0]) / h
+    k = math.floor(u)
+    s = u - k
+    i0 = int(k) % n
+    i1 = (i0 + 1) % n
+    e, de = _hermite(tab, i0, i1, s, h, T_E)
+    at, _ = _hermite(tab, i0, i1, s, h, T_AT)
+    ac, _ = _hermite(tab, i0, i1, s, h, T_AC)
+    av, _ = _hermite(tab, i0, i1, s, h, T_AV)
+    yv, yt, yf, th, ys1, ys2 = y[0], y[1], y[2], y[3], y[4], y[5]
+    vv, vt, vf, vth, vs1, vs2 = y[6], y[7], y[8], y[9], y[10], y[11]
+    f[F_CAM] = _compression_force(
+        p[FC0] + p[KC] * (e - yf - ac * th), p[CC] * (p[OMEGA] * de - vf - ac * vth)
+    )
+    f[F_TAPPET] = _compression_force(
+        p[FT0] + p[KT] * (yf + at * th - yt), p[CT] * (vf + at * vth - vt)
+    )
+    f[F_VALVE] = _compression_force(
+        p[FV0] + p[KV] * (yf + av * th - yv), p[CV] * (vf + av * vth - vv)
+    )
+    f[F_SEAT] = _compression_force(p[FS0] - p[KS] * yv, -p[CS] * vv)
+    leak = p[CH_DOWN] if vt > 0.0 else p[CH_UP]
+    f[F_HLA] = p[FH] + p[KH] * yt + leak * vt
+    f[F_SPRING1] = p[K1] * (yv - ys1) + p[C1] * (vv - vs1)
+    f[F_SPRING2] = p[K2] * (ys1 - ys2) + p[C2] * (vs1 - vs2)
+    f[F_SPRING3] = p[K3] * ys2 + p[C3] * vs2
+    f[ARM_T] = at
+    f[ARM_C] = ac
+    f[ARM_V] = av
+    f[CAM_E] = e
+    f[CAM_DE] = de
+
+
+@register_jitable
+def rhs_into(t, y, p, tab, f, dydt):
+    """Right-hand side ``dy/dt`` of the equations of motion, written into ``dydt``."""
+    contact_forces(t, y, p, tab, f)
+    fc, ft, fv = f[F_CAM], f[F_TAPPET], f[F_VALVE]
+    for i in range(6):
+        dydt[i] = y[6 + i]
+    dydt[6] = (fv + f[F_SEAT] - p[F0] - f[F_SPRING1]) / p[MV]
+    dydt[7] = (ft - f[F_HLA]) / p[MT]
+    dydt[8] = (fc - ft - fv) / p[MF]
+    dydt[9] = (f[ARM_C] * fc - f[ARM_T] * ft - f[ARM_V] * fv) / p[IF]
+    dydt[10] = (f[F_SPRING1] - f[F_SPRING2]) / p[M1]
+    dydt[11] = (f[F_SPRING2] - f[F_SPRING3]) / p[M2]
+
+
+@register_jitable
+def rhs(t, y, p, tab):
+    """Allocating form of :func:`rhs_into`, ``f(t, y)`` for scipy's solvers."""
+    dydt = np.empty(NSTATE)
+    f = np.empty(NFORCE)
+    rhs_into(t, y, p, tab, f, dydt)
+    return dydt
+
+
+def build_table(kin: KinematicsTable) -> tuple[np.ndarray, float, float]:
+    """Interpolation table of the cam input and lever arms.
+
+    Parameters
+    ----------
+    kin : KinematicsTable
+        Kinematics on a uniform grid covering one revolution (endpoint excluded).
+
+    Returns
+    -------
+    tab : numpy.ndarray
+        ``(n, NTAB)`` values and cam-angle derivatives from periodic cubic splines.
+    grid0, dgrid : float
+        First angle and spacing of the grid, radians.
+    """
+    theta = kin.cam_angle_rad
+    dgrid = float(theta[1] - theta[0])
+    if not np.allclose(np.diff(theta), dgrid) or not np.isclose(theta.size * dgrid, 2 * np.pi):
+        raise GeometryError("kinematics for the dynamics must be on a uniform one-revolution grid")
+    knots = np.append(theta, theta[0] + 2 * np.pi)
+    tab = np.empty((theta.size, NTAB))
+    for col, values in ((T_E, kin.effective_cam_lift_m), (T_AT, kin.arm_tappet_m),
+                        (T_AC, kin.arm_cam_m), (T_AV, kin.arm_valve_m)):
+        spline = CubicSpline(knots, np.append(values, values[0]), bc_type="periodic")
+        tab[:, col] = values
+        tab[:, col + 1] = spline(theta, 1)
+    return tab, float(theta[0]), dgrid
+
+
+def static_preloads(params: Mapping[str, float], arms: tuple[float, float, float]) -> dict[str, float]:
+    """Contact forces at rest on the base circle (N): tappet, valve, cam, seat.
+
+    The lash adjuster's static force presses the follower against cam and valve; moment
+    balance about the mass centre splits it; the valve spring's installed force, less the
+    follower's push, rests on the seat.
+
+    Raises
+    ------
+    GeometryError
+        If the follower's push on the valve would exceed the spring preload (valve never closes).
+    """
+    at, ac, av = arms
+    ft = params["tappet_preload"]
+    fv = ft * (ac - at) / (av - ac)
+    fc = ft + fv
+    fs = params["spring_preload"] - fv
+    if fs <= 0.0 or fc <= 0.0 or fv < 0.0:
+        raise GeometryError(
+            f"no static equilibrium on the base circle: valve push {fv:.1f} N against a spring "
+            f"preload of {params['spring_preload']:.1f} N (cam contact {fc:.1f} N)"
+        )
+    return {"tappet": ft, "valve": fv, "cam": fc, "seat": fs}
+
+
+def build_vector(
+    params: Mapping[str, float],
+    arms: tuple[float, float, float],
+    *,
+    omega: float,
+    theta_start: float,
+    grid0: float,
+    dgrid: float,
+    ngrid: int,
+) -> np.ndarray:
+    """The solver's parameter vector from registry values (SI).
+
+    Parameters
+    ----------
+    params : mapping
+        Every registry parameter.
+    arms : tuple of float
+        Lever arms (tappet, cam, valve) on the base circle, m.
+    omega : float
+        Camshaft angular speed, rad/s.
+    theta_start : float
+        Cam angle at ``t = 0``, rad.
+    grid0, dgrid, ngrid
+        The interpolation grid of :func:`build_table`.
+    """
+    spring = TwoMassSpring.from_rate(params["spring_rate"], params["spring_f0"], params["spring_zeta"])
+    pre = static_preloads(params, arms)
+    ct = params["beta"] * params["tappet_ct"]
+    p = np.empty(NPAR)
+    p[[MV, MT, MF, IF]] = (params["valve_mass"], params["tappet_mass"], params["follower_mass"],
+                           params["follower_inertia"])
+    p[[M1, M2, K1, K2, K3, C1, C2, C3]] = (spring.m1, spring.m2, spring.k1, spring.k2, spring.k3,
+                                           spring.c1, spring.c2, spring.c3)
+    p[F0] = params["spring_preload"]
+    p[[KC, CC, KT, CT, KV, CV, KS, CS]] = (params["k_cam"], params["c_cam"], params["k_tappet"],
+                                           params["c_tappet"], params["k_valve"], params["c_valve"],
+                                           params["k_seat"], params["c_seat"])
+    p[KH] = params["alpha"] * params["tappet_ke"] + params["tappet_spring_rate"]
+    p[CH_DOWN] = ct
+    p[CH_UP] = ct * params["tappet_refill_ratio"]
+    p[FH] = pre["tappet"]
+    p[[FC0, FT0, FV0, FS0]] = (pre["cam"], pre["tappet"], pre["valve"], pre["seat"])
+    p[[OMEGA, THETA0, GRID0, DGRID, NGRID]] = (omega, theta_start, grid0, dgrid, ngrid)
+    return p

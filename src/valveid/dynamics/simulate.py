@@ -1,0 +1,287 @@
+"""Forward simulation: one camshaft speed, one or many parameter sets, a settled revolution.
+
+:class:`ForwardModel` holds what does not change between solves (the kinematics table, the
+base-circle lever arms, the start angle) and turns registry values into the solver's vector.
+Each solve starts from the static equilibrium on the base circle at the cam angle farthest from
+the lift event, integrates revolution after revolution until the state returns to itself
+within ``settle_tol`` (the periodic steady state), and reports that last revolution.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+from valveid.dynamics import model as m
+from valveid.dynamics.events import Events, find_events
+from valveid.dynamics.solvers import compiled
+from valveid.dynamics.solvers.reference import solve_periodic_reference
+from valveid.errors import ParameterError
+from valveid.parameters import check_values
+
+SOLVERS = ("compiled", "reference", "python")
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """Accuracy and safety limits shared by every solver.
+
+    Attributes
+    ----------
+    rtol : float
+        Relative tolerance.
+    atol_m : float
+        Absolute tolerance on displacements (m); velocities get ``atol_m`` per 10 microseconds.
+    max_step_deg : float
+        Largest step in cam degrees (so short events are never stepped over).
+    max_steps : int
+        Step limit per revolution (a failed solve instead of a hang).
+    max_revs : int
+        Revolutions allowed to reach the periodic state.
+    settle_tol_m : float
+        Largest change of any displacement (and of velocity divided by the camshaft's angular
+        speed) over the last revolution for it to count as periodic, m.
+    """
+
+    rtol: float = 1e-7
+    atol_m: float = 1e-10
+    max_step_deg: float = 0.5
+    max_steps: int = 200_000
+    max_revs: int = 8
+    settle_tol_m: float = 1e-8
+
+    @classmethod
+    def reference(cls) -> SolverSettings:
+        """Tight settings for the reference solver."""
+        return cls(rtol=1e-10, atol_m=1e-12, max_step_deg=0.1)
+
+    def atol(self) -> np.ndarray:
+        """Per-component absolute tolerance for the 12 states."""
+        lever = 0.02
+        pos = np.full(6, self.atol_m)
+        pos[3] = self.atol_m / lever
+        return np.concatenate([pos, pos / 1e-5])
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """One settled revolution at one camshaft speed.
+
+    Attributes
+    ----------
+    cam_rpm : float
+        Camshaft speed, rev/min.
+    frame : pandas.DataFrame
+        Per output angle: ``cam_angle_deg``, ``time_s``, ``valve_lift_mm``,
+        ``valve_velocity_m_s``, ``valve_accel_m_s2``, ``tappet_disp_mm``,
+        ``follower_angle_deg``, ``kinematic_valve_lift_mm``, ``force_cam_N``,
+        ``force_valve_N``, ``force_tappet_N``, ``force_seat_N``, ``force_spring_N``.
+    events : Events
+        Separation, seating, bounce.
+    params : dict
+        Every registry parameter used.
+    solver : str
+    success : bool
+    status : int
+    message : str
+    revolutions : int
+        Revolutions integrated to reach the periodic state (the last is reported).
+    nfev, nsteps : int
+        Right-hand-side evaluations and accepted steps (``-1`` where unknown).
+    wall_s : float
+    """
+
+    cam_rpm: float
+    frame: pd.DataFrame
+    events: Events
+    params: dict[str, float]
+    solver: str
+    success: bool
+    status: int
+    message: str
+    revolutions: int
+    nfev: int
+    nsteps: int
+    wall_s: float = field(default=0.0, compare=False)
+
+    def to_pandas(self) -> pd.DataFrame:
+        """The per-angle table."""
+        return self.frame
+
+    @property
+    def seating_velocity_m_s(self) -> float | None:
+        """Valve velocity at the first seat impact (negative, closing)."""
+        return self.events.seating_velocity_m_s
+
+
+class ForwardModel:
+    """Everything a solve needs that does not depend on the parameters or the speed.
+
+    Parameters
+    ----------
+    kinematics : valveid.kinematics.table.KinematicsTable
+        On a uniform one-revolution grid.
+    params : mapping
+        Base registry values (all of them).
+    theta_start : float
+        Cam angle where every solve starts (on the base circle), rad.
+    """
+
+    def __init__(self, kinematics, params: Mapping[str, float], theta_start: float) -> None:
+        self.kinematics = kinematics
+        self.params = dict(params)
+        self.theta_start = float(theta_start)
+        self.tab, self.grid0, self.dgrid = m.build_table(kinematics)
+        base = int(np.argmin(np.abs(np.angle(np.exp(1j * (kinematics.cam_angle_rad - theta_start))))))
+        self.arms = (float(kinematics.arm_tappet_m[base]), float(kinematics.arm_cam_m[base]),
+                     float(kinematics.arm_valve_m[base]))
+
+    def resolve(self, overrides: Mapping[str, float] | None) -> dict[str, float]:
+        """Base values with checked overrides applied."""
+        values = dict(self.params)
+        values.update(check_values(overrides or {}))
+        return values
+
+    def vector(self, params: Mapping[str, float], cam_rpm: float) -> np.ndarray:
+        """Solver parameter vector for full registry values at a camshaft speed."""
+        if not np.isfinite(cam_rpm) or cam_rpm <= 0.0:
+            raise ParameterError(f"camshaft speed must be a positive number of rev/min, got {cam_rpm}")
+        return m.build_vector(params, self.arms, omega=2 * np.pi * cam_rpm / 60.0,
+                              theta_start=self.theta_start, grid0=self.grid0, dgrid=self.dgrid,
+                              ngrid=self.tab.shape[0])
+
+    def output_times(self, angle_rad: np.ndarray, cam_rpm: float) -> tuple[np.ndarray, np.ndarray]:
+        """Times within the revolution for output angles, and the order that sorts them."""
+        rel = np.mod(np.asarray(angle_rad, dtype=float) - self.theta_start, 2 * np.pi)
+        t = rel / (2 * np.pi * cam_rpm / 60.0)
+        order = np.argsort(t, kind="stable")
+        return t, order
+
+    @staticmethod
+    def settle_weights() -> np.ndarray:
+        """Weights turning a state change into metres.
+
+        Angles count at a 20 mm lever; velocities are multiplied by ``1 / (2 pi 500 Hz)``,
+        the displacement amplitude of a spring-surge vibration of that velocity.
+        """
+        w = np.ones(m.NSTATE)
+        w[3] = 0.02
+        w[6:] = w[:6] / (2 * np.pi * 500.0)
+        return w
+
+    def _limits(self, cam_rpm: float, settings: SolverSettings) -> tuple[float, float, np.ndarray]:
+        omega = 2 * np.pi * cam_rpm / 60.0
+        return 2 * np.pi / omega, np.radians(settings.max_step_deg) / omega, self.settle_weights()
+
+    def solve(self, cam_rpm: float, params: Mapping[str, float] | None = None, *,
+              angle_rad: np.ndarray, solver: str = "compiled",
+              settings: SolverSettings | None = None) -> SimulationResult:
+        """Simulate one settled revolution; see :meth:`valveid.Valvetrain.simulate`."""
+        if solver not in SOLVERS:
+            raise ParameterError(f"unknown solver '{solver}'; valid: {', '.join(SOLVERS)}")
+        settings = settings or (SolverSettings.reference() if solver == "reference" else SolverSettings())
+        values = self.resolve(params)
+        p = self.vector(values, cam_rpm)
+        period, max_step, w = self._limits(cam_rpm, settings)
+        t_out, order = self.output_times(angle_rad, cam_rpm)
+        sorted_t = t_out[order]
+        start = time.perf_counter()
+        y0 = np.zeros(m.NSTATE)
+        if solver == "compiled":
+            out = np.empty((sorted_t.size, m.NSTATE))
+            status, revs, counts, _ = compiled.solve_periodic(
+                y0, p, self.tab, period, sorted_t, settings.rtol, settings.atol(), max_step,
+                settings.max_steps, settings.max_revs, settings.settle_tol_m, w, out)
+            nsteps = int(counts[0])
+        else:
+            status, revs, counts, _, out = solve_periodic_reference(
+                y0, p, self.tab, period, sorted_t, rtol=settings.rtol, atol=settings.atol(),
+                max_step=max_step, max_revs=settings.max_revs, settle_tol=settings.settle_tol_m,
+                settle_w=w, method="Radau" if solver == "reference" else "LSODA",
+                rhs=None if solver == "reference" else m.rhs)
+            nsteps = -1
+        wall = time.perf_counter() - start
+        states = np.empty_like(out)
+        states[order] = out
+        return self.result(cam_rpm, values, p, angle_rad, t_out, states, solver=solver,
+                           status=int(status), revolutions=int(revs), nfev=int(counts[1]),
+                           nsteps=nsteps, wall_s=wall)
+
+    def solve_batch(self, cam_rpm: float, param_sets: Sequence[Mapping[str, float]], *,
+                    angle_rad: np.ndarray, settings: SolverSettings | None = None
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Compiled solves of many parameter sets in parallel (both cores).
+
+        Returns
+        -------
+        states : numpy.ndarray
+            ``(n_sets, n_angles, 12)`` states at the requested angles.
+        status : numpy.ndarray
+            Solver status per set (:mod:`valveid.dynamics.solvers.compiled` codes).
+        revolutions : numpy.ndarray
+        """
+        settings = settings or SolverSettings()
+        pvecs = np.array([self.vector(self.resolve(ps), cam_rpm) for ps in param_sets])
+        return self.solve_vectors(cam_rpm, pvecs, angle_rad=angle_rad, settings=settings)
+
+    def solve_vectors(self, cam_rpm: float, pvecs: np.ndarray, *, angle_rad: np.ndarray,
+                      settings: SolverSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`solve_batch` on ready solver vectors (the estimator's fast path)."""
+        period, max_step, w = self._limits(cam_rpm, settings)
+        t_out, order = self.output_times(angle_rad, cam_rpm)
+        out = np.empty((pvecs.shape[0], t_out.size, m.NSTATE))
+        weights = np.repeat(w[None, :], pvecs.shape[0], axis=0)
+        status, revs, _ = compiled.solve_periodic_batch(
+            np.zeros(m.NSTATE), pvecs, self.tab, period, t_out[order], settings.rtol,
+            settings.atol(), max_step, settings.max_steps, settings.max_revs,
+            settings.settle_tol_m, weights, out)
+        states = np.empty_like(out)
+        states[:, order] = out
+        return states, status, revs
+
+    def result(self, cam_rpm: float, values: Mapping[str, float], p: np.ndarray,
+               angle_rad: np.ndarray, t_out: np.ndarray, states: np.ndarray, *, solver: str,
+               status: int, revolutions: int, nfev: int, nsteps: int, wall_s: float
+               ) -> SimulationResult:
+        """Tabulate states and forces, find events, wrap it all in a result."""
+        forces = compiled.forces_along(t_out, states, p, self.tab)
+        dydt = compiled.derivatives_along(t_out, states, p, self.tab)
+        kin = self.kinematics
+        kin_lift = np.interp(np.mod(angle_rad - self.grid0, 2 * np.pi) + self.grid0,
+                             np.append(kin.cam_angle_rad, kin.cam_angle_rad[0] + 2 * np.pi),
+                             np.append(kin.valve_lift_m, kin.valve_lift_m[0]))
+        frame = pd.DataFrame({
+            "cam_angle_deg": np.degrees(angle_rad),
+            "time_s": t_out,
+            "valve_lift_mm": states[:, 0] * 1e3,
+            "valve_velocity_m_s": states[:, 6],
+            "valve_accel_m_s2": dydt[:, 6],
+            "tappet_disp_mm": states[:, 1] * 1e3,
+            "follower_angle_deg": np.degrees(states[:, 3]),
+            "kinematic_valve_lift_mm": kin_lift * 1e3,
+            "force_cam_N": forces[:, m.F_CAM],
+            "force_valve_N": forces[:, m.F_VALVE],
+            "force_tappet_N": forces[:, m.F_TAPPET],
+            "force_seat_N": forces[:, m.F_SEAT],
+            "force_spring_N": p[m.F0] + forces[:, m.F_SPRING1],
+        })
+        order = np.argsort(t_out, kind="stable")
+        y, f = states[order], forces[order]
+        elastic = {
+            "cam": p[m.FC0] + p[m.KC] * (f[:, m.CAM_E] - y[:, 2] - f[:, m.ARM_C] * y[:, 3]),
+            "tappet": p[m.FT0] + p[m.KT] * (y[:, 2] + f[:, m.ARM_T] * y[:, 3] - y[:, 1]),
+            "valve": p[m.FV0] + p[m.KV] * (y[:, 2] + f[:, m.ARM_V] * y[:, 3] - y[:, 0]),
+        }
+        angle_unwrapped = np.degrees(self.theta_start + p[m.OMEGA] * t_out[order])
+        events = find_events(angle_unwrapped, elastic, p[m.FS0] - p[m.KS] * y[:, 0], y[:, 6])
+        ok = status == compiled.OK
+        return SimulationResult(
+            cam_rpm=float(cam_rpm), frame=frame, events=events, params=dict(values),
+            solver=solver, success=ok, status=status, message=compiled.STATUS_TEXT[status],
+            revolutions=revolutions, nfev=nfev, nsteps=nsteps, wall_s=wall_s)
+
+

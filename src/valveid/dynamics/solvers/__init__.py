@@ -1,0 +1,1 @@
+"""Time integrators for the equations of :mod:`valveid.dynamics.model`."""

@@ -1,0 +1,206 @@
+"""Compiled adaptive Dormand-Prince 5(4) integrator (numba), one or many parameter sets.
+
+The method is scipy's ``RK45`` tableau (Dormand and Prince 1980) with its quartic dense output
+(Shampine 1986), here fully compiled together with the right-hand side of
+:mod:`valveid.dynamics.model`, so a step costs a few hundred nanoseconds instead of scipy's tens
+of microseconds. Error control is the usual mixed absolute/relative RMS norm with a
+per-component ``atol``; the step is capped (``max_step``) so that no contact closing or seat
+impact can be stepped over, and limited by ``max_steps`` per revolution so a pathological
+parameter set fails quickly instead of hanging.
+
+Revolutions are integrated one after another from the given start state until the state at
+the end of a revolution differs from the state at its start by less than ``settle_tol``
+(weighted by ``settle_w``): that revolution is the periodic steady state and is the one written
+to the output. Status codes: :data:`OK`, :data:`NOT_SETTLED` (result usable, flagged),
+:data:`MAX_STEPS`, :data:`STEP_UNDERFLOW`, :data:`NONFINITE`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from valveid.dynamics.model import NFORCE, NSTATE, contact_forces, rhs, rhs_into
+
+OK, NOT_SETTLED, MAX_STEPS, STEP_UNDERFLOW, NONFINITE = 0, 1, 2, 3, 4
+STATUS_TEXT = {
+    OK: "settled periodic solution",
+    NOT_SETTLED: "did not settle to a periodic state within the revolution limit",
+    MAX_STEPS: "step limit reached: try a larger max_steps or check the parameters",
+    STEP_UNDERFLOW: "step size underflow: the equations are too stiff for these parameters",
+    NONFINITE: "the state became non-finite: the parameters are unphysical",
+}
+
+_C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0])
+_A = np.array([
+    [0, 0, 0, 0, 0],
+    [1 / 5, 0, 0, 0, 0],
+    [3 / 40, 9 / 40, 0, 0, 0],
+    [44 / 45, -56 / 15, 32 / 9, 0, 0],
+    [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729, 0],
+    [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656],
+])
+_B = np.array([35 / 384, 0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84])
+_E = np.array([-71 / 57600, 0, 71 / 16695, -71 / 1920, 17253 / 339200, -22 / 525, 1 / 40])
+_P = np.array([
+    [1, -8048581381 / 2820520608, 8663915743 / 2820520608, -12715105075 / 11282082432],
+    [0, 0, 0, 0],
+    [0, 131558114200 / 32700410799, -68118460800 / 10900136933, 87487479700 / 32700410799],
+    [0, -1754552775 / 470086768, 14199869525 / 1410260304, -10690763975 / 1880347072],
+    [0, 127303824393 / 49829197408, -318862633887 / 49829197408, 701980252875 / 199316789632],
+    [0, -282668133 / 205662961, 2019193451 / 616988883, -1453857185 / 822651844],
+    [0, 40617522 / 29380423, -110615467 / 29380423, 69997945 / 29380423],
+])
+
+
+@njit(cache=True)
+def _revolution(y, t0, t1, p, tab, out_t, out, rtol, atol, h, max_step, max_steps, counts):
+    """Integrate one revolution from ``t0`` to ``t1`` in place; return (status, last step)."""
+    n = NSTATE
+    k = np.empty((7, n))
+    ytmp = np.empty(n)
+    ynew = np.empty(n)
+    f = np.empty(NFORCE)
+    rhs_into(t0, y, p, tab, f, k[0])
+    counts[1] += 1
+    t = t0
+    j = 0
+    n_out = out_t.size
+    rejected = False
+    steps = 0
+    while t < t1:
+        if steps >= max_steps:
+            return 2, h
+        h = min(h, max_step, t1 - t)
+        if h < 1e-14 * max(1.0, abs(t)):
+            return 3, h
+        for s in range(1, 6):
+            for i in range(n):
+                acc = 0.0
+                for m in range(s):
+                    acc += _A[s, m] * k[m, i]
+                ytmp[i] = y[i] + h * acc
+            rhs_into(t + _C[s] * h, ytmp, p, tab, f, k[s])
+        for i in range(n):
+            acc = 0.0
+            for m in range(6):
+                acc += _B[m] * k[m, i]
+            ynew[i] = y[i] + h * acc
+        rhs_into(t + h, ynew, p, tab, f, k[6])
+        counts[1] += 6
+        err = 0.0
+        for i in range(n):
+            e = 0.0
+            for m in range(7):
+                e += _E[m] * k[m, i]
+            sc = atol[i] + rtol * max(abs(y[i]), abs(ynew[i]))
+            r = h * e / sc
+            err += r * r
+        err = np.sqrt(err / n)
+        if not np.isfinite(err):
+            return 4, h
+        steps += 1
+        if err <= 1.0:
+            t_new = t + h
+            while j < n_out and t0 + out_t[j] <= t_new:
+                x = (t0 + out_t[j] - t) / h
+                x2 = x * x
+                x3 = x2 * x
+                x4 = x3 * x
+                for i in range(n):
+                    acc = 0.0
+                    for m in range(7):
+                        acc += k[m, i] * (_P[m, 0] * x + _P[m, 1] * x2 + _P[m, 2] * x3 + _P[m, 3] * x4)
+                    out[j, i] = y[i] + h * acc
+                j += 1
+            t = t_new
+            for i in range(n):
+                y[i] = ynew[i]
+                k[0, i] = k[6, i]
+            counts[0] += 1
+            factor = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** -0.2))
+            if rejected:
+                factor = min(factor, 1.0)
+            h = h * factor
+            rejected = False
+        else:
+            h = h * max(0.2, 0.9 * err ** -0.2)
+            rejected = True
+    return 0, h
+
+
+@njit(cache=True)
+def solve_periodic(y0, p, tab, period, out_t, rtol, atol, max_step, max_steps,
+                   max_revs, settle_tol, settle_w, out):
+    """Integrate revolutions until periodic; fill ``out`` for the last one.
+
+    Returns
+    -------
+    status : int
+    revolutions : int
+        Revolutions integrated (the last one is the output).
+    counts : numpy.ndarray
+        ``[accepted steps, right-hand-side evaluations]``.
+    y_end : numpy.ndarray
+        State at the end of the last revolution.
+    """
+    y = y0.copy()
+    counts = np.zeros(2, dtype=np.int64)
+    h = max_step * 0.1
+    start = np.empty(NSTATE)
+    for rev in range(max_revs):
+        for i in range(NSTATE):
+            start[i] = y[i]
+        status, h = _revolution(y, rev * period, (rev + 1) * period, p, tab, out_t, out,
+                                rtol, atol, h, max_step, max_steps, counts)
+        if status != 0:
+            return status, rev + 1, counts, y
+        change = 0.0
+        for i in range(NSTATE):
+            change = max(change, abs(y[i] - start[i]) * settle_w[i])
+        if change <= settle_tol:
+            return 0, rev + 1, counts, y
+    return 1, max_revs, counts, y
+
+
+@njit(cache=True)
+def rhs_compiled(t, y, p, tab):
+    """Compiled :func:`valveid.dynamics.model.rhs`, for scipy's integrators."""
+    return rhs(t, y, p, tab)
+
+
+@njit(cache=True)
+def forces_along(t, y, p, tab):
+    """Internal forces (rows of ``NFORCE``) at each time ``t[j]`` and state ``y[j]``."""
+    out = np.empty((t.size, NFORCE))
+    for j in range(t.size):
+        contact_forces(t[j], y[j], p, tab, out[j])
+    return out
+
+
+@njit(cache=True)
+def derivatives_along(t, y, p, tab):
+    """State derivatives at each time ``t[j]`` and state ``y[j]``."""
+    out = np.empty((t.size, NSTATE))
+    f = np.empty(NFORCE)
+    for j in range(t.size):
+        rhs_into(t[j], y[j], p, tab, f, out[j])
+    return out
+
+
+@njit(cache=True, parallel=True)
+def solve_periodic_batch(y0, pvecs, tab, period, out_t, rtol, atol, max_step, max_steps,
+                         max_revs, settle_tol, settle_w, out):
+    """:func:`solve_periodic` for each row of ``pvecs``, in parallel; ``out`` is 3-D."""
+    n_sets = pvecs.shape[0]
+    status = np.empty(n_sets, dtype=np.int64)
+    revs = np.empty(n_sets, dtype=np.int64)
+    counts = np.empty((n_sets, 2), dtype=np.int64)
+    for s in prange(n_sets):
+        st, rv, ct, _ = solve_periodic(y0, pvecs[s], tab, period, out_t, rtol, atol, max_step,
+                                       max_steps, max_revs, settle_tol, settle_w[s], out[s])
+        status[s] = st
+        revs[s] = rv
+        counts[s, 0] = ct[0]
+        counts[s, 1] = ct[1]
+    return status, revs, counts

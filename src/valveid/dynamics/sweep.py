@@ -1,0 +1,125 @@
+"""Speed sweeps: how the valve train behaves from idle to beyond its no-follow speed.
+
+The *no-follow (jump) speed* is the lowest camshaft speed at which the follower leaves the cam
+during the lift event (cam force zero between valve opening and first seating). Separations
+that start after the valve has seated are the rebound of the seat impact and are reported as
+bounce, not jump (Pisano and Freudenstein 1983 make the same distinction). The sweep runs the
+requested grid, then bisects between the last following and the first jumping speed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping
+
+import numpy as np
+import pandas as pd
+
+from valveid.dynamics.simulate import SimulationResult
+
+SWEEP_COLUMNS = (
+    "cam_rpm", "engine_rpm", "success", "revolutions", "peak_valve_lift_mm",
+    "max_tappet_disp_mm", "min_force_cam_N", "min_force_tappet_N", "min_force_valve_N",
+    "separation_cam_deg", "separation_tappet_deg", "separation_valve_deg", "jump",
+    "jump_deg", "seating_velocity_m_s", "bounce_count",
+)
+
+
+def summarize(result: SimulationResult) -> dict[str, float]:
+    """One sweep row from a simulation result."""
+    f, e = result.frame, result.events
+    span = {k: sum(i.span_deg for i in v) for k, v in e.separation.items()}
+    return {
+        "cam_rpm": result.cam_rpm,
+        "engine_rpm": 2.0 * result.cam_rpm,
+        "success": result.success,
+        "revolutions": result.revolutions,
+        "peak_valve_lift_mm": float(f["valve_lift_mm"].max()),
+        "max_tappet_disp_mm": float(f["tappet_disp_mm"].abs().max()),
+        "min_force_cam_N": float(f["force_cam_N"].min()),
+        "min_force_tappet_N": float(f["force_tappet_N"].min()),
+        "min_force_valve_N": float(f["force_valve_N"].min()),
+        "separation_cam_deg": span["cam"],
+        "separation_tappet_deg": span["tappet"],
+        "separation_valve_deg": span["valve"],
+        "jump": bool(e.jump),
+        "jump_deg": sum(i.span_deg for i in e.jump),
+        "seating_velocity_m_s": np.nan if e.seating_velocity_m_s is None else e.seating_velocity_m_s,
+        "bounce_count": e.bounce_count,
+    }
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """A speed sweep.
+
+    Attributes
+    ----------
+    table : pandas.DataFrame
+        One row per simulated speed (:data:`SWEEP_COLUMNS`), sorted by speed, including the
+        bisection speeds.
+    no_follow_cam_rpm : float or None
+        Lowest camshaft speed with jump, to ``resolution_rpm``; None if none in the range.
+    last_follow_cam_rpm : float or None
+        Highest simulated speed below it that still follows the cam.
+    resolution_rpm : float
+    """
+
+    table: pd.DataFrame
+    no_follow_cam_rpm: float | None
+    last_follow_cam_rpm: float | None
+    resolution_rpm: float
+
+    def to_pandas(self) -> pd.DataFrame:
+        """The per-speed table."""
+        return self.table
+
+
+def sweep(valvetrain, speeds_cam_rpm: np.ndarray, *, params: Mapping[str, float] | None = None,
+          solver: str = "compiled", resolution_rpm: float = 10.0, step_deg: float = 0.25,
+          progress=None) -> SweepResult:
+    """Simulate each speed, then refine the no-follow speed by bisection.
+
+    Parameters
+    ----------
+    valvetrain : valveid.Valvetrain
+    speeds_cam_rpm : numpy.ndarray
+        Camshaft speeds, increasing.
+    params : mapping, optional
+        Registry overrides.
+    resolution_rpm : float
+        Bisection stops when the bracket is this narrow.
+    progress : callable, optional
+        Called with each finished row (for progress bars).
+    """
+    rows: list[dict] = []
+
+    def run(speed: float) -> dict:
+        row = summarize(valvetrain.simulate(float(speed), params=params, solver=solver,
+                                            step_deg=step_deg))
+        rows.append(row)
+        if progress is not None:
+            progress(row)
+        return row
+
+    grid = np.asarray(speeds_cam_rpm, dtype=float)
+    follow, jump, done = None, None, grid.size
+    for k, speed in enumerate(grid):
+        row = run(speed)
+        if row["jump"]:
+            jump, done = speed, k + 1
+            break
+        follow = speed
+    if jump is not None and follow is not None:
+        lo, hi = follow, jump
+        while hi - lo > resolution_rpm:
+            mid = 0.5 * (lo + hi)
+            if run(mid)["jump"]:
+                hi = mid
+            else:
+                lo = mid
+        follow, jump = lo, hi
+    for speed in grid[done:]:
+        run(speed)
+    table = pd.DataFrame(rows, columns=list(SWEEP_COLUMNS)).sort_values("cam_rpm")
+    return SweepResult(table.reset_index(drop=True), jump, follow, resolution_rpm)

@@ -1,0 +1,1 @@
+"""Reading and writing valveid input files: cam lift tables and measured records."""

@@ -1,0 +1,179 @@
+"""The parameter registry: every model parameter's name, unit, bounds and source.
+
+Every layer uses this one table: the valve-train file's ``[parameters]`` overrides, the
+``--set NAME=VALUE`` option, the simulator's ``params={...}``, the estimator's free
+parameters and priors, and the reports. Values are SI. A parameter's *default* is its value
+for the paper's valve train, :meth:`valveid.Valvetrain.default`; for those derived from the
+physical description (contact stiffness from Hertz theory, damping from a damping ratio,
+tappet constants from its dimensions and oil) the default is computed, and ``derived`` says
+from what.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from dataclasses import dataclass
+from typing import Mapping
+
+from valveid.errors import ParameterError
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """One model parameter.
+
+    Attributes
+    ----------
+    name : str
+        Registry name, used everywhere (``--set``, TOML, fit results).
+    unit : str
+        SI unit.
+    lower, upper : float
+        Physically admissible bounds (inclusive); values outside are refused before a solve.
+    description : str
+        What it is.
+    source : str
+        Where the default came from.
+    scale : str
+        ``"linear"`` or ``"log"``: how an optimiser or sampler should move it.
+    fit_lower, fit_upper : float or None
+        Default prior/search box for identification when narrower than the bounds.
+    derived : str or None
+        What the default is computed from, when it is computed.
+    """
+
+    name: str
+    unit: str
+    lower: float
+    upper: float
+    description: str
+    source: str
+    scale: str = "linear"
+    fit_lower: float | None = None
+    fit_upper: float | None = None
+    derived: str | None = None
+
+    @property
+    def fit_bounds(self) -> tuple[float, float]:
+        """The default identification box."""
+        lo = self.lower if self.fit_lower is None else self.fit_lower
+        hi = self.upper if self.fit_upper is None else self.fit_upper
+        return lo, hi
+
+
+_P = ParameterSpec
+_HERTZ = "Hertz contact theory, least-squares line over the stated force range (paper 2.1)"
+_ZETA = "damping ratio 0.06 of critical, Eq. 1 with the equivalent masses (paper 2.1)"
+
+REGISTRY: dict[str, ParameterSpec] = {
+    p.name: p
+    for p in (
+        _P("valve_mass", "kg", 1e-3, 1.0, "equivalent valve mass Mv (valve, retainer, keys)",
+           "paper Table 2 (measured)"),
+        _P("follower_mass", "kg", 1e-3, 1.0, "finger-follower mass Mf", "paper Table 2 (measured)"),
+        _P("follower_inertia", "kg m^2", 1e-8, 1e-3,
+           "follower moment of inertia If about its mass centre",
+           "paper Table 2 as read from the OCR (1.1527e-5), consistent with the damping values"),
+        _P("tappet_mass", "kg", 1e-3, 1.0, "equivalent hydraulic-tappet plunger mass Mt",
+           "reconstructed: the mass that, with Table 2's Ktf and Ctf, gives zeta = 0.06"),
+        _P("spring_rate", "N/m", 1e3, 2e5, "valve-spring static rate K0", "paper 2.2 (35 kN/m)"),
+        _P("spring_f0", "Hz", 50.0, 3000.0, "valve-spring fundamental frequency f0",
+           "paper 2.2 (504.46 Hz)"),
+        _P("spring_zeta", "1", 0.0, 0.5, "valve-spring proportional damping ratio",
+           "paper 2.2 (4 %)", fit_upper=0.2),
+        _P("spring_preload", "N", 0.0, 3000.0, "valve-spring installed force F0",
+           "choice: production-like installed force keeping the default train on the cam to "
+           "above 3000 camshaft rpm (docs/model.md)"),
+        _P("k_cam", "N/m", 1e5, 1e10, "cam-follower contact stiffness Kcf", _HERTZ,
+           scale="log", derived="cam and pad radii, pad width, materials"),
+        _P("k_tappet", "N/m", 1e5, 1e10, "tappet-follower contact stiffness Ktf", _HERTZ,
+           scale="log", derived="ball and socket radii, materials"),
+        _P("k_valve", "N/m", 1e5, 1e10, "follower-valve contact stiffness Kvf", _HERTZ,
+           scale="log", derived="valve-end radius and width, materials"),
+        _P("k_seat", "N/m", 1e5, 1e10, "valve-seat stiffness Kse",
+           "paper Table 2 mantissa 1.31 (Chan and Pisano 1987); exponent 8 chosen",
+           scale="log"),
+        _P("c_cam", "N s/m", 0.0, 5000.0, "cam-follower contact damping Ccf", _ZETA,
+           fit_upper=1000.0, derived="contact damping ratio, follower equivalent mass"),
+        _P("c_tappet", "N s/m", 0.0, 5000.0, "tappet-follower contact damping Ctf", _ZETA,
+           fit_upper=1000.0, derived="contact damping ratio, tappet and follower masses"),
+        _P("c_valve", "N s/m", 0.0, 5000.0, "follower-valve contact damping Cvf", _ZETA,
+           fit_upper=1000.0, derived="contact damping ratio, valve and follower masses"),
+        _P("c_seat", "N s/m", 0.0, 10000.0, "valve-seat damping Cse",
+           "paper Table 2 (634.77, Chan and Pisano 1987)", fit_upper=3000.0),
+        _P("tappet_ke", "N/m", 1e4, 1e9, "oil-chamber stiffness Ke = E Ae / He (Eq. 4)",
+           "paper Eq. 4 from the tappet dimensions and oil", scale="log",
+           derived="effective bulk modulus, plunger radius, chamber length"),
+        _P("tappet_ct", "N s/m", 0.0, 1e5, "leakage damping Ct = 6 pi mu L Rp^3 / h^3 (Eq. 5)",
+           "Poiseuille flow through the plunger clearance (textbook form of Eq. 5)",
+           derived="oil viscosity, leak length, plunger radius, clearance"),
+        _P("alpha", "1", 0.0, 1.0, "blend coefficient on the oil-chamber stiffness (Eq. 6)",
+           "to be identified (paper: tuned against records); default a mid value",
+           fit_lower=0.05),
+        _P("beta", "1", 0.0, 1.0, "blend coefficient on the leakage damping (Eq. 6)",
+           "to be identified (paper: tuned against records); default a mid value"),
+        _P("tappet_refill_ratio", "1", 0.0, 1.0,
+           "leakage damping while the plunger extends (check valve open), as a fraction of Ct",
+           "choice: check valve open, refill flow nearly unrestricted"),
+        _P("tappet_spring_rate", "N/m", 0.0, 1e5, "rate of the plunger's soft inner spring Ks",
+           "choice: typical lash-adjuster plunger spring"),
+        _P("tappet_preload", "N", 0.0, 500.0,
+           "static force of the lash adjuster on the follower (plunger spring and oil pressure)",
+           "derived", derived="supply pressure times plunger area plus plunger-spring preload"),
+    )
+}
+
+
+def spec(name: str) -> ParameterSpec:
+    """Return the registry entry for ``name``.
+
+    Raises
+    ------
+    ParameterError
+        If the name is not in the registry; the message lists close matches and all names.
+    """
+    try:
+        return REGISTRY[name]
+    except KeyError:
+        raise ParameterError(unknown_parameter_message(name)) from None
+
+
+def unknown_parameter_message(name: str) -> str:
+    """Error text for an unknown parameter name, with suggestions and the valid names."""
+    close = difflib.get_close_matches(name, REGISTRY, n=3)
+    hint = f" (did you mean {', '.join(close)}?)" if close else ""
+    return f"unknown parameter '{name}'{hint}; valid names: {', '.join(REGISTRY)}"
+
+
+def check_values(values: Mapping[str, float], *, context: str = "parameter") -> dict[str, float]:
+    """Validate names and bounds; return the values as floats.
+
+    Parameters
+    ----------
+    values : mapping
+        Parameter name to value (SI).
+    context : str
+        Word used in messages, e.g. ``"--set"``.
+
+    Raises
+    ------
+    ParameterError
+        Unknown name, non-finite value, or value outside the registry bounds.
+    """
+    out: dict[str, float] = {}
+    for name, raw in values.items():
+        s = spec(name)
+        try:
+            value = float(raw)
+        except (TypeError, ValueError):
+            raise ParameterError(f"{context} {name}: '{raw}' is not a number") from None
+        if not math.isfinite(value):
+            raise ParameterError(f"{context} {name}: value must be finite, got {value}")
+        if not s.lower <= value <= s.upper:
+            raise ParameterError(
+                f"{context} {name} = {value:g} {s.unit} is outside its bounds "
+                f"[{s.lower:g}, {s.upper:g}] {s.unit}"
+            )
+        out[name] = value
+    return out
