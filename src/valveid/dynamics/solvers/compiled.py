@@ -17,6 +17,9 @@ to the output. Status codes: :data:`OK`, :data:`NOT_SETTLED` (result usable, fla
 
 from __future__ import annotations
 
+import hashlib
+from pathlib import Path
+
 import numpy as np
 from numba import njit, prange
 
@@ -30,6 +33,30 @@ STATUS_TEXT = {
     STEP_UNDERFLOW: "step size underflow: the equations are too stiff for these parameters",
     NONFINITE: "the state became non-finite: the parameters are unphysical",
 }
+
+
+def _drop_stale_cache() -> None:
+    """Delete this module's numba cache when the model source it inlines has changed.
+
+    numba keys a cached function on its own file only; the right-hand side compiled into these
+    functions lives in ``valveid/dynamics/model.py``, so an edit there must invalidate them.
+    """
+    cache = Path(__file__).with_name("__pycache__")
+    model_src = Path(__file__).parents[1] / "model.py"
+    try:
+        digest = hashlib.sha256(model_src.read_bytes()).hexdigest()
+        stamp = cache / "model.sha256"
+        if stamp.is_file() and stamp.read_text() == digest:
+            return
+        cache.mkdir(exist_ok=True)
+        for stale in (*cache.glob("compiled.*.nbi"), *cache.glob("compiled.*.nbc")):
+            stale.unlink()
+        stamp.write_text(digest)
+    except OSError:
+        return  # read-only install: numba falls back to its own cache directory
+
+
+_drop_stale_cache()
 
 _C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0])
 _A = np.array([
