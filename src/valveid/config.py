@@ -33,6 +33,7 @@ class Key:
 
 MM, UM = 1e-3, 1e-6
 _POS, _NONNEG, _ANY, _FRAC, _TEXT = "positive", "non-negative", "any", "fraction", "text"
+_INT = "integer >= 1"
 
 SCHEMA: dict[str, dict[str, Key]] = {
     "cam": {
@@ -63,6 +64,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "f0_Hz": Key(504.46, 1.0, _POS, "fundamental natural frequency (paper)"),
         "zeta": Key(0.04, 1.0, _NONNEG, "proportional damping ratio (paper: 4 %)"),
         "installed_force_N": Key(400.0, 1.0, _POS, "installed (preload) force F0"),
+        "masses": Key(2.0, 1.0, _INT, "2: the paper's two-mass spring; more: a uniform chain of "
+                                      "that many masses (a richer spring)"),
     },
     "tappet": {
         "plunger_radius_mm": Key(4.5, MM, _POS, "plunger radius Rp"),
@@ -166,13 +169,15 @@ def _check_value(where: str, name: str, key: Key, raw: Any) -> Any:
         raise ConfigError(f"{where}: key '{name}' must be a number, got {raw!r}")
     value = float(raw)
     problems = {
+        _INT: not (value >= 1.0 and value == int(value)),
         _POS: not value > 0.0,
         _NONNEG: not value >= 0.0,
         _FRAC: not 0.0 <= value <= 1.0,
         _ANY: False,
     }
     if not math.isfinite(value) or problems[key.rule]:
-        expected = {_POS: "> 0", _NONNEG: ">= 0", _FRAC: "in [0, 1]", _ANY: "finite"}[key.rule]
+        expected = {_POS: "> 0", _NONNEG: ">= 0", _FRAC: "in [0, 1]", _ANY: "finite",
+                    _INT: "an integer >= 1"}[key.rule]
         raise ConfigError(f"{where}: key '{name}' = {raw!r} must be {expected}")
     return value * key.to_si
 

@@ -124,7 +124,8 @@ class Valvetrain:
         arms = (kin.arm_tappet_m[base], kin.arm_cam_m[base], kin.arm_valve_m[base])
         params = derive_parameters(self.config, self.cam, arms)
         params.update(self.config.parameters)
-        return ForwardModel(kin, params, start)
+        return ForwardModel(kin, params, start,
+                            spring_masses=int(self.config.get("spring", "masses")))
 
     @property
     def parameters(self) -> dict[str, float]:

@@ -1,8 +1,9 @@
 """The 6-DOF equations of motion: the one definition of the physics.
 
-State ``y`` (SI): ``[Yv, Yt, Yf, theta_f, Ys1, Ys2]`` and their time derivatives. ``Yv`` valve
-lift, ``Yt`` plunger travel into the lash adjuster, ``Yf`` vertical travel of the follower's
-mass centre, ``theta_f`` follower rotation, ``Ys1``, ``Ys2`` valve-spring masses. All are
+State ``y`` (SI): ``[Yv, Yt, Yf, theta_f, Ys1, ..., Ysn]`` and their time derivatives. ``Yv``
+valve lift, ``Yt`` plunger travel into the lash adjuster, ``Yf`` vertical travel of the
+follower's mass centre, ``theta_f`` follower rotation, ``Ys1 ... Ysn`` valve-spring masses
+(``n = 2``, the paper's 6 DOF, unless a richer spring is asked for). All are
 measured from the static equilibrium on the base circle and positive in the valve-opening
 direction (docs/model.md derives every term).
 
@@ -26,21 +27,41 @@ import numpy as np
 from numba.extending import register_jitable
 from scipy.interpolate import CubicSpline
 
-from valveid.dynamics.spring import TwoMassSpring
+from valveid.dynamics.spring import SpringChain, TwoMassSpring
 from valveid.errors import GeometryError
 from valveid.kinematics.table import KinematicsTable
 
-(MV, MT, MF, IF, M1, M2, K1, K2, K3, C1, C2, C3, F0, KC, CC, KT, CT, KV, CV, KS, CS, KH,
- CH_DOWN, CH_UP, FH, FC0, FT0, FV0, FS0, OMEGA, THETA0, GRID0, DGRID, NGRID) = range(34)
-NPAR = 34
-NSTATE = 12
-# Columns of the force vector written by contact_forces.
-(F_CAM, F_TAPPET, F_VALVE, F_SEAT, F_HLA, F_SPRING1, F_SPRING2, F_SPRING3, ARM_T, ARM_C,
- ARM_V, CAM_E, CAM_DE) = range(13)
-NFORCE = 13
+(MV, MT, MF, IF, F0, KC, CC, KT, CT, KV, CV, KS, CS, KH, CH_DOWN, CH_UP, FH, FC0, FT0, FV0,
+ FS0, OMEGA, THETA0, GRID0, DGRID, NGRID, NSPRING) = range(27)
+# The valve-spring chain follows the fixed part of p: n masses, n + 1 stiffnesses, n + 1 dampers.
+SPRING = 27
+# Aliases for the paper's two-mass spring (n = 2).
+M1, M2, K1, K2, K3, C1, C2, C3 = range(SPRING, SPRING + 8)
+NSTATE = 12  # state size with the two-mass spring; in general 2 * (4 + n)
+# Columns of the force vector written by contact_forces; spring element j at F_SPRING1 + j.
+(F_CAM, F_TAPPET, F_VALVE, F_SEAT, F_HLA, ARM_T, ARM_C, ARM_V, CAM_E, CAM_DE) = range(10)
+F_SPRING1 = 10
+F_SPRING2, F_SPRING3 = 11, 12
+NFORCE = 13  # force-vector size with the two-mass spring; in general 11 + n
 # Table columns.
 (T_E, T_DE, T_AT, T_DAT, T_AC, T_DAC, T_AV, T_DAV) = range(8)
 NTAB = 8
+
+
+def n_par(n_spring: int) -> int:
+    """Length of the parameter vector with an ``n_spring``-mass valve spring."""
+    return SPRING + 3 * n_spring + 2
+
+
+def n_state(n_spring: int) -> int:
+    """State size with an ``n_spring``-mass valve spring."""
+    return 2 * (4 + n_spring)
+
+
+@register_jitable
+def n_force(p):
+    """Force-vector size for parameter vector ``p``."""
+    return F_SPRING1 + int(p[NSPRING]) + 1
 
 
 @register_jitable
@@ -79,8 +100,9 @@ def contact_forces(t, y, p, tab, f):
     at, _ = _hermite(tab, i0, i1, s, h, T_AT)
     ac, _ = _hermite(tab, i0, i1, s, h, T_AC)
     av, _ = _hermite(tab, i0, i1, s, h, T_AV)
-    yv, yt, yf, th, ys1, ys2 = y[0], y[1], y[2], y[3], y[4], y[5]
-    vv, vt, vf, vth, vs1, vs2 = y[6], y[7], y[8], y[9], y[10], y[11]
+    nq = y.size // 2
+    yv, yt, yf, th = y[0], y[1], y[2], y[3]
+    vv, vt, vf, vth = y[nq], y[nq + 1], y[nq + 2], y[nq + 3]
     f[F_CAM] = _compression_force(
         p[FC0] + p[KC] * (e - yf - ac * th), p[CC] * (p[OMEGA] * de - vf - ac * vth)
     )
@@ -93,9 +115,15 @@ def contact_forces(t, y, p, tab, f):
     f[F_SEAT] = _compression_force(p[FS0] - p[KS] * yv, -p[CS] * vv)
     leak = p[CH_DOWN] if vt > 0.0 else p[CH_UP]
     f[F_HLA] = p[FH] + p[KH] * yt + leak * vt
-    f[F_SPRING1] = p[K1] * (yv - ys1) + p[C1] * (vv - vs1)
-    f[F_SPRING2] = p[K2] * (ys1 - ys2) + p[C2] * (vs1 - vs2)
-    f[F_SPRING3] = p[K3] * ys2 + p[C3] * vs2
+    # Spring chain: element j joins node j (0 = valve, j = spring mass j) to node j + 1
+    # (n + 1 = the cylinder head); its force is positive in compression beyond the preload.
+    n = int(p[NSPRING])
+    for j in range(n + 1):
+        xa = yv if j == 0 else y[3 + j]
+        va = vv if j == 0 else y[nq + 3 + j]
+        xb = y[4 + j] if j < n else 0.0
+        vb = y[nq + 4 + j] if j < n else 0.0
+        f[F_SPRING1 + j] = p[SPRING + n + j] * (xa - xb) + p[SPRING + 2 * n + 1 + j] * (va - vb)
     f[ARM_T] = at
     f[ARM_C] = ac
     f[ARM_V] = av
@@ -108,21 +136,22 @@ def rhs_into(t, y, p, tab, f, dydt):
     """Right-hand side ``dy/dt`` of the equations of motion, written into ``dydt``."""
     contact_forces(t, y, p, tab, f)
     fc, ft, fv = f[F_CAM], f[F_TAPPET], f[F_VALVE]
-    for i in range(6):
-        dydt[i] = y[6 + i]
-    dydt[6] = (fv + f[F_SEAT] - p[F0] - f[F_SPRING1]) / p[MV]
-    dydt[7] = (ft - f[F_HLA]) / p[MT]
-    dydt[8] = (fc - ft - fv) / p[MF]
-    dydt[9] = (f[ARM_C] * fc - f[ARM_T] * ft - f[ARM_V] * fv) / p[IF]
-    dydt[10] = (f[F_SPRING1] - f[F_SPRING2]) / p[M1]
-    dydt[11] = (f[F_SPRING2] - f[F_SPRING3]) / p[M2]
+    nq = y.size // 2
+    for i in range(nq):
+        dydt[i] = y[nq + i]
+    dydt[nq] = (fv + f[F_SEAT] - p[F0] - f[F_SPRING1]) / p[MV]
+    dydt[nq + 1] = (ft - f[F_HLA]) / p[MT]
+    dydt[nq + 2] = (fc - ft - fv) / p[MF]
+    dydt[nq + 3] = (f[ARM_C] * fc - f[ARM_T] * ft - f[ARM_V] * fv) / p[IF]
+    for j in range(int(p[NSPRING])):
+        dydt[nq + 4 + j] = (f[F_SPRING1 + j] - f[F_SPRING1 + j + 1]) / p[SPRING + j]
 
 
 @register_jitable
 def rhs(t, y, p, tab):
     """Allocating form of :func:`rhs_into`, ``f(t, y)`` for scipy's solvers."""
-    dydt = np.empty(NSTATE)
-    f = np.empty(NFORCE)
+    dydt = np.empty(y.size)
+    f = np.empty(n_force(p))
     rhs_into(t, y, p, tab, f, dydt)
     return dydt
 
@@ -190,6 +219,7 @@ def build_vector(
     grid0: float,
     dgrid: float,
     ngrid: int,
+    spring_masses: int = 2,
 ) -> np.ndarray:
     """The solver's parameter vector from registry values (SI).
 
@@ -205,15 +235,19 @@ def build_vector(
         Cam angle at ``t = 0``, rad.
     grid0, dgrid, ngrid
         The interpolation grid of :func:`build_table`.
+    spring_masses : int
+        2 for the paper's two-mass spring; more for a uniform chain of that many masses with
+        the same static rate, first natural frequency and damping (a richer spring, used to
+        make data with model-form error).
     """
-    spring = TwoMassSpring.from_rate(params["spring_rate"], params["spring_f0"], params["spring_zeta"])
+    rate, f0, zeta = params["spring_rate"], params["spring_f0"], params["spring_zeta"]
+    spring = (TwoMassSpring.from_rate(rate, f0, zeta).chain() if spring_masses == 2
+              else SpringChain.uniform(rate, f0, zeta, spring_masses))
     pre = static_preloads(params, arms)
     ct = params["beta"] * params["tappet_ct"]
-    p = np.empty(NPAR)
+    p = np.empty(n_par(spring.n))
     p[[MV, MT, MF, IF]] = (params["valve_mass"], params["tappet_mass"], params["follower_mass"],
                            params["follower_inertia"])
-    p[[M1, M2, K1, K2, K3, C1, C2, C3]] = (spring.m1, spring.m2, spring.k1, spring.k2, spring.k3,
-                                           spring.c1, spring.c2, spring.c3)
     p[F0] = params["spring_preload"]
     p[[KC, CC, KT, CT, KV, CV, KS, CS]] = (params["k_cam"], params["c_cam"], params["k_tappet"],
                                            params["c_tappet"], params["k_valve"], params["c_valve"],
@@ -224,4 +258,6 @@ def build_vector(
     p[FH] = pre["tappet"]
     p[[FC0, FT0, FV0, FS0]] = (pre["cam"], pre["tappet"], pre["valve"], pre["seat"])
     p[[OMEGA, THETA0, GRID0, DGRID, NGRID]] = (omega, theta_start, grid0, dgrid, ngrid)
+    p[NSPRING] = spring.n
+    p[SPRING:] = np.concatenate([spring.masses, spring.stiffness, spring.damping])
     return p

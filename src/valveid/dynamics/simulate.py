@@ -59,10 +59,10 @@ class SolverSettings:
         """Tight settings for the reference solver."""
         return cls(rtol=1e-10, atol_m=1e-12, max_step_deg=0.1)
 
-    def atol(self) -> np.ndarray:
-        """Per-component absolute tolerance for the 12 states."""
+    def atol(self, n_state: int = m.NSTATE) -> np.ndarray:
+        """Per-component absolute tolerance for a state of size ``n_state``."""
         lever = 0.02
-        pos = np.full(6, self.atol_m)
+        pos = np.full(n_state // 2, self.atol_m)
         pos[3] = self.atol_m / lever
         return np.concatenate([pos, pos / 1e-5])
 
@@ -106,11 +106,20 @@ class SimulationResult:
     revolutions: int
     nfev: int
     nsteps: int
+    start_angle_deg: float = 0.0
     wall_s: float = field(default=0.0, compare=False)
 
     def to_pandas(self) -> pd.DataFrame:
         """The per-angle table."""
         return self.frame
+
+    def lift_event_mask(self) -> np.ndarray:
+        """Rows of :attr:`frame` between the valve leaving the seat and its first seating."""
+        opened = self.events.valve_open
+        if opened is None:
+            return np.zeros(len(self.frame), dtype=bool)
+        unwrapped = self.start_angle_deg + 6.0 * self.cam_rpm * self.frame["time_s"].to_numpy()
+        return (unwrapped >= opened.start_deg) & (unwrapped <= opened.end_deg)
 
     @property
     def seating_velocity_m_s(self) -> float | None:
@@ -129,10 +138,15 @@ class ForwardModel:
         Base registry values (all of them).
     theta_start : float
         Cam angle where every solve starts (on the base circle), rad.
+    spring_masses : int
+        Valve-spring masses: 2, the paper's model, or a richer uniform chain.
     """
 
-    def __init__(self, kinematics, params: Mapping[str, float], theta_start: float) -> None:
+    def __init__(self, kinematics, params: Mapping[str, float], theta_start: float, *,
+                 spring_masses: int = 2) -> None:
         self.kinematics = kinematics
+        self.spring_masses = int(spring_masses)
+        self.n_state = m.n_state(self.spring_masses)
         self.params = dict(params)
         self.theta_start = float(theta_start)
         self.tab, self.grid0, self.dgrid = m.build_table(kinematics)
@@ -152,7 +166,7 @@ class ForwardModel:
             raise ParameterError(f"camshaft speed must be a positive number of rev/min, got {cam_rpm}")
         return m.build_vector(params, self.arms, omega=2 * np.pi * cam_rpm / 60.0,
                               theta_start=self.theta_start, grid0=self.grid0, dgrid=self.dgrid,
-                              ngrid=self.tab.shape[0])
+                              ngrid=self.tab.shape[0], spring_masses=self.spring_masses)
 
     def output_times(self, angle_rad: np.ndarray, cam_rpm: float) -> tuple[np.ndarray, np.ndarray]:
         """Times within the revolution for output angles, and the order that sorts them."""
@@ -161,16 +175,16 @@ class ForwardModel:
         order = np.argsort(t, kind="stable")
         return t, order
 
-    @staticmethod
-    def settle_weights() -> np.ndarray:
+    def settle_weights(self) -> np.ndarray:
         """Weights turning a state change into metres.
 
         Angles count at a 20 mm lever; velocities are multiplied by ``1 / (2 pi 500 Hz)``,
         the displacement amplitude of a spring-surge vibration of that velocity.
         """
-        w = np.ones(m.NSTATE)
+        nq = self.n_state // 2
+        w = np.ones(self.n_state)
         w[3] = 0.02
-        w[6:] = w[:6] / (2 * np.pi * 500.0)
+        w[nq:] = w[:nq] / (2 * np.pi * 500.0)
         return w
 
     def _limits(self, cam_rpm: float, settings: SolverSettings) -> tuple[float, float, np.ndarray]:
@@ -190,16 +204,16 @@ class ForwardModel:
         t_out, order = self.output_times(angle_rad, cam_rpm)
         sorted_t = t_out[order]
         start = time.perf_counter()
-        y0 = np.zeros(m.NSTATE)
+        y0 = np.zeros(self.n_state)
         if solver == "compiled":
-            out = np.empty((sorted_t.size, m.NSTATE))
+            out = np.empty((sorted_t.size, self.n_state))
             status, revs, counts, _ = compiled.solve_periodic(
-                y0, p, self.tab, period, sorted_t, settings.rtol, settings.atol(), max_step,
+                y0, p, self.tab, period, sorted_t, settings.rtol, settings.atol(self.n_state), max_step,
                 settings.max_steps, settings.max_revs, settings.settle_tol_m, w, out)
             nsteps = int(counts[0])
         else:
             status, revs, counts, _, out = solve_periodic_reference(
-                y0, p, self.tab, period, sorted_t, rtol=settings.rtol, atol=settings.atol(),
+                y0, p, self.tab, period, sorted_t, rtol=settings.rtol, atol=settings.atol(self.n_state),
                 max_step=max_step, max_revs=settings.max_revs, settle_tol=settings.settle_tol_m,
                 settle_w=w, method="Radau" if solver == "reference" else "LSODA",
                 rhs=None if solver == "reference" else m.rhs)
@@ -219,7 +233,7 @@ class ForwardModel:
         Returns
         -------
         states : numpy.ndarray
-            ``(n_sets, n_angles, 12)`` states at the requested angles.
+            ``(n_sets, n_angles, n_state)`` states at the requested angles.
         status : numpy.ndarray
             Solver status per set (:mod:`valveid.dynamics.solvers.compiled` codes).
         revolutions : numpy.ndarray
@@ -228,16 +242,34 @@ class ForwardModel:
         pvecs = np.array([self.vector(self.resolve(ps), cam_rpm) for ps in param_sets])
         return self.solve_vectors(cam_rpm, pvecs, angle_rad=angle_rad, settings=settings)
 
+    def solve_results(self, cam_rpm: float, param_sets: Sequence[Mapping[str, float]], *,
+                      angle_rad: np.ndarray, settings: SolverSettings | None = None
+                      ) -> list[SimulationResult]:
+        """Batch-solve many parameter sets and return a full result (forces, events) for each."""
+        settings = settings or SolverSettings()
+        values = [self.resolve(ps) for ps in param_sets]
+        pvecs = np.array([self.vector(v, cam_rpm) for v in values])
+        start = time.perf_counter()
+        states, status, revs = self.solve_vectors(cam_rpm, pvecs, angle_rad=angle_rad,
+                                                  settings=settings)
+        wall = (time.perf_counter() - start) / max(len(values), 1)
+        t_out, _ = self.output_times(angle_rad, cam_rpm)
+        return [
+            self.result(cam_rpm, v, p, angle_rad, t_out, y, solver="compiled", status=int(st),
+                        revolutions=int(rv), nfev=-1, nsteps=-1, wall_s=wall)
+            for v, p, y, st, rv in zip(values, pvecs, states, status, revs)
+        ]
+
     def solve_vectors(self, cam_rpm: float, pvecs: np.ndarray, *, angle_rad: np.ndarray,
                       settings: SolverSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`solve_batch` on ready solver vectors (the estimator's fast path)."""
         period, max_step, w = self._limits(cam_rpm, settings)
         t_out, order = self.output_times(angle_rad, cam_rpm)
-        out = np.empty((pvecs.shape[0], t_out.size, m.NSTATE))
+        out = np.empty((pvecs.shape[0], t_out.size, self.n_state))
         weights = np.repeat(w[None, :], pvecs.shape[0], axis=0)
         status, revs, _ = compiled.solve_periodic_batch(
-            np.zeros(m.NSTATE), pvecs, self.tab, period, t_out[order], settings.rtol,
-            settings.atol(), max_step, settings.max_steps, settings.max_revs,
+            np.zeros(self.n_state), pvecs, self.tab, period, t_out[order], settings.rtol,
+            settings.atol(self.n_state), max_step, settings.max_steps, settings.max_revs,
             settings.settle_tol_m, weights, out)
         states = np.empty_like(out)
         states[:, order] = out
@@ -248,6 +280,7 @@ class ForwardModel:
                status: int, revolutions: int, nfev: int, nsteps: int, wall_s: float
                ) -> SimulationResult:
         """Tabulate states and forces, find events, wrap it all in a result."""
+        nq = self.n_state // 2
         forces = compiled.forces_along(t_out, states, p, self.tab)
         dydt = compiled.derivatives_along(t_out, states, p, self.tab)
         kin = self.kinematics
@@ -258,8 +291,8 @@ class ForwardModel:
             "cam_angle_deg": np.degrees(angle_rad),
             "time_s": t_out,
             "valve_lift_mm": states[:, 0] * 1e3,
-            "valve_velocity_m_s": states[:, 6],
-            "valve_accel_m_s2": dydt[:, 6],
+            "valve_velocity_m_s": states[:, nq],
+            "valve_accel_m_s2": dydt[:, nq],
             "tappet_disp_mm": states[:, 1] * 1e3,
             "follower_angle_deg": np.degrees(states[:, 3]),
             "kinematic_valve_lift_mm": kin_lift * 1e3,
@@ -277,11 +310,12 @@ class ForwardModel:
             "valve": p[m.FV0] + p[m.KV] * (y[:, 2] + f[:, m.ARM_V] * y[:, 3] - y[:, 0]),
         }
         angle_unwrapped = np.degrees(self.theta_start + p[m.OMEGA] * t_out[order])
-        events = find_events(angle_unwrapped, elastic, p[m.FS0] - p[m.KS] * y[:, 0], y[:, 6])
+        events = find_events(angle_unwrapped, elastic, p[m.FS0] - p[m.KS] * y[:, 0], y[:, nq])
         ok = status == compiled.OK
         return SimulationResult(
             cam_rpm=float(cam_rpm), frame=frame, events=events, params=dict(values),
             solver=solver, success=ok, status=status, message=compiled.STATUS_TEXT[status],
-            revolutions=revolutions, nfev=nfev, nsteps=nsteps, wall_s=wall_s)
+            revolutions=revolutions, nfev=nfev, nsteps=nsteps,
+            start_angle_deg=float(np.degrees(self.theta_start)), wall_s=wall_s)
 
 

@@ -19,7 +19,7 @@ from valveid.dynamics.simulate import SimulationResult
 
 SWEEP_COLUMNS = (
     "cam_rpm", "engine_rpm", "success", "revolutions", "peak_valve_lift_mm",
-    "max_tappet_disp_mm", "min_force_cam_N", "min_force_tappet_N", "min_force_valve_N",
+    "max_tappet_disp_mm", "min_force_cam_N", "min_force_cam_lift_N", "min_force_tappet_N", "min_force_valve_N",
     "separation_cam_deg", "separation_tappet_deg", "separation_valve_deg", "jump",
     "jump_deg", "seating_velocity_m_s", "bounce_count",
 )
@@ -28,6 +28,7 @@ SWEEP_COLUMNS = (
 def summarize(result: SimulationResult) -> dict[str, float]:
     """One sweep row from a simulation result."""
     f, e = result.frame, result.events
+    lift = result.lift_event_mask()
     span = {k: sum(i.span_deg for i in v) for k, v in e.separation.items()}
     return {
         "cam_rpm": result.cam_rpm,
@@ -37,6 +38,7 @@ def summarize(result: SimulationResult) -> dict[str, float]:
         "peak_valve_lift_mm": float(f["valve_lift_mm"].max()),
         "max_tappet_disp_mm": float(f["tappet_disp_mm"].abs().max()),
         "min_force_cam_N": float(f["force_cam_N"].min()),
+        "min_force_cam_lift_N": float(f["force_cam_N"][lift].min()) if lift.any() else np.nan,
         "min_force_tappet_N": float(f["force_tappet_N"].min()),
         "min_force_valve_N": float(f["force_valve_N"].min()),
         "separation_cam_deg": span["cam"],

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit, prange
 
-from valveid.dynamics.model import NFORCE, NSTATE, contact_forces, rhs, rhs_into
+from valveid.dynamics.model import contact_forces, n_force, rhs, rhs_into
 
 OK, NOT_SETTLED, MAX_STEPS, STEP_UNDERFLOW, NONFINITE = 0, 1, 2, 3, 4
 STATUS_TEXT = {
@@ -83,11 +83,11 @@ _P = np.array([
 @njit(cache=True)
 def _revolution(y, t0, t1, p, tab, out_t, out, rtol, atol, h, max_step, max_steps, counts):
     """Integrate one revolution from ``t0`` to ``t1`` in place; return (status, last step)."""
-    n = NSTATE
+    n = y.size
     k = np.empty((7, n))
     ytmp = np.empty(n)
     ynew = np.empty(n)
-    f = np.empty(NFORCE)
+    f = np.empty(n_force(p))
     rhs_into(t0, y, p, tab, f, k[0])
     counts[1] += 1
     t = t0
@@ -174,16 +174,16 @@ def solve_periodic(y0, p, tab, period, out_t, rtol, atol, max_step, max_steps,
     y = y0.copy()
     counts = np.zeros(2, dtype=np.int64)
     h = max_step * 0.1
-    start = np.empty(NSTATE)
+    start = np.empty(y.size)
     for rev in range(max_revs):
-        for i in range(NSTATE):
+        for i in range(y.size):
             start[i] = y[i]
         status, h = _revolution(y, rev * period, (rev + 1) * period, p, tab, out_t, out,
                                 rtol, atol, h, max_step, max_steps, counts)
         if status != 0:
             return status, rev + 1, counts, y
         change = 0.0
-        for i in range(NSTATE):
+        for i in range(y.size):
             change = max(change, abs(y[i] - start[i]) * settle_w[i])
         if change <= settle_tol:
             return 0, rev + 1, counts, y
@@ -198,8 +198,8 @@ def rhs_compiled(t, y, p, tab):
 
 @njit(cache=True)
 def forces_along(t, y, p, tab):
-    """Internal forces (rows of ``NFORCE``) at each time ``t[j]`` and state ``y[j]``."""
-    out = np.empty((t.size, NFORCE))
+    """Internal forces (rows as in ``model.contact_forces``) at each ``t[j]`` and state ``y[j]``."""
+    out = np.empty((t.size, n_force(p)))
     for j in range(t.size):
         contact_forces(t[j], y[j], p, tab, out[j])
     return out
@@ -208,8 +208,8 @@ def forces_along(t, y, p, tab):
 @njit(cache=True)
 def derivatives_along(t, y, p, tab):
     """State derivatives at each time ``t[j]`` and state ``y[j]``."""
-    out = np.empty((t.size, NSTATE))
-    f = np.empty(NFORCE)
+    out = np.empty((t.size, y.shape[1]))
+    f = np.empty(n_force(p))
     for j in range(t.size):
         rhs_into(t[j], y[j], p, tab, f, out[j])
     return out
