@@ -120,7 +120,8 @@ REGISTRY: dict[str, ParameterSpec] = {
            "choice: typical lash-adjuster plunger spring"),
         _P("tappet_preload", "N", 0.0, 500.0,
            "static force of the lash adjuster on the follower (plunger spring and oil pressure)",
-           "derived", derived="supply pressure times plunger area plus plunger-spring preload"),
+           "oil supply pressure on the plunger area plus the plunger spring's preload (choice: "
+           "3 bar, 5 N)", derived="supply pressure times plunger area plus plunger-spring preload"),
     )
 }
 
@@ -171,9 +172,10 @@ def check_values(values: Mapping[str, float], *, context: str = "parameter") -> 
         if not math.isfinite(value):
             raise ParameterError(f"{context} {name}: value must be finite, got {value}")
         if not s.lower <= value <= s.upper:
+            unit = "" if s.unit == "1" else f" {s.unit}"
             raise ParameterError(
-                f"{context} {name} = {value:g} {s.unit} is outside its bounds "
-                f"[{s.lower:g}, {s.upper:g}] {s.unit}"
+                f"{context} {name} = {value:g}{unit} is outside its bounds "
+                f"[{s.lower:g}, {s.upper:g}]{unit}"
             )
         out[name] = value
     return out

@@ -1,0 +1,295 @@
+"""Helpers of the command line (:mod:`valveid.cli`): shared options, parsing, output files.
+
+Everything here is quiet (no printing): it parses option values into checked Python values,
+loads the valve train the options name, writes output files atomically, and builds the
+synthetic records of ``valveid simulate --record``. Errors are :class:`~valveid.errors.ValveidError`
+(bad values, bad input files) or :class:`OSError` naming the output file; :func:`valveid.cli.main`
+turns either into one ``valveid: error: ...`` line and exit status 2.
+
+The heavy modules (numba, the solvers) are imported inside the functions that need them, so
+``valveid --help`` and ``valveid init`` start quickly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import errno
+import math
+import os
+import sys
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, TextIO
+
+import numpy as np
+
+from valveid.errors import ParameterError
+from valveid.io.atomic import atomic_write_text
+from valveid.parameters import check_values
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from valveid.dynamics.simulate import SimulationResult
+    from valveid.io.records import Record
+    from valveid.valvetrain import Valvetrain
+
+MAX_SWEEP_SPEEDS = 2000
+SOLVER_NAMES = ("compiled", "reference", "python")
+"""Same as :data:`valveid.dynamics.simulate.SOLVERS` (a test checks), kept here so that building
+the parser does not import numba."""
+MM_CHANNEL_SUFFIX = "_mm"
+NO_PROGRESS_ENV = "VALVEID_NO_PROGRESS"
+
+
+@dataclass(frozen=True)
+class Command:
+    """One subcommand: its name, one-line help, how to add its options and how to run it.
+
+    ``run`` takes the parsed arguments and returns the exit status; it prints the command's
+    results on stdout and raises ``ValveidError`` or ``OSError`` on failure.
+    """
+
+    name: str
+    help: str
+    add_arguments: Callable[[argparse.ArgumentParser], None]
+    run: Callable[[argparse.Namespace], int]
+
+
+# --- shared options -----------------------------------------------------------------------
+
+def add_valvetrain_options(parser: argparse.ArgumentParser, *, cam: bool = True) -> None:
+    """``--valvetrain FILE.toml`` and, where the cam matters, ``--cam LIFT.csv``."""
+    parser.add_argument("--valvetrain", metavar="FILE.toml", type=Path,
+                        help="valve-train file (see `valveid init`); default: the built-in "
+                             "valve train of the paper")
+    if cam:
+        parser.add_argument("--cam", metavar="LIFT.csv", type=Path,
+                            help="cam lift table (cam_angle_deg, cam_lift_mm) replacing the "
+                                 "valve-train file's cam")
+
+
+def add_set_option(parser: argparse.ArgumentParser) -> None:
+    """Repeatable ``--set NAME=VALUE`` parameter overrides."""
+    parser.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
+                        dest="overrides",
+                        help="override a model parameter, value in SI units (`valveid params` "
+                             "lists names, units and bounds); repeatable")
+
+
+def add_solver_option(parser: argparse.ArgumentParser) -> None:
+    """``--solver`` with the solver names."""
+    parser.add_argument("--solver", choices=SOLVER_NAMES, default="compiled",
+                        help="compiled Dormand-Prince (default), scipy Radau reference, or "
+                             "scipy LSODA on the pure-Python right-hand side")
+
+
+def add_output_option(parser: argparse.ArgumentParser, metavar: str, what: str) -> None:
+    """Required ``-o/--output``."""
+    parser.add_argument("-o", "--output", metavar=metavar, type=Path, required=True,
+                        help=f"{what} to write (replaced atomically)")
+
+
+def load_valvetrain(args: argparse.Namespace) -> Valvetrain:
+    """The valve train named by ``--valvetrain`` (default built-in), on ``--cam`` if given."""
+    from valveid.valvetrain import Valvetrain
+
+    path = getattr(args, "valvetrain", None)
+    vt = Valvetrain.default() if path is None else Valvetrain.from_toml(path)
+    cam = getattr(args, "cam", None)
+    return vt if cam is None else vt.with_cam(cam)
+
+
+# --- option values -------------------------------------------------------------------------
+
+def parse_overrides(items: Sequence[str]) -> dict[str, float]:
+    """``--set NAME=VALUE`` items as checked registry values (names and bounds).
+
+    Raises
+    ------
+    ParameterError
+        Malformed item, repeated name, unknown name (the valid ones are listed) or a value
+        outside the registry bounds.
+    """
+    raw: dict[str, str] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep or not name or not value.strip():
+            raise ParameterError(f"--set expects NAME=VALUE (SI units), got '{item}'")
+        if name in raw:
+            raise ParameterError(f"--set {name} is given twice; give each parameter once")
+        raw[name] = value.strip()
+    return check_values(raw, context="--set")
+
+
+def parse_speed_range(text: str, *, max_speeds: int = MAX_SWEEP_SPEEDS) -> np.ndarray:
+    """Camshaft speeds from ``START:STOP:STEP`` (rev/min), STOP included when on the grid.
+
+    Raises
+    ------
+    ParameterError
+        Not three numbers, non-positive start or step, stop below start, or too many speeds.
+    """
+    usage = f"--cam-rpm '{text}': expected START:STOP:STEP in camshaft rev/min, e.g. 500:3500:100"
+    parts = text.split(":")
+    try:
+        start, stop, step = (float(p) for p in parts)
+    except ValueError:
+        raise ParameterError(usage) from None
+    if not all(math.isfinite(v) for v in (start, stop, step)):
+        raise ParameterError(f"{usage}; got a non-finite number")
+    if step <= 0.0:
+        raise ParameterError(f"{usage}; STEP must be positive, got {step:g}")
+    if start <= 0.0:
+        raise ParameterError(f"{usage}; START must be a positive camshaft speed, got {start:g}")
+    if stop < start:
+        raise ParameterError(f"{usage}; STOP {stop:g} is below START {start:g}")
+    count = math.floor((stop - start) / step + 0.5) + 1
+    if count > max_speeds:
+        raise ParameterError(f"{usage}; that is {count} speeds, more than {max_speeds}: "
+                             "use a larger STEP")
+    return np.arange(start, stop + step / 2.0, step)
+
+
+def parse_channels(text: str) -> list[str]:
+    """Comma-separated record channel names, checked against the record format."""
+    from valveid.io.records import CHANNELS
+
+    names = [c.strip() for c in text.split(",")]
+    for name in names:
+        if name not in CHANNELS:
+            raise ParameterError(f"--channels: unknown channel '{name}'; valid: "
+                                 f"{', '.join(CHANNELS)}")
+    if len(set(names)) != len(names):
+        raise ParameterError(f"--channels '{text}' names a channel twice")
+    return names
+
+
+# --- output files --------------------------------------------------------------------------
+
+def check_writable(path: Path, what: str) -> None:
+    """Fail early (before long work) if ``path`` cannot be an output file.
+
+    Raises
+    ------
+    OSError
+        The directory is missing or ``path`` is a directory; the error names ``path``.
+    """
+    directory = path.parent if str(path.parent) else Path(".")
+    if path.is_dir():
+        raise OSError(errno.EISDIR, f"cannot write the {what}: it is a directory", str(path))
+    if not directory.is_dir():
+        raise OSError(errno.ENOENT, f"cannot write the {what}: directory {directory} does "
+                                    "not exist", str(path))
+
+
+@contextlib.contextmanager
+def writing(path: Path, what: str) -> Iterator[None]:
+    """Re-raise an OSError while writing ``path`` as one that names it (not a temporary file)."""
+    try:
+        yield
+    except OSError as exc:
+        raise OSError(exc.errno, f"cannot write the {what}: {exc.strerror or exc}",
+                      str(path)) from exc
+
+
+def write_text(path: Path, text: str, what: str) -> None:
+    """Write an output file atomically (see :func:`writing` for errors)."""
+    with writing(path, what):
+        atomic_write_text(path, text)
+
+
+def write_csv(path: Path, frame: pd.DataFrame, what: str) -> None:
+    """A table as CSV (full-precision floats, no index), atomically."""
+    write_text(path, frame.to_csv(index=False), what)
+
+
+def error_message(exc: BaseException) -> str:
+    """One line for ``valveid: error:``: the file and reason of an OSError, else the text."""
+    if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
+        text = f"{exc.filename}: {exc.strerror}"
+    else:
+        text = str(exc) or type(exc).__name__
+    return " ".join(text.split())
+
+
+# --- results and records -------------------------------------------------------------------
+
+def separations_text(result: SimulationResult) -> str:
+    """``cam 2.1 deg, valve 0.4 deg`` (total separated angle per contact) or ``none``."""
+    spans = {name: sum(i.span_deg for i in found)
+             for name, found in result.events.separation.items() if found}
+    return ", ".join(f"{name} {span:.1f} deg" for name, span in spans.items()) or "none"
+
+
+def synthetic_record(result: SimulationResult, channels: Sequence[str], *, noise_mm: float,
+                     seed: int, extra_metadata: Mapping[str, Any] | None = None) -> Record:
+    """A record of simulated channels at the result's angles, with Gaussian noise on mm channels.
+
+    Noise of standard deviation ``noise_mm`` is drawn from ``numpy.random.default_rng(seed)``
+    channel by channel in the order given; channels not in mm (``valve_velocity_m_s``) are
+    exact. The metadata carry the speed, noise, seed, solver, valveid version and every
+    parameter value as ``param_<name>`` (repr floats), so the truth is recoverable.
+    """
+    from valveid import __version__
+    from valveid.io.records import make_record
+
+    if not math.isfinite(noise_mm) or noise_mm < 0.0:
+        raise ParameterError(f"--noise-mm must be a non-negative number of mm, got {noise_mm}")
+    if seed < 0:
+        raise ParameterError(f"--seed must be a non-negative integer, got {seed}")
+    rng = np.random.default_rng(seed)
+    data = {}
+    for name in channels:
+        values = result.frame[name].to_numpy(dtype=float)
+        if name.endswith(MM_CHANNEL_SUFFIX) and noise_mm > 0.0:
+            values = values + rng.normal(0.0, noise_mm, size=values.size)
+        data[name] = values
+    meta: dict[str, Any] = {"cam_rpm": repr(float(result.cam_rpm)), "synthetic": True,
+                            "noise_mm": repr(float(noise_mm)), "seed": int(seed),
+                            "solver": result.solver, "valveid_version": __version__}
+    meta.update(extra_metadata or {})
+    meta.update({f"param_{name}": repr(float(v)) for name, v in result.params.items()})
+    return make_record(result.frame["cam_angle_deg"].to_numpy(), result.cam_rpm, data, meta)
+
+
+# --- presentation --------------------------------------------------------------------------
+
+def format_table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    """A left-aligned text table with a rule under the header (the last column unpadded)."""
+    widths = [max(len(h), *(len(r[j]) for r in rows)) for j, h in enumerate(headers)]
+
+    def line(cells: Sequence[str]) -> str:
+        padded = [c.ljust(w) for c, w in zip(cells[:-1], widths[:-1], strict=True)]
+        return "  ".join([*padded, cells[-1]]).rstrip()
+
+    rule = ["-" * w for w in widths]
+    return "\n".join([line(headers), line(rule), *(line(r) for r in rows)])
+
+
+def progress_enabled(stream: TextIO | None = None) -> bool:
+    """Progress bars only on a terminal, and not when ``VALVEID_NO_PROGRESS`` is set."""
+    stream = sys.stderr if stream is None else stream
+    return NO_PROGRESS_ENV not in os.environ and bool(getattr(stream, "isatty", lambda: False)())
+
+
+def sweep_progress(total: int):
+    """A tqdm bar on stderr and the per-row callback for :func:`valveid.dynamics.sweep.sweep`.
+
+    The bar grows by one for each bisection speed beyond the grid.
+    """
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, file=sys.stderr, unit="speed", desc="sweep",
+               disable=not progress_enabled(), leave=False)
+
+    def update(row: Mapping[str, Any]) -> None:
+        if bar.total is not None and bar.n >= bar.total:
+            bar.total += 1
+        bar.set_postfix_str(f"camshaft {row['cam_rpm']:.0f} rev/min", refresh=False)
+        bar.update(1)
+
+    return bar, update
