@@ -63,7 +63,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "rate_N_per_m": Key(35000.0, 1.0, _POS, "static rate K0 (paper)"),
         "f0_Hz": Key(504.46, 1.0, _POS, "fundamental natural frequency (paper)"),
         "zeta": Key(0.04, 1.0, _NONNEG, "proportional damping ratio (paper: 4 %)"),
-        "installed_force_N": Key(400.0, 1.0, _POS, "installed (preload) force F0"),
+        "installed_force_N": Key(300.0, 1.0, _POS, "installed (preload) force F0"),
         "masses": Key(2.0, 1.0, _INT, "2: the paper's two-mass spring; more: a uniform chain of "
                                       "that many masses (a richer spring)"),
     },

@@ -109,10 +109,11 @@ REGISTRY: dict[str, ParameterSpec] = {
            "Poiseuille flow through the plunger clearance (textbook form of Eq. 5)",
            derived="oil viscosity, leak length, plunger radius, clearance"),
         _P("alpha", "1", 0.0, 1.0, "blend coefficient on the oil-chamber stiffness (Eq. 6)",
-           "to be identified (paper: tuned against records); default a mid value",
-           fit_lower=0.05),
+           "to be identified (paper: tuned against records); default 0.8 gives about 0.1 mm of "
+           "plunger travel at moderate speed, as the paper measured", fit_lower=0.05),
         _P("beta", "1", 0.0, 1.0, "blend coefficient on the leakage damping (Eq. 6)",
-           "to be identified (paper: tuned against records); default a mid value"),
+           "to be identified (paper: tuned against records); default 0.3, a plunger time "
+           "constant of about 0.3 ms"),
         _P("tappet_refill_ratio", "1", 0.0, 1.0,
            "leakage damping while the plunger extends (check valve open), as a fraction of Ct",
            "choice: check valve open, refill flow nearly unrestricted"),

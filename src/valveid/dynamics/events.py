@@ -102,6 +102,8 @@ def find_events(
     elastic: dict[str, np.ndarray],
     seat_elastic: np.ndarray,
     valve_velocity: np.ndarray,
+    valve_accel: np.ndarray,
+    deg_per_s: float,
 ) -> Events:
     """Locate separations, seating and bounces on a revolution sampled in angle order.
 
@@ -113,8 +115,16 @@ def find_events(
         Contact name to its elastic force (N); positive while in contact.
     seat_elastic : numpy.ndarray
         Seat elastic force (N); positive while the valve is closed.
-    valve_velocity : numpy.ndarray
-        Valve velocity (m/s) at each angle.
+    valve_velocity, valve_accel : numpy.ndarray
+        Valve velocity (m/s) and acceleration (m/s^2) at each angle.
+    deg_per_s : float
+        Camshaft speed in degrees per second.
+
+    Notes
+    -----
+    The seating velocity is extrapolated from the last sample before the impact with that
+    sample's acceleration, so that it does not depend on the output step (interpolating across
+    the impact would mix in the seat's rebound).
     """
     separation = {name: _open_intervals(angle_deg, force) for name, force in elastic.items()}
     lifts = _open_intervals(angle_deg, seat_elastic)
@@ -124,5 +134,6 @@ def find_events(
     seating = first.end_deg if first.end_deg < angle_deg[-1] else None
     seat_v = None
     if seating is not None:
-        seat_v = float(np.interp(seating, angle_deg, valve_velocity))
+        k = int(np.searchsorted(angle_deg, seating)) - 1
+        seat_v = float(valve_velocity[k] + valve_accel[k] * (seating - angle_deg[k]) / deg_per_s)
     return Events(separation, first, seating, seat_v, lifts[1:])

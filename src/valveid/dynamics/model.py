@@ -96,25 +96,32 @@ def contact_forces(t, y, p, tab, f):
     s = u - k
     i0 = int(k) % n
     i1 = (i0 + 1) % n
+    w = p[OMEGA]
     e, de = _hermite(tab, i0, i1, s, h, T_E)
-    at, _ = _hermite(tab, i0, i1, s, h, T_AT)
-    ac, _ = _hermite(tab, i0, i1, s, h, T_AC)
-    av, _ = _hermite(tab, i0, i1, s, h, T_AV)
+    at, dat = _hermite(tab, i0, i1, s, h, T_AT)
+    ac, dac = _hermite(tab, i0, i1, s, h, T_AC)
+    av, dav = _hermite(tab, i0, i1, s, h, T_AV)
     nq = y.size // 2
     yv, yt, yf, th = y[0], y[1], y[2], y[3]
     vv, vt, vf, vth = y[nq], y[nq + 1], y[nq + 2], y[nq + 3]
+    # Follower displacement at a contact is Yf + arm * theta_f; the dampers act on the rate of
+    # the contact compression, which includes the arm's own rate (the contact point slides
+    # along the follower), so a rigid-body motion of the train stretches no damper.
     f[F_CAM] = _compression_force(
-        p[FC0] + p[KC] * (e - yf - ac * th), p[CC] * (p[OMEGA] * de - vf - ac * vth)
+        p[FC0] + p[KC] * (e - yf - ac * th),
+        p[CC] * (w * de - vf - ac * vth - w * dac * th),
     )
     f[F_TAPPET] = _compression_force(
-        p[FT0] + p[KT] * (yf + at * th - yt), p[CT] * (vf + at * vth - vt)
+        p[FT0] + p[KT] * (yf + at * th - yt), p[CT] * (vf + at * vth + w * dat * th - vt)
     )
     f[F_VALVE] = _compression_force(
-        p[FV0] + p[KV] * (yf + av * th - yv), p[CV] * (vf + av * vth - vv)
+        p[FV0] + p[KV] * (yf + av * th - yv), p[CV] * (vf + av * vth + w * dav * th - vv)
     )
     f[F_SEAT] = _compression_force(p[FS0] - p[KS] * yv, -p[CS] * vv)
+    # The oil chamber pushes the plunger out with the static force plus the blended stiffness
+    # and leakage terms; it cannot pull (the check valve opens and oil cavitates), hence >= 0.
     leak = p[CH_DOWN] if vt > 0.0 else p[CH_UP]
-    f[F_HLA] = p[FH] + p[KH] * yt + leak * vt
+    f[F_HLA] = max(0.0, p[FH] + p[KH] * yt + leak * vt)
     # Spring chain: element j joins node j (0 = valve, j = spring mass j) to node j + 1
     # (n + 1 = the cylinder head); its force is positive in compression beyond the preload.
     n = int(p[NSPRING])

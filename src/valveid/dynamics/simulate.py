@@ -43,13 +43,14 @@ class SolverSettings:
     max_revs : int
         Revolutions allowed to reach the periodic state.
     settle_tol_m : float
-        Largest change of any displacement (and of velocity divided by the camshaft's angular
-        speed) over the last revolution for it to count as periodic, m.
+        Largest change of any displacement (and of any velocity times ``1 / (2 pi 500 Hz)``,
+        the amplitude of a spring-surge vibration of that velocity) over the last revolution
+        for it to count as periodic, m.
     """
 
-    rtol: float = 1e-7
-    atol_m: float = 1e-10
-    max_step_deg: float = 0.5
+    rtol: float = 1e-8
+    atol_m: float = 1e-11
+    max_step_deg: float = 2.0
     max_steps: int = 200_000
     max_revs: int = 8
     settle_tol_m: float = 1e-8
@@ -310,7 +311,8 @@ class ForwardModel:
             "valve": p[m.FV0] + p[m.KV] * (y[:, 2] + f[:, m.ARM_V] * y[:, 3] - y[:, 0]),
         }
         angle_unwrapped = np.degrees(self.theta_start + p[m.OMEGA] * t_out[order])
-        events = find_events(angle_unwrapped, elastic, p[m.FS0] - p[m.KS] * y[:, 0], y[:, nq])
+        events = find_events(angle_unwrapped, elastic, p[m.FS0] - p[m.KS] * y[:, 0], y[:, nq],
+                             dydt[order, nq], 6.0 * cam_rpm)
         ok = status == compiled.OK
         return SimulationResult(
             cam_rpm=float(cam_rpm), frame=frame, events=events, params=dict(values),

@@ -14,7 +14,7 @@ Handbook*, ch. 9 and 12):
 * the nose at cam angle 0 deg, the table from -180 deg to 179.5 deg every 0.5 deg.
 
 The flat-follower radius of curvature stays positive (about 5.8 mm at the nose on the 18 mm
-base circle), as Eq. 7 requires. With the default rocker geometry this gives about 9 mm of
+base circle), as Eq. 7 requires. With the default rocker geometry this gives about 8.0 mm of
 valve lift over a 156 deg cam event including ramps, the event of a production passenger-car
 cam. Numbers are in mm and cam degrees, as on a cam drawing.
 """

@@ -1,0 +1,214 @@
+"""Checked settings of an identification problem: priors, bounds, nuisance terms, noise.
+
+Everything here is plain data with a ``to_dict`` / ``from_dict`` pair, so a
+:class:`valveid.identification.problem.Problem` can be written to JSON and rebuilt exactly.
+Unknown keys and names are rejected with the list of valid ones.
+
+Priors
+------
+Per free parameter, one of
+
+* ``{"dist": "uniform", "lower": a, "upper": b}``: flat on ``[a, b]``, which also becomes the
+  parameter's search box (it must lie within the registry bounds);
+* ``{"dist": "normal", "mu": m, "sigma": s}``: Gaussian in the value, truncated to the box;
+* ``{"dist": "lognormal", "mu": m, "sigma": s}``: Gaussian in ``log(value)`` (``mu`` and
+  ``sigma`` are those of the log value), truncated to the box, which must be positive.
+
+The default is uniform on the box; the box defaults to the registry's ``fit_bounds``. Log
+densities are not renormalised for the truncation (a constant per parameter, irrelevant to
+optimisation and sampling).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+import numpy as np
+
+from valveid.errors import ConfigError, ParameterError
+from valveid.io.records import CHANNELS
+
+PRIOR_KEYS = {"uniform": ("lower", "upper"), "normal": ("mu", "sigma"),
+              "lognormal": ("mu", "sigma")}
+NUISANCE_KEYS = ("phase", "offset", "phase_bound_deg", "offset_bound", "offset_channels")
+DISPLACEMENT_CHANNELS = ("valve_lift_mm", "tappet_disp_mm")
+#: Rough noise guess (channel units) used before the noise is estimated from residuals.
+NOISE_GUESS = {"valve_lift_mm": 0.01, "tappet_disp_mm": 0.01, "valve_velocity_m_s": 0.01}
+
+
+@dataclass(frozen=True)
+class Prior:
+    """One parameter's prior: ``dist`` and its two numbers (see the module docstring)."""
+
+    dist: str
+    a: float
+    b: float
+
+    @classmethod
+    def from_dict(cls, name: str, d: Mapping[str, Any]) -> Prior:
+        """Check and build a prior from ``{"dist": ..., ...}``.
+
+        Raises
+        ------
+        ConfigError
+            Unknown distribution or keys, missing or non-finite numbers, sigma <= 0.
+        """
+        if not isinstance(d, Mapping) or "dist" not in d:
+            raise ConfigError(f"prior for {name}: expected a table with 'dist' "
+                              f"(one of {', '.join(PRIOR_KEYS)})")
+        dist = str(d["dist"])
+        if dist not in PRIOR_KEYS:
+            raise ConfigError(f"prior for {name}: unknown dist '{dist}'; valid: "
+                              f"{', '.join(PRIOR_KEYS)}")
+        keys = PRIOR_KEYS[dist]
+        extra = sorted(set(d) - {"dist", *keys})
+        if extra:
+            raise ConfigError(f"prior for {name}: unknown key(s) {', '.join(extra)}; valid for "
+                              f"{dist}: dist, {', '.join(keys)}")
+        try:
+            a, b = (float(d[k]) for k in keys)
+        except KeyError as exc:
+            raise ConfigError(f"prior for {name}: missing '{exc.args[0]}' for {dist}") from None
+        except (TypeError, ValueError):
+            raise ConfigError(f"prior for {name}: {', '.join(keys)} must be numbers") from None
+        if not (math.isfinite(a) and math.isfinite(b)):
+            raise ConfigError(f"prior for {name}: {', '.join(keys)} must be finite")
+        if dist == "uniform" and not a < b:
+            raise ConfigError(f"prior for {name}: need lower < upper, got {a:g}, {b:g}")
+        if dist != "uniform" and not b > 0.0:
+            raise ConfigError(f"prior for {name}: sigma must be positive, got {b:g}")
+        return cls(dist, a, b)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON form accepted by :meth:`from_dict`."""
+        k1, k2 = PRIOR_KEYS[self.dist]
+        return {"dist": self.dist, k1: self.a, k2: self.b}
+
+    def log_density(self, x: np.ndarray) -> np.ndarray:
+        """Unnormalised-for-truncation log density at values ``x`` (inside the box)."""
+        if self.dist == "uniform":
+            return np.full(np.shape(x), -math.log(self.b - self.a))
+        if self.dist == "normal":
+            z = (x - self.a) / self.b
+            return -0.5 * z * z - math.log(self.b * math.sqrt(2 * math.pi))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lx = np.log(x)
+            z = (lx - self.a) / self.b
+            out = -0.5 * z * z - lx - math.log(self.b * math.sqrt(2 * math.pi))
+        return np.where(x > 0, out, -np.inf)
+
+
+@dataclass(frozen=True)
+class NuisanceSettings:
+    """Per-record nuisance terms: a phase (cam degrees) and per-channel offsets.
+
+    The model value at record angle ``a`` is ``model(a + phase) + offset``. ``offset_bound``
+    is in the channel's unit (mm for displacements); offsets are added for
+    ``offset_channels`` that the record has (default: the displacement channels).
+    """
+
+    phase: bool = False
+    offset: bool = False
+    phase_bound_deg: float = 2.0
+    offset_bound: float = 0.2
+    offset_channels: tuple[str, ...] = DISPLACEMENT_CHANNELS
+
+    @classmethod
+    def from_arg(cls, arg: bool | Mapping[str, Any] | None) -> NuisanceSettings:
+        """From ``False``/``None`` (none), ``True`` (phase and offsets) or a table of keys.
+
+        Raises
+        ------
+        ConfigError
+            Unknown keys or channels, non-positive bounds.
+        """
+        if arg is None or arg is False:
+            return cls()
+        if arg is True:
+            return cls(phase=True, offset=True)
+        if not isinstance(arg, Mapping):
+            raise ConfigError(f"nuisance must be a bool or a table, got {type(arg).__name__}")
+        extra = sorted(set(arg) - set(NUISANCE_KEYS))
+        if extra:
+            raise ConfigError(f"nuisance: unknown key(s) {', '.join(extra)}; valid: "
+                              f"{', '.join(NUISANCE_KEYS)}")
+        channels = tuple(arg.get("offset_channels", DISPLACEMENT_CHANNELS))
+        bad = [c for c in channels if c not in CHANNELS]
+        if bad:
+            raise ConfigError(f"nuisance offset_channels: unknown {', '.join(bad)}; valid: "
+                              f"{', '.join(CHANNELS)}")
+        out = cls(phase=bool(arg.get("phase", True)), offset=bool(arg.get("offset", True)),
+                  phase_bound_deg=float(arg.get("phase_bound_deg", 2.0)),
+                  offset_bound=float(arg.get("offset_bound", 0.2)), offset_channels=channels)
+        if not (out.phase_bound_deg > 0 and out.offset_bound > 0):
+            raise ConfigError("nuisance bounds must be positive")
+        return out
+
+    @property
+    def enabled(self) -> bool:
+        """Whether any nuisance parameter is added."""
+        return self.phase or self.offset
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON form accepted by :meth:`from_arg`."""
+        return {"phase": self.phase, "offset": self.offset,
+                "phase_bound_deg": self.phase_bound_deg, "offset_bound": self.offset_bound,
+                "offset_channels": list(self.offset_channels)}
+
+
+@dataclass(frozen=True)
+class NoiseSettings:
+    """Measurement noise standard deviation per channel (channel units).
+
+    ``given`` are channels the user fixed; the others hold a value to be (re-)estimated from
+    the residuals by :func:`valveid.identification.least_squares.fit`.
+    """
+
+    sigma: dict[str, float] = field(default_factory=dict)
+    given: frozenset[str] = frozenset()
+
+    @classmethod
+    def from_arg(cls, noise: Mapping[str, float] | None, channels: list[str],
+                 estimated: Mapping[str, float] | None = None) -> NoiseSettings:
+        """Check user sigmas; fill the other channels from ``estimated`` or :data:`NOISE_GUESS`.
+
+        Raises
+        ------
+        ConfigError
+            Unknown channel or sigma not positive and finite.
+        """
+        noise = dict(noise or {})
+        bad = [c for c in noise if c not in CHANNELS]
+        if bad:
+            raise ConfigError(f"noise: unknown channel(s) {', '.join(bad)}; valid: "
+                              f"{', '.join(CHANNELS)}")
+        sigma: dict[str, float] = {}
+        for c in channels:
+            if c in noise:
+                value = float(noise[c])
+            else:
+                value = float((estimated or {}).get(c, NOISE_GUESS[c]))
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"noise sigma for {c} must be positive, got {value}")
+            sigma[c] = value
+        return cls(sigma, frozenset(c for c in noise if c in channels))
+
+
+def check_box(name: str, box: tuple[float, float], reg: tuple[float, float]) -> tuple[float, float]:
+    """Check that a search box is ordered and within the registry bounds.
+
+    Raises
+    ------
+    ParameterError
+        If ``lower >= upper`` or the box leaves the registry bounds.
+    """
+    lo, hi = float(box[0]), float(box[1])
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        raise ParameterError(f"bounds for {name} must be finite with lower < upper, got "
+                             f"[{lo:g}, {hi:g}]")
+    if lo < reg[0] or hi > reg[1]:
+        raise ParameterError(f"bounds for {name} [{lo:g}, {hi:g}] leave the registry bounds "
+                             f"[{reg[0]:g}, {reg[1]:g}]")
+    return lo, hi

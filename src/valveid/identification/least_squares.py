@@ -1,0 +1,258 @@
+"""Multistart bounded least squares with lmfit, noise estimation and uncertainty.
+
+:func:`fit` minimises the chi-square of a :class:`~valveid.identification.problem.Problem`
+with lmfit's ``least_squares`` method (scipy's trust-region reflective algorithm, bounds
+handled natively) from several starts:
+
+1. the valve train's own values clipped into the box, then ``starts - 1`` Latin-hypercube
+   points in the box (:class:`scipy.stats.qmc.LatinHypercube`, seeded from ``seed``);
+2. the Jacobian is supplied (:meth:`Problem.jacobian`): forward differences of 1 % of each box
+   width, all perturbed sets solved in one parallel batch per speed. Much smaller steps (scipy's
+   default) would differentiate the adaptive solver's step-sequence noise;
+3. if the noise of some channel was not given, the fit above uses a rough guess
+   (0.01 channel units); the noise is then estimated per channel from the residuals at the
+   best fit, ``sigma_c^2 = SS_c / (n_c - k n_c / n)`` (the ``k`` degrees of freedom shared in
+   proportion to the samples), and the fit is repeated once from the best point with it;
+4. at the optimum the Jacobian is recomputed with central differences; the covariance of the
+   box-scaled parameters is ``inv(Js^T Js)`` (no rescaling by the reduced chi-square: the
+   residuals are already divided by the given or estimated noise), giving standard errors,
+   correlations and the identifiability diagnostics of
+   :mod:`valveid.identification.identifiability`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+from typing import Any, Callable
+
+import lmfit
+import numpy as np
+from scipy.stats import qmc
+
+import valveid
+from valveid.errors import ConfigError
+from valveid.identification import identifiability as ident
+from valveid.identification.problem import Problem
+from valveid.identification.results import FitResult
+
+logger = logging.getLogger(__name__)
+
+METHODS = ("least_squares", "leastsq", "nelder", "powell")
+REL_STEP = 1e-2
+#: scipy ``least_squares`` tolerances (relative change of cost, step and gradient).
+TOLERANCES = {"ftol": 1e-7, "xtol": 1e-7, "gtol": 1e-8}
+
+
+def fit(problem: Problem, *, starts: int = 8, seed: int | np.random.Generator | None = None,
+        method: str = "least_squares", progress: bool | Callable[[int, int], None] | None = None,
+        profile: bool = False, profile_points: int = 7, max_nfev: int | None = None,
+        rel_step: float = REL_STEP) -> FitResult:
+    """Identify the free parameters of ``problem`` by multistart least squares.
+
+    Parameters
+    ----------
+    problem : Problem
+    starts : int
+        Number of starts (the first is the valve train's values clipped into the box).
+    seed : int, numpy.random.Generator or None
+        Seeds the Latin-hypercube starts (normalised by :func:`numpy.random.default_rng`).
+    method : str
+        lmfit method; ``"least_squares"`` (trust region reflective, default) gets the batched
+        Jacobian. Valid: ``least_squares``, ``leastsq``, ``nelder``, ``powell``.
+    progress : bool or callable, optional
+        ``True`` shows a tqdm bar over the starts; a callable gets ``(done, total)``.
+    profile : bool
+        Also compute profile likelihoods (``k * profile_points`` short re-fits).
+    profile_points : int
+    max_nfev : int, optional
+        Residual evaluations per start; default ``30 * (k + 1)``.
+    rel_step : float
+        Finite-difference step as a fraction of each box width.
+
+    Returns
+    -------
+    FitResult
+
+    Raises
+    ------
+    ConfigError
+        Unknown method or ``starts < 1``.
+    """
+    if method not in METHODS:
+        raise ConfigError(f"unknown least-squares method '{method}'; valid: {', '.join(METHODS)}")
+    if int(starts) < 1:
+        raise ConfigError(f"starts must be at least 1, got {starts}")
+    rng = np.random.default_rng(seed)
+    k = problem.k
+    nfev = int(max_nfev) if max_nfev is not None else 30 * (k + 1)
+    x0s = start_points(problem, int(starts), rng)
+    report = _progress(progress, len(x0s))
+    runs = []
+    for i, x0 in enumerate(x0s):
+        runs.append(_minimize(problem, x0, method=method, max_nfev=nfev, rel_step=rel_step))
+        logger.info("start %d/%d: chi2 %.6g (%s)", i + 1, len(x0s), runs[-1]["chi2"],
+                    runs[-1]["message"])
+        report(i + 1)
+    best = min(runs, key=lambda r: r["chi2"])
+    final = problem
+    estimate = [c for c in problem.channels if c not in problem.noise.given]
+    if estimate and math.isfinite(best["chi2"]):
+        sigma = estimate_noise(problem, best["x"])
+        final = problem.with_noise(sigma)
+        logger.info("estimated noise %s; refitting", sigma)
+        best = _minimize(final, best["x"], method=method, max_nfev=nfev, rel_step=rel_step)
+    # chi-square of every start's end point under the final noise, in one batch
+    chi2_ends = final.chi_square(np.array([r["x"] for r in runs]))
+    result = _summarise(final, best, runs, x0s, chi2_ends, rel_step=rel_step, profile=profile,
+                        profile_points=profile_points, method=method,
+                        seed=seed if isinstance(seed, (int, np.integer)) else None)
+    n_eval = problem.evaluations + (final.evaluations if final is not problem else 0)
+    n_fail = problem.failures + (final.failures if final is not problem else 0)
+    return dataclasses.replace(result, n_evaluations=n_eval, n_failures=n_fail)
+
+
+def start_points(problem: Problem, starts: int, rng: np.random.Generator) -> np.ndarray:
+    """The default point clipped into the box, then Latin-hypercube points scaled into it."""
+    lo, width = problem.bounds[:, 0], problem.width
+    points = [problem.default_theta()]
+    if starts > 1:
+        try:
+            sampler = qmc.LatinHypercube(d=problem.k, rng=rng)
+        except TypeError:  # scipy < 1.15
+            sampler = qmc.LatinHypercube(d=problem.k, seed=rng)
+        points.extend(lo + width * sampler.random(starts - 1))
+    return np.array(points)
+
+
+def estimate_noise(problem: Problem, theta: np.ndarray) -> dict[str, float]:
+    """Noise sigma per channel from residuals at ``theta`` with a degrees-of-freedom correction."""
+    raw = problem.raw_residuals(theta)
+    n_total = problem.ndata
+    out = {}
+    for c in problem.channels:
+        r = np.concatenate([rec[c] for rec in raw if c in rec])
+        dof = r.size - problem.k * r.size / n_total
+        out[c] = float(np.sqrt(np.sum(r * r) / max(dof, 1.0)))
+    return out
+
+
+def _minimize(problem: Problem, x0: np.ndarray, *, method: str, max_nfev: int,
+              rel_step: float, fixed_index: int | None = None) -> dict[str, Any]:
+    """One lmfit minimisation from ``x0`` (optionally with one parameter held fixed)."""
+    names = problem.names
+    params = lmfit.Parameters()
+    for j, name in enumerate(names):
+        lo, hi = problem.bounds[j]
+        value = float(np.clip(x0[j], lo, hi))
+        params.add(_lmfit_name(j), value=value, min=float(lo), max=float(hi),
+                   vary=j != fixed_index)
+    vary = [j for j in range(problem.k) if j != fixed_index]
+
+    def vector(p: lmfit.Parameters) -> np.ndarray:
+        return np.array([p[_lmfit_name(j)].value for j in range(problem.k)])
+
+    def residual(p: lmfit.Parameters) -> np.ndarray:
+        return problem.residuals(vector(p))
+
+    kws: dict[str, Any] = {}
+    if method == "least_squares":
+        def jac(p: lmfit.Parameters) -> np.ndarray:
+            return problem.jacobian(vector(p), rel_step=rel_step)[1][:, vary]
+
+        kws = {"Dfun": jac, "x_scale": problem.width[vary], **TOLERANCES}
+    out = lmfit.minimize(residual, params, method=method, max_nfev=max_nfev,
+                         calc_covar=False, **kws)
+    x = vector(out.params)
+    chi2 = float(out.chisqr) if out.residual is not None else math.inf
+    if not math.isfinite(chi2) or np.all(out.residual == 1e3):
+        chi2 = math.inf
+    return {"x": x, "chi2": chi2, "success": bool(out.success),
+            "message": str(out.message), "nfev": int(out.nfev), "aborted": bool(out.aborted)}
+
+
+def _lmfit_name(j: int) -> str:
+    """lmfit parameter names must be identifiers; registry and nuisance names are, but keep
+    them short and collision-free."""
+    return f"p{j}"
+
+
+def _progress(progress: bool | Callable[[int, int], None] | None, total: int
+              ) -> Callable[[int], None]:
+    if progress is None or progress is False:
+        return lambda done: None
+    if callable(progress):
+        return lambda done: progress(done, total)
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=total, desc="least-squares starts", unit="start")
+
+    def report(done: int) -> None:
+        bar.update(done - bar.n)
+        if done >= total:
+            bar.close()
+
+    return report
+
+
+def _summarise(problem: Problem, best: dict[str, Any], runs: list[dict[str, Any]],
+               x0s: np.ndarray, chi2_ends: np.ndarray, *, rel_step: float, profile: bool,
+               profile_points: int, method: str, seed: int | None) -> FitResult:
+    names, k = problem.names, problem.k
+    x = best["x"]
+    res, jac = problem.jacobian(x, rel_step=rel_step, central=True)
+    chi2 = float(np.sum(res * res))
+    jac_scaled = jac * problem.width
+    summary = ident.fisher_summary(jac_scaled, names)
+    sens = np.array([summary["sensitivity"][n] for n in names])
+    cov_s = ident.covariance_scaled(summary["fisher"], sens)
+    var = np.diag(cov_s)
+    stderr = np.sqrt(np.where(var >= 0, var, np.nan)) * problem.width
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sd = np.sqrt(np.abs(var))
+        corr = cov_s / np.outer(sd, sd)
+    corr[~np.isfinite(corr)] = np.nan
+    np.fill_diagonal(corr, 1.0)
+    profiles = None
+    if profile:
+        def refit(x0: np.ndarray, j: int) -> tuple[np.ndarray, float]:
+            r = _minimize(problem, x0, method=method, max_nfev=5 * k, rel_step=rel_step,
+                          fixed_index=j)
+            return r["x"], r["chi2"]
+
+        profiles = ident.profile_likelihood(problem, x, chi2, refit, points=profile_points)
+    verdicts = ident.verdicts(problem, x, stderr, summary["sensitivity"], profiles)
+    n = problem.ndata
+    aic = n * math.log(chi2 / n) + 2 * k if chi2 > 0 else -math.inf
+    bic = n * math.log(chi2 / n) + math.log(n) * k if chi2 > 0 else -math.inf
+    raw = problem.raw_residuals(x)
+    record_rms = []
+    for i, (rec, r) in enumerate(zip(problem.records, raw)):
+        row: dict[str, Any] = {"record": i, "path": rec.path, "cam_rpm": rec.cam_rpm}
+        row.update({c: float(np.sqrt(np.mean(v * v))) for c, v in r.items()})
+        record_rms.append(row)
+    starts = [{"start": problem.values(x0), "value": problem.values(r["x"]),
+               "chi_square": float(c), "success": r["success"], "message": r["message"],
+               "nfev": r["nfev"]} for x0, r, c in zip(x0s, runs, chi2_ends)]
+    at_bound = [n_ for n_, v, (lo, hi) in zip(names, x, problem.bounds)
+                if min(v - lo, hi - v) <= 1e-6 * (hi - lo)]
+    success = bool(best["success"]) and math.isfinite(chi2)
+    message = best["message"]
+    if at_bound:
+        message += f"; at a bound of the box: {', '.join(at_bound)}"
+    return FitResult(
+        names=list(names),
+        values=problem.values(x),
+        stderr={n_: float(s) for n_, s in zip(names, stderr)},
+        bounds={n_: (float(lo), float(hi)) for n_, (lo, hi) in zip(names, problem.bounds)},
+        correlation=[[float(v) for v in row] for row in corr],
+        fisher_eigenvalues=summary["eigenvalues"],
+        condition_number=summary["condition_number"],
+        noise_sigma=dict(problem.noise.sigma),
+        chi_square=chi2, ndata=n, aic=float(aic), bic=float(bic),
+        record_rms=record_rms, starts=starts, identifiability=verdicts,
+        success=success, message=message, n_evaluations=0, n_failures=0, seed=seed,
+        problem_definition=problem.to_dict(), version=valveid.__version__,
+        fisher_weakest_direction=summary["weakest_direction"],
+    )

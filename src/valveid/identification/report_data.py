@@ -1,0 +1,193 @@
+"""Everything an identification report shows, computed from a posterior file.
+
+The report writers in :mod:`valveid.reporting` only render; this module does the work: it
+rebuilds the problem from the fit stored with the chain, re-simulates posterior draws at every
+measured speed (bands, derived quantities) and over a speed sweep (no-follow margin), and
+collects provenance. Records are shown corrected by the posterior-median sensor offset and
+phase, so that they sit on the valve train's own model.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import platform
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+import valveid
+from valveid.identification.posterior import Posterior
+from valveid.identification.predict import Prediction, predict, predict_sweep
+from valveid.identification.problem import Problem
+from valveid.parameters import REGISTRY
+
+
+@dataclass(frozen=True)
+class RecordView:
+    """One record as the report shows it."""
+
+    label: str
+    cam_rpm: float
+    angle_deg: np.ndarray
+    measured: dict[str, np.ndarray]
+    residuals: dict[str, np.ndarray]
+    bands: pd.DataFrame
+
+
+@dataclass(frozen=True)
+class ReportData:
+    """Computed content of an identification report."""
+
+    title: str
+    fit: dict
+    summary: dict
+    names: list[str]
+    samples: np.ndarray
+    chain: np.ndarray
+    burn_in: int
+    records: list[RecordView]
+    kinematics: pd.DataFrame
+    predictions: dict[float, Prediction]
+    sweep: pd.DataFrame
+    no_follow: np.ndarray
+    parameter_table: pd.DataFrame
+    diagnostics_table: pd.DataFrame
+    provenance: dict = field(default_factory=dict)
+    synthetic: bool = True
+
+
+def _sha256(path: str | Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _prior_text(prior: dict | None, bounds) -> str:
+    if not prior or prior.get("dist", "uniform") == "uniform":
+        return f"uniform [{bounds[0]:.4g}, {bounds[1]:.4g}]"
+    args = ", ".join(f"{k}={v:.4g}" for k, v in prior.items() if k != "dist")
+    return f"{prior['dist']}({args}) in [{bounds[0]:.4g}, {bounds[1]:.4g}]"
+
+
+def _parameter_table(fit: dict, summary: dict, problem_dict: dict) -> pd.DataFrame:
+    rows = []
+    verdicts = fit.get("identifiability", {})
+    for name, post in summary["parameters"].items():
+        ls = fit["parameters"].get(name, {})
+        verdict = verdicts.get(name)
+        if isinstance(verdict, dict):
+            verdict = verdict.get("verdict")
+        rows.append({
+            "parameter": name,
+            "unit": REGISTRY[name].unit if name in REGISTRY else "nuisance",
+            "least_squares": ls.get("value", np.nan),
+            "stderr": ls.get("stderr", np.nan),
+            "posterior_median": post["median"],
+            "q05": post["q05"],
+            "q95": post["q95"],
+            "prior": _prior_text(problem_dict.get("priors", {}).get(name),
+                                 problem_dict["bounds"][name]),
+            "identifiability": verdict or "n/a",
+            "ess": post.get("ess", np.nan),
+            "rhat": post.get("rhat", np.nan),
+        })
+    return pd.DataFrame(rows)
+
+
+def _chain(path: Path) -> np.ndarray:
+    import emcee
+
+    from valveid.identification.mcmc import CHAIN_GROUP
+
+    return emcee.backends.HDFBackend(str(path), name=CHAIN_GROUP, read_only=True).get_chain()
+
+
+def build_report_data(posterior_path: str | Path, *, n_draws: int = 64,
+                      sweep_speeds_cam_rpm: np.ndarray | None = None, sweep_draws: int = 32,
+                      seed: int = 0, progress=None) -> ReportData:
+    """Compute the content of the report for a posterior file.
+
+    Parameters
+    ----------
+    posterior_path : path
+        HDF5 file written by ``valveid sample``.
+    n_draws : int
+        Posterior draws re-simulated for the bands and derived quantities.
+    sweep_speeds_cam_rpm : numpy.ndarray, optional
+        Speed grid of the no-follow sweep; default from half the lowest measured speed to 1.4
+        times the highest, in 250 rpm steps.
+    sweep_draws : int
+        Draws used for the sweep (each needs a bisection).
+    seed : int
+        Seed of the draw selection and of the with-noise bands.
+    progress : callable, optional
+        ``progress(text)`` after each long step.
+    """
+    path = Path(posterior_path)
+    post = Posterior.load(path)
+    fit = json.loads(post.definition)
+    problem = Problem.from_dict(fit["problem"], base_dir=path.parent)
+    names = list(post.names)
+    rng = np.random.default_rng(seed)
+    draws = post.draws(min(n_draws, len(post.samples)), rng)
+    median = np.median(post.samples, axis=0)
+    vt = problem.valvetrain
+    fixed = dict(problem.fixed)
+    noise = fit.get("noise_sigma", {})
+    speeds = sorted({float(r.cam_rpm) for r in problem.records})
+    predictions = {}
+    for speed in speeds:
+        predictions[speed] = predict(vt, names, draws, speed, fixed=fixed, noise=noise, rng=rng)
+        if progress:
+            progress(f"bands at {speed:.0f} camshaft rpm")
+    resid = problem.raw_residuals(median)
+    views = []
+    for i, rec in enumerate(problem.records):
+        phase = median[names.index(f"phase_r{i}")] if f"phase_r{i}" in names else 0.0
+        measured = {}
+        for ch, values in rec.channels.items():
+            key = f"offset_{ch}_r{i}"
+            measured[ch] = values - (median[names.index(key)] if key in names else 0.0)
+        label = Path(rec.path).name if rec.path else f"record {i}"
+        views.append(RecordView(label, float(rec.cam_rpm), rec.cam_angle_deg + phase, measured,
+                                {ch: -r for ch, r in resid[i].items()}, predictions[float(rec.cam_rpm)].bands))
+    if sweep_speeds_cam_rpm is None:
+        sweep_speeds_cam_rpm = np.arange(250.0 * np.floor(speeds[0] / 500.0),
+                                         1.4 * speeds[-1] + 1.0, 250.0)[1:]
+    sweep, no_follow = predict_sweep(vt, names, draws[:sweep_draws], sweep_speeds_cam_rpm,
+                                     fixed=fixed)
+    if progress:
+        progress("speed sweep")
+    summary = post.summary()
+    diagnostics = pd.DataFrame({
+        "parameter": names, "tau": post.tau, "ess": post.ess, "rhat": post.rhat,
+    })
+    inputs = {r.path: _sha256(r.path) for r in problem.records if r.path}
+    if vt.config.source != "default":
+        inputs[vt.config.source] = _sha256(vt.config.source)
+    inputs[str(path)] = _sha256(path)
+    import numba
+    import scipy
+
+    provenance = {
+        "valveid_version": valveid.__version__,
+        "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__,
+        "numba": numba.__version__, "platform": platform.platform(),
+        "inputs_sha256": inputs,
+        "seeds": {"fit": fit.get("seed"), "mcmc": post.seed, "report": seed},
+        "solver_settings": fit["problem"].get("settings"),
+        "mcmc": {"walkers": post.walkers, "steps": post.steps, "burn_in": post.burn_in,
+                 "thin": post.thin, "converged": post.converged, "message": post.message},
+        "draws": {"bands": int(len(draws)), "sweep": int(min(sweep_draws, len(draws)))},
+    }
+    synthetic = all(str(r.metadata.get("synthetic", "false")).lower() == "true"
+                    for r in problem.records)
+    return ReportData(
+        title="valveid identification report", fit=fit, summary=summary, names=names,
+        samples=post.samples, chain=_chain(path), burn_in=post.burn_in, records=views,
+        kinematics=vt.kinematics(), predictions=predictions, sweep=sweep, no_follow=no_follow,
+        parameter_table=_parameter_table(fit, summary, fit["problem"]),
+        diagnostics_table=diagnostics, provenance=provenance, synthetic=synthetic)

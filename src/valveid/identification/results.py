@@ -1,0 +1,241 @@
+"""Typed, serialisable results of an identification.
+
+:class:`FitResult` is what :func:`valveid.identification.least_squares.fit` returns. Its JSON
+form (:meth:`FitResult.to_json`) has the top-level keys ``parameters`` (name ->
+``{"value", "stderr", "bounds"}``), ``correlation``, ``fisher_eigenvalues``,
+``condition_number``, ``noise_sigma``, ``aic``, ``bic``, ``record_rms``, ``identifiability``,
+``success``, ``message``, then ``chi_square``, ``ndata``, ``fisher_weakest_direction``,
+``n_evaluations``, ``n_failures``, ``problem``, ``starts``, ``seed`` and ``version``.
+Non-finite numbers (a standard error that could not be computed) are written as ``null`` and
+read back as NaN, so the file is strict JSON.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from valveid.errors import InputFileError, MissingFileError
+from valveid.io.atomic import atomic_write_text
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from valveid.identification.problem import Problem
+
+FORMAT = "valveid-fit/1"
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """A least-squares identification with its uncertainty and identifiability diagnostics.
+
+    Attributes
+    ----------
+    names : list of str
+        Free parameters (registry names, then nuisance names).
+    values, stderr : dict of str to float
+        Best estimate and standard error (NaN where it could not be computed, ``inf`` where
+        the data carry no information on the parameter).
+    bounds : dict of str to tuple of float
+        Search box.
+    correlation : list of list of float
+        Correlation matrix in the order of ``names``.
+    fisher_eigenvalues : list of float
+        Eigenvalues (ascending) of the Fisher information of the box-scaled parameters.
+    condition_number : float
+    fisher_weakest_direction : dict of str to float
+        Unit eigenvector of the smallest eigenvalue.
+    noise_sigma : dict of str to float
+        Noise standard deviation per channel used for the final fit (given or estimated).
+    chi_square : float
+        Sum of squared weighted residuals at the optimum.
+    ndata : int
+    aic, bic : float
+        lmfit's definitions: ``n log(chi2 / n) + 2 k`` and ``n log(chi2 / n) + log(n) k``.
+    record_rms : list of dict
+        Per record: ``record`` (index), ``path``, ``cam_rpm`` and the residual RMS per
+        channel (channel units).
+    starts : list of dict
+        Every start: ``start`` and ``value`` (name -> value), ``chi_square`` (under the final
+        noise), ``success``, ``message``, ``nfev``.
+    identifiability : dict
+        name -> ``{"verdict", "reasons", ...}`` (:func:`~valveid.identification.
+        identifiability.verdicts`), with the profile curve when computed.
+    success : bool
+    message : str
+    n_evaluations, n_failures : int
+        Parameter sets solved through all speeds, and those whose solve failed.
+    seed : int or None
+        The integer seed, when one was given.
+    problem_definition : dict
+        :meth:`Problem.to_dict` of the final problem (with the noise used).
+    version : str
+        valveid version that made the result.
+    """
+
+    names: list[str]
+    values: dict[str, float]
+    stderr: dict[str, float]
+    bounds: dict[str, tuple[float, float]]
+    correlation: list[list[float]]
+    fisher_eigenvalues: list[float]
+    condition_number: float
+    noise_sigma: dict[str, float]
+    chi_square: float
+    ndata: int
+    aic: float
+    bic: float
+    record_rms: list[dict[str, Any]]
+    starts: list[dict[str, Any]]
+    identifiability: dict[str, dict[str, Any]]
+    success: bool
+    message: str
+    n_evaluations: int
+    n_failures: int
+    seed: int | None
+    problem_definition: dict[str, Any]
+    version: str
+    fisher_weakest_direction: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def verdicts(self) -> dict[str, str]:
+        """name -> ``"identifiable"`` / ``"poorly identified"`` / ``"not identifiable"``."""
+        return {n: d["verdict"] for n, d in self.identifiability.items()}
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able dict in the documented layout (non-finite numbers kept as floats)."""
+        return {
+            "format": FORMAT,
+            "parameters": {n: {"value": self.values[n], "stderr": self.stderr[n],
+                               "bounds": list(self.bounds[n])} for n in self.names},
+            "correlation": self.correlation,
+            "fisher_eigenvalues": self.fisher_eigenvalues,
+            "condition_number": self.condition_number,
+            "noise_sigma": self.noise_sigma,
+            "aic": self.aic,
+            "bic": self.bic,
+            "record_rms": self.record_rms,
+            "identifiability": self.identifiability,
+            "success": self.success,
+            "message": self.message,
+            "chi_square": self.chi_square,
+            "ndata": self.ndata,
+            "fisher_weakest_direction": self.fisher_weakest_direction,
+            "n_evaluations": self.n_evaluations,
+            "n_failures": self.n_failures,
+            "problem": self.problem_definition,
+            "starts": self.starts,
+            "seed": self.seed,
+            "version": self.version,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> FitResult:
+        """Inverse of :meth:`to_dict` (``null`` numbers become NaN)."""
+        params = d["parameters"]
+        names = list(params)
+        return cls(
+            names=names,
+            values={n: _num(params[n]["value"]) for n in names},
+            stderr={n: _num(params[n]["stderr"]) for n in names},
+            bounds={n: (float(params[n]["bounds"][0]), float(params[n]["bounds"][1]))
+                    for n in names},
+            correlation=[[_num(v) for v in row] for row in d["correlation"]],
+            fisher_eigenvalues=[_num(v) for v in d["fisher_eigenvalues"]],
+            condition_number=_num(d["condition_number"]),
+            noise_sigma={c: float(v) for c, v in d["noise_sigma"].items()},
+            chi_square=_num(d.get("chi_square")),
+            ndata=int(d.get("ndata", 0)),
+            aic=_num(d["aic"]),
+            bic=_num(d["bic"]),
+            record_rms=d["record_rms"],
+            starts=d.get("starts", []),
+            identifiability=d["identifiability"],
+            success=bool(d["success"]),
+            message=str(d["message"]),
+            n_evaluations=int(d.get("n_evaluations", 0)),
+            n_failures=int(d.get("n_failures", 0)),
+            seed=d.get("seed"),
+            problem_definition=d.get("problem", {}),
+            version=str(d.get("version", "")),
+            fisher_weakest_direction=d.get("fisher_weakest_direction", {}),
+        )
+
+    def to_json(self, path: str | os.PathLike[str]) -> None:
+        """Write the result atomically as strict JSON (non-finite numbers as ``null``)."""
+        text = json.dumps(_finite(self.to_dict()), indent=2, allow_nan=False)
+        atomic_write_text(Path(path), text + "\n")
+
+    @classmethod
+    def from_json(cls, path: str | os.PathLike[str]) -> FitResult:
+        """Read a result written by :meth:`to_json`.
+
+        Raises
+        ------
+        MissingFileError
+            If the file does not exist.
+        InputFileError
+            If it is not a valveid fit result.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise MissingFileError(str(path), "fit result")
+        try:
+            d = json.loads(path.read_text(encoding="utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise InputFileError(str(path), f"not a JSON fit result ({exc})") from None
+        if not isinstance(d, dict) or d.get("format") != FORMAT:
+            raise InputFileError(str(path), f"not a valveid fit result (format {FORMAT!r})")
+        try:
+            return cls.from_dict(d)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputFileError(str(path), f"malformed fit result ({exc!r})") from None
+
+    def problem(self, base_dir: str | os.PathLike[str] | None = None) -> Problem:
+        """Rebuild the fitted problem (with the noise used), e.g. to start MCMC from it."""
+        from valveid.identification.problem import Problem
+
+        return Problem.from_dict(self.problem_definition,
+                                 Path(base_dir) if base_dir is not None else None)
+
+    def to_pandas(self) -> pd.DataFrame:
+        """Parameter table: value, stderr, relative stderr, bounds, unit and verdict."""
+        import pandas as pd
+
+        from valveid.io.record_checks import UNITS
+        from valveid.parameters import REGISTRY
+
+        rows = []
+        for n in self.names:
+            v, se = self.values[n], self.stderr[n]
+            if n in REGISTRY:
+                unit = REGISTRY[n].unit
+            elif n.startswith("phase_"):
+                unit = "deg"
+            else:  # offset_<channel>_r<i>
+                unit = UNITS.get(n[len("offset_"):n.rfind("_r")], "")
+            rows.append({"name": n, "value": v, "stderr": se,
+                         "rel_stderr": se / abs(v) if v != 0 else math.inf,
+                         "lower": self.bounds[n][0], "upper": self.bounds[n][1], "unit": unit,
+                         "verdict": self.identifiability.get(n, {}).get("verdict")})
+        return pd.DataFrame(rows).set_index("name")
+
+
+def _num(v: Any) -> float:
+    return math.nan if v is None else float(v)
+
+
+def _finite(obj: Any) -> Any:
+    """Replace non-finite floats by None, recursively (for strict JSON)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    return obj

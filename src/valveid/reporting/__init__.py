@@ -1,0 +1,1 @@
+"""Figures and identification reports (HTML and PDF). The only stage that imports matplotlib."""

@@ -1,0 +1,155 @@
+"""Identification report: HTML and PDF with the same sections, written atomically.
+
+:func:`render_document` turns computed :class:`~valveid.identification.report_data.ReportData`
+into sections of text, tables and figures; :func:`write_report` writes ``report.html`` (figures
+embedded) and ``report.pdf`` into a folder, each to a temporary name first and renamed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from valveid.identification.report_data import ReportData
+from valveid.io.atomic import atomic_write_text
+from valveid.reporting import figures
+from valveid.reporting.document import Document, Section
+from valveid.reporting.html import render_html
+from valveid.reporting.pdf import write_pdf
+
+SECTION_IDS = ("summary", "records", "residuals", "parameters", "correlation", "convergence",
+               "kinematics", "derived", "sweep", "provenance")
+
+
+def _summary(data: ReportData) -> Section:
+    fit, post = data.fit, data.summary
+    weak = data.parameter_table.loc[data.parameter_table["identifiability"] != "identifiable",
+                                    "parameter"].tolist()
+    finite = data.no_follow[np.isfinite(data.no_follow)]
+    nf = (f"no-follow (jump) camshaft speed: median {np.median(finite):.0f} rpm, 90 % interval "
+          f"{np.quantile(finite, 0.05):.0f}–{np.quantile(finite, 0.95):.0f} rpm "
+          f"(engine {2 * np.median(finite):.0f} rpm)" if finite.size
+          else "the follower stays on the cam over the whole sweep for every draw")
+    paras = [
+        f"{len(data.records)} records at camshaft speeds "
+        f"{', '.join(f'{r.cam_rpm:.0f}' for r in data.records)} rpm were fitted jointly; free "
+        f"parameters: {', '.join(data.names)}.",
+        f"Least squares: {fit.get('message', '')} (success: {fit.get('success')}); "
+        f"chi-square {fit.get('chi_square', float('nan')):.4g} for {fit.get('ndata')} points, "
+        f"AIC {fit.get('aic', float('nan')):.4g}, BIC {fit.get('bic', float('nan')):.4g}.",
+        f"MCMC: {post.get('steps')} steps, converged: {post.get('converged')} "
+        f"({data.provenance['mcmc']['message']}); mean acceptance "
+        f"{post.get('acceptance_fraction', float('nan')):.2f}.",
+        nf + ".",
+        ("Parameters the data do not pin down: " + ", ".join(weak) + ".") if weak
+        else "Every free parameter is identifiable from these records.",
+    ]
+    if data.synthetic:
+        paras.insert(0, "SYNTHETIC DATA: every record in this report is synthetic, not measured.")
+    return Section("summary", "Summary", paras)
+
+
+def render_document(data: ReportData) -> Document:
+    """Sections, tables and figures of the report."""
+    fit = data.fit
+    sections = [_summary(data)]
+    rec = Section("records", "Records and fitted model",
+                  ["Records (corrected by the posterior-median probe offset and phase) with the "
+                   "posterior-predictive model: median, 50 % and 90 % bands."])
+    res = Section("residuals", "Residuals over cam angle",
+                  ["Record minus the model at the posterior median (offsets and phase included)."])
+    for i, view in enumerate(data.records):
+        title = f"{view.label}: {view.cam_rpm:.0f} camshaft rpm ({2 * view.cam_rpm:.0f} engine rpm)"
+        rec.figures.append((f"fig-record-{i}", title,
+                            figures.record_fit(view.angle_deg, view.measured, view.bands, title)))
+        res.figures.append((f"fig-residual-{i}", title,
+                            figures.residuals(view.angle_deg, view.residuals, title)))
+    rms = pd.DataFrame(fit.get("record_rms", []))
+    if not rms.empty:
+        res.tables.append(("residual RMS per record (least squares)", rms))
+    sections += [rec, res]
+    noise = pd.DataFrame([{"channel": k, "sigma": v} for k, v in fit.get("noise_sigma", {}).items()])
+    par = Section("parameters", "Parameters",
+                  ["Least-squares value and standard error, posterior median and 90 % credible "
+                   "interval, prior, and the identifiability verdict (Fisher information and "
+                   "profile likelihood)."],
+                  tables=[("parameter table", data.parameter_table), ("noise sigma", noise)])
+    eig = fit.get("fisher_eigenvalues", [])
+    par.paragraphs.append(f"Fisher information eigenvalues: {', '.join(f'{e:.3g}' for e in eig)};"
+                          f" condition number {fit.get('condition_number', float('nan')):.3g}.")
+    sections.append(par)
+    ls_names = list(fit["parameters"])
+    cor = Section("correlation", "Correlation and posterior",
+                  figures=[("fig-correlation", "correlation matrix (least squares)",
+                            figures.correlation(ls_names, fit["correlation"])),
+                           ("fig-corner", "posterior corner plot",
+                            figures.corner_plot(data.samples, data.names))])
+    sections.append(cor)
+    sections.append(Section(
+        "convergence", "Convergence diagnostics",
+        [f"Chain: {data.provenance['mcmc']['walkers']} walkers, {data.provenance['mcmc']['steps']}"
+         f" steps, burn-in {data.burn_in}, thinning {data.provenance['mcmc']['thin']}."],
+        tables=[("autocorrelation time, effective sample size, R-hat", data.diagnostics_table)],
+        figures=[("fig-traces", "walker traces", figures.traces(data.chain, data.names,
+                                                                 data.burn_in))]))
+    top = max(data.predictions)
+    sections.append(Section(
+        "kinematics", "Kinematics and contact forces",
+        figures=[("fig-kinematics", "rocker ratio, lift and contact point", figures.kinematics(data.kinematics)),
+                 ("fig-forces", f"contact forces at {top:.0f} camshaft rpm",
+                  figures.forces(data.predictions[top].bands, top))]))
+    derived = {s: p.derived for s, p in data.predictions.items()}
+    table = pd.concat({f"{s:.0f} rpm": p.derived_summary() for s, p in data.predictions.items()})
+    sections.append(Section(
+        "derived", "Derived quantities with uncertainty",
+        tables=[("median and 90 % interval per camshaft speed", table.reset_index(names=["speed", "quantity"]))],
+        figures=[("fig-derived", "posterior-predictive distributions", figures.derived(derived))]))
+    sections.append(Section(
+        "sweep", "Speed sweep: no-follow margin",
+        ["Minimum cam contact force during the lift event (the margin against jump) over "
+         "camshaft speed, and the distribution of the no-follow speed over posterior draws."],
+        tables=[("sweep", data.sweep)],
+        figures=[("fig-sweep", "no-follow margin", figures.sweep_margin(data.sweep, data.no_follow))]))
+    prov = pd.DataFrame([{"item": k, "value": json.dumps(v) if isinstance(v, (dict, list)) else str(v)}
+                         for k, v in data.provenance.items()])
+    sections.append(Section("provenance", "Provenance", tables=[("provenance", prov)]))
+    subtitle = "SYNTHETIC DATA — " if data.synthetic else ""
+    return Document(data.title, subtitle + f"valveid {data.provenance['valveid_version']}, "
+                    f"{data.provenance['created_utc']}", sections)
+
+
+def write_report(data: ReportData, out_dir: str | Path) -> dict[str, Path]:
+    """Write ``report.html``, ``report.pdf`` and ``summary.json`` into ``out_dir``.
+
+    Each file is written to a temporary name in ``out_dir`` and renamed, so an interrupted run
+    never leaves a half-written report.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    doc = render_document(data)
+    try:
+        paths = {"html": out / "report.html", "pdf": out / "report.pdf",
+                 "summary": out / "summary.json"}
+        atomic_write_text(paths["html"], render_html(doc))
+        fd, tmp = tempfile.mkstemp(dir=out, suffix=".pdf.tmp")
+        os.close(fd)
+        try:
+            write_pdf(doc, Path(tmp))
+            os.replace(tmp, paths["pdf"])
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+        summary = {"posterior": data.summary, "no_follow_cam_rpm": [
+            None if not np.isfinite(v) else float(v) for v in data.no_follow],
+            "provenance": data.provenance}
+        atomic_write_text(paths["summary"], json.dumps(summary, indent=2, default=float) + "\n")
+    finally:
+        for _, _, fig in (f for s in doc.sections for f in s.figures):
+            plt.close(fig)
+    return paths
