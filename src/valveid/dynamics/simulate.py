@@ -262,18 +262,33 @@ class ForwardModel:
         ]
 
     def solve_vectors(self, cam_rpm: float, pvecs: np.ndarray, *, angle_rad: np.ndarray,
-                      settings: SolverSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`solve_batch` on ready solver vectors (the estimator's fast path)."""
+                      settings: SolverSettings, y0: np.ndarray | None = None,
+                      return_end: bool = False) -> tuple[np.ndarray, ...]:
+        """:meth:`solve_batch` on ready solver vectors (the estimator's fast path).
+
+        Parameters
+        ----------
+        y0 : numpy.ndarray, optional
+            ``(n_sets, n_state)`` start states at the start angle; default the static
+            equilibrium. A periodic state of nearby parameters (a warm start) settles in fewer
+            revolutions; the result is the same periodic state within ``settle_tol_m``.
+        return_end : bool
+            Also return each set's final state (to warm-start the next call).
+        """
         period, max_step, w = self._limits(cam_rpm, settings)
         t_out, order = self.output_times(angle_rad, cam_rpm)
-        out = np.empty((pvecs.shape[0], t_out.size, self.n_state))
-        weights = np.repeat(w[None, :], pvecs.shape[0], axis=0)
+        n = pvecs.shape[0]
+        out = np.empty((n, t_out.size, self.n_state))
+        y_end = np.empty((n, self.n_state))
+        starts = np.zeros((n, self.n_state)) if y0 is None else np.ascontiguousarray(y0, dtype=float)
         status, revs, _ = compiled.solve_periodic_batch(
-            np.zeros(self.n_state), pvecs, self.tab, period, t_out[order], settings.rtol,
+            starts, pvecs, self.tab, period, t_out[order], settings.rtol,
             settings.atol(self.n_state), max_step, settings.max_steps, settings.max_revs,
-            settings.settle_tol_m, weights, out)
+            settings.settle_tol_m, w, out, y_end)
         states = np.empty_like(out)
         states[:, order] = out
+        if return_end:
+            return states, status, revs, y_end
         return states, status, revs
 
     def result(self, cam_rpm: float, values: Mapping[str, float], p: np.ndarray,

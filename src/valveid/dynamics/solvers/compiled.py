@@ -216,18 +216,22 @@ def derivatives_along(t, y, p, tab):
 
 
 @njit(cache=True, parallel=True)
-def solve_periodic_batch(y0, pvecs, tab, period, out_t, rtol, atol, max_step, max_steps,
-                         max_revs, settle_tol, settle_w, out):
-    """:func:`solve_periodic` for each row of ``pvecs``, in parallel; ``out`` is 3-D."""
+def solve_periodic_batch(y0s, pvecs, tab, period, out_t, rtol, atol, max_step, max_steps,
+                         max_revs, settle_tol, settle_w, out, y_end):
+    """:func:`solve_periodic` for each row of ``pvecs`` from the start state ``y0s[s]``, in
+    parallel; ``out`` is 3-D and ``y_end`` receives each set's final state."""
     n_sets = pvecs.shape[0]
     status = np.empty(n_sets, dtype=np.int64)
     revs = np.empty(n_sets, dtype=np.int64)
     counts = np.empty((n_sets, 2), dtype=np.int64)
     for s in prange(n_sets):
-        st, rv, ct, _ = solve_periodic(y0, pvecs[s], tab, period, out_t, rtol, atol, max_step,
-                                       max_steps, max_revs, settle_tol, settle_w[s], out[s])
+        st, rv, ct, ye = solve_periodic(y0s[s], pvecs[s], tab, period, out_t, rtol, atol,
+                                        max_step, max_steps, max_revs, settle_tol, settle_w,
+                                        out[s])
         status[s] = st
         revs[s] = rv
         counts[s, 0] = ct[0]
         counts[s, 1] = ct[1]
+        for i in range(ye.size):
+            y_end[s, i] = ye[i]
     return status, revs, counts
