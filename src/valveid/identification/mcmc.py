@@ -763,7 +763,7 @@ def sample(
         start, scale = _check_start(names, bounds, start, scale)
         rng, seed_used = _rng(seed)
         coords, lp = _initial_walkers(fn, start, scale, bounds, walkers, rng)
-        for p in (path, snap):  # only now that the new chain can start
+        for p in (path, snap, snap.with_name(snap.name + ".tmp")):  # now the chain can start
             p.unlink(missing_ok=True)
         emcee_state = np.random.RandomState(
             int(rng.integers(0, 2**32, dtype=np.uint64))

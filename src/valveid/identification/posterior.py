@@ -25,7 +25,7 @@ from valveid.errors import ConfigError, InputFileError
 from valveid.identification import diagnostics as diag
 from valveid.identification.mcmc import CHAIN_GROUP, _locate, _Stored
 
-__all__ = ["Posterior"]
+__all__ = ["Posterior", "read_chain"]
 
 logger = logging.getLogger(__name__)
 
@@ -268,6 +268,42 @@ class Posterior:
             )
         rng = np.random.default_rng(seed)
         return self.samples[rng.choice(m, size=n, replace=replace)].copy()
+
+
+def read_chain(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """The whole stored chain, burn-in included, without locking the file.
+
+    Safe while a sampler in another process writes the file (an emcee ``HDFBackend`` opened
+    for reading takes an HDF5 lock the writer must wait for); uses the snapshot from the last
+    check if the main file stays unreadable.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The HDF5 checkpoint.
+
+    Returns
+    -------
+    chain : numpy.ndarray
+        Shape ``(steps, walkers, k)``.
+    log_prob : numpy.ndarray
+        Shape ``(steps, walkers)``.
+    """
+    path = Path(path)
+    last: Exception | None = None
+    for _ in range(5):
+        used, stored, _ = _locate(path, tries=10)
+        try:
+            with h5py.File(used, "r", locking=False) as f:
+                g = f[CHAIN_GROUP]
+                n = stored.iteration
+                return np.asarray(g["chain"][:n], dtype=float), np.asarray(
+                    g["log_prob"][:n], dtype=float
+                )
+        except (OSError, KeyError) as exc:
+            last = exc
+            time.sleep(0.02)
+    raise InputFileError(str(path), f"cannot read the chain: {last}") from last
 
 
 def _num(v: float) -> float | None:

@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 
 import valveid
-from valveid.identification.posterior import Posterior
+from valveid.identification.posterior import Posterior, read_chain
 from valveid.identification.predict import Prediction, predict, predict_sweep
 from valveid.identification.problem import Problem
 from valveid.parameters import REGISTRY
@@ -94,14 +94,6 @@ def _parameter_table(fit: dict, summary: dict, problem_dict: dict) -> pd.DataFra
             "rhat": post.get("rhat", np.nan),
         })
     return pd.DataFrame(rows)
-
-
-def _chain(path: Path) -> np.ndarray:
-    import emcee
-
-    from valveid.identification.mcmc import CHAIN_GROUP
-
-    return emcee.backends.HDFBackend(str(path), name=CHAIN_GROUP, read_only=True).get_chain()
 
 
 def build_report_data(posterior_path: str | Path, *, n_draws: int = 64,
@@ -187,7 +179,7 @@ def build_report_data(posterior_path: str | Path, *, n_draws: int = 64,
                     for r in problem.records)
     return ReportData(
         title="valveid identification report", fit=fit, summary=summary, names=names,
-        samples=post.samples, chain=_chain(path), burn_in=post.burn_in, records=views,
+        samples=post.samples, chain=read_chain(path)[0], burn_in=post.burn_in, records=views,
         kinematics=vt.kinematics(), predictions=predictions, sweep=sweep, no_follow=no_follow,
         parameter_table=_parameter_table(fit, summary, fit["problem"]),
         diagnostics_table=diagnostics, provenance=provenance, synthetic=synthetic)

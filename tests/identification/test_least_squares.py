@@ -1,0 +1,152 @@
+"""Least squares recovers the truth it was given, with honest errors and identifiability.
+
+The records are synthetic: made by valveid's own model at known parameters with seeded
+Gaussian noise (2 um on valve lift, 0.5 um on tappet displacement), so each estimate must lie
+within 3 standard errors of the truth and the estimated noise within 15 % of the true one.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from valveid.errors import ConfigError
+from valveid.identification.least_squares import fit, start_points
+from valveid.identification.problem import Problem
+from valveid.identification.results import FitResult
+from valveid.io.records import make_record
+
+TRUTH = {"alpha": 0.6, "beta": 0.4, "c_cam": 250.0, "c_valve": 120.0, "c_tappet": 90.0}
+SIGMA = {"valve_lift_mm": 0.002, "tappet_disp_mm": 0.0005}
+SPEEDS = (1000.0, 2000.0, 3000.0)
+
+
+def noisy_records(vt, speeds, step, seed):
+    rng = np.random.default_rng(seed)
+    angles = np.arange(-180.0, 180.0, step)
+    records = []
+    for rpm in speeds:
+        frame = vt.simulate(rpm, params=TRUTH, angles_deg=angles).frame
+        channels = {c: frame[c].to_numpy() + rng.normal(0.0, s, angles.size)
+                    for c, s in SIGMA.items()}
+        records.append(make_record(angles, rpm, channels,
+                                   {"source": "synthetic (valveid model)", "seed": seed}))
+    return records
+
+
+@pytest.fixture(scope="module")
+def fitted(default_vt):
+    """5 free parameters, 3 speeds, 1 deg records, noise estimated; 3 starts."""
+    records = noisy_records(default_vt, SPEEDS, 1.0, seed=11)
+    problem = Problem(records, default_vt)  # default free names, noise to be estimated
+    return problem, fit(problem, starts=3, seed=5)
+
+
+def test_recovers_the_truth_within_three_standard_errors(fitted):
+    problem, result = fitted
+    assert result.success, result.message
+    assert result.names == ["alpha", "beta", "c_cam", "c_tappet", "c_valve"]
+    for name in result.names:
+        value, se = result.values[name], result.stderr[name]
+        lo, hi = result.bounds[name]
+        assert np.isfinite(se) and se > 0.0, name
+        assert se < 0.5 * (hi - lo), name  # smaller than the box
+        assert abs(value - TRUTH[name]) < 3.0 * se, (name, value, se)
+    # the blend coefficients are determined tightly; the contact dampings (c_cam, c_valve,
+    # c_tappet) only weakly and jointly (they all damp the same fast contact modes)
+    assert result.stderr["alpha"] < 0.002 and result.stderr["beta"] < 0.002
+
+
+def test_noise_is_estimated_within_15_percent(fitted):
+    _, result = fitted
+    for channel, sigma in SIGMA.items():
+        assert result.noise_sigma[channel] == pytest.approx(sigma, rel=0.15)
+    # at the optimum the weighted residuals are unit-variance
+    assert result.chi_square / result.ndata == pytest.approx(1.0, abs=0.05)
+    for row in result.record_rms:
+        assert row["valve_lift_mm"] == pytest.approx(SIGMA["valve_lift_mm"], rel=0.2)
+
+
+def test_starts_statistics_and_diagnostics(fitted):
+    problem, result = fitted
+    assert len(result.starts) == 3
+    assert result.starts[0]["start"] == problem.values(problem.default_theta())
+    assert all({"start", "value", "chi_square", "success", "message", "nfev"} <= set(s)
+               for s in result.starts)
+    assert result.chi_square <= min(s["chi_square"] for s in result.starts) + 1e-6
+    corr = np.array(result.correlation)
+    assert corr.shape == (5, 5)
+    np.testing.assert_allclose(np.diag(corr), 1.0)
+    assert np.all(np.abs(corr[np.isfinite(corr)]) <= 1.0 + 1e-9)
+    assert len(result.fisher_eigenvalues) == 5 and result.condition_number >= 1.0
+    n, k, chi2 = result.ndata, 5, result.chi_square
+    assert result.aic == pytest.approx(n * np.log(chi2 / n) + 2 * k)
+    assert result.bic == pytest.approx(n * np.log(chi2 / n) + np.log(n) * k)
+    assert result.n_evaluations > 0 and result.n_failures >= 0
+    for name in ("alpha", "beta"):
+        assert result.verdicts[name] == "identifiable", result.identifiability[name]
+    assert result.verdicts["c_tappet"] != "identifiable"
+    frame = result.to_pandas()
+    assert list(frame.index) == result.names and "verdict" in frame
+
+
+def test_json_round_trip_and_layout(fitted, tmp_path):
+    problem, result = fitted
+    path = tmp_path / "fit.json"
+    result.to_json(path)
+    raw = json.loads(path.read_text())
+    assert list(raw)[:12] == ["format", "parameters", "correlation", "fisher_eigenvalues",
+                              "condition_number", "noise_sigma", "aic", "bic", "record_rms",
+                              "identifiability", "success", "message"]
+    assert {"problem", "starts", "seed", "version"} <= set(raw)
+    assert set(raw["parameters"]["alpha"]) == {"value", "stderr", "bounds"}
+    again = FitResult.from_json(path)
+    assert again.values == result.values
+    assert again.stderr == result.stderr
+    assert again.noise_sigma == result.noise_sigma
+    assert again.verdicts == result.verdicts
+    assert again.seed == 5
+    rebuilt = again.problem()
+    theta = np.array([[result.values[n] for n in result.names]])
+    assert rebuilt.noise.sigma == result.noise_sigma
+    assert rebuilt.chi_square(theta)[0] == pytest.approx(result.chi_square, rel=1e-9)
+
+
+def test_parameter_without_effect_is_not_identifiable(default_vt):
+    """At 1000 rpm the tappet contact damping moves the records by ~0.1 noise sd over its box."""
+    records = noisy_records(default_vt, (1000.0,), 2.0, seed=3)
+    fixed = {k: v for k, v in TRUTH.items() if k not in ("alpha", "c_tappet")}
+    problem = Problem(records, default_vt, free=["alpha", "c_tappet"], fixed=fixed, noise=SIGMA)
+    # check the premise numerically: the whole box changes chi-square by far less than 1
+    chi2 = problem.chi_square(np.array([[0.6, 0.0], [0.6, 1000.0]]))
+    assert abs(chi2[0] - chi2[1]) < 0.5
+    result = fit(problem, starts=1, seed=0, profile=True, profile_points=5)
+    assert result.verdicts["alpha"] == "identifiable"
+    assert result.verdicts["c_tappet"] == "not identifiable"
+    profile = result.identifiability["c_tappet"]["profile"]
+    assert len(profile["grid"]) == 5
+    assert max(profile["delta_chi_square"]) < 3.84
+    assert max(result.identifiability["alpha"]["profile"]["delta_chi_square"]) > 100.0
+    assert abs(result.fisher_weakest_direction["c_tappet"]) > 0.99
+
+
+def test_start_points_are_seeded_and_inside_the_box(default_vt):
+    records = noisy_records(default_vt, (1500.0,), 6.0, seed=1)
+    problem = Problem(records, default_vt, noise=SIGMA)
+    a = start_points(problem, 6, np.random.default_rng(42))
+    b = start_points(problem, 6, np.random.default_rng(42))
+    np.testing.assert_array_equal(a, b)
+    assert a.shape == (6, 5)
+    assert np.all((a >= problem.bounds[:, 0]) & (a <= problem.bounds[:, 1]))
+    np.testing.assert_array_equal(a[0], problem.default_theta())
+
+
+def test_bad_options_are_rejected(default_vt):
+    records = noisy_records(default_vt, (1500.0,), 6.0, seed=1)
+    problem = Problem(records, default_vt, free=["alpha"], noise=SIGMA)
+    with pytest.raises(ConfigError, match="valid: least_squares"):
+        fit(problem, method="bfgs")
+    with pytest.raises(ConfigError, match="starts must be at least 1"):
+        fit(problem, starts=0)

@@ -1,0 +1,474 @@
+"""Tests of the MCMC machinery on analytic targets: a correlated 3-D Gaussian posterior.
+
+The sampler must recover the known marginals (KS test, with a negative control that must
+fail), reproduce its chain from a seed, resume an interrupted chain (in-process and after a
+real ``kill -9``) to exactly the chain of an uninterrupted run, and survive failed solves.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+from scipy import stats
+
+from valveid.errors import ConfigError, InputFileError, MissingFileError
+from valveid.identification.mcmc import SamplingResult, checkpoint_iteration, sample
+from valveid.identification.posterior import Posterior, read_chain
+
+MEAN = np.array([1.0, -2.0, 0.5])
+SD = np.array([1.0, 0.5, 2.0])
+CORR = np.array([[1.0, 0.8, 0.2], [0.8, 1.0, -0.3], [0.2, -0.3, 1.0]])
+COV = CORR * np.outer(SD, SD)
+
+
+class GaussianTarget:
+    """A correlated normal posterior in a box 20 sd wide each side, batched like a Problem.
+
+    ``fail_fraction`` makes ``log_posterior`` return ``-inf`` at that fraction of points, chosen
+    by a deterministic hash of the point (a failed forward solve), counted in ``failures``.
+    ``sleep`` slows each call down (to give a subprocess time to be killed mid-run).
+    """
+
+    names = ["a", "b", "c"]
+
+    def __init__(self, *, fail_fraction: float = 0.0, sleep: float = 0.0) -> None:
+        self.mean = MEAN.copy()
+        self.precision = np.linalg.inv(COV)
+        self.bounds = np.column_stack([MEAN - 20 * SD, MEAN + 20 * SD])
+        self.fail_fraction = fail_fraction
+        self.sleep = sleep
+        self.failures = 0
+        self.evaluations = 0
+
+    def log_posterior(self, theta: np.ndarray) -> np.ndarray:
+        if self.sleep:
+            time.sleep(self.sleep)
+        d = theta - self.mean
+        lp = -0.5 * np.einsum("ni,ij,nj->n", d, self.precision, d)
+        inside = np.all((theta >= self.bounds[:, 0]) & (theta <= self.bounds[:, 1]), axis=1)
+        lp[~inside] = -np.inf
+        if self.fail_fraction:
+            u = np.modf(np.abs(np.sin(theta @ np.array([12.9898, 78.233, 37.719]))) * 43758.5453)[0]
+            failed = inside & (u < self.fail_fraction)
+            lp[failed] = -np.inf
+            self.failures += int(failed.sum())
+        self.evaluations += len(theta)
+        return lp
+
+
+def _run(path: Path, **kw) -> SamplingResult:
+    target = kw.pop("target", None) or GaussianTarget()
+    options = {"walkers": 16, "max_steps": 300, "check_every": 50, "seed": 11} | kw
+    return sample(target, MEAN, 0.1 * SD, path=path, **options)
+
+
+def _chain(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    with h5py.File(path, "r", locking=False) as f:
+        g = f["mcmc"]
+        n = int(g.attrs["iteration"])
+        return g["chain"][:n], g["log_prob"][:n], g["accepted"][...]
+
+
+# ------------------------------------------------------------------------------------------
+# Recovering a known posterior
+# ------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def gaussian(tmp_path_factory):
+    """One converged run on the Gaussian target, shared by the accuracy tests."""
+    path = tmp_path_factory.mktemp("gauss") / "chain.h5"
+    target = GaussianTarget()
+    result = sample(
+        target,
+        MEAN,
+        0.1 * SD,
+        path=path,
+        walkers=32,
+        max_steps=10000,
+        check_every=100,
+        seed=2024,
+        definition='{"kind": "test"}',
+    )
+    return target, result, Posterior.load(path)
+
+
+def test_gaussian_converges_with_sane_diagnostics(gaussian):
+    _, res, post = gaussian
+    print(
+        f"\nsteps={res.steps} tau={res.tau} ess={res.ess} rhat={res.rhat} "
+        f"acceptance={res.acceptance_fraction:.3f} wall={res.wall_s:.1f}s"
+    )
+    assert res.converged and res.success
+    assert res.message.startswith("converged after")
+    assert res.steps < 10000 and res.steps % 100 == 0
+    assert res.steps > 50 * res.tau.max()
+    assert np.all((res.tau > 5) & (res.tau < 100))
+    assert np.all(res.rhat < 1.02)
+    expected_ess = 32 * (res.steps - res.burn_in) / res.tau
+    np.testing.assert_allclose(res.ess, expected_ess)
+    assert np.all(res.ess > 1000)
+    assert 0.2 < res.acceptance_fraction < 0.8
+    assert res.acceptance_per_walker.shape == (32,)
+    assert res.burn_in == int(2 * res.tau.max()) and res.thin == max(1, int(res.tau.min() / 2))
+    assert res.n_failures == 0 and res.n_evaluations > 32 * res.steps * 0.99
+    assert res.seed == 2024
+    assert not Path(str(res.path) + ".snapshot").exists()
+    # the reader computes the same diagnostics from the file
+    np.testing.assert_allclose(post.tau, res.tau)
+    np.testing.assert_allclose(post.rhat, res.rhat)
+    assert post.converged and post.steps == res.steps and post.definition == '{"kind": "test"}'
+
+
+def _independent(post: Posterior) -> np.ndarray:
+    """Post-burn-in samples thinned by the largest tau: close to independent draws."""
+    chain = _chain(post.path)[0][post.burn_in :: int(np.ceil(post.tau.max()))]
+    return chain.reshape(-1, 3)
+
+
+def test_marginals_pass_ks_and_negative_controls_fail(gaussian):
+    _, _, post = gaussian
+    x = _independent(post)
+    assert len(x) > 1000
+    for j in range(3):
+        p_true = stats.kstest(x[:, j], stats.norm(MEAN[j], SD[j]).cdf).pvalue
+        p_shift = stats.kstest(x[:, j], stats.norm(MEAN[j] + 0.5 * SD[j], SD[j]).cdf).pvalue
+        p_wide = stats.kstest(x[:, j], stats.norm(MEAN[j], 1.5 * SD[j]).cdf).pvalue
+        print(
+            f"\n{post.names[j]}: n={len(x)} p={p_true:.3f} shifted p={p_shift:.1e} "
+            f"wide p={p_wide:.1e}"
+        )
+        assert p_true > 0.01
+        assert p_shift < 0.01
+        assert p_wide < 0.01
+
+
+def test_summary_quantiles_match_the_analytic_normal(gaussian):
+    _, _, post = gaussian
+    s = post.summary()
+    assert set(s) >= {"parameters", "converged", "acceptance", "tau", "steps", "message"}
+    assert list(s["parameters"]) == ["a", "b", "c"]
+    for j, name in enumerate(post.names):
+        p = s["parameters"][name]
+        assert set(p) == {"median", "q025", "q05", "q95", "q975", "mean", "std", "ess", "rhat"}
+        dist = stats.norm(MEAN[j], SD[j])
+        for key, q, tol in [
+            ("median", 0.5, 0.1),
+            ("q05", 0.05, 0.2),
+            ("q95", 0.95, 0.2),
+            ("q025", 0.025, 0.25),
+            ("q975", 0.975, 0.25),
+        ]:
+            assert abs(p[key] - dist.ppf(q)) < tol * SD[j], (name, key, p[key], dist.ppf(q))
+        assert abs(p["mean"] - MEAN[j]) < 0.1 * SD[j]
+        assert abs(p["std"] / SD[j] - 1) < 0.1
+        assert p["rhat"] < 1.02 and p["ess"] > 1000
+    # the joint posterior too: the sample covariance matches
+    np.testing.assert_allclose(np.cov(post.samples.T), COV, atol=0.15 * SD.max() ** 2)
+
+
+def test_posterior_tables_and_draws(gaussian):
+    _, _, post = gaussian
+    frame = post.to_pandas()
+    assert list(frame.columns) == ["a", "b", "c", "log_prob"] and len(frame) == len(post.samples)
+    table = post.summary_frame()
+    assert list(table.index) == ["a", "b", "c"] and "q975" in table.columns
+    d1, d2 = post.draws(50, seed=3), post.draws(50, seed=3)
+    assert d1.shape == (50, 3) and np.array_equal(d1, d2)
+    assert not np.array_equal(d1, post.draws(50, seed=4))
+    assert all(any(np.array_equal(row, s) for s in post.samples[:, :]) for row in d1[:3])
+    with pytest.raises(ConfigError, match="replace=True"):
+        post.draws(len(post.samples) + 1)
+    assert post.draws(len(post.samples) + 1, seed=0, replace=True).shape[0] == len(post.samples) + 1
+    chain, log_prob = read_chain(post.path)
+    assert chain.shape == (post.steps, 32, 3) and log_prob.shape == (post.steps, 32)
+    np.testing.assert_array_equal(chain[post.burn_in :: post.thin].reshape(-1, 3), post.samples)
+    fixed = Posterior.load(post.path, burn_in=10, thin=1)
+    assert fixed.samples.shape == ((post.steps - 10) * 32, 3)
+    with pytest.raises(ConfigError, match="burn_in"):
+        Posterior.load(post.path, burn_in=post.steps)
+
+
+# ------------------------------------------------------------------------------------------
+# Reproducibility and resuming
+# ------------------------------------------------------------------------------------------
+
+
+def test_same_seed_same_chain_different_seed_different(tmp_path):
+    _run(tmp_path / "a.h5", seed=5, max_steps=150)
+    _run(tmp_path / "b.h5", seed=5, max_steps=150)
+    _run(tmp_path / "c.h5", seed=6, max_steps=150)
+    res = _run(tmp_path / "d.h5", seed=np.random.default_rng(5), max_steps=150)
+    assert res.seed is None  # a Generator cannot be recorded as a seed
+    a, b, c, d = (_chain(tmp_path / f"{n}.h5") for n in "abcd")
+    for x, y in zip(a, b, strict=True):
+        assert np.array_equal(x, y)
+    assert not np.array_equal(a[0][0], c[0][0]) and not np.array_equal(a[0][-1], c[0][-1])
+    assert np.array_equal(a[0], d[0])  # default_rng(5) is the stream of seed=5
+
+
+def test_existing_chain_is_not_overwritten_by_accident(tmp_path):
+    path = tmp_path / "a.h5"
+    _run(path, max_steps=20)
+    with pytest.raises(ConfigError, match="resume=True"):
+        _run(path, max_steps=20)
+    assert _run(path, max_steps=30, overwrite=True).steps == 30
+
+
+@pytest.mark.parametrize("stop", [150, 130])  # at a check (multiple of 50) and between checks
+def test_resume_in_process_equals_uninterrupted(tmp_path, stop):
+    whole = _run(tmp_path / "whole.h5")
+    assert whole.steps == 300 and not whole.converged
+    assert "did not converge within max_steps=300" in whole.message
+
+    path = tmp_path / "part.h5"
+    first = _run(path, max_steps=stop)
+    assert first.steps == stop and checkpoint_iteration(path) == stop
+    assert Posterior.load(path).steps == stop  # readable between sessions
+    again = _run(path, max_steps=300, resume=True, seed=999)  # stored state wins over seed
+    assert again.steps == 300 and again.seed == 11
+    for x, y in zip(_chain(tmp_path / "whole.h5"), _chain(path), strict=True):
+        assert np.array_equal(x, y)
+    np.testing.assert_array_equal(again.acceptance_per_walker, whole.acceptance_per_walker)
+    np.testing.assert_allclose(again.tau, whole.tau)
+    assert Posterior.load(path).steps == 300
+    # resuming a finished chain with the same max_steps does nothing and keeps it intact
+    assert _run(path, max_steps=300, resume=True).steps == 300
+    assert np.array_equal(_chain(path)[0], _chain(tmp_path / "whole.h5")[0])
+
+
+def test_resume_recovers_from_the_snapshot_when_the_file_is_damaged(tmp_path, caplog):
+    _run(tmp_path / "whole.h5", max_steps=200)
+    path = tmp_path / "part.h5"
+    _run(path, max_steps=100)
+    shutil.copyfile(path, str(path) + ".snapshot")  # what a run leaves at its last check
+    with open(path, "r+b") as fh:  # damage the main file as a crash mid-flush might
+        fh.truncate(os.path.getsize(path) // 2)
+    assert checkpoint_iteration(path) == 100
+    with caplog.at_level(logging.WARNING, logger="valveid.identification.mcmc"):
+        res = _run(path, max_steps=200, resume=True)
+    assert "snapshot" in caplog.text and res.steps == 200
+    assert np.array_equal(_chain(path)[0], _chain(tmp_path / "whole.h5")[0])
+
+
+_SCRIPT = """
+import sys
+sys.path.insert(0, {test_dir!r})
+import numpy as np
+from test_mcmc import MEAN, SD, GaussianTarget
+from valveid.identification.mcmc import sample
+sample(GaussianTarget(sleep=0.005), MEAN, 0.1 * SD, path=sys.argv[1], walkers=16,
+       max_steps=300, check_every=25, seed=77)
+"""
+
+
+def test_resume_after_kill_9_loses_no_finished_step(tmp_path, caplog):
+    path = tmp_path / "killed.h5"
+    script = tmp_path / "run.py"
+    script.write_text(textwrap.dedent(_SCRIPT.format(test_dir=str(Path(__file__).parent))))
+    proc = subprocess.Popen(
+        [sys.executable, str(script), str(path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
+    try:
+        deadline = time.monotonic() + 60
+        n = 0
+        while time.monotonic() < deadline and proc.poll() is None:
+            if path.exists():
+                try:
+                    n = checkpoint_iteration(path)
+                except InputFileError:
+                    n = 0
+            if n >= 40:
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, proc.communicate()[1].decode()[-2000:]
+        assert n >= 40, "the sampler did not get going within 60 s"
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+
+    after_kill = checkpoint_iteration(path)  # the file (or its snapshot) reads back
+    assert 40 <= after_kill < 300
+    chain_at_kill = _chain(path)[0] if Posterior.load(path).path == path else None
+
+    with caplog.at_level(logging.INFO, logger="valveid.identification.mcmc"):
+        resumed = sample(
+            GaussianTarget(),
+            MEAN,
+            0.1 * SD,
+            path=path,
+            walkers=16,
+            max_steps=300,
+            check_every=25,
+            resume=True,
+        )
+    start = [r.args[1] for r in caplog.records if r.msg.startswith("resuming")]
+    assert start and start[0] >= after_kill
+    assert resumed.steps == 300
+
+    whole = sample(
+        GaussianTarget(),
+        MEAN,
+        0.1 * SD,
+        path=tmp_path / "whole.h5",
+        walkers=16,
+        max_steps=300,
+        check_every=25,
+        seed=77,
+    )
+    assert whole.steps == 300
+    final, reference = _chain(path), _chain(tmp_path / "whole.h5")
+    for x, y in zip(final, reference, strict=True):
+        assert np.array_equal(x, y)
+    if chain_at_kill is not None:  # the steps finished before the kill are untouched
+        assert np.array_equal(final[0][: len(chain_at_kill)], chain_at_kill)
+
+
+# ------------------------------------------------------------------------------------------
+# Failed solves, bad input, progress
+# ------------------------------------------------------------------------------------------
+
+
+def test_failed_solves_are_survived_and_counted(tmp_path):
+    target = GaussianTarget(fail_fraction=0.2)
+    res = _run(tmp_path / "f.h5", target=target, max_steps=400)
+    assert res.steps == 400
+    assert res.n_failures == target.failures > 0
+    assert res.n_evaluations == target.evaluations
+    rate = res.n_failures / res.n_evaluations
+    print(f"\nfailure rate {rate:.3f} of {res.n_evaluations} evaluations")
+    assert 0.15 < rate < 0.25
+    chain, log_prob, _ = _chain(tmp_path / "f.h5")
+    assert np.all(np.isfinite(log_prob)) and np.all(np.isfinite(chain))
+    assert 0.1 < res.acceptance_fraction < 0.8
+    assert Posterior.load(tmp_path / "f.h5").summary()["n_failures"] == res.n_failures
+
+
+def test_target_without_counters_reports_no_failure_count(tmp_path):
+    class Plain:
+        names = ["x", "y"]
+        bounds = np.array([[-5.0, 5.0], [-5.0, 5.0]])
+
+        def log_posterior(self, theta):
+            return -0.5 * np.sum(theta**2, axis=1)
+
+    res = sample(
+        Plain(),
+        np.zeros(2),
+        np.ones(2),
+        path=tmp_path / "p.h5",
+        walkers=8,
+        max_steps=40,
+        check_every=20,
+        seed=1,
+    )
+    assert res.n_failures is None and res.n_evaluations == 8 + 40 * 8
+    assert Posterior.load(tmp_path / "p.h5").summary()["n_failures"] is None
+
+
+def test_walkers_start_inside_the_box_where_the_posterior_is_finite(tmp_path):
+    target = GaussianTarget(fail_fraction=0.2)
+    start = target.bounds[:, 0] + 0.01 * SD  # at the lower edge: reflection keeps them in
+    res = sample(
+        target, start, SD, path=tmp_path / "e.h5", walkers=16, max_steps=1, check_every=1, seed=3
+    )
+    first = _chain(tmp_path / "e.h5")[0][0]
+    assert res.steps == 1 and np.all(first >= target.bounds[:, 0])
+
+
+def test_impossible_target_raises(tmp_path):
+    class Never(GaussianTarget):
+        def log_posterior(self, theta):
+            return np.full(len(theta), -np.inf)
+
+    with pytest.raises(ConfigError, match="could not place"):
+        _run(tmp_path / "n.h5", target=Never())
+
+
+@pytest.mark.parametrize(
+    ("options", "match"),
+    [
+        ({"walkers": 5}, "even"),
+        ({"walkers": 4}, "at least"),
+        ({"max_steps": 0}, "max_steps"),
+        ({"seed": -1}, "seed"),
+    ],
+)
+def test_bad_options_are_rejected(tmp_path, options, match):
+    with pytest.raises(ConfigError, match=match):
+        _run(tmp_path / "x.h5", **options)
+
+
+def test_bad_start_and_scale_are_rejected(tmp_path):
+    t = GaussianTarget()
+    with pytest.raises(ConfigError, match="outside the bounds"):
+        sample(t, MEAN + 100 * SD, SD, path=tmp_path / "x.h5")
+    with pytest.raises(ConfigError, match="3 values"):
+        sample(t, MEAN[:2], SD[:2], path=tmp_path / "x.h5")
+    with pytest.raises(ConfigError, match="positive"):
+        sample(t, MEAN, 0 * SD, path=tmp_path / "x.h5")
+    with pytest.raises(ConfigError, match="log_posterior"):
+        sample(object(), MEAN, SD, path=tmp_path / "x.h5")
+
+
+def test_bad_log_posterior_output_is_an_error(tmp_path):
+    class NaN(GaussianTarget):
+        def log_posterior(self, theta):
+            return np.full(len(theta), np.nan)
+
+    class Scalar(GaussianTarget):
+        def log_posterior(self, theta):
+            return np.zeros(1)
+
+    with pytest.raises(ValueError, match="return -inf"):
+        _run(tmp_path / "a.h5", target=NaN())
+    with pytest.raises(ValueError, match="shape"):
+        _run(tmp_path / "b.h5", target=Scalar())
+
+
+def test_resume_checks_the_file(tmp_path):
+    with pytest.raises(MissingFileError):
+        _run(tmp_path / "none.h5", resume=True)
+    path = tmp_path / "a.h5"
+    _run(path, max_steps=20, definition="{}")
+
+    class Renamed(GaussianTarget):
+        names = ["a", "b", "z"]
+
+    with pytest.raises(ConfigError, match="holds a chain of"):
+        _run(path, target=Renamed(), resume=True)
+    with pytest.raises(ConfigError, match="walkers"):
+        _run(path, walkers=32, resume=True)
+    with pytest.raises(ConfigError, match="definition"):
+        _run(path, resume=True, definition='{"other": 1}')
+    (tmp_path / "junk.h5").write_bytes(b"not hdf5")
+    with pytest.raises(InputFileError, match="unreadable"):
+        _run(tmp_path / "junk.h5", resume=True)
+
+
+def test_progress_bar_goes_to_stderr(tmp_path, capsys):
+    _run(tmp_path / "a.h5", max_steps=20, progress=True)
+    out = capsys.readouterr()
+    assert "MCMC" in out.err and out.out == ""
+    _run(tmp_path / "b.h5", max_steps=20)
+    assert capsys.readouterr().err == ""
+
+
+def test_result_exports(tmp_path):
+    res = _run(tmp_path / "a.h5", max_steps=100)
+    d = res.to_dict()
+    assert d["names"] == ["a", "b", "c"] and d["steps"] == 100 and d["walkers"] == 16
+    frame = res.to_pandas()
+    assert list(frame.index) == ["a", "b", "c"] and list(frame.columns) == ["tau", "ess", "rhat"]

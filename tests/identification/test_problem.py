@@ -1,0 +1,205 @@
+"""Tests of the identification problem: names, bounds, priors, prediction, failures, round trips.
+
+Synthetic records are made by the simulator itself (labelled synthetic), so the problem's
+predictions can be compared with an independent solve at the records' own angles.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from valveid.dynamics.simulate import ForwardModel
+from valveid.dynamics.solvers.compiled import NONFINITE
+from valveid.errors import ConfigError, ParameterError
+from valveid.identification.problem import DEFAULT_FREE, Problem
+from valveid.io.records import make_record, write_record
+
+TRUTH = {"alpha": 0.6, "beta": 0.4, "c_cam": 250.0, "c_valve": 120.0, "c_tappet": 90.0}
+NOISE = {"valve_lift_mm": 0.002, "tappet_disp_mm": 0.0005}
+
+
+def synthetic(vt, rpm, *, step=4.0, phase_deg=0.0, offset_mm=0.0, start=-180.0):
+    """Noise-free record of valve lift and tappet displacement made by the model."""
+    angles = np.arange(start, start + 360.0, step)
+    frame = vt.simulate(rpm, params=TRUTH, angles_deg=angles + phase_deg).frame
+    channels = {"valve_lift_mm": frame["valve_lift_mm"].to_numpy() + offset_mm,
+                "tappet_disp_mm": frame["tappet_disp_mm"].to_numpy()}
+    return make_record(angles, rpm, channels, {"source": "synthetic (valveid model)"})
+
+
+@pytest.fixture(scope="module")
+def records(default_vt):
+    return [synthetic(default_vt, 1000.0), synthetic(default_vt, 2500.0)]
+
+
+@pytest.fixture()
+def problem(default_vt, records):
+    return Problem(records, default_vt, noise=NOISE)
+
+
+def truth_theta(prob):
+    return np.array([TRUTH.get(n, 0.0) for n in prob.names])
+
+
+def test_default_free_names_and_bounds(problem):
+    from valveid.parameters import REGISTRY
+
+    assert problem.names == list(DEFAULT_FREE)
+    for name, (lo, hi) in zip(problem.names, problem.bounds):
+        assert (lo, hi) == REGISTRY[name].fit_bounds
+    assert problem.speeds == [1000.0, 2500.0]
+    assert problem.ndata == 2 * 2 * 90
+
+
+def test_unknown_names_are_rejected_with_the_valid_ones(default_vt, records):
+    with pytest.raises(ParameterError, match="valid: .*c_seat"):
+        Problem(records, default_vt, free=["alpha", "c_camm"])
+    with pytest.raises(ParameterError, match="both free and fixed"):
+        Problem(records, default_vt, free=["alpha"], fixed={"alpha": 0.5})
+    with pytest.raises(ParameterError, match="outside its bounds"):
+        Problem(records, default_vt, free=["alpha"], fixed={"beta": 2.0})
+    with pytest.raises(ParameterError, match="leave the registry bounds"):
+        Problem(records, default_vt, free=["alpha"], bounds={"alpha": (-0.5, 0.9)})
+    with pytest.raises(ParameterError, match="free names: alpha"):
+        Problem(records, default_vt, free=["alpha"], priors={"beta": {"dist": "uniform",
+                                                                        "lower": 0, "upper": 1}})
+    with pytest.raises(ConfigError, match="unknown dist 'gamma'"):
+        Problem(records, default_vt, free=["alpha"], priors={"alpha": {"dist": "gamma"}})
+    with pytest.raises(ConfigError, match="valid: phase, offset"):
+        Problem(records, default_vt, free=["alpha"], nuisance={"shift": True})
+    with pytest.raises(ConfigError, match="unknown channel"):
+        Problem(records, default_vt, free=["alpha"], noise={"valve_lift": 0.1})
+
+
+def test_nuisance_names_follow_registry_names(default_vt, records):
+    prob = Problem(records, default_vt, free=["alpha", "beta"], nuisance=True, noise=NOISE)
+    assert prob.names == ["alpha", "beta",
+                          "offset_valve_lift_mm_r0", "offset_tappet_disp_mm_r0", "phase_r0",
+                          "offset_valve_lift_mm_r1", "offset_tappet_disp_mm_r1", "phase_r1"]
+    bounds = dict(zip(prob.names, prob.bounds.tolist()))
+    assert bounds["phase_r1"] == [-2.0, 2.0]
+    assert bounds["offset_tappet_disp_mm_r0"] == [-0.2, 0.2]
+
+
+def test_predict_matches_an_independent_solve(default_vt, records, problem):
+    """Dense 0.25 deg solve + Hermite interpolation agrees with a solve at the angles."""
+    theta = truth_theta(problem)
+    for i, rec in enumerate(records):
+        pred = problem.predict(theta, i)
+        for c, data in rec.channels.items():
+            assert np.max(np.abs(pred[c] - data)) < 2e-4, c  # mm; noise is 2e-3 / 5e-4
+
+
+def test_phase_and_offset_nuisance_reproduce_a_shifted_record(default_vt):
+    rec = synthetic(default_vt, 1500.0, step=3.0, phase_deg=0.7, offset_mm=0.05, start=-150.3)
+    prob = Problem([rec], default_vt, free=["alpha"], fixed={k: v for k, v in TRUTH.items()
+                                                              if k != "alpha"},
+                   nuisance={"phase": True, "offset": True, "offset_channels": ["valve_lift_mm"]},
+                   noise=NOISE)
+    assert prob.names == ["alpha", "offset_valve_lift_mm_r0", "phase_r0"]
+    pred = prob.predict([0.6, 0.05, 0.7], 0)
+    assert np.max(np.abs(pred["valve_lift_mm"] - rec.channels["valve_lift_mm"])) < 2e-4
+    unshifted = prob.predict([0.6, 0.0, 0.0], 0)
+    assert np.max(np.abs(unshifted["valve_lift_mm"] - rec.channels["valve_lift_mm"])) > 0.04
+
+
+def test_log_likelihood_peaks_at_the_truth_and_batches(problem):
+    theta = truth_theta(problem)
+    batch = np.array([theta, theta * [1.1, 1, 1, 1, 1], theta * [1, 0.9, 1, 1, 1]])
+    ll = problem.log_likelihood(batch)
+    assert ll.shape == (3,)
+    assert ll[0] > ll[1] and ll[0] > ll[2]
+    single = problem.log_likelihood(theta[None, :])[0]
+    assert single == pytest.approx(ll[0], rel=1e-12, abs=1e-9)
+    # chi-square of noise-free data at the truth is tiny (interpolation error only)
+    assert problem.chi_square(theta[None, :])[0] < 1.0
+    assert problem.evaluations == 5  # parameter sets, each through both speeds
+
+
+def test_log_posterior_outside_the_box_is_minus_inf_without_solving(problem):
+    theta = truth_theta(problem)
+    outside = np.array([theta, theta, theta])
+    outside[0, 0] = 1.5  # alpha above its box
+    outside[1, 2] = -1.0  # c_cam below zero
+    outside[2, 4] = np.nan
+    before = problem.evaluations
+    lp = problem.log_posterior(outside)
+    assert np.all(lp == -np.inf)
+    assert problem.evaluations == before
+    mixed = np.vstack([outside[:1], theta[None, :]])
+    lp = problem.log_posterior(mixed)
+    assert lp[0] == -np.inf and np.isfinite(lp[1])
+    assert problem.evaluations == before + 1
+
+
+def test_priors_normal_lognormal_and_uniform(default_vt, records):
+    prob = Problem(records, default_vt, free=["alpha", "c_cam", "beta"], noise=NOISE,
+                   priors={"alpha": {"dist": "normal", "mu": 0.5, "sigma": 0.1},
+                           "c_cam": {"dist": "lognormal", "mu": float(np.log(200.0)),
+                                     "sigma": 0.5},
+                           "beta": {"dist": "uniform", "lower": 0.2, "upper": 0.7}})
+    assert prob.bounds[2].tolist() == [0.2, 0.7]
+    lp = prob.log_prior(np.array([[0.5, 200.0, 0.3], [0.6, 200.0, 0.3], [0.5, 200.0, 0.8]]))
+    assert lp[0] - lp[1] == pytest.approx(0.5)  # one sigma in alpha
+    assert lp[2] == -np.inf  # beta outside its uniform prior
+    expected = (-np.log(0.1 * np.sqrt(2 * np.pi)) - np.log(200.0 * 0.5 * np.sqrt(2 * np.pi))
+                - np.log(0.5))
+    assert lp[0] == pytest.approx(expected)
+
+
+def test_failed_solves_give_minus_inf_and_are_counted(problem, monkeypatch):
+    theta = truth_theta(problem)
+    original = ForwardModel.solve_vectors
+
+    def failing(self, cam_rpm, pvecs, *, angle_rad, settings):
+        states, status, revs = original(self, cam_rpm, pvecs, angle_rad=angle_rad,
+                                        settings=settings)
+        status = status.copy()
+        status[0] = NONFINITE  # the first set of every batch fails
+        return states, status, revs
+
+    monkeypatch.setattr(ForwardModel, "solve_vectors", failing)
+    before = problem.failures
+    ll = problem.log_likelihood(np.array([theta, theta]))
+    assert ll[0] == -np.inf and np.isfinite(ll[1])
+    assert problem.failures == before + 1
+    assert np.all(problem.residuals(theta) == 1e3)  # large finite cost for optimisers
+    assert problem.failures == before + 2
+
+
+def test_to_dict_from_dict_round_trip_with_files(default_vt, records, tmp_path):
+    paths = []
+    for i, rec in enumerate(records):
+        path = tmp_path / "data" / f"rec{i}.csv"
+        path.parent.mkdir(exist_ok=True)
+        write_record(path, rec)
+        paths.append(path)
+    from valveid.io.records import read_record
+
+    recs = [read_record(p) for p in paths]
+    prob = Problem(recs, default_vt, free=["alpha", "beta", "c_cam"], nuisance=True,
+                   noise=NOISE, fixed={"c_seat": 700.0},
+                   priors={"alpha": {"dist": "normal", "mu": 0.6, "sigma": 0.2}})
+    d = prob.to_dict(base_dir=tmp_path)
+    assert d["records"] == [{"path": "data/rec0.csv"}, {"path": "data/rec1.csv"}]
+    assert d["valvetrain"]["file"] == "default"
+    text = json.dumps(d)  # JSON-able
+    again = Problem.from_dict(json.loads(text), base_dir=tmp_path)
+    assert again.names == prob.names
+    np.testing.assert_array_equal(again.bounds, prob.bounds)
+    theta = truth_theta(prob)
+    theta[prob.names.index("phase_r1")] = 0.3
+    batch = np.array([theta, np.clip(theta * 1.05, prob.bounds[:, 0], prob.bounds[:, 1])])
+    np.testing.assert_array_equal(again.log_posterior(batch), prob.log_posterior(batch))
+
+
+def test_in_memory_records_are_stored_inline(problem):
+    d = problem.to_dict()
+    assert "inline" in d["records"][0]
+    again = Problem.from_dict(json.loads(json.dumps(d)))
+    theta = truth_theta(problem)[None, :]
+    assert again.log_likelihood(theta)[0] == problem.log_likelihood(theta)[0]
+    assert again.noise.sigma == problem.noise.sigma
