@@ -40,6 +40,7 @@ from valveid.cli_util import (
     write_text,
     writing,
 )
+from valveid.cli_identify import IDENTIFY_COMMANDS
 from valveid.errors import ParameterError, SolverError, ValveidError
 
 DEFAULT_CHANNELS = "valve_lift_mm,tappet_disp_mm"
@@ -278,6 +279,7 @@ _COMMANDS: tuple[Command, ...] = (
             _add_simulate, _run_simulate),
     Command("sweep", "sweep camshaft speeds and find the no-follow (jump) speed",
             _add_sweep, _run_sweep),
+    *IDENTIFY_COMMANDS,
 )
 
 

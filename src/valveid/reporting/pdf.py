@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+import io
 import textwrap
-from pathlib import Path
 
 import matplotlib.pyplot as plt
 from matplotlib.backends.backend_pdf import PdfPages
@@ -33,9 +33,10 @@ def _text_pages(pdf: PdfPages, lines: list[str]) -> None:
         plt.close(fig)
 
 
-def write_pdf(doc: Document, path: Path) -> None:
-    """Write the report to ``path`` (the caller makes the write atomic)."""
-    with PdfPages(path) as pdf:
+def render_pdf(doc: Document) -> bytes:
+    """The report as PDF bytes (the caller writes them atomically)."""
+    buf = io.BytesIO()
+    with PdfPages(buf) as pdf:
         _text_pages(pdf, [doc.title, doc.subtitle, "", *[f"{i + 1}. {s.title}"
                                                        for i, s in enumerate(doc.sections)]])
         for section in doc.sections:
@@ -46,3 +47,4 @@ def write_pdf(doc: Document, path: Path) -> None:
                 pdf.savefig(fig)
         info = pdf.infodict()
         info["Title"] = doc.title
+    return buf.getvalue()

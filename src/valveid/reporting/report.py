@@ -8,8 +8,6 @@ embedded) and ``report.pdf`` into a folder, each to a temporary name first and r
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -17,11 +15,11 @@ import numpy as np
 import pandas as pd
 
 from valveid.identification.report_data import ReportData
-from valveid.io.atomic import atomic_write_text
+from valveid.io.atomic import atomic_write_bytes, atomic_write_text
 from valveid.reporting import figures
 from valveid.reporting.document import Document, Section
 from valveid.reporting.html import render_html
-from valveid.reporting.pdf import write_pdf
+from valveid.reporting.pdf import render_pdf
 
 SECTION_IDS = ("summary", "records", "residuals", "parameters", "correlation", "convergence",
                "kinematics", "derived", "sweep", "provenance")
@@ -29,7 +27,8 @@ SECTION_IDS = ("summary", "records", "residuals", "parameters", "correlation", "
 
 def _summary(data: ReportData) -> Section:
     fit, post = data.fit, data.summary
-    weak = data.parameter_table.loc[data.parameter_table["identifiability"] != "identifiable",
+    verdict = data.parameter_table["identifiability"]
+    weak = data.parameter_table.loc[verdict.isin(["not identifiable", "poorly identified"]),
                                     "parameter"].tolist()
     finite = data.no_follow[np.isfinite(data.no_follow)]
     nf = (f"no-follow (jump) camshaft speed: median {np.median(finite):.0f} rpm, 90 % interval "
@@ -45,10 +44,11 @@ def _summary(data: ReportData) -> Section:
         f"AIC {fit.get('aic', float('nan')):.4g}, BIC {fit.get('bic', float('nan')):.4g}.",
         f"MCMC: {post.get('steps')} steps, converged: {post.get('converged')} "
         f"({data.provenance['mcmc']['message']}); mean acceptance "
-        f"{post.get('acceptance_fraction', float('nan')):.2f}.",
+        f"{post.get('acceptance', float('nan')):.2f}.",
         nf + ".",
         ("Parameters the data do not pin down: " + ", ".join(weak) + ".") if weak
-        else "Every free parameter is identifiable from these records.",
+        else ("No free parameter was flagged as poorly identified."
+              if (verdict != "n/a").any() else "Identifiability was not assessed."),
     ]
     if data.synthetic:
         paras.insert(0, "SYNTHETIC DATA: every record in this report is synthetic, not measured.")
@@ -137,14 +137,7 @@ def write_report(data: ReportData, out_dir: str | Path) -> dict[str, Path]:
         paths = {"html": out / "report.html", "pdf": out / "report.pdf",
                  "summary": out / "summary.json"}
         atomic_write_text(paths["html"], render_html(doc))
-        fd, tmp = tempfile.mkstemp(dir=out, suffix=".pdf.tmp")
-        os.close(fd)
-        try:
-            write_pdf(doc, Path(tmp))
-            os.replace(tmp, paths["pdf"])
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+        atomic_write_bytes(paths["pdf"], render_pdf(doc))
         summary = {"posterior": data.summary, "no_follow_cam_rpm": [
             None if not np.isfinite(v) else float(v) for v in data.no_follow],
             "provenance": data.provenance}

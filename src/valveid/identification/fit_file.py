@@ -1,0 +1,119 @@
+"""The identification config file (TOML): what to fit, with which priors, and how to sample.
+
+Sections (all optional; unknown sections and keys are refused with the valid ones listed)::
+
+    [fit]            free = ["alpha", "beta", "c_cam"], starts = 8, seed = 1, profile = true
+    [fixed]          c_seat = 600.0                      # registry values held fixed (SI)
+    [bounds]         c_cam = [50.0, 800.0]               # search / prior box per free name
+    [priors.alpha]   dist = "normal", mu = 0.6, sigma = 0.1
+    [noise]          valve_lift_mm = 0.003               # given sigma; others are estimated
+    [nuisance]       phase = true, offset = true, shared = true
+    [sample]         walkers = 32, max_steps = 20000, check_every = 200, seed = 1
+
+Command-line options given explicitly win over the file.
+"""
+
+from __future__ import annotations
+
+import difflib
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from valveid.errors import ConfigError, InputFileError, MissingFileError
+
+_KEYS: dict[str, tuple[str, ...] | None] = {
+    "fit": ("free", "starts", "seed", "profile"),
+    "fixed": None,
+    "bounds": None,
+    "priors": None,
+    "noise": None,
+    "nuisance": None,
+    "sample": ("walkers", "max_steps", "check_every", "seed"),
+}
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """Parsed identification config (values unchecked beyond structure; the problem checks)."""
+
+    free: list[str] | None = None
+    starts: int | None = None
+    seed: int | None = None
+    profile: bool | None = None
+    fixed: dict[str, float] = field(default_factory=dict)
+    bounds: dict[str, list[float]] = field(default_factory=dict)
+    priors: dict[str, dict[str, Any]] = field(default_factory=dict)
+    noise: dict[str, float] = field(default_factory=dict)
+    nuisance: dict[str, Any] | bool = False
+    sample: dict[str, int] = field(default_factory=dict)
+
+
+def _check_keys(source: str, section: str, table: Any, valid: tuple[str, ...] | None) -> dict:
+    if not isinstance(table, dict):
+        raise ConfigError(f"{source}: [{section}] must be a table")
+    if valid is not None:
+        for key in table:
+            if key not in valid:
+                close = difflib.get_close_matches(key, valid, n=1)
+                hint = f" (did you mean {close[0]}?)" if close else ""
+                raise ConfigError(f"{source}: unknown key '{section}.{key}'{hint}; valid: "
+                                  f"{', '.join(valid)}")
+    return table
+
+
+def _int(source: str, key: str, value: Any, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ConfigError(f"{source}: '{key}' must be an integer >= {minimum}, got {value!r}")
+    return value
+
+
+def parse_fit_config(data: dict[str, Any], source: str = "<config>") -> FitConfig:
+    """Check the structure of a parsed identification config."""
+    for section in data:
+        if section not in _KEYS:
+            close = difflib.get_close_matches(section, _KEYS, n=1)
+            hint = f" (did you mean [{close[0]}]?)" if close else ""
+            raise ConfigError(f"{source}: unknown section [{section}]{hint}; valid: "
+                              f"{', '.join(_KEYS)}")
+    tables = {s: _check_keys(source, s, data.get(s, {}), v) for s, v in _KEYS.items()}
+    fit, sample = tables["fit"], tables["sample"]
+    free = fit.get("free")
+    if free is not None and (not isinstance(free, list) or not all(isinstance(n, str) for n in free)):
+        raise ConfigError(f"{source}: 'fit.free' must be a list of parameter names")
+    for name, box in tables["bounds"].items():
+        if not (isinstance(box, list) and len(box) == 2
+                and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in box)):
+            raise ConfigError(f"{source}: 'bounds.{name}' must be [lower, upper]")
+    nuisance = tables["nuisance"] if tables["nuisance"] else False
+    return FitConfig(
+        free=free,
+        starts=_int(source, "fit.starts", fit["starts"], 1) if "starts" in fit else None,
+        seed=_int(source, "fit.seed", fit["seed"], 0) if "seed" in fit else None,
+        profile=bool(fit["profile"]) if "profile" in fit else None,
+        fixed=dict(tables["fixed"]), bounds={k: list(v) for k, v in tables["bounds"].items()},
+        priors={k: dict(v) for k, v in tables["priors"].items()}, noise=dict(tables["noise"]),
+        nuisance=nuisance,
+        sample={k: _int(source, f"sample.{k}", v, 0 if k == "seed" else 1)
+                for k, v in sample.items()},
+    )
+
+
+def read_fit_config(path: str | Path) -> FitConfig:
+    """Read and check an identification config file.
+
+    Raises
+    ------
+    MissingFileError, InputFileError, ConfigError
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise MissingFileError(str(path), "identification config")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise InputFileError(str(path), "not a UTF-8 text TOML file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputFileError(str(path), f"not valid TOML: {exc}") from None
+    return parse_fit_config(data, str(path))

@@ -1,0 +1,138 @@
+"""The user's day, end to end: records -> problem -> least squares -> MCMC -> report data.
+
+These functions are what ``valveid fit``, ``valveid sample`` and ``valveid demo`` call; each
+step writes its result to a file (atomically) so that the next step, or a rerun after an
+interruption, starts from it.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from valveid.errors import ConfigError
+from valveid.identification.fit_file import FitConfig
+from valveid.identification.least_squares import fit as least_squares_fit
+from valveid.identification.mcmc import SamplingResult, sample
+from valveid.identification.problem import Problem
+from valveid.identification.results import FitResult
+from valveid.io.records import read_record
+
+logger = logging.getLogger(__name__)
+
+DEMO_DATASET = "rig_synthetic_A"
+DEMO_FREE = ("alpha", "beta", "c_cam", "c_tappet", "c_valve")
+
+
+def build_problem(record_paths: Sequence[str | Path], valvetrain, config: FitConfig | None = None,
+                  *, free: Sequence[str] | None = None, nuisance: bool | dict | None = None,
+                  fixed: dict[str, float] | None = None) -> Problem:
+    """A problem from record files, a valve train and an identification config.
+
+    Explicit ``free``, ``nuisance`` and ``fixed`` win over the config.
+    """
+    config = config or FitConfig()
+    if not record_paths:
+        raise ConfigError("give at least one record file")
+    records = [read_record(p) for p in record_paths]
+    return Problem(records, valvetrain,
+                   free=list(free) if free is not None else config.free,
+                   fixed={**config.fixed, **(fixed or {})},
+                   noise=config.noise or None,
+                   nuisance=config.nuisance if nuisance is None else nuisance,
+                   priors=config.priors or None,
+                   bounds=config.bounds or None)
+
+
+def run_fit(problem: Problem, out_path: str | Path, *, starts: int = 8, seed: int | None = 0,
+            profile: bool = True, progress: bool = False) -> FitResult:
+    """Multistart least squares, written to ``out_path`` as JSON (paths relative to it)."""
+    result = least_squares_fit(problem, starts=starts, seed=seed, profile=profile,
+                               progress=progress)
+    result.to_json(out_path)
+    return result
+
+
+def start_and_scale(fit: FitResult, problem: Problem) -> tuple[np.ndarray, np.ndarray]:
+    """MCMC start (the least-squares optimum) and initial spread (its standard errors, capped
+    at 5 % of the box; 0.1 % of the box where a standard error is unavailable)."""
+    names = problem.names
+    start = np.array([fit.values[n] for n in names], dtype=float)
+    width = problem.bounds[:, 1] - problem.bounds[:, 0]
+    se = np.array([fit.stderr.get(n, np.nan) for n in names], dtype=float)
+    good = np.isfinite(se) & (se > 0)
+    scale = np.where(good, np.minimum(np.where(good, se, 0.0), 0.05 * width), 1e-3 * width)
+    return start, scale
+
+
+def sample_fit(fit_path: str | Path, out_path: str | Path, *, walkers: int | None = None,
+               max_steps: int = 20000, check_every: int = 200, seed: int | None = 0,
+               resume: bool = False, overwrite: bool = False,
+               progress: bool = False) -> SamplingResult:
+    """MCMC from a fit result file into an HDF5 checkpoint (resumable).
+
+    The fit result is stored with the chain, with absolute record paths, so the posterior file
+    alone is enough to rebuild the problem for predictions and reports.
+    """
+    fit_path = Path(fit_path).resolve()
+    fit = FitResult.from_json(fit_path)
+    problem = fit.problem(fit_path.parent)
+    start, scale = start_and_scale(fit, problem)
+    definition: dict[str, Any] = fit.to_dict()
+    definition["problem"] = problem.to_dict(None)
+    return sample(problem, None if resume else start, None if resume else scale,
+                  path=Path(out_path), walkers=walkers, max_steps=max_steps,
+                  check_every=check_every, seed=seed, resume=resume, overwrite=overwrite,
+                  definition=json.dumps(definition), progress=progress)
+
+
+def demo_dataset_dir() -> Path:
+    """The bundled datasets folder of the source tree valveid is installed from."""
+    here = Path(__file__).resolve()
+    for parent in here.parents:
+        candidate = parent / "datasets" / DEMO_DATASET
+        if candidate.is_dir():
+            return candidate
+    raise ConfigError(f"the bundled dataset '{DEMO_DATASET}' was not found: valveid demo needs "
+                      "the repository's datasets/ folder (install with pip install -e .)")
+
+
+def run_demo(out_dir: str | Path, *, quick: bool = False, progress: bool = False,
+             say: Callable[[str], None] = logger.info) -> dict[str, Path]:
+    """Fit, sample and report the bundled synthetic rig dataset into ``out_dir``.
+
+    ``quick`` shrinks every budget (for tests); the full demo takes a few minutes on 2 cores.
+    """
+    from valveid import Valvetrain
+    from valveid.identification.report_data import build_report_data
+    from valveid.reporting.report import write_report
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    data = demo_dataset_dir()
+    records = sorted(data.glob("rec_*.csv"))
+    if quick:
+        records = records[1:3]
+    problem = build_problem(records, Valvetrain.default(), free=DEMO_FREE,
+                            nuisance={"phase": True, "offset": True})
+    say(f"fitting {len(records)} records from {data} ({', '.join(problem.names)})")
+    fit_path = out / "fit.json"
+    fit = run_fit(problem, fit_path, starts=2 if quick else 4, seed=1, profile=not quick,
+                  progress=progress)
+    say(f"least squares: {fit.message}; chi-square {fit.chi_square:.4g}")
+    post_path = out / "posterior.h5"
+    res = sample_fit(fit_path, post_path, walkers=2 * problem.k + 2 if quick else None,
+                     max_steps=120 if quick else 4000, check_every=40 if quick else 200, seed=1,
+                     overwrite=True, progress=progress)
+    say(f"MCMC: {res.message}")
+    report = build_report_data(post_path, n_draws=12 if quick else 64,
+                               sweep_draws=4 if quick else 24, seed=1,
+                               sweep_speeds_cam_rpm=np.array([2500.0, 3500.0]) if quick else None,
+                               progress=say)
+    paths = write_report(report, out)
+    say(f"report written to {paths['html']} and {paths['pdf']}")
+    return {"fit": fit_path, "posterior": post_path, **paths}

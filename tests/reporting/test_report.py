@@ -1,0 +1,103 @@
+"""End to end on the bundled dataset (tiny budgets): fit, sample, report; then check the report.
+
+The HTML is parsed and every section and figure must be there with an embedded image; every PDF
+page is rendered to pixels and must have content.
+"""
+
+from __future__ import annotations
+
+import json
+from html.parser import HTMLParser
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from valveid.cli import main
+from valveid.identification.workflow import run_demo
+from valveid.reporting.report import SECTION_IDS
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    return run_demo(out, quick=True)
+
+
+class _Collect(HTMLParser):
+    def __init__(self) -> None:
+        super().__init__()
+        self.sections: list[str] = []
+        self.figures: list[str] = []
+        self.images: list[str] = []
+        self.headings = 0
+        self._in_h2 = False
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if tag == "section":
+            self.sections.append(a.get("id"))
+        elif tag == "figure":
+            self.figures.append(a.get("id"))
+        elif tag == "img":
+            self.images.append(a.get("src", ""))
+        elif tag == "h2":
+            self.headings += 1
+
+
+def test_html_has_every_section_and_figure(demo):
+    parser = _Collect()
+    parser.feed(demo["html"].read_text(encoding="utf-8"))
+    assert parser.sections == list(SECTION_IDS)
+    assert parser.headings == len(SECTION_IDS)
+    expected = {"fig-correlation", "fig-corner", "fig-traces", "fig-kinematics", "fig-forces",
+                "fig-derived", "fig-sweep", "fig-record-0", "fig-record-1", "fig-residual-0",
+                "fig-residual-1"}
+    assert expected <= set(parser.figures)
+    assert len(parser.images) == len(parser.figures)
+    assert all(src.startswith("data:image/png;base64,") and len(src) > 2000
+               for src in parser.images), "figures must be embedded, not linked"
+    text = demo["html"].read_text(encoding="utf-8")
+    assert "SYNTHETIC" in text
+    assert "http://" not in text and "https://" not in text
+
+
+def test_every_pdf_page_has_content(demo):
+    pdfium = pytest.importorskip("pypdfium2")
+    pdf = pdfium.PdfDocument(str(demo["pdf"]))
+    parser = _Collect()
+    parser.feed(demo["html"].read_text(encoding="utf-8"))
+    assert len(pdf) >= len(parser.figures) + 1
+    for i in range(len(pdf)):
+        pixels = np.asarray(pdf[i].render(scale=0.5).to_pil().convert("L"), dtype=float)
+        ink = np.mean(pixels < 200)
+        assert ink > 0.002, f"page {i + 1} looks blank ({ink:.4f} of pixels inked)"
+
+
+def test_summary_and_fit_outputs(demo):
+    fit = json.loads(demo["fit"].read_text())
+    assert set(fit["parameters"]) >= {"alpha", "beta", "c_cam", "c_tappet", "c_valve"}
+    for entry in fit["parameters"].values():
+        assert {"value", "stderr", "bounds"} <= set(entry)
+    summary = json.loads(demo["summary"].read_text())
+    for p in summary["posterior"]["parameters"].values():
+        assert p["q05"] <= p["median"] <= p["q95"]
+    assert summary["provenance"]["inputs_sha256"]
+
+
+def test_cli_summary_and_predict(demo, tmp_path, capsys):
+    assert main(["summary", str(demo["posterior"]), "--json"]) == 0
+    parsed = json.loads(capsys.readouterr().out)
+    assert {"median", "q025", "q05", "q95", "q975", "ess", "rhat"} <= set(
+        parsed["parameters"]["alpha"])
+    bands = tmp_path / "bands.csv"
+    assert main(["predict", str(demo["posterior"]), "--engine-rpm", "5000", "--draws", "8",
+                 "-o", str(bands)]) == 0
+    frame = pd.read_csv(bands)
+    for q in ("valve_lift_mm", "valve_velocity_m_s", "valve_accel_m_s2", "tappet_disp_mm",
+              "force_cam_N"):
+        assert (frame[f"{q}_q05"] <= frame[f"{q}_median"] + 1e-12).all()
+        assert (frame[f"{q}_median"] <= frame[f"{q}_q95"] + 1e-12).all()
+    noisy = (frame["valve_lift_mm_noisy_q95"] - frame["valve_lift_mm_noisy_q05"]).mean()
+    clean = (frame["valve_lift_mm_q95"] - frame["valve_lift_mm_q05"]).mean()
+    assert noisy > clean, "measurement noise must widen the predictive band"
