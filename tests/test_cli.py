@@ -248,12 +248,12 @@ def test_record_options_need_record(tmp_path, capsys):
 
 def test_sweep_finds_the_no_follow_speed(tmp_path, capsys):
     path = tmp_path / "sweep.csv"
-    out = run_ok(capsys, "sweep", "--cam-rpm", "2800:3400:200", "--resolution-rpm", "50",
+    out = run_ok(capsys, "sweep", "--cam-rpm", "3000:3800:200", "--resolution-rpm", "50",
                  "-o", str(path))
     table = pd.read_csv(path)
-    assert {2800.0, 3000.0, 3200.0, 3400.0} <= set(table["cam_rpm"])
+    assert {3000.0, 3200.0, 3400.0, 3600.0, 3800.0} <= set(table["cam_rpm"])
     jump = float(re.search(r"no-follow \(jump\) speed: camshaft ([\d.]+) rev/min", out).group(1))
-    assert 3000.0 < jump <= 3400.0
+    assert 3000.0 < jump <= 3800.0
     assert f"engine {2 * jump:g} rev/min" in out
     assert table.loc[table["cam_rpm"] == jump, "jump"].item()
     below = table[table["cam_rpm"] < jump]

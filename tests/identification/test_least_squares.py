@@ -150,3 +150,23 @@ def test_bad_options_are_rejected(default_vt):
         fit(problem, method="bfgs")
     with pytest.raises(ConfigError, match="starts must be at least 1"):
         fit(problem, starts=0)
+
+
+def test_result_json_refers_to_record_files_relative_to_itself(default_vt, tmp_path):
+    from valveid.io.records import read_record, write_record
+
+    work = tmp_path / "project"
+    (work / "data").mkdir(parents=True)
+    (work / "out").mkdir()
+    write_record(work / "data" / "r.csv", noisy_records(default_vt, (1500.0,), 6.0, seed=2)[0])
+    problem = Problem([read_record(work / "data" / "r.csv")], default_vt, free=["alpha"],
+                      fixed={k: v for k, v in TRUTH.items() if k != "alpha"}, noise=SIGMA)
+    result = fit(problem, starts=1, seed=0)
+    result.to_json(work / "out" / "fit.json")
+    assert json.loads((work / "out" / "fit.json").read_text())["problem"]["records"] == [
+        {"path": "../data/r.csv"}]
+    moved = tmp_path / "moved"
+    (work).rename(moved)
+    again = FitResult.from_json(moved / "out" / "fit.json")
+    theta = np.array([[again.values["alpha"]]])
+    assert again.problem().chi_square(theta)[0] == pytest.approx(result.chi_square, rel=1e-9)

@@ -7,6 +7,7 @@ predictions can be compared with an independent solve at the records' own angles
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ import pytest
 from valveid.dynamics.simulate import ForwardModel
 from valveid.dynamics.solvers.compiled import NONFINITE
 from valveid.errors import ConfigError, ParameterError
-from valveid.identification.problem import DEFAULT_FREE, Problem
+from valveid.identification.problem import DEFAULT_FREE, Problem, rebase_paths
 from valveid.io.records import make_record, write_record
 
 TRUTH = {"alpha": 0.6, "beta": 0.4, "c_cam": 250.0, "c_valve": 120.0, "c_tappet": 90.0}
@@ -48,7 +49,7 @@ def test_default_free_names_and_bounds(problem):
     from valveid.parameters import REGISTRY
 
     assert problem.names == list(DEFAULT_FREE)
-    for name, (lo, hi) in zip(problem.names, problem.bounds):
+    for name, (lo, hi) in zip(problem.names, problem.bounds, strict=True):
         assert (lo, hi) == REGISTRY[name].fit_bounds
     assert problem.speeds == [1000.0, 2500.0]
     assert problem.ndata == 2 * 2 * 90
@@ -79,7 +80,7 @@ def test_nuisance_names_follow_registry_names(default_vt, records):
     assert prob.names == ["alpha", "beta",
                           "offset_valve_lift_mm_r0", "offset_tappet_disp_mm_r0", "phase_r0",
                           "offset_valve_lift_mm_r1", "offset_tappet_disp_mm_r1", "phase_r1"]
-    bounds = dict(zip(prob.names, prob.bounds.tolist()))
+    bounds = dict(zip(prob.names, prob.bounds.tolist(), strict=True))
     assert bounds["phase_r1"] == [-2.0, 2.0]
     assert bounds["offset_tappet_disp_mm_r0"] == [-0.2, 0.2]
 
@@ -194,6 +195,10 @@ def test_to_dict_from_dict_round_trip_with_files(default_vt, records, tmp_path):
     theta[prob.names.index("phase_r1")] = 0.3
     batch = np.array([theta, np.clip(theta * 1.05, prob.bounds[:, 0], prob.bounds[:, 1])])
     np.testing.assert_array_equal(again.log_posterior(batch), prob.log_posterior(batch))
+    # without a base directory paths are absolute; rebase_paths makes them relative again
+    absolute = prob.to_dict()
+    assert Path(absolute["records"][0]["path"]).is_absolute()
+    assert rebase_paths(absolute, tmp_path)["records"] == d["records"]
 
 
 def test_in_memory_records_are_stored_inline(problem):

@@ -35,11 +35,13 @@ class Events:
     separation : dict
         Contact name (``cam``, ``tappet``, ``valve``) to its separation (jump) intervals.
     valve_open : Interval or None
-        From the valve leaving the seat to its first return.
+        The lift event: the valve's open interval that holds its peak lift.
     seating_angle_deg, seating_velocity_m_s : float or None
-        First seat impact after the lift event, and the valve velocity there (negative: closing).
+        The seat impact that ends the lift event, and the valve velocity there (negative:
+        closing); None if the valve does not reseat within the revolution.
     bounces : list of Interval
-        Times the valve left the seat again after the first seating.
+        Every other open interval of the revolution: the valve leaving the seat again after
+        seating (in a periodic revolution, bounces of the previous closing come first).
     """
 
     separation: dict[str, list[Interval]]
@@ -130,10 +132,11 @@ def find_events(
     lifts = _open_intervals(angle_deg, seat_elastic)
     if not lifts:
         return Events(separation, None, None, None, [])
-    first = lifts[0]
-    seating = first.end_deg if first.end_deg < angle_deg[-1] else None
+    peak = angle_deg[int(np.argmin(seat_elastic))]
+    main = next(i for i in lifts if i.start_deg <= peak <= i.end_deg)
+    seating = main.end_deg if main.end_deg < angle_deg[-1] else None
     seat_v = None
     if seating is not None:
         k = int(np.searchsorted(angle_deg, seating)) - 1
         seat_v = float(valve_velocity[k] + valve_accel[k] * (seating - angle_deg[k]) / deg_per_s)
-    return Events(separation, first, seating, seat_v, lifts[1:])
+    return Events(separation, main, seating, seat_v, [i for i in lifts if i is not main])

@@ -1,0 +1,136 @@
+"""Identification benchmark: what a posterior costs, compiled path against the plain path.
+
+Run from the repository root::
+
+    python benchmarks/identify.py [--quick] [--out benchmarks/results/identify.json]
+
+On the bundled ``datasets/model_synthetic_B`` records at 1600, 2400 and 3000 camshaft rpm with
+5 free parameters (alpha, beta, c_cam, c_tappet, c_valve), in one run:
+
+1. forward solves per second inside the likelihood (batches of 32 parameter sets, as emcee's
+   walkers are evaluated);
+2. wall time of the multistart least-squares fit (``valveid fit``'s path);
+3. wall time of MCMC to convergence (``valveid sample``'s path; > 50 autocorrelation times and
+   tau settled, or the step limit);
+4. the same likelihood through scipy's LSODA on the pure-Python right-hand side (the plain
+   lmfit + emcee + scipy path a user would write) and through the Radau reference, per
+   parameter set, and the time-to-posterior those paths would need for the same number of
+   likelihood evaluations (a ratio measured in this run).
+
+Prints a table and writes JSON atomically. Nothing is asserted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+import valveid
+from valveid.identification.least_squares import fit
+from valveid.identification.problem import Problem
+from valveid.identification.workflow import sample_fit
+
+ROOT = Path(__file__).resolve().parents[1]
+SPEEDS = ("1600", "2400", "3000")
+FREE = ["alpha", "beta", "c_cam", "c_tappet", "c_valve"]
+
+
+def _problem() -> Problem:
+    folder = ROOT / "datasets" / "model_synthetic_B"
+    records = [valveid.read_record(folder / f"rec_{s}.csv") for s in SPEEDS]
+    return Problem(records, valveid.Valvetrain.default(), free=FREE)
+
+
+def _plain_likelihood_s(problem: Problem, theta: np.ndarray, solver: str) -> float:
+    """Wall time of one likelihood evaluation by per-record simulate calls."""
+    vt = problem.valvetrain
+    values = dict(zip(problem.names, theta))
+    start = time.perf_counter()
+    for rec in problem.records:
+        vt.simulate(rec.cam_rpm, params=values, solver=solver, angles_deg=rec.cam_angle_deg)
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="small budgets (smoke test)")
+    parser.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/identify.json")
+    args = parser.parse_args()
+    problem = _problem()
+    rng = np.random.default_rng(0)
+    lo, hi = problem.bounds[:, 0], problem.bounds[:, 1]
+    batch = problem.default_theta() + 0.05 * (hi - lo) * rng.uniform(-1, 1, (32, problem.k))
+    problem.log_likelihood(batch)  # compile / load the cache
+    start = time.perf_counter()
+    repeats = 2 if args.quick else 5
+    for _ in range(repeats):
+        problem.log_likelihood(batch)
+    like_s = (time.perf_counter() - start) / repeats
+    solves_per_s = 32 * len(problem.records) / like_s
+
+    start = time.perf_counter()
+    result = fit(problem, starts=2 if args.quick else 8, seed=1, profile=False)
+    fit_s = time.perf_counter() - start
+    work = Path(tempfile.mkdtemp(prefix="valveid-bench-"))
+    result.to_json(work / "fit.json")
+    start = time.perf_counter()
+    sampled = sample_fit(work / "fit.json", work / "post.h5", max_steps=200 if args.quick else 20000,
+                         check_every=100 if args.quick else 200, seed=1)
+    sample_s = time.perf_counter() - start
+    n_eval = sampled.n_evaluations
+
+    theta = np.array([result.values[n] for n in problem.names])
+    python_s = _plain_likelihood_s(problem, theta, "python")
+    reference_s = _plain_likelihood_s(problem, theta, "reference")
+    compiled_per_set = like_s / 32
+    rows = {
+        "likelihood_batch32_s": like_s,
+        "forward_solves_per_s": solves_per_s,
+        "fit_wall_s": fit_s,
+        "fit_evaluations": result.n_evaluations,
+        "sample_wall_s": sample_s,
+        "sample_steps": sampled.steps,
+        "sample_converged": sampled.converged,
+        "sample_message": sampled.message,
+        "sample_evaluations": n_eval,
+        "tau": [float(t) for t in sampled.tau],
+        "likelihood_per_set_compiled_s": compiled_per_set,
+        "likelihood_per_set_python_lsoda_s": python_s,
+        "likelihood_per_set_reference_s": reference_s,
+        "time_to_posterior_compiled_s": fit_s + sample_s,
+        "time_to_posterior_python_lsoda_est_s": (result.n_evaluations + n_eval) * python_s,
+        "time_to_posterior_reference_est_s": (result.n_evaluations + n_eval) * reference_s,
+    }
+    rows["ratio_python_lsoda_vs_compiled"] = (rows["time_to_posterior_python_lsoda_est_s"]
+                                              / rows["time_to_posterior_compiled_s"])
+    rows["ratio_reference_vs_compiled"] = (rows["time_to_posterior_reference_est_s"]
+                                           / rows["time_to_posterior_compiled_s"])
+    targets = {"fit_wall_s": 60.0, "sample_wall_s": 600.0}
+    for key, value in rows.items():
+        mark = ""
+        if key in targets:
+            mark = "PASS" if value <= targets[key] else "FAIL"
+            mark = f"  (target <= {targets[key]:.0f} s: {mark})"
+        text = f"{value:.4g}" if isinstance(value, float) else str(value)
+        print(f"{key:42s} {text}{mark}")
+    out = {"results": rows, "targets_s": targets, "quick": args.quick,
+           "records": [f"datasets/model_synthetic_B/rec_{s}.csv" for s in SPEEDS], "free": FREE,
+           "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
+                       "python": platform.python_version()},
+           "valveid": valveid.__version__, "date": time.strftime("%Y-%m-%dT%H:%M:%SZ",
+                                                              time.gmtime())}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    from valveid.io.atomic import atomic_write_text
+
+    atomic_write_text(args.out, json.dumps(out, indent=2, default=float) + "\n")
+
+
+if __name__ == "__main__":
+    main()

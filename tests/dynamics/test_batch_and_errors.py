@@ -1,0 +1,77 @@
+"""Batch solves equal one-by-one solves; bad parameters are refused before any solve."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from valveid.dynamics.solvers import compiled
+from valveid.errors import GeometryError, ParameterError
+from valveid.parameters import REGISTRY
+
+BATCH_RPM = 3000.0
+SETS = [dict(alpha=a, beta=b) for a, b in
+        [(0.8, 0.3), (0.2, 0.3), (1.0, 0.05), (0.5, 0.9), (0.3, 0.6), (0.95, 1.0)]]
+
+
+def test_batch_equals_one_by_one(default_vt):
+    """simulate_batch over six (alpha, beta) sets: every set solves (status OK) and its states
+    equal the one-by-one compiled simulate result within 1e-12 (same code path, parallel
+    threads must not share scratch memory); the sets really differ from each other."""
+    states, status, revs = default_vt.simulate_batch(BATCH_RPM, SETS, step_deg=0.5)
+    assert states.shape[0] == len(SETS)
+    np.testing.assert_array_equal(status, compiled.OK)
+    for k, params in enumerate(SETS):
+        single = default_vt.simulate(BATCH_RPM, params=params, step_deg=0.5)
+        f = single.frame
+        assert single.success and single.revolutions == revs[k]
+        np.testing.assert_allclose(states[k, :, 0], f["valve_lift_mm"] * 1e-3, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(states[k, :, 1], f["tappet_disp_mm"] * 1e-3, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(np.degrees(states[k, :, 3]), f["follower_angle_deg"],
+                                   rtol=0, atol=1e-10)
+        nq = states.shape[2] // 2
+        np.testing.assert_allclose(states[k, :, nq], f["valve_velocity_m_s"], rtol=0, atol=1e-9)
+    tappet = states[:, :, 1]
+    assert np.ptp(tappet.max(axis=1)) > 1e-5  # alpha and beta change the plunger travel
+
+
+def test_unknown_parameter_lists_valid_names(default_vt):
+    with pytest.raises(ParameterError, match="unknown parameter 'nope'") as info:
+        default_vt.simulate(1000.0, params={"nope": 1.0})
+    message = str(info.value)
+    assert all(name in message for name in REGISTRY)
+
+
+def test_close_misspelling_is_suggested(default_vt):
+    with pytest.raises(ParameterError, match="did you mean.*k_cam"):
+        default_vt.simulate(1000.0, params={"k_cma": 1e8})
+
+
+@pytest.mark.parametrize(("name", "value"), [("alpha", 1.5), ("beta", -0.1),
+                                             ("k_cam", 1e12), ("valve_mass", float("nan"))])
+def test_out_of_bounds_is_refused_before_solving(default_vt, monkeypatch, name, value):
+    """Out of bounds (or non-finite) values raise ParameterError naming the parameter, and no
+    solver is ever called (the compiled entry points are replaced by tripwires)."""
+    def tripwire(*args, **kwargs):
+        raise AssertionError("a solver ran before the parameters were checked")
+
+    monkeypatch.setattr(compiled, "solve_periodic", tripwire)
+    monkeypatch.setattr(compiled, "solve_periodic_batch", tripwire)
+    with pytest.raises(ParameterError, match=name):
+        default_vt.simulate(1000.0, params={name: value})
+    with pytest.raises(ParameterError, match=name):
+        default_vt.simulate_batch(1000.0, [{}, {name: value}])
+
+
+def test_spring_preload_below_follower_push_is_refused(default_vt):
+    """A valve spring weaker than the follower's static push on the valve (~51 N) leaves no
+    equilibrium on the base circle (the valve would never close): GeometryError."""
+    with pytest.raises(GeometryError, match="no static equilibrium"):
+        default_vt.simulate(1000.0, params={"spring_preload": 10.0})
+    default_vt.simulate(1000.0, params={"spring_preload": 80.0})  # above the push: fine
+
+
+@pytest.mark.parametrize("speed", [0.0, -100.0, float("inf")])
+def test_bad_speed_is_refused(default_vt, speed):
+    with pytest.raises(ParameterError):
+        default_vt.simulate(speed)
