@@ -28,7 +28,13 @@ import numpy as np
 
 from valveid.errors import ConfigError, ValveidError
 
-__all__ = ["ArvizDependencyError", "to_inference_data", "write_netcdf", "read_netcdf"]
+__all__ = [
+    "ArvizDependencyError",
+    "from_posterior",
+    "read_netcdf",
+    "to_inference_data",
+    "write_netcdf",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -166,6 +172,52 @@ def to_inference_data(
     for group in groups:  # the same attributes on every group (ArviZ versions differ here)
         obj[group].attrs.update(attrs)
     return obj
+
+
+def from_posterior(
+    posterior: Any,
+    *,
+    posterior_predictive: Mapping[str, np.ndarray] | None = None,
+    observed: Mapping[str, np.ndarray] | None = None,
+    coords: Mapping[str, Any] | None = None,
+    attrs: Mapping[str, Any] | None = None,
+) -> Any:
+    """:func:`to_inference_data` for a loaded posterior (burn-in removed, thinned).
+
+    Parameters
+    ----------
+    posterior : valveid.identification.posterior.Posterior
+        Or any object with ``names``, ``walkers``, ``samples`` (flat ``(steps * walkers, k)``
+        in emcee's step-major order) and ``log_prob`` (``(steps * walkers,)``); ``path``,
+        ``burn_in``, ``thin``, ``converged`` and ``seed`` are copied into the attributes
+        when present. (Duck-typed so that :mod:`valveid.io` does not import identification.)
+    posterior_predictive, observed, coords, attrs
+        As :func:`to_inference_data`.
+    """
+    names = list(posterior.names)
+    walkers = int(posterior.walkers)
+    samples = np.asarray(posterior.samples, dtype=float)
+    if samples.ndim != 2 or samples.shape[1] != len(names) or samples.shape[0] % walkers:
+        raise ConfigError(
+            f"posterior samples have shape {samples.shape}; expected (steps * {walkers} "
+            f"walkers, {len(names)} parameters)"
+        )
+    chain = samples.reshape(-1, walkers, len(names))
+    log_prob = np.asarray(posterior.log_prob, dtype=float).reshape(chain.shape[0], walkers)
+    facts = {}
+    for key in ("path", "burn_in", "thin", "converged", "seed"):
+        value = getattr(posterior, key, None)
+        if value is not None:
+            facts[f"valveid_{key}"] = int(value) if isinstance(value, bool) else value
+    return to_inference_data(
+        chain,
+        names,
+        log_prob,
+        posterior_predictive=posterior_predictive,
+        observed=observed,
+        coords=coords,
+        attrs={**facts, **(attrs or {})},
+    )
 
 
 def _point_dim(name: str, coords: Mapping[str, Any], size: int) -> str:

@@ -10,7 +10,7 @@ are optional: ``pip install valveid[rig]``. See docs/rig-import.md.
 from __future__ import annotations
 
 from valveid.io.rig.channel_map import ChannelMap, read_channel_map
-from valveid.io.rig.importer import RigImport, analyse_rig_file, import_rig_file
+from valveid.io.rig.importer import RigImport, analyse_rig_file, import_rig_file, write_records
 from valveid.io.rig.rigfile import ChannelData, RigDependencyError, RigFile
 
 __all__ = [
@@ -22,4 +22,5 @@ __all__ = [
     "analyse_rig_file",
     "import_rig_file",
     "read_channel_map",
+    "write_records",
 ]

@@ -46,6 +46,7 @@ __all__ = [
     "angle_from_rig",
     "import_rig_file",
     "read_rig_file",
+    "write_records",
 ]
 
 logger = logging.getLogger(__name__)
@@ -282,6 +283,7 @@ def analyse_rig_file(
     groups = speed_steps(cycles.cam_rpm, cmap.speed_tolerance)
     ctx = _Context(rig, cmap, base, cycles, converted, offsets, int((~covered).sum()), len(groups))
     steps = [_step(ctx, number, group) for number, group in enumerate(groups, start=1)]
+    steps = _count_skipped(steps)
     grid = cmap.grid_start_deg + offsets
     result = RigImport(
         rig.path, rig.format, rig.sha256, cmap, base, cycles, steps, grid, int((~covered).sum())
@@ -305,6 +307,23 @@ def analyse_rig_file(
         )
         raise InputFileError(rig.path, msg)
     return result
+
+
+def _count_skipped(steps: list[StepResult]) -> list[StepResult]:
+    """Add the file-wide counts of skipped steps and their cycles to every record."""
+    skipped = [s for s in steps if s.record is None]
+    extra = {
+        "steps_skipped": str(len(skipped)),
+        "cycles_in_skipped_steps": str(sum(int(s.cycles.size) for s in skipped)),
+    }
+    out = []
+    for step in steps:
+        rec = step.record
+        if rec is not None:
+            meta = {**rec.metadata, **extra}
+            rec = Record(rec.path, rec.cam_rpm, rec.cam_angle_deg, rec.channels, meta)
+        out.append(replace(step, record=rec))
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -449,24 +468,36 @@ def import_rig_file(
     >>> paths = import_rig_file("run12.mf4", "rig3.toml", "records/")  # doctest: +SKIP
     """
     result = analyse_rig_file(path, channel_map_path)
+    return write_records(result, out_dir, suffix=suffix)
+
+
+def write_records(
+    result: RigImport, out_dir: str | os.PathLike[str], *, suffix: str = ".csv"
+) -> list[Path]:
+    """Write the records of :func:`analyse_rig_file`'s result, one per kept speed step.
+
+    Parameters
+    ----------
+    result : RigImport
+    out_dir : str or os.PathLike
+        Created if need be; records are named ``<stem>_step<NN>_<rpm>rpm<suffix>``.
+    suffix : {".csv", ".parquet"}
+        Record format.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The records written, in time order.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    stem = Path(path).stem
-    skipped = len(result.skipped)
-    skipped_cycles = sum(int(s.cycles.size) for s in result.skipped)
+    stem = Path(result.path).stem
     written = []
     for step in result.steps:
         if step.record is None:
             continue
-        rec = step.record
-        meta = {
-            **rec.metadata,
-            "steps_skipped": str(skipped),
-            "cycles_in_skipped_steps": str(skipped_cycles),
-        }
-        rec = Record(rec.path, rec.cam_rpm, rec.cam_angle_deg, rec.channels, meta)
         target = out / f"{stem}_step{step.number:02d}_{round(step.cam_rpm)}rpm{suffix}"
-        write_record(target, rec)
+        write_record(target, step.record)
         written.append(target)
         logger.info(
             "wrote %s: %.2f cam rpm, %d cycles (%d dropped)",
