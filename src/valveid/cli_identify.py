@@ -242,6 +242,10 @@ def _add_export(parser: argparse.ArgumentParser) -> None:
                         help="also write the posterior summary as plain JSON")
     parser.add_argument("--csv", type=Path, metavar="TABLE.csv",
                         help="also write the posterior summary table as CSV")
+    parser.add_argument("--predictive-draws", type=int, default=400,
+                        help="posterior samples (the last steps of every walker) re-simulated "
+                             "for the ArviZ posterior-predictive group (default 400; 0: none)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the predictive noise")
 
 
 def _run_export(args: argparse.Namespace) -> int:
@@ -252,7 +256,9 @@ def _run_export(args: argparse.Namespace) -> int:
         raise ConfigError("give at least one of --arviz, --fit-json, --csv")
     post = Posterior.load(args.posterior)
     if args.arviz:
-        write_netcdf(from_posterior(post), args.arviz)
+        predictive, observed = _posterior_predictive(post, args.predictive_draws, args.seed)
+        write_netcdf(from_posterior(post, posterior_predictive=predictive, observed=observed),
+                     args.arviz)
     if args.fit_json:
         write_text(args.fit_json, json.dumps(post.summary(), indent=2, default=float) + "\n",
                    "summary JSON")
@@ -260,6 +266,32 @@ def _run_export(args: argparse.Namespace) -> int:
         write_csv(args.csv, post.summary_frame().reset_index(), "summary table")
     print(f"exported {args.posterior}")
     return 0
+
+
+def _posterior_predictive(post, draws: int, seed: int) -> tuple[dict | None, dict | None]:
+    """Replicated records (model plus measurement noise) for the last steps of every walker."""
+    from valveid.identification.results import FitResult
+
+    if draws <= 0:
+        return None, None
+    fit = FitResult.from_dict(json.loads(post.definition))
+    problem = fit.problem()
+    chain = post.samples.reshape(-1, post.walkers, len(post.names))
+    steps = max(1, min(chain.shape[0], draws // post.walkers))
+    rng = np.random.default_rng(seed)
+    predictive, observed = {}, {}
+    for i, rec in enumerate(problem.records):
+        for ch, values in rec.channels.items():
+            key = f"{ch}_r{i}"
+            observed[key] = np.asarray(values)
+            predictive[key] = np.empty((steps, post.walkers, values.size))
+        for s in range(steps):
+            for w in range(post.walkers):
+                model = problem.predict(chain[-steps + s, w], i)
+                for ch in rec.channels:
+                    noise = rng.normal(0.0, fit.noise_sigma.get(ch, 0.0), model[ch].size)
+                    predictive[f"{ch}_r{i}"][s, w] = model[ch] + noise
+    return predictive, observed
 
 
 IDENTIFY_COMMANDS: tuple[Command, ...] = (

@@ -101,3 +101,19 @@ def test_cli_summary_and_predict(demo, tmp_path, capsys):
     noisy = (frame["valve_lift_mm_noisy_q95"] - frame["valve_lift_mm_noisy_q05"]).mean()
     clean = (frame["valve_lift_mm_q95"] - frame["valve_lift_mm_q05"]).mean()
     assert noisy > clean, "measurement noise must widen the predictive band"
+
+
+def test_cli_export_arviz_with_posterior_predictive(demo, tmp_path):
+    az = pytest.importorskip("arviz")
+    out = tmp_path / "posterior.nc"
+    table = tmp_path / "summary.csv"
+    assert main(["export", str(demo["posterior"]), "--arviz", str(out), "--csv", str(table),
+                 "--predictive-draws", "30"]) == 0
+    data = az.from_netcdf(out)
+    assert {"posterior", "posterior_predictive", "observed_data"} <= set(data.groups())
+    assert "alpha" in data.posterior and "valve_lift_mm_r0" in data.posterior_predictive
+    observed = data.observed_data["valve_lift_mm_r0"].values
+    replicated = data.posterior_predictive["valve_lift_mm_r0"].values
+    assert replicated.shape[-1] == observed.size
+    assert np.abs(np.median(replicated, axis=(0, 1)) - observed).max() < 0.05  # mm
+    assert "median" in pd.read_csv(table).columns
