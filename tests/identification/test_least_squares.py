@@ -170,3 +170,25 @@ def test_result_json_refers_to_record_files_relative_to_itself(default_vt, tmp_p
     again = FitResult.from_json(moved / "out" / "fit.json")
     theta = np.array([[again.values["alpha"]]])
     assert again.problem().chi_square(theta)[0] == pytest.approx(result.chi_square, rel=1e-9)
+
+
+def test_phase_and_offset_nuisance_are_recovered(default_vt):
+    rng = np.random.default_rng(7)
+    angles = np.arange(-150.0, 150.0, 2.0)
+    phase, offset = 0.6, 0.03  # cam deg, mm
+    frame = default_vt.simulate(2000.0, params=TRUTH, angles_deg=angles + phase).frame
+    lift = frame["valve_lift_mm"].to_numpy() + offset + rng.normal(0, 0.002, angles.size)
+    tappet = frame["tappet_disp_mm"].to_numpy() + rng.normal(0, 0.0005, angles.size)
+    record = make_record(angles, 2000.0, {"valve_lift_mm": lift, "tappet_disp_mm": tappet})
+    problem = Problem([record], default_vt, free=["alpha"],
+                      fixed={k: v for k, v in TRUTH.items() if k != "alpha"},
+                      nuisance=True, noise={"valve_lift_mm": 0.002})  # tappet noise estimated
+    result = fit(problem, starts=2, seed=3)
+    truth = {"alpha": 0.6, "phase_r0": phase, "offset_valve_lift_mm_r0": offset,
+             "offset_tappet_disp_mm_r0": 0.0}
+    for name, value in truth.items():
+        assert abs(result.values[name] - value) < 3 * result.stderr[name], name
+        assert result.verdicts[name] == "identifiable", name
+    assert result.noise_sigma["valve_lift_mm"] == 0.002  # given: kept
+    assert result.noise_sigma["tappet_disp_mm"] == pytest.approx(0.0005, rel=0.15)
+    assert result.problem_definition["noise"]["given"] == ["valve_lift_mm"]

@@ -208,3 +208,15 @@ def test_in_memory_records_are_stored_inline(problem):
     theta = truth_theta(problem)[None, :]
     assert again.log_likelihood(theta)[0] == problem.log_likelihood(theta)[0]
     assert again.noise.sigma == problem.noise.sigma
+
+
+def test_valve_velocity_channel_is_interpolated(default_vt):
+    angles = np.arange(-100.0, 100.0, 1.3)
+    frame = default_vt.simulate(2000.0, params=TRUTH, angles_deg=angles).frame
+    rec = make_record(angles, 2000.0, {"valve_velocity_m_s": frame["valve_velocity_m_s"]})
+    prob = Problem([rec], default_vt, free=["alpha"], noise={"valve_velocity_m_s": 0.01},
+                   fixed={k: v for k, v in TRUTH.items() if k != "alpha"})
+    pred = prob.predict([0.6], 0)["valve_velocity_m_s"]
+    data = rec.channels["valve_velocity_m_s"]
+    assert np.max(np.abs(pred - data)) < 0.01 * np.max(np.abs(data))
+    assert np.sqrt(np.mean((pred - data) ** 2)) < 1e-3  # m/s

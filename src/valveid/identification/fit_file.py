@@ -16,12 +16,12 @@ Command-line options given explicitly win over the file.
 from __future__ import annotations
 
 import difflib
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from valveid.errors import ConfigError, InputFileError, MissingFileError
+from valveid.errors import ConfigError
+from valveid.io.toml_file import read_toml
 
 _KEYS: dict[str, tuple[str, ...] | None] = {
     "fit": ("free", "starts", "seed", "profile"),
@@ -58,8 +58,9 @@ def _check_keys(source: str, section: str, table: Any, valid: tuple[str, ...] | 
             if key not in valid:
                 close = difflib.get_close_matches(key, valid, n=1)
                 hint = f" (did you mean {close[0]}?)" if close else ""
-                raise ConfigError(f"{source}: unknown key '{section}.{key}'{hint}; valid: "
-                                  f"{', '.join(valid)}")
+                raise ConfigError(
+                    f"{source}: unknown key '{section}.{key}'{hint}; valid: {', '.join(valid)}"
+                )
     return table
 
 
@@ -75,16 +76,22 @@ def parse_fit_config(data: dict[str, Any], source: str = "<config>") -> FitConfi
         if section not in _KEYS:
             close = difflib.get_close_matches(section, _KEYS, n=1)
             hint = f" (did you mean [{close[0]}]?)" if close else ""
-            raise ConfigError(f"{source}: unknown section [{section}]{hint}; valid: "
-                              f"{', '.join(_KEYS)}")
+            raise ConfigError(
+                f"{source}: unknown section [{section}]{hint}; valid: {', '.join(_KEYS)}"
+            )
     tables = {s: _check_keys(source, s, data.get(s, {}), v) for s, v in _KEYS.items()}
     fit, sample = tables["fit"], tables["sample"]
     free = fit.get("free")
-    if free is not None and (not isinstance(free, list) or not all(isinstance(n, str) for n in free)):
+    if free is not None and (
+        not isinstance(free, list) or not all(isinstance(n, str) for n in free)
+    ):
         raise ConfigError(f"{source}: 'fit.free' must be a list of parameter names")
     for name, box in tables["bounds"].items():
-        if not (isinstance(box, list) and len(box) == 2
-                and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in box)):
+        if not (
+            isinstance(box, list)
+            and len(box) == 2
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in box)
+        ):
             raise ConfigError(f"{source}: 'bounds.{name}' must be [lower, upper]")
     nuisance = tables["nuisance"] if tables["nuisance"] else False
     return FitConfig(
@@ -92,11 +99,14 @@ def parse_fit_config(data: dict[str, Any], source: str = "<config>") -> FitConfi
         starts=_int(source, "fit.starts", fit["starts"], 1) if "starts" in fit else None,
         seed=_int(source, "fit.seed", fit["seed"], 0) if "seed" in fit else None,
         profile=bool(fit["profile"]) if "profile" in fit else None,
-        fixed=dict(tables["fixed"]), bounds={k: list(v) for k, v in tables["bounds"].items()},
-        priors={k: dict(v) for k, v in tables["priors"].items()}, noise=dict(tables["noise"]),
+        fixed=dict(tables["fixed"]),
+        bounds={k: list(v) for k, v in tables["bounds"].items()},
+        priors={k: dict(v) for k, v in tables["priors"].items()},
+        noise=dict(tables["noise"]),
         nuisance=nuisance,
-        sample={k: _int(source, f"sample.{k}", v, 0 if k == "seed" else 1)
-                for k, v in sample.items()},
+        sample={
+            k: _int(source, f"sample.{k}", v, 0 if k == "seed" else 1) for k, v in sample.items()
+        },
     )
 
 
@@ -107,13 +117,5 @@ def read_fit_config(path: str | Path) -> FitConfig:
     ------
     MissingFileError, InputFileError, ConfigError
     """
-    path = Path(path)
-    if not path.is_file():
-        raise MissingFileError(str(path), "identification config")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except UnicodeDecodeError:
-        raise InputFileError(str(path), "not a UTF-8 text TOML file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputFileError(str(path), f"not valid TOML: {exc}") from None
+    data = read_toml(path, "identification config")
     return parse_fit_config(data, str(path))

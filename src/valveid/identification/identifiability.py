@@ -11,8 +11,9 @@ that eigenvalues and sensitivities of parameters with different units are compar
   standard deviations (root-sum-square) the records move when the parameter crosses its
   whole box, to first order.
 * **Profile likelihood** (optional, costs ``k * points`` small fits): the parameter is fixed
-  at each of ``points`` values spread over the box, the others are re-optimised from the
-  best fit for a few iterations, and the increase of chi-square over the optimum is returned.
+  at each of ``points`` values spread over the box, the others are re-optimised for a few
+  iterations, walking outwards from the best fit (each grid point starts from its
+  neighbour's solution), and the increase of chi-square over the optimum is returned.
 
 Verdict rules (:func:`verdicts`)
 --------------------------------
@@ -23,15 +24,16 @@ parameters whose value is near zero, e.g. offsets, from looking unidentified):
   ``rse > 1`` (or the standard error is not finite); the profile was computed and its
   delta chi-square stays below 3.84 (the 95 % point of chi-square with 1 degree of freedom)
   on every side of the estimate that the box leaves room for.
-* **"poorly identified"** if not the above and any of: ``rse > 0.25``; the profile stays
-  below 3.84 on one side (only a one-sided bound).
+* **"poorly identified"** if not the above and any of: ``rse > 0.25``; the estimate is at a
+  bound of the box; the profile stays below 3.84 on one side (only a one-sided bound).
 * **"identifiable"** otherwise.
 """
 
 from __future__ import annotations
 
 import logging
-from typing import TYPE_CHECKING, Any, Callable
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -44,6 +46,9 @@ CHI2_95_1DOF = 3.841458820694124
 SENSITIVITY_FLOOR = 1e-6
 RSE_NOT_IDENTIFIABLE = 1.0
 RSE_POOR = 0.25
+#: Profile delta chi-square beyond which the farther grid points of that side are not
+#: re-optimised (their value is then an upper bound of the profile).
+PROFILE_STOP = 100.0
 
 
 def fisher_summary(jac_scaled: np.ndarray, names: list[str]) -> dict[str, Any]:
@@ -75,8 +80,9 @@ def fisher_summary(jac_scaled: np.ndarray, names: list[str]) -> dict[str, Any]:
         "fisher": fisher,
         "eigenvalues": [float(e) for e in eig],
         "condition_number": float(cond),
-        "weakest_direction": {n: float(v) for n, v in zip(names, weak)},
-        "sensitivity": {n: float(s) for n, s in zip(names, np.linalg.norm(jac_scaled, axis=0))},
+        "weakest_direction": {n: float(v) for n, v in zip(names, weak, strict=True)},
+        "sensitivity": {n: float(s) for n, s in
+                        zip(names, np.linalg.norm(jac_scaled, axis=0), strict=True)},
     }
 
 
@@ -108,7 +114,8 @@ def covariance_scaled(fisher: np.ndarray, sensitivity: np.ndarray) -> np.ndarray
 
 def profile_likelihood(problem: Problem, theta: np.ndarray, chi2_best: float,
                        refit: Callable[[np.ndarray, int], tuple[np.ndarray, float]], *,
-                       points: int = 7) -> dict[str, dict[str, list[float]]]:
+                       points: int = 7, names: list[str] | None = None
+                       ) -> dict[str, dict[str, list[float]]]:
     """Delta chi-square profiles, one per free parameter.
 
     Parameters
@@ -123,22 +130,47 @@ def profile_likelihood(problem: Problem, theta: np.ndarray, chi2_best: float,
         ``fixed_index`` from ``x0`` (a few iterations).
     points : int
         Grid values per parameter, evenly spread over the box (ends included).
+    names : list of str, optional
+        Parameters to profile; default all.
 
     Returns
     -------
     dict
-        name -> ``{"grid": [...], "delta_chi_square": [...]}`` (``inf`` where the solve failed).
+        name -> ``{"grid": [...], "delta_chi_square": [...], "reoptimised": [...]}``
+        (``inf`` where the solve failed; points not re-optimised carry an upper bound).
     """
     out: dict[str, dict[str, list[float]]] = {}
     for j, name in enumerate(problem.names):
+        if names is not None and name not in names:
+            continue
         grid = np.linspace(problem.bounds[j, 0], problem.bounds[j, 1], points)
-        delta = []
-        for value in grid:
-            x0 = np.array(theta, dtype=float)
-            x0[j] = value
-            _, chi2 = refit(x0, j)
-            delta.append(float(chi2 - chi2_best))
-        out[name] = {"grid": [float(g) for g in grid], "delta_chi_square": delta}
+        delta = np.full(points, np.inf)
+        # walk outwards from the optimum on each side, each point starting from its
+        # neighbour's re-optimised parameters (continuation: few iterations suffice)
+        below = [i for i in range(points - 1, -1, -1) if grid[i] <= theta[j]]
+        above = [i for i in range(points) if grid[i] > theta[j]]
+        refitted = np.zeros(points, dtype=bool)
+        for side in (below, above):
+            x_prev = np.array(theta, dtype=float)
+            for n_done, i in enumerate(side):
+                x0 = x_prev.copy()
+                x0[j] = grid[i]
+                x, chi2 = refit(x0, j)
+                delta[i] = chi2 - chi2_best
+                refitted[i] = True
+                if np.isfinite(chi2):
+                    x_prev = x
+                if delta[i] > PROFILE_STOP and n_done + 1 < len(side):
+                    # far beyond 3.84 already: the rest of this side only gets an upper
+                    # bound (the others held at this point's optimum), in one batch
+                    rest = side[n_done + 1:]
+                    xs = np.repeat(x_prev[None, :], len(rest), axis=0)
+                    xs[:, j] = grid[rest]
+                    delta[rest] = problem.chi_square(xs) - chi2_best
+                    break
+        out[name] = {"grid": [float(g) for g in grid],
+                     "delta_chi_square": [float(d) for d in delta],
+                     "reoptimised": [bool(r) for r in refitted]}
         logger.debug("profile %s: %s", name, np.round(delta, 2))
     return out
 
@@ -159,7 +191,8 @@ def _profile_sides(profile: dict[str, list[float]], value: float, width: float
 
 def verdicts(problem: Problem, theta: np.ndarray, stderr: np.ndarray,
              sensitivity: dict[str, float],
-             profiles: dict[str, dict[str, list[float]]] | None = None) -> dict[str, dict[str, Any]]:
+             profiles: dict[str, dict[str, list[float]]] | None = None
+             ) -> dict[str, dict[str, Any]]:
     """Verdict per parameter by the rules of the module docstring.
 
     Returns
@@ -184,6 +217,9 @@ def verdicts(problem: Problem, theta: np.ndarray, stderr: np.ndarray,
             bad.append(f"relative standard error {rse:.3g} > {RSE_NOT_IDENTIFIABLE:g}")
         elif rse > RSE_POOR:
             poor.append(f"relative standard error {rse:.3g} > {RSE_POOR:g}")
+        lo, hi = problem.bounds[j]
+        if min(float(theta[j]) - lo, hi - float(theta[j])) <= 1e-6 * width:
+            poor.append("estimate at a bound of the box (the box, not the data, limits it)")
         prof = profiles.get(name) if profiles else None
         if prof is not None:
             sides, flat = _profile_sides(prof, float(theta[j]), width)

@@ -12,7 +12,8 @@ handled natively) from several starts:
 3. if the noise of some channel was not given, the fit above uses a rough guess
    (0.01 channel units); the noise is then estimated per channel from the residuals at the
    best fit, ``sigma_c^2 = SS_c / (n_c - k n_c / n)`` (the ``k`` degrees of freedom shared in
-   proportion to the samples), and the fit is repeated once from the best point with it;
+   proportion to the samples), and the fit is repeated once with it, from the
+   :data:`REFITS` end points that are best under the new weights;
 4. at the optimum the Jacobian is recomputed with central differences; the covariance of the
    box-scaled parameters is ``inv(Js^T Js)`` (no rescaling by the reduced chi-square: the
    residuals are already divided by the given or estimated noise), giving standard errors,
@@ -25,7 +26,8 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import lmfit
 import numpy as np
@@ -34,13 +36,17 @@ from scipy.stats import qmc
 import valveid
 from valveid.errors import ConfigError
 from valveid.identification import identifiability as ident
-from valveid.identification.problem import Problem
+from valveid.identification.problem import FAILED_RESIDUAL, Problem
 from valveid.identification.results import FitResult
 
 logger = logging.getLogger(__name__)
 
 METHODS = ("least_squares", "leastsq", "nelder", "powell")
 REL_STEP = 1e-2
+#: End points re-fitted after the noise estimate (best first, under the new weights).
+REFITS = 3
+#: Residual evaluations per re-fit of a profile point.
+PROFILE_NFEV = 15
 #: scipy ``least_squares`` tolerances (relative change of cost, step and gradient).
 TOLERANCES = {"ftol": 1e-7, "xtol": 1e-7, "gtol": 1e-8}
 
@@ -64,7 +70,9 @@ def fit(problem: Problem, *, starts: int = 8, seed: int | np.random.Generator | 
     progress : bool or callable, optional
         ``True`` shows a tqdm bar over the starts; a callable gets ``(done, total)``.
     profile : bool
-        Also compute profile likelihoods (``k * profile_points`` short re-fits).
+        Also compute profile likelihoods of the registry (physical) parameters
+        (``profile_points`` short re-fits each; nuisance terms are judged from the Fisher
+        information alone).
     profile_points : int
     max_nfev : int, optional
         Residual evaluations per start; default ``30 * (k + 1)``.
@@ -101,13 +109,18 @@ def fit(problem: Problem, *, starts: int = 8, seed: int | np.random.Generator | 
     if estimate and math.isfinite(best["chi2"]):
         sigma = estimate_noise(problem, best["x"])
         final = problem.with_noise(sigma)
-        logger.info("estimated noise %s; refitting", sigma)
-        best = _minimize(final, best["x"], method=method, max_nfev=nfev, rel_step=rel_step)
+        # the new weights move the optimum: refit from the best few end points under them
+        ends = final.chi_square(np.array([r["x"] for r in runs]))
+        order = [i for i in np.argsort(ends)[:REFITS] if np.isfinite(ends[i])]
+        logger.info("estimated noise %s; refitting from %d end points", sigma, len(order))
+        refits = [_minimize(final, runs[i]["x"], method=method, max_nfev=nfev,
+                            rel_step=rel_step) for i in order]
+        best = min(refits, key=lambda r: r["chi2"]) if refits else best
     # chi-square of every start's end point under the final noise, in one batch
     chi2_ends = final.chi_square(np.array([r["x"] for r in runs]))
     result = _summarise(final, best, runs, x0s, chi2_ends, rel_step=rel_step, profile=profile,
                         profile_points=profile_points, method=method,
-                        seed=seed if isinstance(seed, (int, np.integer)) else None)
+                        seed=int(seed) if isinstance(seed, (int, np.integer)) else None)
     n_eval = problem.evaluations + (final.evaluations if final is not problem else 0)
     n_fail = problem.failures + (final.failures if final is not problem else 0)
     return dataclasses.replace(result, n_evaluations=n_eval, n_failures=n_fail)
@@ -143,7 +156,7 @@ def _minimize(problem: Problem, x0: np.ndarray, *, method: str, max_nfev: int,
     """One lmfit minimisation from ``x0`` (optionally with one parameter held fixed)."""
     names = problem.names
     params = lmfit.Parameters()
-    for j, name in enumerate(names):
+    for j in range(len(names)):
         lo, hi = problem.bounds[j]
         value = float(np.clip(x0[j], lo, hi))
         params.add(_lmfit_name(j), value=value, min=float(lo), max=float(hi),
@@ -166,7 +179,7 @@ def _minimize(problem: Problem, x0: np.ndarray, *, method: str, max_nfev: int,
                          calc_covar=False, **kws)
     x = vector(out.params)
     chi2 = float(out.chisqr) if out.residual is not None else math.inf
-    if not math.isfinite(chi2) or np.all(out.residual == 1e3):
+    if not math.isfinite(chi2) or np.all(out.residual == FAILED_RESIDUAL):
         chi2 = math.inf
     return {"x": x, "chi2": chi2, "success": bool(out.success),
             "message": str(out.message), "nfev": int(out.nfev), "aborted": bool(out.aborted)}
@@ -217,25 +230,26 @@ def _summarise(problem: Problem, best: dict[str, Any], runs: list[dict[str, Any]
     profiles = None
     if profile:
         def refit(x0: np.ndarray, j: int) -> tuple[np.ndarray, float]:
-            r = _minimize(problem, x0, method=method, max_nfev=5 * k, rel_step=rel_step,
+            r = _minimize(problem, x0, method=method, max_nfev=PROFILE_NFEV, rel_step=rel_step,
                           fixed_index=j)
             return r["x"], r["chi2"]
 
-        profiles = ident.profile_likelihood(problem, x, chi2, refit, points=profile_points)
+        profiles = ident.profile_likelihood(problem, x, chi2, refit, points=profile_points,
+                                            names=problem.names_physical)
     verdicts = ident.verdicts(problem, x, stderr, summary["sensitivity"], profiles)
     n = problem.ndata
     aic = n * math.log(chi2 / n) + 2 * k if chi2 > 0 else -math.inf
     bic = n * math.log(chi2 / n) + math.log(n) * k if chi2 > 0 else -math.inf
     raw = problem.raw_residuals(x)
     record_rms = []
-    for i, (rec, r) in enumerate(zip(problem.records, raw)):
+    for i, (rec, r) in enumerate(zip(problem.records, raw, strict=True)):
         row: dict[str, Any] = {"record": i, "path": rec.path, "cam_rpm": rec.cam_rpm}
         row.update({c: float(np.sqrt(np.mean(v * v))) for c, v in r.items()})
         record_rms.append(row)
     starts = [{"start": problem.values(x0), "value": problem.values(r["x"]),
                "chi_square": float(c), "success": r["success"], "message": r["message"],
-               "nfev": r["nfev"]} for x0, r, c in zip(x0s, runs, chi2_ends)]
-    at_bound = [n_ for n_, v, (lo, hi) in zip(names, x, problem.bounds)
+               "nfev": r["nfev"]} for x0, r, c in zip(x0s, runs, chi2_ends, strict=True)]
+    at_bound = [n_ for n_, v, (lo, hi) in zip(names, x, problem.bounds, strict=True)
                 if min(v - lo, hi - v) <= 1e-6 * (hi - lo)]
     success = bool(best["success"]) and math.isfinite(chi2)
     message = best["message"]
@@ -244,8 +258,9 @@ def _summarise(problem: Problem, best: dict[str, Any], runs: list[dict[str, Any]
     return FitResult(
         names=list(names),
         values=problem.values(x),
-        stderr={n_: float(s) for n_, s in zip(names, stderr)},
-        bounds={n_: (float(lo), float(hi)) for n_, (lo, hi) in zip(names, problem.bounds)},
+        stderr={n_: float(s) for n_, s in zip(names, stderr, strict=True)},
+        bounds={n_: (float(lo), float(hi))
+                for n_, (lo, hi) in zip(names, problem.bounds, strict=True)},
         correlation=[[float(v) for v in row] for row in corr],
         fisher_eigenvalues=summary["eigenvalues"],
         condition_number=summary["condition_number"],

@@ -9,8 +9,8 @@ to each draw, which is what a new record would scatter within. Nuisance paramete
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -20,12 +20,25 @@ from valveid.dynamics.sweep import summarize
 from valveid.parameters import REGISTRY
 
 BAND_QUANTITIES = (
-    "valve_lift_mm", "valve_velocity_m_s", "valve_accel_m_s2", "tappet_disp_mm",
-    "force_cam_N", "force_valve_N", "force_tappet_N", "force_seat_N",
+    "valve_lift_mm",
+    "valve_velocity_m_s",
+    "valve_accel_m_s2",
+    "tappet_disp_mm",
+    "force_cam_N",
+    "force_valve_N",
+    "force_tappet_N",
+    "force_seat_N",
 )
 NOISY_CHANNELS = ("valve_lift_mm", "tappet_disp_mm", "valve_velocity_m_s")
-DERIVED = ("peak_valve_lift_mm", "seating_velocity_m_s", "min_force_cam_lift_N", "min_force_cam_N",
-           "bounce_count", "max_tappet_disp_mm", "jump")
+DERIVED = (
+    "peak_valve_lift_mm",
+    "seating_velocity_m_s",
+    "min_force_cam_lift_N",
+    "min_force_cam_N",
+    "bounce_count",
+    "max_tappet_disp_mm",
+    "jump",
+)
 LEVELS = (0.5, 0.9)
 
 
@@ -34,8 +47,9 @@ def _quantile_names(level: float) -> tuple[str, str]:
     return f"q{lo:02.0f}", f"q{100 - lo:02.0f}"
 
 
-def physical_sets(names: Sequence[str], draws: np.ndarray,
-                  fixed: Mapping[str, float] | None = None) -> list[dict[str, float]]:
+def physical_sets(
+    names: Sequence[str], draws: np.ndarray, fixed: Mapping[str, float] | None = None
+) -> list[dict[str, float]]:
     """Parameter dicts for the forward model: registry names from the draws, plus fixed values."""
     keep = [i for i, n in enumerate(names) if n in REGISTRY]
     base = dict(fixed or {})
@@ -68,11 +82,17 @@ class Prediction:
     def derived_summary(self) -> pd.DataFrame:
         """Median and 90 % interval of each derived quantity."""
         d = self.derived.astype(float)
-        return pd.DataFrame({"median": d.median(), "q05": d.quantile(0.05), "q95": d.quantile(0.95)})
+        return pd.DataFrame(
+            {"median": d.median(), "q05": d.quantile(0.05), "q95": d.quantile(0.95)}
+        )
 
 
-def _bands(frames: list[pd.DataFrame], noise: Mapping[str, float], rng: np.random.Generator,
-           levels: Sequence[float]) -> pd.DataFrame:
+def _bands(
+    frames: list[pd.DataFrame],
+    noise: Mapping[str, float],
+    rng: np.random.Generator,
+    levels: Sequence[float],
+) -> pd.DataFrame:
     out = {"cam_angle_deg": frames[0]["cam_angle_deg"].to_numpy()}
     for q in BAND_QUANTITIES:
         values = np.stack([f[q].to_numpy() for f in frames])
@@ -91,10 +111,18 @@ def _bands(frames: list[pd.DataFrame], noise: Mapping[str, float], rng: np.rando
     return pd.DataFrame(out)
 
 
-def predict(valvetrain, names: Sequence[str], draws: np.ndarray, cam_rpm: float, *,
-            fixed: Mapping[str, float] | None = None, noise: Mapping[str, float] | None = None,
-            step_deg: float = 0.5, levels: Sequence[float] = LEVELS,
-            rng: int | np.random.Generator | None = None) -> Prediction:
+def predict(
+    valvetrain,
+    names: Sequence[str],
+    draws: np.ndarray,
+    cam_rpm: float,
+    *,
+    fixed: Mapping[str, float] | None = None,
+    noise: Mapping[str, float] | None = None,
+    step_deg: float = 0.5,
+    levels: Sequence[float] = LEVELS,
+    rng: int | np.random.Generator | None = None,
+) -> Prediction:
     """Bands and derived-quantity distributions at one camshaft speed.
 
     Parameters
@@ -119,24 +147,43 @@ def predict(valvetrain, names: Sequence[str], draws: np.ndarray, cam_rpm: float,
     if not good:
         from valveid.errors import SolverError
 
-        raise SolverError(f"every posterior draw failed to solve at {cam_rpm} camshaft rpm", "failed")
+        raise SolverError(
+            f"every posterior draw failed to solve at {cam_rpm} camshaft rpm", "failed"
+        )
     derived = pd.DataFrame([{k: summarize(r)[k] for k in DERIVED} for r in good])
-    return Prediction(float(cam_rpm), _bands([r.frame for r in good], noise or {}, rng, levels),
-                      derived, len(results) - len(good))
+    return Prediction(
+        float(cam_rpm),
+        _bands([r.frame for r in good], noise or {}, rng, levels),
+        derived,
+        len(results) - len(good),
+    )
 
 
-def simulate_draws(valvetrain, names: Sequence[str], draws: np.ndarray, cam_rpm: float, *,
-                   fixed: Mapping[str, float] | None = None, step_deg: float = 0.5
-                   ) -> list[SimulationResult]:
+def simulate_draws(
+    valvetrain,
+    names: Sequence[str],
+    draws: np.ndarray,
+    cam_rpm: float,
+    *,
+    fixed: Mapping[str, float] | None = None,
+    step_deg: float = 0.5,
+) -> list[SimulationResult]:
     """Full simulation results for each draw (one batch solve)."""
     sets = physical_sets(names, draws, fixed)
     angles = valvetrain.output_angles_rad(None, step_deg)
     return valvetrain.forward_model.solve_results(float(cam_rpm), sets, angle_rad=angles)
 
 
-def predict_sweep(valvetrain, names: Sequence[str], draws: np.ndarray,
-                  speeds_cam_rpm: Sequence[float], *, fixed: Mapping[str, float] | None = None,
-                  resolution_rpm: float = 10.0, progress=None) -> tuple[pd.DataFrame, np.ndarray]:
+def predict_sweep(
+    valvetrain,
+    names: Sequence[str],
+    draws: np.ndarray,
+    speeds_cam_rpm: Sequence[float],
+    *,
+    fixed: Mapping[str, float] | None = None,
+    resolution_rpm: float = 10.0,
+    progress=None,
+) -> tuple[pd.DataFrame, np.ndarray]:
     """Speed sweep over posterior draws and the no-follow speed of each draw.
 
     Returns
@@ -154,16 +201,22 @@ def predict_sweep(valvetrain, names: Sequence[str], draws: np.ndarray,
     rows, first_jump = [], np.full(len(sets), -1)
     for k, speed in enumerate(speeds):
         res = valvetrain.forward_model.solve_results(
-            speed, sets, angle_rad=valvetrain.output_angles_rad(None, 0.25))
+            speed, sets, angle_rad=valvetrain.output_angles_rad(None, 0.25)
+        )
         summ = pd.DataFrame([summarize(r) for r in res])
         jump = summ["jump"].to_numpy(bool)
         first_jump[(first_jump < 0) & jump] = k
         q = summ[["min_force_cam_lift_N", "seating_velocity_m_s", "peak_valve_lift_mm"]].quantile(
-            [0.05, 0.5, 0.95])
-        row = {"cam_rpm": speed, "engine_rpm": 2 * speed, "jump_probability": float(jump.mean()),
-               "bounce_count_mean": float(summ["bounce_count"].mean())}
+            [0.05, 0.5, 0.95]
+        )
+        row = {
+            "cam_rpm": speed,
+            "engine_rpm": 2 * speed,
+            "jump_probability": float(jump.mean()),
+            "bounce_count_mean": float(summ["bounce_count"].mean()),
+        }
         for col in q.columns:
-            for level, tag in zip((0.05, 0.5, 0.95), ("q05", "median", "q95")):
+            for level, tag in zip((0.05, 0.5, 0.95), ("q05", "median", "q95"), strict=True):
                 row[f"{col}_{tag}"] = float(q.loc[level, col])
         rows.append(row)
         if progress is not None:

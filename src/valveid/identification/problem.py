@@ -46,8 +46,9 @@ import dataclasses
 import logging
 import math
 import os
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -69,14 +70,16 @@ logger = logging.getLogger(__name__)
 
 DEFAULT_FREE = ("alpha", "beta", "c_cam", "c_tappet", "c_valve")
 DENSE_STEP_DEG = 0.25
-#: Solver accuracy for identification. The simulator's default (rtol 1e-7) leaves a
-#: chi-square "roughness" of ~0.3 from the adaptive step sequence, comparable to the whole
-#: chi-square change of a weakly identified damping coefficient across its box, which traps
-#: the optimiser; rtol 1e-9 brings it to ~0.01 at about twice the cost. Sets that hit the
-#: step limit at this accuracy (stiff corners of the box, e.g. large cam and valve contact
-#: damping at 3000 rpm, where the explicit solver is stability-bound) are re-solved once with
-#: :data:`FALLBACK_SETTINGS`, the simulator's default (a smooth solve takes ~1,700 steps a
-#: revolution at rtol 1e-9, so the 20,000-step limit only cuts those stiff corners short).
+#: Solver accuracy for identification. At rtol 1e-8 (the simulator's default) the adaptive
+#: step sequence leaves a chi-square "roughness" of about 0.1 between nearby parameter sets
+#: (0.3 at rtol 1e-7), comparable to the whole chi-square change of a weakly identified
+#: damping coefficient across its box, which traps the optimiser in spurious local minima;
+#: rtol 1e-9 brings it to about 0.01 for some 30-50 % more cost. Solves always start from the
+#: static equilibrium (no warm starts), so the objective is a pure function of theta.
+#: A smooth solve takes about 1,600 steps a revolution at rtol 1e-9; a set that hits the
+#: 20,000-step limit (a stiff corner of the box where the explicit solver is
+#: stability-bound) is re-solved once with :data:`FALLBACK_SETTINGS`, the simulator's default,
+#: rather than spending 200,000 steps at the tighter tolerance.
 FIT_SETTINGS = SolverSettings(rtol=1e-9, atol_m=1e-12, max_steps=20_000)
 FALLBACK_SETTINGS = SolverSettings()
 #: Weighted residual given to every sample of a failed solve in :meth:`Problem.residuals`.
@@ -144,7 +147,8 @@ class Problem:
         self.names_nuisance, self._nuis_index = self._nuisance_names()
         self.names: list[str] = [*self.names_physical, *self.names_nuisance]
         self.priors, self.bounds = self._priors_and_bounds(priors or {}, bounds or {})
-        self.channels = sorted({c for r in self.records for c in r.channels}, key=list(_CHANNEL).index)
+        self.channels = sorted({c for r in self.records for c in r.channels},
+                               key=list(_CHANNEL).index)
         self.noise = _noise_settings or NoiseSettings.from_arg(noise, self.channels)
         self.failures = 0
         self.evaluations = 0
@@ -240,7 +244,14 @@ class Problem:
         self.ndata = start
         self._data = np.concatenate(data)
         self._sigma = np.concatenate(sig)
-        self._lognorm = float(np.sum(np.log(self._sigma)) + 0.5 * self.ndata * math.log(2 * math.pi))
+        self._lognorm = float(np.sum(np.log(self._sigma))
+                              + 0.5 * self.ndata * math.log(2 * math.pi))
+
+    def __repr__(self) -> str:
+        speeds = ", ".join(f"{s:g}" for s in self.speeds)
+        return (f"Problem({len(self.records)} records at {speeds} cam rpm, {self.ndata} samples, "
+                f"free {self.names_physical}, {len(self.names_nuisance)} nuisance, "
+                f"noise {self.noise.sigma})")
 
     # ----------------------------------------------------------------- basic helpers
     @property
@@ -260,7 +271,8 @@ class Problem:
 
     def values(self, theta: Sequence[float]) -> dict[str, float]:
         """``{name: value}`` for one parameter vector."""
-        return {n: float(v) for n, v in zip(self.names, np.asarray(theta, dtype=float))}
+        return {n: float(v) for n, v in zip(self.names, np.asarray(theta, dtype=float),
+                                            strict=True)}
 
     def with_noise(self, sigma: Mapping[str, float]) -> Problem:
         """The same problem with the noise of the channels not given by the user replaced."""
@@ -270,7 +282,8 @@ class Problem:
         return Problem(self.records, self.valvetrain, self.names_physical, self.fixed,
                        nuisance=self.nuisance.to_dict() if self.nuisance.enabled else False,
                        priors={n: p.to_dict() for n, p in self.priors.items()},
-                       bounds={n: tuple(b) for n, b in zip(self.names, self.bounds.tolist())},
+                       bounds={n: tuple(b) for n, b in
+                               zip(self.names, self.bounds.tolist(), strict=True)},
                        settings=self.settings, _noise_settings=noise)
 
     def _as_batch(self, theta: np.ndarray) -> np.ndarray:
@@ -301,7 +314,7 @@ class Problem:
         pvecs = np.empty((n, base_vec.size))
         for s in range(n):
             values = dict(self._base)
-            values.update(zip(self.names_physical, phys[s].tolist()))
+            values.update(zip(self.names_physical, phys[s].tolist(), strict=True))
             try:
                 pvecs[s] = self._fm.vector(values, speed0)
             except (ValveidError, ValueError, ZeroDivisionError, FloatingPointError):
@@ -384,7 +397,7 @@ class Problem:
         return out
 
     def residuals_batch(self, theta: np.ndarray) -> np.ndarray:
-        """Weighted residuals for a batch, ``(n, k) -> (n, ndata)``; NaN rows where a solve failed."""
+        """Weighted residuals, ``(n, k) -> (n, ndata)``; NaN rows where a solve failed."""
         theta = self._as_batch(theta)
         dense, ok = self._solve(theta[:, : len(self.names_physical)])
         res = self._weighted(dense, np.arange(theta.shape[0]), theta)
@@ -411,7 +424,7 @@ class Problem:
         return -0.5 * self.chi_square(theta) - self._lognorm
 
     def log_posterior(self, theta: np.ndarray) -> np.ndarray:
-        """Log prior plus log-likelihood, ``(n, k) -> (n,)``; no solve for sets outside the prior."""
+        """Log prior plus log-likelihood, ``(n, k) -> (n,)``; no solve outside the prior."""
         theta = self._as_batch(theta)
         lp = self.log_prior(theta)
         good = np.isfinite(lp)
@@ -498,7 +511,7 @@ class Problem:
 
     # ----------------------------------------------------------------- serialisation
     def to_dict(self, base_dir: str | os.PathLike[str] | None = None) -> dict[str, Any]:
-        """JSON-able definition; record and valve-train paths relative to ``base_dir`` when possible.
+        """JSON-able definition; paths relative to ``base_dir`` when given, else absolute.
 
         Records without a file are stored inline (angles, speed, channels, metadata).
         """
@@ -523,7 +536,8 @@ class Problem:
                            "lift_table": lift_table},
             "free": list(self.names_physical),
             "names": list(self.names),
-            "bounds": {n: [float(lo), float(hi)] for n, (lo, hi) in zip(self.names, self.bounds)},
+            "bounds": {n: [float(lo), float(hi)]
+                       for n, (lo, hi) in zip(self.names, self.bounds, strict=True)},
             "priors": {n: p.to_dict() for n, p in self.priors.items()},
             "noise": {"sigma": dict(self.noise.sigma), "given": sorted(self.noise.given)},
             "nuisance": self.nuisance.to_dict(),
@@ -568,9 +582,27 @@ class Problem:
             raise ConfigError(f"problem definition: missing key '{exc.args[0]}'") from None
 
 
+def rebase_paths(d: Mapping[str, Any], base_dir: str | os.PathLike[str]) -> dict[str, Any]:
+    """A copy of a :meth:`Problem.to_dict` definition with absolute paths made relative.
+
+    Used when the definition is written next to other files (a fit result), so that the
+    directory can be moved as a whole.
+    """
+    out = dict(d)
+    out["records"] = [{"path": _rel(r["path"], base_dir)} if "path" in r
+                      and Path(r["path"]).is_absolute() else r for r in d["records"]]
+    vt = dict(d["valvetrain"])
+    for key in ("file", "lift_table"):
+        if vt.get(key) and vt[key] != "default" and Path(vt[key]).is_absolute():
+            vt[key] = _rel(vt[key], base_dir)
+    out["valvetrain"] = vt
+    return out
+
+
 def _rel(path: str, base_dir: str | os.PathLike[str] | None) -> str:
+    """``path`` relative to ``base_dir``, or absolute when there is none."""
     if base_dir is None:
-        return str(path)
+        return str(Path(path).resolve())
     try:
         return os.path.relpath(Path(path).resolve(), Path(base_dir).resolve())
     except ValueError:  # another drive on Windows

@@ -13,7 +13,7 @@ import hashlib
 import json
 import platform
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -79,26 +79,35 @@ def _parameter_table(fit: dict, summary: dict, problem_dict: dict) -> pd.DataFra
         verdict = verdicts.get(name)
         if isinstance(verdict, dict):
             verdict = verdict.get("verdict")
-        rows.append({
-            "parameter": name,
-            "unit": REGISTRY[name].unit if name in REGISTRY else "nuisance",
-            "least_squares": ls.get("value", np.nan),
-            "stderr": ls.get("stderr", np.nan),
-            "posterior_median": post["median"],
-            "q05": post["q05"],
-            "q95": post["q95"],
-            "prior": _prior_text(problem_dict.get("priors", {}).get(name),
-                                 problem_dict["bounds"][name]),
-            "identifiability": verdict or "n/a",
-            "ess": post.get("ess", np.nan),
-            "rhat": post.get("rhat", np.nan),
-        })
+        rows.append(
+            {
+                "parameter": name,
+                "unit": REGISTRY[name].unit if name in REGISTRY else "nuisance",
+                "least_squares": ls.get("value", np.nan),
+                "stderr": ls.get("stderr", np.nan),
+                "posterior_median": post["median"],
+                "q05": post["q05"],
+                "q95": post["q95"],
+                "prior": _prior_text(
+                    problem_dict.get("priors", {}).get(name), problem_dict["bounds"][name]
+                ),
+                "identifiability": verdict or "n/a",
+                "ess": post.get("ess", np.nan),
+                "rhat": post.get("rhat", np.nan),
+            }
+        )
     return pd.DataFrame(rows)
 
 
-def build_report_data(posterior_path: str | Path, *, n_draws: int = 64,
-                      sweep_speeds_cam_rpm: np.ndarray | None = None, sweep_draws: int = 32,
-                      seed: int = 0, progress=None) -> ReportData:
+def build_report_data(
+    posterior_path: str | Path,
+    *,
+    n_draws: int = 64,
+    sweep_speeds_cam_rpm: np.ndarray | None = None,
+    sweep_draws: int = 32,
+    seed: int = 0,
+    progress=None,
+) -> ReportData:
     """Compute the content of the report for a posterior file.
 
     Parameters
@@ -143,19 +152,34 @@ def build_report_data(posterior_path: str | Path, *, n_draws: int = 64,
             key = f"offset_{ch}_r{i}"
             measured[ch] = values - (median[names.index(key)] if key in names else 0.0)
         label = Path(rec.path).name if rec.path else f"record {i}"
-        views.append(RecordView(label, float(rec.cam_rpm), rec.cam_angle_deg + phase, measured,
-                                {ch: -r for ch, r in resid[i].items()}, predictions[float(rec.cam_rpm)].bands))
+        views.append(
+            RecordView(
+                label,
+                float(rec.cam_rpm),
+                rec.cam_angle_deg + phase,
+                measured,
+                {ch: -r for ch, r in resid[i].items()},
+                predictions[float(rec.cam_rpm)].bands,
+            )
+        )
     if sweep_speeds_cam_rpm is None:
-        sweep_speeds_cam_rpm = np.arange(250.0 * np.floor(speeds[0] / 500.0),
-                                         1.4 * speeds[-1] + 1.0, 250.0)[1:]
-    sweep, no_follow = predict_sweep(vt, names, draws[:sweep_draws], sweep_speeds_cam_rpm,
-                                     fixed=fixed)
+        sweep_speeds_cam_rpm = np.arange(
+            250.0 * np.floor(speeds[0] / 500.0), 1.4 * speeds[-1] + 1.0, 250.0
+        )[1:]
+    sweep, no_follow = predict_sweep(
+        vt, names, draws[:sweep_draws], sweep_speeds_cam_rpm, fixed=fixed
+    )
     if progress:
         progress("speed sweep")
     summary = post.summary()
-    diagnostics = pd.DataFrame({
-        "parameter": names, "tau": post.tau, "ess": post.ess, "rhat": post.rhat,
-    })
+    diagnostics = pd.DataFrame(
+        {
+            "parameter": names,
+            "tau": post.tau,
+            "ess": post.ess,
+            "rhat": post.rhat,
+        }
+    )
     inputs = {r.path: _sha256(r.path) for r in problem.records if r.path}
     if vt.config.source != "default":
         inputs[vt.config.source] = _sha256(vt.config.source)
@@ -165,21 +189,43 @@ def build_report_data(posterior_path: str | Path, *, n_draws: int = 64,
 
     provenance = {
         "valveid_version": valveid.__version__,
-        "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__,
-        "numba": numba.__version__, "platform": platform.platform(),
+        "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "numba": numba.__version__,
+        "platform": platform.platform(),
         "inputs_sha256": inputs,
         "seeds": {"fit": fit.get("seed"), "mcmc": post.seed, "report": seed},
         "solver_settings": fit["problem"].get("settings"),
-        "mcmc": {"walkers": post.walkers, "steps": post.steps, "burn_in": post.burn_in,
-                 "thin": post.thin, "converged": post.converged, "message": post.message},
+        "mcmc": {
+            "walkers": post.walkers,
+            "steps": post.steps,
+            "burn_in": post.burn_in,
+            "thin": post.thin,
+            "converged": post.converged,
+            "message": post.message,
+        },
         "draws": {"bands": int(len(draws)), "sweep": int(min(sweep_draws, len(draws)))},
     }
-    synthetic = all(str(r.metadata.get("synthetic", "false")).lower() == "true"
-                    for r in problem.records)
+    synthetic = all(
+        str(r.metadata.get("synthetic", "false")).lower() == "true" for r in problem.records
+    )
     return ReportData(
-        title="valveid identification report", fit=fit, summary=summary, names=names,
-        samples=post.samples, chain=read_chain(path)[0], burn_in=post.burn_in, records=views,
-        kinematics=vt.kinematics(), predictions=predictions, sweep=sweep, no_follow=no_follow,
+        title="valveid identification report",
+        fit=fit,
+        summary=summary,
+        names=names,
+        samples=post.samples,
+        chain=read_chain(path)[0],
+        burn_in=post.burn_in,
+        records=views,
+        kinematics=vt.kinematics(),
+        predictions=predictions,
+        sweep=sweep,
+        no_follow=no_follow,
         parameter_table=_parameter_table(fit, summary, fit["problem"]),
-        diagnostics_table=diagnostics, provenance=provenance, synthetic=synthetic)
+        diagnostics_table=diagnostics,
+        provenance=provenance,
+        synthetic=synthetic,
+    )

@@ -12,6 +12,7 @@ read back as NaN, so the file is strict JSON.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -76,6 +77,9 @@ class FitResult:
         :meth:`Problem.to_dict` of the final problem (with the noise used).
     version : str
         valveid version that made the result.
+    base_dir : str or None
+        Directory that relative paths in ``problem_definition`` refer to (set by
+        :meth:`from_json` to the file's directory).
     """
 
     names: list[str]
@@ -101,6 +105,7 @@ class FitResult:
     problem_definition: dict[str, Any]
     version: str
     fisher_weakest_direction: dict[str, float] = field(default_factory=dict)
+    base_dir: str | None = field(default=None, compare=False)
 
     @property
     def verdicts(self) -> dict[str, str]:
@@ -167,8 +172,16 @@ class FitResult:
         )
 
     def to_json(self, path: str | os.PathLike[str]) -> None:
-        """Write the result atomically as strict JSON (non-finite numbers as ``null``)."""
-        text = json.dumps(_finite(self.to_dict()), indent=2, allow_nan=False)
+        """Write the result atomically as strict JSON (non-finite numbers as ``null``).
+
+        Record and valve-train paths are written relative to the file's directory.
+        """
+        from valveid.identification.problem import rebase_paths
+
+        d = self.to_dict()
+        if d["problem"]:
+            d["problem"] = rebase_paths(d["problem"], Path(path).resolve().parent)
+        text = json.dumps(_finite(d), indent=2, allow_nan=False)
         atomic_write_text(Path(path), text + "\n")
 
     @classmethod
@@ -192,16 +205,21 @@ class FitResult:
         if not isinstance(d, dict) or d.get("format") != FORMAT:
             raise InputFileError(str(path), f"not a valveid fit result (format {FORMAT!r})")
         try:
-            return cls.from_dict(d)
+            return dataclasses.replace(cls.from_dict(d), base_dir=str(path.resolve().parent))
         except (KeyError, TypeError, ValueError) as exc:
             raise InputFileError(str(path), f"malformed fit result ({exc!r})") from None
 
     def problem(self, base_dir: str | os.PathLike[str] | None = None) -> Problem:
-        """Rebuild the fitted problem (with the noise used), e.g. to start MCMC from it."""
+        """Rebuild the fitted problem (with the noise used), e.g. to start MCMC from it.
+
+        Relative paths are resolved against ``base_dir``, by default the directory of the
+        JSON file the result was read from.
+        """
         from valveid.identification.problem import Problem
 
+        base = base_dir if base_dir is not None else self.base_dir
         return Problem.from_dict(self.problem_definition,
-                                 Path(base_dir) if base_dir is not None else None)
+                                 Path(base) if base is not None else None)
 
     def to_pandas(self) -> pd.DataFrame:
         """Parameter table: value, stderr, relative stderr, bounds, unit and verdict."""

@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import json
 import logging
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -28,9 +29,15 @@ DEMO_DATASET = "rig_synthetic_A"
 DEMO_FREE = ("alpha", "beta", "c_cam", "c_tappet", "c_valve")
 
 
-def build_problem(record_paths: Sequence[str | Path], valvetrain, config: FitConfig | None = None,
-                  *, free: Sequence[str] | None = None, nuisance: bool | dict | None = None,
-                  fixed: dict[str, float] | None = None) -> Problem:
+def build_problem(
+    record_paths: Sequence[str | Path],
+    valvetrain,
+    config: FitConfig | None = None,
+    *,
+    free: Sequence[str] | None = None,
+    nuisance: bool | dict | None = None,
+    fixed: dict[str, float] | None = None,
+) -> Problem:
     """A problem from record files, a valve train and an identification config.
 
     Explicit ``free``, ``nuisance`` and ``fixed`` win over the config.
@@ -39,20 +46,31 @@ def build_problem(record_paths: Sequence[str | Path], valvetrain, config: FitCon
     if not record_paths:
         raise ConfigError("give at least one record file")
     records = [read_record(p) for p in record_paths]
-    return Problem(records, valvetrain,
-                   free=list(free) if free is not None else config.free,
-                   fixed={**config.fixed, **(fixed or {})},
-                   noise=config.noise or None,
-                   nuisance=config.nuisance if nuisance is None else nuisance,
-                   priors=config.priors or None,
-                   bounds=config.bounds or None)
+    return Problem(
+        records,
+        valvetrain,
+        free=list(free) if free is not None else config.free,
+        fixed={**config.fixed, **(fixed or {})},
+        noise=config.noise or None,
+        nuisance=config.nuisance if nuisance is None else nuisance,
+        priors=config.priors or None,
+        bounds=config.bounds or None,
+    )
 
 
-def run_fit(problem: Problem, out_path: str | Path, *, starts: int = 8, seed: int | None = 0,
-            profile: bool = True, progress: bool = False) -> FitResult:
+def run_fit(
+    problem: Problem,
+    out_path: str | Path,
+    *,
+    starts: int = 8,
+    seed: int | None = 0,
+    profile: bool = True,
+    progress: bool = False,
+) -> FitResult:
     """Multistart least squares, written to ``out_path`` as JSON (paths relative to it)."""
-    result = least_squares_fit(problem, starts=starts, seed=seed, profile=profile,
-                               progress=progress)
+    result = least_squares_fit(
+        problem, starts=starts, seed=seed, profile=profile, progress=progress
+    )
     result.to_json(out_path)
     return result
 
@@ -69,10 +87,18 @@ def start_and_scale(fit: FitResult, problem: Problem) -> tuple[np.ndarray, np.nd
     return start, scale
 
 
-def sample_fit(fit_path: str | Path, out_path: str | Path, *, walkers: int | None = None,
-               max_steps: int = 20000, check_every: int = 200, seed: int | None = 0,
-               resume: bool = False, overwrite: bool = False,
-               progress: bool = False) -> SamplingResult:
+def sample_fit(
+    fit_path: str | Path,
+    out_path: str | Path,
+    *,
+    walkers: int | None = None,
+    max_steps: int = 20000,
+    check_every: int = 200,
+    seed: int | None = 0,
+    resume: bool = False,
+    overwrite: bool = False,
+    progress: bool = False,
+) -> SamplingResult:
     """MCMC from a fit result file into an HDF5 checkpoint (resumable).
 
     The fit result is stored with the chain, with absolute record paths, so the posterior file
@@ -84,10 +110,20 @@ def sample_fit(fit_path: str | Path, out_path: str | Path, *, walkers: int | Non
     start, scale = start_and_scale(fit, problem)
     definition: dict[str, Any] = fit.to_dict()
     definition["problem"] = problem.to_dict(None)
-    return sample(problem, None if resume else start, None if resume else scale,
-                  path=Path(out_path), walkers=walkers, max_steps=max_steps,
-                  check_every=check_every, seed=seed, resume=resume, overwrite=overwrite,
-                  definition=json.dumps(definition), progress=progress)
+    return sample(
+        problem,
+        None if resume else start,
+        None if resume else scale,
+        path=Path(out_path),
+        walkers=walkers,
+        max_steps=max_steps,
+        check_every=check_every,
+        seed=seed,
+        resume=resume,
+        overwrite=overwrite,
+        definition=json.dumps(definition),
+        progress=progress,
+    )
 
 
 def demo_dataset_dir() -> Path:
@@ -97,12 +133,19 @@ def demo_dataset_dir() -> Path:
         candidate = parent / "datasets" / DEMO_DATASET
         if candidate.is_dir():
             return candidate
-    raise ConfigError(f"the bundled dataset '{DEMO_DATASET}' was not found: valveid demo needs "
-                      "the repository's datasets/ folder (install with pip install -e .)")
+    raise ConfigError(
+        f"the bundled dataset '{DEMO_DATASET}' was not found: valveid demo needs "
+        "the repository's datasets/ folder (install with pip install -e .)"
+    )
 
 
-def run_demo(out_dir: str | Path, *, quick: bool = False, progress: bool = False,
-             say: Callable[[str], None] = logger.info) -> dict[str, Path]:
+def run_demo(
+    out_dir: str | Path,
+    *,
+    quick: bool = False,
+    progress: bool = False,
+    say: Callable[[str], None] = logger.info,
+) -> dict[str, Path]:
     """Fit, sample and report the bundled synthetic rig dataset into ``out_dir``.
 
     ``quick`` shrinks every budget (for tests); the full demo takes a few minutes on 2 cores.
@@ -117,22 +160,35 @@ def run_demo(out_dir: str | Path, *, quick: bool = False, progress: bool = False
     records = sorted(data.glob("rec_*.csv"))
     if quick:
         records = records[1:3]
-    problem = build_problem(records, Valvetrain.default(), free=DEMO_FREE,
-                            nuisance={"phase": True, "offset": True})
+    problem = build_problem(
+        records, Valvetrain.default(), free=DEMO_FREE, nuisance={"phase": True, "offset": True}
+    )
     say(f"fitting {len(records)} records from {data} ({', '.join(problem.names)})")
     fit_path = out / "fit.json"
-    fit = run_fit(problem, fit_path, starts=2 if quick else 4, seed=1, profile=not quick,
-                  progress=progress)
+    fit = run_fit(
+        problem, fit_path, starts=2 if quick else 4, seed=1, profile=not quick, progress=progress
+    )
     say(f"least squares: {fit.message}; chi-square {fit.chi_square:.4g}")
     post_path = out / "posterior.h5"
-    res = sample_fit(fit_path, post_path, walkers=2 * problem.k + 2 if quick else None,
-                     max_steps=120 if quick else 4000, check_every=40 if quick else 200, seed=1,
-                     overwrite=True, progress=progress)
+    res = sample_fit(
+        fit_path,
+        post_path,
+        walkers=2 * problem.k + 2 if quick else None,
+        max_steps=120 if quick else 4000,
+        check_every=40 if quick else 200,
+        seed=1,
+        overwrite=True,
+        progress=progress,
+    )
     say(f"MCMC: {res.message}")
-    report = build_report_data(post_path, n_draws=12 if quick else 64,
-                               sweep_draws=4 if quick else 24, seed=1,
-                               sweep_speeds_cam_rpm=np.array([2500.0, 3500.0]) if quick else None,
-                               progress=say)
+    report = build_report_data(
+        post_path,
+        n_draws=12 if quick else 64,
+        sweep_draws=4 if quick else 24,
+        seed=1,
+        sweep_speeds_cam_rpm=np.array([2500.0, 3500.0]) if quick else None,
+        progress=say,
+    )
     paths = write_report(report, out)
     say(f"report written to {paths['html']} and {paths['pdf']}")
     return {"fit": fit_path, "posterior": post_path, **paths}
