@@ -43,14 +43,20 @@ def _truth_valvetrain(spring_masses: int, grinding_mm: float) -> valveid.Valvetr
     config.sections["spring"]["masses"] = float(spring_masses)
     nominal = valveid.Valvetrain(config).cam
     lift = nominal.lift_m + grinding_mm * 1e-3 * np.sin(7.0 * nominal.angle_rad) * (
-        nominal.lift_m / nominal.peak_lift_m)
-    cam = CamProfile(nominal.angle_rad, lift, nominal.base_circle_radius_m,
-                     name=f"built-in cam with {grinding_mm * 1e3:.0f} um grinding error")
+        nominal.lift_m / nominal.peak_lift_m
+    )
+    cam = CamProfile(
+        nominal.angle_rad,
+        lift,
+        nominal.base_circle_radius_m,
+        name=f"built-in cam with {grinding_mm * 1e3:.0f} um grinding error",
+    )
     return valveid.Valvetrain(config, cam)
 
 
-def _write(folder: Path, name: str, angles: np.ndarray, speed: float, channels: dict,
-           metadata: dict) -> None:
+def _write(
+    folder: Path, name: str, angles: np.ndarray, speed: float, channels: dict, metadata: dict
+) -> None:
     record = make_record(angles, speed, channels, metadata)
     write_record(folder / name, record)
 
@@ -64,17 +70,24 @@ def make_dataset_a(rng: np.random.Generator) -> None:
         true_angle = -180.0 + step * np.arange(int(np.floor(360.0 / step)))
         res = vt.simulate(speed, params=TRUTH, angles_deg=true_angle)
         channels = {
-            ch: res.frame[ch].to_numpy() + OFFSET_MM[ch] + rng.normal(0.0, NOISE_MM[ch], true_angle.size)
+            ch: res.frame[ch].to_numpy()
+            + OFFSET_MM[ch]
+            + rng.normal(0.0, NOISE_MM[ch], true_angle.size)
             for ch in NOISE_MM
         }
         meta = {
-            "synthetic": True, "seed": SEED, "source": "datasets/make_datasets.py",
+            "synthetic": True,
+            "seed": SEED,
+            "source": "datasets/make_datasets.py",
             "description": "SYNTHETIC rig record, richer truth model (8-mass spring, cam grinding "
-                           "error), noise, probe offsets, 20 kHz sampling, 0.3 deg phase error",
-            "sample_rate_hz": SAMPLE_RATE_HZ, "noise_mm": NOISE_MM["valve_lift_mm"],
+            "error), noise, probe offsets, 20 kHz sampling, 0.3 deg phase error",
+            "sample_rate_hz": SAMPLE_RATE_HZ,
+            "noise_mm": NOISE_MM["valve_lift_mm"],
             **{f"truth_{k}": v for k, v in TRUTH.items()},
         }
-        _write(folder, f"rec_{speed:04.0f}.csv", true_angle + PHASE_ERROR_DEG, speed, channels, meta)
+        _write(
+            folder, f"rec_{speed:04.0f}.csv", true_angle + PHASE_ERROR_DEG, speed, channels, meta
+        )
 
 
 def make_dataset_b(rng: np.random.Generator) -> None:
@@ -84,23 +97,34 @@ def make_dataset_b(rng: np.random.Generator) -> None:
     angle = np.arange(-180.0, 180.0, 1.0)
     for speed in SPEEDS_CAM_RPM:
         res = vt.simulate(speed, params=TRUTH, angles_deg=angle)
-        channels = {ch: res.frame[ch].to_numpy() + rng.normal(0.0, NOISE_MM[ch], angle.size)
-                    for ch in NOISE_MM}
+        channels = {
+            ch: res.frame[ch].to_numpy() + rng.normal(0.0, NOISE_MM[ch], angle.size)
+            for ch in NOISE_MM
+        }
         meta = {
-            "synthetic": True, "seed": SEED, "source": "datasets/make_datasets.py",
+            "synthetic": True,
+            "seed": SEED,
+            "source": "datasets/make_datasets.py",
             "description": "SYNTHETIC record from the fitted model itself, white noise only",
-            "noise_mm": NOISE_MM["valve_lift_mm"], **{f"truth_{k}": v for k, v in TRUTH.items()},
+            "noise_mm": NOISE_MM["valve_lift_mm"],
+            **{f"truth_{k}": v for k, v in TRUTH.items()},
         }
         _write(folder, f"rec_{speed:04.0f}.csv", angle, speed, channels, meta)
 
 
 def write_truth() -> None:
     truth = {
-        "seed": SEED, "speeds_cam_rpm": list(SPEEDS_CAM_RPM), "parameters": TRUTH,
+        "seed": SEED,
+        "speeds_cam_rpm": list(SPEEDS_CAM_RPM),
+        "parameters": TRUTH,
         "noise_mm": NOISE_MM,
-        "rig_synthetic_A": {"offset_mm": OFFSET_MM, "sample_rate_hz": SAMPLE_RATE_HZ,
-                            "phase_error_deg": PHASE_ERROR_DEG, "spring_masses": SPRING_MASSES_A,
-                            "cam_grinding_error_mm": GRINDING_ERROR_MM},
+        "rig_synthetic_A": {
+            "offset_mm": OFFSET_MM,
+            "sample_rate_hz": SAMPLE_RATE_HZ,
+            "phase_error_deg": PHASE_ERROR_DEG,
+            "spring_masses": SPRING_MASSES_A,
+            "cam_grinding_error_mm": GRINDING_ERROR_MM,
+        },
         "model_synthetic_B": {"offset_mm": 0.0, "phase_error_deg": 0.0, "spring_masses": 2},
     }
     atomic_write_text(HERE / "truth.json", json.dumps(truth, indent=2) + "\n")

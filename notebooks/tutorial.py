@@ -5,6 +5,8 @@
 #     text_representation:
 #       extension: .py
 #       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.7
 #   kernelspec:
 #     display_name: Python 3
 #     language: python
@@ -65,8 +67,10 @@ ax[1].set_xlabel("cam angle [deg]")
 # %%
 for speed in (1000.0, 3000.0):
     res = vt.simulate(cam_rpm=speed)
-    print(f"{speed:.0f} camshaft rpm: seating velocity {res.events.seating_velocity_m_s:.3f} m/s,"
-          f" bounces {res.events.bounce_count}, jump {bool(res.events.jump)}")
+    print(
+        f"{speed:.0f} camshaft rpm: seating velocity {res.events.seating_velocity_m_s:.3f} m/s,"
+        f" bounces {res.events.bounce_count}, jump {bool(res.events.jump)}"
+    )
 sweep = vt.sweep(np.arange(3000.0, 4001.0, 500.0), resolution_rpm=50.0 if QUICK else 10.0)
 print(f"no-follow speed: {sweep.no_follow_cam_rpm:.0f} camshaft rpm")
 
@@ -76,8 +80,10 @@ print(f"no-follow speed: {sweep.no_follow_cam_rpm:.0f} camshaft rpm")
 # multistart least squares first, then MCMC started at the optimum.
 
 # %%
-records = [valveid.read_record(p) for p in sorted((ROOT / "datasets" / "model_synthetic_B")
-                                                   .glob("rec_*.csv"))]
+records = [
+    valveid.read_record(p)
+    for p in sorted((ROOT / "datasets" / "model_synthetic_B").glob("rec_*.csv"))
+]
 if QUICK:
     records = records[1:3]
 problem = Problem(records, vt, free=["alpha", "beta", "c_cam"])
@@ -91,8 +97,14 @@ from valveid.identification.posterior import Posterior  # noqa: E402
 from valveid.identification.workflow import sample_fit  # noqa: E402
 
 post_path = WORK / "posterior.h5"
-sampled = sample_fit(fit_path, post_path, walkers=8 if QUICK else 24,
-                     max_steps=60 if QUICK else 3000, check_every=30 if QUICK else 200, seed=1)
+sampled = sample_fit(
+    fit_path,
+    post_path,
+    walkers=8 if QUICK else 24,
+    max_steps=60 if QUICK else 3000,
+    check_every=30 if QUICK else 200,
+    seed=1,
+)
 print(sampled.message)
 posterior = Posterior.load(post_path)
 print(posterior.summary_frame()[["median", "q05", "q95", "ess", "rhat"]])
@@ -108,8 +120,12 @@ from valveid.reporting.report import write_report  # noqa: E402
 draws = posterior.draws(min(8 if QUICK else 64, len(posterior.samples)), seed=2)
 pred = predict(vt, posterior.names, draws, 3200.0, noise=result.noise_sigma)
 print(pred.derived_summary())
-data = build_report_data(post_path, n_draws=6 if QUICK else 48, sweep_draws=3 if QUICK else 16,
-                         sweep_speeds_cam_rpm=np.array([3000.0, 3600.0]) if QUICK else None)
+data = build_report_data(
+    post_path,
+    n_draws=6 if QUICK else 48,
+    sweep_draws=3 if QUICK else 16,
+    sweep_speeds_cam_rpm=np.array([3000.0, 3600.0]) if QUICK else None,
+)
 paths = write_report(data, WORK / "report")
 print("report:", paths["html"])
 
@@ -130,20 +146,31 @@ speed, cycles, fs = 2000.0, 12, 50_000.0
 t = np.arange(0.0, cycles * 60.0 / speed, 1.0 / fs)
 angle = -180.0 + 6.0 * speed * t
 truth = vt.simulate(cam_rpm=speed, step_deg=0.25).frame
-lift_um = 1e3 * np.interp(np.mod(angle + 180.0, 360.0) - 180.0, truth["cam_angle_deg"],
-                          truth["valve_lift_mm"], period=360.0)
+lift_um = 1e3 * np.interp(
+    np.mod(angle + 180.0, 360.0) - 180.0,
+    truth["cam_angle_deg"],
+    truth["valve_lift_mm"],
+    period=360.0,
+)
 rng = np.random.default_rng(3)
 trigger = (np.mod(angle + 180.0, 360.0) < 1.0).astype(np.uint8)
 mdf = MDF(version="4.10")
-mdf.append([Signal(lift_um + rng.normal(0, 3.0, t.size), t, name="LVDT_valve", unit="um"),
-            Signal(trigger, t, name="TDC_trigger", unit="")])
+mdf.append(
+    [
+        Signal(lift_um + rng.normal(0, 3.0, t.size), t, name="LVDT_valve", unit="um"),
+        Signal(trigger, t, name="TDC_trigger", unit=""),
+    ]
+)
 rig_file = WORK / "run.mf4"
 mdf.save(str(rig_file), overwrite=True)
 (WORK / "map.toml").write_text(
     'min_cycles = 5\n[channels.valve_lift_mm]\nname = "LVDT_valve"\nunit = "um"\n'
     '[angle]\nkind = "trigger"\nchannel = "TDC_trigger"\nencoder_on = "camshaft"\n'
-    "angle_at_index_deg = -180.0\n")
+    "angle_at_index_deg = -180.0\n"
+)
 written = import_rig_file(rig_file, WORK / "map.toml", WORK / "imported")
 rec = valveid.read_record(written[0])
-print(f"{written[0].name}: {rec.cam_rpm:.1f} camshaft rpm, {rec.cam_angle_deg.size} angles; "
-      f"noise estimate {rec.metadata.get('noise_valve_lift_mm')} mm")
+print(
+    f"{written[0].name}: {rec.cam_rpm:.1f} camshaft rpm, {rec.cam_angle_deg.size} angles; "
+    f"noise estimate {rec.metadata.get('noise_valve_lift_mm')} mm"
+)

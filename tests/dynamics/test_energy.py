@@ -4,7 +4,8 @@ With every damper off and the cam at rest, the 6-DOF model is a conservative sys
 energy, with the potential written here from the force laws of
 :func:`valveid.dynamics.model.contact_forces` (each contact ``U = F_pre delta + k delta^2 / 2``
 for its compression ``delta``; the valve spring's installed force ``F0`` acting on the valve and
-its three springs; the lash adjuster ``FH Yt + KH Yt^2 / 2``) and the kinetic energy of the six
+its three springs; the lash adjuster ``(FH + FSP) Yt + (KH + KSP) Yt^2 / 2``, oil chamber and
+plunger spring) and the kinetic energy of the six
 masses (the follower's rotation included), must stay constant. A lever arm missing from a
 moment, a force acting on the wrong body, a wrong mass or a sign error in any coupling makes the
 forces non-conservative (or inconsistent with the energy) and the energy drift by 1e-4 to 1e-2.
@@ -67,7 +68,7 @@ def total_energy(t: np.ndarray, y: np.ndarray, p: np.ndarray, tab: np.ndarray) -
         "seat": (p[m.FS0], p[m.KS], -yv),
     }
     u = sum(f0 * d + 0.5 * k * d**2 for f0, k, d in compression.values())
-    u = u + p[m.FH] * yt + 0.5 * p[m.KH] * yt**2
+    u = u + (p[m.FH] + p[m.FSP]) * yt + 0.5 * (p[m.KH] + p[m.KSP]) * yt**2
     u = u + p[m.F0] * yv + 0.5 * (p[m.K1] * (yv - ys1) ** 2 + p[m.K2] * (ys1 - ys2) ** 2
                                   + p[m.K3] * ys2**2)
     masses = p[[m.MV, m.MT, m.MF, m.IF, m.M1, m.M2]]

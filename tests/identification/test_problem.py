@@ -220,3 +220,22 @@ def test_valve_velocity_channel_is_interpolated(default_vt):
     data = rec.channels["valve_velocity_m_s"]
     assert np.max(np.abs(pred - data)) < 0.01 * np.max(np.abs(data))
     assert np.sqrt(np.mean((pred - data) ** 2)) < 1e-3  # m/s
+
+
+def test_shared_nuisance_is_one_phase_and_one_offset_per_channel_for_all_records():
+    """One rig, one encoder, the same probes: shared nuisance adds one phase and one offset per
+    channel, and every record reads the same columns."""
+    import valveid
+    from valveid.identification.problem import Problem
+    from valveid.identification.workflow import demo_dataset_dir
+
+    records = [valveid.read_record(p) for p in sorted(demo_dataset_dir().glob("rec_*.csv"))[:3]]
+    shared = Problem(records, valveid.Valvetrain.default(), free=["alpha"],
+                     nuisance={"phase": True, "offset": True, "shared": True})
+    assert shared.names == ["alpha", "offset_valve_lift_mm_shared",
+                            "offset_tappet_disp_mm_shared", "phase_shared"]
+    assert all(shared.nuisance_columns(i) == shared.nuisance_columns(0) for i in range(3))
+    separate = Problem(records, valveid.Valvetrain.default(), free=["alpha"], nuisance=True)
+    assert len(separate.names) == 1 + 3 * 3
+    rebuilt = Problem.from_dict(shared.to_dict())
+    assert rebuilt.names == shared.names

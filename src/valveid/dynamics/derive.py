@@ -51,20 +51,32 @@ def derive_parameters(
     psi = np.linspace(-np.pi, np.pi, 3600, endpoint=False)
     nose_radius = float(np.min(cam.radius_of_curvature(psi)))
     k_cam = hertz.fitted_stiffness(
-        hertz.line_contact_approach, g("contacts", "cam_force_min_N"), g("contacts", "cam_force_max_N"),
-        radii=(nose_radius, g("geometry", "pad_radius_mm")), length=g("contacts", "cam_pad_width_mm"),
-        m1=steel, m2=steel,
+        hertz.line_contact_approach,
+        g("contacts", "cam_force_min_N"),
+        g("contacts", "cam_force_max_N"),
+        radii=(nose_radius, g("geometry", "pad_radius_mm")),
+        length=g("contacts", "cam_pad_width_mm"),
+        m1=steel,
+        m2=steel,
     )
     k_tappet = hertz.fitted_stiffness(
-        hertz.sphere_in_socket_approach, g("contacts", "tappet_force_min_N"),
-        g("contacts", "tappet_force_max_N"), ball_radius=g("contacts", "tappet_ball_radius_mm"),
-        socket_radius=g("contacts", "tappet_socket_radius_mm"), m1=steel, m2=steel,
+        hertz.sphere_in_socket_approach,
+        g("contacts", "tappet_force_min_N"),
+        g("contacts", "tappet_force_max_N"),
+        ball_radius=g("contacts", "tappet_ball_radius_mm"),
+        socket_radius=g("contacts", "tappet_socket_radius_mm"),
+        m1=steel,
+        m2=steel,
     )
     k_valve = hertz.fitted_stiffness(
-        hertz.line_contact_approach, g("contacts", "valve_force_min_N"),
+        hertz.line_contact_approach,
+        g("contacts", "valve_force_min_N"),
         g("contacts", "valve_force_max_N"),
         radii=(g("geometry", "valve_end_radius_mm"), g("contacts", "valve_tip_depth_mm")),
-        length=g("contacts", "valve_end_width_mm"), m1=steel, m2=steel, flat_second=True,
+        length=g("contacts", "valve_end_width_mm"),
+        m1=steel,
+        m2=steel,
+        flat_second=True,
     )
     mf, inertia = g("masses", "follower_kg"), g("masses", "follower_inertia_kg_m2")
     mv, mt = g("masses", "valve_kg"), g("masses", "tappet_kg")
@@ -86,16 +98,23 @@ def derive_parameters(
         "k_valve": k_valve,
         "k_seat": g("contacts", "seat_stiffness_N_per_m"),
         "c_cam": zeta * critical_damping(k_cam, follower_equivalent_mass(mf, inertia, arm_c)),
-        "c_tappet": zeta * critical_damping(k_tappet, follower_equivalent_mass(mf, inertia, arm_t), mt),
-        "c_valve": zeta * critical_damping(k_valve, follower_equivalent_mass(mf, inertia, arm_v), mv),
+        "c_tappet": zeta
+        * critical_damping(k_tappet, follower_equivalent_mass(mf, inertia, arm_t), mt),
+        "c_valve": zeta
+        * critical_damping(k_valve, follower_equivalent_mass(mf, inertia, arm_v), mv),
         "c_seat": g("contacts", "seat_damping_N_s_per_m"),
         "tappet_ke": g("tappet", "oil_bulk_modulus_Pa") * area / g("tappet", "chamber_length_mm"),
-        "tappet_ct": 6.0 * np.pi * g("tappet", "oil_viscosity_Pa_s") * g("tappet", "leak_length_mm")
-        * rp**3 / g("tappet", "clearance_um") ** 3,
+        "tappet_ct": 6.0
+        * np.pi
+        * g("tappet", "oil_viscosity_Pa_s")
+        * g("tappet", "leak_length_mm")
+        * rp**3
+        / g("tappet", "clearance_um") ** 3,
         "alpha": g("tappet", "alpha"),
         "beta": g("tappet", "beta"),
         "tappet_refill_ratio": g("tappet", "refill_ratio"),
         "tappet_spring_rate": g("tappet", "plunger_spring_rate_N_per_m"),
+        "tappet_spring_preload": g("tappet", "plunger_spring_preload_N"),
         "tappet_preload": g("tappet", "supply_pressure_Pa") * area
         + g("tappet", "plunger_spring_preload_N"),
     }

@@ -1,9 +1,9 @@
 """Events read off a simulated revolution: separation, seating, bounce.
 
-A contact is *separated* where its force is zero. Event angles are located by linear
-interpolation of the contact's elastic force (preload plus stiffness times compression, which
-changes sign where the bodies part or meet) between output points, so they are found to a
-small fraction of the output step.
+A contact is *separated* where its elastic force (preload plus stiffness times compression)
+is not positive: the bodies have parted. Event angles are located by linear interpolation of
+that elastic force, which changes sign where the bodies part or meet, between output points,
+so they are found to a small fraction of the output step.
 """
 
 from __future__ import annotations
@@ -33,7 +33,8 @@ class Events:
     Attributes
     ----------
     separation : dict
-        Contact name (``cam``, ``tappet``, ``valve``) to its separation (jump) intervals.
+        Contact name (``cam``, ``tappet``, ``valve``) to its separation intervals (jump is the
+        cam separations within the lift event, see :attr:`jump`).
     valve_open : Interval or None
         The lift event: the valve's open interval that holds its peak lift.
     seating_angle_deg, seating_velocity_m_s : float or None
@@ -88,7 +89,7 @@ def _open_intervals(angle: np.ndarray, indicator: np.ndarray) -> list[Interval]:
     where, direction = _crossings(angle, indicator)
     out = []
     start = angle[0] if indicator[0] <= 0.0 else None
-    for a, d in zip(where, direction):
+    for a, d in zip(where, direction, strict=True):
         if d < 0:
             start = a
         elif start is not None:

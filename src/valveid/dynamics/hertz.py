@@ -53,8 +53,13 @@ def sphere_in_socket_approach(
 
 
 def line_contact_approach(
-    force: np.ndarray, radii: tuple[float, float], length: float, m1: Material, m2: Material,
-    *, flat_second: bool = False,
+    force: np.ndarray,
+    radii: tuple[float, float],
+    length: float,
+    m1: Material,
+    m2: Material,
+    *,
+    flat_second: bool = False,
 ) -> np.ndarray:
     """Approach (m) of two cylinders (or a cylinder on a flat) over contact length ``length``.
 

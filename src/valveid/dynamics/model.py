@@ -1,4 +1,5 @@
-"""The 6-DOF equations of motion: the one definition of the physics.
+"""The equations of motion (the paper's 6 DOF, or more spring masses): the one definition of
+the physics.
 
 State ``y`` (SI): ``[Yv, Yt, Yf, theta_f, Ys1, ..., Ysn]`` and their time derivatives. ``Yv``
 valve lift, ``Yt`` plunger travel into the lash adjuster, ``Yf`` vertical travel of the
@@ -8,9 +9,10 @@ measured from the static equilibrium on the base circle and positive in the valv
 direction (docs/model.md derives every term).
 
 The functions here are written once, in plain Python on arrays, and decorated with numba's
-``register_jitable``: called from Python they run as Python (the reference solver and the
-"hand-written" benchmark path use them so), and called from compiled code they are compiled
-into it (the compiled solver). There is no second copy of the equations.
+``register_jitable``: called from Python they run as Python (the ``solver="python"`` path, the
+hand-written scipy LSODA baseline, uses them so), and called from compiled code they are
+compiled into it (the compiled solver, and ``rhs_compiled`` that the Radau reference calls).
+There is no second copy of the equations.
 
 Parameter vector ``p``: indices are the module constants below; :func:`build_vector` fills it
 from registry values. Table ``tab`` (``NTAB`` columns over a uniform periodic cam-angle grid):
@@ -21,7 +23,7 @@ with their derivatives, for cubic Hermite interpolation.
 from __future__ import annotations
 
 import math
-from typing import Mapping
+from collections.abc import Mapping
 
 import numpy as np
 from numba.extending import register_jitable
@@ -31,10 +33,39 @@ from valveid.dynamics.spring import SpringChain, TwoMassSpring
 from valveid.errors import GeometryError
 from valveid.kinematics.table import KinematicsTable
 
-(MV, MT, MF, IF, F0, KC, CC, KT, CT, KV, CV, KS, CS, KH, CH_DOWN, CH_UP, FH, FC0, FT0, FV0,
- FS0, OMEGA, THETA0, GRID0, DGRID, NGRID, NSPRING) = range(27)
+(
+    MV,
+    MT,
+    MF,
+    IF,
+    F0,
+    KC,
+    CC,
+    KT,
+    CT,
+    KV,
+    CV,
+    KS,
+    CS,
+    KH,
+    CH_DOWN,
+    CH_UP,
+    FH,
+    FSP,
+    KSP,
+    FC0,
+    FT0,
+    FV0,
+    FS0,
+    OMEGA,
+    THETA0,
+    GRID0,
+    DGRID,
+    NGRID,
+    NSPRING,
+) = range(29)
 # The valve-spring chain follows the fixed part of p: n masses, n + 1 stiffnesses, n + 1 dampers.
-SPRING = 27
+SPRING = 29
 # Aliases for the paper's two-mass spring (n = 2).
 M1, M2, K1, K2, K3, C1, C2, C3 = range(SPRING, SPRING + 8)
 NSTATE = 12  # state size with the two-mass spring; in general 2 * (4 + n)
@@ -71,8 +102,18 @@ def _hermite(tab, i0, i1, s, h, col):
     d0, d1 = tab[i0, col + 1] * h, tab[i1, col + 1] * h
     s2 = s * s
     s3 = s2 * s
-    value = (2 * s3 - 3 * s2 + 1) * v0 + (s3 - 2 * s2 + s) * d0 + (3 * s2 - 2 * s3) * v1 + (s3 - s2) * d1
-    slope = ((6 * s2 - 6 * s) * v0 + (3 * s2 - 4 * s + 1) * d0 + (6 * s - 6 * s2) * v1 + (3 * s2 - 2 * s) * d1) / h
+    value = (
+        (2 * s3 - 3 * s2 + 1) * v0
+        + (s3 - 2 * s2 + s) * d0
+        + (3 * s2 - 2 * s3) * v1
+        + (s3 - s2) * d1
+    )
+    slope = (
+        (6 * s2 - 6 * s) * v0
+        + (3 * s2 - 4 * s + 1) * d0
+        + (6 * s - 6 * s2) * v1
+        + (3 * s2 - 2 * s) * d1
+    ) / h
     return value, slope
 
 
@@ -118,10 +159,11 @@ def contact_forces(t, y, p, tab, f):
         p[FV0] + p[KV] * (yf + av * th - yv), p[CV] * (vf + av * vth + w * dav * th - vv)
     )
     f[F_SEAT] = _compression_force(p[FS0] - p[KS] * yv, -p[CS] * vv)
-    # The oil chamber pushes the plunger out with the static force plus the blended stiffness
-    # and leakage terms; it cannot pull (the check valve opens and oil cavitates), hence >= 0.
+    # The oil chamber pushes the plunger out with the supply pressure's force plus the blended
+    # stiffness and leakage terms; it cannot pull (the check valve opens and the oil cavitates),
+    # hence >= 0. The soft plunger spring pushes in parallel, whatever the oil does.
     leak = p[CH_DOWN] if vt > 0.0 else p[CH_UP]
-    f[F_HLA] = max(0.0, p[FH] + p[KH] * yt + leak * vt)
+    f[F_HLA] = max(0.0, p[FH] + p[KH] * yt + leak * vt) + p[FSP] + p[KSP] * yt
     # Spring chain: element j joins node j (0 = valve, j = spring mass j) to node j + 1
     # (n + 1 = the cylinder head); its force is positive in compression beyond the preload.
     n = int(p[NSPRING])
@@ -184,15 +226,21 @@ def build_table(kin: KinematicsTable) -> tuple[np.ndarray, float, float]:
         raise GeometryError("kinematics for the dynamics must be on a uniform one-revolution grid")
     knots = np.append(theta, theta[0] + 2 * np.pi)
     tab = np.empty((theta.size, NTAB))
-    for col, values in ((T_E, kin.effective_cam_lift_m), (T_AT, kin.arm_tappet_m),
-                        (T_AC, kin.arm_cam_m), (T_AV, kin.arm_valve_m)):
+    for col, values in (
+        (T_E, kin.effective_cam_lift_m),
+        (T_AT, kin.arm_tappet_m),
+        (T_AC, kin.arm_cam_m),
+        (T_AV, kin.arm_valve_m),
+    ):
         spline = CubicSpline(knots, np.append(values, values[0]), bc_type="periodic")
         tab[:, col] = values
         tab[:, col + 1] = spline(theta, 1)
     return tab, float(theta[0]), dgrid
 
 
-def static_preloads(params: Mapping[str, float], arms: tuple[float, float, float]) -> dict[str, float]:
+def static_preloads(
+    params: Mapping[str, float], arms: tuple[float, float, float]
+) -> dict[str, float]:
     """Contact forces at rest on the base circle (N): tappet, valve, cam, seat.
 
     The lash adjuster's static force presses the follower against cam and valve; moment
@@ -248,21 +296,37 @@ def build_vector(
         make data with model-form error).
     """
     rate, f0, zeta = params["spring_rate"], params["spring_f0"], params["spring_zeta"]
-    spring = (TwoMassSpring.from_rate(rate, f0, zeta).chain() if spring_masses == 2
-              else SpringChain.uniform(rate, f0, zeta, spring_masses))
+    spring = (
+        TwoMassSpring.from_rate(rate, f0, zeta).chain()
+        if spring_masses == 2
+        else SpringChain.uniform(rate, f0, zeta, spring_masses)
+    )
     pre = static_preloads(params, arms)
     ct = params["beta"] * params["tappet_ct"]
     p = np.empty(n_par(spring.n))
-    p[[MV, MT, MF, IF]] = (params["valve_mass"], params["tappet_mass"], params["follower_mass"],
-                           params["follower_inertia"])
+    p[[MV, MT, MF, IF]] = (
+        params["valve_mass"],
+        params["tappet_mass"],
+        params["follower_mass"],
+        params["follower_inertia"],
+    )
     p[F0] = params["spring_preload"]
-    p[[KC, CC, KT, CT, KV, CV, KS, CS]] = (params["k_cam"], params["c_cam"], params["k_tappet"],
-                                           params["c_tappet"], params["k_valve"], params["c_valve"],
-                                           params["k_seat"], params["c_seat"])
-    p[KH] = params["alpha"] * params["tappet_ke"] + params["tappet_spring_rate"]
+    p[[KC, CC, KT, CT, KV, CV, KS, CS]] = (
+        params["k_cam"],
+        params["c_cam"],
+        params["k_tappet"],
+        params["c_tappet"],
+        params["k_valve"],
+        params["c_valve"],
+        params["k_seat"],
+        params["c_seat"],
+    )
+    p[KH] = params["alpha"] * params["tappet_ke"]
+    p[KSP] = params["tappet_spring_rate"]
+    p[FSP] = min(params["tappet_spring_preload"], pre["tappet"])
     p[CH_DOWN] = ct
     p[CH_UP] = ct * params["tappet_refill_ratio"]
-    p[FH] = pre["tappet"]
+    p[FH] = pre["tappet"] - p[FSP]
     p[[FC0, FT0, FV0, FS0]] = (pre["cam"], pre["tappet"], pre["valve"], pre["seat"])
     p[[OMEGA, THETA0, GRID0, DGRID, NGRID]] = (omega, theta_start, grid0, dgrid, ngrid)
     p[NSPRING] = spring.n

@@ -10,8 +10,8 @@ within ``settle_tol`` (the periodic steady state), and reports that last revolut
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -37,7 +37,8 @@ class SolverSettings:
     atol_m : float
         Absolute tolerance on displacements (m); velocities get ``atol_m`` per 10 microseconds.
     max_step_deg : float
-        Largest step in cam degrees (so short events are never stepped over).
+        Largest step in cam degrees, a safety cap; at the default 2 deg it practically never
+        binds (error control sets the step, and catches contacts opening and closing).
     max_steps : int
         Step limit per revolution (a failed solve instead of a hang).
     max_revs : int
@@ -143,17 +144,23 @@ class ForwardModel:
         Valve-spring masses: 2, the paper's model, or a richer uniform chain.
     """
 
-    def __init__(self, kinematics, params: Mapping[str, float], theta_start: float, *,
-                 spring_masses: int = 2) -> None:
+    def __init__(
+        self, kinematics, params: Mapping[str, float], theta_start: float, *, spring_masses: int = 2
+    ) -> None:
         self.kinematics = kinematics
         self.spring_masses = int(spring_masses)
         self.n_state = m.n_state(self.spring_masses)
         self.params = dict(params)
         self.theta_start = float(theta_start)
         self.tab, self.grid0, self.dgrid = m.build_table(kinematics)
-        base = int(np.argmin(np.abs(np.angle(np.exp(1j * (kinematics.cam_angle_rad - theta_start))))))
-        self.arms = (float(kinematics.arm_tappet_m[base]), float(kinematics.arm_cam_m[base]),
-                     float(kinematics.arm_valve_m[base]))
+        base = int(
+            np.argmin(np.abs(np.angle(np.exp(1j * (kinematics.cam_angle_rad - theta_start)))))
+        )
+        self.arms = (
+            float(kinematics.arm_tappet_m[base]),
+            float(kinematics.arm_cam_m[base]),
+            float(kinematics.arm_valve_m[base]),
+        )
 
     def resolve(self, overrides: Mapping[str, float] | None) -> dict[str, float]:
         """Base values with checked overrides applied."""
@@ -164,10 +171,19 @@ class ForwardModel:
     def vector(self, params: Mapping[str, float], cam_rpm: float) -> np.ndarray:
         """Solver parameter vector for full registry values at a camshaft speed."""
         if not np.isfinite(cam_rpm) or cam_rpm <= 0.0:
-            raise ParameterError(f"camshaft speed must be a positive number of rev/min, got {cam_rpm}")
-        return m.build_vector(params, self.arms, omega=2 * np.pi * cam_rpm / 60.0,
-                              theta_start=self.theta_start, grid0=self.grid0, dgrid=self.dgrid,
-                              ngrid=self.tab.shape[0], spring_masses=self.spring_masses)
+            raise ParameterError(
+                f"camshaft speed must be a positive number of rev/min, got {cam_rpm}"
+            )
+        return m.build_vector(
+            params,
+            self.arms,
+            omega=2 * np.pi * cam_rpm / 60.0,
+            theta_start=self.theta_start,
+            grid0=self.grid0,
+            dgrid=self.dgrid,
+            ngrid=self.tab.shape[0],
+            spring_masses=self.spring_masses,
+        )
 
     def output_times(self, angle_rad: np.ndarray, cam_rpm: float) -> tuple[np.ndarray, np.ndarray]:
         """Times within the revolution for output angles, and the order that sorts them."""
@@ -192,13 +208,21 @@ class ForwardModel:
         omega = 2 * np.pi * cam_rpm / 60.0
         return 2 * np.pi / omega, np.radians(settings.max_step_deg) / omega, self.settle_weights()
 
-    def solve(self, cam_rpm: float, params: Mapping[str, float] | None = None, *,
-              angle_rad: np.ndarray, solver: str = "compiled",
-              settings: SolverSettings | None = None) -> SimulationResult:
+    def solve(
+        self,
+        cam_rpm: float,
+        params: Mapping[str, float] | None = None,
+        *,
+        angle_rad: np.ndarray,
+        solver: str = "compiled",
+        settings: SolverSettings | None = None,
+    ) -> SimulationResult:
         """Simulate one settled revolution; see :meth:`valveid.Valvetrain.simulate`."""
         if solver not in SOLVERS:
             raise ParameterError(f"unknown solver '{solver}'; valid: {', '.join(SOLVERS)}")
-        settings = settings or (SolverSettings.reference() if solver == "reference" else SolverSettings())
+        settings = settings or (
+            SolverSettings.reference() if solver == "reference" else SolverSettings()
+        )
         values = self.resolve(params)
         p = self.vector(values, cam_rpm)
         period, max_step, w = self._limits(cam_rpm, settings)
@@ -209,26 +233,64 @@ class ForwardModel:
         if solver == "compiled":
             out = np.empty((sorted_t.size, self.n_state))
             status, revs, counts, _ = compiled.solve_periodic(
-                y0, p, self.tab, period, sorted_t, settings.rtol, settings.atol(self.n_state), max_step,
-                settings.max_steps, settings.max_revs, settings.settle_tol_m, w, out)
+                y0,
+                p,
+                self.tab,
+                period,
+                sorted_t,
+                settings.rtol,
+                settings.atol(self.n_state),
+                max_step,
+                settings.max_steps,
+                settings.max_revs,
+                settings.settle_tol_m,
+                w,
+                out,
+            )
             nsteps = int(counts[0])
         else:
             status, revs, counts, _, out = solve_periodic_reference(
-                y0, p, self.tab, period, sorted_t, rtol=settings.rtol, atol=settings.atol(self.n_state),
-                max_step=max_step, max_revs=settings.max_revs, settle_tol=settings.settle_tol_m,
-                settle_w=w, method="Radau" if solver == "reference" else "LSODA",
-                rhs=None if solver == "reference" else m.rhs)
+                y0,
+                p,
+                self.tab,
+                period,
+                sorted_t,
+                rtol=settings.rtol,
+                atol=settings.atol(self.n_state),
+                max_step=max_step,
+                max_revs=settings.max_revs,
+                settle_tol=settings.settle_tol_m,
+                settle_w=w,
+                method="Radau" if solver == "reference" else "LSODA",
+                rhs=None if solver == "reference" else m.rhs,
+            )
             nsteps = -1
         wall = time.perf_counter() - start
         states = np.empty_like(out)
         states[order] = out
-        return self.result(cam_rpm, values, p, angle_rad, t_out, states, solver=solver,
-                           status=int(status), revolutions=int(revs), nfev=int(counts[1]),
-                           nsteps=nsteps, wall_s=wall)
+        return self.result(
+            cam_rpm,
+            values,
+            p,
+            angle_rad,
+            t_out,
+            states,
+            solver=solver,
+            status=int(status),
+            revolutions=int(revs),
+            nfev=int(counts[1]),
+            nsteps=nsteps,
+            wall_s=wall,
+        )
 
-    def solve_batch(self, cam_rpm: float, param_sets: Sequence[Mapping[str, float]], *,
-                    angle_rad: np.ndarray, settings: SolverSettings | None = None
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def solve_batch(
+        self,
+        cam_rpm: float,
+        param_sets: Sequence[Mapping[str, float]],
+        *,
+        angle_rad: np.ndarray,
+        settings: SolverSettings | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Compiled solves of many parameter sets in parallel (both cores).
 
         Returns
@@ -243,27 +305,52 @@ class ForwardModel:
         pvecs = np.array([self.vector(self.resolve(ps), cam_rpm) for ps in param_sets])
         return self.solve_vectors(cam_rpm, pvecs, angle_rad=angle_rad, settings=settings)
 
-    def solve_results(self, cam_rpm: float, param_sets: Sequence[Mapping[str, float]], *,
-                      angle_rad: np.ndarray, settings: SolverSettings | None = None
-                      ) -> list[SimulationResult]:
+    def solve_results(
+        self,
+        cam_rpm: float,
+        param_sets: Sequence[Mapping[str, float]],
+        *,
+        angle_rad: np.ndarray,
+        settings: SolverSettings | None = None,
+    ) -> list[SimulationResult]:
         """Batch-solve many parameter sets and return a full result (forces, events) for each."""
         settings = settings or SolverSettings()
         values = [self.resolve(ps) for ps in param_sets]
         pvecs = np.array([self.vector(v, cam_rpm) for v in values])
         start = time.perf_counter()
-        states, status, revs = self.solve_vectors(cam_rpm, pvecs, angle_rad=angle_rad,
-                                                  settings=settings)
+        states, status, revs = self.solve_vectors(
+            cam_rpm, pvecs, angle_rad=angle_rad, settings=settings
+        )
         wall = (time.perf_counter() - start) / max(len(values), 1)
         t_out, _ = self.output_times(angle_rad, cam_rpm)
         return [
-            self.result(cam_rpm, v, p, angle_rad, t_out, y, solver="compiled", status=int(st),
-                        revolutions=int(rv), nfev=-1, nsteps=-1, wall_s=wall)
-            for v, p, y, st, rv in zip(values, pvecs, states, status, revs)
+            self.result(
+                cam_rpm,
+                v,
+                p,
+                angle_rad,
+                t_out,
+                y,
+                solver="compiled",
+                status=int(st),
+                revolutions=int(rv),
+                nfev=-1,
+                nsteps=-1,
+                wall_s=wall,
+            )
+            for v, p, y, st, rv in zip(values, pvecs, states, status, revs, strict=True)
         ]
 
-    def solve_vectors(self, cam_rpm: float, pvecs: np.ndarray, *, angle_rad: np.ndarray,
-                      settings: SolverSettings, y0: np.ndarray | None = None,
-                      return_end: bool = False) -> tuple[np.ndarray, ...]:
+    def solve_vectors(
+        self,
+        cam_rpm: float,
+        pvecs: np.ndarray,
+        *,
+        angle_rad: np.ndarray,
+        settings: SolverSettings,
+        y0: np.ndarray | None = None,
+        return_end: bool = False,
+    ) -> tuple[np.ndarray, ...]:
         """:meth:`solve_batch` on ready solver vectors (the estimator's fast path).
 
         Parameters
@@ -280,44 +367,74 @@ class ForwardModel:
         n = pvecs.shape[0]
         out = np.empty((n, t_out.size, self.n_state))
         y_end = np.empty((n, self.n_state))
-        starts = np.zeros((n, self.n_state)) if y0 is None else np.ascontiguousarray(y0, dtype=float)
+        starts = (
+            np.zeros((n, self.n_state)) if y0 is None else np.ascontiguousarray(y0, dtype=float)
+        )
         status, revs, _ = compiled.solve_periodic_batch(
-            starts, pvecs, self.tab, period, t_out[order], settings.rtol,
-            settings.atol(self.n_state), max_step, settings.max_steps, settings.max_revs,
-            settings.settle_tol_m, w, out, y_end)
+            starts,
+            pvecs,
+            self.tab,
+            period,
+            t_out[order],
+            settings.rtol,
+            settings.atol(self.n_state),
+            max_step,
+            settings.max_steps,
+            settings.max_revs,
+            settings.settle_tol_m,
+            w,
+            out,
+            y_end,
+        )
         states = np.empty_like(out)
         states[:, order] = out
         if return_end:
             return states, status, revs, y_end
         return states, status, revs
 
-    def result(self, cam_rpm: float, values: Mapping[str, float], p: np.ndarray,
-               angle_rad: np.ndarray, t_out: np.ndarray, states: np.ndarray, *, solver: str,
-               status: int, revolutions: int, nfev: int, nsteps: int, wall_s: float
-               ) -> SimulationResult:
+    def result(
+        self,
+        cam_rpm: float,
+        values: Mapping[str, float],
+        p: np.ndarray,
+        angle_rad: np.ndarray,
+        t_out: np.ndarray,
+        states: np.ndarray,
+        *,
+        solver: str,
+        status: int,
+        revolutions: int,
+        nfev: int,
+        nsteps: int,
+        wall_s: float,
+    ) -> SimulationResult:
         """Tabulate states and forces, find events, wrap it all in a result."""
         nq = self.n_state // 2
         forces = compiled.forces_along(t_out, states, p, self.tab)
         dydt = compiled.derivatives_along(t_out, states, p, self.tab)
         kin = self.kinematics
-        kin_lift = np.interp(np.mod(angle_rad - self.grid0, 2 * np.pi) + self.grid0,
-                             np.append(kin.cam_angle_rad, kin.cam_angle_rad[0] + 2 * np.pi),
-                             np.append(kin.valve_lift_m, kin.valve_lift_m[0]))
-        frame = pd.DataFrame({
-            "cam_angle_deg": np.degrees(angle_rad),
-            "time_s": t_out,
-            "valve_lift_mm": states[:, 0] * 1e3,
-            "valve_velocity_m_s": states[:, nq],
-            "valve_accel_m_s2": dydt[:, nq],
-            "tappet_disp_mm": states[:, 1] * 1e3,
-            "follower_angle_deg": np.degrees(states[:, 3]),
-            "kinematic_valve_lift_mm": kin_lift * 1e3,
-            "force_cam_N": forces[:, m.F_CAM],
-            "force_valve_N": forces[:, m.F_VALVE],
-            "force_tappet_N": forces[:, m.F_TAPPET],
-            "force_seat_N": forces[:, m.F_SEAT],
-            "force_spring_N": p[m.F0] + forces[:, m.F_SPRING1],
-        })
+        kin_lift = np.interp(
+            np.mod(angle_rad - self.grid0, 2 * np.pi) + self.grid0,
+            np.append(kin.cam_angle_rad, kin.cam_angle_rad[0] + 2 * np.pi),
+            np.append(kin.valve_lift_m, kin.valve_lift_m[0]),
+        )
+        frame = pd.DataFrame(
+            {
+                "cam_angle_deg": np.degrees(angle_rad),
+                "time_s": t_out,
+                "valve_lift_mm": states[:, 0] * 1e3,
+                "valve_velocity_m_s": states[:, nq],
+                "valve_accel_m_s2": dydt[:, nq],
+                "tappet_disp_mm": states[:, 1] * 1e3,
+                "follower_angle_deg": np.degrees(states[:, 3]),
+                "kinematic_valve_lift_mm": kin_lift * 1e3,
+                "force_cam_N": forces[:, m.F_CAM],
+                "force_valve_N": forces[:, m.F_VALVE],
+                "force_tappet_N": forces[:, m.F_TAPPET],
+                "force_seat_N": forces[:, m.F_SEAT],
+                "force_spring_N": p[m.F0] + forces[:, m.F_SPRING1],
+            }
+        )
         order = np.argsort(t_out, kind="stable")
         y, f = states[order], forces[order]
         elastic = {
@@ -326,13 +443,27 @@ class ForwardModel:
             "valve": p[m.FV0] + p[m.KV] * (y[:, 2] + f[:, m.ARM_V] * y[:, 3] - y[:, 0]),
         }
         angle_unwrapped = np.degrees(self.theta_start + p[m.OMEGA] * t_out[order])
-        events = find_events(angle_unwrapped, elastic, p[m.FS0] - p[m.KS] * y[:, 0], y[:, nq],
-                             dydt[order, nq], 6.0 * cam_rpm)
+        events = find_events(
+            angle_unwrapped,
+            elastic,
+            p[m.FS0] - p[m.KS] * y[:, 0],
+            y[:, nq],
+            dydt[order, nq],
+            6.0 * cam_rpm,
+        )
         ok = status == compiled.OK
         return SimulationResult(
-            cam_rpm=float(cam_rpm), frame=frame, events=events, params=dict(values),
-            solver=solver, success=ok, status=status, message=compiled.STATUS_TEXT[status],
-            revolutions=revolutions, nfev=nfev, nsteps=nsteps,
-            start_angle_deg=float(np.degrees(self.theta_start)), wall_s=wall_s)
-
-
+            cam_rpm=float(cam_rpm),
+            frame=frame,
+            events=events,
+            params=dict(values),
+            solver=solver,
+            success=ok,
+            status=status,
+            message=compiled.STATUS_TEXT[status],
+            revolutions=revolutions,
+            nfev=nfev,
+            nsteps=nsteps,
+            start_angle_deg=float(np.degrees(self.theta_start)),
+            wall_s=wall_s,
+        )

@@ -53,8 +53,11 @@ class TwoMassSpring:
 
     def chain(self) -> SpringChain:
         """The same spring as a general chain."""
-        return SpringChain(np.array([self.m1, self.m2]), np.array([self.k1, self.k2, self.k3]),
-                           np.array([self.c1, self.c2, self.c3]))
+        return SpringChain(
+            np.array([self.m1, self.m2]),
+            np.array([self.k1, self.k2, self.k3]),
+            np.array([self.c1, self.c2, self.c3]),
+        )
 
     def natural_frequencies_hz(self) -> np.ndarray:
         """Undamped natural frequencies of the chain clamped at both ends, Hz."""

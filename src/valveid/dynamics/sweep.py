@@ -9,8 +9,8 @@ requested grid, then bisects between the last following and the first jumping sp
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Mapping
 
 import numpy as np
 import pandas as pd
@@ -18,10 +18,23 @@ import pandas as pd
 from valveid.dynamics.simulate import SimulationResult
 
 SWEEP_COLUMNS = (
-    "cam_rpm", "engine_rpm", "success", "revolutions", "peak_valve_lift_mm",
-    "max_tappet_disp_mm", "min_force_cam_N", "min_force_cam_lift_N", "min_force_tappet_N", "min_force_valve_N",
-    "separation_cam_deg", "separation_tappet_deg", "separation_valve_deg", "jump",
-    "jump_deg", "seating_velocity_m_s", "bounce_count",
+    "cam_rpm",
+    "engine_rpm",
+    "success",
+    "revolutions",
+    "peak_valve_lift_mm",
+    "max_tappet_disp_mm",
+    "min_force_cam_N",
+    "min_force_cam_lift_N",
+    "min_force_tappet_N",
+    "min_force_valve_N",
+    "separation_cam_deg",
+    "separation_tappet_deg",
+    "separation_valve_deg",
+    "jump",
+    "jump_deg",
+    "seating_velocity_m_s",
+    "bounce_count",
 )
 
 
@@ -46,7 +59,9 @@ def summarize(result: SimulationResult) -> dict[str, float]:
         "separation_valve_deg": span["valve"],
         "jump": bool(e.jump),
         "jump_deg": sum(i.span_deg for i in e.jump),
-        "seating_velocity_m_s": np.nan if e.seating_velocity_m_s is None else e.seating_velocity_m_s,
+        "seating_velocity_m_s": np.nan
+        if e.seating_velocity_m_s is None
+        else e.seating_velocity_m_s,
         "bounce_count": e.bounce_count,
     }
 
@@ -77,9 +92,16 @@ class SweepResult:
         return self.table
 
 
-def sweep(valvetrain, speeds_cam_rpm: np.ndarray, *, params: Mapping[str, float] | None = None,
-          solver: str = "compiled", resolution_rpm: float = 10.0, step_deg: float = 0.25,
-          progress=None) -> SweepResult:
+def sweep(
+    valvetrain,
+    speeds_cam_rpm: np.ndarray,
+    *,
+    params: Mapping[str, float] | None = None,
+    solver: str = "compiled",
+    resolution_rpm: float = 10.0,
+    step_deg: float = 0.25,
+    progress=None,
+) -> SweepResult:
     """Simulate each speed, then refine the no-follow speed by bisection.
 
     Parameters
@@ -97,8 +119,9 @@ def sweep(valvetrain, speeds_cam_rpm: np.ndarray, *, params: Mapping[str, float]
     rows: list[dict] = []
 
     def run(speed: float) -> dict:
-        row = summarize(valvetrain.simulate(float(speed), params=params, solver=solver,
-                                            step_deg=step_deg))
+        row = summarize(
+            valvetrain.simulate(float(speed), params=params, solver=solver, step_deg=step_deg)
+        )
         rows.append(row)
         if progress is not None:
             progress(row)

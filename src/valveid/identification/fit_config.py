@@ -33,7 +33,8 @@ from valveid.io.records import CHANNELS
 
 PRIOR_KEYS = {"uniform": ("lower", "upper"), "normal": ("mu", "sigma"),
               "lognormal": ("mu", "sigma")}
-NUISANCE_KEYS = ("phase", "offset", "phase_bound_deg", "offset_bound", "offset_channels")
+NUISANCE_KEYS = ("phase", "offset", "phase_bound_deg", "offset_bound", "offset_channels",
+                 "shared")
 DISPLACEMENT_CHANNELS = ("valve_lift_mm", "tappet_disp_mm")
 #: Rough noise guess (channel units) used before the noise is estimated from residuals.
 NOISE_GUESS = {"valve_lift_mm": 0.01, "tappet_disp_mm": 0.01, "valve_velocity_m_s": 0.01}
@@ -107,7 +108,10 @@ class NuisanceSettings:
 
     The model value at record angle ``a`` is ``model(a + phase) + offset``. ``offset_bound``
     is in the channel's unit (mm for displacements); offsets are added for
-    ``offset_channels`` that the record has (default: the displacement channels).
+    ``offset_channels`` that the record has (default: the displacement channels). With
+    ``shared`` one phase and one offset per channel serve every record (one rig: the same
+    encoder and probes for every speed), named ``phase_shared`` and ``offset_<channel>_shared``;
+    otherwise each record ``i`` has its own ``phase_r<i>`` and ``offset_<channel>_r<i>``.
     """
 
     phase: bool = False
@@ -115,6 +119,7 @@ class NuisanceSettings:
     phase_bound_deg: float = 2.0
     offset_bound: float = 0.2
     offset_channels: tuple[str, ...] = DISPLACEMENT_CHANNELS
+    shared: bool = False
 
     @classmethod
     def from_arg(cls, arg: bool | Mapping[str, Any] | None) -> NuisanceSettings:
@@ -142,7 +147,8 @@ class NuisanceSettings:
                               f"{', '.join(CHANNELS)}")
         out = cls(phase=bool(arg.get("phase", True)), offset=bool(arg.get("offset", True)),
                   phase_bound_deg=float(arg.get("phase_bound_deg", 2.0)),
-                  offset_bound=float(arg.get("offset_bound", 0.2)), offset_channels=channels)
+                  offset_bound=float(arg.get("offset_bound", 0.2)), offset_channels=channels,
+                  shared=bool(arg.get("shared", False)))
         if not (out.phase_bound_deg > 0 and out.offset_bound > 0):
             raise ConfigError("nuisance bounds must be positive")
         return out
@@ -156,7 +162,7 @@ class NuisanceSettings:
         """JSON form accepted by :meth:`from_arg`."""
         return {"phase": self.phase, "offset": self.offset,
                 "phase_bound_deg": self.phase_bound_deg, "offset_bound": self.offset_bound,
-                "offset_channels": list(self.offset_channels)}
+                "offset_channels": list(self.offset_channels), "shared": self.shared}
 
 
 @dataclass(frozen=True)

@@ -175,18 +175,27 @@ class Problem:
         names: list[str] = []
         index: list[dict[str, int]] = []
         k = len(self.names_physical)
+
+        def column(name: str) -> int:
+            if name not in names:
+                names.append(name)
+            return k + names.index(name)
+
         for i, rec in enumerate(self.records):
+            tag = "shared" if self.nuisance.shared else f"r{i}"
             idx: dict[str, int] = {}
             if self.nuisance.offset:
                 for c in rec.channels:
                     if c in self.nuisance.offset_channels:
-                        idx[c] = k + len(names)
-                        names.append(f"offset_{c}_r{i}")
+                        idx[c] = column(f"offset_{c}_{tag}")
             if self.nuisance.phase:
-                idx["phase"] = k + len(names)
-                names.append(f"phase_r{i}")
+                idx["phase"] = column(f"phase_{tag}")
             index.append(idx)
         return names, index
+
+    def nuisance_columns(self, record_index: int) -> dict[str, int]:
+        """Columns of ``theta`` holding a record's nuisance terms: ``"phase"`` and channels."""
+        return dict(self._nuis_index[record_index])
 
     def _priors_and_bounds(self, priors: Mapping[str, Any], bounds: Mapping[str, Any]
                            ) -> tuple[dict[str, Prior], np.ndarray]:

@@ -146,11 +146,10 @@ def build_report_data(
     resid = problem.raw_residuals(median)
     views = []
     for i, rec in enumerate(problem.records):
-        phase = median[names.index(f"phase_r{i}")] if f"phase_r{i}" in names else 0.0
-        measured = {}
-        for ch, values in rec.channels.items():
-            key = f"offset_{ch}_r{i}"
-            measured[ch] = values - (median[names.index(key)] if key in names else 0.0)
+        cols = problem.nuisance_columns(i)
+        phase = median[cols["phase"]] if "phase" in cols else 0.0
+        measured = {ch: values - (median[cols[ch]] if ch in cols else 0.0)
+                    for ch, values in rec.channels.items()}
         label = Path(rec.path).name if rec.path else f"record {i}"
         views.append(
             RecordView(

@@ -160,9 +160,8 @@ def run_demo(
     records = sorted(data.glob("rec_*.csv"))
     if quick:
         records = records[1:3]
-    problem = build_problem(
-        records, Valvetrain.default(), free=DEMO_FREE, nuisance={"phase": True, "offset": True}
-    )
+    problem = build_problem(records, Valvetrain.default(), free=DEMO_FREE,
+                            nuisance={"phase": True, "offset": True, "shared": True})
     say(f"fitting {len(records)} records from {data} ({', '.join(problem.names)})")
     fit_path = out / "fit.json"
     fit = run_fit(

@@ -4,9 +4,9 @@ The method is scipy's ``RK45`` tableau (Dormand and Prince 1980) with its quarti
 (Shampine 1986), here fully compiled together with the right-hand side of
 :mod:`valveid.dynamics.model`, so a step costs a few hundred nanoseconds instead of scipy's tens
 of microseconds. Error control is the usual mixed absolute/relative RMS norm with a
-per-component ``atol``; the step is capped (``max_step``) so that no contact closing or seat
-impact can be stepped over, and limited by ``max_steps`` per revolution so a pathological
-parameter set fails quickly instead of hanging.
+per-component ``atol``, which also catches contacts opening and closing (the right-hand side's
+kinks raise the error estimate); ``max_step`` is a safety cap, and ``max_steps`` per
+revolution makes a pathological parameter set fail quickly instead of hanging.
 
 Revolutions are integrated one after another from the given start state until the state at
 the end of a revolution differs from the state at its start by less than ``settle_tol``
@@ -59,25 +59,29 @@ def _drop_stale_cache() -> None:
 _drop_stale_cache()
 
 _C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0])
-_A = np.array([
-    [0, 0, 0, 0, 0],
-    [1 / 5, 0, 0, 0, 0],
-    [3 / 40, 9 / 40, 0, 0, 0],
-    [44 / 45, -56 / 15, 32 / 9, 0, 0],
-    [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729, 0],
-    [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656],
-])
+_A = np.array(
+    [
+        [0, 0, 0, 0, 0],
+        [1 / 5, 0, 0, 0, 0],
+        [3 / 40, 9 / 40, 0, 0, 0],
+        [44 / 45, -56 / 15, 32 / 9, 0, 0],
+        [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729, 0],
+        [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656],
+    ]
+)
 _B = np.array([35 / 384, 0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84])
 _E = np.array([-71 / 57600, 0, 71 / 16695, -71 / 1920, 17253 / 339200, -22 / 525, 1 / 40])
-_P = np.array([
-    [1, -8048581381 / 2820520608, 8663915743 / 2820520608, -12715105075 / 11282082432],
-    [0, 0, 0, 0],
-    [0, 131558114200 / 32700410799, -68118460800 / 10900136933, 87487479700 / 32700410799],
-    [0, -1754552775 / 470086768, 14199869525 / 1410260304, -10690763975 / 1880347072],
-    [0, 127303824393 / 49829197408, -318862633887 / 49829197408, 701980252875 / 199316789632],
-    [0, -282668133 / 205662961, 2019193451 / 616988883, -1453857185 / 822651844],
-    [0, 40617522 / 29380423, -110615467 / 29380423, 69997945 / 29380423],
-])
+_P = np.array(
+    [
+        [1, -8048581381 / 2820520608, 8663915743 / 2820520608, -12715105075 / 11282082432],
+        [0, 0, 0, 0],
+        [0, 131558114200 / 32700410799, -68118460800 / 10900136933, 87487479700 / 32700410799],
+        [0, -1754552775 / 470086768, 14199869525 / 1410260304, -10690763975 / 1880347072],
+        [0, 127303824393 / 49829197408, -318862633887 / 49829197408, 701980252875 / 199316789632],
+        [0, -282668133 / 205662961, 2019193451 / 616988883, -1453857185 / 822651844],
+        [0, 40617522 / 29380423, -110615467 / 29380423, 69997945 / 29380423],
+    ]
+)
 
 
 @njit(cache=True)
@@ -137,7 +141,9 @@ def _revolution(y, t0, t1, p, tab, out_t, out, rtol, atol, h, max_step, max_step
                 for i in range(n):
                     acc = 0.0
                     for m in range(7):
-                        acc += k[m, i] * (_P[m, 0] * x + _P[m, 1] * x2 + _P[m, 2] * x3 + _P[m, 3] * x4)
+                        acc += k[m, i] * (
+                            _P[m, 0] * x + _P[m, 1] * x2 + _P[m, 2] * x3 + _P[m, 3] * x4
+                        )
                     out[j, i] = y[i] + h * acc
                 j += 1
             t = t_new
@@ -145,20 +151,21 @@ def _revolution(y, t0, t1, p, tab, out_t, out, rtol, atol, h, max_step, max_step
                 y[i] = ynew[i]
                 k[0, i] = k[6, i]
             counts[0] += 1
-            factor = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** -0.2))
+            factor = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err**-0.2))
             if rejected:
                 factor = min(factor, 1.0)
             h = h * factor
             rejected = False
         else:
-            h = h * max(0.2, 0.9 * err ** -0.2)
+            h = h * max(0.2, 0.9 * err**-0.2)
             rejected = True
     return 0, h
 
 
 @njit(cache=True)
-def solve_periodic(y0, p, tab, period, out_t, rtol, atol, max_step, max_steps,
-                   max_revs, settle_tol, settle_w, out):
+def solve_periodic(
+    y0, p, tab, period, out_t, rtol, atol, max_step, max_steps, max_revs, settle_tol, settle_w, out
+):
     """Integrate revolutions until periodic; fill ``out`` for the last one.
 
     Returns
@@ -178,8 +185,21 @@ def solve_periodic(y0, p, tab, period, out_t, rtol, atol, max_step, max_steps,
     for rev in range(max_revs):
         for i in range(y.size):
             start[i] = y[i]
-        status, h = _revolution(y, rev * period, (rev + 1) * period, p, tab, out_t, out,
-                                rtol, atol, h, max_step, max_steps, counts)
+        status, h = _revolution(
+            y,
+            rev * period,
+            (rev + 1) * period,
+            p,
+            tab,
+            out_t,
+            out,
+            rtol,
+            atol,
+            h,
+            max_step,
+            max_steps,
+            counts,
+        )
         if status != 0:
             return status, rev + 1, counts, y
         change = 0.0
@@ -216,8 +236,22 @@ def derivatives_along(t, y, p, tab):
 
 
 @njit(cache=True, parallel=True)
-def solve_periodic_batch(y0s, pvecs, tab, period, out_t, rtol, atol, max_step, max_steps,
-                         max_revs, settle_tol, settle_w, out, y_end):
+def solve_periodic_batch(
+    y0s,
+    pvecs,
+    tab,
+    period,
+    out_t,
+    rtol,
+    atol,
+    max_step,
+    max_steps,
+    max_revs,
+    settle_tol,
+    settle_w,
+    out,
+    y_end,
+):
     """:func:`solve_periodic` for each row of ``pvecs`` from the start state ``y0s[s]``, in
     parallel; ``out`` is 3-D and ``y_end`` receives each set's final state."""
     n_sets = pvecs.shape[0]
@@ -225,9 +259,21 @@ def solve_periodic_batch(y0s, pvecs, tab, period, out_t, rtol, atol, max_step, m
     revs = np.empty(n_sets, dtype=np.int64)
     counts = np.empty((n_sets, 2), dtype=np.int64)
     for s in prange(n_sets):
-        st, rv, ct, ye = solve_periodic(y0s[s], pvecs[s], tab, period, out_t, rtol, atol,
-                                        max_step, max_steps, max_revs, settle_tol, settle_w,
-                                        out[s])
+        st, rv, ct, ye = solve_periodic(
+            y0s[s],
+            pvecs[s],
+            tab,
+            period,
+            out_t,
+            rtol,
+            atol,
+            max_step,
+            max_steps,
+            max_revs,
+            settle_tol,
+            settle_w,
+            out[s],
+        )
         status[s] = st
         revs[s] = rv
         counts[s, 0] = ct[0]

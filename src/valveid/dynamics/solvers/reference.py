@@ -16,9 +16,20 @@ from valveid.dynamics.solvers.compiled import MAX_STEPS, NOT_SETTLED, OK, rhs_co
 
 
 def solve_periodic_reference(
-    y0: np.ndarray, p: np.ndarray, tab: np.ndarray, period: float, out_t: np.ndarray, *,
-    rtol: float, atol: np.ndarray, max_step: float, max_revs: int, settle_tol: float,
-    settle_w: np.ndarray, method: str = "Radau", rhs=None,
+    y0: np.ndarray,
+    p: np.ndarray,
+    tab: np.ndarray,
+    period: float,
+    out_t: np.ndarray,
+    *,
+    rtol: float,
+    atol: np.ndarray,
+    max_step: float,
+    max_revs: int,
+    settle_tol: float,
+    settle_w: np.ndarray,
+    method: str = "Radau",
+    rhs=None,
 ) -> tuple[int, int, np.ndarray, np.ndarray, np.ndarray]:
     """Same contract as the compiled ``solve_periodic``, returning the output array too.
 
@@ -37,8 +48,16 @@ def solve_periodic_reference(
     for rev in range(max_revs):
         t0 = rev * period
         t_eval = np.append(t0 + out_t, t0 + period)
-        sol = solve_ivp(lambda t, s: fun(t, s, p, tab), (t0, t0 + period), y, method=method,
-                        rtol=rtol, atol=atol, max_step=max_step, t_eval=t_eval)
+        sol = solve_ivp(
+            lambda t, s: fun(t, s, p, tab),
+            (t0, t0 + period),
+            y,
+            method=method,
+            rtol=rtol,
+            atol=atol,
+            max_step=max_step,
+            t_eval=t_eval,
+        )
         counts[1] += sol.nfev
         if not sol.success:
             return MAX_STEPS, rev + 1, counts, y, out
