@@ -21,6 +21,10 @@ _LAZY = {
     "REGISTRY": "valveid.parameters",
     "ValveidError": "valveid.errors",
     "read_lift_table": "valveid.io.lift_table",
+    "fit": "valveid.identification.workflow",
+    "FitResult": "valveid.identification.results",
+    "Posterior": "valveid.identification.posterior",
+    "Problem": "valveid.identification.problem",
     "read_record": "valveid.io.records",
     "write_record": "valveid.io.records",
 }

@@ -192,3 +192,49 @@ def test_phase_and_offset_nuisance_are_recovered(default_vt):
     assert result.noise_sigma["valve_lift_mm"] == 0.002  # given: kept
     assert result.noise_sigma["tappet_disp_mm"] == pytest.approx(0.0005, rel=0.15)
     assert result.problem_definition["noise"]["given"] == ["valve_lift_mm"]
+
+
+def test_interrupted_multistart_continues_from_its_journal(default_vt, tmp_path, monkeypatch):
+    """A fit killed after two starts, rerun with the same journal, runs only the other starts and
+    ends where an uninterrupted fit ends."""
+    from valveid.identification import least_squares
+
+    records = noisy_records(default_vt, (1500.0,), 2.0, seed=3)
+    problem = Problem(records, default_vt, free=["alpha", "beta"],
+                      noise={"valve_lift_mm": 0.002, "tappet_disp_mm": 0.0005})
+    whole = fit(problem, starts=4, seed=2)
+    journal = tmp_path / "fit.json.starts.jsonl"
+    real = least_squares._minimize
+    calls = {"n": 0}
+
+    def dies_after_two(*args, **kwargs):
+        if calls["n"] == 2:
+            raise KeyboardInterrupt
+        calls["n"] += 1
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(least_squares, "_minimize", dies_after_two)
+    with pytest.raises(KeyboardInterrupt):
+        fit(problem, starts=4, seed=2, journal=journal)
+    assert len(journal.read_text().splitlines()) == 3  # header + two finished starts
+    calls["n"] = -10
+    resumed = fit(problem, starts=4, seed=2, journal=journal)
+    assert calls["n"] == -10 + 2, "only the two unfinished starts may run again"
+    for name in whole.names:
+        assert resumed.values[name] == pytest.approx(whole.values[name], rel=1e-9)
+    other = fit(problem, starts=4, seed=3, journal=journal)  # another fit: journal replaced
+    assert other.starts[1]["start"] != resumed.starts[1]["start"]
+
+
+def test_python_api_mirrors_the_cli(default_vt, tmp_path):
+    """``valveid.fit(records)`` gives a fit result and ``.sample(path)`` a posterior, like
+    ``valveid fit`` and ``valveid sample``."""
+    import valveid
+
+    records = noisy_records(default_vt, (1500.0,), 2.0, seed=4)
+    result = valveid.fit(records, free=["alpha", "beta"], starts=2, seed=1, profile=False)
+    assert isinstance(result, valveid.FitResult) and result.success
+    posterior = result.sample(tmp_path / "post.h5", walkers=6, max_steps=40, check_every=20,
+                              seed=1)
+    assert isinstance(posterior, valveid.Posterior)
+    assert list(posterior.names) == ["alpha", "beta"] and posterior.steps == 40

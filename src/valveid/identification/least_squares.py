@@ -26,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import os
 from collections.abc import Callable
 from typing import Any
 
@@ -38,6 +39,7 @@ from valveid.errors import ConfigError
 from valveid.identification import identifiability as ident
 from valveid.identification.problem import FAILED_RESIDUAL, Problem
 from valveid.identification.results import FitResult
+from valveid.identification.start_journal import StartJournal, fit_key
 
 logger = logging.getLogger(__name__)
 
@@ -54,7 +56,7 @@ TOLERANCES = {"ftol": 1e-7, "xtol": 1e-7, "gtol": 1e-8}
 def fit(problem: Problem, *, starts: int = 8, seed: int | np.random.Generator | None = None,
         method: str = "least_squares", progress: bool | Callable[[int, int], None] | None = None,
         profile: bool = False, profile_points: int = 7, max_nfev: int | None = None,
-        rel_step: float = REL_STEP) -> FitResult:
+        rel_step: float = REL_STEP, journal: str | os.PathLike[str] | None = None) -> FitResult:
     """Identify the free parameters of ``problem`` by multistart least squares.
 
     Parameters
@@ -78,6 +80,9 @@ def fit(problem: Problem, *, starts: int = 8, seed: int | np.random.Generator | 
         Residual evaluations per start; default ``30 * (k + 1)``.
     rel_step : float
         Finite-difference step as a fraction of each box width.
+    journal : path, optional
+        Record each finished start here (:mod:`valveid.identification.start_journal`); a
+        rerun of the same fit with the same journal skips the starts already done.
 
     Returns
     -------
@@ -97,9 +102,14 @@ def fit(problem: Problem, *, starts: int = 8, seed: int | np.random.Generator | 
     nfev = int(max_nfev) if max_nfev is not None else 30 * (k + 1)
     x0s = start_points(problem, int(starts), rng)
     report = _progress(progress, len(x0s))
+    book = StartJournal(journal, fit_key(problem.to_dict(), x0s, method=method, nfev=nfev,
+                                         rel_step=rel_step))
     runs = []
     for i, x0 in enumerate(x0s):
-        runs.append(_minimize(problem, x0, method=method, max_nfev=nfev, rel_step=rel_step))
+        if i not in book.done:
+            book.record(i, _minimize(problem, x0, method=method, max_nfev=nfev,
+                                     rel_step=rel_step))
+        runs.append(book.done[i])
         logger.info("start %d/%d: chi2 %.6g (%s)", i + 1, len(x0s), runs[-1]["chi2"],
                     runs[-1]["message"])
         report(i + 1)

@@ -21,7 +21,7 @@ from valveid.identification.least_squares import fit as least_squares_fit
 from valveid.identification.mcmc import SamplingResult, sample
 from valveid.identification.problem import Problem
 from valveid.identification.results import FitResult
-from valveid.io.records import read_record
+from valveid.io.records import Record, read_record
 
 logger = logging.getLogger(__name__)
 
@@ -29,15 +29,9 @@ DEMO_DATASET = "rig_synthetic_A"
 DEMO_FREE = ("alpha", "beta", "c_cam", "c_tappet", "c_valve")
 
 
-def build_problem(
-    record_paths: Sequence[str | Path],
-    valvetrain,
-    config: FitConfig | None = None,
-    *,
-    free: Sequence[str] | None = None,
-    nuisance: bool | dict | None = None,
-    fixed: dict[str, float] | None = None,
-) -> Problem:
+def build_problem(record_paths: Sequence[str | Path], valvetrain, config: FitConfig | None = None,
+                  *, free: Sequence[str] | None = None, nuisance: bool | dict | None = None,
+                  fixed: dict[str, float] | None = None) -> Problem:
     """A problem from record files, a valve train and an identification config.
 
     Explicit ``free``, ``nuisance`` and ``fixed`` win over the config.
@@ -46,32 +40,27 @@ def build_problem(
     if not record_paths:
         raise ConfigError("give at least one record file")
     records = [read_record(p) for p in record_paths]
-    return Problem(
-        records,
-        valvetrain,
-        free=list(free) if free is not None else config.free,
-        fixed={**config.fixed, **(fixed or {})},
-        noise=config.noise or None,
-        nuisance=config.nuisance if nuisance is None else nuisance,
-        priors=config.priors or None,
-        bounds=config.bounds or None,
-    )
+    return Problem(records, valvetrain,
+                   free=list(free) if free is not None else config.free,
+                   fixed={**config.fixed, **(fixed or {})},
+                   noise=config.noise or None,
+                   nuisance=config.nuisance if nuisance is None else nuisance,
+                   priors=config.priors or None,
+                   bounds=config.bounds or None)
 
 
-def run_fit(
-    problem: Problem,
-    out_path: str | Path,
-    *,
-    starts: int = 8,
-    seed: int | None = 0,
-    profile: bool = True,
-    progress: bool = False,
-) -> FitResult:
-    """Multistart least squares, written to ``out_path`` as JSON (paths relative to it)."""
-    result = least_squares_fit(
-        problem, starts=starts, seed=seed, profile=profile, progress=progress
-    )
+def run_fit(problem: Problem, out_path: str | Path, *, starts: int = 8, seed: int | None = 0,
+            profile: bool = True, progress: bool = False) -> FitResult:
+    """Multistart least squares, written to ``out_path`` as JSON (paths relative to it).
+
+    Finished starts are journalled next to the output (``<out>.starts.jsonl``) so that a rerun
+    after an interruption continues; the journal is removed once the result is written.
+    """
+    journal = Path(f"{out_path}.starts.jsonl")
+    result = least_squares_fit(problem, starts=starts, seed=seed, profile=profile,
+                               progress=progress, journal=journal)
     result.to_json(out_path)
+    journal.unlink(missing_ok=True)
     return result
 
 
@@ -87,43 +76,56 @@ def start_and_scale(fit: FitResult, problem: Problem) -> tuple[np.ndarray, np.nd
     return start, scale
 
 
-def sample_fit(
-    fit_path: str | Path,
-    out_path: str | Path,
-    *,
-    walkers: int | None = None,
-    max_steps: int = 20000,
-    check_every: int = 200,
-    seed: int | None = 0,
-    resume: bool = False,
-    overwrite: bool = False,
-    progress: bool = False,
-) -> SamplingResult:
-    """MCMC from a fit result file into an HDF5 checkpoint (resumable).
+def sample_from_fit(fit: FitResult, out_path: str | Path, *, walkers: int | None = None,
+                    max_steps: int = 20000, check_every: int = 200, seed: int | None = 0,
+                    resume: bool = False, overwrite: bool = False,
+                    progress: bool = False) -> SamplingResult:
+    """MCMC from a fit result into an HDF5 checkpoint (resumable).
 
     The fit result is stored with the chain, with absolute record paths, so the posterior file
     alone is enough to rebuild the problem for predictions and reports.
     """
-    fit_path = Path(fit_path).resolve()
-    fit = FitResult.from_json(fit_path)
-    problem = fit.problem(fit_path.parent)
+    problem = fit.problem(fit.base_dir)
     start, scale = start_and_scale(fit, problem)
     definition: dict[str, Any] = fit.to_dict()
     definition["problem"] = problem.to_dict(None)
-    return sample(
-        problem,
-        None if resume else start,
-        None if resume else scale,
-        path=Path(out_path),
-        walkers=walkers,
-        max_steps=max_steps,
-        check_every=check_every,
-        seed=seed,
-        resume=resume,
-        overwrite=overwrite,
-        definition=json.dumps(definition),
-        progress=progress,
-    )
+    return sample(problem, None if resume else start, None if resume else scale,
+                  path=Path(out_path), walkers=walkers, max_steps=max_steps,
+                  check_every=check_every, seed=seed, resume=resume, overwrite=overwrite,
+                  definition=json.dumps(definition), progress=progress)
+
+
+def sample_fit(fit_path: str | Path, out_path: str | Path, **options: Any) -> SamplingResult:
+    """:func:`sample_from_fit` for a fit result file (``valveid sample FIT.json``)."""
+    return sample_from_fit(FitResult.from_json(Path(fit_path).resolve()), out_path, **options)
+
+
+def fit(records: Sequence[str | Path | Record], *, valvetrain=None,
+        config: FitConfig | None = None, free: Sequence[str] | None = None,
+        nuisance: bool | dict | None = None, fixed: dict[str, float] | None = None,
+        starts: int = 8, seed: int | None = 0, profile: bool = True,
+        progress: bool = False) -> FitResult:
+    """Fit records (files or :class:`~valveid.io.records.Record`), like ``valveid fit``.
+
+    Examples
+    --------
+    >>> result = valveid.fit(["rec_1600.csv", "rec_3000.csv"], free=["alpha", "beta"])
+    ... # doctest: +SKIP
+    >>> posterior = result.sample("posterior.h5")  # doctest: +SKIP
+    """
+    from valveid import Valvetrain
+
+    recs = [r if isinstance(r, Record) else read_record(r) for r in records]
+    if not recs:
+        raise ConfigError("give at least one record")
+    config = config or FitConfig()
+    problem = Problem(recs, valvetrain or Valvetrain.default(),
+                      free=list(free) if free is not None else config.free,
+                      fixed={**config.fixed, **(fixed or {})}, noise=config.noise or None,
+                      nuisance=config.nuisance if nuisance is None else nuisance,
+                      priors=config.priors or None, bounds=config.bounds or None)
+    return least_squares_fit(problem, starts=starts, seed=seed, profile=profile,
+                             progress=progress)
 
 
 def demo_dataset_dir() -> Path:
