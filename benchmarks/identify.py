@@ -51,7 +51,7 @@ def _problem() -> Problem:
 def _plain_likelihood_s(problem: Problem, theta: np.ndarray, solver: str) -> float:
     """Wall time of one likelihood evaluation by per-record simulate calls."""
     vt = problem.valvetrain
-    values = dict(zip(problem.names, theta))
+    values = dict(zip(problem.names, theta, strict=True))
     start = time.perf_counter()
     for rec in problem.records:
         vt.simulate(rec.cam_rpm, params=values, solver=solver, angles_deg=rec.cam_angle_deg)
@@ -81,8 +81,13 @@ def main() -> None:
     work = Path(tempfile.mkdtemp(prefix="valveid-bench-"))
     result.to_json(work / "fit.json")
     start = time.perf_counter()
-    sampled = sample_fit(work / "fit.json", work / "post.h5", max_steps=200 if args.quick else 20000,
-                         check_every=100 if args.quick else 200, seed=1)
+    sampled = sample_fit(
+        work / "fit.json",
+        work / "post.h5",
+        max_steps=200 if args.quick else 20000,
+        check_every=100 if args.quick else 200,
+        seed=1,
+    )
     sample_s = time.perf_counter() - start
     n_eval = sampled.n_evaluations
 
@@ -108,10 +113,12 @@ def main() -> None:
         "time_to_posterior_python_lsoda_est_s": (result.n_evaluations + n_eval) * python_s,
         "time_to_posterior_reference_est_s": (result.n_evaluations + n_eval) * reference_s,
     }
-    rows["ratio_python_lsoda_vs_compiled"] = (rows["time_to_posterior_python_lsoda_est_s"]
-                                              / rows["time_to_posterior_compiled_s"])
-    rows["ratio_reference_vs_compiled"] = (rows["time_to_posterior_reference_est_s"]
-                                           / rows["time_to_posterior_compiled_s"])
+    rows["ratio_python_lsoda_vs_compiled"] = (
+        rows["time_to_posterior_python_lsoda_est_s"] / rows["time_to_posterior_compiled_s"]
+    )
+    rows["ratio_reference_vs_compiled"] = (
+        rows["time_to_posterior_reference_est_s"] / rows["time_to_posterior_compiled_s"]
+    )
     targets = {"fit_wall_s": 60.0, "sample_wall_s": 600.0}
     for key, value in rows.items():
         mark = ""
@@ -120,12 +127,20 @@ def main() -> None:
             mark = f"  (target <= {targets[key]:.0f} s: {mark})"
         text = f"{value:.4g}" if isinstance(value, float) else str(value)
         print(f"{key:42s} {text}{mark}")
-    out = {"results": rows, "targets_s": targets, "quick": args.quick,
-           "records": [f"datasets/model_synthetic_B/rec_{s}.csv" for s in SPEEDS], "free": FREE,
-           "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
-                       "python": platform.python_version()},
-           "valveid": valveid.__version__, "date": time.strftime("%Y-%m-%dT%H:%M:%SZ",
-                                                              time.gmtime())}
+    out = {
+        "results": rows,
+        "targets_s": targets,
+        "quick": args.quick,
+        "records": [f"datasets/model_synthetic_B/rec_{s}.csv" for s in SPEEDS],
+        "free": FREE,
+        "machine": {
+            "platform": platform.platform(),
+            "cpus": os.cpu_count(),
+            "python": platform.python_version(),
+        },
+        "valveid": valveid.__version__,
+        "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     from valveid.io.atomic import atomic_write_text
 

@@ -23,8 +23,14 @@ def test_notebook_is_paired_with_the_script():
 
 def test_tutorial_runs_end_to_end():
     env = {**os.environ, "VALVEID_TUTORIAL_QUICK": "1", "MPLBACKEND": "Agg"}
-    done = subprocess.run([sys.executable, str(SCRIPT)], cwd=ROOT, env=env, capture_output=True,
-                          text=True, timeout=600)
+    done = subprocess.run(
+        [sys.executable, str(SCRIPT)],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     assert "report:" in done.stdout
     assert "camshaft rpm" in done.stdout and "noise estimate" in done.stdout

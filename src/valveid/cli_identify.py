@@ -14,10 +14,13 @@ import numpy as np
 
 from valveid.cli_util import (
     Command,
+    add_executor_options,
     add_output_option,
     add_set_option,
     add_valvetrain_options,
     check_writable,
+    executor_from_args,
+    executor_requested,
     format_table,
     load_valvetrain,
     parse_overrides,
@@ -40,19 +43,33 @@ def _names(text: str | None) -> list[str] | None:
 
 # --- fit -----------------------------------------------------------------------------------
 
+
 def _add_fit(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("records", nargs="+", metavar="RECORD",
-                        help="record files (CSV or Parquet, docs/data-format.md)")
-    parser.add_argument("--free", help="comma-separated free parameters "
-                        "(default alpha,beta,c_cam,c_tappet,c_valve)")
-    parser.add_argument("--config", type=Path, help="identification config TOML (priors, "
-                        "bounds, noise, nuisance, fixed values, sampler settings)")
+    parser.add_argument(
+        "records",
+        nargs="+",
+        metavar="RECORD",
+        help="record files (CSV or Parquet, docs/data-format.md)",
+    )
+    parser.add_argument(
+        "--free", help="comma-separated free parameters (default alpha,beta,c_cam,c_tappet,c_valve)"
+    )
+    parser.add_argument(
+        "--config",
+        type=Path,
+        help="identification config TOML (priors, "
+        "bounds, noise, nuisance, fixed values, sampler settings)",
+    )
     parser.add_argument("--starts", type=int, help="least-squares starts (default 8)")
     parser.add_argument("--seed", type=int, help="seed of the space-filling starts (default 0)")
-    parser.add_argument("--nuisance", action="store_true",
-                        help="fit a sensor offset per channel and a cam-angle phase per record")
-    parser.add_argument("--no-profile", action="store_true",
-                        help="skip the profile likelihoods (faster)")
+    parser.add_argument(
+        "--nuisance",
+        action="store_true",
+        help="fit a sensor offset per channel and a cam-angle phase per record",
+    )
+    parser.add_argument(
+        "--no-profile", action="store_true", help="skip the profile likelihoods (faster)"
+    )
     add_valvetrain_options(parser)
     add_set_option(parser)
     add_output_option(parser, "FIT.json", "fit result")
@@ -64,33 +81,99 @@ def _run_fit(args: argparse.Namespace) -> int:
 
     check_writable(args.output, "fit result")
     config = read_fit_config(args.config) if args.config else FitConfig()
-    problem = build_problem(args.records, load_valvetrain(args), config,
-                            free=_names(args.free), nuisance=True if args.nuisance else None,
-                            fixed=parse_overrides(args.set))
+    problem = build_problem(
+        args.records,
+        load_valvetrain(args),
+        config,
+        free=_names(args.free),
+        nuisance=True if args.nuisance else None,
+        fixed=parse_overrides(args.overrides),
+    )
     starts = args.starts if args.starts is not None else (config.starts or 8)
     seed = args.seed if args.seed is not None else (config.seed or 0)
     profile = not args.no_profile and (config.profile is not False)
-    result = run_fit(problem, args.output, starts=starts, seed=seed, profile=profile,
-                     progress=progress_enabled())
-    rows = [[n, f"{result.values[n]:.6g}", f"{result.stderr.get(n, float('nan')):.3g}",
-             result.verdicts().get(n, "")] for n in result.names]
+    result = run_fit(
+        problem, args.output, starts=starts, seed=seed, profile=profile, progress=progress_enabled()
+    )
+    rows = [
+        [
+            n,
+            f"{result.values[n]:.6g}",
+            f"{result.stderr.get(n, float('nan')):.3g}",
+            result.verdicts.get(n, ""),
+        ]
+        for n in result.names
+    ]
     print(format_table(["parameter", "value", "stderr", "identifiability"], rows))
-    print(f"{result.message}; chi-square {result.chi_square:.6g} for {result.ndata} points; "
-          f"AIC {result.aic:.6g}; BIC {result.bic:.6g} -> {args.output}")
+    print(
+        f"{result.message}; chi-square {result.chi_square:.6g} for {result.ndata} points; "
+        f"AIC {result.aic:.6g}; BIC {result.bic:.6g} -> {args.output}"
+    )
     return 0 if result.success else 1
 
 
+# --- fit-many ------------------------------------------------------------------------------
+
+
+def _add_fit_many(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("folder", type=Path, metavar="FOLDER", help="folder of records")
+    parser.add_argument("--group-by", default="subfolder", metavar="subfolder|metadata:KEY",
+                        help="one fit per subfolder (default) or per value of a metadata key")
+    parser.add_argument("--free", help="comma-separated free parameters")
+    parser.add_argument("--config", type=Path, help="identification config TOML")
+    parser.add_argument("--starts", type=int, help="least-squares starts per group (default 8)")
+    parser.add_argument("--seed", type=int, help="base seed; each group's seed is derived from "
+                        "it and the group's name")
+    parser.add_argument("--nuisance", action="store_true", help="sensor offsets and phase")
+    parser.add_argument("--no-profile", action="store_true", help="skip profile likelihoods")
+    add_valvetrain_options(parser)
+    add_set_option(parser)
+    add_executor_options(parser)
+    parser.add_argument("-o", "--output", type=Path, required=True, metavar="DIR",
+                        help="folder for GROUP.json per group and fit_many.json")
+
+
+def _run_fit_many(args: argparse.Namespace) -> int:
+    from valveid.identification.fit_file import FitConfig, read_fit_config
+    from valveid.scaleout import fit_many, group_records
+
+    config = read_fit_config(args.config) if args.config else FitConfig()
+    groups = group_records(args.folder, by=args.group_by)
+    with executor_from_args(args) as executor:
+        results = fit_many(
+            groups, out_dir=args.output, valvetrain_file=args.valvetrain, cam_file=args.cam,
+            free=_names(args.free),
+            starts=args.starts if args.starts is not None else (config.starts or 8),
+            seed=args.seed if args.seed is not None else (config.seed or 0),
+            nuisance=True if args.nuisance else None,
+            profile=not args.no_profile and config.profile is not False,
+            config_file=args.config, fixed=parse_overrides(args.overrides), executor=executor)
+    rows = [[r.name, str(len(r.records)),
+             "error" if r.error else ("ok" if r.success else "not converged"),
+             f"{r.chi_square:.6g}", r.error or r.message] for r in results]
+    print(format_table(["group", "records", "fit", "chi-square", "message"], rows))
+    print(f"{sum(r.error is None for r in results)} of {len(results)} groups fitted "
+          f"-> {args.output}")
+    return 0 if all(r.error is None and r.success for r in results) else 1
+
+
 # --- sample --------------------------------------------------------------------------------
+
 
 def _add_sample(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("fit", type=Path, metavar="FIT.json", help="result of valveid fit")
     parser.add_argument("--walkers", type=int, help="ensemble walkers (default 32, >= 2k)")
     parser.add_argument("--max-steps", type=int, default=20000, help="step limit (default 20000)")
-    parser.add_argument("--check-every", type=int, default=200,
-                        help="steps between convergence checks and snapshots (default 200)")
+    parser.add_argument(
+        "--check-every",
+        type=int,
+        default=200,
+        help="steps between convergence checks and snapshots (default 200)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of the chain (default 0)")
-    parser.add_argument("--resume", action="store_true",
-                        help="continue an interrupted chain in the output file")
+    parser.add_argument(
+        "--resume", action="store_true", help="continue an interrupted chain in the output file"
+    )
     parser.add_argument("--overwrite", action="store_true", help="replace an existing chain")
     add_output_option(parser, "POSTERIOR.h5", "posterior checkpoint")
 
@@ -98,15 +181,26 @@ def _add_sample(parser: argparse.ArgumentParser) -> None:
 def _run_sample(args: argparse.Namespace) -> int:
     from valveid.identification.workflow import sample_fit
 
-    res = sample_fit(args.fit, args.output, walkers=args.walkers, max_steps=args.max_steps,
-                     check_every=args.check_every, seed=args.seed, resume=args.resume,
-                     overwrite=args.overwrite, progress=progress_enabled())
-    print(f"{res.message}; {res.steps} steps, acceptance {np.mean(res.acceptance_fraction):.2f}, "
-          f"{res.n_failures} failed solves of {res.n_evaluations} -> {args.output}")
+    res = sample_fit(
+        args.fit,
+        args.output,
+        walkers=args.walkers,
+        max_steps=args.max_steps,
+        check_every=args.check_every,
+        seed=args.seed,
+        resume=args.resume,
+        overwrite=args.overwrite,
+        progress=progress_enabled(),
+    )
+    print(
+        f"{res.message}; {res.steps} steps, acceptance {np.mean(res.acceptance_fraction):.2f}, "
+        f"{res.n_failures} failed solves of {res.n_evaluations} -> {args.output}"
+    )
     return 0
 
 
 # --- summary -------------------------------------------------------------------------------
+
 
 def _add_summary(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("posterior", type=Path, metavar="POSTERIOR.h5")
@@ -121,26 +215,37 @@ def _run_summary(args: argparse.Namespace) -> int:
         print(json.dumps(summary, indent=2, default=float))
         return 0
     cols = ("median", "q05", "q95", "q025", "q975", "ess", "rhat")
-    rows = [[name, *(f"{p[c]:.5g}" if p.get(c) is not None else "nan" for c in cols)]
-            for name, p in summary["parameters"].items()]
+    rows = [
+        [name, *(f"{p[c]:.5g}" if p.get(c) is not None else "nan" for c in cols)]
+        for name, p in summary["parameters"].items()
+    ]
     print(format_table(["parameter", *cols], rows))
-    print(f"converged: {summary.get('converged')}; steps {summary.get('steps')}; acceptance "
-          f"{summary.get('acceptance', float('nan')):.2f}")
+    print(
+        f"converged: {summary.get('converged')}; steps {summary.get('steps')}; acceptance "
+        f"{summary.get('acceptance', float('nan')):.2f}"
+    )
     return 0
 
 
 # --- predict -------------------------------------------------------------------------------
+
 
 def _add_predict(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("posterior", type=Path, metavar="POSTERIOR.h5")
     what = parser.add_mutually_exclusive_group(required=True)
     what.add_argument("--cam-rpm", type=float, help="camshaft speed of the bands, rev/min")
     what.add_argument("--engine-rpm", type=float, help="engine speed of the bands, rev/min")
-    what.add_argument("--sweep", metavar="START:STOP:STEP",
-                      help="camshaft speeds of a posterior-predictive sweep, rev/min")
+    what.add_argument(
+        "--sweep",
+        metavar="START:STOP:STEP",
+        help="camshaft speeds of a posterior-predictive sweep, rev/min",
+    )
     parser.add_argument("--draws", type=int, default=100, help="posterior draws (default 100)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the draws (default 0)")
     parser.add_argument("--step-deg", type=float, default=0.5, help="output step, cam degrees")
+    parser.add_argument("--chunks", type=int,
+                        help="with an executor: split the sweep's draws into this many jobs")
+    add_executor_options(parser)
     add_output_option(parser, "FILE.csv", "prediction table")
 
 
@@ -156,19 +261,40 @@ def _run_predict(args: argparse.Namespace) -> int:
     problem = fit.problem()
     draws = post.draws(min(args.draws, len(post.samples)), args.seed)
     if args.sweep:
-        table, no_follow = predict_sweep(problem.valvetrain, post.names, draws,
-                                         parse_speed_range(args.sweep), fixed=problem.fixed)
+        speeds = parse_speed_range(args.sweep)
+        if executor_requested(args):
+            from valveid.scaleout import predict_sweep_many
+
+            with executor_from_args(args) as executor:
+                pred = predict_sweep_many([args.posterior], speeds, draws=args.draws,
+                                          seed=args.seed, executor=executor,
+                                          chunks=args.chunks or max(1, executor.workers))[0]
+            table, no_follow = pred.table, pred.no_follow
+        else:
+            table, no_follow = predict_sweep(problem.valvetrain, post.names, draws, speeds,
+                                             fixed=problem.fixed)
         write_csv(args.output, table, "prediction table")
         finite = no_follow[np.isfinite(no_follow)]
-        text = (f"no-follow camshaft speed: median {np.median(finite):.0f}, 90 % interval "
-                f"{np.quantile(finite, 0.05):.0f}-{np.quantile(finite, 0.95):.0f} rev/min "
-                f"({finite.size} of {no_follow.size} draws jump in the range)" if finite.size
-                else "no draw jumps within the sweep range")
+        text = (
+            f"no-follow camshaft speed: median {np.median(finite):.0f}, 90 % interval "
+            f"{np.quantile(finite, 0.05):.0f}-{np.quantile(finite, 0.95):.0f} rev/min "
+            f"({finite.size} of {no_follow.size} draws jump in the range)"
+            if finite.size
+            else "no draw jumps within the sweep range"
+        )
         print(f"{text} -> {args.output}")
         return 0
     speed = camshaft_rpm(args.cam_rpm, args.engine_rpm)
-    pred = predict(problem.valvetrain, post.names, draws, speed, fixed=problem.fixed,
-                   noise=fit.noise_sigma, step_deg=args.step_deg, rng=args.seed)
+    pred = predict(
+        problem.valvetrain,
+        post.names,
+        draws,
+        speed,
+        fixed=problem.fixed,
+        noise=fit.noise_sigma,
+        step_deg=args.step_deg,
+        rng=args.seed,
+    )
     write_csv(args.output, pred.bands, "prediction table")
     derived = pred.derived_summary()
     rows = [[q, *(f"{derived.loc[q, c]:.5g}" for c in derived.columns)] for q in derived.index]
@@ -179,12 +305,19 @@ def _run_predict(args: argparse.Namespace) -> int:
 
 # --- report and demo -----------------------------------------------------------------------
 
+
 def _add_report(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("posterior", type=Path, metavar="POSTERIOR.h5")
     parser.add_argument("--draws", type=int, default=64, help="posterior draws (default 64)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the draws (default 0)")
-    parser.add_argument("-o", "--output", type=Path, required=True, metavar="DIR",
-                        help="folder for report.html, report.pdf, summary.json")
+    parser.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        required=True,
+        metavar="DIR",
+        help="folder for report.html, report.pdf, summary.json",
+    )
 
 
 def _run_report(args: argparse.Namespace) -> int:
@@ -198,8 +331,14 @@ def _run_report(args: argparse.Namespace) -> int:
 
 
 def _add_demo(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("-o", "--output", type=Path, default=Path("reports/demo"), metavar="DIR",
-                        help="output folder (default reports/demo)")
+    parser.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        default=Path("reports/demo"),
+        metavar="DIR",
+        help="output folder (default reports/demo)",
+    )
     parser.add_argument("--quick", action="store_true", help="tiny budgets (a smoke test)")
 
 
@@ -208,20 +347,36 @@ def _run_demo(args: argparse.Namespace) -> int:
 
     from valveid.identification.workflow import run_demo
 
-    paths = run_demo(args.output, quick=args.quick, progress=progress_enabled(),
-                     say=lambda text: print(text, file=sys.stderr))
+    paths = run_demo(
+        args.output,
+        quick=args.quick,
+        progress=progress_enabled(),
+        say=lambda text: print(text, file=sys.stderr),
+    )
     print(f"demo report -> {paths['html']} and {paths['pdf']}")
     return 0
 
 
 # --- rig import and ArviZ export -----------------------------------------------------------
 
+
 def _add_import(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("rig_file", type=Path, metavar="RIG_FILE", help="MDF4 (.mf4) or TDMS")
-    parser.add_argument("--map", type=Path, required=True, metavar="MAP.toml",
-                        help="channel map (docs/rig-import.md)")
-    parser.add_argument("-o", "--output", type=Path, required=True, metavar="DIR",
-                        help="folder for one record per speed step")
+    parser.add_argument(
+        "--map",
+        type=Path,
+        required=True,
+        metavar="MAP.toml",
+        help="channel map (docs/rig-import.md)",
+    )
+    parser.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        required=True,
+        metavar="DIR",
+        help="folder for one record per speed step",
+    )
 
 
 def _run_import(args: argparse.Namespace) -> int:
@@ -238,13 +393,25 @@ def _run_import(args: argparse.Namespace) -> int:
 def _add_export(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("posterior", type=Path, metavar="POSTERIOR.h5")
     parser.add_argument("--arviz", type=Path, metavar="OUT.nc", help="ArviZ netCDF file")
-    parser.add_argument("--fit-json", type=Path, metavar="FIT.json",
-                        help="also write the posterior summary as plain JSON")
-    parser.add_argument("--csv", type=Path, metavar="TABLE.csv",
-                        help="also write the posterior summary table as CSV")
-    parser.add_argument("--predictive-draws", type=int, default=400,
-                        help="posterior samples (the last steps of every walker) re-simulated "
-                             "for the ArviZ posterior-predictive group (default 400; 0: none)")
+    parser.add_argument(
+        "--fit-json",
+        type=Path,
+        metavar="FIT.json",
+        help="also write the posterior summary as plain JSON",
+    )
+    parser.add_argument(
+        "--csv",
+        type=Path,
+        metavar="TABLE.csv",
+        help="also write the posterior summary table as CSV",
+    )
+    parser.add_argument(
+        "--predictive-draws",
+        type=int,
+        default=400,
+        help="posterior samples (the last steps of every walker) re-simulated "
+        "for the ArviZ posterior-predictive group (default 400; 0: none)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of the predictive noise")
 
 
@@ -257,11 +424,15 @@ def _run_export(args: argparse.Namespace) -> int:
     post = Posterior.load(args.posterior)
     if args.arviz:
         predictive, observed = _posterior_predictive(post, args.predictive_draws, args.seed)
-        write_netcdf(from_posterior(post, posterior_predictive=predictive, observed=observed),
-                     args.arviz)
+        write_netcdf(
+            from_posterior(post, posterior_predictive=predictive, observed=observed), args.arviz
+        )
     if args.fit_json:
-        write_text(args.fit_json, json.dumps(post.summary(), indent=2, default=float) + "\n",
-                   "summary JSON")
+        write_text(
+            args.fit_json,
+            json.dumps(post.summary(), indent=2, default=float) + "\n",
+            "summary JSON",
+        )
     if args.csv:
         write_csv(args.csv, post.summary_frame().reset_index(), "summary table")
     print(f"exported {args.posterior}")
@@ -295,16 +466,33 @@ def _posterior_predictive(post, draws: int, seed: int) -> tuple[dict | None, dic
 
 
 IDENTIFY_COMMANDS: tuple[Command, ...] = (
-    Command("fit", "least-squares fit of records (multistart, identifiability)", _add_fit, _run_fit),
-    Command("sample", "MCMC from a fit result, checkpointed and resumable", _add_sample, _run_sample),
-    Command("summary", "posterior quantiles, effective sample size and R-hat", _add_summary,
-            _run_summary),
-    Command("predict", "posterior-predictive bands at a speed, or a sweep", _add_predict,
-            _run_predict),
+    Command(
+        "fit", "least-squares fit of records (multistart, identifiability)", _add_fit, _run_fit
+    ),
+    Command(
+        "fit-many",
+        "fit each group of records (engine, cylinder) in parallel, locally or on Dask",
+        _add_fit_many,
+        _run_fit_many,
+    ),
+    Command(
+        "sample", "MCMC from a fit result, checkpointed and resumable", _add_sample, _run_sample
+    ),
+    Command(
+        "summary",
+        "posterior quantiles, effective sample size and R-hat",
+        _add_summary,
+        _run_summary,
+    ),
+    Command(
+        "predict", "posterior-predictive bands at a speed, or a sweep", _add_predict, _run_predict
+    ),
     Command("report", "HTML and PDF identification report", _add_report, _run_report),
-    Command("demo", "fit, sample and report the bundled synthetic rig dataset", _add_demo,
-            _run_demo),
-    Command("import", "rig file (MDF4, TDMS) to records, one per speed step", _add_import,
-            _run_import),
+    Command(
+        "demo", "fit, sample and report the bundled synthetic rig dataset", _add_demo, _run_demo
+    ),
+    Command(
+        "import", "rig file (MDF4, TDMS) to records, one per speed step", _add_import, _run_import
+    ),
     Command("export", "posterior to ArviZ netCDF, JSON or CSV", _add_export, _run_export),
 )

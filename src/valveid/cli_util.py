@@ -293,3 +293,34 @@ def sweep_progress(total: int):
         bar.update(1)
 
     return bar, update
+
+
+# --- executors (scale-out) -----------------------------------------------------------------
+
+def add_executor_options(parser: argparse.ArgumentParser) -> None:
+    """``--workers N`` | ``--dask-workers N`` | ``--scheduler ADDRESS``."""
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, metavar="N",
+                       help="local worker processes (default: the CPU count)")
+    where.add_argument("--dask-workers", type=int, metavar="N",
+                       help="local Dask cluster of N single-threaded worker processes "
+                            "(needs valveid[dask])")
+    where.add_argument("--scheduler", metavar="ADDRESS",
+                       help="Dask scheduler, e.g. tcp://host:8786; its workers must see the "
+                            "files under the same paths")
+
+
+def executor_from_args(args: argparse.Namespace):
+    """The executor the options name (a local process pool by default)."""
+    from valveid.scaleout import make_executor
+
+    if args.scheduler:
+        return make_executor(scheduler=args.scheduler)
+    if args.dask_workers is not None:
+        return make_executor("dask", workers=args.dask_workers)
+    return make_executor("process", workers=args.workers)
+
+
+def executor_requested(args: argparse.Namespace) -> bool:
+    """Whether any executor option was given."""
+    return bool(args.scheduler) or args.dask_workers is not None or args.workers is not None

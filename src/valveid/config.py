@@ -12,13 +12,13 @@ from __future__ import annotations
 
 import difflib
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from valveid.errors import ConfigError, InputFileError, MissingFileError
-from valveid.parameters import check_values, unknown_parameter_message, REGISTRY
+from valveid.errors import ConfigError
+from valveid.io.toml_file import read_toml
+from valveid.parameters import REGISTRY, check_values, unknown_parameter_message
 
 
 @dataclass(frozen=True)
@@ -37,13 +37,19 @@ _INT = "integer >= 1"
 
 SCHEMA: dict[str, dict[str, Key]] = {
     "cam": {
-        "lift_table": Key("default", 1.0, _TEXT,
-                          "flat-follower lift CSV (cam_angle_deg, cam_lift_mm), path relative "
-                          "to this file, or \"default\" for the built-in cam"),
+        "lift_table": Key(
+            "default",
+            1.0,
+            _TEXT,
+            "flat-follower lift CSV (cam_angle_deg, cam_lift_mm), path relative "
+            'to this file, or "default" for the built-in cam',
+        ),
         "base_circle_radius_mm": Key(18.0, MM, _POS, "cam base-circle radius Rc"),
     },
     "geometry": {
-        "pivot_x_mm": Key(-18.28, MM, _ANY, "pivot (tappet ball centre) x; cam centre is the origin"),
+        "pivot_x_mm": Key(
+            -18.28, MM, _ANY, "pivot (tappet ball centre) x; cam centre is the origin"
+        ),
         "pivot_y_mm": Key(45.99, MM, _ANY, "pivot y; y points from the cam to the follower"),
         "pad_radius_mm": Key(27.26, MM, _POS, "radius of the follower's circular pad Rf"),
         "pad_arm_mm": Key(21.87, MM, _POS, "pivot to pad centre of curvature Rr"),
@@ -56,7 +62,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "masses": {
         "valve_kg": Key(0.08544, 1.0, _POS, "equivalent valve mass Mv (paper, measured)"),
         "follower_kg": Key(0.05981, 1.0, _POS, "follower mass Mf (paper, measured)"),
-        "follower_inertia_kg_m2": Key(1.1527e-5, 1.0, _POS, "follower inertia If about its mass centre"),
+        "follower_inertia_kg_m2": Key(
+            1.1527e-5, 1.0, _POS, "follower inertia If about its mass centre"
+        ),
         "tappet_kg": Key(0.0284, 1.0, _POS, "equivalent plunger mass Mt"),
     },
     "spring": {
@@ -64,8 +72,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "f0_Hz": Key(504.46, 1.0, _POS, "fundamental natural frequency (paper)"),
         "zeta": Key(0.04, 1.0, _NONNEG, "proportional damping ratio (paper: 4 %)"),
         "installed_force_N": Key(300.0, 1.0, _POS, "installed (preload) force F0"),
-        "masses": Key(2.0, 1.0, _INT, "2: the paper's two-mass spring; more: a uniform chain of "
-                                      "that many masses (a richer spring)"),
+        "masses": Key(
+            2.0,
+            1.0,
+            _INT,
+            "2: the paper's two-mass spring; more: a uniform chain of "
+            "that many masses (a richer spring)",
+        ),
     },
     "tappet": {
         "plunger_radius_mm": Key(4.5, MM, _POS, "plunger radius Rp"),
@@ -77,26 +90,41 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "supply_pressure_Pa": Key(3.0e5, 1.0, _NONNEG, "oil gallery pressure behind the plunger"),
         "plunger_spring_rate_N_per_m": Key(2000.0, 1.0, _NONNEG, "soft inner plunger spring Ks"),
         "plunger_spring_preload_N": Key(5.0, 1.0, _NONNEG, "plunger-spring force at the base pose"),
-        "refill_ratio": Key(0.2, 1.0, _FRAC, "leak damping while extending (check valve open) / Ct"),
+        "refill_ratio": Key(
+            0.2, 1.0, _FRAC, "leak damping while extending (check valve open) / Ct"
+        ),
         "alpha": Key(0.8, 1.0, _FRAC, "blend coefficient on Ke (Eq. 6), to be identified"),
         "beta": Key(0.3, 1.0, _FRAC, "blend coefficient on Ct (Eq. 6), to be identified"),
     },
     "contacts": {
         "damping_ratio": Key(0.06, 1.0, _NONNEG, "contact damping ratio of critical (paper)"),
-        "youngs_modulus_Pa": Key(2.1e11, 1.0, _POS, "Young's modulus of all contact bodies (steel)"),
+        "youngs_modulus_Pa": Key(
+            2.1e11, 1.0, _POS, "Young's modulus of all contact bodies (steel)"
+        ),
         "poisson_ratio": Key(0.3, 1.0, _FRAC, "Poisson's ratio of all contact bodies"),
-        "cam_pad_width_mm": Key(2.36, MM, _POS, "effective (crowned) cam-pad contact length; "
-                                 "reproduces Table 2's Kcf = 8.37e7 N/m"),
+        "cam_pad_width_mm": Key(
+            2.36,
+            MM,
+            _POS,
+            "effective (crowned) cam-pad contact length; reproduces Table 2's Kcf = 8.37e7 N/m",
+        ),
         "cam_force_min_N": Key(50.0, 1.0, _POS, "Hertz fit force range, cam contact"),
         "cam_force_max_N": Key(1200.0, 1.0, _POS, "Hertz fit force range, cam contact"),
         "tappet_ball_radius_mm": Key(4.0, MM, _POS, "tappet ball radius"),
-        "tappet_socket_radius_mm": Key(6.76, MM, _POS, "follower socket radius; reproduces "
-                                        "Table 2's Ktf = 5.52e7 N/m"),
+        "tappet_socket_radius_mm": Key(
+            6.76, MM, _POS, "follower socket radius; reproduces Table 2's Ktf = 5.52e7 N/m"
+        ),
         "tappet_force_min_N": Key(20.0, 1.0, _POS, "Hertz fit force range, tappet contact"),
         "tappet_force_max_N": Key(500.0, 1.0, _POS, "Hertz fit force range, tappet contact"),
-        "valve_end_width_mm": Key(0.84, MM, _POS, "effective (crowned) valve-end contact length; "
-                                   "reproduces Table 2's Kvf = 4.33e7 N/m"),
-        "valve_tip_depth_mm": Key(3.0, MM, _POS, "reference depth of the flat valve tip (stem radius)"),
+        "valve_end_width_mm": Key(
+            0.84,
+            MM,
+            _POS,
+            "effective (crowned) valve-end contact length; reproduces Table 2's Kvf = 4.33e7 N/m",
+        ),
+        "valve_tip_depth_mm": Key(
+            3.0, MM, _POS, "reference depth of the flat valve tip (stem radius)"
+        ),
         "valve_force_min_N": Key(50.0, 1.0, _POS, "Hertz fit force range, valve contact"),
         "valve_force_max_N": Key(900.0, 1.0, _POS, "Hertz fit force range, valve contact"),
         "seat_stiffness_N_per_m": Key(1.31e8, 1.0, _POS, "valve-seat stiffness (Chan and Pisano)"),
@@ -147,8 +175,10 @@ class ValvetrainConfig:
 def default_config() -> ValvetrainConfig:
     """The paper's valve train."""
     sections = {
-        sec: {k: (key.default if key.rule == _TEXT else key.default * key.to_si)
-              for k, key in keys.items()}
+        sec: {
+            k: (key.default if key.rule == _TEXT else key.default * key.to_si)
+            for k, key in keys.items()
+        }
         for sec, keys in SCHEMA.items()
     }
     return ValvetrainConfig(sections, {}, None, "default")
@@ -169,15 +199,20 @@ def _check_value(where: str, name: str, key: Key, raw: Any) -> Any:
         raise ConfigError(f"{where}: key '{name}' must be a number, got {raw!r}")
     value = float(raw)
     problems = {
-        _INT: not (value >= 1.0 and value == int(value)),
+        _INT: not (value >= 1.0 and value.is_integer()),
         _POS: not value > 0.0,
         _NONNEG: not value >= 0.0,
         _FRAC: not 0.0 <= value <= 1.0,
         _ANY: False,
     }
     if not math.isfinite(value) or problems[key.rule]:
-        expected = {_POS: "> 0", _NONNEG: ">= 0", _FRAC: "in [0, 1]", _ANY: "finite",
-                    _INT: "an integer >= 1"}[key.rule]
+        expected = {
+            _POS: "> 0",
+            _NONNEG: ">= 0",
+            _FRAC: "in [0, 1]",
+            _ANY: "finite",
+            _INT: "an integer >= 1",
+        }[key.rule]
         raise ConfigError(f"{where}: key '{name}' = {raw!r} must be {expected}")
     return value * key.to_si
 
@@ -233,14 +268,7 @@ def read_config(path: str | Path) -> ValvetrainConfig:
         If it does not match the schema.
     """
     path = Path(path)
-    if not path.is_file():
-        raise MissingFileError(str(path), "valve-train file")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except UnicodeDecodeError:
-        raise InputFileError(str(path), "not a UTF-8 text TOML file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputFileError(str(path), f"not valid TOML: {exc}") from None
+    data = read_toml(path, "valve-train file")
     return parse_config(data, str(path), path.parent)
 
 

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from functools import cached_property
 from pathlib import Path
-from typing import Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -12,14 +13,30 @@ import pandas as pd
 from valveid.config import ValvetrainConfig, default_config, read_config
 from valveid.dynamics.derive import derive_parameters
 from valveid.dynamics.simulate import ForwardModel, SimulationResult, SolverSettings
-from valveid.errors import ConfigError, ParameterError
+from valveid.errors import ConfigError, GeometryError, ParameterError
 from valveid.io.lift_table import read_lift_table
 from valveid.kinematics.cam import CamProfile
 from valveid.kinematics.default_cam import default_lift_table
 from valveid.kinematics.follower import FollowerGeometry
 from valveid.kinematics.table import KinematicsTable, compute_kinematics
+from valveid.parameters import check_values
 
 DYNAMICS_GRID_DEG = 0.25
+
+
+@contextmanager
+def _named(config: ValvetrainConfig) -> Iterator[None]:
+    """Name the valve-train file in geometry and parameter errors raised while using it, and
+    turn numerical breakdowns of extreme (finite) values into a clear error."""
+    try:
+        yield
+    except (GeometryError, ParameterError) as exc:
+        if config.source == "default" or str(exc).startswith(config.source):
+            raise
+        raise type(exc)(f"{config.source}: {exc}") from None
+    except (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError, OverflowError) as exc:
+        raise ConfigError(f"{config.source}: these valve-train values give no usable model "
+                          f"({type(exc).__name__}: {exc}); check for extreme values") from None
 
 
 def camshaft_rpm(cam_rpm: float | None = None, engine_rpm: float | None = None) -> float:
@@ -58,7 +75,8 @@ class Valvetrain:
 
     def __init__(self, config: ValvetrainConfig, cam: CamProfile | None = None) -> None:
         self.config = config
-        self.cam = cam if cam is not None else self._load_cam(config)
+        with _named(config):
+            self.cam = cam if cam is not None else self._load_cam(config)
 
     @classmethod
     def default(cls) -> Valvetrain:
@@ -76,8 +94,12 @@ class Valvetrain:
 
     def _cam_from_table(self, path: Path) -> CamProfile:
         angle_deg, lift_mm = read_lift_table(path)
-        return CamProfile(np.radians(angle_deg), lift_mm * 1e-3,
-                          self.config.get("cam", "base_circle_radius_mm"), name=str(path))
+        return CamProfile(
+            np.radians(angle_deg),
+            lift_mm * 1e-3,
+            self.config.get("cam", "base_circle_radius_mm"),
+            name=str(path),
+        )
 
     @staticmethod
     def _load_cam(config: ValvetrainConfig) -> CamProfile:
@@ -104,7 +126,8 @@ class Valvetrain:
             raise ParameterError(f"kinematics step must divide 360 deg, got {step_deg}")
         n = int(round(360.0 / step_deg))
         theta = self.cam.angle_rad[0] + np.radians(step_deg) * np.arange(n)
-        return compute_kinematics(self.cam, self.geometry, theta)
+        with _named(self.config):
+            return compute_kinematics(self.cam, self.geometry, theta)
 
     def kinematics(self, step_deg: float = 0.5) -> pd.DataFrame:
         """Kinematics over one revolution as a table with units in the column names.
@@ -122,10 +145,13 @@ class Valvetrain:
         start = self.cam.base_circle_middle_rad()
         base = int(np.argmin(np.abs(np.angle(np.exp(1j * (kin.cam_angle_rad - start))))))
         arms = (kin.arm_tappet_m[base], kin.arm_cam_m[base], kin.arm_valve_m[base])
-        params = derive_parameters(self.config, self.cam, arms)
-        params.update(self.config.parameters)
-        return ForwardModel(kin, params, start,
-                            spring_masses=int(self.config.get("spring", "masses")))
+        with _named(self.config):
+            params = derive_parameters(self.config, self.cam, arms)
+            params.update(self.config.parameters)
+            check_values(params, context="derived parameter")
+            return ForwardModel(
+                kin, params, start, spring_masses=int(self.config.get("spring", "masses"))
+            )
 
     @property
     def parameters(self) -> dict[str, float]:
@@ -144,10 +170,17 @@ class Valvetrain:
             raise ParameterError("output angles must be a non-empty 1-D array of finite degrees")
         return angles
 
-    def simulate(self, cam_rpm: float | None = None, *, engine_rpm: float | None = None,
-                 params: Mapping[str, float] | None = None, solver: str = "compiled",
-                 angles_deg: Sequence[float] | None = None, step_deg: float = 0.5,
-                 settings: SolverSettings | None = None) -> SimulationResult:
+    def simulate(
+        self,
+        cam_rpm: float | None = None,
+        *,
+        engine_rpm: float | None = None,
+        params: Mapping[str, float] | None = None,
+        solver: str = "compiled",
+        angles_deg: Sequence[float] | None = None,
+        step_deg: float = 0.5,
+        settings: SolverSettings | None = None,
+    ) -> SimulationResult:
         """Simulate one settled revolution at a camshaft (or engine) speed.
 
         Parameters
@@ -168,21 +201,44 @@ class Valvetrain:
         SimulationResult
         """
         speed = camshaft_rpm(cam_rpm, engine_rpm)
-        return self.forward_model.solve(speed, params, angle_rad=self.output_angles_rad(angles_deg, step_deg),
-                                        solver=solver, settings=settings)
+        return self.forward_model.solve(
+            speed,
+            params,
+            angle_rad=self.output_angles_rad(angles_deg, step_deg),
+            solver=solver,
+            settings=settings,
+        )
 
-    def sweep(self, speeds_cam_rpm: Sequence[float], *, params: Mapping[str, float] | None = None,
-              solver: str = "compiled", resolution_rpm: float = 10.0, progress=None):
-        """Speed sweep with the no-follow speed refined by bisection (see valveid.dynamics.sweep)."""
+    def sweep(
+        self,
+        speeds_cam_rpm: Sequence[float],
+        *,
+        params: Mapping[str, float] | None = None,
+        solver: str = "compiled",
+        resolution_rpm: float = 10.0,
+        progress=None,
+    ):
+        """Speed sweep, no-follow speed refined by bisection (:mod:`valveid.dynamics.sweep`)."""
         from valveid.dynamics.sweep import sweep
 
-        return sweep(self, np.asarray(speeds_cam_rpm, dtype=float), params=params, solver=solver,
-                     resolution_rpm=resolution_rpm, progress=progress)
+        return sweep(
+            self,
+            np.asarray(speeds_cam_rpm, dtype=float),
+            params=params,
+            solver=solver,
+            resolution_rpm=resolution_rpm,
+            progress=progress,
+        )
 
-    def simulate_batch(self, cam_rpm: float, param_sets: Sequence[Mapping[str, float]], *,
-                       angles_deg: Sequence[float] | None = None, step_deg: float = 0.5,
-                       settings: SolverSettings | None = None
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def simulate_batch(
+        self,
+        cam_rpm: float,
+        param_sets: Sequence[Mapping[str, float]],
+        *,
+        angles_deg: Sequence[float] | None = None,
+        step_deg: float = 0.5,
+        settings: SolverSettings | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Compiled solves for many parameter sets at one speed, in parallel.
 
         Returns
@@ -192,6 +248,9 @@ class Valvetrain:
         """
         if len(param_sets) == 0:
             raise ConfigError("simulate_batch needs at least one parameter set")
-        return self.forward_model.solve_batch(camshaft_rpm(cam_rpm), param_sets,
-                                              angle_rad=self.output_angles_rad(angles_deg, step_deg),
-                                              settings=settings)
+        return self.forward_model.solve_batch(
+            camshaft_rpm(cam_rpm),
+            param_sets,
+            angle_rad=self.output_angles_rad(angles_deg, step_deg),
+            settings=settings,
+        )

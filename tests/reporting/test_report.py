@@ -50,13 +50,24 @@ def test_html_has_every_section_and_figure(demo):
     parser.feed(demo["html"].read_text(encoding="utf-8"))
     assert parser.sections == list(SECTION_IDS)
     assert parser.headings == len(SECTION_IDS)
-    expected = {"fig-correlation", "fig-corner", "fig-traces", "fig-kinematics", "fig-forces",
-                "fig-derived", "fig-sweep", "fig-record-0", "fig-record-1", "fig-residual-0",
-                "fig-residual-1"}
+    expected = {
+        "fig-correlation",
+        "fig-corner",
+        "fig-traces",
+        "fig-kinematics",
+        "fig-forces",
+        "fig-derived",
+        "fig-sweep",
+        "fig-record-0",
+        "fig-record-1",
+        "fig-residual-0",
+        "fig-residual-1",
+    }
     assert expected <= set(parser.figures)
     assert len(parser.images) == len(parser.figures)
-    assert all(src.startswith("data:image/png;base64,") and len(src) > 2000
-               for src in parser.images), "figures must be embedded, not linked"
+    assert all(
+        src.startswith("data:image/png;base64,") and len(src) > 2000 for src in parser.images
+    ), "figures must be embedded, not linked"
     text = demo["html"].read_text(encoding="utf-8")
     assert "SYNTHETIC" in text
     assert "http://" not in text and "https://" not in text
@@ -89,13 +100,32 @@ def test_cli_summary_and_predict(demo, tmp_path, capsys):
     assert main(["summary", str(demo["posterior"]), "--json"]) == 0
     parsed = json.loads(capsys.readouterr().out)
     assert {"median", "q025", "q05", "q95", "q975", "ess", "rhat"} <= set(
-        parsed["parameters"]["alpha"])
+        parsed["parameters"]["alpha"]
+    )
     bands = tmp_path / "bands.csv"
-    assert main(["predict", str(demo["posterior"]), "--engine-rpm", "5000", "--draws", "8",
-                 "-o", str(bands)]) == 0
+    assert (
+        main(
+            [
+                "predict",
+                str(demo["posterior"]),
+                "--engine-rpm",
+                "5000",
+                "--draws",
+                "8",
+                "-o",
+                str(bands),
+            ]
+        )
+        == 0
+    )
     frame = pd.read_csv(bands)
-    for q in ("valve_lift_mm", "valve_velocity_m_s", "valve_accel_m_s2", "tappet_disp_mm",
-              "force_cam_N"):
+    for q in (
+        "valve_lift_mm",
+        "valve_velocity_m_s",
+        "valve_accel_m_s2",
+        "tappet_disp_mm",
+        "force_cam_N",
+    ):
         assert (frame[f"{q}_q05"] <= frame[f"{q}_median"] + 1e-12).all()
         assert (frame[f"{q}_median"] <= frame[f"{q}_q95"] + 1e-12).all()
     noisy = (frame["valve_lift_mm_noisy_q95"] - frame["valve_lift_mm_noisy_q05"]).mean()
@@ -107,8 +137,21 @@ def test_cli_export_arviz_with_posterior_predictive(demo, tmp_path):
     az = pytest.importorskip("arviz")
     out = tmp_path / "posterior.nc"
     table = tmp_path / "summary.csv"
-    assert main(["export", str(demo["posterior"]), "--arviz", str(out), "--csv", str(table),
-                 "--predictive-draws", "30"]) == 0
+    assert (
+        main(
+            [
+                "export",
+                str(demo["posterior"]),
+                "--arviz",
+                str(out),
+                "--csv",
+                str(table),
+                "--predictive-draws",
+                "30",
+            ]
+        )
+        == 0
+    )
     data = az.from_netcdf(out)
     assert {"posterior", "posterior_predictive", "observed_data"} <= set(data.groups())
     assert "alpha" in data.posterior and "valve_lift_mm_r0" in data.posterior_predictive

@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import json
 import logging
+import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
 from valveid.errors import ConfigError
 from valveid.identification.fit_file import FitConfig
@@ -27,6 +29,8 @@ logger = logging.getLogger(__name__)
 
 DEMO_DATASET = "rig_synthetic_A"
 DEMO_FREE = ("alpha", "beta", "c_cam", "c_tappet", "c_valve")
+#: MCMC budget of the demo (steps); ``valveid sample --resume --max-steps N`` continues it.
+DEMO_MAX_STEPS = 1200
 
 
 def build_problem(record_paths: Sequence[str | Path], valvetrain, config: FitConfig | None = None,
@@ -159,9 +163,9 @@ def run_demo(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     data = demo_dataset_dir()
-    records = sorted(data.glob("rec_*.csv"))
+    records = sorted(data.glob("rec_*.csv"))[1:]  # 1600, 2400, 3000 camshaft rpm
     if quick:
-        records = records[1:3]
+        records = records[:2]
     problem = build_problem(records, Valvetrain.default(), free=DEMO_FREE,
                             nuisance={"phase": True, "offset": True, "shared": True})
     say(f"fitting {len(records)} records from {data} ({', '.join(problem.names)})")
@@ -174,22 +178,31 @@ def run_demo(
     res = sample_fit(
         fit_path,
         post_path,
-        walkers=2 * problem.k + 2 if quick else None,
-        max_steps=120 if quick else 4000,
-        check_every=40 if quick else 200,
+        walkers=2 * problem.k + 2,
+        max_steps=120 if quick else DEMO_MAX_STEPS,
+        check_every=40 if quick else 100,
         seed=1,
         overwrite=True,
         progress=progress,
     )
     say(f"MCMC: {res.message}")
+    bar = tqdm(total=len(problem.speeds) + 1, desc="report", unit="step", file=sys.stderr,
+               disable=not progress, leave=False)
+
+    def step(text: str) -> None:
+        bar.update(1)
+        bar.set_postfix_str(text, refresh=False)
+        say(text)
+
     report = build_report_data(
         post_path,
         n_draws=12 if quick else 64,
         sweep_draws=4 if quick else 24,
         seed=1,
         sweep_speeds_cam_rpm=np.array([2500.0, 3500.0]) if quick else None,
-        progress=say,
+        progress=step,
     )
+    bar.close()
     paths = write_report(report, out)
     say(f"report written to {paths['html']} and {paths['pdf']}")
     return {"fit": fit_path, "posterior": post_path, **paths}

@@ -60,8 +60,8 @@ class FollowerGeometry:
         d = float(np.hypot(*p))
         if not abs(r1 - r2) < d < r1 + r2:
             raise GeometryError(
-                f"pad arm {r2 * 1e3:.2f} mm from a pivot {d * 1e3:.2f} mm from the cam centre "
-                f"cannot reach the base circle offset by the pad radius ({r1 * 1e3:.2f} mm)"
+                f"pad arm {r2 * 1e3:.4g} mm from a pivot {d * 1e3:.4g} mm from the cam centre "
+                f"cannot reach the base circle offset by the pad radius ({r1 * 1e3:.4g} mm)"
             )
         a = (r1**2 - r2**2 + d**2) / (2.0 * d)
         h = np.sqrt(r1**2 - a**2)

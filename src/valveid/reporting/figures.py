@@ -6,7 +6,7 @@ prediction layers. Axes carry units, cam angle is in degrees, speeds say camshaf
 
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import matplotlib
 
@@ -31,20 +31,24 @@ CAM_ANGLE = "cam angle [deg]"
 
 
 def _band(ax, x, bands: pd.DataFrame, q: str, color: str, label: str) -> None:
-    ax.fill_between(x, bands[f"{q}_q05"], bands[f"{q}_q95"], color=color, alpha=0.2,
-                    label=f"{label} 90 %")
-    ax.fill_between(x, bands[f"{q}_q25"], bands[f"{q}_q75"], color=color, alpha=0.4,
-                    label=f"{label} 50 %")
+    ax.fill_between(
+        x, bands[f"{q}_q05"], bands[f"{q}_q95"], color=color, alpha=0.2, label=f"{label} 90 %"
+    )
+    ax.fill_between(
+        x, bands[f"{q}_q25"], bands[f"{q}_q75"], color=color, alpha=0.4, label=f"{label} 50 %"
+    )
     ax.plot(x, bands[f"{q}_median"], color=color, lw=1.2, label=f"{label} median")
 
 
-def record_fit(angle_deg: np.ndarray, measured: Mapping[str, np.ndarray], bands: pd.DataFrame,
-               title: str) -> Figure:
+def record_fit(
+    angle_deg: np.ndarray, measured: Mapping[str, np.ndarray], bands: pd.DataFrame, title: str
+) -> Figure:
     """Measured channels with the posterior-predictive model bands (at the record's angles)."""
     channels = list(measured)
-    fig, axes = plt.subplots(len(channels), 1, figsize=(8, 2.8 * len(channels)), sharex=True,
-                             squeeze=False)
-    for ax, ch in zip(axes[:, 0], channels):
+    fig, axes = plt.subplots(
+        len(channels), 1, figsize=(8, 2.8 * len(channels)), sharex=True, squeeze=False
+    )
+    for ax, ch in zip(axes[:, 0], channels, strict=True):
         ax.plot(angle_deg, measured[ch], ".", ms=2, color="0.3", label="record")
         _band(ax, bands["cam_angle_deg"], bands, ch, "C0", "model")
         ax.set_ylabel(LABELS.get(ch, ch))
@@ -58,9 +62,10 @@ def record_fit(angle_deg: np.ndarray, measured: Mapping[str, np.ndarray], bands:
 
 def residuals(angle_deg: np.ndarray, resid: Mapping[str, np.ndarray], title: str) -> Figure:
     """Residuals (record minus best-fit model) over cam angle, in micrometres."""
-    fig, axes = plt.subplots(len(resid), 1, figsize=(8, 2.2 * len(resid)), sharex=True,
-                             squeeze=False)
-    for ax, (ch, r) in zip(axes[:, 0], resid.items()):
+    fig, axes = plt.subplots(
+        len(resid), 1, figsize=(8, 2.2 * len(resid)), sharex=True, squeeze=False
+    )
+    for ax, (ch, r) in zip(axes[:, 0], resid.items(), strict=True):
         scale = 1e3 if ch.endswith("_mm") else 1.0
         unit = "µm" if ch.endswith("_mm") else "m/s"
         ax.plot(angle_deg, r * scale, ".", ms=2, color="C3")
@@ -89,13 +94,21 @@ def correlation(names: Sequence[str], corr: np.ndarray) -> Figure:
     return fig
 
 
-def corner_plot(samples: np.ndarray, names: Sequence[str],
-                truths: Sequence[float] | None = None) -> Figure:
+def corner_plot(
+    samples: np.ndarray, names: Sequence[str], truths: Sequence[float] | None = None
+) -> Figure:
     """Pairwise posterior marginals (the ``corner`` package)."""
     import corner
 
-    fig = corner.corner(samples, labels=list(names), truths=truths, quantiles=[0.05, 0.5, 0.95],
-                        show_titles=True, title_fmt=".3g", title_kwargs={"fontsize": 8})
+    fig = corner.corner(
+        samples,
+        labels=list(names),
+        truths=truths,
+        quantiles=[0.05, 0.5, 0.95],
+        show_titles=True,
+        title_fmt=".3g",
+        title_kwargs={"fontsize": 8},
+    )
     return fig
 
 
@@ -137,12 +150,13 @@ def forces(bands: pd.DataFrame, cam_rpm: float) -> Figure:
     """Contact forces with posterior bands at one camshaft speed."""
     names = ("force_cam_N", "force_valve_N", "force_tappet_N", "force_seat_N")
     fig, axes = plt.subplots(len(names), 1, figsize=(8, 8), sharex=True)
-    for ax, q in zip(axes, names):
+    for ax, q in zip(axes, names, strict=True):
         _band(ax, bands["cam_angle_deg"], bands, q, "C1", "model")
         ax.set_ylabel(LABELS[q])
         ax.grid(alpha=0.3)
-    axes[0].set_title(f"contact forces at {cam_rpm:.0f} camshaft rpm "
-                      f"({2 * cam_rpm:.0f} engine rpm)")
+    axes[0].set_title(
+        f"contact forces at {cam_rpm:.0f} camshaft rpm ({2 * cam_rpm:.0f} engine rpm)"
+    )
     axes[0].legend(fontsize=7, ncol=3)
     axes[-1].set_xlabel(CAM_ANGLE)
     fig.tight_layout()
@@ -151,14 +165,22 @@ def forces(bands: pd.DataFrame, cam_rpm: float) -> Figure:
 
 def derived(derived_by_speed: Mapping[float, pd.DataFrame]) -> Figure:
     """Posterior distributions of derived quantities at each speed."""
-    cols = ("peak_valve_lift_mm", "seating_velocity_m_s", "min_force_cam_lift_N", "max_tappet_disp_mm")
-    labels = ("peak valve lift [mm]", "seating velocity [m/s]",
-              "min cam force during lift [N]", "max tappet travel [mm]")
+    cols = (
+        "peak_valve_lift_mm",
+        "seating_velocity_m_s",
+        "min_force_cam_lift_N",
+        "max_tappet_disp_mm",
+    )
+    labels = (
+        "peak valve lift [mm]",
+        "seating velocity [m/s]",
+        "min cam force during lift [N]",
+        "max tappet travel [mm]",
+    )
     fig, axes = plt.subplots(2, 2, figsize=(9, 6))
-    for ax, col, label in zip(axes.ravel(), cols, labels):
+    for ax, col, label in zip(axes.ravel(), cols, labels, strict=True):
         for speed, frame in derived_by_speed.items():
-            ax.hist(frame[col].astype(float), bins=20, alpha=0.5,
-                    label=f"{speed:.0f} camshaft rpm")
+            ax.hist(frame[col].astype(float), bins=20, alpha=0.5, label=f"{speed:.0f} camshaft rpm")
         ax.set_xlabel(label)
         ax.set_ylabel("draws")
     axes[0, 0].legend(fontsize=7)
@@ -172,8 +194,14 @@ def sweep_margin(table: pd.DataFrame, no_follow: np.ndarray) -> Figure:
     fig, axes = plt.subplots(2, 1, figsize=(8, 6.5))
     x = table["cam_rpm"]
     ax = axes[0]
-    ax.fill_between(x, table["min_force_cam_lift_N_q05"], table["min_force_cam_lift_N_q95"],
-                    alpha=0.3, color="C0", label="90 % band")
+    ax.fill_between(
+        x,
+        table["min_force_cam_lift_N_q05"],
+        table["min_force_cam_lift_N_q95"],
+        alpha=0.3,
+        color="C0",
+        label="90 % band",
+    )
     ax.plot(x, table["min_force_cam_lift_N_median"], "o-", color="C0", label="median")
     ax.set_xlabel("camshaft speed [rpm]")
     ax.set_ylabel("min cam force during lift [N]")

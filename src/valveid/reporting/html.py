@@ -29,7 +29,8 @@ def _png(fig) -> str:
 def render_html(doc: Document) -> str:
     """The report as one HTML string."""
     out = [
-        "<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
+        "<!DOCTYPE html>",
+        '<html lang="en"><head><meta charset="utf-8">',
         f"<title>{html.escape(doc.title)}</title><style>{_STYLE}</style></head><body>",
         f"<h1>{html.escape(doc.title)}</h1><p>{html.escape(doc.subtitle)}</p>",
         "<nav><ol>",
@@ -43,9 +44,11 @@ def render_html(doc: Document) -> str:
             out.append(f"<h3>{html.escape(caption)}</h3>")
             out.append(table.to_html(index=False, float_format=lambda v: f"{v:.4g}", border=0))
         for fid, caption, fig in s.figures:
-            out.append(f'<figure id="{fid}"><img alt="{html.escape(caption)}" '
-                       f'src="data:image/png;base64,{_png(fig)}">'
-                       f"<figcaption>{html.escape(caption)}</figcaption></figure>")
+            out.append(
+                f'<figure id="{fid}"><img alt="{html.escape(caption)}" '
+                f'src="data:image/png;base64,{_png(fig)}">'
+                f"<figcaption>{html.escape(caption)}</figcaption></figure>"
+            )
         out.append("</section>")
     out.append("</body></html>")
     return "\n".join(out)

@@ -21,20 +21,34 @@ from valveid.reporting.document import Document, Section
 from valveid.reporting.html import render_html
 from valveid.reporting.pdf import render_pdf
 
-SECTION_IDS = ("summary", "records", "residuals", "parameters", "correlation", "convergence",
-               "kinematics", "derived", "sweep", "provenance")
+SECTION_IDS = (
+    "summary",
+    "records",
+    "residuals",
+    "parameters",
+    "correlation",
+    "convergence",
+    "kinematics",
+    "derived",
+    "sweep",
+    "provenance",
+)
 
 
 def _summary(data: ReportData) -> Section:
     fit, post = data.fit, data.summary
     verdict = data.parameter_table["identifiability"]
-    weak = data.parameter_table.loc[verdict.isin(["not identifiable", "poorly identified"]),
-                                    "parameter"].tolist()
+    weak = data.parameter_table.loc[
+        verdict.isin(["not identifiable", "poorly identified"]), "parameter"
+    ].tolist()
     finite = data.no_follow[np.isfinite(data.no_follow)]
-    nf = (f"no-follow (jump) camshaft speed: median {np.median(finite):.0f} rpm, 90 % interval "
-          f"{np.quantile(finite, 0.05):.0f}–{np.quantile(finite, 0.95):.0f} rpm "
-          f"(engine {2 * np.median(finite):.0f} rpm)" if finite.size
-          else "the follower stays on the cam over the whole sweep for every draw")
+    nf = (
+        f"no-follow (jump) camshaft speed: median {np.median(finite):.0f} rpm, 90 % interval "
+        f"{np.quantile(finite, 0.05):.0f}–{np.quantile(finite, 0.95):.0f} rpm "
+        f"(engine {2 * np.median(finite):.0f} rpm)"
+        if finite.size
+        else "the follower stays on the cam over the whole sweep for every draw"
+    )
     paras = [
         f"{len(data.records)} records at camshaft speeds "
         f"{', '.join(f'{r.cam_rpm:.0f}' for r in data.records)} rpm were fitted jointly; free "
@@ -46,9 +60,13 @@ def _summary(data: ReportData) -> Section:
         f"({data.provenance['mcmc']['message']}); mean acceptance "
         f"{post.get('acceptance', float('nan')):.2f}.",
         nf + ".",
-        ("Parameters the data do not pin down: " + ", ".join(weak) + ".") if weak
-        else ("No free parameter was flagged as poorly identified."
-              if (verdict != "n/a").any() else "Identifiability was not assessed."),
+        ("Parameters the data do not pin down: " + ", ".join(weak) + ".")
+        if weak
+        else (
+            "No free parameter was flagged as poorly identified."
+            if (verdict != "n/a").any()
+            else "Identifiability was not assessed."
+        ),
     ]
     if data.synthetic:
         paras.insert(0, "SYNTHETIC DATA: every record in this report is synthetic, not measured.")
@@ -59,69 +77,151 @@ def render_document(data: ReportData) -> Document:
     """Sections, tables and figures of the report."""
     fit = data.fit
     sections = [_summary(data)]
-    rec = Section("records", "Records and fitted model",
-                  ["Records (corrected by the posterior-median probe offset and phase) with the "
-                   "posterior-predictive model: median, 50 % and 90 % bands."])
-    res = Section("residuals", "Residuals over cam angle",
-                  ["Record minus the model at the posterior median (offsets and phase included)."])
+    rec = Section(
+        "records",
+        "Records and fitted model",
+        [
+            "Records (corrected by the posterior-median probe offset and phase) with the "
+            "posterior-predictive model: median, 50 % and 90 % bands."
+        ],
+    )
+    res = Section(
+        "residuals",
+        "Residuals over cam angle",
+        ["Record minus the model at the posterior median (offsets and phase included)."],
+    )
     for i, view in enumerate(data.records):
         title = f"{view.label}: {view.cam_rpm:.0f} camshaft rpm ({2 * view.cam_rpm:.0f} engine rpm)"
-        rec.figures.append((f"fig-record-{i}", title,
-                            figures.record_fit(view.angle_deg, view.measured, view.bands, title)))
-        res.figures.append((f"fig-residual-{i}", title,
-                            figures.residuals(view.angle_deg, view.residuals, title)))
+        rec.figures.append(
+            (
+                f"fig-record-{i}",
+                title,
+                figures.record_fit(view.angle_deg, view.measured, view.bands, title),
+            )
+        )
+        res.figures.append(
+            (f"fig-residual-{i}", title, figures.residuals(view.angle_deg, view.residuals, title))
+        )
     rms = pd.DataFrame(fit.get("record_rms", []))
     if not rms.empty:
         res.tables.append(("residual RMS per record (least squares)", rms))
     sections += [rec, res]
-    noise = pd.DataFrame([{"channel": k, "sigma": v} for k, v in fit.get("noise_sigma", {}).items()])
-    par = Section("parameters", "Parameters",
-                  ["Least-squares value and standard error, posterior median and 90 % credible "
-                   "interval, prior, and the identifiability verdict (Fisher information and "
-                   "profile likelihood)."],
-                  tables=[("parameter table", data.parameter_table), ("noise sigma", noise)])
+    noise = pd.DataFrame(
+        [{"channel": k, "sigma": v} for k, v in fit.get("noise_sigma", {}).items()]
+    )
+    par = Section(
+        "parameters",
+        "Parameters",
+        [
+            "Least-squares value and standard error, posterior median and 90 % credible "
+            "interval, prior, and the identifiability verdict (Fisher information and "
+            "profile likelihood)."
+        ],
+        tables=[("parameter table", data.parameter_table), ("noise sigma", noise)],
+    )
     eig = fit.get("fisher_eigenvalues", [])
-    par.paragraphs.append(f"Fisher information eigenvalues: {', '.join(f'{e:.3g}' for e in eig)};"
-                          f" condition number {fit.get('condition_number', float('nan')):.3g}.")
+    par.paragraphs.append(
+        f"Fisher information eigenvalues: {', '.join(f'{e:.3g}' for e in eig)};"
+        f" condition number {fit.get('condition_number', float('nan')):.3g}."
+    )
     sections.append(par)
     ls_names = list(fit["parameters"])
-    cor = Section("correlation", "Correlation and posterior",
-                  figures=[("fig-correlation", "correlation matrix (least squares)",
-                            figures.correlation(ls_names, fit["correlation"])),
-                           ("fig-corner", "posterior corner plot",
-                            figures.corner_plot(data.samples, data.names))])
+    cor = Section(
+        "correlation",
+        "Correlation and posterior",
+        figures=[
+            (
+                "fig-correlation",
+                "correlation matrix (least squares)",
+                figures.correlation(ls_names, fit["correlation"]),
+            ),
+            ("fig-corner", "posterior corner plot", figures.corner_plot(data.samples, data.names)),
+        ],
+    )
     sections.append(cor)
-    sections.append(Section(
-        "convergence", "Convergence diagnostics",
-        [f"Chain: {data.provenance['mcmc']['walkers']} walkers, {data.provenance['mcmc']['steps']}"
-         f" steps, burn-in {data.burn_in}, thinning {data.provenance['mcmc']['thin']}."],
-        tables=[("autocorrelation time, effective sample size, R-hat", data.diagnostics_table)],
-        figures=[("fig-traces", "walker traces", figures.traces(data.chain, data.names,
-                                                                 data.burn_in))]))
+    sections.append(
+        Section(
+            "convergence",
+            "Convergence diagnostics",
+            [
+                f"Chain: {data.provenance['mcmc']['walkers']} walkers, "
+                f"{data.provenance['mcmc']['steps']}"
+                f" steps, burn-in {data.burn_in}, thinning {data.provenance['mcmc']['thin']}."
+            ],
+            tables=[("autocorrelation time, effective sample size, R-hat", data.diagnostics_table)],
+            figures=[
+                (
+                    "fig-traces",
+                    "walker traces",
+                    figures.traces(data.chain, data.names, data.burn_in),
+                )
+            ],
+        )
+    )
     top = max(data.predictions)
-    sections.append(Section(
-        "kinematics", "Kinematics and contact forces",
-        figures=[("fig-kinematics", "rocker ratio, lift and contact point", figures.kinematics(data.kinematics)),
-                 ("fig-forces", f"contact forces at {top:.0f} camshaft rpm",
-                  figures.forces(data.predictions[top].bands, top))]))
+    sections.append(
+        Section(
+            "kinematics",
+            "Kinematics and contact forces",
+            figures=[
+                (
+                    "fig-kinematics",
+                    "rocker ratio, lift and contact point",
+                    figures.kinematics(data.kinematics),
+                ),
+                (
+                    "fig-forces",
+                    f"contact forces at {top:.0f} camshaft rpm",
+                    figures.forces(data.predictions[top].bands, top),
+                ),
+            ],
+        )
+    )
     derived = {s: p.derived for s, p in data.predictions.items()}
     table = pd.concat({f"{s:.0f} rpm": p.derived_summary() for s, p in data.predictions.items()})
-    sections.append(Section(
-        "derived", "Derived quantities with uncertainty",
-        tables=[("median and 90 % interval per camshaft speed", table.reset_index(names=["speed", "quantity"]))],
-        figures=[("fig-derived", "posterior-predictive distributions", figures.derived(derived))]))
-    sections.append(Section(
-        "sweep", "Speed sweep: no-follow margin",
-        ["Minimum cam contact force during the lift event (the margin against jump) over "
-         "camshaft speed, and the distribution of the no-follow speed over posterior draws."],
-        tables=[("sweep", data.sweep)],
-        figures=[("fig-sweep", "no-follow margin", figures.sweep_margin(data.sweep, data.no_follow))]))
-    prov = pd.DataFrame([{"item": k, "value": json.dumps(v) if isinstance(v, (dict, list)) else str(v)}
-                         for k, v in data.provenance.items()])
+    sections.append(
+        Section(
+            "derived",
+            "Derived quantities with uncertainty",
+            tables=[
+                (
+                    "median and 90 % interval per camshaft speed",
+                    table.reset_index(names=["speed", "quantity"]),
+                )
+            ],
+            figures=[
+                ("fig-derived", "posterior-predictive distributions", figures.derived(derived))
+            ],
+        )
+    )
+    sections.append(
+        Section(
+            "sweep",
+            "Speed sweep: no-follow margin",
+            [
+                "Minimum cam contact force during the lift event (the margin against jump) over "
+                "camshaft speed, and the distribution of the no-follow speed over posterior draws."
+            ],
+            tables=[("sweep", data.sweep)],
+            figures=[
+                ("fig-sweep", "no-follow margin", figures.sweep_margin(data.sweep, data.no_follow))
+            ],
+        )
+    )
+    prov = pd.DataFrame(
+        [
+            {"item": k, "value": json.dumps(v) if isinstance(v, (dict, list)) else str(v)}
+            for k, v in data.provenance.items()
+        ]
+    )
     sections.append(Section("provenance", "Provenance", tables=[("provenance", prov)]))
     subtitle = "SYNTHETIC DATA — " if data.synthetic else ""
-    return Document(data.title, subtitle + f"valveid {data.provenance['valveid_version']}, "
-                    f"{data.provenance['created_utc']}", sections)
+    return Document(
+        data.title,
+        subtitle + f"valveid {data.provenance['valveid_version']}, "
+        f"{data.provenance['created_utc']}",
+        sections,
+    )
 
 
 def write_report(data: ReportData, out_dir: str | Path) -> dict[str, Path]:
@@ -134,13 +234,18 @@ def write_report(data: ReportData, out_dir: str | Path) -> dict[str, Path]:
     out.mkdir(parents=True, exist_ok=True)
     doc = render_document(data)
     try:
-        paths = {"html": out / "report.html", "pdf": out / "report.pdf",
-                 "summary": out / "summary.json"}
+        paths = {
+            "html": out / "report.html",
+            "pdf": out / "report.pdf",
+            "summary": out / "summary.json",
+        }
         atomic_write_text(paths["html"], render_html(doc))
         atomic_write_bytes(paths["pdf"], render_pdf(doc))
-        summary = {"posterior": data.summary, "no_follow_cam_rpm": [
-            None if not np.isfinite(v) else float(v) for v in data.no_follow],
-            "provenance": data.provenance}
+        summary = {
+            "posterior": data.summary,
+            "no_follow_cam_rpm": [None if not np.isfinite(v) else float(v) for v in data.no_follow],
+            "provenance": data.provenance,
+        }
         atomic_write_text(paths["summary"], json.dumps(summary, indent=2, default=float) + "\n")
     finally:
         for _, _, fig in (f for s in doc.sections for f in s.figures):

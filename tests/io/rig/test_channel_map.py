@@ -7,7 +7,7 @@ import tomllib
 import pytest
 from rigsim import MDF_MAP
 
-from valveid.errors import ConfigError, MissingFileError
+from valveid.errors import ConfigError, InputFileError, MissingFileError
 from valveid.io.rig.channel_map import normalise_unit, parse_channel_map, read_channel_map
 
 
@@ -95,7 +95,7 @@ def test_file_errors(tmp_path):
         read_channel_map(tmp_path / "none.toml")
     bad = tmp_path / "bad.toml"
     bad.write_text("[angle\n")
-    with pytest.raises(ConfigError, match="not valid TOML"):
+    with pytest.raises(InputFileError, match="not valid TOML"):
         read_channel_map(bad)
 
 

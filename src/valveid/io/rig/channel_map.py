@@ -31,12 +31,12 @@ from __future__ import annotations
 import difflib
 import math
 import os
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from valveid.errors import ConfigError, MissingFileError
+from valveid.errors import ConfigError
+from valveid.io.toml_file import read_toml
 from valveid.io.record_checks import CHANNELS
 
 __all__ = [
@@ -223,14 +223,7 @@ def read_channel_map(path: str | os.PathLike[str]) -> ChannelMap:
         If it is not TOML, or a key is unknown, missing or has a bad value.
     """
     path = Path(path)
-    if not path.is_file():
-        raise MissingFileError(str(path), "channel map")
-    try:
-        table = tomllib.loads(path.read_bytes().decode("utf-8-sig"))
-    except UnicodeDecodeError:
-        raise ConfigError(f"{path}: not a UTF-8 text file; expected a TOML channel map") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    table = read_toml(path, "channel map")
     return parse_channel_map(table, str(path))
 
 

@@ -1,0 +1,252 @@
+"""One executor interface over a serial loop, a local process pool and Dask.
+
+:func:`make_executor` returns an :class:`Executor`, a context manager with the
+``concurrent.futures`` methods ``submit`` (returns a future with ``result()``) and ``map``
+(results in the order of the inputs). Three kinds:
+
+``"serial"``
+    Runs each call at once in this process (debugging, and the reference the others must
+    reproduce exactly).
+``"process"``
+    A :class:`concurrent.futures.ProcessPoolExecutor` of ``workers`` processes (default: the
+    CPU count), started with the ``spawn`` method: workers import valveid afresh instead of
+    inheriting a forked copy of numba's thread pool, which is not fork-safe. A script that
+    makes one must guard its top level with ``if __name__ == "__main__":`` (as for any
+    spawned pool), or the workers die at start-up with ``BrokenProcessPool``.
+``"dask"``
+    A :class:`dask.distributed.Client`: connected to ``scheduler`` (``"tcp://host:8786"``)
+    when given, else to a :class:`dask.distributed.LocalCluster` of ``workers`` single-threaded
+    worker processes started for the ``with`` block and closed after it. Dask is imported only
+    here; without it a :class:`~valveid.errors.ConfigError` says ``pip install valveid[dask]``.
+
+Numba threads. The compiled batch solver runs its parameter sets in parallel on numba's
+threads (by default one per core). Several worker processes on one machine would each start
+that many threads and oversubscribe the cores, so every call run by a ``"process"`` or
+``"dask"`` executor first sets ``numba.set_num_threads(numba_threads)`` (default 1) in the
+thread that runs it. The sets of a batch are independent, so the thread count changes speed
+only, never a result.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import functools
+import logging
+import multiprocessing
+import os
+import sys
+from collections.abc import Callable, Iterable, Iterator
+from typing import Any
+
+from valveid.errors import ConfigError
+
+__all__ = ["EXECUTOR_KINDS", "Executor", "make_executor"]
+
+logger = logging.getLogger(__name__)
+
+EXECUTOR_KINDS = ("serial", "process", "dask")
+DASK_HINT = "pip install valveid[dask]"
+
+
+def limit_numba_threads(threads: int) -> None:
+    """Use at most ``threads`` numba threads in the calling thread (and its process default).
+
+    Called in each worker before a job: ``NUMBA_NUM_THREADS`` is set for a process that has not
+    imported numba yet (so it never starts the larger pool), and ``numba.set_num_threads``
+    limits the calling thread either way.
+    """
+    if "numba" not in sys.modules:
+        os.environ.setdefault("NUMBA_NUM_THREADS", str(threads))
+    import numba
+
+    numba.set_num_threads(min(int(threads), numba.config.NUMBA_NUM_THREADS))
+
+
+def _run_limited(threads: int, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Any:
+    limit_numba_threads(threads)
+    return fn(*args, **kwargs)
+
+
+class _DoneFuture(cf.Future):
+    """A future that already holds its result or exception (the serial executor's)."""
+
+    def __init__(self, fn: Callable[..., Any], args: tuple, kwargs: dict) -> None:
+        super().__init__()
+        try:
+            self.set_result(fn(*args, **kwargs))
+        except BaseException as exc:  # noqa: BLE001 - delivered by result(), as a pool would
+            self.set_exception(exc)
+
+
+class Executor:
+    """A started executor; use it as a context manager (it is closed on exit).
+
+    Attributes
+    ----------
+    kind : str
+        ``"serial"``, ``"process"`` or ``"dask"``.
+    workers : int
+        Worker processes (1 for serial; the cluster's current count for a remote scheduler).
+    address : str or None
+        The Dask scheduler address, for ``"dask"``.
+    numba_threads : int
+        Numba threads per job in a worker.
+    """
+
+    def __init__(self, kind: str, workers: int, *, numba_threads: int = 1,
+                 pool: Any = None, client: Any = None, cluster: Any = None) -> None:
+        self.kind = kind
+        self.workers = workers
+        self.numba_threads = int(numba_threads)
+        self._pool = pool
+        self._client = client
+        self._cluster = cluster
+        self.address: str | None = None if client is None else str(client.scheduler.address)
+        self._closed = False
+
+    def __repr__(self) -> str:
+        where = f", address={self.address!r}" if self.address else ""
+        return f"Executor(kind={self.kind!r}, workers={self.workers}{where})"
+
+    def __enter__(self) -> Executor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _wrap(self, fn: Callable[..., Any], kwargs: dict[str, Any]) -> Callable[..., Any]:
+        # keyword arguments travel inside the partial, so none can clash with the pool's own
+        # (Dask's submit takes key=, workers=, retries=, ...)
+        return functools.partial(_run_limited, self.numba_threads, fn, **kwargs)
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Any:
+        """Schedule ``fn(*args, **kwargs)``; return a future (``.result()`` gives the value).
+
+        ``fn`` and its arguments must be picklable (module-level functions, paths and plain
+        values) for the process and Dask kinds.
+        """
+        if self._closed:
+            raise ConfigError(f"{self!r} is closed; make a new one with make_executor()")
+        if self.kind == "serial":
+            return _DoneFuture(fn, args, kwargs)
+        if self.kind == "process":
+            return self._pool.submit(self._wrap(fn, kwargs), *args)
+        # pure=False: every submission runs (Dask would otherwise deduplicate equal calls)
+        return self._client.submit(self._wrap(fn, kwargs), *args, pure=False)
+
+    def map(self, fn: Callable[..., Any], *iterables: Iterable[Any]) -> Iterator[Any]:
+        """Results of ``fn`` over the zipped iterables, in input order (like ``Executor.map``).
+
+        The iterables must have equal lengths. All calls are submitted at once; the first
+        exception is raised when its result is reached.
+        """
+        futures = [self.submit(fn, *args) for args in zip(*iterables, strict=True)]
+        return (f.result() for f in futures)
+
+    def close(self) -> None:
+        """Shut the pool or client (and a cluster it started) down; idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+        if self._client is not None:
+            self._client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+
+
+def _dask() -> Any:
+    try:
+        import dask.distributed as distributed
+    except ImportError as exc:
+        raise ConfigError(f"the Dask executor needs dask.distributed: {DASK_HINT}") from exc
+    return distributed
+
+
+def _count(name: str, value: int | None) -> int | None:
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ConfigError(f"{name} must be a whole number >= 1, got {value!r}")
+    return value
+
+
+def make_executor(kind: str = "process", workers: int | None = None,
+                  scheduler: str | None = None, *, numba_threads: int = 1,
+                  connect_timeout_s: float = 10.0,
+                  dask_options: dict[str, Any] | None = None) -> Executor:
+    """Start an executor for :func:`~valveid.scaleout.jobs.fit_many` and friends.
+
+    Parameters
+    ----------
+    kind : {"process", "dask", "serial"}
+        See the module docstring. A ``scheduler`` address implies ``"dask"``.
+    workers : int, optional
+        Worker processes of a local pool or local Dask cluster; default ``os.cpu_count()``
+        (process) or 2 (local Dask). Not allowed with ``scheduler`` (the cluster decides).
+    scheduler : str, optional
+        Address of a running Dask scheduler, e.g. ``"tcp://10.0.0.5:8786"``. Its workers must
+        see the input files under the same paths (a shared file system).
+    numba_threads : int, default 1
+        Numba threads per job inside a worker (see the module docstring).
+    connect_timeout_s : float, default 10
+        How long to try to reach ``scheduler``.
+    dask_options : dict, optional
+        Extra keyword arguments for :class:`dask.distributed.LocalCluster`.
+
+    Returns
+    -------
+    Executor
+
+    Raises
+    ------
+    ConfigError
+        Unknown kind, a bad worker count, ``workers`` with ``scheduler``, a scheduler that
+        cannot be reached, or Dask not installed (with the ``pip install`` hint).
+
+    Examples
+    --------
+    >>> with make_executor("serial") as ex:
+    ...     list(ex.map(abs, [-1, 2, -3]))
+    [1, 2, 3]
+    """
+    if scheduler is not None:
+        if kind not in ("dask", "process"):
+            raise ConfigError(f"a scheduler address needs kind='dask', got kind={kind!r}")
+        kind = "dask"
+    if kind not in EXECUTOR_KINDS:
+        raise ConfigError(f"unknown executor kind {kind!r}; valid: {', '.join(EXECUTOR_KINDS)}")
+    workers = _count("workers", workers)
+    numba_threads = _count("numba_threads", numba_threads) or 1
+    if kind == "serial":
+        return Executor("serial", 1, numba_threads=numba_threads)
+    if kind == "process":
+        n = workers or os.cpu_count() or 1
+        pool = cf.ProcessPoolExecutor(max_workers=n,
+                                      mp_context=multiprocessing.get_context("spawn"))
+        return Executor("process", n, numba_threads=numba_threads, pool=pool)
+    distributed = _dask()
+    if scheduler is not None:
+        if workers is not None:
+            raise ConfigError("give either a scheduler address or a number of local Dask "
+                              "workers, not both (the cluster's workers are its own)")
+        try:
+            client = distributed.Client(scheduler, timeout=f"{connect_timeout_s}s")
+        except (OSError, TimeoutError) as exc:
+            raise ConfigError(f"cannot reach the Dask scheduler at {scheduler} ({exc}); start "
+                              "one with `dask scheduler` and workers with `dask worker "
+                              f"{scheduler}`") from None
+        n = len(client.scheduler_info().get("workers", {}))
+        logger.info("connected to %s with %d workers", scheduler, n)
+        return Executor("dask", n, numba_threads=numba_threads, client=client)
+    n = workers or 2
+    options = {"n_workers": n, "threads_per_worker": 1, "processes": True,
+               "dashboard_address": None, **(dask_options or {})}
+    cluster = distributed.LocalCluster(**options)
+    try:
+        client = distributed.Client(cluster)
+    except BaseException:
+        cluster.close()
+        raise
+    return Executor("dask", n, numba_threads=numba_threads, client=client, cluster=cluster)
