@@ -82,7 +82,9 @@ def test_every_pdf_page_has_content(demo):
     for i in range(len(pdf)):
         pixels = np.asarray(pdf[i].render(scale=0.5).to_pil().convert("L"), dtype=float)
         ink = np.mean(pixels < 200)
-        assert ink > 0.002, f"page {i + 1} looks blank ({ink:.4f} of pixels inked)"
+        text = pdf[i].get_textpage().get_text_range().strip()
+        assert ink > 0.0005, f"page {i + 1} looks blank ({ink:.4f} of pixels inked)"
+        assert len(text) >= 20 or ink > 0.01, f"page {i + 1} has neither text nor a figure"
 
 
 def test_summary_and_fit_outputs(demo):
