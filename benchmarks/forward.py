@@ -825,7 +825,7 @@ def main(argv: list[str] | None = None) -> int:
         "benchmark": "valveid forward model",
         "date": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
         "command": shlex.join([Path(sys.executable).name, *sys.argv]),
-        "python_executable": sys.executable,
+        "python_executable": Path(sys.executable).name,
         "quick": args.quick,
         "cam_rpm": CAM_RPM,
         "valvetrain": "Valvetrain.default()",

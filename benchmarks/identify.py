@@ -62,6 +62,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="small budgets (smoke test)")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/identify.json")
+    parser.add_argument("--max-steps", type=int, default=20000,
+                        help="MCMC step limit (default 20000; the run stops earlier once "
+                             "converged)")
+    parser.add_argument("--walkers", type=int, default=12,
+                        help="MCMC walkers (default 12, a little above 2 x 5 free parameters)")
     args = parser.parse_args()
     problem = _problem()
     rng = np.random.default_rng(0)
@@ -84,7 +89,8 @@ def main() -> None:
     sampled = sample_fit(
         work / "fit.json",
         work / "post.h5",
-        max_steps=200 if args.quick else 20000,
+        walkers=args.walkers,
+        max_steps=200 if args.quick else args.max_steps,
         check_every=100 if args.quick else 200,
         seed=1,
     )
@@ -119,11 +125,12 @@ def main() -> None:
     rows["ratio_reference_vs_compiled"] = (
         rows["time_to_posterior_reference_est_s"] / rows["time_to_posterior_compiled_s"]
     )
-    targets = {"fit_wall_s": 60.0, "sample_wall_s": 600.0}
+    targets = {"fit_wall_s": 60.0, "sample_wall_s": 600.0}  # sample: to convergence
     for key, value in rows.items():
         mark = ""
         if key in targets:
-            mark = "PASS" if value <= targets[key] else "FAIL"
+            met = value <= targets[key] and (key != "sample_wall_s" or rows["sample_converged"])
+            mark = "PASS" if met else "FAIL (not converged)" if value <= targets[key] else "FAIL"
             mark = f"  (target <= {targets[key]:.0f} s: {mark})"
         text = f"{value:.4g}" if isinstance(value, float) else str(value)
         print(f"{key:42s} {text}{mark}")

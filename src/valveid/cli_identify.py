@@ -258,7 +258,7 @@ def _run_predict(args: argparse.Namespace) -> int:
     check_writable(args.output, "prediction table")
     post = Posterior.load(args.posterior)
     fit = FitResult.from_dict(json.loads(post.definition))
-    problem = fit.problem()
+    problem = fit.problem(args.posterior.resolve().parent)
     draws = post.draws(min(args.draws, len(post.samples)), args.seed)
     if args.sweep:
         speeds = parse_speed_range(args.sweep)
@@ -446,7 +446,7 @@ def _posterior_predictive(post, draws: int, seed: int) -> tuple[dict | None, dic
     if draws <= 0:
         return None, None
     fit = FitResult.from_dict(json.loads(post.definition))
-    problem = fit.problem()
+    problem = fit.problem(Path(post.path).resolve().parent)
     chain = post.samples.reshape(-1, post.walkers, len(post.names))
     steps = max(1, min(chain.shape[0], draws // post.walkers))
     rng = np.random.default_rng(seed)

@@ -162,3 +162,16 @@ def test_cli_export_arviz_with_posterior_predictive(demo, tmp_path):
     assert replicated.shape[-1] == observed.size
     assert np.abs(np.median(replicated, axis=(0, 1)) - observed).max() < 0.05  # mm
     assert "median" in pd.read_csv(table).columns
+
+
+def test_posterior_refers_to_its_records_relative_to_itself(demo):
+    """A posterior keeps working when the folder tree moves (a fresh clone elsewhere)."""
+    import os
+
+    from valveid.identification.posterior import Posterior
+
+    definition = json.loads(Posterior.load(demo["posterior"]).definition)
+    paths = [r["path"] for r in definition["problem"]["records"]]
+    assert paths and not any(os.path.isabs(p) for p in paths)
+    summary = json.loads(demo["summary"].read_text())
+    assert not any(os.path.isabs(p) for p in summary["provenance"]["inputs_sha256"])

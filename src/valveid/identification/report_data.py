@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import platform
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -58,6 +59,11 @@ class ReportData:
     diagnostics_table: pd.DataFrame
     provenance: dict = field(default_factory=dict)
     synthetic: bool = True
+
+
+def _relative(path: str | Path, base: Path) -> str:
+    """``path`` relative to ``base`` (the posterior's folder), for provenance that travels."""
+    return os.path.relpath(Path(path).resolve(), base)
 
 
 def _sha256(path: str | Path) -> str:
@@ -179,10 +185,11 @@ def build_report_data(
             "rhat": post.rhat,
         }
     )
-    inputs = {r.path: _sha256(r.path) for r in problem.records if r.path}
+    here = path.resolve().parent
+    files = [r.path for r in problem.records if r.path]
     if vt.config.source != "default":
-        inputs[vt.config.source] = _sha256(vt.config.source)
-    inputs[str(path)] = _sha256(path)
+        files.append(vt.config.source)
+    inputs = {_relative(f, here): _sha256(f) for f in [*files, path]}
     import numba
     import scipy
 

@@ -86,13 +86,14 @@ def sample_from_fit(fit: FitResult, out_path: str | Path, *, walkers: int | None
                     progress: bool = False) -> SamplingResult:
     """MCMC from a fit result into an HDF5 checkpoint (resumable).
 
-    The fit result is stored with the chain, with absolute record paths, so the posterior file
-    alone is enough to rebuild the problem for predictions and reports.
+    The fit result is stored with the chain, its record paths relative to the chain's folder,
+    so the posterior file (with the records beside it, as they were) is enough to rebuild the
+    problem for predictions and reports, also after the folder moves.
     """
     problem = fit.problem(fit.base_dir)
     start, scale = start_and_scale(fit, problem)
     definition: dict[str, Any] = fit.to_dict()
-    definition["problem"] = problem.to_dict(None)
+    definition["problem"] = problem.to_dict(Path(out_path).resolve().parent)
     return sample(problem, None if resume else start, None if resume else scale,
                   path=Path(out_path), walkers=walkers, max_steps=max_steps,
                   check_every=check_every, seed=seed, resume=resume, overwrite=overwrite,
