@@ -20,6 +20,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from valveid import __version__
+from valveid.cli_identify import IDENTIFY_COMMANDS
 from valveid.cli_util import (
     Command,
     add_output_option,
@@ -40,7 +41,6 @@ from valveid.cli_util import (
     write_text,
     writing,
 )
-from valveid.cli_identify import IDENTIFY_COMMANDS
 from valveid.errors import ParameterError, SolverError, ValveidError
 
 DEFAULT_CHANNELS = "valve_lift_mm,tappet_disp_mm"

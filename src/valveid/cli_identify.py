@@ -391,20 +391,14 @@ def _run_import(args: argparse.Namespace) -> int:
 
 
 def _add_export(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("posterior", type=Path, metavar="POSTERIOR.h5")
-    parser.add_argument("--arviz", type=Path, metavar="OUT.nc", help="ArviZ netCDF file")
-    parser.add_argument(
-        "--fit-json",
-        type=Path,
-        metavar="FIT.json",
-        help="also write the posterior summary as plain JSON",
-    )
-    parser.add_argument(
-        "--csv",
-        type=Path,
-        metavar="TABLE.csv",
-        help="also write the posterior summary table as CSV",
-    )
+    parser.add_argument("source", type=Path, metavar="POSTERIOR.h5|FIT.json",
+                        help="a posterior (valveid sample) or a fit result (valveid fit)")
+    parser.add_argument("--arviz", type=Path, metavar="OUT.nc",
+                        help="ArviZ netCDF file (posteriors only)")
+    parser.add_argument("--json", type=Path, metavar="OUT.json",
+                        help="the summary (posterior) or the result (fit) as plain JSON")
+    parser.add_argument("--csv", type=Path, metavar="TABLE.csv",
+                        help="the parameter table as CSV")
     parser.add_argument(
         "--predictive-draws",
         type=int,
@@ -416,26 +410,33 @@ def _add_export(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_export(args: argparse.Namespace) -> int:
-    from valveid.identification.posterior import Posterior
-    from valveid.io.arviz_export import from_posterior, write_netcdf
+    if not (args.arviz or args.json or args.csv):
+        raise ConfigError("give at least one of --arviz, --json, --csv")
+    if args.source.suffix.lower() == ".json":
+        from valveid.identification.results import FitResult
 
-    if not (args.arviz or args.fit_json or args.csv):
-        raise ConfigError("give at least one of --arviz, --fit-json, --csv")
-    post = Posterior.load(args.posterior)
-    if args.arviz:
-        predictive, observed = _posterior_predictive(post, args.predictive_draws, args.seed)
-        write_netcdf(
-            from_posterior(post, posterior_predictive=predictive, observed=observed), args.arviz
-        )
-    if args.fit_json:
-        write_text(
-            args.fit_json,
-            json.dumps(post.summary(), indent=2, default=float) + "\n",
-            "summary JSON",
-        )
+        if args.arviz:
+            raise ConfigError(f"{args.source}: --arviz needs a posterior (valveid sample), "
+                              "not a fit result")
+        fit = FitResult.from_json(args.source)
+        table, document = fit.to_pandas().reset_index(), fit.to_dict()
+    else:
+        from valveid.identification.posterior import Posterior
+        from valveid.io.arviz_export import from_posterior, write_netcdf
+
+        post = Posterior.load(args.source)
+        if args.arviz:
+            predictive, observed = _posterior_predictive(post, args.predictive_draws, args.seed)
+            write_netcdf(
+                from_posterior(post, posterior_predictive=predictive, observed=observed),
+                args.arviz,
+            )
+        table, document = post.summary_frame().reset_index(), post.summary()
+    if args.json:
+        write_text(args.json, json.dumps(document, indent=2, default=float) + "\n", "JSON")
     if args.csv:
-        write_csv(args.csv, post.summary_frame().reset_index(), "summary table")
-    print(f"exported {args.posterior}")
+        write_csv(args.csv, table, "parameter table")
+    print(f"exported {args.source}")
     return 0
 
 
@@ -494,5 +495,6 @@ IDENTIFY_COMMANDS: tuple[Command, ...] = (
     Command(
         "import", "rig file (MDF4, TDMS) to records, one per speed step", _add_import, _run_import
     ),
-    Command("export", "posterior to ArviZ netCDF, JSON or CSV", _add_export, _run_export),
+    Command("export", "posterior to ArviZ netCDF, JSON or CSV; fit result to JSON or CSV",
+            _add_export, _run_export),
 )

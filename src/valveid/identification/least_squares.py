@@ -28,6 +28,7 @@ import logging
 import math
 import os
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import lmfit
@@ -253,7 +254,8 @@ def _summarise(problem: Problem, best: dict[str, Any], runs: list[dict[str, Any]
     raw = problem.raw_residuals(x)
     record_rms = []
     for i, (rec, r) in enumerate(zip(problem.records, raw, strict=True)):
-        row: dict[str, Any] = {"record": i, "path": rec.path, "cam_rpm": rec.cam_rpm}
+        name = Path(rec.path).name if rec.path else None
+        row: dict[str, Any] = {"record": i, "path": name, "cam_rpm": rec.cam_rpm}
         row.update({c: float(np.sqrt(np.mean(v * v))) for c, v in r.items()})
         record_rms.append(row)
     starts = [{"start": problem.values(x0), "value": problem.values(r["x"]),

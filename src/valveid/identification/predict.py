@@ -221,6 +221,18 @@ def predict_sweep(
         rows.append(row)
         if progress is not None:
             progress(row)
+    return pd.DataFrame(rows), no_follow_by_bisection(valvetrain, sets, speeds, first_jump,
+                                                      resolution_rpm)
+
+
+def no_follow_by_bisection(valvetrain, sets: Sequence[Mapping[str, float]], speeds: np.ndarray,
+                           first_jump: np.ndarray, resolution_rpm: float) -> np.ndarray:
+    """No-follow camshaft speed of each parameter set, from the grid index of its first jump.
+
+    ``first_jump[i]`` is the index into ``speeds`` of the first speed where set ``i`` jumps,
+    or -1 if it never does (NaN then); between that speed and the one below, the speed is
+    bisected to ``resolution_rpm``. A set that jumps already at ``speeds[0]`` gets that speed.
+    """
     no_follow = np.full(len(sets), np.nan)
     for i, k in enumerate(first_jump):
         if k <= 0:
@@ -234,4 +246,4 @@ def predict_sweep(
             else:
                 lo = mid
         no_follow[i] = hi
-    return pd.DataFrame(rows), no_follow
+    return no_follow

@@ -60,7 +60,7 @@ class FitResult:
     aic, bic : float
         lmfit's definitions: ``n log(chi2 / n) + 2 k`` and ``n log(chi2 / n) + log(n) k``.
     record_rms : list of dict
-        Per record: ``record`` (index), ``path``, ``cam_rpm`` and the residual RMS per
+        Per record: ``record`` (index), ``path`` (file name), ``cam_rpm`` and the residual RMS per
         channel (channel units).
     starts : list of dict
         Every start: ``start`` and ``value`` (name -> value), ``chi_square`` (under the final

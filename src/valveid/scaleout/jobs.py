@@ -270,7 +270,7 @@ def _sweep_chunk(posterior: str, speeds: Sequence[float], n_draws: int, seed: in
     """Per-speed summaries and no-follow speeds of one chunk of a posterior's draws."""
     from valveid.dynamics.sweep import summarize
     from valveid.identification.posterior import Posterior
-    from valveid.identification.predict import physical_sets
+    from valveid.identification.predict import no_follow_by_bisection, physical_sets
     from valveid.identification.results import FitResult
 
     post = Posterior.load(posterior)
@@ -294,20 +294,7 @@ def _sweep_chunk(posterior: str, speeds: Sequence[float], n_draws: int, seed: in
         jump = np.array([s["jump"] for s in summ], dtype=bool)
         first_jump[(first_jump < 0) & jump] = k
         rows.append(summ)
-    no_follow = np.full(len(sets), np.nan)
-    for i, k in enumerate(first_jump):  # the bisection of predict_sweep, draw by draw
-        if k <= 0:
-            no_follow[i] = speeds[0] if k == 0 else np.nan
-            continue
-        lo, hi = speeds[k - 1], speeds[k]
-        while hi - lo > resolution_rpm:
-            mid = 0.5 * (lo + hi)
-            if vt.simulate(mid, params=sets[i], step_deg=0.25).events.jump:
-                hi = mid
-            else:
-                lo = mid
-        no_follow[i] = hi
-    return rows, no_follow, len(draws)
+    return rows, no_follow_by_bisection(vt, sets, speeds, first_jump, resolution_rpm), len(draws)
 
 
 def _sweep_table(speeds: np.ndarray, per_speed: list[list[dict[str, Any]]]) -> pd.DataFrame:

@@ -36,8 +36,8 @@ from pathlib import Path
 from typing import Any
 
 from valveid.errors import ConfigError
-from valveid.io.toml_file import read_toml
 from valveid.io.record_checks import CHANNELS
+from valveid.io.toml_file import read_toml
 
 __all__ = [
     "AngleSource",
