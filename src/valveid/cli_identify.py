@@ -252,13 +252,12 @@ def _add_predict(parser: argparse.ArgumentParser) -> None:
 def _run_predict(args: argparse.Namespace) -> int:
     from valveid.identification.posterior import Posterior
     from valveid.identification.predict import predict, predict_sweep
-    from valveid.identification.results import FitResult
     from valveid.valvetrain import camshaft_rpm
 
     check_writable(args.output, "prediction table")
     post = Posterior.load(args.posterior)
-    fit = FitResult.from_dict(json.loads(post.definition))
-    problem = fit.problem(args.posterior.resolve().parent)
+    fit = post.fit_result()
+    problem = post.problem()
     draws = post.draws(min(args.draws, len(post.samples)), args.seed)
     if args.sweep:
         speeds = parse_speed_range(args.sweep)
@@ -442,12 +441,11 @@ def _run_export(args: argparse.Namespace) -> int:
 
 def _posterior_predictive(post, draws: int, seed: int) -> tuple[dict | None, dict | None]:
     """Replicated records (model plus measurement noise) for the last steps of every walker."""
-    from valveid.identification.results import FitResult
 
     if draws <= 0:
         return None, None
-    fit = FitResult.from_dict(json.loads(post.definition))
-    problem = fit.problem(Path(post.path).resolve().parent)
+    fit = post.fit_result()
+    problem = post.problem()
     chain = post.samples.reshape(-1, post.walkers, len(post.names))
     steps = max(1, min(chain.shape[0], draws // post.walkers))
     rng = np.random.default_rng(seed)

@@ -150,7 +150,6 @@ def test_chunked_sweep_equals_predict_sweep(records, tmp_path):
     """One posterior split into draw chunks gives predict_sweep's table and speeds exactly."""
     from valveid.identification.posterior import Posterior
     from valveid.identification.predict import predict_sweep
-    from valveid.identification.results import FitResult
     from valveid.identification.workflow import sample_fit
 
     fit = fit_many({"engineA": [records / "engineA" / "rec.csv"]}, out_dir=tmp_path,
@@ -163,7 +162,7 @@ def test_chunked_sweep_equals_predict_sweep(records, tmp_path):
         chunked = predict_sweep_many([post_path], speeds, draws=5, seed=4, chunks=2,
                                      executor=ex, out_dir=tmp_path / "sweeps")[0]
     post = Posterior.load(post_path)
-    problem = FitResult.from_dict(json.loads(post.definition)).problem()
+    problem = post.problem()
     table, no_follow = predict_sweep(problem.valvetrain, post.names, post.draws(5, 4), speeds,
                                      fixed=problem.fixed)
     assert chunked.draws == 5

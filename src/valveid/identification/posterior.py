@@ -11,11 +11,12 @@ posterior-predictive simulation.
 
 from __future__ import annotations
 
+import json
 import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import h5py
 import numpy as np
@@ -24,6 +25,10 @@ import pandas as pd
 from valveid.errors import ConfigError, InputFileError
 from valveid.identification import diagnostics as diag
 from valveid.identification.mcmc import CHAIN_GROUP, _locate, _Stored
+
+if TYPE_CHECKING:
+    from valveid.identification.problem import Problem
+    from valveid.identification.results import FitResult
 
 __all__ = ["Posterior", "read_chain"]
 
@@ -235,6 +240,24 @@ class Posterior:
         frame = pd.DataFrame(self.samples, columns=list(self.names))
         frame["log_prob"] = self.log_prob
         return frame
+
+    def fit_result(self) -> FitResult:
+        """The fit result stored with the chain (what ``valveid sample`` started from).
+
+        Raises
+        ------
+        ConfigError
+            If the file holds no fit result (a chain sampled from a bare target).
+        """
+        from valveid.identification.results import FitResult
+
+        if self.definition is None:
+            raise ConfigError(f"{self.path}: holds no fit result to rebuild the problem from")
+        return FitResult.from_dict(json.loads(self.definition))
+
+    def problem(self) -> Problem:
+        """The fitted problem, its record paths resolved against this file's folder."""
+        return self.fit_result().problem(Path(self.path).resolve().parent)
 
     def draws(
         self, n: int, seed: int | np.random.Generator | None = None, *, replace: bool = False

@@ -10,7 +10,6 @@ phase, so that they sit on the valve train's own model.
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import platform
 from dataclasses import dataclass, field
@@ -23,7 +22,6 @@ import pandas as pd
 import valveid
 from valveid.identification.posterior import Posterior, read_chain
 from valveid.identification.predict import Prediction, predict, predict_sweep
-from valveid.identification.problem import Problem
 from valveid.parameters import REGISTRY
 
 
@@ -134,8 +132,8 @@ def build_report_data(
     """
     path = Path(posterior_path)
     post = Posterior.load(path)
-    fit = json.loads(post.definition)
-    problem = Problem.from_dict(fit["problem"], base_dir=path.parent)
+    fit = post.fit_result().to_dict()
+    problem = post.problem()
     names = list(post.names)
     rng = np.random.default_rng(seed)
     draws = post.draws(min(n_draws, len(post.samples)), rng)

@@ -271,12 +271,9 @@ def _sweep_chunk(posterior: str, speeds: Sequence[float], n_draws: int, seed: in
     from valveid.dynamics.sweep import summarize
     from valveid.identification.posterior import Posterior
     from valveid.identification.predict import no_follow_by_bisection, physical_sets
-    from valveid.identification.results import FitResult
 
     post = Posterior.load(posterior)
-    if post.definition is None:
-        raise ConfigError(f"{posterior}: holds no fit result to rebuild the problem from")
-    problem = FitResult.from_dict(json.loads(post.definition)).problem()
+    problem = post.problem()
     draws = post.draws(min(n_draws, len(post.samples)), seed)
     mine = np.array_split(np.arange(len(draws)), n_chunks)[chunk]
     sets = physical_sets(post.names, draws[mine], problem.fixed)
