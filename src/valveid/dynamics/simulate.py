@@ -204,6 +204,12 @@ class ForwardModel:
         w[nq:] = w[:nq] / (2 * np.pi * 500.0)
         return w
 
+    def _compiled_options(self, max_step: float, settle_w: np.ndarray,
+                          settings: SolverSettings) -> tuple:
+        """The accuracy and limit arguments the compiled solvers take, in their order."""
+        return (settings.rtol, settings.atol(self.n_state), max_step, settings.max_steps,
+                settings.max_revs, settings.settle_tol_m, settle_w)
+
     def _limits(self, cam_rpm: float, settings: SolverSettings) -> tuple[float, float, np.ndarray]:
         omega = 2 * np.pi * cam_rpm / 60.0
         return 2 * np.pi / omega, np.radians(settings.max_step_deg) / omega, self.settle_weights()
@@ -233,18 +239,7 @@ class ForwardModel:
         if solver == "compiled":
             out = np.empty((sorted_t.size, self.n_state))
             status, revs, counts, _ = compiled.solve_periodic(
-                y0,
-                p,
-                self.tab,
-                period,
-                sorted_t,
-                settings.rtol,
-                settings.atol(self.n_state),
-                max_step,
-                settings.max_steps,
-                settings.max_revs,
-                settings.settle_tol_m,
-                w,
+                y0, p, self.tab, period, sorted_t, *self._compiled_options(max_step, w, settings),
                 out,
             )
             nsteps = int(counts[0])
@@ -371,20 +366,8 @@ class ForwardModel:
             np.zeros((n, self.n_state)) if y0 is None else np.ascontiguousarray(y0, dtype=float)
         )
         status, revs, _ = compiled.solve_periodic_batch(
-            starts,
-            pvecs,
-            self.tab,
-            period,
-            t_out[order],
-            settings.rtol,
-            settings.atol(self.n_state),
-            max_step,
-            settings.max_steps,
-            settings.max_revs,
-            settings.settle_tol_m,
-            w,
-            out,
-            y_end,
+            starts, pvecs, self.tab, period, t_out[order],
+            *self._compiled_options(max_step, w, settings), out, y_end,
         )
         states = np.empty_like(out)
         states[:, order] = out
