@@ -8,7 +8,9 @@ On the bundled ``datasets/model_synthetic_B`` records at 1600, 2400 and 3000 cam
 5 free parameters (alpha, beta, c_cam, c_tappet, c_valve), in one run:
 
 1. forward solves per second inside the likelihood (batches of 32 parameter sets, as emcee's
-   walkers are evaluated);
+   walkers are evaluated): for least squares (static-equilibrium starts, the fit tolerances)
+   and for MCMC (``Problem.for_sampling``: warm starts at the estimate, the simulator's
+   tolerances);
 2. wall time of the multistart least-squares fit (``valveid fit``'s path);
 3. wall time of MCMC to convergence (``valveid sample``'s path; > 50 autocorrelation times and
    tau settled, or the step limit);
@@ -58,6 +60,17 @@ def _plain_likelihood_s(problem: Problem, theta: np.ndarray, solver: str) -> flo
     return time.perf_counter() - start
 
 
+def _likelihood_s(problem: Problem, batch: np.ndarray, repeats: int) -> float:
+    """Median wall time of one batched log-likelihood call (after a warm-up call)."""
+    problem.log_likelihood(batch)  # compile / load the cache
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        problem.log_likelihood(batch)
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="small budgets (smoke test)")
@@ -67,22 +80,22 @@ def main() -> None:
                              "converged)")
     parser.add_argument("--walkers", type=int, default=12,
                         help="MCMC walkers (default 12, a little above 2 x 5 free parameters)")
+    parser.add_argument("--moves", default="de", help="MCMC moves: de (default) or stretch")
     args = parser.parse_args()
     problem = _problem()
     rng = np.random.default_rng(0)
     lo, hi = problem.bounds[:, 0], problem.bounds[:, 1]
     batch = problem.default_theta() + 0.05 * (hi - lo) * rng.uniform(-1, 1, (32, problem.k))
-    problem.log_likelihood(batch)  # compile / load the cache
-    start = time.perf_counter()
     repeats = 2 if args.quick else 5
-    for _ in range(repeats):
-        problem.log_likelihood(batch)
-    like_s = (time.perf_counter() - start) / repeats
-    solves_per_s = 32 * len(problem.records) / like_s
+    like_s = _likelihood_s(problem, batch, repeats)
 
     start = time.perf_counter()
     result = fit(problem, starts=2 if args.quick else 8, seed=1, profile=False)
     fit_s = time.perf_counter() - start
+    theta = np.array([result.values[n] for n in problem.names])
+    sampling = problem.for_sampling(theta)
+    near = np.clip(theta + 0.02 * (hi - lo) * rng.uniform(-1, 1, (32, problem.k)), lo, hi)
+    like_sampling_s = _likelihood_s(sampling, near, repeats)
     work = Path(tempfile.mkdtemp(prefix="valveid-bench-"))
     result.to_json(work / "fit.json")
     start = time.perf_counter()
@@ -92,18 +105,20 @@ def main() -> None:
         walkers=args.walkers,
         max_steps=200 if args.quick else args.max_steps,
         check_every=100 if args.quick else 200,
+        moves=args.moves,
         seed=1,
     )
     sample_s = time.perf_counter() - start
     n_eval = sampled.n_evaluations
 
-    theta = np.array([result.values[n] for n in problem.names])
     python_s = _plain_likelihood_s(problem, theta, "python")
     reference_s = _plain_likelihood_s(problem, theta, "reference")
     compiled_per_set = like_s / 32
     rows = {
         "likelihood_batch32_s": like_s,
-        "forward_solves_per_s": solves_per_s,
+        "forward_solves_per_s": 32 * len(problem.records) / like_s,
+        "sampling_likelihood_batch32_s": like_sampling_s,
+        "sampling_forward_solves_per_s": 32 * len(problem.records) / like_sampling_s,
         "fit_wall_s": fit_s,
         "fit_evaluations": result.n_evaluations,
         "sample_wall_s": sample_s,
@@ -111,7 +126,12 @@ def main() -> None:
         "sample_converged": sampled.converged,
         "sample_message": sampled.message,
         "sample_evaluations": n_eval,
+        "sample_walkers": sampled.walkers,
+        "sample_moves": sampled.moves,
+        "acceptance_fraction": sampled.acceptance_fraction,
         "tau": [float(t) for t in sampled.tau],
+        "ess": [float(v) for v in sampled.ess],
+        "rhat": [float(v) for v in sampled.rhat],
         "likelihood_per_set_compiled_s": compiled_per_set,
         "likelihood_per_set_python_lsoda_s": python_s,
         "likelihood_per_set_reference_s": reference_s,
@@ -132,7 +152,10 @@ def main() -> None:
             met = value <= targets[key] and (key != "sample_wall_s" or rows["sample_converged"])
             mark = "PASS" if met else "FAIL (not converged)" if value <= targets[key] else "FAIL"
             mark = f"  (target <= {targets[key]:.0f} s: {mark})"
-        text = f"{value:.4g}" if isinstance(value, float) else str(value)
+        if isinstance(value, list):
+            text = ", ".join(f"{v:.4g}" for v in value)
+        else:
+            text = f"{value:.4g}" if isinstance(value, float) else str(value)
         print(f"{key:42s} {text}{mark}")
     out = {
         "results": rows,

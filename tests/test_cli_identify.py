@@ -42,6 +42,12 @@ def test_fit_sample_summary(record, tmp_path, capsys):
     assert main(["sample", str(fit_json), "-o", str(post), "--walkers", "6",
                  "--max-steps", "30"]) == 2, "an existing chain is not silently overwritten"
     assert "resume" in capsys.readouterr().err
+    assert main(["sample", str(fit_json), "-o", str(post), "--resume", "--max-steps", "40",
+                 "--moves", "stretch"]) == 2, "a resumed chain keeps the moves it was sampled with"
+    assert "moves='de', not 'stretch'" in capsys.readouterr().err
+    assert main(["sample", str(fit_json), "-o", str(tmp_path / "walk.h5"), "--walkers", "6",
+                 "--max-steps", "10", "--moves", "walk"]) == 2
+    assert "unknown moves 'walk'; valid: de, stretch" in capsys.readouterr().err
     assert main(["summary", str(post)]) == 0
     assert "rhat" in capsys.readouterr().out
 

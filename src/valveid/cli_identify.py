@@ -170,6 +170,11 @@ def _add_sample(parser: argparse.ArgumentParser) -> None:
         default=200,
         help="steps between convergence checks and snapshots (default 200)",
     )
+    parser.add_argument(
+        "--moves",
+        help="proposal moves: de (default; differential evolution with snooker updates) or "
+        "stretch (emcee's default); a resumed chain keeps its own",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of the chain (default 0)")
     parser.add_argument(
         "--resume", action="store_true", help="continue an interrupted chain in the output file"
@@ -187,6 +192,7 @@ def _run_sample(args: argparse.Namespace) -> int:
         walkers=args.walkers,
         max_steps=args.max_steps,
         check_every=args.check_every,
+        moves=args.moves,
         seed=args.seed,
         resume=args.resume,
         overwrite=args.overwrite,

@@ -85,9 +85,10 @@ def _chain(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 # ------------------------------------------------------------------------------------------
 
 
-@pytest.fixture(scope="module")
-def gaussian(tmp_path_factory):
-    """One converged run on the Gaussian target, shared by the accuracy tests."""
+@pytest.fixture(scope="module", params=["de", "stretch"])
+def gaussian(request, tmp_path_factory):
+    """One converged run on the Gaussian target per kind of moves, shared by the accuracy
+    tests (the default differential-evolution moves and emcee's stretch move)."""
     path = tmp_path_factory.mktemp("gauss") / "chain.h5"
     target = GaussianTarget()
     result = sample(
@@ -98,9 +99,11 @@ def gaussian(tmp_path_factory):
         walkers=32,
         max_steps=10000,
         check_every=100,
+        moves=request.param,
         seed=2024,
         definition='{"kind": "test"}',
     )
+    assert result.moves == request.param
     return target, result, Posterior.load(path)
 
 
@@ -404,6 +407,7 @@ def test_impossible_target_raises(tmp_path):
         ({"walkers": 4}, "at least"),
         ({"max_steps": 0}, "max_steps"),
         ({"seed": -1}, "seed"),
+        ({"moves": "walk"}, "unknown moves 'walk'; valid: de, stretch"),
     ],
 )
 def test_bad_options_are_rejected(tmp_path, options, match):
@@ -451,6 +455,9 @@ def test_resume_checks_the_file(tmp_path):
         _run(path, target=Renamed(), resume=True)
     with pytest.raises(ConfigError, match="walkers"):
         _run(path, walkers=32, resume=True)
+    with pytest.raises(ConfigError, match="moves='de', not 'stretch'"):
+        _run(path, moves="stretch", resume=True)
+    assert _run(path, max_steps=30, resume=True).moves == "de"  # the stored moves continue
     with pytest.raises(ConfigError, match="definition"):
         _run(path, resume=True, definition='{"other": 1}')
     (tmp_path / "junk.h5").write_bytes(b"not hdf5")

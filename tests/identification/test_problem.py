@@ -155,9 +155,9 @@ def test_failed_solves_give_minus_inf_and_are_counted(problem, monkeypatch):
     theta = truth_theta(problem)
     original = ForwardModel.solve_vectors
 
-    def failing(self, cam_rpm, pvecs, *, angle_rad, settings):
+    def failing(self, cam_rpm, pvecs, *, angle_rad, settings, y0=None):
         states, status, revs = original(self, cam_rpm, pvecs, angle_rad=angle_rad,
-                                        settings=settings)
+                                        settings=settings, y0=y0)
         status = status.copy()
         status[0] = NONFINITE  # the first set of every batch fails
         return states, status, revs
@@ -239,3 +239,39 @@ def test_shared_nuisance_is_one_phase_and_one_offset_per_channel_for_all_records
     assert len(separate.names) == 1 + 3 * 3
     rebuilt = Problem.from_dict(shared.to_dict())
     assert rebuilt.names == shared.names
+
+
+def test_sampling_problem_warm_starts_from_the_estimate_and_agrees_with_cold_starts(
+        problem, monkeypatch):
+    from valveid.identification.problem import SAMPLE_SETTINGS
+
+    theta = truth_theta(problem)
+    warm = problem.for_sampling(theta)
+    assert warm.settings == SAMPLE_SETTINGS and warm.names == problem.names
+    again = problem.for_sampling(theta)
+    for speed in problem.speeds:  # a pure function of theta: the same start states each time
+        np.testing.assert_array_equal(warm._starts[speed], again._starts[speed])
+    cold = problem._replace(settings=SAMPLE_SETTINGS)
+    revolutions = []
+    original = ForwardModel.solve_vectors
+
+    def counting(self, *args, **kwargs):
+        states, status, revs = original(self, *args, **kwargs)
+        revolutions.append(int(revs.sum()))
+        return states, status, revs
+
+    monkeypatch.setattr(ForwardModel, "solve_vectors", counting)
+    rng = np.random.default_rng(5)
+    lo, hi = problem.bounds[:, 0], problem.bounds[:, 1]
+    batch = np.clip(theta + 0.02 * (hi - lo) * rng.uniform(-1, 1, (8, problem.k)), lo, hi)
+    ll_cold = cold.log_likelihood(batch)
+    revs_cold = sum(revolutions)
+    revolutions.clear()
+    ll_warm = warm.log_likelihood(batch)
+    revs_warm = sum(revolutions)
+    # the same periodic state within the settling tolerance: the log-likelihoods agree far
+    # inside the posterior's scale (a 1-sigma step changes them by 0.5)
+    print(f"\nrevolutions cold {revs_cold} warm {revs_warm}; max |dlogL| "
+          f"{np.max(np.abs(ll_warm - ll_cold)):.2e}")
+    np.testing.assert_allclose(ll_warm, ll_cold, atol=0.02, rtol=0)
+    assert revs_warm < 0.8 * revs_cold, (revs_warm, revs_cold)

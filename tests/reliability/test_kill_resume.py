@@ -106,31 +106,53 @@ def _iteration_after_kill(path: Path) -> int:
     return it
 
 
+def _kill_at_step(proc: subprocess.Popen, path: Path, step: int, timeout: float) -> None:
+    """SIGKILL ``proc`` as soon as its checkpoint holds ``step`` finished steps."""
+    deadline = time.monotonic() + timeout
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            try:
+                if checkpoint_iteration(path) >= step:
+                    break
+            except (InputFileError, OSError):
+                pass
+            time.sleep(0.002)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+
+
 def test_killed_and_resumed_chain_equals_uninterrupted_run(fit_json, reference):
     ref_chain, ref_log_prob, ref_wall = reference
     out = fit_json.parent / "killed.h5"
     rng = np.random.default_rng(KILL_SEED)
-    fractions = [rng.uniform(0.01, 0.08), rng.uniform(0.45, 0.9), rng.uniform(0.45, 0.9)]
+    # the first kill comes at a random early time (before or while the file is created); the
+    # others as soon as the chain reaches a random step: in the middle of sampling, whatever
+    # the share of start-up in the process's wall time
+    early = rng.uniform(0.01, 0.08) * ref_wall
+    steps = np.sort(rng.integers(5, MAX_STEPS - 5, size=2))
     seen, mid_run = 0, 0
-    for fraction in fractions:
+    for kill in (None, *steps):
         resume = seen > 0
         extra = ("--resume",) if resume else ("--walkers", str(WALKERS), "--overwrite")
         proc = subprocess.Popen(_sample_cmd(fit_json, out, *extra), env=_env(),
-                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-        try:
-            proc.wait(timeout=fraction * ref_wall)
-        except subprocess.TimeoutExpired:
-            proc.send_signal(signal.SIGKILL)
-            proc.wait(timeout=30)
-        finally:
-            proc.stderr.close()
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        if kill is None:
+            try:
+                proc.wait(timeout=early)
+            except subprocess.TimeoutExpired:
+                proc.send_signal(signal.SIGKILL)
+                proc.wait(timeout=30)
+        else:
+            _kill_at_step(proc, out, int(kill), timeout=300)
         if proc.returncode == 0:  # finished before the kill came
             break
         assert proc.returncode == -signal.SIGKILL
         it = _iteration_after_kill(out)
         assert it >= seen, f"resume lost steps: {it} after the kill, {seen} before"
         mid_run += 0 < it < MAX_STEPS
-        print(f"SIGKILL at {fraction:.2f} x {ref_wall:.1f} s: {it} of {MAX_STEPS} steps kept")
+        when = f"{early:.2f} s" if kill is None else f"step {kill}"
+        print(f"SIGKILL at {when}: {it} of {MAX_STEPS} steps kept")
         seen = it
     resume = ("--resume",) if seen > 0 else ("--walkers", str(WALKERS), "--overwrite")
     done = subprocess.run(_sample_cmd(fit_json, out, *resume), env=_env(), capture_output=True,
@@ -151,18 +173,7 @@ def test_resume_from_snapshot_when_main_file_is_damaged(fit_json, reference, tmp
     out = tmp_path / "damaged.h5"
     proc = subprocess.Popen(_sample_cmd(fit_json, out, "--walkers", str(WALKERS)), env=_env(),
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 120
-    try:
-        while time.monotonic() < deadline and proc.poll() is None:
-            try:
-                if checkpoint_iteration(out) >= 2 * CHECK_EVERY + 3:
-                    break
-            except (InputFileError, OSError):
-                pass
-            time.sleep(0.05)
-    finally:
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=30)
+    _kill_at_step(proc, out, 2 * CHECK_EVERY + 3, timeout=120)
     snap = out.with_name(out.name + ".snapshot")
     assert snap.exists(), "no snapshot was written before the kill"
     size = out.stat().st_size

@@ -24,6 +24,23 @@ from valveid.errors import ParameterError
 from valveid.parameters import check_values
 
 SOLVERS = ("compiled", "reference", "python")
+_FRAME_COLUMNS = pd.Index(
+    [
+        "cam_angle_deg",
+        "time_s",
+        "valve_lift_mm",
+        "valve_velocity_m_s",
+        "valve_accel_m_s2",
+        "tappet_disp_mm",
+        "follower_angle_deg",
+        "kinematic_valve_lift_mm",
+        "force_cam_N",
+        "force_valve_N",
+        "force_tappet_N",
+        "force_seat_N",
+        "force_spring_N",
+    ]
+)
 
 
 @dataclass(frozen=True)
@@ -401,23 +418,23 @@ class ForwardModel:
             np.append(kin.cam_angle_rad, kin.cam_angle_rad[0] + 2 * np.pi),
             np.append(kin.valve_lift_m, kin.valve_lift_m[0]),
         )
-        frame = pd.DataFrame(
-            {
-                "cam_angle_deg": np.degrees(angle_rad),
-                "time_s": t_out,
-                "valve_lift_mm": states[:, 0] * 1e3,
-                "valve_velocity_m_s": states[:, nq],
-                "valve_accel_m_s2": dydt[:, nq],
-                "tappet_disp_mm": states[:, 1] * 1e3,
-                "follower_angle_deg": np.degrees(states[:, 3]),
-                "kinematic_valve_lift_mm": kin_lift * 1e3,
-                "force_cam_N": forces[:, m.F_CAM],
-                "force_valve_N": forces[:, m.F_VALVE],
-                "force_tappet_N": forces[:, m.F_TAPPET],
-                "force_seat_N": forces[:, m.F_SEAT],
-                "force_spring_N": p[m.F0] + forces[:, m.F_SPRING1],
-            }
+        columns = (
+            np.degrees(angle_rad),
+            t_out,
+            states[:, 0] * 1e3,
+            states[:, nq],
+            dydt[:, nq],
+            states[:, 1] * 1e3,
+            np.degrees(states[:, 3]),
+            kin_lift * 1e3,
+            forces[:, m.F_CAM],
+            forces[:, m.F_VALVE],
+            forces[:, m.F_TAPPET],
+            forces[:, m.F_SEAT],
+            p[m.F0] + forces[:, m.F_SPRING1],
         )
+        # one float block from one array: a dict of columns costs pandas 0.5 ms a call
+        frame = pd.DataFrame(np.column_stack(columns), columns=_FRAME_COLUMNS, copy=False)
         order = np.argsort(t_out, kind="stable")
         y, f = states[order], forces[order]
         elastic = {

@@ -1,9 +1,9 @@
 """Bayesian sampling of identified parameters with emcee, checkpointed to HDF5.
 
-:func:`sample` runs emcee's affine-invariant ensemble sampler on any *target* that follows the
-protocol below (the identification ``Problem`` does), writes every step to an HDF5 file as it
-goes, stops when the chain has converged by the emcee recipe, and can resume an interrupted
-run so that the resumed chain is bit-for-bit the chain an uninterrupted run would have made.
+:func:`sample` runs emcee's ensemble sampler (differential-evolution moves by default,
+:data:`MOVES`) on any *target* that follows the protocol below (the identification
+``Problem`` does), writes every step to an HDF5 file as it goes, stops when the chain has
+converged by the emcee recipe, and can resume an interrupted run so that the resumed chain is bit-for-bit the chain an uninterrupted run would have made.
 
 Target protocol
 ---------------
@@ -26,7 +26,7 @@ One HDF5 file holds
   call of ``save_step``, *including the state of its random number generator after that
   step*, opening and closing the file each time, so the file on disk is complete and closed
   between steps and every finished step carries what is needed to continue exactly from it;
-* group ``valveid``: the parameter names and bounds, the seed, ``check_every``, the
+* group ``valveid``: the parameter names and bounds, the seed, ``check_every``, the moves, the
   ``definition`` text (a scalar string dataset rather than an attribute, because the fit
   result JSON can exceed HDF5's 64 KiB attribute limit) and the run state at the last
   convergence check (``converged``, ``message``, cumulative ``n_evaluations``,
@@ -87,6 +87,25 @@ DEFAULT_WALKERS = 32
 INIT_ROUNDS = 100
 #: Seconds to wait for another process that holds a lock on the checkpoint file.
 LOCK_WAIT_S = 30.0
+#: Proposal moves of a new chain unless told otherwise (one of :data:`MOVES`).
+DEFAULT_MOVES = "de"
+
+
+def _de_moves() -> list[tuple[emcee.moves.Move, float]]:
+    return [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
+
+
+def _stretch_moves() -> list[tuple[emcee.moves.Move, float]]:
+    return [(emcee.moves.StretchMove(), 1.0)]
+
+
+#: Proposal moves by name. ``"de"``: emcee's differential-evolution move, with one step in
+#: five a snooker update (ter Braak and Vrugt 2008): on valveid posteriors (alpha and beta
+#: tightly correlated, dampings spread against the box) it gives autocorrelation times about
+#: a third of the stretch move's and reaches convergence in about half the walker-steps
+#: (benchmarks/README.md). ``"stretch"``: emcee's affine-invariant stretch move (Goodman and
+#: Weare 2010), emcee's own default.
+MOVES = {"de": _de_moves, "stretch": _stretch_moves}
 
 
 @runtime_checkable
@@ -143,6 +162,8 @@ class SamplingResult:
     seed : int or None
         The seed that reproduces the chain when passed back (``None`` when a
         :class:`numpy.random.Generator` was given).
+    moves : str
+        The proposal moves, a key of :data:`MOVES`.
     """
 
     names: tuple[str, ...]
@@ -161,6 +182,7 @@ class SamplingResult:
     n_evaluations: int
     wall_s: float
     seed: int | None
+    moves: str = DEFAULT_MOVES
 
     @property
     def success(self) -> bool:
@@ -191,6 +213,7 @@ class SamplingResult:
             "n_evaluations": self.n_evaluations,
             "wall_s": self.wall_s,
             "seed": self.seed,
+            "moves": self.moves,
         }
 
     def to_pandas(self) -> pd.DataFrame:
@@ -292,6 +315,7 @@ class _Stored:
     bounds: np.ndarray
     seed: int | None
     check_every: int
+    moves: str
     definition: str | None
     attrs: dict[str, Any]
 
@@ -334,6 +358,7 @@ def _read_stored(path: Path) -> _Stored:
             bounds=np.asarray(meta["bounds"][...], dtype=float),
             seed=seed,
             check_every=int(meta.attrs["check_every"]),
+            moves=str(_plain(meta.attrs.get("moves", "stretch"))),  # files before moves: stretch
             definition=definition,
             attrs=attrs,
         )
@@ -424,6 +449,7 @@ def _write_meta(
     bounds: np.ndarray,
     seed: int | None,
     check_every: int,
+    moves: str,
     definition: str | None,
 ) -> None:
     if META_GROUP in f:
@@ -432,6 +458,7 @@ def _write_meta(
     meta.attrs["format_version"] = FORMAT_VERSION
     meta.attrs["names"] = json.dumps(list(names))
     meta.attrs["check_every"] = int(check_every)
+    meta.attrs["moves"] = moves
     if seed is not None:
         meta.attrs["seed"] = int(seed)
     meta.create_dataset("bounds", data=np.asarray(bounds, dtype=float))
@@ -573,6 +600,13 @@ def _check_start(
     return start, scale
 
 
+def _moves(name: str) -> list[tuple[emcee.moves.Move, float]]:
+    """Fresh emcee moves for a name of :data:`MOVES`."""
+    if name not in MOVES:
+        raise ConfigError(f"unknown moves {name!r}; valid: {', '.join(MOVES)}")
+    return MOVES[name]()
+
+
 def _check_counts(k: int, walkers: int, max_steps: int, check_every: int) -> None:
     if walkers < 2 * k or walkers % 2:
         raise ConfigError(f"walkers must be even and at least 2k = {2 * k}, got {walkers}")
@@ -621,6 +655,7 @@ def sample(
     walkers: int | None = None,
     max_steps: int = 20000,
     check_every: int = 200,
+    moves: str | None = None,
     seed: int | np.random.Generator | None = None,
     resume: bool = False,
     overwrite: bool = False,
@@ -651,6 +686,9 @@ def sample(
     check_every : int, default 200
         Steps between convergence checks (and snapshots). When resuming, the stored value is
         used.
+    moves : str, optional
+        Proposal moves, a key of :data:`MOVES`; default :data:`DEFAULT_MOVES` for a new chain,
+        the stored moves when resuming (different moves are an error).
     seed : int, numpy.random.Generator or None
         Seeds the initial walkers and emcee's generator; the same seed gives the same chain.
         ``None`` draws a fresh seed, reported in the result. Ignored when resuming: the stored
@@ -721,6 +759,9 @@ def sample(
         if walkers is not None and stored.walkers != walkers:
             raise ConfigError(f"{path} was sampled with walkers={stored.walkers}, not {walkers}")
         walkers = stored.walkers
+        if moves is not None and moves != stored.moves:
+            raise ConfigError(f"{path} was sampled with moves={stored.moves!r}, not {moves!r}")
+        moves = stored.moves
         _check_counts(k, walkers, max_steps, stored.check_every)
         if stored.definition is not None and definition is not None:
             if stored.definition != definition:
@@ -744,7 +785,7 @@ def sample(
             with backend.open("a") as f:
                 _write_definition(f[META_GROUP], definition)
         sampler = emcee.EnsembleSampler(
-            walkers, k, fn, vectorize=True, backend=backend
+            walkers, k, fn, vectorize=True, backend=backend, moves=_moves(moves)
         )  # restores emcee's generator from the last stored step
         if sampler.iteration != stored.iteration:
             raise InputFileError(str(path), "the chain changed while it was being reopened")
@@ -759,6 +800,8 @@ def sample(
                 "overwrite=True to replace it"
             )
         walkers = DEFAULT_WALKERS if walkers is None else int(walkers)
+        moves = DEFAULT_MOVES if moves is None else moves
+        _moves(moves)
         _check_counts(k, walkers, max_steps, check_every)
         start, scale = _check_start(names, bounds, start, scale)
         rng, seed_used = _rng(seed)
@@ -769,12 +812,13 @@ def sample(
             int(rng.integers(0, 2**32, dtype=np.uint64))
         ).get_state()
         backend = _CheckpointBackend(str(path), name=CHAIN_GROUP)
-        sampler = emcee.EnsembleSampler(walkers, k, fn, vectorize=True, backend=backend)
+        sampler = emcee.EnsembleSampler(walkers, k, fn, vectorize=True, backend=backend,
+                                        moves=_moves(moves))
         sampler.random_state = emcee_state  # emcee's setter swallows errors: verify
         if not _same_random_state(sampler.random_state, emcee_state):
             raise RuntimeError("could not seed emcee's random number generator")
         with backend.open("a") as f:
-            _write_meta(f, names, bounds, seed_used, check_every, definition)
+            _write_meta(f, names, bounds, seed_used, check_every, moves, definition)
         state = emcee.State(coords, log_prob=lp, random_state=emcee_state)
         totals0 = (0, None if failures0 is None else 0, 0.0)
 
@@ -868,4 +912,5 @@ def sample(
         n_evaluations=fn.evaluations,
         wall_s=time.perf_counter() - t0,
         seed=seed_used,
+        moves=moves,
     )

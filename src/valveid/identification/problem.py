@@ -74,14 +74,18 @@ DENSE_STEP_DEG = 0.25
 #: step sequence leaves a chi-square "roughness" of about 0.1 between nearby parameter sets
 #: (0.3 at rtol 1e-7), comparable to the whole chi-square change of a weakly identified
 #: damping coefficient across its box, which traps the optimiser in spurious local minima;
-#: rtol 1e-9 brings it to about 0.01 for some 30-50 % more cost. Solves always start from the
-#: static equilibrium (no warm starts), so the objective is a pure function of theta.
-#: A smooth solve takes about 1,600 steps a revolution at rtol 1e-9; a set that hits the
+#: rtol 1e-9 brings it to about 0.01 for some 30-50 % more cost. Solves start from the static
+#: equilibrium, so the objective is a pure function of theta. A smooth solve takes about 1,600 steps a revolution at rtol 1e-9; a set that hits the
 #: 20,000-step limit (a stiff corner of the box where the explicit solver is
 #: stability-bound) is re-solved once with :data:`FALLBACK_SETTINGS`, the simulator's default,
 #: rather than spending 200,000 steps at the tighter tolerance.
 FIT_SETTINGS = SolverSettings(rtol=1e-9, atol_m=1e-12, max_steps=20_000)
 FALLBACK_SETTINGS = SolverSettings()
+#: Solver accuracy for MCMC (:meth:`Problem.for_sampling`): the simulator's tolerances. Their
+#: chi-square roughness of about 0.1 is 0.05 in log-likelihood, far below the posterior's own
+#: scale (one standard deviation is 1 in chi-square); only an optimiser's finite differences
+#: need the smoother FIT_SETTINGS. About 30 % fewer steps a revolution.
+SAMPLE_SETTINGS = SolverSettings(max_steps=20_000)
 #: Weighted residual given to every sample of a failed solve in :meth:`Problem.residuals`.
 FAILED_RESIDUAL = 1e3
 # channel -> (state column, is a velocity, factor to channel units); velocities follow the
@@ -153,6 +157,7 @@ class Problem:
         self.failures = 0
         self.evaluations = 0
         self.retries = 0  # solves repeated with FALLBACK_SETTINGS
+        self._starts: dict[float, np.ndarray] = {}  # camshaft rpm -> start state (for_sampling)
         self._setup_model()
 
     # ----------------------------------------------------------------- construction
@@ -283,17 +288,44 @@ class Problem:
         return {n: float(v) for n, v in zip(self.names, np.asarray(theta, dtype=float),
                                             strict=True)}
 
-    def with_noise(self, sigma: Mapping[str, float]) -> Problem:
-        """The same problem with the noise of the channels not given by the user replaced."""
-        given = {c: self.noise.sigma[c] for c in self.noise.given}
-        est = {c: float(v) for c, v in sigma.items() if c not in given}
-        noise = NoiseSettings.from_arg(given, self.channels, est)
+    def _replace(self, *, settings: SolverSettings | None = None,
+                 noise: NoiseSettings | None = None) -> Problem:
+        """A copy of this problem with other solver settings or noise."""
         return Problem(self.records, self.valvetrain, self.names_physical, self.fixed,
                        nuisance=self.nuisance.to_dict() if self.nuisance.enabled else False,
                        priors={n: p.to_dict() for n, p in self.priors.items()},
                        bounds={n: tuple(b) for n, b in
                                zip(self.names, self.bounds.tolist(), strict=True)},
-                       settings=self.settings, _noise_settings=noise)
+                       settings=settings or self.settings, _noise_settings=noise or self.noise)
+
+    def with_noise(self, sigma: Mapping[str, float]) -> Problem:
+        """The same problem with the noise of the channels not given by the user replaced."""
+        given = {c: self.noise.sigma[c] for c in self.noise.given}
+        est = {c: float(v) for c, v in sigma.items() if c not in given}
+        return self._replace(noise=NoiseSettings.from_arg(given, self.channels, est))
+
+    def for_sampling(self, theta: Sequence[float]) -> Problem:
+        """The same problem set up for MCMC around ``theta`` (the least-squares estimate).
+
+        Solves use :data:`SAMPLE_SETTINGS`, and at each camshaft speed they start from the
+        periodic state at ``theta`` instead of the static equilibrium. Every walker sits close
+        to that state, so a solve settles in fewer revolutions (at 3000 camshaft rpm mostly 3
+        instead of 5), and the result is the same periodic state within the settling
+        tolerance. The start states depend on ``theta`` alone, never on the chain's history,
+        so the likelihood stays a pure function of the walker's position and a resumed chain
+        continues exactly.
+        """
+        new = self._replace(settings=SAMPLE_SETTINGS)
+        theta = np.asarray(theta, dtype=float)[: len(self.names_physical)]
+        values = dict(self._base)
+        values.update(zip(self.names_physical, theta.tolist(), strict=True))
+        for speed in self.speeds:
+            p = self._fm.vector(values, speed)[None, :]
+            _, status, _, y_end = self._fm.solve_vectors(
+                speed, p, angle_rad=self._grid, settings=new.settings, return_end=True)
+            if status[0] == OK:
+                new._starts[speed] = y_end[0]
+        return new
 
     def _as_batch(self, theta: np.ndarray) -> np.ndarray:
         theta = np.atleast_2d(np.asarray(theta, dtype=float))
@@ -333,12 +365,15 @@ class Problem:
         for speed in self.speeds:
             pv = pvecs.copy()
             pv[:, m.OMEGA] = 2 * math.pi * speed / 60.0
+            start = self._starts.get(speed)
+            y0 = None if start is None else np.tile(start, (n, 1))
             states, status, _ = self._fm.solve_vectors(speed, pv, angle_rad=self._grid,
-                                                       settings=self.settings)
+                                                       settings=self.settings, y0=y0)
             retry = np.flatnonzero(((status == MAX_STEPS) | (status == STEP_UNDERFLOW)) & ok)
             if retry.size and self.settings != FALLBACK_SETTINGS:
-                st2, status2, _ = self._fm.solve_vectors(speed, pv[retry], angle_rad=self._grid,
-                                                         settings=FALLBACK_SETTINGS)
+                st2, status2, _ = self._fm.solve_vectors(
+                    speed, pv[retry], angle_rad=self._grid, settings=FALLBACK_SETTINGS,
+                    y0=None if y0 is None else y0[retry])
                 states[retry], status[retry] = st2, status2
                 self.retries += int(retry.size)
             ok &= (status == OK) | (status == NOT_SETTLED)

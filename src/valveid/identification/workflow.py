@@ -81,22 +81,25 @@ def start_and_scale(fit: FitResult, problem: Problem) -> tuple[np.ndarray, np.nd
 
 
 def sample_from_fit(fit: FitResult, out_path: str | Path, *, walkers: int | None = None,
-                    max_steps: int = 20000, check_every: int = 200, seed: int | None = 0,
-                    resume: bool = False, overwrite: bool = False,
+                    max_steps: int = 20000, check_every: int = 200, moves: str | None = None,
+                    seed: int | None = 0, resume: bool = False, overwrite: bool = False,
                     progress: bool = False) -> SamplingResult:
     """MCMC from a fit result into an HDF5 checkpoint (resumable).
 
     The fit result is stored with the chain, its record paths relative to the chain's folder,
     so the posterior file (with the records beside it, as they were) is enough to rebuild the
-    problem for predictions and reports, also after the folder moves.
+    problem for predictions and reports, also after the folder moves. The chain samples
+    :meth:`Problem.for_sampling` of the fitted problem (warm starts at the optimum).
     """
-    problem = fit.problem(fit.base_dir)
-    start, scale = start_and_scale(fit, problem)
+    fitted = fit.problem(fit.base_dir)
+    start, scale = start_and_scale(fit, fitted)
+    problem = fitted.for_sampling(start)
     definition: dict[str, Any] = fit.to_dict()
     definition["problem"] = problem.to_dict(Path(out_path).resolve().parent)
     return sample(problem, None if resume else start, None if resume else scale,
                   path=Path(out_path), walkers=walkers, max_steps=max_steps,
-                  check_every=check_every, seed=seed, resume=resume, overwrite=overwrite,
+                  check_every=check_every, moves=moves, seed=seed, resume=resume,
+                  overwrite=overwrite,
                   definition=json.dumps(definition), progress=progress)
 
 

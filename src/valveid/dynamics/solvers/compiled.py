@@ -84,7 +84,7 @@ _P = np.array(
 )
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _revolution(y, t0, t1, p, tab, out_t, out, rtol, atol, h, max_step, max_steps, counts):
     """Integrate one revolution from ``t0`` to ``t1`` in place; return (status, last step)."""
     n = y.size
@@ -162,7 +162,7 @@ def _revolution(y, t0, t1, p, tab, out_t, out, rtol, atol, h, max_step, max_step
     return 0, h
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def solve_periodic(
     y0, p, tab, period, out_t, rtol, atol, max_step, max_steps, max_revs, settle_tol, settle_w, out
 ):
@@ -210,13 +210,13 @@ def solve_periodic(
     return 1, max_revs, counts, y
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rhs_compiled(t, y, p, tab):
     """Compiled :func:`valveid.dynamics.model.rhs`, for scipy's integrators."""
     return rhs(t, y, p, tab)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def forces_along(t, y, p, tab):
     """Internal forces (rows as in ``model.contact_forces``) at each ``t[j]`` and state ``y[j]``."""
     out = np.empty((t.size, n_force(p)))
@@ -225,7 +225,7 @@ def forces_along(t, y, p, tab):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def derivatives_along(t, y, p, tab):
     """State derivatives at each time ``t[j]`` and state ``y[j]``."""
     out = np.empty((t.size, y.shape[1]))
@@ -235,7 +235,7 @@ def derivatives_along(t, y, p, tab):
     return out
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def solve_periodic_batch(
     y0s,
     pvecs,
