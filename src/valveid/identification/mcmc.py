@@ -3,7 +3,8 @@
 :func:`sample` runs emcee's ensemble sampler (differential-evolution moves by default,
 :data:`MOVES`) on any *target* that follows the protocol below (the identification
 ``Problem`` does), writes every step to an HDF5 file as it goes, stops when the chain has
-converged by the emcee recipe, and can resume an interrupted run so that the resumed chain is bit-for-bit the chain an uninterrupted run would have made.
+converged by the emcee recipe, and can resume an interrupted run so that the resumed chain is
+bit-for-bit the chain an uninterrupted run would have made.
 
 Target protocol
 ---------------

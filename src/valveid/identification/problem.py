@@ -75,10 +75,11 @@ DENSE_STEP_DEG = 0.25
 #: (0.3 at rtol 1e-7), comparable to the whole chi-square change of a weakly identified
 #: damping coefficient across its box, which traps the optimiser in spurious local minima;
 #: rtol 1e-9 brings it to about 0.01 for some 30-50 % more cost. Solves start from the static
-#: equilibrium, so the objective is a pure function of theta. A smooth solve takes about 1,600 steps a revolution at rtol 1e-9; a set that hits the
-#: 20,000-step limit (a stiff corner of the box where the explicit solver is
-#: stability-bound) is re-solved once with :data:`FALLBACK_SETTINGS`, the simulator's default,
-#: rather than spending 200,000 steps at the tighter tolerance.
+#: equilibrium, so the objective is a pure function of theta. A smooth solve takes about 1,600
+#: steps a revolution at rtol 1e-9; a set that hits the 20,000-step limit (a stiff corner of
+#: the box where the explicit solver is stability-bound) is re-solved once with
+#: :data:`FALLBACK_SETTINGS`, the simulator's default, rather than spending 200,000 steps at
+#: the tighter tolerance.
 FIT_SETTINGS = SolverSettings(rtol=1e-9, atol_m=1e-12, max_steps=20_000)
 FALLBACK_SETTINGS = SolverSettings()
 #: Solver accuracy for MCMC (:meth:`Problem.for_sampling`): the simulator's tolerances. Their
