@@ -1,4 +1,4 @@
-"""The contact law of :func:`valveid.dynamics.model.contact_forces`: push only, damp the
+"""The contact law of :func:`valveid.dynamics.model.rhs_into`: push only, damp the
 compression's true rate.
 
 Each follower contact is a preloaded Kelvin-Voigt spring-damper acting on its compression
@@ -32,7 +32,7 @@ def rigid_motion(fm, cam_rpm: float, n: int = 2000):
     p = fm.vector(fm.resolve({}), cam_rpm)
     w = p[m.OMEGA]
     t = np.linspace(0.0, 2 * np.pi / w, n, endpoint=False)
-    f = compiled.forces_along(t, np.zeros((n, fm.n_state)), p, fm.tab)
+    f = compiled.along(t, np.zeros((n, fm.n_state)), p, fm.tab)[0]
     e, at, ac, av = f[:, m.CAM_E], f[:, m.ARM_T], f[:, m.ARM_C], f[:, m.ARM_V]
     # slopes of the arms from the table's spline columns, same Hermite interpolation
     d = {}
@@ -63,7 +63,7 @@ def test_rigid_motion_stretches_no_damper(default_vt, cam_rpm):
     """
     fm = default_vt.forward_model
     t, y, p = rigid_motion(fm, cam_rpm)
-    f = compiled.forces_along(t, y, p, fm.tab)
+    f = compiled.along(t, y, p, fm.tab)[0]
     # the elastic parts are at the preloads: the motion really is rigid
     yv, yf, th = y[:, 0], y[:, 2], y[:, 3]
     np.testing.assert_allclose(f[:, m.CAM_E] - yf - f[:, m.ARM_C] * th, 0.0, atol=1e-12)
@@ -86,7 +86,7 @@ def test_contacts_push_only(default_vt):
     y[:, 3] = rng.normal(0.0, 1e-3, n)
     y[:, nq:] = rng.normal(0.0, 2.0, (n, nq))
     t = rng.uniform(0.0, 0.02, n)
-    f = compiled.forces_along(t, y, p, fm.tab)
+    f = compiled.along(t, y, p, fm.tab)[0]
     for col in (m.F_CAM, m.F_TAPPET, m.F_VALVE, m.F_SEAT):
         assert np.all(f[:, col] >= 0.0)
     elastic_cam = p[m.FC0] + p[m.KC] * (f[:, m.CAM_E] - y[:, 2] - f[:, m.ARM_C] * y[:, 3])

@@ -2,7 +2,7 @@
 
 With every damper off and the cam at rest, the 6-DOF model is a conservative system. Its total
 energy, with the potential written here from the force laws of
-:func:`valveid.dynamics.model.contact_forces` (each contact ``U = F_pre delta + k delta^2 / 2``
+:func:`valveid.dynamics.model.rhs_into` (each contact ``U = F_pre delta + k delta^2 / 2``
 for its compression ``delta``; the valve spring's installed force ``F0`` acting on the valve and
 its three springs; the lash adjuster ``(FH + FSP) Yt + (KH + KSP) Yt^2 / 2``, oil chamber and
 plunger spring) and the kinetic energy of the six
@@ -58,7 +58,7 @@ def free_vibration(fm, overrides, *, perturb: tuple[int, float] | None = None):
 
 def total_energy(t: np.ndarray, y: np.ndarray, p: np.ndarray, tab: np.ndarray) -> np.ndarray:
     """Kinetic plus potential energy (J) of each state, relative to the equilibrium."""
-    f = compiled.forces_along(t, y, p, tab)
+    f = compiled.along(t, y, p, tab)[0]
     yv, yt, yf, th, ys1, ys2 = y[:, :6].T
     e, at, ac, av = f[:, m.CAM_E], f[:, m.ARM_T], f[:, m.ARM_C], f[:, m.ARM_V]
     compression = {  # (preload, stiffness, compression)

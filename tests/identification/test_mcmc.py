@@ -251,6 +251,21 @@ def test_resume_in_process_equals_uninterrupted(tmp_path, stop):
     assert np.array_equal(_chain(path)[0], _chain(tmp_path / "whole.h5")[0])
 
 
+def test_resume_recounts_acceptances_of_a_step_interrupted_mid_write(tmp_path):
+    """A kill after emcee added a step's acceptances but before it advanced ``iteration``
+    leaves the count one step ahead; the resume redoes that step and must not count it twice."""
+    whole = tmp_path / "whole.h5"
+    _run(whole, max_steps=100)
+    path = tmp_path / "killed.h5"
+    _run(path, max_steps=60)
+    with h5py.File(path, "a") as f:
+        counts = f["mcmc"]["accepted"][...]
+        f["mcmc"]["accepted"][:] = counts + 1  # the 61st step's acceptances, written early
+    _run(path, max_steps=100, resume=True)
+    assert np.array_equal(_chain(path)[2], _chain(whole)[2])
+    assert np.array_equal(_chain(path)[0], _chain(whole)[0])
+
+
 def test_resume_recovers_from_the_snapshot_when_the_file_is_damaged(tmp_path, caplog):
     _run(tmp_path / "whole.h5", max_steps=200)
     path = tmp_path / "part.h5"

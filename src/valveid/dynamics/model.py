@@ -69,7 +69,7 @@ SPRING = 29
 # Aliases for the paper's two-mass spring (n = 2).
 M1, M2, K1, K2, K3, C1, C2, C3 = range(SPRING, SPRING + 8)
 NSTATE = 12  # state size with the two-mass spring; in general 2 * (4 + n)
-# Columns of the force vector written by contact_forces; spring element j at F_SPRING1 + j.
+# Columns of the force vector written by rhs_into; spring element j at F_SPRING1 + j.
 (F_CAM, F_TAPPET, F_VALVE, F_SEAT, F_HLA, ARM_T, ARM_C, ARM_V, CAM_E, CAM_DE) = range(10)
 F_SPRING1 = 10
 F_SPRING2, F_SPRING3 = 11, 12
@@ -96,28 +96,6 @@ def n_force(p):
 
 
 @register_jitable
-def _hermite(tab, i0, i1, s, h, col):
-    """Cubic Hermite value and slope of table column ``col`` (value, derivative columns)."""
-    v0, v1 = tab[i0, col], tab[i1, col]
-    d0, d1 = tab[i0, col + 1] * h, tab[i1, col + 1] * h
-    s2 = s * s
-    s3 = s2 * s
-    value = (
-        (2 * s3 - 3 * s2 + 1) * v0
-        + (s3 - 2 * s2 + s) * d0
-        + (3 * s2 - 2 * s3) * v1
-        + (s3 - s2) * d1
-    )
-    slope = (
-        (6 * s2 - 6 * s) * v0
-        + (3 * s2 - 4 * s + 1) * d0
-        + (6 * s - 6 * s2) * v1
-        + (3 * s2 - 2 * s) * d1
-    ) / h
-    return value, slope
-
-
-@register_jitable
 def _compression_force(elastic, damping):
     """Compression-only contact: no force while open, never a pull."""
     if elastic <= 0.0:
@@ -127,8 +105,15 @@ def _compression_force(elastic, damping):
 
 
 @register_jitable
-def contact_forces(t, y, p, tab, f):
-    """Write every internal force of the model at time ``t`` into ``f`` (``NFORCE``)."""
+def rhs_into(t, y, p, tab, f, dydt):
+    """Right-hand side ``dy/dt`` of the equations of motion, written into ``dydt``; every
+    internal force of the model (``NFORCE`` columns) is written into ``f``.
+
+    One function body on purpose: split into helpers that return tuples (a table lookup per
+    column, the contact forces), the compiled solver ran 1.6 times slower.
+    """
+    # Cam input and lever arms: cubic Hermite between table rows i0 and i1, with value weights
+    # w* and slope weights g* shared by the four columns (each value, then its derivative).
     theta = p[THETA0] + p[OMEGA] * t
     n = int(p[NGRID])
     h = p[DGRID]
@@ -137,62 +122,68 @@ def contact_forces(t, y, p, tab, f):
     s = u - k
     i0 = int(k) % n
     i1 = (i0 + 1) % n
+    s2 = s * s
+    s3 = s2 * s
+    w0, w1, w2, w3 = 2 * s3 - 3 * s2 + 1, (s3 - 2 * s2 + s) * h, 3 * s2 - 2 * s3, (s3 - s2) * h
+    g0, g1, g3 = (6 * s2 - 6 * s) / h, 3 * s2 - 4 * s + 1, 3 * s2 - 2 * s
+    a, b = tab[i0], tab[i1]
+    e = w0 * a[T_E] + w1 * a[T_DE] + w2 * b[T_E] + w3 * b[T_DE]
+    de = g0 * (a[T_E] - b[T_E]) + g1 * a[T_DE] + g3 * b[T_DE]
+    at = w0 * a[T_AT] + w1 * a[T_DAT] + w2 * b[T_AT] + w3 * b[T_DAT]
+    dat = g0 * (a[T_AT] - b[T_AT]) + g1 * a[T_DAT] + g3 * b[T_DAT]
+    ac = w0 * a[T_AC] + w1 * a[T_DAC] + w2 * b[T_AC] + w3 * b[T_DAC]
+    dac = g0 * (a[T_AC] - b[T_AC]) + g1 * a[T_DAC] + g3 * b[T_DAC]
+    av = w0 * a[T_AV] + w1 * a[T_DAV] + w2 * b[T_AV] + w3 * b[T_DAV]
+    dav = g0 * (a[T_AV] - b[T_AV]) + g1 * a[T_DAV] + g3 * b[T_DAV]
     w = p[OMEGA]
-    e, de = _hermite(tab, i0, i1, s, h, T_E)
-    at, dat = _hermite(tab, i0, i1, s, h, T_AT)
-    ac, dac = _hermite(tab, i0, i1, s, h, T_AC)
-    av, dav = _hermite(tab, i0, i1, s, h, T_AV)
     nq = y.size // 2
     yv, yt, yf, th = y[0], y[1], y[2], y[3]
     vv, vt, vf, vth = y[nq], y[nq + 1], y[nq + 2], y[nq + 3]
     # Follower displacement at a contact is Yf + arm * theta_f; the dampers act on the rate of
     # the contact compression, which includes the arm's own rate (the contact point slides
     # along the follower), so a rigid-body motion of the train stretches no damper.
-    f[F_CAM] = _compression_force(
+    fc = _compression_force(
         p[FC0] + p[KC] * (e - yf - ac * th),
         p[CC] * (w * de - vf - ac * vth - w * dac * th),
     )
-    f[F_TAPPET] = _compression_force(
+    ft = _compression_force(
         p[FT0] + p[KT] * (yf + at * th - yt), p[CT] * (vf + at * vth + w * dat * th - vt)
     )
-    f[F_VALVE] = _compression_force(
+    fv = _compression_force(
         p[FV0] + p[KV] * (yf + av * th - yv), p[CV] * (vf + av * vth + w * dav * th - vv)
     )
-    f[F_SEAT] = _compression_force(p[FS0] - p[KS] * yv, -p[CS] * vv)
+    fs = _compression_force(p[FS0] - p[KS] * yv, -p[CS] * vv)
     # The oil chamber pushes the plunger out with the supply pressure's force plus the blended
     # stiffness and leakage terms; it cannot pull (the check valve opens and the oil cavitates),
     # hence >= 0. The soft plunger spring pushes in parallel, whatever the oil does.
     leak = p[CH_DOWN] if vt > 0.0 else p[CH_UP]
-    f[F_HLA] = max(0.0, p[FH] + p[KH] * yt + leak * vt) + p[FSP] + p[KSP] * yt
-    # Spring chain: element j joins node j (0 = valve, j = spring mass j) to node j + 1
-    # (n + 1 = the cylinder head); its force is positive in compression beyond the preload.
-    n = int(p[NSPRING])
-    for j in range(n + 1):
-        xa = yv if j == 0 else y[3 + j]
-        va = vv if j == 0 else y[nq + 3 + j]
-        xb = y[4 + j] if j < n else 0.0
-        vb = y[nq + 4 + j] if j < n else 0.0
-        f[F_SPRING1 + j] = p[SPRING + n + j] * (xa - xb) + p[SPRING + 2 * n + 1 + j] * (va - vb)
+    fh = max(0.0, p[FH] + p[KH] * yt + leak * vt) + p[FSP] + p[KSP] * yt
+    f[F_CAM] = fc
+    f[F_TAPPET] = ft
+    f[F_VALVE] = fv
+    f[F_SEAT] = fs
+    f[F_HLA] = fh
     f[ARM_T] = at
     f[ARM_C] = ac
     f[ARM_V] = av
     f[CAM_E] = e
     f[CAM_DE] = de
-
-
-@register_jitable
-def rhs_into(t, y, p, tab, f, dydt):
-    """Right-hand side ``dy/dt`` of the equations of motion, written into ``dydt``."""
-    contact_forces(t, y, p, tab, f)
-    fc, ft, fv = f[F_CAM], f[F_TAPPET], f[F_VALVE]
-    nq = y.size // 2
+    # Spring chain: element j joins node j (0 = valve, j = spring mass j) to node j + 1
+    # (n + 1 = the cylinder head); its force is positive in compression beyond the preload.
+    ns = int(p[NSPRING])
+    for j in range(ns + 1):
+        xa = yv if j == 0 else y[3 + j]
+        va = vv if j == 0 else y[nq + 3 + j]
+        xb = y[4 + j] if j < ns else 0.0
+        vb = y[nq + 4 + j] if j < ns else 0.0
+        f[F_SPRING1 + j] = p[SPRING + ns + j] * (xa - xb) + p[SPRING + 2 * ns + 1 + j] * (va - vb)
     for i in range(nq):
         dydt[i] = y[nq + i]
-    dydt[nq] = (fv + f[F_SEAT] - p[F0] - f[F_SPRING1]) / p[MV]
-    dydt[nq + 1] = (ft - f[F_HLA]) / p[MT]
+    dydt[nq] = (fv + fs - p[F0] - f[F_SPRING1]) / p[MV]
+    dydt[nq + 1] = (ft - fh) / p[MT]
     dydt[nq + 2] = (fc - ft - fv) / p[MF]
-    dydt[nq + 3] = (f[ARM_C] * fc - f[ARM_T] * ft - f[ARM_V] * fv) / p[IF]
-    for j in range(int(p[NSPRING])):
+    dydt[nq + 3] = (ac * fc - at * ft - av * fv) / p[IF]
+    for j in range(ns):
         dydt[nq + 4 + j] = (f[F_SPRING1 + j] - f[F_SPRING1 + j + 1]) / p[SPRING + j]
 
 

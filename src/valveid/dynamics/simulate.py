@@ -410,8 +410,7 @@ class ForwardModel:
     ) -> SimulationResult:
         """Tabulate states and forces, find events, wrap it all in a result."""
         nq = self.n_state // 2
-        forces = compiled.forces_along(t_out, states, p, self.tab)
-        dydt = compiled.derivatives_along(t_out, states, p, self.tab)
+        forces, dydt = compiled.along(t_out, states, p, self.tab)
         kin = self.kinematics
         kin_lift = np.interp(
             np.mod(angle_rad - self.grid0, 2 * np.pi) + self.grid0,

@@ -27,7 +27,8 @@ One HDF5 file holds
   call of ``save_step``, *including the state of its random number generator after that
   step*, opening and closing the file each time, so the file on disk is complete and closed
   between steps and every finished step carries what is needed to continue exactly from it;
-* group ``valveid``: the parameter names and bounds, the seed, ``check_every``, the moves, the
+* group ``valveid``: the parameter names and bounds, the walkers' start positions
+  (``initial_coords``), the seed, ``check_every``, the moves, the
   ``definition`` text (a scalar string dataset rather than an attribute, because the fit
   result JSON can exceed HDF5's 64 KiB attribute limit) and the run state at the last
   convergence check (``converged``, ``message``, cumulative ``n_evaluations``,
@@ -47,7 +48,9 @@ Resuming. ``resume=True`` reopens the file, takes the last stored step with its 
 (``backend.get_last_sample()``), and continues. Convergence is checked only when the
 iteration is a multiple of ``check_every`` (counted from the start of the chain), and the
 autocorrelation time of the previous check is recomputed from the stored prefix, so a resumed
-run makes the same decisions at the same iterations as an uninterrupted one.
+run makes the same decisions at the same iterations as an uninterrupted one. The acceptance
+counts are recounted from the chain first, so a step that a kill interrupted and the resume
+redid is not counted twice.
 """
 
 from __future__ import annotations
@@ -468,6 +471,23 @@ def _write_meta(
     _write_run_state(meta, converged=False, message="sampling started", totals=(0, None, 0.0))
 
 
+def _recount_accepted(f: h5py.File, iteration: int) -> None:
+    """Recount each walker's accepted proposals from the stored chain before a resume.
+
+    emcee adds a step's acceptances to a running count before it advances ``iteration``; a
+    kill between the two makes the resumed run redo that step and count it twice. A proposal
+    was accepted exactly when the walker moved (a proposal never equals the current point), so
+    the count follows from the chain and the start positions; chains written before the start
+    positions were stored keep their count.
+    """
+    meta, g = f[META_GROUP], f[CHAIN_GROUP]
+    if "initial_coords" not in meta:
+        return
+    chain = g["chain"][:iteration]
+    before = np.concatenate([meta["initial_coords"][...][None], chain[:-1]])
+    g["accepted"][:] = np.count_nonzero(np.any(chain != before, axis=2), axis=0)
+
+
 def _write_definition(meta: h5py.Group, definition: str) -> None:
     if "definition" in meta:
         del meta["definition"]
@@ -782,9 +802,10 @@ def sample(
             float(stored.attrs.get("wall_s", 0.0)),
         )
         backend = _CheckpointBackend(str(path), name=CHAIN_GROUP)
-        if definition is not None and stored.definition is None:
-            with backend.open("a") as f:
+        with backend.open("a") as f:
+            if definition is not None and stored.definition is None:
                 _write_definition(f[META_GROUP], definition)
+            _recount_accepted(f, stored.iteration)
         sampler = emcee.EnsembleSampler(
             walkers, k, fn, vectorize=True, backend=backend, moves=_moves(moves)
         )  # restores emcee's generator from the last stored step
@@ -820,6 +841,7 @@ def sample(
             raise RuntimeError("could not seed emcee's random number generator")
         with backend.open("a") as f:
             _write_meta(f, names, bounds, seed_used, check_every, moves, definition)
+            f[META_GROUP].create_dataset("initial_coords", data=coords)
         state = emcee.State(coords, log_prob=lp, random_state=emcee_state)
         totals0 = (0, None if failures0 is None else 0, 0.0)
 

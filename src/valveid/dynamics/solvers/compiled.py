@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit, prange
 
-from valveid.dynamics.model import contact_forces, n_force, rhs, rhs_into
+from valveid.dynamics.model import n_force, rhs, rhs_into
 
 OK, NOT_SETTLED, MAX_STEPS, STEP_UNDERFLOW, NONFINITE = 0, 1, 2, 3, 4
 STATUS_TEXT = {
@@ -217,22 +217,22 @@ def rhs_compiled(t, y, p, tab):
 
 
 @njit(cache=True, error_model="numpy")
-def forces_along(t, y, p, tab):
-    """Internal forces (rows as in ``model.contact_forces``) at each ``t[j]`` and state ``y[j]``."""
-    out = np.empty((t.size, n_force(p)))
-    for j in range(t.size):
-        contact_forces(t[j], y[j], p, tab, out[j])
-    return out
+def along(t, y, p, tab):
+    """Internal forces (columns as ``model.rhs_into`` writes them) and state derivatives at
+    each time ``t[j]`` and state ``y[j]``.
 
-
-@njit(cache=True, error_model="numpy")
-def derivatives_along(t, y, p, tab):
-    """State derivatives at each time ``t[j]`` and state ``y[j]``."""
-    out = np.empty((t.size, y.shape[1]))
-    f = np.empty(n_force(p))
+    Returns
+    -------
+    forces : numpy.ndarray
+        ``(t.size, n_force(p))``.
+    dydt : numpy.ndarray
+        ``(t.size, y.shape[1])``.
+    """
+    forces = np.empty((t.size, n_force(p)))
+    dydt = np.empty((t.size, y.shape[1]))
     for j in range(t.size):
-        rhs_into(t[j], y[j], p, tab, f, out[j])
-    return out
+        rhs_into(t[j], y[j], p, tab, forces[j], dydt[j])
+    return forces, dydt
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
