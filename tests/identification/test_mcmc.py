@@ -251,6 +251,18 @@ def test_resume_in_process_equals_uninterrupted(tmp_path, stop):
     assert np.array_equal(_chain(path)[0], _chain(tmp_path / "whole.h5")[0])
 
 
+def test_a_finished_chain_file_is_compact_and_still_resumes_exactly(tmp_path):
+    """Each step rewrites the random state; HDF5 keeps the old space, about 4 kB a step. A
+    finished run rewrites its file to hold only the data."""
+    path = tmp_path / "c.h5"
+    _run(path, max_steps=300)
+    data_bytes = 300 * 16 * (3 + 1) * 8  # chain and log-probability
+    assert path.stat().st_size < 2 * data_bytes + 100_000, path.stat().st_size
+    _run(path, max_steps=400, resume=True)
+    _run(tmp_path / "whole.h5", max_steps=400)
+    assert np.array_equal(_chain(path)[0], _chain(tmp_path / "whole.h5")[0])
+
+
 def test_resume_recounts_acceptances_of_a_step_interrupted_mid_write(tmp_path):
     """A kill after emcee added a step's acceptances but before it advanced ``iteration``
     leaves the count one step ahead; the resume redoes that step and must not count it twice."""

@@ -106,7 +106,7 @@ def _stretch_moves() -> list[tuple[emcee.moves.Move, float]]:
 #: Proposal moves by name. ``"de"``: emcee's differential-evolution move, with one step in
 #: five a snooker update (ter Braak and Vrugt 2008): on valveid posteriors (alpha and beta
 #: tightly correlated, dampings spread against the box) it gives autocorrelation times about
-#: a third of the stretch move's and reaches convergence in about half the walker-steps
+#: a third of the stretch move's and reaches convergence in about 60 % of the walker-steps
 #: (benchmarks/README.md). ``"stretch"``: emcee's affine-invariant stretch move (Goodman and
 #: Weare 2010), emcee's own default.
 MOVES = {"de": _de_moves, "stretch": _stretch_moves}
@@ -445,6 +445,25 @@ def _write_snapshot(path: Path) -> None:
     with open(tmp, "rb+") as fh:
         os.fsync(fh.fileno())
     os.replace(tmp, snap)
+
+
+def _compact(path: Path) -> None:
+    """Rewrite a finished checkpoint without the space its per-step rewrites left behind.
+
+    HDF5 does not reuse the space of attributes rewritten at every step (the random state),
+    so a chain's file grows by a few kilobytes a step beyond its data; a copy of its groups
+    holds the same data, bit for bit, in a quarter of the size. Written to a temporary file
+    and renamed over the original.
+    """
+    tmp = path.with_name(path.name + ".compact.tmp")
+    with h5py.File(path, "r", locking=False) as src, h5py.File(tmp, "w") as dst:
+        for name in src:
+            src.copy(src[name], dst, name=name)
+        for key, value in src.attrs.items():
+            dst.attrs[key] = value
+    with open(tmp, "rb+") as fh:
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
 
 
 def _write_meta(
@@ -913,6 +932,7 @@ def sample(
         converged = False
         message = _verdict(it, tau, None, max_steps)[1]
     snap.unlink(missing_ok=True)
+    _compact(path)
 
     chain = sampler.get_chain()
     d = diag.chain_diagnostics(chain)
