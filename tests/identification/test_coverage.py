@@ -60,4 +60,5 @@ def test_coverage_study_is_consistent_with_90_percent(default_vt, tmp_path):
         hits += sum(lo <= TRUTH[n] <= hi for n, (lo, hi) in intervals.items())
     n = replicates * len(FREE)
     lo, hi = stats.binom.ppf([0.005, 0.995], n, 0.9)
+    print(f"\n{hits} of {n} 90 % intervals cover the truth (99 % band {lo:.0f}-{hi:.0f})")
     assert lo <= hits <= hi, f"{hits} of {n} intervals cover the truth; expected {lo}-{hi}"
