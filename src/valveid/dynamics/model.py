@@ -120,8 +120,12 @@ def rhs_into(t, y, p, tab, f, dydt):
     u = (theta - p[GRID0]) / h
     k = math.floor(u)
     s = u - k
-    i0 = int(k) % n
-    i1 = (i0 + 1) % n
+    i0 = int(k)
+    if i0 < 0 or i0 >= n:  # the solvers keep t within one revolution: no division there
+        i0 %= n
+    i1 = i0 + 1
+    if i1 == n:
+        i1 = 0
     s2 = s * s
     s3 = s2 * s
     w0, w1, w2, w3 = 2 * s3 - 3 * s2 + 1, (s3 - 2 * s2 + s) * h, 3 * s2 - 2 * s3, (s3 - s2) * h

@@ -8,11 +8,13 @@ per-component ``atol``, which also catches contacts opening and closing (the rig
 kinks raise the error estimate); ``max_step`` is a safety cap, and ``max_steps`` per
 revolution makes a pathological parameter set fail quickly instead of hanging.
 
-Revolutions are integrated one after another from the given start state until the state at
-the end of a revolution differs from the state at its start by less than ``settle_tol``
-(weighted by ``settle_w``): that revolution is the periodic steady state and is the one written
-to the output. Status codes: :data:`OK`, :data:`NOT_SETTLED` (result usable, flagged),
-:data:`MAX_STEPS`, :data:`STEP_UNDERFLOW`, :data:`NONFINITE`.
+Revolutions are integrated one after another from the given start state, each over the same
+times ``[0, period]`` (the model is periodic in cam angle, and the table lookup then never wraps
+by more than one revolution), until the state at the end of a revolution differs from the state
+at its start by less than ``settle_tol`` (weighted by ``settle_w``): that revolution is the
+periodic steady state and is the one written to the output. Status codes: :data:`OK`,
+:data:`NOT_SETTLED` (result usable, flagged), :data:`MAX_STEPS`, :data:`STEP_UNDERFLOW`,
+:data:`NONFINITE`.
 """
 
 from __future__ import annotations
@@ -185,10 +187,10 @@ def solve_periodic(
     for rev in range(max_revs):
         for i in range(y.size):
             start[i] = y[i]
-        status, h = _revolution(
+        status, h = _revolution(  # every revolution over [0, period]: the model is periodic
             y,
-            rev * period,
-            (rev + 1) * period,
+            0.0,
+            period,
             p,
             tab,
             out_t,

@@ -45,12 +45,11 @@ def solve_periodic_reference(
     y = np.array(y0, dtype=float)
     out = np.empty((out_t.size, y.size))
     counts = np.zeros(2, dtype=np.int64)
-    for rev in range(max_revs):
-        t0 = rev * period
-        t_eval = np.append(t0 + out_t, t0 + period)
+    t_eval = np.append(out_t, period)
+    for rev in range(max_revs):  # each revolution over [0, period]: the model is periodic
         sol = solve_ivp(
             lambda t, s: fun(t, s, p, tab),
-            (t0, t0 + period),
+            (0.0, period),
             y,
             method=method,
             rtol=rtol,
