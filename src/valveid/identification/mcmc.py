@@ -74,6 +74,7 @@ from tqdm import tqdm
 
 from valveid.errors import ConfigError, InputFileError, MissingFileError
 from valveid.identification import diagnostics as diag
+from valveid.io.atomic import atomic_write
 
 __all__ = ["SamplingResult", "SamplingTarget", "checkpoint_iteration", "sample"]
 
@@ -453,17 +454,17 @@ def _compact(path: Path) -> None:
     HDF5 does not reuse the space of attributes rewritten at every step (the random state),
     so a chain's file grows by a few kilobytes a step beyond its data; a copy of its groups
     holds the same data, bit for bit, in a quarter of the size. Written to a temporary file
-    and renamed over the original.
+    and renamed over the original (:func:`valveid.io.atomic.atomic_write`).
     """
-    tmp = path.with_name(path.name + ".compact.tmp")
-    with h5py.File(path, "r", locking=False) as src, h5py.File(tmp, "w") as dst:
+    with (
+        atomic_write(path, mode="wb") as tmp,  # renames after both files below are closed
+        h5py.File(path, "r", locking=False) as src,
+        h5py.File(tmp.name, "w") as dst,
+    ):
         for name in src:
             src.copy(src[name], dst, name=name)
         for key, value in src.attrs.items():
             dst.attrs[key] = value
-    with open(tmp, "rb+") as fh:
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 def _write_meta(
@@ -842,7 +843,7 @@ def sample(
             )
         walkers = DEFAULT_WALKERS if walkers is None else int(walkers)
         moves = DEFAULT_MOVES if moves is None else moves
-        _moves(moves)
+        proposal = _moves(moves)
         _check_counts(k, walkers, max_steps, check_every)
         start, scale = _check_start(names, bounds, start, scale)
         rng, seed_used = _rng(seed)
@@ -854,7 +855,7 @@ def sample(
         ).get_state()
         backend = _CheckpointBackend(str(path), name=CHAIN_GROUP)
         sampler = emcee.EnsembleSampler(walkers, k, fn, vectorize=True, backend=backend,
-                                        moves=_moves(moves))
+                                        moves=proposal)
         sampler.random_state = emcee_state  # emcee's setter swallows errors: verify
         if not _same_random_state(sampler.random_state, emcee_state):
             raise RuntimeError("could not seed emcee's random number generator")
