@@ -317,9 +317,7 @@ class Problem:
         continues exactly.
         """
         new = self._replace(settings=SAMPLE_SETTINGS)
-        theta = np.asarray(theta, dtype=float)[: len(self.names_physical)]
-        values = dict(self._base)
-        values.update(zip(self.names_physical, theta.tolist(), strict=True))
+        values = self._physical_values(np.asarray(theta, dtype=float))
         for speed in self.speeds:
             p = self._fm.vector(values, speed)[None, :]
             _, status, _, y_end = self._fm.solve_vectors(
@@ -347,6 +345,14 @@ class Problem:
         return np.where(inside, out, -np.inf)
 
     # ----------------------------------------------------------------- forward model
+    def _physical_values(self, theta: np.ndarray) -> dict[str, float]:
+        """Every registry value for one parameter vector (its physical part; nuisance terms
+        that follow are ignored)."""
+        values = dict(self._base)
+        k = len(self.names_physical)
+        values.update(zip(self.names_physical, theta[:k].tolist(), strict=True))
+        return values
+
     def _solve(self, phys: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
         """Dense solutions per speed ``(n, n_grid, 12)`` and a success flag per set."""
         n = phys.shape[0]
@@ -355,10 +361,8 @@ class Problem:
         base_vec = self._fm.vector(self._base, speed0)
         pvecs = np.empty((n, base_vec.size))
         for s in range(n):
-            values = dict(self._base)
-            values.update(zip(self.names_physical, phys[s].tolist(), strict=True))
             try:
-                pvecs[s] = self._fm.vector(values, speed0)
+                pvecs[s] = self._fm.vector(self._physical_values(phys[s]), speed0)
             except (ValveidError, ValueError, ZeroDivisionError, FloatingPointError):
                 ok[s] = False
                 pvecs[s] = base_vec
