@@ -11,20 +11,12 @@ user and the estimator get. Acceptance (issue 4), on the same output angles (0.2
   their start and end angles within 0.1 deg.
 
 At 4000 rpm the train jumps and the valve bounces, so that speed is where the comparison really
-covers separation (checked). There a solver may not settle within 8 revolutions (status
-NOT_SETTLED): the revolution-to-revolution change of this nearly periodic, separation-sensitive
-response hovers about the 1e-8 m settle tolerance. Both last revolutions are compared anyway: a
-flagged result is still returned to users and the estimator, so it must still agree with the
-reference.
-
-At 4000 rpm, beyond the no-follow speed, the response is a sequence of impacts (jump, valve
-bounce, the follower leaving the tappet) that amplifies any difference: the compiled solver at
-its default tolerances (rtol 1e-8, atol 1e-11 m) stays within 1 um of valve lift and 5 % of each
-contact force's peak there (measured 0.54 um and 3.7 % for the seat force), which is what
-:func:`test_default_tolerance_at_4000_rpm_is_within_its_stated_bound` holds it to; the issue's
-criteria at that speed are met by the compiled solver at tight tolerances
-(:func:`test_tight_compiled_matches_reference`), which shows that the integrator and its dense
-output solve the same equations as the reference.
+covers separation (checked). The compiled solver locates every contact closing and opening
+within a step (:mod:`valveid.dynamics.solvers.compiled`); before it did, the seat force after an
+impact was 0.2 % of its peak off at 3000 rpm and 13 % at 4000 rpm, and at 4000 rpm the solver
+never settled. :func:`test_switch_location_keeps_impacts_accurate` holds the impact accuracy
+to a bound that only the switch location meets. The tight-tolerance control shows that the
+integrator and its dense output converge to the reference.
 """
 
 from __future__ import annotations
@@ -33,7 +25,6 @@ import numpy as np
 import pytest
 
 from valveid.dynamics.simulate import SolverSettings
-from valveid.dynamics.solvers.compiled import NOT_SETTLED, OK
 
 STEP_DEG = 0.25
 LIFT_TOL_MM = 1e-4  # 0.1 um
@@ -94,8 +85,8 @@ def assert_agree(a, b, what: str) -> None:
         assert diff < FORCE_TOL * peak, f"{what} force differs by {diff / peak:.3%} of its peak"
 
 
-CASES = [_case(s, w) for s in (500.0, 2000.0, 3000.0)
-         for w in ("lift", *FORCES, "events")]
+SPEEDS = (500.0, 2000.0, 3000.0, 4000.0)
+CASES = [_case(s, w) for s in SPEEDS for w in ("lift", *FORCES, "events")]
 
 
 @pytest.mark.parametrize(("speed", "what"), CASES)
@@ -103,39 +94,38 @@ def test_compiled_matches_reference(run, speed, what):
     assert_agree(run(speed, "compiled"), run(speed, "reference"), what)
 
 
-def test_default_tolerance_at_4000_rpm_is_within_its_stated_bound(run):
-    """Beyond the no-follow speed, at default tolerances: valve lift within 1 um (a third of
-    the bundled datasets' probe noise), each contact force within 5 % of its peak, seating within
-    0.1 deg."""
-    a, b = run(4000.0, "compiled"), run(4000.0, "reference")
-    lift = (a.frame["valve_lift_mm"] - b.frame["valve_lift_mm"]).abs().max()
-    assert lift < 1e-3, f"valve lift differs by {lift * 1e3:.3f} um"
-    for col in FORCES.values():
-        diff = (a.frame[col] - b.frame[col]).abs().max() / b.frame[col].abs().max()
-        assert diff < 0.05, f"{col} differs by {diff:.2%} of its peak"
-    assert a.events.seating_angle_deg == pytest.approx(b.events.seating_angle_deg,
-                                                       abs=ANGLE_TOL_DEG)
-
-
-def test_reference_settles_and_4000_rpm_covers_separation(run):
-    """The yardstick settles at 500 to 3000 rpm; at 4000 rpm both solvers return a usable
-    (at worst NOT_SETTLED) revolution in which the follower jumps and the valve bounces, so the
-    comparison there really covers separation."""
-    for speed in (500.0, 2000.0, 3000.0):
+def test_both_settle_and_4000_rpm_covers_separation(run):
+    """Both solvers settle at every speed; at 4000 rpm the follower jumps and the valve
+    bounces, so the comparison there really covers separation."""
+    for speed in SPEEDS:
         assert run(speed, "reference").success, speed
-        assert run(speed, "compiled").success, speed
+        assert run(speed, "compiled").success, (speed, run(speed, "compiled").message)
     for res in (run(4000.0, "reference"), run(4000.0, "compiled")):
-        assert res.status in (OK, NOT_SETTLED), (res.solver, res.message)
         assert res.events.jump, res.solver
         assert res.events.bounces, res.solver
 
 
-@pytest.mark.parametrize("speed", [3000.0, 4000.0])
-def test_tight_compiled_matches_reference(run, speed):
-    """Control: at rtol 1e-10, atol 1e-13 m, 0.1 deg the compiled solver meets every criterion,
-    even at 4000 rpm (measured: 0.004 um, forces within 0.01 %), so the integrator and its dense
-    output are right and the failures above are its default tolerances."""
-    a, b = run(speed, "compiled", tight=True), run(speed, "reference")
-    assert a.status in (OK, NOT_SETTLED), a.message
+@pytest.mark.parametrize("speed", [2000.0, 3000.0])
+def test_switch_location_keeps_impacts_accurate(run, speed):
+    """At the seat impact and its bounces the seat force stays within 0.05 % of its peak
+    (measured 0.004 % and 0.006 %); stepping over the damper's jump instead, as the solver did
+    before it located contact switches, gave 0.17 % and 0.21 %."""
+    a, b = run(speed, "compiled"), run(speed, "reference")
+    diff = (a.frame["force_seat_N"] - b.frame["force_seat_N"]).abs().max()
+    assert diff < 5e-4 * b.frame["force_seat_N"].abs().max()
+
+
+def test_tight_compiled_converges_to_reference(run):
+    """Control: at rtol 1e-10, atol 1e-13 m, 0.1 deg the compiled solver is at least 3 times
+    closer to the reference than at its defaults at 4000 rpm, where the impacts amplify every
+    difference, and meets every criterion there."""
+    tight, default, ref = (run(4000.0, "compiled", tight=True), run(4000.0, "compiled"),
+                           run(4000.0, "reference"))
+    assert tight.success, tight.message
+
+    def lift_error(res):
+        return (res.frame["valve_lift_mm"] - ref.frame["valve_lift_mm"]).abs().max()
+
+    assert lift_error(tight) < lift_error(default) / 3
     for what in ("lift", *FORCES, "events"):
-        assert_agree(a, b, what)
+        assert_agree(tight, ref, what)

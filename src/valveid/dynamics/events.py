@@ -1,9 +1,11 @@
 """Events read off a simulated revolution: separation, seating, bounce.
 
-A contact is *separated* where its elastic force (preload plus stiffness times compression)
-is not positive: the bodies have parted. Event angles are located by linear interpolation of
-that elastic force, which changes sign where the bodies part or meet, between output points,
-so they are found to a small fraction of the output step.
+A contact is *separated* where it carries no force: where its indicator
+(``valveid.dynamics.model._contact_indicator``, the smaller of the elastic force and the elastic
+plus damping force) is not positive, because the bodies have parted or are parting faster than
+the contact spring relaxes. Event angles are located by linear interpolation of that indicator,
+which is continuous and changes sign where a contact opens or closes, between output points, so
+they are found to a small fraction of the output step.
 """
 
 from __future__ import annotations
@@ -102,8 +104,8 @@ def _open_intervals(angle: np.ndarray, indicator: np.ndarray) -> list[Interval]:
 
 def find_events(
     angle_deg: np.ndarray,
-    elastic: dict[str, np.ndarray],
-    seat_elastic: np.ndarray,
+    contacts: dict[str, np.ndarray],
+    seat: np.ndarray,
     valve_velocity: np.ndarray,
     valve_accel: np.ndarray,
     deg_per_s: float,
@@ -114,10 +116,10 @@ def find_events(
     ----------
     angle_deg : numpy.ndarray
         Increasing cam angles of the revolution, starting on the base circle.
-    elastic : dict
-        Contact name to its elastic force (N); positive while in contact.
-    seat_elastic : numpy.ndarray
-        Seat elastic force (N); positive while the valve is closed.
+    contacts : dict
+        Contact name to its indicator (N); positive while the contact carries force.
+    seat : numpy.ndarray
+        The seat's indicator (N); positive while the valve is closed.
     valve_velocity, valve_accel : numpy.ndarray
         Valve velocity (m/s) and acceleration (m/s^2) at each angle.
     deg_per_s : float
@@ -129,11 +131,11 @@ def find_events(
     sample's acceleration, so that it does not depend on the output step (interpolating across
     the impact would mix in the seat's rebound).
     """
-    separation = {name: _open_intervals(angle_deg, force) for name, force in elastic.items()}
-    lifts = _open_intervals(angle_deg, seat_elastic)
+    separation = {name: _open_intervals(angle_deg, on) for name, on in contacts.items()}
+    lifts = _open_intervals(angle_deg, seat)
     if not lifts:
         return Events(separation, None, None, None, [])
-    peak = angle_deg[int(np.argmin(seat_elastic))]
+    peak = angle_deg[int(np.argmin(seat))]
     main = next(i for i in lifts if i.start_deg <= peak <= i.end_deg)
     seating = main.end_deg if main.end_deg < angle_deg[-1] else None
     seat_v = None

@@ -69,11 +69,15 @@ SPRING = 29
 # Aliases for the paper's two-mass spring (n = 2).
 M1, M2, K1, K2, K3, C1, C2, C3 = range(SPRING, SPRING + 8)
 NSTATE = 12  # state size with the two-mass spring; in general 2 * (4 + n)
-# Columns of the force vector written by rhs_into; spring element j at F_SPRING1 + j.
+# Columns of the force vector written by rhs_into; spring element j at F_SPRING1 + j. ON_* are
+# the four compression-only contacts' indicators (see _contact_indicator): positive exactly while
+# the contact carries force, continuous, so their zero crossings are where contacts close and
+# open. The events and the compiled solver's contact switching are read off them.
 (F_CAM, F_TAPPET, F_VALVE, F_SEAT, F_HLA, ARM_T, ARM_C, ARM_V, CAM_E, CAM_DE) = range(10)
-F_SPRING1 = 10
-F_SPRING2, F_SPRING3 = 11, 12
-NFORCE = 13  # force-vector size with the two-mass spring; in general 11 + n
+(ON_CAM, ON_TAPPET, ON_VALVE, ON_SEAT) = range(10, 14)
+F_SPRING1 = 14
+F_SPRING2, F_SPRING3 = 15, 16
+NFORCE = 17  # force-vector size with the two-mass spring; in general 15 + n
 # Table columns.
 (T_E, T_DE, T_AT, T_DAT, T_AC, T_DAC, T_AV, T_DAV) = range(8)
 NTAB = 8
@@ -96,12 +100,18 @@ def n_force(p):
 
 
 @register_jitable
+def _contact_indicator(elastic, damping):
+    """``min(elastic, elastic + damping)``: positive exactly while a compression-only contact
+    carries force, that is while the bodies overlap (``elastic > 0``) and the damper does not
+    pull the total below zero. Continuous in the state, unlike the force: where a contact closes,
+    the damper's force jumps from nothing to the closing speed times its coefficient."""
+    return min(elastic, elastic + damping)
+
+
+@register_jitable
 def _compression_force(elastic, damping):
     """Compression-only contact: no force while open, never a pull."""
-    if elastic <= 0.0:
-        return 0.0
-    total = elastic + damping
-    return total if total > 0.0 else 0.0
+    return elastic + damping if _contact_indicator(elastic, damping) > 0.0 else 0.0
 
 
 @register_jitable
@@ -146,17 +156,17 @@ def rhs_into(t, y, p, tab, f, dydt):
     # Follower displacement at a contact is Yf + arm * theta_f; the dampers act on the rate of
     # the contact compression, which includes the arm's own rate (the contact point slides
     # along the follower), so a rigid-body motion of the train stretches no damper.
-    fc = _compression_force(
-        p[FC0] + p[KC] * (e - yf - ac * th),
-        p[CC] * (w * de - vf - ac * vth - w * dac * th),
-    )
-    ft = _compression_force(
-        p[FT0] + p[KT] * (yf + at * th - yt), p[CT] * (vf + at * vth + w * dat * th - vt)
-    )
-    fv = _compression_force(
-        p[FV0] + p[KV] * (yf + av * th - yv), p[CV] * (vf + av * vth + w * dav * th - vv)
-    )
-    fs = _compression_force(p[FS0] - p[KS] * yv, -p[CS] * vv)
+    el_c = p[FC0] + p[KC] * (e - yf - ac * th)
+    d_c = p[CC] * (w * de - vf - ac * vth - w * dac * th)
+    el_t = p[FT0] + p[KT] * (yf + at * th - yt)
+    d_t = p[CT] * (vf + at * vth + w * dat * th - vt)
+    el_v = p[FV0] + p[KV] * (yf + av * th - yv)
+    d_v = p[CV] * (vf + av * vth + w * dav * th - vv)
+    el_s, d_s = p[FS0] - p[KS] * yv, -p[CS] * vv
+    fc = _compression_force(el_c, d_c)
+    ft = _compression_force(el_t, d_t)
+    fv = _compression_force(el_v, d_v)
+    fs = _compression_force(el_s, d_s)
     # The oil chamber pushes the plunger out with the supply pressure's force plus the blended
     # stiffness and leakage terms; it cannot pull (the check valve opens and the oil cavitates),
     # hence >= 0. The soft plunger spring pushes in parallel, whatever the oil does.
@@ -172,6 +182,10 @@ def rhs_into(t, y, p, tab, f, dydt):
     f[ARM_V] = av
     f[CAM_E] = e
     f[CAM_DE] = de
+    f[ON_CAM] = _contact_indicator(el_c, d_c)
+    f[ON_TAPPET] = _contact_indicator(el_t, d_t)
+    f[ON_VALVE] = _contact_indicator(el_v, d_v)
+    f[ON_SEAT] = _contact_indicator(el_s, d_s)
     # Spring chain: element j joins node j (0 = valve, j = spring mass j) to node j + 1
     # (n + 1 = the cylinder head); its force is positive in compression beyond the preload.
     ns = int(p[NSPRING])

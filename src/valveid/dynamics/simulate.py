@@ -170,6 +170,10 @@ class ForwardModel:
         self.params = dict(params)
         self.theta_start = float(theta_start)
         self.tab, self.grid0, self.dgrid = m.build_table(kinematics)
+        self._kinematic_lift = (  # closed over the revolution, for np.interp
+            np.append(kinematics.cam_angle_rad, kinematics.cam_angle_rad[0] + 2 * np.pi),
+            np.append(kinematics.valve_lift_m, kinematics.valve_lift_m[0]),
+        )
         base = int(
             np.argmin(np.abs(np.angle(np.exp(1j * (kinematics.cam_angle_rad - theta_start)))))
         )
@@ -411,12 +415,8 @@ class ForwardModel:
         """Tabulate states and forces, find events, wrap it all in a result."""
         nq = self.n_state // 2
         forces, dydt = compiled.along(t_out, states, p, self.tab)
-        kin = self.kinematics
-        kin_lift = np.interp(
-            np.mod(angle_rad - self.grid0, 2 * np.pi) + self.grid0,
-            np.append(kin.cam_angle_rad, kin.cam_angle_rad[0] + 2 * np.pi),
-            np.append(kin.valve_lift_m, kin.valve_lift_m[0]),
-        )
+        kin_lift = np.interp(np.mod(angle_rad - self.grid0, 2 * np.pi) + self.grid0,
+                             *self._kinematic_lift)
         columns = (
             np.degrees(angle_rad),
             t_out,
@@ -435,18 +435,14 @@ class ForwardModel:
         # one float block from one array: a dict of columns costs pandas 0.5 ms a call
         frame = pd.DataFrame(np.column_stack(columns), columns=_FRAME_COLUMNS, copy=False)
         order = np.argsort(t_out, kind="stable")
-        y, f = states[order], forces[order]
-        elastic = {
-            "cam": p[m.FC0] + p[m.KC] * (f[:, m.CAM_E] - y[:, 2] - f[:, m.ARM_C] * y[:, 3]),
-            "tappet": p[m.FT0] + p[m.KT] * (y[:, 2] + f[:, m.ARM_T] * y[:, 3] - y[:, 1]),
-            "valve": p[m.FV0] + p[m.KV] * (y[:, 2] + f[:, m.ARM_V] * y[:, 3] - y[:, 0]),
-        }
+        f = forces[order]
+        contacts = {"cam": f[:, m.ON_CAM], "tappet": f[:, m.ON_TAPPET], "valve": f[:, m.ON_VALVE]}
         angle_unwrapped = np.degrees(self.theta_start + p[m.OMEGA] * t_out[order])
         events = find_events(
             angle_unwrapped,
-            elastic,
-            p[m.FS0] - p[m.KS] * y[:, 0],
-            y[:, nq],
+            contacts,
+            f[:, m.ON_SEAT],
+            states[order, nq],
             dydt[order, nq],
             6.0 * cam_rpm,
         )

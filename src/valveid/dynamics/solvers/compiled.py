@@ -4,9 +4,13 @@ The method is scipy's ``RK45`` tableau (Dormand and Prince 1980) with its quarti
 (Shampine 1986), here fully compiled together with the right-hand side of
 :mod:`valveid.dynamics.model`, so a step costs a few hundred nanoseconds instead of scipy's tens
 of microseconds. Error control is the usual mixed absolute/relative RMS norm with a
-per-component ``atol``, which also catches contacts opening and closing (the right-hand side's
-kinks raise the error estimate); ``max_step`` is a safety cap, and ``max_steps`` per
-revolution makes a pathological parameter set fail quickly instead of hanging.
+per-component ``atol``. Contacts closing and opening are located, not stepped over: where a
+contact's indicator changes sign within a step, the step is cut back to end just past the switch
+(found on the step's interpolant), because the error estimate of a step with the damper's force
+jump inside it cannot be trusted. Without that, the seat force after an impact was 0.2 % of its
+peak off the reference at 3000 rpm and 13 % at 4000 rpm; with it, 0.006 % and 0.23 %, at the
+same tolerances. ``max_step`` is a safety cap, and ``max_steps`` per revolution makes a
+pathological parameter set fail quickly instead of hanging.
 
 Revolutions are integrated one after another from the given start state, each over the same
 times ``[0, period]`` (the model is periodic in cam angle, and the table lookup then never wraps
@@ -25,9 +29,11 @@ from pathlib import Path
 import numpy as np
 from numba import njit, prange
 
-from valveid.dynamics.model import n_force, rhs, rhs_into
+from valveid.dynamics.model import ON_CAM, ON_SEAT, n_force, rhs, rhs_into
 
 OK, NOT_SETTLED, MAX_STEPS, STEP_UNDERFLOW, NONFINITE = 0, 1, 2, 3, 4
+SWITCH_TOL_S = 1e-10  # a step ends at most this long after a contact switch within it
+ANDERSON_DEPTH = 2  # residual differences in the settling extrapolation (see _anderson)
 STATUS_TEXT = {
     OK: "settled periodic solution",
     NOT_SETTLED: "did not settle to a periodic state within the revolution limit",
@@ -60,6 +66,16 @@ def _drop_stale_cache() -> None:
 
 _drop_stale_cache()
 
+# LLVM's fast-math flags for the integrator's hot loop (reciprocals, fused multiply-adds,
+# reassociated sums, approximate ``pow``): 10-20 % faster on the 3000 rpm solve. They change only
+# rounding: the solution moves by a few nanometres, far inside the tolerances. Left out: the
+# flags that assume no inf or nan (a blown-up state must still fail ``np.isfinite`` and be
+# reported as NONFINITE), and "nsz", with which a freshly compiled solver and one loaded from
+# numba's cache gave results that differ in the last bits (measured; these four give the same
+# bits either way). ``rhs_compiled`` and ``along`` stay strict IEEE: the reference solver and the
+# output forces use them.
+_FAST = {"arcp", "contract", "reassoc", "afn"}
+
 _C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0])
 _A = np.array(
     [
@@ -86,20 +102,88 @@ _P = np.array(
 )
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def _dense(y, k, h, x, out, w):
+    """The step's quartic interpolant at fraction ``x`` of the step, written into ``out``
+    (``w``: work space for the 7 stage weights)."""
+    x2 = x * x
+    for m in range(7):
+        w[m] = h * x * (_P[m, 0] + _P[m, 1] * x + _P[m, 2] * x2 + _P[m, 3] * x2 * x)
+    for i in range(y.size):
+        acc = 0.0
+        for m in range(7):
+            acc += w[m] * k[m, i]
+        out[i] = y[i] + acc
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def _switch(y, k, t, h, p, tab, on0, f, ytmp, scratch, w, counts):
+    """Earliest contact switch within a step, as a fraction of the step.
+
+    A contact switches where its indicator (``f[ON_CAM:ON_SEAT + 1]``, see
+    ``model._contact_indicator``) changes sign: it closes (the damper's force jumps from nothing
+    to the closing speed times its coefficient) or opens (the force's slope jumps). ``on0`` holds
+    the indicators at the step's start, ``f`` the forces at its end. Returns 2.0 when no contact
+    switches, else a fraction at or just past (within ``SWITCH_TOL_S``) the first crossing,
+    found on the step's interpolant by the Illinois method. ``k[7]``, ``ytmp``, ``scratch`` and
+    ``w`` are work space.
+    """
+    x_first = 2.0
+    for c in range(ON_CAM, ON_SEAT + 1):
+        closed = on0[c - ON_CAM] > 0.0
+        if (f[c] > 0.0) == closed:
+            continue
+        a, fa, b, fb = 0.0, on0[c - ON_CAM], 1.0, f[c]
+        side = 0
+        for _ in range(100):
+            if (b - a) * h <= SWITCH_TOL_S:
+                break
+            x = (a * fb - b * fa) / (fb - fa)
+            x = min(max(x, a + 0.01 * (b - a)), b - 0.01 * (b - a))  # stay inside the bracket
+            _dense(y, k, h, x, ytmp, w)
+            rhs_into(t + x * h, ytmp, p, tab, scratch, k[7])
+            counts[1] += 1
+            fx = scratch[c]
+            if (fx > 0.0) == closed:
+                a, fa = x, fx
+                if side == -1:
+                    fb *= 0.5
+                side = -1
+            else:
+                b, fb = x, fx
+                if side == 1:
+                    fa *= 0.5
+                side = 1
+        x_first = min(x_first, b)
+    return x_first
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def _revolution(y, t0, t1, p, tab, out_t, out, rtol, atol, h, max_step, max_steps, counts):
-    """Integrate one revolution from ``t0`` to ``t1`` in place; return (status, last step)."""
+    """Integrate one revolution from ``t0`` to ``t1`` in place; return (status, last step).
+
+    A step within which a contact closes or opens is cut back to end just past the switch (see
+    :func:`_switch`), so that no step carries the force's jump or kink inside it, where the
+    error estimate cannot be trusted; the step after the switch resumes at the size the
+    controller had before it.
+    """
     n = y.size
-    k = np.empty((7, n))
+    k = np.empty((8, n))  # the 7 stages, and a scratch row for the switch search
     ytmp = np.empty(n)
     ynew = np.empty(n)
     f = np.empty(n_force(p))
+    scratch = np.empty(n_force(p))
+    w = np.empty(7)
+    on0 = np.empty(ON_SEAT + 1 - ON_CAM)  # contact indicators at the step's start
     rhs_into(t0, y, p, tab, f, k[0])
+    for c in range(ON_CAM, ON_SEAT + 1):
+        on0[c - ON_CAM] = f[c]
     counts[1] += 1
     t = t0
     j = 0
     n_out = out_t.size
     rejected = False
+    h_resume = 0.0  # > 0 while steps are cut back to a switch: the step size to resume at
     steps = 0
     while t < t1:
         if steps >= max_steps:
@@ -133,30 +217,37 @@ def _revolution(y, t0, t1, p, tab, out_t, out, rtol, atol, h, max_step, max_step
         if not np.isfinite(err):
             return 4, h
         steps += 1
+        x_switch = 2.0
+        for c in range(ON_CAM, ON_SEAT + 1):  # the search only when a sign changed: calls cost
+            if (f[c] > 0.0) != (on0[c - ON_CAM] > 0.0):
+                x_switch = _switch(y, k, t, h, p, tab, on0, f, ytmp, scratch, w, counts)
+                break
+        if x_switch < 1.0 and (1.0 - x_switch) * h > SWITCH_TOL_S:
+            if h_resume == 0.0:
+                h_resume = h
+            h = x_switch * h
+            rejected = True
+            continue
         if err <= 1.0:
             t_new = t + h
             while j < n_out and t0 + out_t[j] <= t_new:
-                x = (t0 + out_t[j] - t) / h
-                x2 = x * x
-                x3 = x2 * x
-                x4 = x3 * x
-                for i in range(n):
-                    acc = 0.0
-                    for m in range(7):
-                        acc += k[m, i] * (
-                            _P[m, 0] * x + _P[m, 1] * x2 + _P[m, 2] * x3 + _P[m, 3] * x4
-                        )
-                    out[j, i] = y[i] + h * acc
+                _dense(y, k, h, (t0 + out_t[j] - t) / h, out[j], w)
                 j += 1
             t = t_new
             for i in range(n):
                 y[i] = ynew[i]
                 k[0, i] = k[6, i]
+            for c in range(ON_CAM, ON_SEAT + 1):
+                on0[c - ON_CAM] = f[c]
             counts[0] += 1
-            factor = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err**-0.2))
-            if rejected:
-                factor = min(factor, 1.0)
-            h = h * factor
+            if x_switch <= 1.0 and h_resume > 0.0:  # just past a switch: resume the step size
+                h = h_resume
+                h_resume = 0.0
+            else:
+                factor = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err**-0.2))
+                if rejected:
+                    factor = min(factor, 1.0)
+                h = h * factor
             rejected = False
         else:
             h = h * max(0.2, 0.9 * err**-0.2)
@@ -165,10 +256,45 @@ def _revolution(y, t0, t1, p, tab, out_t, out, rtol, atol, h, max_step, max_step
 
 
 @njit(cache=True, error_model="numpy")
+def _anderson(starts, ends, w, y):
+    """Anderson's extrapolation of a fixed point of the revolution map, written into ``y``.
+
+    ``ends[i]`` is the state one revolution after ``starts[i]`` (oldest first). With the
+    residuals ``r_i = ends[i] - starts[i]`` (weighted by ``w``), the coefficients ``g`` minimise
+    ``|r_last - sum_j g_j (r_{j+1} - r_j)|``, and the next start is
+    ``ends[-1] - sum_j g_j (ends[j+1] - ends[j])`` (Walker and Ni 2011, "Anderson acceleration
+    for fixed-point iterations", SIAM J. Numer. Anal. 49, eq. 1.1, in difference form).
+    """
+    m = starts.shape[0] - 1
+    dr = np.empty((starts.shape[1], m))
+    for j in range(m):
+        dr[:, j] = ((ends[j + 1] - starts[j + 1]) - (ends[j] - starts[j])) * w
+    normal = dr.T @ dr
+    for j in range(m):  # a whisker of ridge keeps two nearly equal residuals solvable
+        normal[j, j] *= 1.0 + 1e-12
+        normal[j, j] += 1e-300
+    g = np.linalg.solve(normal, dr.T @ ((ends[m] - starts[m]) * w))
+    for i in range(y.size):
+        acc = ends[m, i]
+        for j in range(m):
+            acc -= g[j] * (ends[j + 1, i] - ends[j, i])
+        y[i] = acc
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def solve_periodic(
     y0, p, tab, period, out_t, rtol, atol, max_step, max_steps, max_revs, settle_tol, settle_w, out
 ):
     """Integrate revolutions until periodic; fill ``out`` for the last one.
+
+    From the third revolution on, each starts from Anderson's extrapolation of the periodic
+    state (:func:`_anderson`) instead of the previous revolution's end: at 3000 rpm from the
+    static equilibrium the slowest transient, spring surge, decays about tenfold per
+    revolution, and the extrapolation settles in 4 revolutions instead of 5 (5 instead of 7 at
+    4000 rpm, where more parameter sets settle within the limit at all). A revolution whose
+    change grew starts the extrapolation afresh. Settling is judged, as without it, on a whole
+    revolution integrated from its start state, and the last revolution is never followed by an
+    extrapolation, so ``y_end`` is always an integrated state.
 
     Returns
     -------
@@ -180,13 +306,20 @@ def solve_periodic(
     y_end : numpy.ndarray
         State at the end of the last revolution.
     """
+    n = y0.size
     y = y0.copy()
     counts = np.zeros(2, dtype=np.int64)
     h = max_step * 0.1
-    start = np.empty(y.size)
+    starts = np.empty((ANDERSON_DEPTH + 1, n))  # the latest revolutions' start states
+    ends = np.empty((ANDERSON_DEPTH + 1, n))  # and their end states
+    kept = 0
+    last_change = np.inf
     for rev in range(max_revs):
-        for i in range(y.size):
-            start[i] = y[i]
+        if kept == ANDERSON_DEPTH + 1:  # drop the oldest pair
+            starts[:-1] = starts[1:].copy()
+            ends[:-1] = ends[1:].copy()
+            kept -= 1
+        starts[kept] = y
         status, h = _revolution(  # every revolution over [0, period]: the model is periodic
             y,
             0.0,
@@ -204,11 +337,20 @@ def solve_periodic(
         )
         if status != 0:
             return status, rev + 1, counts, y
+        ends[kept] = y
         change = 0.0
-        for i in range(y.size):
-            change = max(change, abs(y[i] - start[i]) * settle_w[i])
+        for i in range(n):
+            change = max(change, abs(y[i] - starts[kept, i]) * settle_w[i])
         if change <= settle_tol:
             return 0, rev + 1, counts, y
+        if change > last_change:  # not contracting here: restart from plain revolutions
+            starts[0] = starts[kept]
+            ends[0] = ends[kept]
+            kept = 0
+        last_change = change
+        kept += 1
+        if kept > 1 and rev + 1 < max_revs:
+            _anderson(starts[:kept], ends[:kept], settle_w, y)
     return 1, max_revs, counts, y
 
 
@@ -237,7 +379,7 @@ def along(t, y, p, tab):
     return forces, dydt
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
+@njit(cache=True, parallel=True, error_model="numpy", fastmath=_FAST)
 def solve_periodic_batch(
     y0s,
     pvecs,
