@@ -46,6 +46,7 @@ def free_vibration(fm, overrides, *, perturb: tuple[int, float] | None = None):
     p_solve = p.copy()
     if perturb is not None:
         p_solve[perturb[0]] *= perturb[1]
+        m.set_reciprocals(p_solve)
     t = np.arange(0.0, DURATION_S, OUTPUT_DT_S)
     out = np.empty((t.size, m.NSTATE))
     atol = SolverSettings(rtol=RTOL, atol_m=ATOL_M).atol()
