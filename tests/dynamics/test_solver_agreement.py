@@ -13,8 +13,8 @@ user and the estimator get. Acceptance (issue 4), on the same output angles (0.2
 At 4000 rpm the train jumps and the valve bounces, so that speed is where the comparison really
 covers separation (checked). The compiled solver locates every contact closing and opening
 within a step (:mod:`valveid.dynamics.solvers.compiled`); before it did, the seat force after an
-impact was 0.2 % of its peak off at 3000 rpm and 13 % at 4000 rpm, and at 4000 rpm the solver
-never settled. :func:`test_switch_location_keeps_impacts_accurate` holds the impact accuracy
+impact was 0.1 to 0.2 % of its peak off at 3000 rpm and 4 to 13 % at 4000 rpm (depending on
+rounding alone), and at 4000 rpm the solver never settled. :func:`test_switch_location_keeps_impacts_accurate` holds the impact accuracy
 to a bound that only the switch location meets. The tight-tolerance control shows that the
 integrator and its dense output converge to the reference.
 """
@@ -109,7 +109,7 @@ def test_both_settle_and_4000_rpm_covers_separation(run):
 def test_switch_location_keeps_impacts_accurate(run, speed):
     """At the seat impact and its bounces the seat force stays within 0.05 % of its peak
     (measured 0.004 % and 0.006 %); stepping over the damper's jump instead, as the solver did
-    before it located contact switches, gave 0.17 % and 0.21 %."""
+    before it located contact switches, gave 0.17 % and 0.13 to 0.21 %."""
     a, b = run(speed, "compiled"), run(speed, "reference")
     diff = (a.frame["force_seat_N"] - b.frame["force_seat_N"]).abs().max()
     assert diff < 5e-4 * b.frame["force_seat_N"].abs().max()
