@@ -13,7 +13,6 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 import pandas as pd
 
@@ -387,14 +386,10 @@ class ForwardModel:
         starts = (
             np.zeros((n, self.n_state)) if y0 is None else np.ascontiguousarray(y0, dtype=float)
         )
-        # One set at a time to whichever thread is free: sets differ in cost (revolutions,
-        # impacts), and numba's default, equal blocks of sets per thread, left a core idle
-        # (10 % measured). Set here, not in the compiled function: there it cannot be cached.
-        with numba.parallel_chunksize(1):
-            status, revs, _ = compiled.solve_periodic_batch(
-                starts, pvecs, self.tab, period, t_out[order],
-                *self._compiled_options(max_step, w, settings), out, y_end,
-            )
+        status, revs, _ = compiled.solve_periodic_batch(
+            starts, pvecs, self.tab, period, t_out[order],
+            *self._compiled_options(max_step, w, settings), out, y_end,
+        )
         states = np.empty_like(out)
         states[:, order] = out
         if return_end:
