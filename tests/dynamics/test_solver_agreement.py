@@ -14,9 +14,10 @@ At 4000 rpm the train jumps and the valve bounces, so that speed is where the co
 covers separation (checked). The compiled solver locates every contact closing and opening
 within a step (:mod:`valveid.dynamics.solvers.compiled`); before it did, the seat force after an
 impact was 0.1 to 0.2 % of its peak off at 3000 rpm and 4 to 13 % at 4000 rpm (depending on
-rounding alone), and at 4000 rpm the solver never settled. :func:`test_switch_location_keeps_impacts_accurate` holds the impact accuracy
-to a bound that only the switch location meets. The tight-tolerance control shows that the
-integrator and its dense output converge to the reference.
+rounding alone), and at 4000 rpm the solver never settled.
+:func:`test_switch_location_keeps_impacts_accurate` holds the impact accuracy to a bound that
+only the switch location meets. The tight-tolerance control shows that the integrator and its
+dense output converge to the reference.
 """
 
 from __future__ import annotations
