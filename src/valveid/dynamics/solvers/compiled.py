@@ -33,7 +33,7 @@ from valveid.dynamics.model import ON_CAM, ON_SEAT, n_force, rhs, rhs_into
 
 OK, NOT_SETTLED, MAX_STEPS, STEP_UNDERFLOW, NONFINITE = 0, 1, 2, 3, 4
 SWITCH_TOL_S = 1e-10  # a step ends at most this long after a contact switch within it
-ANDERSON_DEPTH = 2  # residual differences in the settling extrapolation (see _anderson)
+ANDERSON_DEPTH = 2  # residual differences in the settling extrapolation (_anderson: 1 or 2)
 STATUS_TEXT = {
     OK: "settled periodic solution",
     NOT_SETTLED: "did not settle to a periodic state within the revolution limit",
@@ -256,29 +256,41 @@ def _revolution(y, t0, t1, p, tab, out_t, out, rtol, atol, h, max_step, max_step
 
 
 @njit(cache=True, error_model="numpy")
-def _anderson(starts, ends, w, y):
+def _anderson(starts, ends, kept, w, y):
     """Anderson's extrapolation of a fixed point of the revolution map, written into ``y``.
 
-    ``ends[i]`` is the state one revolution after ``starts[i]`` (oldest first). With the
-    residuals ``r_i = ends[i] - starts[i]`` (weighted by ``w``), the coefficients ``g`` minimise
-    ``|r_last - sum_j g_j (r_{j+1} - r_j)|``, and the next start is
-    ``ends[-1] - sum_j g_j (ends[j+1] - ends[j])`` (Walker and Ni 2011, "Anderson acceleration
-    for fixed-point iterations", SIAM J. Numer. Anal. 49, eq. 1.1, in difference form).
+    ``ends[i]`` is the state one revolution after ``starts[i]`` (oldest first; the first
+    ``kept``, 2 or 3, are used).
+    With the residuals ``r_i = ends[i] - starts[i]`` (weighted by ``w``) and their differences
+    ``d_j = r_{j+1} - r_j``, the coefficients ``g`` minimise ``|r_last - sum_j g_j d_j|``, and
+    the next start is ``ends[-1] - sum_j g_j (ends[j+1] - ends[j])`` (Walker and Ni 2011,
+    "Anderson acceleration for fixed-point iterations", SIAM J. Numer. Anal. 49, eq. 1.1, in
+    difference form). The one or two normal equations are summed and solved in closed form:
+    through ``np.linalg`` and ``np.dot`` (BLAS) the first compile took 6 s longer (measured),
+    for a 2 x 2 system.
     """
-    m = starts.shape[0] - 1
-    dr = np.empty((starts.shape[1], m))
-    for j in range(m):
-        dr[:, j] = ((ends[j + 1] - starts[j + 1]) - (ends[j] - starts[j])) * w
-    normal = dr.T @ dr
-    for j in range(m):  # a whisker of ridge keeps two nearly equal residuals solvable
-        normal[j, j] *= 1.0 + 1e-12
-        normal[j, j] += 1e-300
-    g = np.linalg.solve(normal, dr.T @ ((ends[m] - starts[m]) * w))
+    m = kept - 1
+    a11 = a12 = a22 = b1 = b2 = 0.0  # the normal equations
     for i in range(y.size):
-        acc = ends[m, i]
-        for j in range(m):
-            acc -= g[j] * (ends[j + 1, i] - ends[j, i])
-        y[i] = acc
+        r = (ends[m, i] - starts[m, i]) * w[i]
+        d1 = ((ends[1, i] - starts[1, i]) - (ends[0, i] - starts[0, i])) * w[i]
+        d2 = r - (ends[1, i] - starts[1, i]) * w[i] if m == 2 else 0.0
+        a11 += d1 * d1
+        a12 += d1 * d2
+        a22 += d2 * d2
+        b1 += d1 * r
+        b2 += d2 * r
+    a11 = a11 * (1.0 + 1e-12) + 1e-300  # a whisker of ridge: nearly equal residuals still solve
+    a22 = a22 * (1.0 + 1e-12) + 1e-300
+    if m == 1:
+        g1, g2 = b1 / a11, 0.0
+    else:
+        det = a11 * a22 - a12 * a12
+        g1, g2 = (b1 * a22 - b2 * a12) / det, (a11 * b2 - a12 * b1) / det
+    for i in range(y.size):
+        y[i] = ends[m, i] - g1 * (ends[1, i] - ends[0, i])
+        if m == 2:
+            y[i] -= g2 * (ends[2, i] - ends[1, i])
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
@@ -316,10 +328,13 @@ def solve_periodic(
     last_change = np.inf
     for rev in range(max_revs):
         if kept == ANDERSON_DEPTH + 1:  # drop the oldest pair
-            starts[:-1] = starts[1:].copy()
-            ends[:-1] = ends[1:].copy()
+            for r in range(ANDERSON_DEPTH):
+                for i in range(n):
+                    starts[r, i] = starts[r + 1, i]
+                    ends[r, i] = ends[r + 1, i]
             kept -= 1
-        starts[kept] = y
+        for i in range(n):
+            starts[kept, i] = y[i]
         status, h = _revolution(  # every revolution over [0, period]: the model is periodic
             y,
             0.0,
@@ -337,20 +352,21 @@ def solve_periodic(
         )
         if status != 0:
             return status, rev + 1, counts, y
-        ends[kept] = y
         change = 0.0
         for i in range(n):
+            ends[kept, i] = y[i]
             change = max(change, abs(y[i] - starts[kept, i]) * settle_w[i])
         if change <= settle_tol:
             return 0, rev + 1, counts, y
         if change > last_change:  # not contracting here: restart from plain revolutions
-            starts[0] = starts[kept]
-            ends[0] = ends[kept]
+            for i in range(n):
+                starts[0, i] = starts[kept, i]
+                ends[0, i] = ends[kept, i]
             kept = 0
         last_change = change
         kept += 1
         if kept > 1 and rev + 1 < max_revs:
-            _anderson(starts[:kept], ends[:kept], settle_w, y)
+            _anderson(starts, ends, kept, settle_w, y)
     return 1, max_revs, counts, y
 
 
