@@ -3,8 +3,9 @@
 :class:`ForwardModel` holds what does not change between solves (the kinematics table, the
 base-circle lever arms, the start angle) and turns registry values into the solver's vector.
 Each solve starts from the static equilibrium on the base circle at the cam angle farthest from
-the lift event, integrates revolution after revolution until the state returns to itself
-within ``settle_tol`` (the periodic steady state), and reports that last revolution.
+the lift event, integrates revolution after revolution (the compiled solver extrapolating the
+start state from the third on) until the state returns to itself within ``settle_tol`` (the
+periodic steady state), and reports that last revolution.
 """
 
 from __future__ import annotations
@@ -55,7 +56,7 @@ class SolverSettings:
         Absolute tolerance on displacements (m); velocities get ``atol_m`` per 10 microseconds.
     max_step_deg : float
         Largest step in cam degrees, a safety cap; at the default 2 deg it practically never
-        binds (error control sets the step, and catches contacts opening and closing).
+        binds (error control sets the step; contacts opening and closing are located).
     max_steps : int
         Step limit per revolution (a failed solve instead of a hang).
     max_revs : int

@@ -7,16 +7,17 @@ of microseconds. Error control is the usual mixed absolute/relative RMS norm wit
 per-component ``atol``. Contacts closing and opening are located, not stepped over: where a
 contact's indicator changes sign within a step, the step is cut back to end just past the switch
 (found on the step's interpolant), because the error estimate of a step with the damper's force
-jump inside it cannot be trusted. Without that, the seat force after an impact was 0.2 % of its
-peak off the reference at 3000 rpm and 13 % at 4000 rpm; with it, 0.006 % and 0.23 %, at the
-same tolerances. ``max_step`` is a safety cap, and ``max_steps`` per revolution makes a
+jump inside it cannot be trusted. Without that, the seat force after an impact was 0.1 to 0.2 %
+of its peak off the reference at 3000 rpm and 4 to 13 % at 4000 rpm; with it, 0.006 % and
+0.18 %, at the same tolerances. ``max_step`` is a safety cap, and ``max_steps`` per revolution makes a
 pathological parameter set fail quickly instead of hanging.
 
 Revolutions are integrated one after another from the given start state, each over the same
 times ``[0, period]`` (the model is periodic in cam angle, and the table lookup then never wraps
-by more than one revolution), until the state at the end of a revolution differs from the state
-at its start by less than ``settle_tol`` (weighted by ``settle_w``): that revolution is the
-periodic steady state and is the one written to the output. Status codes: :data:`OK`,
+by more than one revolution), from the third on starting from an extrapolation of the periodic
+state (:func:`solve_periodic`), until the state at the end of a revolution differs from the
+state at its start by less than ``settle_tol`` (weighted by ``settle_w``): that revolution is
+the periodic steady state and is the one written to the output. Status codes: :data:`OK`,
 :data:`NOT_SETTLED` (result usable, flagged), :data:`MAX_STEPS`, :data:`STEP_UNDERFLOW`,
 :data:`NONFINITE`.
 """
