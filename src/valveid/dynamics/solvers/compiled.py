@@ -9,8 +9,8 @@ contact's indicator changes sign within a step, the step is cut back to end just
 (found on the step's interpolant), because the error estimate of a step with the damper's force
 jump inside it cannot be trusted. Without that, the seat force after an impact was 0.1 to 0.2 %
 of its peak off the reference at 3000 rpm and 4 to 13 % at 4000 rpm; with it, 0.006 % and
-0.18 %, at the same tolerances. ``max_step`` is a safety cap, and ``max_steps`` per revolution makes a
-pathological parameter set fail quickly instead of hanging.
+0.18 %, at the same tolerances. ``max_step`` is a safety cap, and ``max_steps`` per revolution
+makes a pathological parameter set fail quickly instead of hanging.
 
 Revolutions are integrated one after another from the given start state, each over the same
 times ``[0, period]`` (the model is periodic in cam angle, and the table lookup then never wraps
