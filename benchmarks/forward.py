@@ -574,7 +574,8 @@ def print_table(res: dict) -> None:
             "LSODA + pure-Python RHS, rtol 1e-6",
             f"{py['ms_per_rev']:.1f} ms/rev",
             f"{py['call_ms_per_solve']['median']:.0f} ms/solve, {py['revolutions']} revs"
-            + (" (CAPPED: 1 rev)" if py["capped"] else ""),
+            + (" (CAPPED: 1 rev)" if py["capped"] else "")
+            + ("" if py["capped"] or py["success"] else ", NOT settled"),
             "",
         ),
         (
@@ -613,6 +614,8 @@ def print_table(res: dict) -> None:
                 "per settled solve n/a (capped); "
                 if py["capped"]
                 else f"per settled solve {s['python_over_compiled_per_solve']:.0f}x; "
+                if py["success"]
+                else f"per solve {s['python_over_compiled_per_solve']:.0f}x (LSODA not settled); "
             )
             + f"integration only {s['python_over_compiled_integrate']:.0f}x",
             f">= {t['speedup_python_over_compiled']:g}x: {v_speedup}",
