@@ -116,9 +116,9 @@ def _contact_indicator(elastic, damping):
 
 
 @register_jitable
-def _compression_force(elastic, damping):
-    """Compression-only contact: no force while open, never a pull."""
-    return elastic + damping if _contact_indicator(elastic, damping) > 0.0 else 0.0
+def _compression_force(indicator, elastic, damping):
+    """Compression-only contact, given its indicator: no force while open, never a pull."""
+    return elastic + damping if indicator > 0.0 else 0.0
 
 
 @register_jitable
@@ -170,10 +170,14 @@ def rhs_into(t, y, p, tab, f, dydt):
     el_v = p[FV0] + p[KV] * (yf + av * th - yv)
     d_v = p[CV] * (vf + av * vth + w * dav * th - vv)
     el_s, d_s = p[FS0] - p[KS] * yv, -p[CS] * vv
-    fc = _compression_force(el_c, d_c)
-    ft = _compression_force(el_t, d_t)
-    fv = _compression_force(el_v, d_v)
-    fs = _compression_force(el_s, d_s)
+    on_c = _contact_indicator(el_c, d_c)
+    on_t = _contact_indicator(el_t, d_t)
+    on_v = _contact_indicator(el_v, d_v)
+    on_s = _contact_indicator(el_s, d_s)
+    fc = _compression_force(on_c, el_c, d_c)
+    ft = _compression_force(on_t, el_t, d_t)
+    fv = _compression_force(on_v, el_v, d_v)
+    fs = _compression_force(on_s, el_s, d_s)
     # The oil chamber pushes the plunger out with the supply pressure's force plus the blended
     # stiffness and leakage terms; it cannot pull (the check valve opens and the oil cavitates),
     # hence >= 0. The soft plunger spring pushes in parallel, whatever the oil does.
@@ -189,10 +193,10 @@ def rhs_into(t, y, p, tab, f, dydt):
     f[ARM_V] = av
     f[CAM_E] = e
     f[CAM_DE] = de
-    f[ON_CAM] = _contact_indicator(el_c, d_c)
-    f[ON_TAPPET] = _contact_indicator(el_t, d_t)
-    f[ON_VALVE] = _contact_indicator(el_v, d_v)
-    f[ON_SEAT] = _contact_indicator(el_s, d_s)
+    f[ON_CAM] = on_c
+    f[ON_TAPPET] = on_t
+    f[ON_VALVE] = on_v
+    f[ON_SEAT] = on_s
     # Spring chain: element j joins node j (0 = valve, j = spring mass j) to node j + 1
     # (n + 1 = the cylinder head); its force is positive in compression beyond the preload.
     ns = int(p[NSPRING])

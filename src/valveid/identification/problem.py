@@ -310,11 +310,11 @@ class Problem:
 
         Solves use :data:`SAMPLE_SETTINGS`, and at each camshaft speed they start from the
         periodic state at ``theta`` instead of the static equilibrium. Every walker sits close
-        to that state, so a solve settles in fewer revolutions (at 3000 camshaft rpm mostly 3
-        instead of 5), and the result is the same periodic state within the settling
-        tolerance. The start states depend on ``theta`` alone, never on the chain's history,
-        so the likelihood stays a pure function of the walker's position and a resumed chain
-        continues exactly.
+        to that state, so a solve settles in fewer revolutions (34 instead of 48 for 8 walkers
+        near the truth in ``tests/identification/test_problem.py``), and the result is the same
+        periodic state within the settling tolerance. The start states depend on ``theta`` alone,
+        never on the chain's history, so the likelihood stays a pure function of the walker's
+        position and a resumed chain continues exactly.
         """
         new = self._replace(settings=SAMPLE_SETTINGS)
         values = self._physical_values(np.asarray(theta, dtype=float))

@@ -29,9 +29,9 @@ logger = logging.getLogger(__name__)
 
 DEMO_DATASET = "rig_synthetic_A"
 DEMO_FREE = ("alpha", "beta", "c_cam", "c_tappet", "c_valve")
-#: MCMC step limit of the demo: the chain stops earlier once converged (7,000 to 9,000 steps,
-#: 3 to 4 minutes on 2 cores for its 8 parameters); ``valveid sample --resume --max-steps N``
-#: continues a chain that hit the limit.
+#: MCMC step limit of the demo: the chain stops earlier once converged (5,800 to 8,900 steps in
+#: the runs so far, 2.5 to 4 minutes on 2 cores for its 8 parameters);
+#: ``valveid sample --resume --max-steps N`` continues a chain that hit the limit.
 DEMO_MAX_STEPS = 12000
 
 
