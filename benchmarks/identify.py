@@ -75,11 +75,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="small budgets (smoke test)")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/identify.json")
-    parser.add_argument("--max-steps", type=int, default=20000,
-                        help="MCMC step limit (default 20000; the run stops earlier once "
-                             "converged)")
-    parser.add_argument("--walkers", type=int, default=12,
-                        help="MCMC walkers (default 12, a little above 2 x 5 free parameters)")
+    parser.add_argument(
+        "--max-steps",
+        type=int,
+        default=20000,
+        help="MCMC step limit (default 20000; the run stops earlier once converged)",
+    )
+    parser.add_argument(
+        "--walkers",
+        type=int,
+        default=12,
+        help="MCMC walkers (default 12, a little above 2 x 5 free parameters)",
+    )
     parser.add_argument("--moves", default="de", help="MCMC moves: de (default) or stretch")
     args = parser.parse_args()
     problem = _problem()

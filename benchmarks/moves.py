@@ -38,8 +38,9 @@ FREE = ["alpha", "beta", "c_cam", "c_tappet", "c_valve"]
 class TruncatedGaussian:
     """The least-squares Gaussian in the fit's box, batched like a Problem."""
 
-    def __init__(self, names: list[str], mean: np.ndarray, cov: np.ndarray,
-                 bounds: np.ndarray) -> None:
+    def __init__(
+        self, names: list[str], mean: np.ndarray, cov: np.ndarray, bounds: np.ndarray
+    ) -> None:
         self.names = names
         self.mean = mean
         self.precision = np.linalg.inv(cov)
@@ -77,36 +78,65 @@ def main() -> None:
         for moves in MOVES:
             for seed in seeds:
                 start = time.perf_counter()
-                res = sample(target, target.mean, 0.1 * se, path=work / f"{moves}{seed}.h5",
-                             walkers=walkers, max_steps=30000, check_every=200, moves=moves,
-                             seed=seed, overwrite=True)
-                runs.append({"walkers": walkers, "moves": moves, "seed": seed,
-                             "converged": res.converged, "steps": res.steps,
-                             "walker_evaluations": res.steps * walkers,
-                             "max_tau": float(np.max(res.tau)),
-                             "acceptance": res.acceptance_fraction,
-                             "wall_s": time.perf_counter() - start})
+                res = sample(
+                    target,
+                    target.mean,
+                    0.1 * se,
+                    path=work / f"{moves}{seed}.h5",
+                    walkers=walkers,
+                    max_steps=30000,
+                    check_every=200,
+                    moves=moves,
+                    seed=seed,
+                    overwrite=True,
+                )
+                runs.append(
+                    {
+                        "walkers": walkers,
+                        "moves": moves,
+                        "seed": seed,
+                        "converged": res.converged,
+                        "steps": res.steps,
+                        "walker_evaluations": res.steps * walkers,
+                        "max_tau": float(np.max(res.tau)),
+                        "acceptance": res.acceptance_fraction,
+                        "wall_s": time.perf_counter() - start,
+                    }
+                )
     rows = []
-    print(f"{'walkers':>7} {'moves':>8} {'converged':>9} {'median steps':>12} "
-          f"{'median walker-evals':>19} {'median max tau':>14} {'acceptance':>10}")
+    print(
+        f"{'walkers':>7} {'moves':>8} {'converged':>9} {'median steps':>12} "
+        f"{'median walker-evals':>19} {'median max tau':>14} {'acceptance':>10}"
+    )
     for walkers in walker_counts:
         for moves in MOVES:
             sel = [r for r in runs if r["walkers"] == walkers and r["moves"] == moves]
-            row = {"walkers": walkers, "moves": moves,
-                   "converged": f"{sum(r['converged'] for r in sel)}/{len(sel)}",
-                   "median_steps": float(np.median([r["steps"] for r in sel])),
-                   "median_walker_evaluations": float(
-                       np.median([r["walker_evaluations"] for r in sel])),
-                   "median_max_tau": float(np.median([r["max_tau"] for r in sel])),
-                   "mean_acceptance": float(np.mean([r["acceptance"] for r in sel]))}
+            row = {
+                "walkers": walkers,
+                "moves": moves,
+                "converged": f"{sum(r['converged'] for r in sel)}/{len(sel)}",
+                "median_steps": float(np.median([r["steps"] for r in sel])),
+                "median_walker_evaluations": float(
+                    np.median([r["walker_evaluations"] for r in sel])
+                ),
+                "median_max_tau": float(np.median([r["max_tau"] for r in sel])),
+                "mean_acceptance": float(np.mean([r["acceptance"] for r in sel])),
+            }
             rows.append(row)
-            print(f"{walkers:7d} {moves:>8} {row['converged']:>9} {row['median_steps']:12.0f} "
-                  f"{row['median_walker_evaluations']:19.0f} {row['median_max_tau']:14.1f} "
-                  f"{row['mean_acceptance']:10.2f}")
-    out = {"benchmark": "MCMC moves on the least-squares Gaussian of model_synthetic_B",
-           "command": "python benchmarks/moves.py" + (" --quick" if args.quick else ""),
-           "free": FREE, "summary": rows, "runs": runs, "valveid": valveid.__version__,
-           "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+            print(
+                f"{walkers:7d} {moves:>8} {row['converged']:>9} {row['median_steps']:12.0f} "
+                f"{row['median_walker_evaluations']:19.0f} {row['median_max_tau']:14.1f} "
+                f"{row['mean_acceptance']:10.2f}"
+            )
+    out = {
+        "benchmark": "MCMC moves on the least-squares Gaussian of model_synthetic_B",
+        "command": "python benchmarks/moves.py" + (" --quick" if args.quick else ""),
+        "free": FREE,
+        "summary": rows,
+        "runs": runs,
+        "valveid": valveid.__version__,
+        "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(args.out, json.dumps(out, indent=2) + "\n")
 

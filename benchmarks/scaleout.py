@@ -38,8 +38,10 @@ def _records(folder: Path) -> dict[str, list[str]]:
         res = vt.simulate(1500.0 + 250.0 * i, params={"alpha": alpha}, step_deg=2.0)
         lift = res.frame["valve_lift_mm"].to_numpy() + rng.normal(0, 0.003, len(res.frame))
         (folder / f"engine{i}").mkdir(parents=True)
-        write_record(folder / f"engine{i}" / "rec.csv",
-                     make_record(res.frame["cam_angle_deg"], res.cam_rpm, {"valve_lift_mm": lift}))
+        write_record(
+            folder / f"engine{i}" / "rec.csv",
+            make_record(res.frame["cam_angle_deg"], res.cam_rpm, {"valve_lift_mm": lift}),
+        )
     return group_records(folder, by="subfolder")
 
 
@@ -49,23 +51,41 @@ def main() -> None:
     args = parser.parse_args()
     work = Path(tempfile.mkdtemp(prefix="valveid-scaleout-"))
     groups = _records(work / "records")
-    runs = {"serial": ("serial", None), "process x1": ("process", 1),
-            "process x2": ("process", 2), "dask x2": ("dask", 2)}
+    runs = {
+        "serial": ("serial", None),
+        "process x1": ("process", 1),
+        "process x2": ("process", 2),
+        "dask x2": ("dask", 2),
+    }
     wall = {}
     for label, (kind, workers) in runs.items():
         start = time.perf_counter()
         with make_executor(kind, workers=workers) as executor:
-            fit_many(groups, out_dir=work / label.replace(" ", "_"), free=["alpha", "beta"],
-                     starts=2, seed=1, executor=executor)
+            fit_many(
+                groups,
+                out_dir=work / label.replace(" ", "_"),
+                free=["alpha", "beta"],
+                starts=2,
+                seed=1,
+                executor=executor,
+            )
         wall[label] = time.perf_counter() - start
         print(f"{label:12s} {wall[label]:7.2f} s")
-    speedup = {"process x2 vs x1": wall["process x1"] / wall["process x2"],
-               "dask x2 vs process x1": wall["process x1"] / wall["dask x2"],
-               "process x2 vs serial": wall["serial"] / wall["process x2"]}
+    speedup = {
+        "process x2 vs x1": wall["process x1"] / wall["process x2"],
+        "dask x2 vs process x1": wall["process x1"] / wall["dask x2"],
+        "process x2 vs serial": wall["serial"] / wall["process x2"],
+    }
     for key, value in speedup.items():
         print(f"{key:24s} {value:5.2f}x")
-    out = {"wall_s": wall, "speedup": speedup, "groups": ENGINES, "free": ["alpha", "beta"],
-           "starts": 2, "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    out = {
+        "wall_s": wall,
+        "speedup": speedup,
+        "groups": ENGINES,
+        "free": ["alpha", "beta"],
+        "starts": 2,
+        "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(args.out, json.dumps(out, indent=2) + "\n")
 

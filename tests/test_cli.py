@@ -29,11 +29,27 @@ from valveid.kinematics.default_cam import default_lift_table
 from valveid.parameters import REGISTRY
 from valveid.valvetrain import Valvetrain
 
-KINEMATICS_COLUMNS = ("cam_angle_deg", "cam_lift_mm", "follower_angle_deg", "contact_x_mm",
-                      "contact_y_mm", "rocker_ratio", "kinematic_valve_lift_mm")
-SIMULATION_COLUMNS = ("cam_angle_deg", "time_s", "valve_lift_mm", "valve_velocity_m_s",
-                      "tappet_disp_mm", "follower_angle_deg", "force_cam_N", "force_valve_N",
-                      "force_tappet_N", "force_seat_N")
+KINEMATICS_COLUMNS = (
+    "cam_angle_deg",
+    "cam_lift_mm",
+    "follower_angle_deg",
+    "contact_x_mm",
+    "contact_y_mm",
+    "rocker_ratio",
+    "kinematic_valve_lift_mm",
+)
+SIMULATION_COLUMNS = (
+    "cam_angle_deg",
+    "time_s",
+    "valve_lift_mm",
+    "valve_velocity_m_s",
+    "tappet_disp_mm",
+    "follower_angle_deg",
+    "force_cam_N",
+    "force_valve_N",
+    "force_tappet_N",
+    "force_seat_N",
+)
 
 
 @pytest.fixture(autouse=True)
@@ -71,6 +87,7 @@ def sim_1000(tmp_path_factory) -> pd.DataFrame:
 
 # --- the parser ------------------------------------------------------------------------------
 
+
 def test_solver_names_match_the_library():
     assert SOLVER_NAMES == SOLVERS
 
@@ -91,6 +108,7 @@ def test_usage_error_returns_2_in_process(capsys):
 
 
 # --- params and init -------------------------------------------------------------------------
+
 
 def test_params_text_lists_every_parameter(capsys):
     lines = run_ok(capsys, "params").splitlines()
@@ -119,7 +137,8 @@ def test_init_writes_a_file_that_reads_back_as_the_default(tmp_path, capsys):
     path = tmp_path / "vt.toml"
     run_ok(capsys, "init", "-o", str(path))
     assert Valvetrain.from_toml(path).parameters == pytest.approx(
-        Valvetrain.default().parameters, rel=1e-12)
+        Valvetrain.default().parameters, rel=1e-12
+    )
 
 
 def test_init_refuses_to_overwrite_without_force(tmp_path, capsys):
@@ -141,6 +160,7 @@ def test_params_follow_the_valvetrain_file(tmp_path, capsys):
 
 # --- kinematics --------------------------------------------------------------------------------
 
+
 def test_kinematics_csv_and_summary(tmp_path, capsys):
     path = tmp_path / "kin.csv"
     out = run_ok(capsys, "kinematics", "-o", str(path))
@@ -155,8 +175,9 @@ def test_kinematics_on_a_cam_file_equal_to_the_builtin_cam(tmp_path, capsys):
     cam = tmp_path / "lift.csv"
     write_lift_table(cam, *default_lift_table())
     run_ok(capsys, "kinematics", "--step-deg", "1", "-o", str(tmp_path / "a.csv"))
-    run_ok(capsys, "kinematics", "--step-deg", "1", "--cam", str(cam),
-           "-o", str(tmp_path / "b.csv"))
+    run_ok(
+        capsys, "kinematics", "--step-deg", "1", "--cam", str(cam), "-o", str(tmp_path / "b.csv")
+    )
     a, b = pd.read_csv(tmp_path / "a.csv"), pd.read_csv(tmp_path / "b.csv")
     assert len(a) == 360
     np.testing.assert_allclose(b["rocker_ratio"], a["rocker_ratio"], rtol=1e-9)
@@ -164,15 +185,27 @@ def test_kinematics_on_a_cam_file_equal_to_the_builtin_cam(tmp_path, capsys):
 
 # --- simulate --------------------------------------------------------------------------------
 
+
 def test_simulate_writes_the_frame_and_summary(tmp_path, capsys, sim_1000):
     assert set(SIMULATION_COLUMNS) <= set(sim_1000.columns)
     assert len(sim_1000) == 720
     expected = Valvetrain.default().simulate(1000.0).frame
     np.testing.assert_allclose(sim_1000["valve_lift_mm"], expected["valve_lift_mm"], rtol=1e-12)
-    out = run_ok(capsys, "simulate", "--cam-rpm", "1000", "-o", str(tmp_path / "s.csv"),
-                 "--events-json", str(tmp_path / "e.json"))
-    assert re.search(r"camshaft 1000 rev/min \(engine 2000 rev/min\).*peak valve lift "
-                     r"7\.9\d* mm.*seating velocity -0\.0\d+ m/s.*jump no.*separations: none", out)
+    out = run_ok(
+        capsys,
+        "simulate",
+        "--cam-rpm",
+        "1000",
+        "-o",
+        str(tmp_path / "s.csv"),
+        "--events-json",
+        str(tmp_path / "e.json"),
+    )
+    assert re.search(
+        r"camshaft 1000 rev/min \(engine 2000 rev/min\).*peak valve lift "
+        r"7\.9\d* mm.*seating velocity -0\.0\d+ m/s.*jump no.*separations: none",
+        out,
+    )
     events = json.loads((tmp_path / "e.json").read_text())
     assert events["jump"] is False and events["seating_velocity_m_s"] < 0.0
 
@@ -191,8 +224,9 @@ def test_set_changes_the_result(tmp_path, capsys, sim_1000):
 
 
 def test_unknown_set_name_lists_the_valid_names(tmp_path, capsys):
-    line = run_error(capsys, "simulate", "--cam-rpm", "1000", "--set", "c_cma=300",
-                     "-o", str(tmp_path / "x.csv"))
+    line = run_error(
+        capsys, "simulate", "--cam-rpm", "1000", "--set", "c_cma=300", "-o", str(tmp_path / "x.csv")
+    )
     assert "c_cma" in line and "c_cam" in line and "valid names" in line and "alpha" in line
 
 
@@ -203,18 +237,36 @@ def test_bad_set_values_are_refused_before_any_solve(tmp_path, capsys, monkeypat
 
     monkeypatch.setattr(ForwardModel, "solve", no_solve)
     start = time.perf_counter()
-    line = run_error(capsys, "simulate", "--cam-rpm", "1000", "--set", item,
-                     "-o", str(tmp_path / "x.csv"))
+    line = run_error(
+        capsys, "simulate", "--cam-rpm", "1000", "--set", item, "-o", str(tmp_path / "x.csv")
+    )
     assert time.perf_counter() - start < 1.0
     assert "alpha" in line
     assert not (tmp_path / "x.csv").exists()
 
 
 def test_record_holds_the_truth_and_noise_of_the_given_sigma(tmp_path, capsys, sim_1000):
-    args = ["simulate", "--cam-rpm", "1000", "--set", "alpha=0.35", "-o", str(tmp_path / "s.csv"),
-            "--noise-mm", "0.02", "--seed", "7"]
-    run_ok(capsys, *args, "--record", str(tmp_path / "r1.csv"),
-           "--channels", "valve_lift_mm,tappet_disp_mm,valve_velocity_m_s")
+    args = [
+        "simulate",
+        "--cam-rpm",
+        "1000",
+        "--set",
+        "alpha=0.35",
+        "-o",
+        str(tmp_path / "s.csv"),
+        "--noise-mm",
+        "0.02",
+        "--seed",
+        "7",
+    ]
+    run_ok(
+        capsys,
+        *args,
+        "--record",
+        str(tmp_path / "r1.csv"),
+        "--channels",
+        "valve_lift_mm,tappet_disp_mm,valve_velocity_m_s",
+    )
     rec = read_record(tmp_path / "r1.csv")
     truth = pd.read_csv(tmp_path / "s.csv")
     assert rec.cam_rpm == 1000.0
@@ -230,26 +282,37 @@ def test_record_holds_the_truth_and_noise_of_the_given_sigma(tmp_path, capsys, s
     np.testing.assert_array_equal(rec.channels["valve_velocity_m_s"], truth["valve_velocity_m_s"])
     assert not np.array_equal(truth["valve_lift_mm"], sim_1000["valve_lift_mm"])  # alpha used
 
-    run_ok(capsys, *args, "--record", str(tmp_path / "r2.csv"),
-           "--channels", "valve_lift_mm,tappet_disp_mm,valve_velocity_m_s")
+    run_ok(
+        capsys,
+        *args,
+        "--record",
+        str(tmp_path / "r2.csv"),
+        "--channels",
+        "valve_lift_mm,tappet_disp_mm,valve_velocity_m_s",
+    )
     assert (tmp_path / "r1.csv").read_bytes() == (tmp_path / "r2.csv").read_bytes()
     run_ok(capsys, *args[:-1], "8", "--record", str(tmp_path / "r3.csv"))
-    assert read_record(tmp_path / "r3.csv").channels["valve_lift_mm"][0] != \
-        rec.channels["valve_lift_mm"][0]
+    assert (
+        read_record(tmp_path / "r3.csv").channels["valve_lift_mm"][0]
+        != rec.channels["valve_lift_mm"][0]
+    )
 
 
 def test_record_options_need_record(tmp_path, capsys):
-    line = run_error(capsys, "simulate", "--cam-rpm", "1000", "--noise-mm", "0.01",
-                     "-o", str(tmp_path / "x.csv"))
+    line = run_error(
+        capsys, "simulate", "--cam-rpm", "1000", "--noise-mm", "0.01", "-o", str(tmp_path / "x.csv")
+    )
     assert "--noise-mm needs --record" in line
 
 
 # --- sweep -----------------------------------------------------------------------------------
 
+
 def test_sweep_finds_the_no_follow_speed(tmp_path, capsys):
     path = tmp_path / "sweep.csv"
-    out = run_ok(capsys, "sweep", "--cam-rpm", "3000:3800:200", "--resolution-rpm", "50",
-                 "-o", str(path))
+    out = run_ok(
+        capsys, "sweep", "--cam-rpm", "3000:3800:200", "--resolution-rpm", "50", "-o", str(path)
+    )
     table = pd.read_csv(path)
     assert {3000.0, 3200.0, 3400.0, 3600.0, 3800.0} <= set(table["cam_rpm"])
     jump = float(re.search(r"no-follow \(jump\) speed: camshaft ([\d.]+) rev/min", out).group(1))
@@ -302,20 +365,26 @@ def test_sweep_progress_bar_grows_for_bisection_speeds(monkeypatch):
 
 # --- bad inputs ------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("argv, expected", [
-    (["params", "--valvetrain", "{tmp}/missing.toml"], "valve-train file not found"),
-    (["params", "--valvetrain", "{tmp}/bad.toml"], "not valid TOML"),
-    (["kinematics", "--cam", "{tmp}/missing.csv", "-o", "{tmp}/k.csv"], "not found"),
-    (["simulate", "--cam-rpm", "1000", "--cam", "{tmp}/missing.csv", "-o", "{tmp}/s.csv"],
-     "not found"),
-    (["simulate", "--cam-rpm", "1000", "-o", "{tmp}/no/dir/s.csv"], "does not exist"),
-    (["simulate", "--cam-rpm", "0", "-o", "{tmp}/s.csv"], "positive"),
-    (["sweep", "--cam-rpm", "a:b:c", "-o", "{tmp}/s.csv"], "START:STOP:STEP"),
-    (["sweep", "--cam-rpm", "1000:2000", "-o", "{tmp}/s.csv"], "START:STOP:STEP"),
-    (["sweep", "--cam-rpm", "1000:2000:0", "-o", "{tmp}/s.csv"], "STEP must be positive"),
-    (["sweep", "--cam-rpm", "2000:1000:100", "-o", "{tmp}/s.csv"], "below START"),
-    (["sweep", "--cam-rpm", "1:5000:1", "-o", "{tmp}/s.csv"], "more than 2000"),
-])
+
+@pytest.mark.parametrize(
+    "argv, expected",
+    [
+        (["params", "--valvetrain", "{tmp}/missing.toml"], "valve-train file not found"),
+        (["params", "--valvetrain", "{tmp}/bad.toml"], "not valid TOML"),
+        (["kinematics", "--cam", "{tmp}/missing.csv", "-o", "{tmp}/k.csv"], "not found"),
+        (
+            ["simulate", "--cam-rpm", "1000", "--cam", "{tmp}/missing.csv", "-o", "{tmp}/s.csv"],
+            "not found",
+        ),
+        (["simulate", "--cam-rpm", "1000", "-o", "{tmp}/no/dir/s.csv"], "does not exist"),
+        (["simulate", "--cam-rpm", "0", "-o", "{tmp}/s.csv"], "positive"),
+        (["sweep", "--cam-rpm", "a:b:c", "-o", "{tmp}/s.csv"], "START:STOP:STEP"),
+        (["sweep", "--cam-rpm", "1000:2000", "-o", "{tmp}/s.csv"], "START:STOP:STEP"),
+        (["sweep", "--cam-rpm", "1000:2000:0", "-o", "{tmp}/s.csv"], "STEP must be positive"),
+        (["sweep", "--cam-rpm", "2000:1000:100", "-o", "{tmp}/s.csv"], "below START"),
+        (["sweep", "--cam-rpm", "1:5000:1", "-o", "{tmp}/s.csv"], "more than 2000"),
+    ],
+)
 def test_bad_inputs_exit_2_with_one_line(tmp_path, capsys, argv, expected):
     (tmp_path / "bad.toml").write_text("[cam\nlift_table = 'default'\n")
     line = run_error(capsys, *(a.format(tmp=tmp_path) for a in argv))

@@ -14,19 +14,42 @@ from valveid.cli import main
 def record(tmp_path_factory):
     folder = tmp_path_factory.mktemp("cli_fit")
     path = folder / "rec_1500.csv"
-    assert main(["simulate", "--cam-rpm", "1500", "--set", "alpha=0.7", "--step-deg", "2",
-                 "-o", str(folder / "sim.csv"), "--record", str(path), "--noise-mm", "0.002",
-                 "--seed", "3"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "--cam-rpm",
+                "1500",
+                "--set",
+                "alpha=0.7",
+                "--step-deg",
+                "2",
+                "-o",
+                str(folder / "sim.csv"),
+                "--record",
+                str(path),
+                "--noise-mm",
+                "0.002",
+                "--seed",
+                "3",
+            ]
+        )
+        == 0
+    )
     return path
 
 
 def test_fit_sample_summary(record, tmp_path, capsys):
     config = tmp_path / "fit.toml"
-    config.write_text('[fit]\nfree = ["alpha", "beta"]\nstarts = 2\n[fixed]\nc_seat = 600.0\n'
-                      '[bounds]\nbeta = [0.05, 0.9]\n')
+    config.write_text(
+        '[fit]\nfree = ["alpha", "beta"]\nstarts = 2\n[fixed]\nc_seat = 600.0\n'
+        "[bounds]\nbeta = [0.05, 0.9]\n"
+    )
     fit_json = tmp_path / "fit.json"
-    assert main(["fit", str(record), "--config", str(config), "--no-profile",
-                 "-o", str(fit_json)]) == 0
+    assert (
+        main(["fit", str(record), "--config", str(config), "--no-profile", "-o", str(fit_json)])
+        == 0
+    )
     out = capsys.readouterr().out
     assert "alpha" in out and "identifiability" in out
     fit = json.loads(fit_json.read_text())
@@ -36,17 +59,62 @@ def test_fit_sample_summary(record, tmp_path, capsys):
     assert fit["problem"]["fixed"] == {"c_seat": 600.0}
     assert not (tmp_path / "fit.json.starts.jsonl").exists(), "journal removed once written"
     post = tmp_path / "post.h5"
-    assert main(["sample", str(fit_json), "-o", str(post), "--walkers", "6", "--max-steps", "30",
-                 "--check-every", "10"]) == 0
+    assert (
+        main(
+            [
+                "sample",
+                str(fit_json),
+                "-o",
+                str(post),
+                "--walkers",
+                "6",
+                "--max-steps",
+                "30",
+                "--check-every",
+                "10",
+            ]
+        )
+        == 0
+    )
     assert "did not converge" in capsys.readouterr().out
-    assert main(["sample", str(fit_json), "-o", str(post), "--walkers", "6",
-                 "--max-steps", "30"]) == 2, "an existing chain is not silently overwritten"
+    assert (
+        main(["sample", str(fit_json), "-o", str(post), "--walkers", "6", "--max-steps", "30"]) == 2
+    ), "an existing chain is not silently overwritten"
     assert "resume" in capsys.readouterr().err
-    assert main(["sample", str(fit_json), "-o", str(post), "--resume", "--max-steps", "40",
-                 "--moves", "stretch"]) == 2, "a resumed chain keeps the moves it was sampled with"
+    assert (
+        main(
+            [
+                "sample",
+                str(fit_json),
+                "-o",
+                str(post),
+                "--resume",
+                "--max-steps",
+                "40",
+                "--moves",
+                "stretch",
+            ]
+        )
+        == 2
+    ), "a resumed chain keeps the moves it was sampled with"
     assert "moves='de', not 'stretch'" in capsys.readouterr().err
-    assert main(["sample", str(fit_json), "-o", str(tmp_path / "walk.h5"), "--walkers", "6",
-                 "--max-steps", "10", "--moves", "walk"]) == 2
+    assert (
+        main(
+            [
+                "sample",
+                str(fit_json),
+                "-o",
+                str(tmp_path / "walk.h5"),
+                "--walkers",
+                "6",
+                "--max-steps",
+                "10",
+                "--moves",
+                "walk",
+            ]
+        )
+        == 2
+    )
     assert "unknown moves 'walk'; valid: de, stretch" in capsys.readouterr().err
     assert main(["summary", str(post)]) == 0
     assert "rhat" in capsys.readouterr().out
@@ -74,11 +142,28 @@ def test_fit_many_over_subfolders_with_a_process_pool(record, tmp_path, capsys):
         (tmp_path / "records" / engine).mkdir(parents=True)
         shutil.copy(record, tmp_path / "records" / engine / record.name)
     out = tmp_path / "fits"
-    assert main(["fit-many", str(tmp_path / "records"), "--free", "alpha", "--starts", "1",
-                 "--no-profile", "--workers", "2", "-o", str(out)]) == 0
+    assert (
+        main(
+            [
+                "fit-many",
+                str(tmp_path / "records"),
+                "--free",
+                "alpha",
+                "--starts",
+                "1",
+                "--no-profile",
+                "--workers",
+                "2",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert "2 of 2 groups fitted" in capsys.readouterr().out
     a = json.loads((out / "engine_a.json").read_text())
     b = json.loads((out / "engine_b.json").read_text())
     assert a["parameters"]["alpha"]["value"] == pytest.approx(0.7, abs=0.02)
-    assert b["parameters"]["alpha"]["value"] == pytest.approx(a["parameters"]["alpha"]["value"],
-                                                              abs=1e-3)
+    assert b["parameters"]["alpha"]["value"] == pytest.approx(
+        a["parameters"]["alpha"]["value"], abs=1e-3
+    )

@@ -88,36 +88,81 @@ def test_relative_lift_table_is_read_next_to_the_file(tmp_path, default_vt):
 
 
 BAD = {
-    "unknown section": (lambda t: t + "\n[geometri]\npad_radius_mm = 3.0\n",
-                        ConfigError, ["geometri", "did you mean geometry"]),
-    "unknown key": (lambda t: t.replace("pad_radius_mm =", "pad_radus_mm ="),
-                    ConfigError, ["geometry.pad_radus_mm", "did you mean geometry.pad_radius_mm"]),
-    "missing key": (lambda t: drop_line(t, "pad_arm_mm"), ConfigError,
-                    ["missing key", "geometry.pad_arm_mm"]),
-    "missing section": (lambda t: re.sub(r"(?ms)^\[masses\].*?(?=^\[)", "", t), ConfigError,
-                        ["missing section", "masses"]),
-    "negative mass": (lambda t: set_line(t, "valve_kg", "-0.08"), ConfigError,
-                      ["masses.valve_kg", "> 0"]),
-    "zero radius": (lambda t: set_line(t, "pad_radius_mm", "0.0"), ConfigError,
-                    ["geometry.pad_radius_mm", "> 0"]),
-    "string for number": (lambda t: set_line(t, "valve_kg", '"heavy"'), ConfigError,
-                          ["masses.valve_kg", "must be a number"]),
-    "bool for number": (lambda t: set_line(t, "rate_N_per_m", "true"), ConfigError,
-                        ["spring.rate_N_per_m", "must be a number"]),
-    "number for text": (lambda t: set_line(t, "lift_table", "3"), ConfigError,
-                        ["cam.lift_table", "must be a string"]),
-    "alpha above 1": (lambda t: set_line(t, "alpha", "1.5"), ConfigError,
-                      ["tappet.alpha", "[0, 1]"]),
-    "negative damping ratio": (lambda t: set_line(t, "damping_ratio", "-0.06"), ConfigError,
-                               ["contacts.damping_ratio", ">= 0"]),
-    "parameters unknown name": (lambda t: t + "k_cma = 1e8\n", ConfigError,
-                                ["[parameters]", "k_cma", "did you mean", "k_cam"]),
-    "parameters out of bounds": (lambda t: t + "alpha = 2.0\n", ConfigError,
-                                 ["[parameters]", "alpha", "outside its bounds"]),
-    "parameters not a number": (lambda t: t + 'k_cam = "stiff"\n', ConfigError,
-                                ["[parameters]", "k_cam", "not a number"]),
-    "invalid TOML": (lambda t: set_line(t, "pad_arm_mm", "= 3"), InputFileError,
-                     ["not valid TOML"]),
+    "unknown section": (
+        lambda t: t + "\n[geometri]\npad_radius_mm = 3.0\n",
+        ConfigError,
+        ["geometri", "did you mean geometry"],
+    ),
+    "unknown key": (
+        lambda t: t.replace("pad_radius_mm =", "pad_radus_mm ="),
+        ConfigError,
+        ["geometry.pad_radus_mm", "did you mean geometry.pad_radius_mm"],
+    ),
+    "missing key": (
+        lambda t: drop_line(t, "pad_arm_mm"),
+        ConfigError,
+        ["missing key", "geometry.pad_arm_mm"],
+    ),
+    "missing section": (
+        lambda t: re.sub(r"(?ms)^\[masses\].*?(?=^\[)", "", t),
+        ConfigError,
+        ["missing section", "masses"],
+    ),
+    "negative mass": (
+        lambda t: set_line(t, "valve_kg", "-0.08"),
+        ConfigError,
+        ["masses.valve_kg", "> 0"],
+    ),
+    "zero radius": (
+        lambda t: set_line(t, "pad_radius_mm", "0.0"),
+        ConfigError,
+        ["geometry.pad_radius_mm", "> 0"],
+    ),
+    "string for number": (
+        lambda t: set_line(t, "valve_kg", '"heavy"'),
+        ConfigError,
+        ["masses.valve_kg", "must be a number"],
+    ),
+    "bool for number": (
+        lambda t: set_line(t, "rate_N_per_m", "true"),
+        ConfigError,
+        ["spring.rate_N_per_m", "must be a number"],
+    ),
+    "number for text": (
+        lambda t: set_line(t, "lift_table", "3"),
+        ConfigError,
+        ["cam.lift_table", "must be a string"],
+    ),
+    "alpha above 1": (
+        lambda t: set_line(t, "alpha", "1.5"),
+        ConfigError,
+        ["tappet.alpha", "[0, 1]"],
+    ),
+    "negative damping ratio": (
+        lambda t: set_line(t, "damping_ratio", "-0.06"),
+        ConfigError,
+        ["contacts.damping_ratio", ">= 0"],
+    ),
+    "parameters unknown name": (
+        lambda t: t + "k_cma = 1e8\n",
+        ConfigError,
+        ["[parameters]", "k_cma", "did you mean", "k_cam"],
+    ),
+    "parameters out of bounds": (
+        lambda t: t + "alpha = 2.0\n",
+        ConfigError,
+        ["[parameters]", "alpha", "outside its bounds"],
+    ),
+    "parameters not a number": (
+        lambda t: t + 'k_cam = "stiff"\n',
+        ConfigError,
+        ["[parameters]", "k_cam", "not a number"],
+    ),
+    "invalid TOML": (
+        lambda t: set_line(t, "pad_arm_mm", "= 3"),
+        InputFileError,
+        ["not valid TOML"],
+    ),
 }
 
 

@@ -48,10 +48,14 @@ DEFAULT_CHANNELS = "valve_lift_mm,tappet_disp_mm"
 
 # --- params --------------------------------------------------------------------------------
 
+
 def _add_params(parser: argparse.ArgumentParser) -> None:
     add_valvetrain_options(parser)
-    parser.add_argument("--json", action="store_true",
-                        help="print JSON (an object keyed by parameter name) instead of a table")
+    parser.add_argument(
+        "--json",
+        action="store_true",
+        help="print JSON (an object keyed by parameter name) instead of a table",
+    )
 
 
 def _run_params(args: argparse.Namespace) -> int:
@@ -61,23 +65,41 @@ def _run_params(args: argparse.Namespace) -> int:
     entries = {}
     for name, s in REGISTRY.items():
         fit_lower, fit_upper = s.fit_bounds
-        entries[name] = {"unit": s.unit, "value": float(values[name]), "lower": s.lower,
-                         "upper": s.upper, "scale": s.scale, "fit_lower": fit_lower,
-                         "fit_upper": fit_upper, "source": s.source, "derived": s.derived,
-                         "description": s.description}
+        entries[name] = {
+            "unit": s.unit,
+            "value": float(values[name]),
+            "lower": s.lower,
+            "upper": s.upper,
+            "scale": s.scale,
+            "fit_lower": fit_lower,
+            "fit_upper": fit_upper,
+            "source": s.source,
+            "derived": s.derived,
+            "description": s.description,
+        }
     if args.json:
         print(json.dumps(entries, indent=2))
         return 0
-    headers = ("name", "unit", "value", "bounds", "scale", "fit bounds", "derived from",
-               "source")
-    rows = [(name, e["unit"], f"{e['value']:.6g}", f"[{e['lower']:g}, {e['upper']:g}]",
-             e["scale"], f"[{e['fit_lower']:g}, {e['fit_upper']:g}]", e["derived"] or "-",
-             e["source"]) for name, e in entries.items()]
+    headers = ("name", "unit", "value", "bounds", "scale", "fit bounds", "derived from", "source")
+    rows = [
+        (
+            name,
+            e["unit"],
+            f"{e['value']:.6g}",
+            f"[{e['lower']:g}, {e['upper']:g}]",
+            e["scale"],
+            f"[{e['fit_lower']:g}, {e['fit_upper']:g}]",
+            e["derived"] or "-",
+            e["source"],
+        )
+        for name, e in entries.items()
+    ]
     print(format_table(headers, rows))
     return 0
 
 
 # --- init ----------------------------------------------------------------------------------
+
 
 def _add_init(parser: argparse.ArgumentParser) -> None:
     add_output_option(parser, "FILE.toml", "valve-train file")
@@ -90,21 +112,30 @@ def _run_init(args: argparse.Namespace) -> int:
     from valveid.config import template
 
     if args.output.exists() and not args.force:
-        raise FileExistsError(errno.EEXIST, "already exists; pass --force to replace it",
-                              str(args.output))
+        raise FileExistsError(
+            errno.EEXIST, "already exists; pass --force to replace it", str(args.output)
+        )
     check_writable(args.output, "valve-train file")
     write_text(args.output, template(), "valve-train file")
-    print(f"wrote the default valve-train file {args.output}; edit it and pass it as "
-          f"--valvetrain {args.output}")
+    print(
+        f"wrote the default valve-train file {args.output}; edit it and pass it as "
+        f"--valvetrain {args.output}"
+    )
     return 0
 
 
 # --- kinematics ----------------------------------------------------------------------------
 
+
 def _add_kinematics(parser: argparse.ArgumentParser) -> None:
     add_valvetrain_options(parser)
-    parser.add_argument("--step-deg", type=float, default=0.5, metavar="DEG",
-                        help="cam-angle step; must divide 360 (default 0.5)")
+    parser.add_argument(
+        "--step-deg",
+        type=float,
+        default=0.5,
+        metavar="DEG",
+        help="cam-angle step; must divide 360 (default 0.5)",
+    )
     add_output_option(parser, "FILE.csv", "kinematics table (CSV)")
 
 
@@ -119,21 +150,27 @@ def _run_kinematics(args: argparse.Namespace) -> int:
     base = int(np.argmin(np.abs(np.angle(np.exp(1j * (angle - vt.cam.base_circle_middle_rad()))))))
     ratio = kin["rocker_ratio"]
     peak = int(kin["kinematic_valve_lift_mm"].idxmax())
-    print(f"rocker ratio {ratio.iloc[base]:.4f} on the base circle (min {ratio.min():.4f}, "
-          f"max {ratio.max():.4f}); peak valve lift "
-          f"{kin['kinematic_valve_lift_mm'].iloc[peak]:.3f} mm at cam angle "
-          f"{kin['cam_angle_deg'].iloc[peak]:.1f} deg; {len(kin)} rows -> {args.output}")
+    print(
+        f"rocker ratio {ratio.iloc[base]:.4f} on the base circle (min {ratio.min():.4f}, "
+        f"max {ratio.max():.4f}); peak valve lift "
+        f"{kin['kinematic_valve_lift_mm'].iloc[peak]:.3f} mm at cam angle "
+        f"{kin['cam_angle_deg'].iloc[peak]:.1f} deg; {len(kin)} rows -> {args.output}"
+    )
     return 0
 
 
 # --- simulate ------------------------------------------------------------------------------
 
+
 def _add_speed_options(parser: argparse.ArgumentParser) -> None:
     speed = parser.add_mutually_exclusive_group(required=True)
-    speed.add_argument("--cam-rpm", type=float, metavar="R",
-                       help="camshaft speed, rev/min")
-    speed.add_argument("--engine-rpm", type=float, metavar="R",
-                       help="engine (crankshaft) speed, rev/min: twice the camshaft speed")
+    speed.add_argument("--cam-rpm", type=float, metavar="R", help="camshaft speed, rev/min")
+    speed.add_argument(
+        "--engine-rpm",
+        type=float,
+        metavar="R",
+        help="engine (crankshaft) speed, rev/min: twice the camshaft speed",
+    )
 
 
 def _add_simulate(parser: argparse.ArgumentParser) -> None:
@@ -141,31 +178,64 @@ def _add_simulate(parser: argparse.ArgumentParser) -> None:
     add_set_option(parser)
     add_valvetrain_options(parser)
     add_solver_option(parser)
-    parser.add_argument("--step-deg", type=float, default=0.5, metavar="DEG",
-                        help="output cam-angle step, in (0, 10] (default 0.5)")
+    parser.add_argument(
+        "--step-deg",
+        type=float,
+        default=0.5,
+        metavar="DEG",
+        help="output cam-angle step, in (0, 10] (default 0.5)",
+    )
     add_output_option(parser, "FILE.csv", "per-angle simulation table (CSV)")
-    parser.add_argument("--events-json", type=Path, metavar="FILE.json",
-                        help="also write the events (separation, seating, bounce) as JSON")
+    parser.add_argument(
+        "--events-json",
+        type=Path,
+        metavar="FILE.json",
+        help="also write the events (separation, seating, bounce) as JSON",
+    )
     record = parser.add_argument_group("synthetic record")
-    record.add_argument("--record", type=Path, metavar="OUT.csv",
-                        help="also write a synthetic rig record (docs/data-format.md) of the "
-                             "channels at the output angles, truth in its metadata")
-    record.add_argument("--noise-mm", type=float, metavar="SIGMA", default=None,
-                        help="standard deviation of Gaussian noise added to the mm channels "
-                             "(default 0.0); needs --record")
-    record.add_argument("--seed", type=int, metavar="N", default=None,
-                        help="seed of numpy.random.default_rng for the noise (default 0); "
-                             "needs --record")
-    record.add_argument("--channels", metavar="LIST", default=None,
-                        help=f"comma-separated record channels (default {DEFAULT_CHANNELS}); "
-                             "valve_velocity_m_s is recorded without noise; needs --record")
+    record.add_argument(
+        "--record",
+        type=Path,
+        metavar="OUT.csv",
+        help="also write a synthetic rig record (docs/data-format.md) of the "
+        "channels at the output angles, truth in its metadata",
+    )
+    record.add_argument(
+        "--noise-mm",
+        type=float,
+        metavar="SIGMA",
+        default=None,
+        help="standard deviation of Gaussian noise added to the mm channels "
+        "(default 0.0); needs --record",
+    )
+    record.add_argument(
+        "--seed",
+        type=int,
+        metavar="N",
+        default=None,
+        help="seed of numpy.random.default_rng for the noise (default 0); needs --record",
+    )
+    record.add_argument(
+        "--channels",
+        metavar="LIST",
+        default=None,
+        help=f"comma-separated record channels (default {DEFAULT_CHANNELS}); "
+        "valve_velocity_m_s is recorded without noise; needs --record",
+    )
 
 
 def _record_options(args: argparse.Namespace) -> tuple[list[str], float, int] | None:
     """Checked ``--record`` options, or None without ``--record``."""
     if args.record is None:
-        given = [o for o, v in (("--noise-mm", args.noise_mm), ("--seed", args.seed),
-                                ("--channels", args.channels)) if v is not None]
+        given = [
+            o
+            for o, v in (
+                ("--noise-mm", args.noise_mm),
+                ("--seed", args.seed),
+                ("--channels", args.channels),
+            )
+            if v is not None
+        ]
         if given:
             verb = "needs" if len(given) == 1 else "need"
             raise ParameterError(f"{' and '.join(given)} {verb} --record OUT.csv")
@@ -191,64 +261,94 @@ def _run_simulate(args: argparse.Namespace) -> int:
     vt = load_valvetrain(args)
     result = vt.simulate(speed, params=overrides, solver=args.solver, step_deg=args.step_deg)
     if not result.success and result.status != NOT_SETTLED:
-        raise SolverError(f"simulation at camshaft {speed:g} rev/min failed: {result.message}",
-                          status=str(result.status))
+        raise SolverError(
+            f"simulation at camshaft {speed:g} rev/min failed: {result.message}",
+            status=str(result.status),
+        )
     if not result.success:
-        print(f"valveid: warning: {result.message}; the last revolution is reported",
-              file=sys.stderr)
+        print(
+            f"valveid: warning: {result.message}; the last revolution is reported", file=sys.stderr
+        )
     if record_opts is not None:  # built (and validated) before anything is written
         from valveid.io.records import write_record
 
         channels, noise, seed = record_opts
-        record = synthetic_record(result, channels, noise_mm=noise, seed=seed,
-                                  extra_metadata={"valvetrain": vt.config.source,
-                                                  "cam": vt.cam.name})
+        record = synthetic_record(
+            result,
+            channels,
+            noise_mm=noise,
+            seed=seed,
+            extra_metadata={"valvetrain": vt.config.source, "cam": vt.cam.name},
+        )
     if record_opts is not None:  # first: write_record refuses an unknown suffix
         with writing(args.record, "record"):
             write_record(args.record, record)
     write_csv(args.output, result.frame, "simulation CSV")
     if args.events_json:
-        events = {"cam_rpm": result.cam_rpm, "engine_rpm": 2.0 * result.cam_rpm,
-                  "solver": result.solver, "success": result.success,
-                  "message": result.message, "jump": bool(result.events.jump),
-                  "jump_intervals": [vars(i) for i in result.events.jump],
-                  "bounce_count": result.events.bounce_count, **result.events.to_dict()}
+        events = {
+            "cam_rpm": result.cam_rpm,
+            "engine_rpm": 2.0 * result.cam_rpm,
+            "solver": result.solver,
+            "success": result.success,
+            "message": result.message,
+            "jump": bool(result.events.jump),
+            "jump_intervals": [vars(i) for i in result.events.jump],
+            "bounce_count": result.events.bounce_count,
+            **result.events.to_dict(),
+        }
         write_text(args.events_json, json.dumps(events, indent=2) + "\n", "events JSON")
     e = result.events
     seating = "none" if e.seating_velocity_m_s is None else f"{e.seating_velocity_m_s:.4f} m/s"
-    print(f"camshaft {speed:g} rev/min (engine {2 * speed:g} rev/min), {result.solver} solver: "
-          f"peak valve lift {result.frame['valve_lift_mm'].max():.3f} mm, seating velocity "
-          f"{seating}, {e.bounce_count} bounce(s), jump {'yes' if e.jump else 'no'}, "
-          f"separations: {separations_text(result)}; {len(result.frame)} rows -> {args.output}")
+    print(
+        f"camshaft {speed:g} rev/min (engine {2 * speed:g} rev/min), {result.solver} solver: "
+        f"peak valve lift {result.frame['valve_lift_mm'].max():.3f} mm, seating velocity "
+        f"{seating}, {e.bounce_count} bounce(s), jump {'yes' if e.jump else 'no'}, "
+        f"separations: {separations_text(result)}; {len(result.frame)} rows -> {args.output}"
+    )
     return 0
 
 
 # --- sweep ---------------------------------------------------------------------------------
 
+
 def _add_sweep(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--cam-rpm", required=True, metavar="START:STOP:STEP",
-                        help="camshaft speeds, rev/min, STOP included (at most 2000 speeds)")
+    parser.add_argument(
+        "--cam-rpm",
+        required=True,
+        metavar="START:STOP:STEP",
+        help="camshaft speeds, rev/min, STOP included (at most 2000 speeds)",
+    )
     add_set_option(parser)
     add_valvetrain_options(parser)
     add_solver_option(parser)
-    parser.add_argument("--resolution-rpm", type=float, default=10.0, metavar="R",
-                        help="camshaft-speed resolution of the no-follow speed, rev/min "
-                             "(default 10)")
+    parser.add_argument(
+        "--resolution-rpm",
+        type=float,
+        default=10.0,
+        metavar="R",
+        help="camshaft-speed resolution of the no-follow speed, rev/min (default 10)",
+    )
     add_output_option(parser, "FILE.csv", "per-speed sweep table (CSV)")
 
 
 def _run_sweep(args: argparse.Namespace) -> int:
     speeds = parse_speed_range(args.cam_rpm)
     if not args.resolution_rpm > 0.0:
-        raise ParameterError(f"--resolution-rpm must be a positive camshaft speed, got "
-                             f"{args.resolution_rpm:g}")
+        raise ParameterError(
+            f"--resolution-rpm must be a positive camshaft speed, got {args.resolution_rpm:g}"
+        )
     overrides = parse_overrides(args.overrides)
     check_writable(args.output, "sweep CSV")
     vt = load_valvetrain(args)
     bar, update = sweep_progress(speeds.size)
     with bar:
-        result = vt.sweep(speeds, params=overrides, solver=args.solver,
-                          resolution_rpm=args.resolution_rpm, progress=update)
+        result = vt.sweep(
+            speeds,
+            params=overrides,
+            solver=args.solver,
+            resolution_rpm=args.resolution_rpm,
+            progress=update,
+        )
     write_csv(args.output, result.table, "sweep CSV")
     table = result.table
     failed = int((~table["success"].astype(bool)).sum())
@@ -257,11 +357,15 @@ def _run_sweep(args: argparse.Namespace) -> int:
     if jump is None:
         found = f"no jump (no-follow) found {where}"
     elif follow is None:
-        found = (f"the follower already jumps at camshaft {jump:g} rev/min (engine "
-                 f"{2 * jump:g} rev/min), the lowest speed: no-follow speed at or below it")
+        found = (
+            f"the follower already jumps at camshaft {jump:g} rev/min (engine "
+            f"{2 * jump:g} rev/min), the lowest speed: no-follow speed at or below it"
+        )
     else:
-        found = (f"no-follow (jump) speed: camshaft {jump:g} rev/min (engine {2 * jump:g} "
-                 f"rev/min), last following camshaft {follow:g} rev/min")
+        found = (
+            f"no-follow (jump) speed: camshaft {jump:g} rev/min (engine {2 * jump:g} "
+            f"rev/min), last following camshaft {follow:g} rev/min"
+        )
     note = f", {failed} failed solve(s)" if failed else ""
     print(f"{found}; {len(table)} speeds simulated{note} -> {args.output}")
     return 0
@@ -270,15 +374,28 @@ def _run_sweep(args: argparse.Namespace) -> int:
 # --- the command table and main ------------------------------------------------------------
 
 _COMMANDS: tuple[Command, ...] = (
-    Command("params", "list the model parameters: unit, value, bounds, scale, source",
-            _add_params, _run_params),
+    Command(
+        "params",
+        "list the model parameters: unit, value, bounds, scale, source",
+        _add_params,
+        _run_params,
+    ),
     Command("init", "write a commented default valve-train file", _add_init, _run_init),
-    Command("kinematics", "tabulate the kinematics over one camshaft revolution",
-            _add_kinematics, _run_kinematics),
-    Command("simulate", "simulate one settled revolution at a camshaft or engine speed",
-            _add_simulate, _run_simulate),
-    Command("sweep", "sweep camshaft speeds and find the no-follow (jump) speed",
-            _add_sweep, _run_sweep),
+    Command(
+        "kinematics",
+        "tabulate the kinematics over one camshaft revolution",
+        _add_kinematics,
+        _run_kinematics,
+    ),
+    Command(
+        "simulate",
+        "simulate one settled revolution at a camshaft or engine speed",
+        _add_simulate,
+        _run_simulate,
+    ),
+    Command(
+        "sweep", "sweep camshaft speeds and find the no-follow (jump) speed", _add_sweep, _run_sweep
+    ),
     *IDENTIFY_COMMANDS,
 )
 
@@ -288,7 +405,8 @@ def build_parser(commands: Sequence[Command] = _COMMANDS) -> argparse.ArgumentPa
     parser = argparse.ArgumentParser(
         prog="valveid",
         description="Identify parameters of a finger-follower cam-valve train with a hydraulic "
-                    "lash adjuster from rig records.")
+        "lash adjuster from rig records.",
+    )
     parser.add_argument("--version", action="version", version=f"valveid {__version__}")
     sub = parser.add_subparsers(dest="command_name", metavar="COMMAND", required=True)
     for command in commands:

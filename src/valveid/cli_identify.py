@@ -117,20 +117,33 @@ def _run_fit(args: argparse.Namespace) -> int:
 
 def _add_fit_many(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("folder", type=Path, metavar="FOLDER", help="folder of records")
-    parser.add_argument("--group-by", default="subfolder", metavar="subfolder|metadata:KEY",
-                        help="one fit per subfolder (default) or per value of a metadata key")
+    parser.add_argument(
+        "--group-by",
+        default="subfolder",
+        metavar="subfolder|metadata:KEY",
+        help="one fit per subfolder (default) or per value of a metadata key",
+    )
     parser.add_argument("--free", help="comma-separated free parameters")
     parser.add_argument("--config", type=Path, help="identification config TOML")
     parser.add_argument("--starts", type=int, help="least-squares starts per group (default 8)")
-    parser.add_argument("--seed", type=int, help="base seed; each group's seed is derived from "
-                        "it and the group's name")
+    parser.add_argument(
+        "--seed",
+        type=int,
+        help="base seed; each group's seed is derived from it and the group's name",
+    )
     parser.add_argument("--nuisance", action="store_true", help="sensor offsets and phase")
     parser.add_argument("--no-profile", action="store_true", help="skip profile likelihoods")
     add_valvetrain_options(parser)
     add_set_option(parser)
     add_executor_options(parser)
-    parser.add_argument("-o", "--output", type=Path, required=True, metavar="DIR",
-                        help="folder for GROUP.json per group and fit_many.json")
+    parser.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        required=True,
+        metavar="DIR",
+        help="folder for GROUP.json per group and fit_many.json",
+    )
 
 
 def _run_fit_many(args: argparse.Namespace) -> int:
@@ -141,19 +154,33 @@ def _run_fit_many(args: argparse.Namespace) -> int:
     groups = group_records(args.folder, by=args.group_by)
     with executor_from_args(args) as executor:
         results = fit_many(
-            groups, out_dir=args.output, valvetrain_file=args.valvetrain, cam_file=args.cam,
+            groups,
+            out_dir=args.output,
+            valvetrain_file=args.valvetrain,
+            cam_file=args.cam,
             free=_names(args.free),
             starts=args.starts if args.starts is not None else (config.starts or 8),
             seed=args.seed if args.seed is not None else (config.seed or 0),
             nuisance=True if args.nuisance else None,
             profile=not args.no_profile and config.profile is not False,
-            config_file=args.config, fixed=parse_overrides(args.overrides), executor=executor)
-    rows = [[r.name, str(len(r.records)),
-             "error" if r.error else ("ok" if r.success else "not converged"),
-             f"{r.chi_square:.6g}", r.error or r.message] for r in results]
+            config_file=args.config,
+            fixed=parse_overrides(args.overrides),
+            executor=executor,
+        )
+    rows = [
+        [
+            r.name,
+            str(len(r.records)),
+            "error" if r.error else ("ok" if r.success else "not converged"),
+            f"{r.chi_square:.6g}",
+            r.error or r.message,
+        ]
+        for r in results
+    ]
     print(format_table(["group", "records", "fit", "chi-square", "message"], rows))
-    print(f"{sum(r.error is None for r in results)} of {len(results)} groups fitted "
-          f"-> {args.output}")
+    print(
+        f"{sum(r.error is None for r in results)} of {len(results)} groups fitted -> {args.output}"
+    )
     return 0 if all(r.error is None and r.success for r in results) else 1
 
 
@@ -249,8 +276,9 @@ def _add_predict(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--draws", type=int, default=100, help="posterior draws (default 100)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the draws (default 0)")
     parser.add_argument("--step-deg", type=float, default=0.5, help="output step, cam degrees")
-    parser.add_argument("--chunks", type=int,
-                        help="with an executor: split the sweep's draws into this many jobs")
+    parser.add_argument(
+        "--chunks", type=int, help="with an executor: split the sweep's draws into this many jobs"
+    )
     add_executor_options(parser)
     add_output_option(parser, "FILE.csv", "prediction table")
 
@@ -271,13 +299,19 @@ def _run_predict(args: argparse.Namespace) -> int:
             from valveid.scaleout import predict_sweep_many
 
             with executor_from_args(args) as executor:
-                pred = predict_sweep_many([args.posterior], speeds, draws=args.draws,
-                                          seed=args.seed, executor=executor,
-                                          chunks=args.chunks or max(1, executor.workers))[0]
+                pred = predict_sweep_many(
+                    [args.posterior],
+                    speeds,
+                    draws=args.draws,
+                    seed=args.seed,
+                    executor=executor,
+                    chunks=args.chunks or max(1, executor.workers),
+                )[0]
             table, no_follow = pred.table, pred.no_follow
         else:
-            table, no_follow = predict_sweep(problem.valvetrain, post.names, draws, speeds,
-                                             fixed=problem.fixed)
+            table, no_follow = predict_sweep(
+                problem.valvetrain, post.names, draws, speeds, fixed=problem.fixed
+            )
         write_csv(args.output, table, "prediction table")
         finite = no_follow[np.isfinite(no_follow)]
         text = (
@@ -396,14 +430,22 @@ def _run_import(args: argparse.Namespace) -> int:
 
 
 def _add_export(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("source", type=Path, metavar="POSTERIOR.h5|FIT.json",
-                        help="a posterior (valveid sample) or a fit result (valveid fit)")
-    parser.add_argument("--arviz", type=Path, metavar="OUT.nc",
-                        help="ArviZ netCDF file (posteriors only)")
-    parser.add_argument("--json", type=Path, metavar="OUT.json",
-                        help="the summary (posterior) or the result (fit) as plain JSON")
-    parser.add_argument("--csv", type=Path, metavar="TABLE.csv",
-                        help="the parameter table as CSV")
+    parser.add_argument(
+        "source",
+        type=Path,
+        metavar="POSTERIOR.h5|FIT.json",
+        help="a posterior (valveid sample) or a fit result (valveid fit)",
+    )
+    parser.add_argument(
+        "--arviz", type=Path, metavar="OUT.nc", help="ArviZ netCDF file (posteriors only)"
+    )
+    parser.add_argument(
+        "--json",
+        type=Path,
+        metavar="OUT.json",
+        help="the summary (posterior) or the result (fit) as plain JSON",
+    )
+    parser.add_argument("--csv", type=Path, metavar="TABLE.csv", help="the parameter table as CSV")
     parser.add_argument(
         "--predictive-draws",
         type=int,
@@ -421,8 +463,9 @@ def _run_export(args: argparse.Namespace) -> int:
         from valveid.identification.results import FitResult
 
         if args.arviz:
-            raise ConfigError(f"{args.source}: --arviz needs a posterior (valveid sample), "
-                              "not a fit result")
+            raise ConfigError(
+                f"{args.source}: --arviz needs a posterior (valveid sample), not a fit result"
+            )
         fit = FitResult.from_json(args.source)
         table, document = fit.to_pandas().reset_index(), fit.to_dict()
     else:
@@ -499,6 +542,10 @@ IDENTIFY_COMMANDS: tuple[Command, ...] = (
     Command(
         "import", "rig file (MDF4, TDMS) to records, one per speed step", _add_import, _run_import
     ),
-    Command("export", "posterior to ArviZ netCDF, JSON or CSV; fit result to JSON or CSV",
-            _add_export, _run_export),
+    Command(
+        "export",
+        "posterior to ArviZ netCDF, JSON or CSV; fit result to JSON or CSV",
+        _add_export,
+        _run_export,
+    ),
 )

@@ -60,36 +60,59 @@ class Command:
 
 # --- shared options -----------------------------------------------------------------------
 
+
 def add_valvetrain_options(parser: argparse.ArgumentParser, *, cam: bool = True) -> None:
     """``--valvetrain FILE.toml`` and, where the cam matters, ``--cam LIFT.csv``."""
-    parser.add_argument("--valvetrain", metavar="FILE.toml", type=Path,
-                        help="valve-train file (see `valveid init`); default: the built-in "
-                             "valve train of the paper")
+    parser.add_argument(
+        "--valvetrain",
+        metavar="FILE.toml",
+        type=Path,
+        help="valve-train file (see `valveid init`); default: the built-in "
+        "valve train of the paper",
+    )
     if cam:
-        parser.add_argument("--cam", metavar="LIFT.csv", type=Path,
-                            help="cam lift table (cam_angle_deg, cam_lift_mm) replacing the "
-                                 "valve-train file's cam")
+        parser.add_argument(
+            "--cam",
+            metavar="LIFT.csv",
+            type=Path,
+            help="cam lift table (cam_angle_deg, cam_lift_mm) replacing the valve-train file's cam",
+        )
 
 
 def add_set_option(parser: argparse.ArgumentParser) -> None:
     """Repeatable ``--set NAME=VALUE`` parameter overrides."""
-    parser.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
-                        dest="overrides",
-                        help="override a model parameter, value in SI units (`valveid params` "
-                             "lists names, units and bounds); repeatable")
+    parser.add_argument(
+        "--set",
+        metavar="NAME=VALUE",
+        action="append",
+        default=[],
+        dest="overrides",
+        help="override a model parameter, value in SI units (`valveid params` "
+        "lists names, units and bounds); repeatable",
+    )
 
 
 def add_solver_option(parser: argparse.ArgumentParser) -> None:
     """``--solver`` with the solver names."""
-    parser.add_argument("--solver", choices=SOLVER_NAMES, default="compiled",
-                        help="compiled Dormand-Prince (default), scipy Radau reference, or "
-                             "scipy LSODA on the pure-Python right-hand side")
+    parser.add_argument(
+        "--solver",
+        choices=SOLVER_NAMES,
+        default="compiled",
+        help="compiled Dormand-Prince (default), scipy Radau reference, or "
+        "scipy LSODA on the pure-Python right-hand side",
+    )
 
 
 def add_output_option(parser: argparse.ArgumentParser, metavar: str, what: str) -> None:
     """Required ``-o/--output``."""
-    parser.add_argument("-o", "--output", metavar=metavar, type=Path, required=True,
-                        help=f"{what} to write (replaced atomically)")
+    parser.add_argument(
+        "-o",
+        "--output",
+        metavar=metavar,
+        type=Path,
+        required=True,
+        help=f"{what} to write (replaced atomically)",
+    )
 
 
 def load_valvetrain(args: argparse.Namespace) -> Valvetrain:
@@ -103,6 +126,7 @@ def load_valvetrain(args: argparse.Namespace) -> Valvetrain:
 
 
 # --- option values -------------------------------------------------------------------------
+
 
 def parse_overrides(items: Sequence[str]) -> dict[str, float]:
     """``--set NAME=VALUE`` items as checked registry values (names and bounds).
@@ -149,8 +173,9 @@ def parse_speed_range(text: str, *, max_speeds: int = MAX_SWEEP_SPEEDS) -> np.nd
         raise ParameterError(f"{usage}; STOP {stop:g} is below START {start:g}")
     count = math.floor((stop - start) / step + 0.5) + 1
     if count > max_speeds:
-        raise ParameterError(f"{usage}; that is {count} speeds, more than {max_speeds}: "
-                             "use a larger STEP")
+        raise ParameterError(
+            f"{usage}; that is {count} speeds, more than {max_speeds}: use a larger STEP"
+        )
     return np.arange(start, stop + step / 2.0, step)
 
 
@@ -161,14 +186,16 @@ def parse_channels(text: str) -> list[str]:
     names = [c.strip() for c in text.split(",")]
     for name in names:
         if name not in CHANNELS:
-            raise ParameterError(f"--channels: unknown channel '{name}'; valid: "
-                                 f"{', '.join(CHANNELS)}")
+            raise ParameterError(
+                f"--channels: unknown channel '{name}'; valid: {', '.join(CHANNELS)}"
+            )
     if len(set(names)) != len(names):
         raise ParameterError(f"--channels '{text}' names a channel twice")
     return names
 
 
 # --- output files --------------------------------------------------------------------------
+
 
 def check_writable(path: Path, what: str) -> None:
     """Fail early (before long work) if ``path`` cannot be an output file.
@@ -182,8 +209,11 @@ def check_writable(path: Path, what: str) -> None:
     if path.is_dir():
         raise OSError(errno.EISDIR, f"cannot write the {what}: it is a directory", str(path))
     if not directory.is_dir():
-        raise OSError(errno.ENOENT, f"cannot write the {what}: directory {directory} does "
-                                    "not exist", str(path))
+        raise OSError(
+            errno.ENOENT,
+            f"cannot write the {what}: directory {directory} does not exist",
+            str(path),
+        )
 
 
 @contextlib.contextmanager
@@ -192,8 +222,9 @@ def writing(path: Path, what: str) -> Iterator[None]:
     try:
         yield
     except OSError as exc:
-        raise OSError(exc.errno, f"cannot write the {what}: {exc.strerror or exc}",
-                      str(path)) from exc
+        raise OSError(
+            exc.errno, f"cannot write the {what}: {exc.strerror or exc}", str(path)
+        ) from exc
 
 
 def write_text(path: Path, text: str, what: str) -> None:
@@ -218,15 +249,25 @@ def error_message(exc: BaseException) -> str:
 
 # --- results and records -------------------------------------------------------------------
 
+
 def separations_text(result: SimulationResult) -> str:
     """``cam 2.1 deg, valve 0.4 deg`` (total separated angle per contact) or ``none``."""
-    spans = {name: sum(i.span_deg for i in found)
-             for name, found in result.events.separation.items() if found}
+    spans = {
+        name: sum(i.span_deg for i in found)
+        for name, found in result.events.separation.items()
+        if found
+    }
     return ", ".join(f"{name} {span:.1f} deg" for name, span in spans.items()) or "none"
 
 
-def synthetic_record(result: SimulationResult, channels: Sequence[str], *, noise_mm: float,
-                     seed: int, extra_metadata: Mapping[str, Any] | None = None) -> Record:
+def synthetic_record(
+    result: SimulationResult,
+    channels: Sequence[str],
+    *,
+    noise_mm: float,
+    seed: int,
+    extra_metadata: Mapping[str, Any] | None = None,
+) -> Record:
     """A record of simulated channels at the result's angles, with Gaussian noise on mm channels.
 
     Noise of standard deviation ``noise_mm`` is drawn from ``numpy.random.default_rng(seed)``
@@ -248,15 +289,21 @@ def synthetic_record(result: SimulationResult, channels: Sequence[str], *, noise
         if name.endswith(MM_CHANNEL_SUFFIX) and noise_mm > 0.0:
             values = values + rng.normal(0.0, noise_mm, size=values.size)
         data[name] = values
-    meta: dict[str, Any] = {"cam_rpm": repr(float(result.cam_rpm)), "synthetic": True,
-                            "noise_mm": repr(float(noise_mm)), "seed": int(seed),
-                            "solver": result.solver, "valveid_version": __version__}
+    meta: dict[str, Any] = {
+        "cam_rpm": repr(float(result.cam_rpm)),
+        "synthetic": True,
+        "noise_mm": repr(float(noise_mm)),
+        "seed": int(seed),
+        "solver": result.solver,
+        "valveid_version": __version__,
+    }
     meta.update(extra_metadata or {})
     meta.update({f"param_{name}": repr(float(v)) for name, v in result.params.items()})
     return make_record(result.frame["cam_angle_deg"].to_numpy(), result.cam_rpm, data, meta)
 
 
 # --- presentation --------------------------------------------------------------------------
+
 
 def format_table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     """A left-aligned text table with a rule under the header (the last column unpadded)."""
@@ -283,8 +330,14 @@ def sweep_progress(total: int):
     """
     from tqdm import tqdm
 
-    bar = tqdm(total=total, file=sys.stderr, unit="speed", desc="sweep",
-               disable=not progress_enabled(), leave=False)
+    bar = tqdm(
+        total=total,
+        file=sys.stderr,
+        unit="speed",
+        desc="sweep",
+        disable=not progress_enabled(),
+        leave=False,
+    )
 
     def update(row: Mapping[str, Any]) -> None:
         if bar.total is not None and bar.n >= bar.total:
@@ -297,17 +350,25 @@ def sweep_progress(total: int):
 
 # --- executors (scale-out) -----------------------------------------------------------------
 
+
 def add_executor_options(parser: argparse.ArgumentParser) -> None:
     """``--workers N`` | ``--dask-workers N`` | ``--scheduler ADDRESS``."""
     where = parser.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=int, metavar="N",
-                       help="local worker processes (default: the CPU count)")
-    where.add_argument("--dask-workers", type=int, metavar="N",
-                       help="local Dask cluster of N single-threaded worker processes "
-                            "(needs valveid[dask])")
-    where.add_argument("--scheduler", metavar="ADDRESS",
-                       help="Dask scheduler, e.g. tcp://host:8786; its workers must see the "
-                            "files under the same paths")
+    where.add_argument(
+        "--workers", type=int, metavar="N", help="local worker processes (default: the CPU count)"
+    )
+    where.add_argument(
+        "--dask-workers",
+        type=int,
+        metavar="N",
+        help="local Dask cluster of N single-threaded worker processes (needs valveid[dask])",
+    )
+    where.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="Dask scheduler, e.g. tcp://host:8786; its workers must see the "
+        "files under the same paths",
+    )
 
 
 def executor_from_args(args: argparse.Namespace):

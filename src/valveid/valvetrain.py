@@ -35,8 +35,10 @@ def _named(config: ValvetrainConfig) -> Iterator[None]:
             raise
         raise type(exc)(f"{config.source}: {exc}") from None
     except (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError, OverflowError) as exc:
-        raise ConfigError(f"{config.source}: these valve-train values give no usable model "
-                          f"({type(exc).__name__}: {exc}); check for extreme values") from None
+        raise ConfigError(
+            f"{config.source}: these valve-train values give no usable model "
+            f"({type(exc).__name__}: {exc}); check for extreme values"
+        ) from None
 
 
 def camshaft_rpm(cam_rpm: float | None = None, engine_rpm: float | None = None) -> float:

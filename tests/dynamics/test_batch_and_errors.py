@@ -10,8 +10,10 @@ from valveid.errors import GeometryError, ParameterError
 from valveid.parameters import REGISTRY
 
 BATCH_RPM = 3000.0
-SETS = [dict(alpha=a, beta=b) for a, b in
-        [(0.8, 0.3), (0.2, 0.3), (1.0, 0.05), (0.5, 0.9), (0.3, 0.6), (0.95, 1.0)]]
+SETS = [
+    dict(alpha=a, beta=b)
+    for a, b in [(0.8, 0.3), (0.2, 0.3), (1.0, 0.05), (0.5, 0.9), (0.3, 0.6), (0.95, 1.0)]
+]
 
 
 def test_batch_equals_one_by_one(default_vt):
@@ -27,8 +29,9 @@ def test_batch_equals_one_by_one(default_vt):
         assert single.success and single.revolutions == revs[k]
         np.testing.assert_allclose(states[k, :, 0], f["valve_lift_mm"] * 1e-3, rtol=0, atol=1e-12)
         np.testing.assert_allclose(states[k, :, 1], f["tappet_disp_mm"] * 1e-3, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(np.degrees(states[k, :, 3]), f["follower_angle_deg"],
-                                   rtol=0, atol=1e-10)
+        np.testing.assert_allclose(
+            np.degrees(states[k, :, 3]), f["follower_angle_deg"], rtol=0, atol=1e-10
+        )
         nq = states.shape[2] // 2
         np.testing.assert_allclose(states[k, :, nq], f["valve_velocity_m_s"], rtol=0, atol=1e-9)
     tappet = states[:, :, 1]
@@ -47,11 +50,14 @@ def test_close_misspelling_is_suggested(default_vt):
         default_vt.simulate(1000.0, params={"k_cma": 1e8})
 
 
-@pytest.mark.parametrize(("name", "value"), [("alpha", 1.5), ("beta", -0.1),
-                                             ("k_cam", 1e12), ("valve_mass", float("nan"))])
+@pytest.mark.parametrize(
+    ("name", "value"),
+    [("alpha", 1.5), ("beta", -0.1), ("k_cam", 1e12), ("valve_mass", float("nan"))],
+)
 def test_out_of_bounds_is_refused_before_solving(default_vt, monkeypatch, name, value):
     """Out of bounds (or non-finite) values raise ParameterError naming the parameter, and no
     solver is ever called (the compiled entry points are replaced by tripwires)."""
+
     def tripwire(*args, **kwargs):
         raise AssertionError("a solver ran before the parameters were checked")
 

@@ -38,8 +38,12 @@ def rigid_motion(fm, cam_rpm: float, n: int = 2000):
     d = {}
     for name, col in (("at", m.T_AT), ("ac", m.T_AC), ("av", m.T_AV)):
         theta = p[m.THETA0] + w * t
-        d[name] = np.interp(np.mod(theta - fm.grid0, 2 * np.pi), np.arange(fm.tab.shape[0])
-                            * fm.dgrid, fm.tab[:, col + 1], period=2 * np.pi)
+        d[name] = np.interp(
+            np.mod(theta - fm.grid0, 2 * np.pi),
+            np.arange(fm.tab.shape[0]) * fm.dgrid,
+            fm.tab[:, col + 1],
+            period=2 * np.pi,
+        )
     de = f[:, m.CAM_DE]
     th = e / (ac - at)
     dth = (de - th * (d["ac"] - d["at"])) / (ac - at)  # d theta_f / d theta

@@ -51,8 +51,20 @@ def free_vibration(fm, overrides, *, perturb: tuple[int, float] | None = None):
     out = np.empty((t.size, m.NSTATE))
     atol = SolverSettings(rtol=RTOL, atol_m=ATOL_M).atol()
     status, _, _, _ = compiled.solve_periodic(
-        initial_state(), p_solve, fm.tab, DURATION_S, t, RTOL, atol, 1e-5, 10_000_000, 1,
-        np.inf, fm.settle_weights(), out)
+        initial_state(),
+        p_solve,
+        fm.tab,
+        DURATION_S,
+        t,
+        RTOL,
+        atol,
+        1e-5,
+        10_000_000,
+        1,
+        np.inf,
+        fm.settle_weights(),
+        out,
+    )
     assert status == compiled.OK
     return t, out, p
 
@@ -70,8 +82,11 @@ def total_energy(t: np.ndarray, y: np.ndarray, p: np.ndarray, tab: np.ndarray) -
     }
     u = sum(f0 * d + 0.5 * k * d**2 for f0, k, d in compression.values())
     u = u + (p[m.FH] + p[m.FSP]) * yt + 0.5 * (p[m.KH] + p[m.KSP]) * yt**2
-    u = u + p[m.F0] * yv + 0.5 * (p[m.K1] * (yv - ys1) ** 2 + p[m.K2] * (ys1 - ys2) ** 2
-                                  + p[m.K3] * ys2**2)
+    u = (
+        u
+        + p[m.F0] * yv
+        + 0.5 * (p[m.K1] * (yv - ys1) ** 2 + p[m.K2] * (ys1 - ys2) ** 2 + p[m.K3] * ys2**2)
+    )
     masses = p[[m.MV, m.MT, m.MF, m.IF, m.M1, m.M2]]
     kinetic = 0.5 * np.sum(masses * y[:, 6:] ** 2, axis=1)
     for name, (f0, _, d) in compression.items():
@@ -108,9 +123,15 @@ def test_damping_dissipates_energy(fm):
     assert np.all(np.diff(energy) < 1e-3 * energy[0])  # never gains energy beyond noise
 
 
-@pytest.mark.parametrize(("index", "name"), [(m.IF, "inertia"), (m.MT, "tappet mass"),
-                                             (m.KH, "lash-adjuster stiffness"),
-                                             (m.K2, "spring stiffness")])
+@pytest.mark.parametrize(
+    ("index", "name"),
+    [
+        (m.IF, "inertia"),
+        (m.MT, "tappet mass"),
+        (m.KH, "lash-adjuster stiffness"),
+        (m.K2, "spring stiffness"),
+    ],
+)
 def test_energy_check_detects_an_inconsistent_equation(fm, index, name):
     """Control of the test's power: integrating with one parameter 1 % off from the one in the
     energy (a stand-in for an equation that uses a wrong coefficient) breaks the balance by far

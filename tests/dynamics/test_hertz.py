@@ -22,8 +22,15 @@ def hertz_sphere_approach(force: np.ndarray) -> np.ndarray:
 
 
 def sphere_fit(f_min: float, f_max: float) -> float:
-    return hertz.fitted_stiffness(hertz.sphere_in_socket_approach, f_min, f_max,
-                                  ball_radius=BALL, socket_radius=SOCKET, m1=STEEL, m2=STEEL)
+    return hertz.fitted_stiffness(
+        hertz.sphere_in_socket_approach,
+        f_min,
+        f_max,
+        ball_radius=BALL,
+        socket_radius=SOCKET,
+        m1=STEEL,
+        m2=STEEL,
+    )
 
 
 def test_sphere_in_socket_approach_is_hertz():
@@ -72,8 +79,12 @@ def test_line_contact_is_symmetric_in_the_two_bodies():
 
 
 TABLE_2 = {
-    "k_cam": 8.37e7, "k_tappet": 5.52e7, "k_valve": 4.33e7,
-    "c_cam": 197.97, "c_tappet": 118.97, "c_valve": 94.13,
+    "k_cam": 8.37e7,
+    "k_tappet": 5.52e7,
+    "k_valve": 4.33e7,
+    "c_cam": 197.97,
+    "c_tappet": 118.97,
+    "c_valve": 94.13,
 }
 
 
@@ -84,10 +95,14 @@ def test_default_contacts_reproduce_table_2(default_vt, name):
     assert default_vt.parameters[name] == pytest.approx(TABLE_2[name], rel=0.02)
 
 
-@pytest.mark.parametrize(("c", "k", "arm_index", "other"), [
-    ("c_cam", "k_cam", 1, None), ("c_tappet", "k_tappet", 0, "tappet_mass"),
-    ("c_valve", "k_valve", 2, "valve_mass"),
-])
+@pytest.mark.parametrize(
+    ("c", "k", "arm_index", "other"),
+    [
+        ("c_cam", "k_cam", 1, None),
+        ("c_tappet", "k_tappet", 0, "tappet_mass"),
+        ("c_valve", "k_valve", 2, "valve_mass"),
+    ],
+)
 def test_contact_damping_is_six_percent_of_critical(default_vt, c, k, arm_index, other):
     """c = 0.06 * 2 sqrt(k M1 M2 / (M1 + M2)), follower side 1/Me = 1/Mf + l^2/If at the
     base-circle lever arm, cam side infinite (Eq. 1), recomputed here from the registry values."""

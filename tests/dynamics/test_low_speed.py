@@ -16,8 +16,12 @@ from valveid.dynamics.solvers.compiled import NOT_SETTLED, OK
 from valveid.parameters import REGISTRY
 
 LOW_RPM = 100.0
-FORCE_COLUMNS = {"cam": "force_cam_N", "tappet": "force_tappet_N", "valve": "force_valve_N",
-                 "seat": "force_seat_N"}
+FORCE_COLUMNS = {
+    "cam": "force_cam_N",
+    "tappet": "force_tappet_N",
+    "valve": "force_valve_N",
+    "seat": "force_seat_N",
+}
 
 
 @pytest.fixture(scope="module")
@@ -55,12 +59,15 @@ def test_base_circle_forces_are_the_preloads(default_vt, low):
     pre = m.static_preloads(low.params, default_vt.forward_model.arms)
     for rows in (middle, base):
         for contact, column in FORCE_COLUMNS.items():
-            np.testing.assert_allclose(rows[column], pre[contact], rtol=0, atol=0.1,
-                                       err_msg=contact)
-        np.testing.assert_allclose(rows["force_spring_N"], low.params["spring_preload"],
-                                   rtol=0, atol=0.1)
-        np.testing.assert_allclose(rows["force_cam_N"],
-                                   rows["force_tappet_N"] + rows["force_valve_N"], rtol=0, atol=0.1)
+            np.testing.assert_allclose(
+                rows[column], pre[contact], rtol=0, atol=0.1, err_msg=contact
+            )
+        np.testing.assert_allclose(
+            rows["force_spring_N"], low.params["spring_preload"], rtol=0, atol=0.1
+        )
+        np.testing.assert_allclose(
+            rows["force_cam_N"], rows["force_tappet_N"] + rows["force_valve_N"], rtol=0, atol=0.1
+        )
 
 
 def test_whole_base_circle_at_rest_with_tight_tolerances(default_vt):
@@ -86,8 +93,10 @@ def test_whole_base_circle_at_rest_with_tight_tolerances(default_vt):
 
 def _follow_error(result) -> float:
     f = result.frame
-    return float((f["valve_lift_mm"] - f["kinematic_valve_lift_mm"]).abs().max()
-                 / f["kinematic_valve_lift_mm"].max())
+    return float(
+        (f["valve_lift_mm"] - f["kinematic_valve_lift_mm"]).abs().max()
+        / f["kinematic_valve_lift_mm"].max()
+    )
 
 
 def test_valve_follows_kinematic_lift_at_low_speed(low):

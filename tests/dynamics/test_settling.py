@@ -23,8 +23,14 @@ def plain_revolutions(fm, p: np.ndarray, cam_rpm: float, tol: float) -> tuple[in
     y = np.zeros(fm.n_state)
     for rev in range(1, 41):
         status, _, _, y_end = compiled.solve_periodic(
-            y, p, fm.tab, period, np.empty(0), *fm._compiled_options(max_step, w, one),
-            np.empty((0, fm.n_state)))
+            y,
+            p,
+            fm.tab,
+            period,
+            np.empty(0),
+            *fm._compiled_options(max_step, w, one),
+            np.empty((0, fm.n_state)),
+        )
         assert status in (compiled.OK, compiled.NOT_SETTLED)
         change = np.max(np.abs(y_end - y) * w)
         y = y_end
@@ -41,7 +47,8 @@ def test_extrapolation_settles_sooner_on_the_same_periodic_state(default_vt, cam
     settings = SolverSettings()
     p = fm.vector(fm.resolve(None), cam_rpm)
     _, status, revs, y_end = fm.solve_vectors(
-        cam_rpm, p[None, :], angle_rad=np.zeros(1), settings=settings, return_end=True)
+        cam_rpm, p[None, :], angle_rad=np.zeros(1), settings=settings, return_end=True
+    )
     assert status[0] == compiled.OK
     plain, _ = plain_revolutions(fm, p, cam_rpm, settings.settle_tol_m)
     _, periodic = plain_revolutions(fm, p, cam_rpm, 1e-14)

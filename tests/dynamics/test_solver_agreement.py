@@ -31,10 +31,13 @@ STEP_DEG = 0.25
 LIFT_TOL_MM = 1e-4  # 0.1 um
 FORCE_TOL = 5e-3  # of the force's peak
 ANGLE_TOL_DEG = 0.1
-FORCES = {"cam": "force_cam_N", "valve": "force_valve_N", "tappet": "force_tappet_N",
-          "seat": "force_seat_N"}
+FORCES = {
+    "cam": "force_cam_N",
+    "valve": "force_valve_N",
+    "tappet": "force_tappet_N",
+    "seat": "force_seat_N",
+}
 TIGHT = SolverSettings(rtol=1e-10, atol_m=1e-13, max_step_deg=0.1)
-
 
 
 def _case(speed: float, what: str):
@@ -49,8 +52,9 @@ def run(default_vt):
     def get(speed: float, solver: str, tight: bool = False):
         key = (speed, solver, tight)
         if key not in memo:
-            memo[key] = default_vt.simulate(speed, step_deg=STEP_DEG, solver=solver,
-                                            settings=TIGHT if tight else None)
+            memo[key] = default_vt.simulate(
+                speed, step_deg=STEP_DEG, solver=solver, settings=TIGHT if tight else None
+            )
         return memo[key]
 
     return get
@@ -120,8 +124,11 @@ def test_tight_compiled_converges_to_reference(run):
     """Control: at rtol 1e-10, atol 1e-13 m, 0.1 deg the compiled solver is at least 3 times
     closer to the reference than at its defaults at 4000 rpm, where the impacts amplify every
     difference, and meets every criterion there."""
-    tight, default, ref = (run(4000.0, "compiled", tight=True), run(4000.0, "compiled"),
-                           run(4000.0, "reference"))
+    tight, default, ref = (
+        run(4000.0, "compiled", tight=True),
+        run(4000.0, "compiled"),
+        run(4000.0, "reference"),
+    )
     assert tight.success, tight.message
 
     def lift_error(res):

@@ -30,8 +30,9 @@ def _records(vt, seed: int, step: float = 2.0):
     out = []
     for rpm in SPEEDS:
         frame = vt.simulate(rpm, params=TRUTH, angles_deg=angles).frame
-        channels = {c: frame[c].to_numpy() + rng.normal(0.0, s, angles.size)
-                    for c, s in SIGMA.items()}
+        channels = {
+            c: frame[c].to_numpy() + rng.normal(0.0, s, angles.size) for c, s in SIGMA.items()
+        }
         out.append(make_record(angles, rpm, channels, {"synthetic": True, "seed": seed}))
     return out
 

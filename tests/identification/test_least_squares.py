@@ -29,10 +29,14 @@ def noisy_records(vt, speeds, step, seed):
     records = []
     for rpm in speeds:
         frame = vt.simulate(rpm, params=TRUTH, angles_deg=angles).frame
-        channels = {c: frame[c].to_numpy() + rng.normal(0.0, s, angles.size)
-                    for c, s in SIGMA.items()}
-        records.append(make_record(angles, rpm, channels,
-                                   {"source": "synthetic (valveid model)", "seed": seed}))
+        channels = {
+            c: frame[c].to_numpy() + rng.normal(0.0, s, angles.size) for c, s in SIGMA.items()
+        }
+        records.append(
+            make_record(
+                angles, rpm, channels, {"source": "synthetic (valveid model)", "seed": seed}
+            )
+        )
     return records
 
 
@@ -73,8 +77,10 @@ def test_starts_statistics_and_diagnostics(fitted):
     problem, result = fitted
     assert len(result.starts) == 3
     assert result.starts[0]["start"] == problem.values(problem.default_theta())
-    assert all({"start", "value", "chi_square", "success", "message", "nfev"} <= set(s)
-               for s in result.starts)
+    assert all(
+        {"start", "value", "chi_square", "success", "message", "nfev"} <= set(s)
+        for s in result.starts
+    )
     assert result.chi_square <= min(s["chi_square"] for s in result.starts) + 1e-6
     corr = np.array(result.correlation)
     assert corr.shape == (5, 5)
@@ -97,9 +103,20 @@ def test_json_round_trip_and_layout(fitted, tmp_path):
     path = tmp_path / "fit.json"
     result.to_json(path)
     raw = json.loads(path.read_text())
-    assert list(raw)[:12] == ["format", "parameters", "correlation", "fisher_eigenvalues",
-                              "condition_number", "noise_sigma", "aic", "bic", "record_rms",
-                              "identifiability", "success", "message"]
+    assert list(raw)[:12] == [
+        "format",
+        "parameters",
+        "correlation",
+        "fisher_eigenvalues",
+        "condition_number",
+        "noise_sigma",
+        "aic",
+        "bic",
+        "record_rms",
+        "identifiability",
+        "success",
+        "message",
+    ]
     assert {"problem", "starts", "seed", "version"} <= set(raw)
     assert set(raw["parameters"]["alpha"]) == {"value", "stderr", "bounds"}
     again = FitResult.from_json(path)
@@ -159,12 +176,18 @@ def test_result_json_refers_to_record_files_relative_to_itself(default_vt, tmp_p
     (work / "data").mkdir(parents=True)
     (work / "out").mkdir()
     write_record(work / "data" / "r.csv", noisy_records(default_vt, (1500.0,), 6.0, seed=2)[0])
-    problem = Problem([read_record(work / "data" / "r.csv")], default_vt, free=["alpha"],
-                      fixed={k: v for k, v in TRUTH.items() if k != "alpha"}, noise=SIGMA)
+    problem = Problem(
+        [read_record(work / "data" / "r.csv")],
+        default_vt,
+        free=["alpha"],
+        fixed={k: v for k, v in TRUTH.items() if k != "alpha"},
+        noise=SIGMA,
+    )
     result = fit(problem, starts=1, seed=0)
     result.to_json(work / "out" / "fit.json")
     assert json.loads((work / "out" / "fit.json").read_text())["problem"]["records"] == [
-        {"path": "../data/r.csv"}]
+        {"path": "../data/r.csv"}
+    ]
     moved = tmp_path / "moved"
     (work).rename(moved)
     again = FitResult.from_json(moved / "out" / "fit.json")
@@ -180,12 +203,21 @@ def test_phase_and_offset_nuisance_are_recovered(default_vt):
     lift = frame["valve_lift_mm"].to_numpy() + offset + rng.normal(0, 0.002, angles.size)
     tappet = frame["tappet_disp_mm"].to_numpy() + rng.normal(0, 0.0005, angles.size)
     record = make_record(angles, 2000.0, {"valve_lift_mm": lift, "tappet_disp_mm": tappet})
-    problem = Problem([record], default_vt, free=["alpha"],
-                      fixed={k: v for k, v in TRUTH.items() if k != "alpha"},
-                      nuisance=True, noise={"valve_lift_mm": 0.002})  # tappet noise estimated
+    problem = Problem(
+        [record],
+        default_vt,
+        free=["alpha"],
+        fixed={k: v for k, v in TRUTH.items() if k != "alpha"},
+        nuisance=True,
+        noise={"valve_lift_mm": 0.002},
+    )  # tappet noise estimated
     result = fit(problem, starts=2, seed=3)
-    truth = {"alpha": 0.6, "phase_r0": phase, "offset_valve_lift_mm_r0": offset,
-             "offset_tappet_disp_mm_r0": 0.0}
+    truth = {
+        "alpha": 0.6,
+        "phase_r0": phase,
+        "offset_valve_lift_mm_r0": offset,
+        "offset_tappet_disp_mm_r0": 0.0,
+    }
     for name, value in truth.items():
         assert abs(result.values[name] - value) < 3 * result.stderr[name], name
         assert result.verdicts[name] == "identifiable", name
@@ -200,8 +232,12 @@ def test_interrupted_multistart_continues_from_its_journal(default_vt, tmp_path,
     from valveid.identification import least_squares
 
     records = noisy_records(default_vt, (1500.0,), 2.0, seed=3)
-    problem = Problem(records, default_vt, free=["alpha", "beta"],
-                      noise={"valve_lift_mm": 0.002, "tappet_disp_mm": 0.0005})
+    problem = Problem(
+        records,
+        default_vt,
+        free=["alpha", "beta"],
+        noise={"valve_lift_mm": 0.002, "tappet_disp_mm": 0.0005},
+    )
     whole = fit(problem, starts=4, seed=2)
     journal = tmp_path / "fit.json.starts.jsonl"
     real = least_squares._minimize
@@ -234,7 +270,6 @@ def test_python_api_mirrors_the_cli(default_vt, tmp_path):
     records = noisy_records(default_vt, (1500.0,), 2.0, seed=4)
     result = valveid.fit(records, free=["alpha", "beta"], starts=2, seed=1, profile=False)
     assert isinstance(result, valveid.FitResult) and result.success
-    posterior = result.sample(tmp_path / "post.h5", walkers=6, max_steps=40, check_every=20,
-                              seed=1)
+    posterior = result.sample(tmp_path / "post.h5", walkers=6, max_steps=40, check_every=20, seed=1)
     assert isinstance(posterior, valveid.Posterior)
     assert list(posterior.names) == ["alpha", "beta"] and posterior.steps == 40

@@ -26,8 +26,10 @@ def synthetic(vt, rpm, *, step=4.0, phase_deg=0.0, offset_mm=0.0, start=-180.0):
     """Noise-free record of valve lift and tappet displacement made by the model."""
     angles = np.arange(start, start + 360.0, step)
     frame = vt.simulate(rpm, params=TRUTH, angles_deg=angles + phase_deg).frame
-    channels = {"valve_lift_mm": frame["valve_lift_mm"].to_numpy() + offset_mm,
-                "tappet_disp_mm": frame["tappet_disp_mm"].to_numpy()}
+    channels = {
+        "valve_lift_mm": frame["valve_lift_mm"].to_numpy() + offset_mm,
+        "tappet_disp_mm": frame["tappet_disp_mm"].to_numpy(),
+    }
     return make_record(angles, rpm, channels, {"source": "synthetic (valveid model)"})
 
 
@@ -65,8 +67,12 @@ def test_unknown_names_are_rejected_with_the_valid_ones(default_vt, records):
     with pytest.raises(ParameterError, match="leave the registry bounds"):
         Problem(records, default_vt, free=["alpha"], bounds={"alpha": (-0.5, 0.9)})
     with pytest.raises(ParameterError, match="free names: alpha"):
-        Problem(records, default_vt, free=["alpha"], priors={"beta": {"dist": "uniform",
-                                                                        "lower": 0, "upper": 1}})
+        Problem(
+            records,
+            default_vt,
+            free=["alpha"],
+            priors={"beta": {"dist": "uniform", "lower": 0, "upper": 1}},
+        )
     with pytest.raises(ConfigError, match="unknown dist 'gamma'"):
         Problem(records, default_vt, free=["alpha"], priors={"alpha": {"dist": "gamma"}})
     with pytest.raises(ConfigError, match="valid: phase, offset"):
@@ -77,9 +83,16 @@ def test_unknown_names_are_rejected_with_the_valid_ones(default_vt, records):
 
 def test_nuisance_names_follow_registry_names(default_vt, records):
     prob = Problem(records, default_vt, free=["alpha", "beta"], nuisance=True, noise=NOISE)
-    assert prob.names == ["alpha", "beta",
-                          "offset_valve_lift_mm_r0", "offset_tappet_disp_mm_r0", "phase_r0",
-                          "offset_valve_lift_mm_r1", "offset_tappet_disp_mm_r1", "phase_r1"]
+    assert prob.names == [
+        "alpha",
+        "beta",
+        "offset_valve_lift_mm_r0",
+        "offset_tappet_disp_mm_r0",
+        "phase_r0",
+        "offset_valve_lift_mm_r1",
+        "offset_tappet_disp_mm_r1",
+        "phase_r1",
+    ]
     bounds = dict(zip(prob.names, prob.bounds.tolist(), strict=True))
     assert bounds["phase_r1"] == [-2.0, 2.0]
     assert bounds["offset_tappet_disp_mm_r0"] == [-0.2, 0.2]
@@ -96,10 +109,14 @@ def test_predict_matches_an_independent_solve(default_vt, records, problem):
 
 def test_phase_and_offset_nuisance_reproduce_a_shifted_record(default_vt):
     rec = synthetic(default_vt, 1500.0, step=3.0, phase_deg=0.7, offset_mm=0.05, start=-150.3)
-    prob = Problem([rec], default_vt, free=["alpha"], fixed={k: v for k, v in TRUTH.items()
-                                                              if k != "alpha"},
-                   nuisance={"phase": True, "offset": True, "offset_channels": ["valve_lift_mm"]},
-                   noise=NOISE)
+    prob = Problem(
+        [rec],
+        default_vt,
+        free=["alpha"],
+        fixed={k: v for k, v in TRUTH.items() if k != "alpha"},
+        nuisance={"phase": True, "offset": True, "offset_channels": ["valve_lift_mm"]},
+        noise=NOISE,
+    )
     assert prob.names == ["alpha", "offset_valve_lift_mm_r0", "phase_r0"]
     pred = prob.predict([0.6, 0.05, 0.7], 0)
     assert np.max(np.abs(pred["valve_lift_mm"] - rec.channels["valve_lift_mm"])) < 2e-4
@@ -137,17 +154,24 @@ def test_log_posterior_outside_the_box_is_minus_inf_without_solving(problem):
 
 
 def test_priors_normal_lognormal_and_uniform(default_vt, records):
-    prob = Problem(records, default_vt, free=["alpha", "c_cam", "beta"], noise=NOISE,
-                   priors={"alpha": {"dist": "normal", "mu": 0.5, "sigma": 0.1},
-                           "c_cam": {"dist": "lognormal", "mu": float(np.log(200.0)),
-                                     "sigma": 0.5},
-                           "beta": {"dist": "uniform", "lower": 0.2, "upper": 0.7}})
+    prob = Problem(
+        records,
+        default_vt,
+        free=["alpha", "c_cam", "beta"],
+        noise=NOISE,
+        priors={
+            "alpha": {"dist": "normal", "mu": 0.5, "sigma": 0.1},
+            "c_cam": {"dist": "lognormal", "mu": float(np.log(200.0)), "sigma": 0.5},
+            "beta": {"dist": "uniform", "lower": 0.2, "upper": 0.7},
+        },
+    )
     assert prob.bounds[2].tolist() == [0.2, 0.7]
     lp = prob.log_prior(np.array([[0.5, 200.0, 0.3], [0.6, 200.0, 0.3], [0.5, 200.0, 0.8]]))
     assert lp[0] - lp[1] == pytest.approx(0.5)  # one sigma in alpha
     assert lp[2] == -np.inf  # beta outside its uniform prior
-    expected = (-np.log(0.1 * np.sqrt(2 * np.pi)) - np.log(200.0 * 0.5 * np.sqrt(2 * np.pi))
-                - np.log(0.5))
+    expected = (
+        -np.log(0.1 * np.sqrt(2 * np.pi)) - np.log(200.0 * 0.5 * np.sqrt(2 * np.pi)) - np.log(0.5)
+    )
     assert lp[0] == pytest.approx(expected)
 
 
@@ -156,8 +180,9 @@ def test_failed_solves_give_minus_inf_and_are_counted(problem, monkeypatch):
     original = ForwardModel.solve_vectors
 
     def failing(self, cam_rpm, pvecs, *, angle_rad, settings, y0=None):
-        states, status, revs = original(self, cam_rpm, pvecs, angle_rad=angle_rad,
-                                        settings=settings, y0=y0)
+        states, status, revs = original(
+            self, cam_rpm, pvecs, angle_rad=angle_rad, settings=settings, y0=y0
+        )
         status = status.copy()
         status[0] = NONFINITE  # the first set of every batch fails
         return states, status, revs
@@ -181,9 +206,15 @@ def test_to_dict_from_dict_round_trip_with_files(default_vt, records, tmp_path):
     from valveid.io.records import read_record
 
     recs = [read_record(p) for p in paths]
-    prob = Problem(recs, default_vt, free=["alpha", "beta", "c_cam"], nuisance=True,
-                   noise=NOISE, fixed={"c_seat": 700.0},
-                   priors={"alpha": {"dist": "normal", "mu": 0.6, "sigma": 0.2}})
+    prob = Problem(
+        recs,
+        default_vt,
+        free=["alpha", "beta", "c_cam"],
+        nuisance=True,
+        noise=NOISE,
+        fixed={"c_seat": 700.0},
+        priors={"alpha": {"dist": "normal", "mu": 0.6, "sigma": 0.2}},
+    )
     d = prob.to_dict(base_dir=tmp_path)
     assert d["records"] == [{"path": "data/rec0.csv"}, {"path": "data/rec1.csv"}]
     assert d["valvetrain"]["file"] == "default"
@@ -214,8 +245,13 @@ def test_valve_velocity_channel_is_interpolated(default_vt):
     angles = np.arange(-100.0, 100.0, 1.3)
     frame = default_vt.simulate(2000.0, params=TRUTH, angles_deg=angles).frame
     rec = make_record(angles, 2000.0, {"valve_velocity_m_s": frame["valve_velocity_m_s"]})
-    prob = Problem([rec], default_vt, free=["alpha"], noise={"valve_velocity_m_s": 0.01},
-                   fixed={k: v for k, v in TRUTH.items() if k != "alpha"})
+    prob = Problem(
+        [rec],
+        default_vt,
+        free=["alpha"],
+        noise={"valve_velocity_m_s": 0.01},
+        fixed={k: v for k, v in TRUTH.items() if k != "alpha"},
+    )
     pred = prob.predict([0.6], 0)["valve_velocity_m_s"]
     data = rec.channels["valve_velocity_m_s"]
     assert np.max(np.abs(pred - data)) < 0.01 * np.max(np.abs(data))
@@ -230,10 +266,18 @@ def test_shared_nuisance_is_one_phase_and_one_offset_per_channel_for_all_records
     from valveid.identification.workflow import demo_dataset_dir
 
     records = [valveid.read_record(p) for p in sorted(demo_dataset_dir().glob("rec_*.csv"))[:3]]
-    shared = Problem(records, valveid.Valvetrain.default(), free=["alpha"],
-                     nuisance={"phase": True, "offset": True, "shared": True})
-    assert shared.names == ["alpha", "offset_valve_lift_mm_shared",
-                            "offset_tappet_disp_mm_shared", "phase_shared"]
+    shared = Problem(
+        records,
+        valveid.Valvetrain.default(),
+        free=["alpha"],
+        nuisance={"phase": True, "offset": True, "shared": True},
+    )
+    assert shared.names == [
+        "alpha",
+        "offset_valve_lift_mm_shared",
+        "offset_tappet_disp_mm_shared",
+        "phase_shared",
+    ]
     assert all(shared.nuisance_columns(i) == shared.nuisance_columns(0) for i in range(3))
     separate = Problem(records, valveid.Valvetrain.default(), free=["alpha"], nuisance=True)
     assert len(separate.names) == 1 + 3 * 3
@@ -242,7 +286,8 @@ def test_shared_nuisance_is_one_phase_and_one_offset_per_channel_for_all_records
 
 
 def test_sampling_problem_warm_starts_from_the_estimate_and_agrees_with_cold_starts(
-        problem, monkeypatch):
+    problem, monkeypatch
+):
     from valveid.identification.problem import SAMPLE_SETTINGS
 
     theta = truth_theta(problem)
@@ -271,7 +316,9 @@ def test_sampling_problem_warm_starts_from_the_estimate_and_agrees_with_cold_sta
     revs_warm = sum(revolutions)
     # the same periodic state within the settling tolerance: the log-likelihoods agree far
     # inside the posterior's scale (a 1-sigma step changes them by 0.5)
-    print(f"\nrevolutions cold {revs_cold} warm {revs_warm}; max |dlogL| "
-          f"{np.max(np.abs(ll_warm - ll_cold)):.2e}")
+    print(
+        f"\nrevolutions cold {revs_cold} warm {revs_warm}; max |dlogL| "
+        f"{np.max(np.abs(ll_warm - ll_cold)):.2e}"
+    )
     np.testing.assert_allclose(ll_warm, ll_cold, atol=0.02, rtol=0)
     assert revs_warm < 0.8 * revs_cold, (revs_warm, revs_cold)

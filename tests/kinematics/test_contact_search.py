@@ -72,8 +72,9 @@ def solved(default_vt):
     return theta, solve_contact(default_vt.cam, default_vt.geometry, theta)
 
 
-@pytest.mark.parametrize("k", range(CAM_ANGLES_DEG.size),
-                         ids=[f"{a:.1f}deg" for a in CAM_ANGLES_DEG])
+@pytest.mark.parametrize(
+    "k", range(CAM_ANGLES_DEG.size), ids=[f"{a:.1f}deg" for a in CAM_ANGLES_DEG]
+)
 def test_pad_touches_cam_without_cutting_into_it(default_vt, solved, k):
     """Over all 20000 profile samples the nearest is one pad radius from the pad centre.
 
@@ -143,15 +144,18 @@ def test_rocker_ratio_and_valve_lift_recomputed_from_geometry(default_vt):
     rel = np.array([g.valve_end_x_m - g.pivot_x_m, g.valve_end_y_m - g.pivot_y_m])
     ex = g.pivot_x_m + np.cos(phi) * rel[0] - np.sin(phi) * rel[1]
     ey = g.pivot_y_m + np.sin(phi) * rel[0] + np.cos(phi) * rel[1]
-    contact_x = np.array([
-        nearest_on_cam(default_vt.cam, t, np.array([x, y]))[0][0]
-        for t, x, y in zip(c.cam_angle_rad, c.pad_center_x_m, c.pad_center_y_m, strict=True)
-    ])
+    contact_x = np.array(
+        [
+            nearest_on_cam(default_vt.cam, t, np.array([x, y]))[0][0]
+            for t, x, y in zip(c.cam_angle_rad, c.pad_center_x_m, c.pad_center_y_m, strict=True)
+        ]
+    )
     ratio = (ex - g.pivot_x_m) / (contact_x - g.pivot_x_m)
     np.testing.assert_allclose(kin.rocker_ratio, ratio, rtol=1e-6)
     np.testing.assert_allclose(kin.valve_lift_m, ey - g.valve_end_y_m, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(kin.valve_lift_m, kin.effective_cam_lift_m * kin.rocker_ratio,
-                               rtol=0, atol=1e-15)
+    np.testing.assert_allclose(
+        kin.valve_lift_m, kin.effective_cam_lift_m * kin.rocker_ratio, rtol=0, atol=1e-15
+    )
     # the lift event is really covered: the follower turns and the ratio varies
     assert np.ptp(kin.rocker_ratio) > 0.5
 

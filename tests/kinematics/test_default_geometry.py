@@ -89,8 +89,16 @@ def test_cam_that_outgrows_the_pad_arm_is_refused_naming_the_angle(default_vt):
 
 
 def test_follower_geometry_rejects_unreachable_base_pose_directly():
-    g = FollowerGeometry(pivot_x_m=0.0, pivot_y_m=0.2, pad_radius_m=0.01, pad_arm_m=0.02,
-                         valve_end_x_m=0.05, valve_end_y_m=0.2, valve_end_radius_m=0.01,
-                         mass_center_x_m=0.02, mass_center_y_m=0.2)
+    g = FollowerGeometry(
+        pivot_x_m=0.0,
+        pivot_y_m=0.2,
+        pad_radius_m=0.01,
+        pad_arm_m=0.02,
+        valve_end_x_m=0.05,
+        valve_end_y_m=0.2,
+        valve_end_radius_m=0.01,
+        mass_center_x_m=0.02,
+        mass_center_y_m=0.2,
+    )
     with pytest.raises(GeometryError, match="cannot reach"):
         g.pad_center_base(0.018)

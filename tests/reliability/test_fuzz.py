@@ -32,15 +32,66 @@ from valveid.errors import ParameterError, ValveidError
 
 COUNTS: collections.Counter = collections.Counter()
 
-FUZZ = settings(derandomize=True, deadline=None, database=None,
-                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
-                                       HealthCheck.function_scoped_fixture])
+FUZZ = settings(
+    derandomize=True,
+    deadline=None,
+    database=None,
+    suppress_health_check=[
+        HealthCheck.too_slow,
+        HealthCheck.data_too_large,
+        HealthCheck.function_scoped_fixture,
+    ],
+)
 
-SPECIAL_NUMBERS = ("1e308", "-1e308", "1e309", "-1e309", "nan", "NaN", "inf", "-inf",
-                   "Infinity", "1e-320", "-0", "0", "1,5", "0x1F", "", " ", "1e", "--1",
-                   "99999999999999999999999999", "1_000", "12abc", "٣")
-INSERTIONS = (",", "\n", "#", "-", "e", "9", ".", " ", '"', "\x00", "é", "\ufeff", "\r",
-              ",,", "nan", "inf", "1e308", ";", "\t", "=", "[", "]", "'")
+SPECIAL_NUMBERS = (
+    "1e308",
+    "-1e308",
+    "1e309",
+    "-1e309",
+    "nan",
+    "NaN",
+    "inf",
+    "-inf",
+    "Infinity",
+    "1e-320",
+    "-0",
+    "0",
+    "1,5",
+    "0x1F",
+    "",
+    " ",
+    "1e",
+    "--1",
+    "99999999999999999999999999",
+    "1_000",
+    "12abc",
+    "٣",
+)
+INSERTIONS = (
+    ",",
+    "\n",
+    "#",
+    "-",
+    "e",
+    "9",
+    ".",
+    " ",
+    '"',
+    "\x00",
+    "é",
+    "\ufeff",
+    "\r",
+    ",,",
+    "nan",
+    "inf",
+    "1e308",
+    ";",
+    "\t",
+    "=",
+    "[",
+    "]",
+    "'",
+)
 NUMBER = re.compile(r"-?\d+(?:\.\d+)?(?:e[-+]?\d+)?")
 
 
@@ -66,21 +117,29 @@ def _one_mutation(text: str, headers: tuple[str, ...]):
     return st.one_of(
         st.integers(0, n).map(lambda k: text[:k]),  # truncated
         st.lists(st.integers(0, max(n - 1, 0)), min_size=1, max_size=6).map(
-            lambda ks: "".join(c for i, c in enumerate(text) if i not in set(ks))),  # deleted
+            lambda ks: "".join(c for i, c in enumerate(text) if i not in set(ks))
+        ),  # deleted
         st.tuples(st.integers(0, n), st.sampled_from(INSERTIONS)).map(
-            lambda a: text[: a[0]] + a[1] + text[a[0]:]),  # inserted
+            lambda a: text[: a[0]] + a[1] + text[a[0] :]
+        ),  # inserted
         st.tuples(st.integers(0, 10**6), st.sampled_from(SPECIAL_NUMBERS)).map(
-            lambda a: _replace_number(text, *a)),  # a number replaced
+            lambda a: _replace_number(text, *a)
+        ),  # a number replaced
         st.tuples(st.integers(0, len(lines) - 1), st.integers(0, len(lines) - 1)).map(
-            lambda ab: "\n".join(_swap(lines, *ab))),  # two lines swapped
+            lambda ab: "\n".join(_swap(lines, *ab))
+        ),  # two lines swapped
         st.integers(0, len(lines) - 1).map(
-            lambda i: "\n".join(lines[: i + 1] + lines[i:])),  # a line repeated
+            lambda i: "\n".join(lines[: i + 1] + lines[i:])
+        ),  # a line repeated
         st.integers(0, len(lines) - 1).map(
-            lambda i: "\n".join(lines[:i] + lines[i + 1:])),  # a line removed
+            lambda i: "\n".join(lines[:i] + lines[i + 1 :])
+        ),  # a line removed
         st.sampled_from(headers or ("x",)).map(lambda h: _replace_header(text, h)),
         st.sampled_from(("utf-16", "utf-16-le", "latin-1", "cp1252", "utf-8-sig")).map(
             lambda enc: ("# Ölmessung, Prüfstand Nr. 3 – µm ∆\n" + text).encode(
-                enc, errors="replace")),  # another encoding, with non-ASCII
+                enc, errors="replace"
+            )
+        ),  # another encoding, with non-ASCII
         st.binary(max_size=400),  # random bytes
         st.sampled_from((b"", b"\n", b"   \n\n", b"\xef\xbb\xbf", b"\x00" * 16)),  # empty-ish
         st.binary(min_size=1, max_size=64).map(lambda b: text.encode() + b),  # binary tail
@@ -92,7 +151,7 @@ def _replace_number(text: str, which: int, new: str) -> str:
     if not matches:
         return text
     m = matches[which % len(matches)]
-    return text[: m.start()] + new + text[m.end():]
+    return text[: m.start()] + new + text[m.end() :]
 
 
 def _swap(lines: list[str], a: int, b: int) -> list[str]:
@@ -140,30 +199,48 @@ def record_texts(folder) -> tuple[str, str]:
 
     res = Valvetrain.default().simulate(1500.0, step_deg=2.0)
     frame = res.frame
-    rec = make_record(frame["cam_angle_deg"], 1500.0,
-                      {"valve_lift_mm": frame["valve_lift_mm"],
-                       "tappet_disp_mm": frame["tappet_disp_mm"]},
-                      {"engine": "A", "cylinder": 2})
+    rec = make_record(
+        frame["cam_angle_deg"],
+        1500.0,
+        {"valve_lift_mm": frame["valve_lift_mm"], "tappet_disp_mm": frame["tappet_disp_mm"]},
+        {"engine": "A", "cylinder": 2},
+    )
     path = folder / "valid_record.csv"
     write_record(path, rec)
     by_angle = path.read_text()
     t = frame["time_s"].to_numpy()
     rows = "\n".join(f"{ti!r},{v!r}" for ti, v in zip(t, frame["valve_lift_mm"], strict=True))
-    by_time = (f"# cam_rpm: 1500.0\n# cam_angle_at_t0_deg: {frame['cam_angle_deg'].iloc[0]!r}\n"
-               f"time_s,valve_lift_mm\n{rows}\n")
+    by_time = (
+        f"# cam_rpm: 1500.0\n# cam_angle_at_t0_deg: {frame['cam_angle_deg'].iloc[0]!r}\n"
+        f"time_s,valve_lift_mm\n{rows}\n"
+    )
     return by_angle, by_time
 
 
-LIFT_HEADERS = ("cam_angle_deg,cam_lift_in", "cam_angle_rad,cam_lift_mm", "angle,lift",
-                "cam_angle_deg,cam_angle_deg", "cam_lift_mm,cam_lift_mm",
-                "cam_angle_deg,cam_lift_mm,cam_lift_mm", "cam_lift_mm,cam_angle_deg",
-                "Cam Angle (deg),Lift (mm)", "cam_angle_deg", "")
-RECORD_HEADERS = ("cam_angle_deg,valve_lift_m,tappet_disp_mm", "cam_angle_rad,valve_lift_mm",
-                  "cam_angle_deg,valve_lift_mm,valve_lift_mm",
-                  "cam_angle_deg,cam_angle_deg,tappet_disp_mm",
-                  "time_ms,valve_lift_mm,tappet_disp_mm", "cam_angle_deg,valve_lift_um,x",
-                  "valve_lift_mm,cam_angle_deg,tappet_disp_mm", "cam_angle_deg,,",
-                  "cam_angle_deg,valve_velocity_mm_s,tappet_disp_mm", "")
+LIFT_HEADERS = (
+    "cam_angle_deg,cam_lift_in",
+    "cam_angle_rad,cam_lift_mm",
+    "angle,lift",
+    "cam_angle_deg,cam_angle_deg",
+    "cam_lift_mm,cam_lift_mm",
+    "cam_angle_deg,cam_lift_mm,cam_lift_mm",
+    "cam_lift_mm,cam_angle_deg",
+    "Cam Angle (deg),Lift (mm)",
+    "cam_angle_deg",
+    "",
+)
+RECORD_HEADERS = (
+    "cam_angle_deg,valve_lift_m,tappet_disp_mm",
+    "cam_angle_rad,valve_lift_mm",
+    "cam_angle_deg,valve_lift_mm,valve_lift_mm",
+    "cam_angle_deg,cam_angle_deg,tappet_disp_mm",
+    "time_ms,valve_lift_mm,tappet_disp_mm",
+    "cam_angle_deg,valve_lift_um,x",
+    "valve_lift_mm,cam_angle_deg,tappet_disp_mm",
+    "cam_angle_deg,,",
+    "cam_angle_deg,valve_velocity_mm_s,tappet_disp_mm",
+    "",
+)
 
 
 def _write(folder: Path, name: str, data: bytes) -> Path:
@@ -189,8 +266,11 @@ UNNAMED_GEOMETRY: tuple[str, ...] = ()  # all fixed: geometry errors now name th
 def _known_bug(exc: BaseException) -> str | None:
     import traceback
 
-    frames = [f for f in traceback.extract_tb(exc.__traceback__)
-              if "valveid" in Path(f.filename).parts and "tests" not in Path(f.filename).parts]
+    frames = [
+        f
+        for f in traceback.extract_tb(exc.__traceback__)
+        if "valveid" in Path(f.filename).parts and "tests" not in Path(f.filename).parts
+    ]
     if not frames:
         return None
     last = frames[-1]  # the innermost frame in valveid
@@ -262,13 +342,42 @@ def test_read_record_parses_or_refuses(folder, record_texts, data, which):
     assert np.all(np.isfinite(rec.time_s))
 
 
-TOML_VALUES = ("-1.0", "0.0", "0", "nan", "inf", "-inf", "+inf", "1e308", "-1e308", "1e-320",
-               '"text"', "true", "[1, 2]", "{}", "99999999999999999999", "1.5", "2.5e3", "-0.0",
-               '"default"', '"missing.csv"', "0x10", "1979-05-27")
-TOML_EXTRA = ("[parameters]\nalpha = 1.5", "[parameters]\nk_cam = -1.0", "[parameters]\nnosuch = 1",
-              "[parameters]\nc_cam = nan", "[parameters]\nvalve_mass = 0.0",
-              "[parameters]\nc_seat = 1e308", "[parameters]\nbeta = 0.5", "[extra]\nx = 1",
-              "[cam]\nlift_table = \"other.csv\"", "[masses]\nvalve_kg = 1.0")
+TOML_VALUES = (
+    "-1.0",
+    "0.0",
+    "0",
+    "nan",
+    "inf",
+    "-inf",
+    "+inf",
+    "1e308",
+    "-1e308",
+    "1e-320",
+    '"text"',
+    "true",
+    "[1, 2]",
+    "{}",
+    "99999999999999999999",
+    "1.5",
+    "2.5e3",
+    "-0.0",
+    '"default"',
+    '"missing.csv"',
+    "0x10",
+    "1979-05-27",
+)
+TOML_EXTRA = (
+    "[parameters]\nalpha = 1.5",
+    "[parameters]\nk_cam = -1.0",
+    "[parameters]\nnosuch = 1",
+    "[parameters]\nc_cam = nan",
+    "[parameters]\nvalve_mass = 0.0",
+    "[parameters]\nc_seat = 1e308",
+    "[parameters]\nbeta = 0.5",
+    "[extra]\nx = 1",
+    '[cam]\nlift_table = "other.csv"',
+    "[masses]\nvalve_kg = 1.0",
+)
 
 
 @st.composite
@@ -282,7 +391,7 @@ def fuzzed_toml(draw, base: str) -> bytes:
         for _ in range(draw(st.integers(1, 3))):
             i = draw(st.sampled_from(keys))
             key, _, rest = lines[i].partition("=")
-            comment = rest[rest.index("#"):] if "#" in rest else ""
+            comment = rest[rest.index("#") :] if "#" in rest else ""
             lines[i] = f"{key}= {draw(st.sampled_from(TOML_VALUES))}  {comment}"
         return "\n".join(lines).encode()
     return (base + "\n" + draw(st.sampled_from(TOML_EXTRA)) + "\n").encode()
@@ -362,8 +471,9 @@ def _check_cli(rc: int, err: str, path: Path, what: str) -> None:
         COUNTS[f"{what}: known bug (geometry error without the file name)"] += 1
         return
     # the fuzzed file, or a file it names (a lift table relative to a valve-train file)
-    assert path.name in lines[0] or str(path.parent) in lines[0], \
+    assert path.name in lines[0] or str(path.parent) in lines[0], (
         f"the error does not name {path.name}: {lines[0]}"
+    )
     COUNTS[f"{what}: refused"] += 1
 
 
@@ -393,8 +503,9 @@ def test_cli_valvetrain_file(folder, data):
 def test_cli_cam_file(folder, lift_text, data):
     path = _write(folder, "cli_cam.csv", data.draw(mutated(lift_text, LIFT_HEADERS)))
     COUNTS["CLI --cam: cases"] += 1
-    rc, err = _run_cli(["kinematics", "--cam", str(path), "--step-deg", "2",
-                        "-o", str(folder / "cli_kin.csv")])
+    rc, err = _run_cli(
+        ["kinematics", "--cam", str(path), "--step-deg", "2", "-o", str(folder / "cli_kin.csv")]
+    )
     _check_cli(rc, err, path, "CLI --cam")
 
 
@@ -428,12 +539,22 @@ def fit_cli(monkeypatch):
 @settings(FUZZ, max_examples=200)
 @given(data=st.data(), which=st.sampled_from([0, 1]))
 def test_cli_fit_record(folder, record_texts, fit_cli, data, which):
-    path = _write(folder, "cli_record.csv", data.draw(mutated(record_texts[which],
-                                                              RECORD_HEADERS)))
+    path = _write(folder, "cli_record.csv", data.draw(mutated(record_texts[which], RECORD_HEADERS)))
     COUNTS["CLI fit RECORD: cases"] += 1
     try:
-        rc, err = _run_cli(["fit", str(path), "--free", "alpha", "--starts", "1",
-                            "--no-profile", "-o", str(folder / "cli_fit.json")])
+        rc, err = _run_cli(
+            [
+                "fit",
+                str(path),
+                "--free",
+                "alpha",
+                "--starts",
+                "1",
+                "--no-profile",
+                "-o",
+                str(folder / "cli_fit.json"),
+            ]
+        )
     except _Fitted:
         COUNTS["CLI fit RECORD: accepted"] += 1
         return
@@ -449,8 +570,18 @@ def test_fit_cli_reads_set_option(folder, record_texts, monkeypatch):
     monkeypatch.setattr(workflow, "run_fit", no_fit)
     path = _write(folder, "set_record.csv", record_texts[0].encode())
     with pytest.raises(_Fitted):
-        _run_cli(["fit", str(path), "--set", "c_seat=700", "--free", "alpha", "-o",
-                  str(folder / "set_fit.json")])
+        _run_cli(
+            [
+                "fit",
+                str(path),
+                "--set",
+                "c_seat=700",
+                "--free",
+                "alpha",
+                "-o",
+                str(folder / "set_fit.json"),
+            ]
+        )
 
 
 # --------------------------------------------------------------------------------------------
@@ -480,22 +611,42 @@ def _bad_value(name: str):
 
     s = REGISTRY[name]
     span = max(abs(s.upper - s.lower), 1.0)
-    below = st.floats(-1e308, s.lower, exclude_max=True, allow_nan=False) if s.lower > -1e308 \
+    below = (
+        st.floats(-1e308, s.lower, exclude_max=True, allow_nan=False)
+        if s.lower > -1e308
         else st.nothing()
+    )
     above = st.floats(s.upper, 1e308, exclude_min=True, allow_nan=False)
-    return st.one_of(below, above, st.sampled_from([math.nan, math.inf, -math.inf,
-                                                    s.lower - 1e-9 * span, -s.upper]))
+    return st.one_of(
+        below,
+        above,
+        st.sampled_from([math.nan, math.inf, -math.inf, s.lower - 1e-9 * span, -s.upper]),
+    )
 
 
-PHYSICAL_SAMPLE = ("valve_mass", "follower_mass", "tappet_mass", "follower_inertia", "k_cam",
-                   "k_valve", "k_tappet", "k_seat", "spring_rate", "spring_preload", "c_cam",
-                   "c_seat", "alpha", "beta", "tappet_ct", "spring_f0")
+PHYSICAL_SAMPLE = (
+    "valve_mass",
+    "follower_mass",
+    "tappet_mass",
+    "follower_inertia",
+    "k_cam",
+    "k_valve",
+    "k_tappet",
+    "k_seat",
+    "spring_rate",
+    "spring_preload",
+    "c_cam",
+    "c_seat",
+    "alpha",
+    "beta",
+    "tappet_ct",
+    "spring_f0",
+)
 
 
 @settings(FUZZ, max_examples=200)
 @given(data=st.data(), name=st.sampled_from(PHYSICAL_SAMPLE))
-def test_simulate_refuses_impossible_parameters_before_solving(default_vt, no_solver, data,
-                                                               name):
+def test_simulate_refuses_impossible_parameters_before_solving(default_vt, no_solver, data, name):
     value = data.draw(_bad_value(name))
     COUNTS["params= out of bounds: cases"] += 1
     with pytest.raises(ParameterError, match=name):
@@ -510,21 +661,47 @@ def test_cli_set_refuses_impossible_parameters_before_solving(folder, no_solver,
     COUNTS["--set out of bounds: cases"] += 1
     # repr, or the shortest exponent form that still rounds outside the bounds
     text = repr(value) if not data.draw(st.booleans()) else f"{value:.17e}"
-    rc, err = _run_cli(["simulate", "--cam-rpm", "1500", "--set", f"{name}={text}",
-                        "-o", str(folder / "set_sim.csv")])
+    rc, err = _run_cli(
+        [
+            "simulate",
+            "--cam-rpm",
+            "1500",
+            "--set",
+            f"{name}={text}",
+            "-o",
+            str(folder / "set_sim.csv"),
+        ]
+    )
     lines = err.strip().splitlines()
     assert rc == 2 and len(lines) == 1 and lines[0].startswith("valveid: error: --set")
     assert name in lines[0] and "Traceback" not in err
     COUNTS["--set out of bounds: refused"] += 1
 
 
-@pytest.mark.parametrize("item", ["alpha=-0.1", "alpha=1.01", "beta=2", "valve_mass=-0.08",
-                                  "k_cam=-8e7", "k_valve=0", "c_cam=-1", "spring_rate=nan",
-                                  "c_seat=inf", "alpha=abc", "alpha=", "=1", "alpha",
-                                  "nosuch=1", "alpha=0.5,beta=0.2"])
+@pytest.mark.parametrize(
+    "item",
+    [
+        "alpha=-0.1",
+        "alpha=1.01",
+        "beta=2",
+        "valve_mass=-0.08",
+        "k_cam=-8e7",
+        "k_valve=0",
+        "c_cam=-1",
+        "spring_rate=nan",
+        "c_seat=inf",
+        "alpha=abc",
+        "alpha=",
+        "=1",
+        "alpha",
+        "nosuch=1",
+        "alpha=0.5,beta=0.2",
+    ],
+)
 def test_cli_set_examples(folder, no_solver, item):
-    rc, err = _run_cli(["simulate", "--cam-rpm", "1500", "--set", item,
-                        "-o", str(folder / "set_sim.csv")])
+    rc, err = _run_cli(
+        ["simulate", "--cam-rpm", "1500", "--set", item, "-o", str(folder / "set_sim.csv")]
+    )
     lines = err.strip().splitlines()
     assert rc == 2 and len(lines) == 1 and lines[0].startswith("valveid: error: "), err
     assert "Traceback" not in err
@@ -576,8 +753,11 @@ def test_known_derived_values_are_checked_against_bounds(folder):
 def test_known_time_axis_overflow(folder):
     from valveid.io.records import read_record
 
-    path = _write(folder, "time_overflow.csv",
-                  b"# cam_rpm: 1e308\ntime_s,valve_lift_mm\n0,0\n0.001,0.1\n0.002,0.2\n")
+    path = _write(
+        folder,
+        "time_overflow.csv",
+        b"# cam_rpm: 1e308\ntime_s,valve_lift_mm\n0,0\n0.001,0.1\n0.002,0.2\n",
+    )
     with np.errstate(all="ignore"), pytest.raises(ValveidError, match="time_overflow"):
         read_record(path)
 

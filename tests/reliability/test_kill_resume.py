@@ -49,11 +49,40 @@ def fit_json(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
     d = tmp_path_factory.mktemp("kill_resume")
     rec, fit = d / "rec.csv", d / "fit.json"
-    assert main(["simulate", "--cam-rpm", "1500", "--record", str(rec), "--noise-mm", "0.003",
-                 "--seed", "1", "--step-deg", "2", "-o", str(d / "sim.csv")]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "--cam-rpm",
+                "1500",
+                "--record",
+                str(rec),
+                "--noise-mm",
+                "0.003",
+                "--seed",
+                "1",
+                "--step-deg",
+                "2",
+                "-o",
+                str(d / "sim.csv"),
+            ]
+        )
+        == 0
+    )
     try:
-        rc = main(["fit", str(rec), "--free", "alpha,beta", "--starts", "2", "--no-profile",
-                   "-o", str(fit)])
+        rc = main(
+            [
+                "fit",
+                str(rec),
+                "--free",
+                "alpha,beta",
+                "--starts",
+                "2",
+                "--no-profile",
+                "-o",
+                str(fit),
+            ]
+        )
     except AttributeError:  # cli_identify._run_fit reads args.set (dest is "overrides")
         rc = None
     if rc is None:  # the same calls `valveid fit` makes, until that is fixed
@@ -67,8 +96,19 @@ def fit_json(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _sample_cmd(fit: Path, out: Path, *extra: str) -> list[str]:
-    return _valveid("sample", str(fit), "-o", str(out), "--max-steps", str(MAX_STEPS),
-                    "--check-every", str(CHECK_EVERY), "--seed", str(SEED), *extra)
+    return _valveid(
+        "sample",
+        str(fit),
+        "-o",
+        str(out),
+        "--max-steps",
+        str(MAX_STEPS),
+        "--check-every",
+        str(CHECK_EVERY),
+        "--seed",
+        str(SEED),
+        *extra,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -76,8 +116,13 @@ def reference(fit_json: Path) -> tuple[np.ndarray, np.ndarray, float]:
     """The uninterrupted chain and the wall time of its process."""
     out = fit_json.parent / "reference.h5"
     t0 = time.perf_counter()
-    proc = subprocess.run(_sample_cmd(fit_json, out, "--walkers", str(WALKERS)), env=_env(),
-                          capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        _sample_cmd(fit_json, out, "--walkers", str(WALKERS)),
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     wall = time.perf_counter() - t0
     assert proc.returncode == 0, proc.stderr
     chain, log_prob = read_chain(out)
@@ -135,8 +180,12 @@ def test_killed_and_resumed_chain_equals_uninterrupted_run(fit_json, reference):
     for kill in (None, *steps):
         resume = seen > 0
         extra = ("--resume",) if resume else ("--walkers", str(WALKERS), "--overwrite")
-        proc = subprocess.Popen(_sample_cmd(fit_json, out, *extra), env=_env(),
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        proc = subprocess.Popen(
+            _sample_cmd(fit_json, out, *extra),
+            env=_env(),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         if kill is None:
             try:
                 proc.wait(timeout=early)
@@ -155,8 +204,9 @@ def test_killed_and_resumed_chain_equals_uninterrupted_run(fit_json, reference):
         print(f"SIGKILL at {when}: {it} of {MAX_STEPS} steps kept")
         seen = it
     resume = ("--resume",) if seen > 0 else ("--walkers", str(WALKERS), "--overwrite")
-    done = subprocess.run(_sample_cmd(fit_json, out, *resume), env=_env(), capture_output=True,
-                          text=True, timeout=300)
+    done = subprocess.run(
+        _sample_cmd(fit_json, out, *resume), env=_env(), capture_output=True, text=True, timeout=300
+    )
     assert done.returncode == 0, done.stderr
     assert mid_run >= 1, "no kill landed while the chain was being sampled"
     chain, log_prob = read_chain(out)
@@ -171,8 +221,12 @@ def test_resume_from_snapshot_when_main_file_is_damaged(fit_json, reference, tmp
     used (losing at most check_every steps) and the resumed chain is still exact."""
     ref_chain, ref_log_prob, _ = reference
     out = tmp_path / "damaged.h5"
-    proc = subprocess.Popen(_sample_cmd(fit_json, out, "--walkers", str(WALKERS)), env=_env(),
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        _sample_cmd(fit_json, out, "--walkers", str(WALKERS)),
+        env=_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     _kill_at_step(proc, out, 2 * CHECK_EVERY + 3, timeout=120)
     snap = out.with_name(out.name + ".snapshot")
     assert snap.exists(), "no snapshot was written before the kill"
@@ -181,8 +235,13 @@ def test_resume_from_snapshot_when_main_file_is_damaged(fit_json, reference, tmp
         fh.truncate(size // 3)
     it_snap = checkpoint_iteration(out)  # falls back to the snapshot
     assert it_snap >= CHECK_EVERY and it_snap % CHECK_EVERY == 0
-    done = subprocess.run(_sample_cmd(fit_json, out, "--resume"), env=_env(),
-                          capture_output=True, text=True, timeout=300)
+    done = subprocess.run(
+        _sample_cmd(fit_json, out, "--resume"),
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert done.returncode == 0, done.stderr
     chain, log_prob = read_chain(out)
     assert np.array_equal(chain, ref_chain)

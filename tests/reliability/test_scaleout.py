@@ -36,8 +36,12 @@ def records(tmp_path_factory, default_vt) -> Path:
     for i, (engine, alpha) in enumerate(ALPHAS.items()):
         res = default_vt.simulate(1500.0 + 250.0 * i, params={"alpha": alpha}, step_deg=2.0)
         lift = res.frame["valve_lift_mm"].to_numpy() + rng.normal(0, 0.003, len(res.frame))
-        rec = make_record(res.frame["cam_angle_deg"], res.cam_rpm, {"valve_lift_mm": lift},
-                          {"engine": engine, "cylinder": 1 + i % 2})
+        rec = make_record(
+            res.frame["cam_angle_deg"],
+            res.cam_rpm,
+            {"valve_lift_mm": lift},
+            {"engine": engine, "cylinder": 1 + i % 2},
+        )
         (root / engine).mkdir(parents=True)
         write_record(root / engine / "rec.csv", rec)
     return root
@@ -79,12 +83,14 @@ def test_fit_results_do_not_depend_on_the_executor(records, tmp_path, kind):
         pytest.importorskip("dask.distributed")
     groups = group_records(records)
     options = dict(free=["alpha", "beta"], starts=2, seed=11)
-    serial = fit_many(groups, out_dir=tmp_path / "serial", executor=make_executor("serial"),
-                      **options)
+    serial = fit_many(
+        groups, out_dir=tmp_path / "serial", executor=make_executor("serial"), **options
+    )
     with make_executor(kind, workers=2) as ex:
         # reversed order: results must not depend on the order of the jobs either
-        other = fit_many(dict(reversed(list(groups.items()))), out_dir=tmp_path / kind,
-                         executor=ex, **options)
+        other = fit_many(
+            dict(reversed(list(groups.items()))), out_dir=tmp_path / kind, executor=ex, **options
+        )
     assert all(r.error is None and r.success for r in serial), [r.error for r in serial]
     by_name = {r.name: r for r in other}
     for r in serial:
@@ -102,8 +108,14 @@ def test_a_bad_group_does_not_stop_the_others(records, tmp_path):
     bad = tmp_path / "bad.csv"
     bad.write_text("cam_angle_deg,valve_lift_mm\n0,1\n")
     groups = {"good": [records / "engineA" / "rec.csv"], "bad": [bad]}
-    out = fit_many(groups, out_dir=tmp_path / "out", free=["alpha"], starts=1, seed=0,
-                   executor=make_executor("serial"))
+    out = fit_many(
+        groups,
+        out_dir=tmp_path / "out",
+        free=["alpha"],
+        starts=1,
+        seed=0,
+        executor=make_executor("serial"),
+    )
     good, broken = out
     assert good.error is None and good.path.is_file()
     assert broken.error.startswith("InputFileError") and str(bad) in broken.error
@@ -152,19 +164,26 @@ def test_chunked_sweep_equals_predict_sweep(records, tmp_path):
     from valveid.identification.predict import predict_sweep
     from valveid.identification.workflow import sample_fit
 
-    fit = fit_many({"engineA": [records / "engineA" / "rec.csv"]}, out_dir=tmp_path,
-                   free=["alpha", "beta"], starts=1, seed=0,
-                   executor=make_executor("serial"))[0]
+    fit = fit_many(
+        {"engineA": [records / "engineA" / "rec.csv"]},
+        out_dir=tmp_path,
+        free=["alpha", "beta"],
+        starts=1,
+        seed=0,
+        executor=make_executor("serial"),
+    )[0]
     post_path = tmp_path / "post.h5"
     sample_fit(fit.path, post_path, walkers=4, max_steps=12, check_every=6, seed=2)
     speeds = [2500.0, 3500.0, 4500.0]
     with make_executor("serial") as ex:
-        chunked = predict_sweep_many([post_path], speeds, draws=5, seed=4, chunks=2,
-                                     executor=ex, out_dir=tmp_path / "sweeps")[0]
+        chunked = predict_sweep_many(
+            [post_path], speeds, draws=5, seed=4, chunks=2, executor=ex, out_dir=tmp_path / "sweeps"
+        )[0]
     post = Posterior.load(post_path)
     problem = post.problem()
-    table, no_follow = predict_sweep(problem.valvetrain, post.names, post.draws(5, 4), speeds,
-                                     fixed=problem.fixed)
+    table, no_follow = predict_sweep(
+        problem.valvetrain, post.names, post.draws(5, 4), speeds, fixed=problem.fixed
+    )
     assert chunked.draws == 5
     assert chunked.table.equals(table)
     assert np.array_equal(chunked.no_follow, no_follow, equal_nan=True)

@@ -34,9 +34,13 @@ SPEEDS = (500.0, 1000.0, 1500.0, 2000.0, 2500.0, 3000.0, 3500.0, 4000.0, 4500.0)
 CAP = SolverSettings(max_steps=20_000)
 #: Wall-time cap per batch of sets (generous: the machine may be loaded by other work).
 BATCH_WALL_CAP_S = 120.0
-STATUS_NAMES = {compiled.OK: "OK", compiled.NOT_SETTLED: "NOT_SETTLED",
-                compiled.MAX_STEPS: "MAX_STEPS", compiled.STEP_UNDERFLOW: "STEP_UNDERFLOW",
-                compiled.NONFINITE: "NONFINITE"}
+STATUS_NAMES = {
+    compiled.OK: "OK",
+    compiled.NOT_SETTLED: "NOT_SETTLED",
+    compiled.MAX_STEPS: "MAX_STEPS",
+    compiled.STEP_UNDERFLOW: "STEP_UNDERFLOW",
+    compiled.NONFINITE: "NONFINITE",
+}
 USABLE = (compiled.OK, compiled.NOT_SETTLED)
 
 
@@ -77,8 +81,9 @@ def run_study(vt, n_sets: int, batch: int, seed: int, settings: SolverSettings =
                 refused += 1
         counts["refused"] += refused
         t0 = time.perf_counter()
-        states, status, revs = fm.solve_vectors(speed, np.array(pvecs), angle_rad=angles,
-                                                settings=settings)
+        states, status, revs = fm.solve_vectors(
+            speed, np.array(pvecs), angle_rad=angles, settings=settings
+        )
         wall = time.perf_counter() - t0
         walls.append(wall)
         assert wall < BATCH_WALL_CAP_S, f"batch of {len(pvecs)} at {speed} rpm took {wall:.0f} s"
@@ -92,16 +97,23 @@ def run_study(vt, n_sets: int, batch: int, seed: int, settings: SolverSettings =
             by_speed[speed][STATUS_NAMES[st]] += 1
         done += len(sets)
     failed = sum(counts[STATUS_NAMES[s]] for s in STATUS_NAMES if s not in USABLE)
-    return {"n": n_sets, "counts": dict(counts), "failed": failed + counts["refused"],
-            "rate": (failed + counts["refused"]) / n_sets, "wall_s": float(np.sum(walls)),
-            "max_batch_s": float(np.max(walls)),
-            "by_speed": {s: dict(c) for s, c in sorted(by_speed.items())}}
+    return {
+        "n": n_sets,
+        "counts": dict(counts),
+        "failed": failed + counts["refused"],
+        "rate": (failed + counts["refused"]) / n_sets,
+        "wall_s": float(np.sum(walls)),
+        "max_batch_s": float(np.max(walls)),
+        "by_speed": {s: dict(c) for s, c in sorted(by_speed.items())},
+    }
 
 
 def _report(label: str, study: dict) -> None:
-    print(f"\n{label}: {study['failed']} of {study['n']} sets failed "
-          f"({100 * study['rate']:.1f} %), statuses {study['counts']}; solve wall time "
-          f"{study['wall_s']:.1f} s (slowest batch {study['max_batch_s']:.1f} s)")
+    print(
+        f"\n{label}: {study['failed']} of {study['n']} sets failed "
+        f"({100 * study['rate']:.1f} %), statuses {study['counts']}; solve wall time "
+        f"{study['wall_s']:.1f} s (slowest batch {study['max_batch_s']:.1f} s)"
+    )
     for speed, c in study["by_speed"].items():
         print(f"  camshaft {speed:.0f} rev/min: {c}")
 
@@ -121,8 +133,7 @@ def test_robustness_study_over_the_prior_box(default_vt, which):
     settings = FIT_SETTINGS if which == "FIT_SETTINGS" else CAP
     t0 = time.perf_counter()
     study = run_study(default_vt, n_sets=2700, batch=60, seed=12, settings=settings)
-    _report(f"solver robustness study, {which} ({time.perf_counter() - t0:.0f} s in all)",
-            study)
+    _report(f"solver robustness study, {which} ({time.perf_counter() - t0:.0f} s in all)", study)
     assert sum(v for k, v in study["counts"].items()) == study["n"]
 
 
@@ -131,8 +142,12 @@ def test_step_cap_turns_a_hopeless_solve_into_a_status(default_vt):
     fm = default_vt.forward_model
     pvec = fm.vector(fm.params, 3000.0)[None, :]
     t0 = time.perf_counter()
-    _, status, _ = fm.solve_vectors(3000.0, pvec, angle_rad=default_vt.output_angles_rad(None, 2),
-                                    settings=SolverSettings(max_steps=10))
+    _, status, _ = fm.solve_vectors(
+        3000.0,
+        pvec,
+        angle_rad=default_vt.output_angles_rad(None, 2),
+        settings=SolverSettings(max_steps=10),
+    )
     assert status.tolist() == [compiled.MAX_STEPS]
     assert time.perf_counter() - t0 < 10.0
 
@@ -148,14 +163,15 @@ def problem(default_vt):
     from valveid.io.records import make_record
 
     res = default_vt.simulate(2000.0, angles_deg=np.arange(-90.0, 90.0, 3.0))
-    rec = make_record(res.frame["cam_angle_deg"], 2000.0,
-                      {"valve_lift_mm": res.frame["valve_lift_mm"]})
-    return Problem([rec], default_vt, free=["alpha", "beta", "c_cam"],
-                   noise={"valve_lift_mm": 0.003})
+    rec = make_record(
+        res.frame["cam_angle_deg"], 2000.0, {"valve_lift_mm": res.frame["valve_lift_mm"]}
+    )
+    return Problem(
+        [rec], default_vt, free=["alpha", "beta", "c_cam"], noise={"valve_lift_mm": 0.003}
+    )
 
 
-@pytest.mark.parametrize("code", [compiled.MAX_STEPS, compiled.STEP_UNDERFLOW,
-                                  compiled.NONFINITE])
+@pytest.mark.parametrize("code", [compiled.MAX_STEPS, compiled.STEP_UNDERFLOW, compiled.NONFINITE])
 def test_log_posterior_is_minus_inf_for_failed_solves(problem, monkeypatch, code):
     real = compiled.solve_periodic_batch
 
@@ -209,8 +225,9 @@ def test_log_posterior_is_minus_inf_when_the_vector_cannot_be_built(problem, mon
 def test_log_posterior_survives_a_real_failure_in_the_box_corner(problem):
     """Extreme corners of the box, solved for real: finite or -inf, never nan or an error."""
     lo, hi = problem.bounds[:, 0], problem.bounds[:, 1]
-    corners = np.array([[a, b, c] for a in (lo[0], hi[0]) for b in (lo[1], hi[1])
-                        for c in (lo[2], hi[2])])
+    corners = np.array(
+        [[a, b, c] for a in (lo[0], hi[0]) for b in (lo[1], hi[1]) for c in (lo[2], hi[2])]
+    )
     lp = problem.log_posterior(corners)
     assert lp.shape == (8,) and not np.any(np.isnan(lp))
     assert np.all(np.isfinite(lp) | (lp == -np.inf))

@@ -226,11 +226,19 @@ class ForwardModel:
         w[nq:] = w[:nq] / (2 * np.pi * 500.0)
         return w
 
-    def _compiled_options(self, max_step: float, settle_w: np.ndarray,
-                          settings: SolverSettings) -> tuple:
+    def _compiled_options(
+        self, max_step: float, settle_w: np.ndarray, settings: SolverSettings
+    ) -> tuple:
         """The accuracy and limit arguments the compiled solvers take, in their order."""
-        return (settings.rtol, settings.atol(self.n_state), max_step, settings.max_steps,
-                settings.max_revs, settings.settle_tol_m, settle_w)
+        return (
+            settings.rtol,
+            settings.atol(self.n_state),
+            max_step,
+            settings.max_steps,
+            settings.max_revs,
+            settings.settle_tol_m,
+            settle_w,
+        )
 
     def _limits(self, cam_rpm: float, settings: SolverSettings) -> tuple[float, float, np.ndarray]:
         omega = 2 * np.pi * cam_rpm / 60.0
@@ -261,7 +269,12 @@ class ForwardModel:
         if solver == "compiled":
             out = np.empty((sorted_t.size, self.n_state))
             status, revs, counts, _ = compiled.solve_periodic(
-                y0, p, self.tab, period, sorted_t, *self._compiled_options(max_step, w, settings),
+                y0,
+                p,
+                self.tab,
+                period,
+                sorted_t,
+                *self._compiled_options(max_step, w, settings),
                 out,
             )
             nsteps = int(counts[0])
@@ -388,8 +401,14 @@ class ForwardModel:
             np.zeros((n, self.n_state)) if y0 is None else np.ascontiguousarray(y0, dtype=float)
         )
         status, revs, _ = compiled.solve_periodic_batch(
-            starts, pvecs, self.tab, period, t_out[order],
-            *self._compiled_options(max_step, w, settings), out, y_end,
+            starts,
+            pvecs,
+            self.tab,
+            period,
+            t_out[order],
+            *self._compiled_options(max_step, w, settings),
+            out,
+            y_end,
         )
         states = np.empty_like(out)
         states[:, order] = out
@@ -416,8 +435,9 @@ class ForwardModel:
         """Tabulate states and forces, find events, wrap it all in a result."""
         nq = self.n_state // 2
         forces, dydt = compiled.along(t_out, states, p, self.tab)
-        kin_lift = np.interp(np.mod(angle_rad - self.grid0, 2 * np.pi) + self.grid0,
-                             *self._kinematic_lift)
+        kin_lift = np.interp(
+            np.mod(angle_rad - self.grid0, 2 * np.pi) + self.grid0, *self._kinematic_lift
+        )
         columns = (
             np.degrees(angle_rad),
             t_out,

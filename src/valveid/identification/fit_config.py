@@ -31,10 +31,12 @@ import numpy as np
 from valveid.errors import ConfigError, ParameterError
 from valveid.io.records import CHANNELS
 
-PRIOR_KEYS = {"uniform": ("lower", "upper"), "normal": ("mu", "sigma"),
-              "lognormal": ("mu", "sigma")}
-NUISANCE_KEYS = ("phase", "offset", "phase_bound_deg", "offset_bound", "offset_channels",
-                 "shared")
+PRIOR_KEYS = {
+    "uniform": ("lower", "upper"),
+    "normal": ("mu", "sigma"),
+    "lognormal": ("mu", "sigma"),
+}
+NUISANCE_KEYS = ("phase", "offset", "phase_bound_deg", "offset_bound", "offset_channels", "shared")
 DISPLACEMENT_CHANNELS = ("valve_lift_mm", "tappet_disp_mm")
 #: Rough noise guess (channel units) used before the noise is estimated from residuals.
 NOISE_GUESS = {"valve_lift_mm": 0.01, "tappet_disp_mm": 0.01, "valve_velocity_m_s": 0.01}
@@ -58,17 +60,21 @@ class Prior:
             Unknown distribution or keys, missing or non-finite numbers, sigma <= 0.
         """
         if not isinstance(d, Mapping) or "dist" not in d:
-            raise ConfigError(f"prior for {name}: expected a table with 'dist' "
-                              f"(one of {', '.join(PRIOR_KEYS)})")
+            raise ConfigError(
+                f"prior for {name}: expected a table with 'dist' (one of {', '.join(PRIOR_KEYS)})"
+            )
         dist = str(d["dist"])
         if dist not in PRIOR_KEYS:
-            raise ConfigError(f"prior for {name}: unknown dist '{dist}'; valid: "
-                              f"{', '.join(PRIOR_KEYS)}")
+            raise ConfigError(
+                f"prior for {name}: unknown dist '{dist}'; valid: {', '.join(PRIOR_KEYS)}"
+            )
         keys = PRIOR_KEYS[dist]
         extra = sorted(set(d) - {"dist", *keys})
         if extra:
-            raise ConfigError(f"prior for {name}: unknown key(s) {', '.join(extra)}; valid for "
-                              f"{dist}: dist, {', '.join(keys)}")
+            raise ConfigError(
+                f"prior for {name}: unknown key(s) {', '.join(extra)}; valid for "
+                f"{dist}: dist, {', '.join(keys)}"
+            )
         try:
             a, b = (float(d[k]) for k in keys)
         except KeyError as exc:
@@ -138,17 +144,23 @@ class NuisanceSettings:
             raise ConfigError(f"nuisance must be a bool or a table, got {type(arg).__name__}")
         extra = sorted(set(arg) - set(NUISANCE_KEYS))
         if extra:
-            raise ConfigError(f"nuisance: unknown key(s) {', '.join(extra)}; valid: "
-                              f"{', '.join(NUISANCE_KEYS)}")
+            raise ConfigError(
+                f"nuisance: unknown key(s) {', '.join(extra)}; valid: {', '.join(NUISANCE_KEYS)}"
+            )
         channels = tuple(arg.get("offset_channels", DISPLACEMENT_CHANNELS))
         bad = [c for c in channels if c not in CHANNELS]
         if bad:
-            raise ConfigError(f"nuisance offset_channels: unknown {', '.join(bad)}; valid: "
-                              f"{', '.join(CHANNELS)}")
-        out = cls(phase=bool(arg.get("phase", True)), offset=bool(arg.get("offset", True)),
-                  phase_bound_deg=float(arg.get("phase_bound_deg", 2.0)),
-                  offset_bound=float(arg.get("offset_bound", 0.2)), offset_channels=channels,
-                  shared=bool(arg.get("shared", False)))
+            raise ConfigError(
+                f"nuisance offset_channels: unknown {', '.join(bad)}; valid: {', '.join(CHANNELS)}"
+            )
+        out = cls(
+            phase=bool(arg.get("phase", True)),
+            offset=bool(arg.get("offset", True)),
+            phase_bound_deg=float(arg.get("phase_bound_deg", 2.0)),
+            offset_bound=float(arg.get("offset_bound", 0.2)),
+            offset_channels=channels,
+            shared=bool(arg.get("shared", False)),
+        )
         if not (out.phase_bound_deg > 0 and out.offset_bound > 0):
             raise ConfigError("nuisance bounds must be positive")
         return out
@@ -160,9 +172,14 @@ class NuisanceSettings:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON form accepted by :meth:`from_arg`."""
-        return {"phase": self.phase, "offset": self.offset,
-                "phase_bound_deg": self.phase_bound_deg, "offset_bound": self.offset_bound,
-                "offset_channels": list(self.offset_channels), "shared": self.shared}
+        return {
+            "phase": self.phase,
+            "offset": self.offset,
+            "phase_bound_deg": self.phase_bound_deg,
+            "offset_bound": self.offset_bound,
+            "offset_channels": list(self.offset_channels),
+            "shared": self.shared,
+        }
 
 
 @dataclass(frozen=True)
@@ -177,8 +194,12 @@ class NoiseSettings:
     given: frozenset[str] = frozenset()
 
     @classmethod
-    def from_arg(cls, noise: Mapping[str, float] | None, channels: list[str],
-                 estimated: Mapping[str, float] | None = None) -> NoiseSettings:
+    def from_arg(
+        cls,
+        noise: Mapping[str, float] | None,
+        channels: list[str],
+        estimated: Mapping[str, float] | None = None,
+    ) -> NoiseSettings:
         """Check user sigmas; fill the other channels from ``estimated`` or :data:`NOISE_GUESS`.
 
         Raises
@@ -189,8 +210,9 @@ class NoiseSettings:
         noise = dict(noise or {})
         bad = [c for c in noise if c not in CHANNELS]
         if bad:
-            raise ConfigError(f"noise: unknown channel(s) {', '.join(bad)}; valid: "
-                              f"{', '.join(CHANNELS)}")
+            raise ConfigError(
+                f"noise: unknown channel(s) {', '.join(bad)}; valid: {', '.join(CHANNELS)}"
+            )
         sigma: dict[str, float] = {}
         for c in channels:
             if c in noise:
@@ -213,9 +235,11 @@ def check_box(name: str, box: tuple[float, float], reg: tuple[float, float]) -> 
     """
     lo, hi = float(box[0]), float(box[1])
     if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-        raise ParameterError(f"bounds for {name} must be finite with lower < upper, got "
-                             f"[{lo:g}, {hi:g}]")
+        raise ParameterError(
+            f"bounds for {name} must be finite with lower < upper, got [{lo:g}, {hi:g}]"
+        )
     if lo < reg[0] or hi > reg[1]:
-        raise ParameterError(f"bounds for {name} [{lo:g}, {hi:g}] leave the registry bounds "
-                             f"[{reg[0]:g}, {reg[1]:g}]")
+        raise ParameterError(
+            f"bounds for {name} [{lo:g}, {hi:g}] leave the registry bounds [{reg[0]:g}, {reg[1]:g}]"
+        )
     return lo, hi

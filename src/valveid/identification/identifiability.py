@@ -81,8 +81,9 @@ def fisher_summary(jac_scaled: np.ndarray, names: list[str]) -> dict[str, Any]:
         "eigenvalues": [float(e) for e in eig],
         "condition_number": float(cond),
         "weakest_direction": {n: float(v) for n, v in zip(names, weak, strict=True)},
-        "sensitivity": {n: float(s) for n, s in
-                        zip(names, np.linalg.norm(jac_scaled, axis=0), strict=True)},
+        "sensitivity": {
+            n: float(s) for n, s in zip(names, np.linalg.norm(jac_scaled, axis=0), strict=True)
+        },
     }
 
 
@@ -112,10 +113,15 @@ def covariance_scaled(fisher: np.ndarray, sensitivity: np.ndarray) -> np.ndarray
     return cov
 
 
-def profile_likelihood(problem: Problem, theta: np.ndarray, chi2_best: float,
-                       refit: Callable[[np.ndarray, int], tuple[np.ndarray, float]], *,
-                       points: int = 7, names: list[str] | None = None
-                       ) -> dict[str, dict[str, list[float]]]:
+def profile_likelihood(
+    problem: Problem,
+    theta: np.ndarray,
+    chi2_best: float,
+    refit: Callable[[np.ndarray, int], tuple[np.ndarray, float]],
+    *,
+    points: int = 7,
+    names: list[str] | None = None,
+) -> dict[str, dict[str, list[float]]]:
     """Delta chi-square profiles, one per free parameter.
 
     Parameters
@@ -163,20 +169,21 @@ def profile_likelihood(problem: Problem, theta: np.ndarray, chi2_best: float,
                 if delta[i] > PROFILE_STOP and n_done + 1 < len(side):
                     # far beyond 3.84 already: the rest of this side only gets an upper
                     # bound (the others held at this point's optimum), in one batch
-                    rest = side[n_done + 1:]
+                    rest = side[n_done + 1 :]
                     xs = np.repeat(x_prev[None, :], len(rest), axis=0)
                     xs[:, j] = grid[rest]
                     delta[rest] = problem.chi_square(xs) - chi2_best
                     break
-        out[name] = {"grid": [float(g) for g in grid],
-                     "delta_chi_square": [float(d) for d in delta],
-                     "reoptimised": [bool(r) for r in refitted]}
+        out[name] = {
+            "grid": [float(g) for g in grid],
+            "delta_chi_square": [float(d) for d in delta],
+            "reoptimised": [bool(r) for r in refitted],
+        }
         logger.debug("profile %s: %s", name, np.round(delta, 2))
     return out
 
 
-def _profile_sides(profile: dict[str, list[float]], value: float, width: float
-                   ) -> tuple[int, int]:
+def _profile_sides(profile: dict[str, list[float]], value: float, width: float) -> tuple[int, int]:
     """Number of box sides with room beyond the estimate, and how many of them are flat."""
     grid = np.asarray(profile["grid"])
     delta = np.asarray(profile["delta_chi_square"])
@@ -189,10 +196,13 @@ def _profile_sides(profile: dict[str, list[float]], value: float, width: float
     return sides, flat
 
 
-def verdicts(problem: Problem, theta: np.ndarray, stderr: np.ndarray,
-             sensitivity: dict[str, float],
-             profiles: dict[str, dict[str, list[float]]] | None = None
-             ) -> dict[str, dict[str, Any]]:
+def verdicts(
+    problem: Problem,
+    theta: np.ndarray,
+    stderr: np.ndarray,
+    sensitivity: dict[str, float],
+    profiles: dict[str, dict[str, list[float]]] | None = None,
+) -> dict[str, dict[str, Any]]:
     """Verdict per parameter by the rules of the module docstring.
 
     Returns
@@ -228,6 +238,12 @@ def verdicts(problem: Problem, theta: np.ndarray, stderr: np.ndarray,
             elif flat:
                 poor.append("profile delta chi-square < 3.84 on one side (one-sided bound)")
         verdict = "not identifiable" if bad else "poorly identified" if poor else "identifiable"
-        out[name] = {"verdict": verdict, "reasons": bad + poor, "sensitivity": float(sens[j]),
-                     "relative_sensitivity": rel_sens, "relative_stderr": rse, "profile": prof}
+        out[name] = {
+            "verdict": verdict,
+            "reasons": bad + poor,
+            "sensitivity": float(sens[j]),
+            "relative_sensitivity": rel_sens,
+            "relative_stderr": rse,
+            "profile": prof,
+        }
     return out

@@ -54,10 +54,19 @@ PROFILE_NFEV = 15
 TOLERANCES = {"ftol": 1e-7, "xtol": 1e-7, "gtol": 1e-8}
 
 
-def fit(problem: Problem, *, starts: int = 8, seed: int | np.random.Generator | None = None,
-        method: str = "least_squares", progress: bool | Callable[[int, int], None] | None = None,
-        profile: bool = False, profile_points: int = 7, max_nfev: int | None = None,
-        rel_step: float = REL_STEP, journal: str | os.PathLike[str] | None = None) -> FitResult:
+def fit(
+    problem: Problem,
+    *,
+    starts: int = 8,
+    seed: int | np.random.Generator | None = None,
+    method: str = "least_squares",
+    progress: bool | Callable[[int, int], None] | None = None,
+    profile: bool = False,
+    profile_points: int = 7,
+    max_nfev: int | None = None,
+    rel_step: float = REL_STEP,
+    journal: str | os.PathLike[str] | None = None,
+) -> FitResult:
     """Identify the free parameters of ``problem`` by multistart least squares.
 
     Parameters
@@ -103,16 +112,17 @@ def fit(problem: Problem, *, starts: int = 8, seed: int | np.random.Generator | 
     nfev = int(max_nfev) if max_nfev is not None else 30 * (k + 1)
     x0s = start_points(problem, int(starts), rng)
     report = _progress(progress, len(x0s))
-    book = StartJournal(journal, fit_key(problem.to_dict(), x0s, method=method, nfev=nfev,
-                                         rel_step=rel_step))
+    book = StartJournal(
+        journal, fit_key(problem.to_dict(), x0s, method=method, nfev=nfev, rel_step=rel_step)
+    )
     runs = []
     for i, x0 in enumerate(x0s):
         if i not in book.done:
-            book.record(i, _minimize(problem, x0, method=method, max_nfev=nfev,
-                                     rel_step=rel_step))
+            book.record(i, _minimize(problem, x0, method=method, max_nfev=nfev, rel_step=rel_step))
         runs.append(book.done[i])
-        logger.info("start %d/%d: chi2 %.6g (%s)", i + 1, len(x0s), runs[-1]["chi2"],
-                    runs[-1]["message"])
+        logger.info(
+            "start %d/%d: chi2 %.6g (%s)", i + 1, len(x0s), runs[-1]["chi2"], runs[-1]["message"]
+        )
         report(i + 1)
     best = min(runs, key=lambda r: r["chi2"])
     final = problem
@@ -124,14 +134,25 @@ def fit(problem: Problem, *, starts: int = 8, seed: int | np.random.Generator | 
         ends = final.chi_square(np.array([r["x"] for r in runs]))
         order = [i for i in np.argsort(ends)[:REFITS] if np.isfinite(ends[i])]
         logger.info("estimated noise %s; refitting from %d end points", sigma, len(order))
-        refits = [_minimize(final, runs[i]["x"], method=method, max_nfev=nfev,
-                            rel_step=rel_step) for i in order]
+        refits = [
+            _minimize(final, runs[i]["x"], method=method, max_nfev=nfev, rel_step=rel_step)
+            for i in order
+        ]
         best = min(refits, key=lambda r: r["chi2"]) if refits else best
     # chi-square of every start's end point under the final noise, in one batch
     chi2_ends = final.chi_square(np.array([r["x"] for r in runs]))
-    result = _summarise(final, best, runs, x0s, chi2_ends, rel_step=rel_step, profile=profile,
-                        profile_points=profile_points, method=method,
-                        seed=int(seed) if isinstance(seed, (int, np.integer)) else None)
+    result = _summarise(
+        final,
+        best,
+        runs,
+        x0s,
+        chi2_ends,
+        rel_step=rel_step,
+        profile=profile,
+        profile_points=profile_points,
+        method=method,
+        seed=int(seed) if isinstance(seed, (int, np.integer)) else None,
+    )
     n_eval = problem.evaluations + (final.evaluations if final is not problem else 0)
     n_fail = problem.failures + (final.failures if final is not problem else 0)
     return dataclasses.replace(result, n_evaluations=n_eval, n_failures=n_fail)
@@ -162,16 +183,22 @@ def estimate_noise(problem: Problem, theta: np.ndarray) -> dict[str, float]:
     return out
 
 
-def _minimize(problem: Problem, x0: np.ndarray, *, method: str, max_nfev: int,
-              rel_step: float, fixed_index: int | None = None) -> dict[str, Any]:
+def _minimize(
+    problem: Problem,
+    x0: np.ndarray,
+    *,
+    method: str,
+    max_nfev: int,
+    rel_step: float,
+    fixed_index: int | None = None,
+) -> dict[str, Any]:
     """One lmfit minimisation from ``x0`` (optionally with one parameter held fixed)."""
     names = problem.names
     params = lmfit.Parameters()
     for j in range(len(names)):
         lo, hi = problem.bounds[j]
         value = float(np.clip(x0[j], lo, hi))
-        params.add(_lmfit_name(j), value=value, min=float(lo), max=float(hi),
-                   vary=j != fixed_index)
+        params.add(_lmfit_name(j), value=value, min=float(lo), max=float(hi), vary=j != fixed_index)
     vary = [j for j in range(problem.k) if j != fixed_index]
 
     def vector(p: lmfit.Parameters) -> np.ndarray:
@@ -182,18 +209,26 @@ def _minimize(problem: Problem, x0: np.ndarray, *, method: str, max_nfev: int,
 
     kws: dict[str, Any] = {}
     if method == "least_squares":
+
         def jac(p: lmfit.Parameters) -> np.ndarray:
             return problem.jacobian(vector(p), rel_step=rel_step)[1][:, vary]
 
         kws = {"Dfun": jac, "x_scale": problem.width[vary], **TOLERANCES}
-    out = lmfit.minimize(residual, params, method=method, max_nfev=max_nfev,
-                         calc_covar=False, **kws)
+    out = lmfit.minimize(
+        residual, params, method=method, max_nfev=max_nfev, calc_covar=False, **kws
+    )
     x = vector(out.params)
     chi2 = float(out.chisqr) if out.residual is not None else math.inf
     if not math.isfinite(chi2) or np.all(out.residual == FAILED_RESIDUAL):
         chi2 = math.inf
-    return {"x": x, "chi2": chi2, "success": bool(out.success),
-            "message": str(out.message), "nfev": int(out.nfev), "aborted": bool(out.aborted)}
+    return {
+        "x": x,
+        "chi2": chi2,
+        "success": bool(out.success),
+        "message": str(out.message),
+        "nfev": int(out.nfev),
+        "aborted": bool(out.aborted),
+    }
 
 
 def _lmfit_name(j: int) -> str:
@@ -202,8 +237,9 @@ def _lmfit_name(j: int) -> str:
     return f"p{j}"
 
 
-def _progress(progress: bool | Callable[[int, int], None] | None, total: int
-              ) -> Callable[[int], None]:
+def _progress(
+    progress: bool | Callable[[int, int], None] | None, total: int
+) -> Callable[[int], None]:
     if progress is None or progress is False:
         return lambda done: None
     if callable(progress):
@@ -220,9 +256,19 @@ def _progress(progress: bool | Callable[[int, int], None] | None, total: int
     return report
 
 
-def _summarise(problem: Problem, best: dict[str, Any], runs: list[dict[str, Any]],
-               x0s: np.ndarray, chi2_ends: np.ndarray, *, rel_step: float, profile: bool,
-               profile_points: int, method: str, seed: int | None) -> FitResult:
+def _summarise(
+    problem: Problem,
+    best: dict[str, Any],
+    runs: list[dict[str, Any]],
+    x0s: np.ndarray,
+    chi2_ends: np.ndarray,
+    *,
+    rel_step: float,
+    profile: bool,
+    profile_points: int,
+    method: str,
+    seed: int | None,
+) -> FitResult:
     names, k = problem.names, problem.k
     x = best["x"]
     res, jac = problem.jacobian(x, rel_step=rel_step, central=True)
@@ -240,13 +286,16 @@ def _summarise(problem: Problem, best: dict[str, Any], runs: list[dict[str, Any]
     np.fill_diagonal(corr, 1.0)
     profiles = None
     if profile:
+
         def refit(x0: np.ndarray, j: int) -> tuple[np.ndarray, float]:
-            r = _minimize(problem, x0, method=method, max_nfev=PROFILE_NFEV, rel_step=rel_step,
-                          fixed_index=j)
+            r = _minimize(
+                problem, x0, method=method, max_nfev=PROFILE_NFEV, rel_step=rel_step, fixed_index=j
+            )
             return r["x"], r["chi2"]
 
-        profiles = ident.profile_likelihood(problem, x, chi2, refit, points=profile_points,
-                                            names=problem.names_physical)
+        profiles = ident.profile_likelihood(
+            problem, x, chi2, refit, points=profile_points, names=problem.names_physical
+        )
     verdicts = ident.verdicts(problem, x, stderr, summary["sensitivity"], profiles)
     n = problem.ndata
     aic = n * math.log(chi2 / n) + 2 * k if chi2 > 0 else -math.inf
@@ -258,11 +307,22 @@ def _summarise(problem: Problem, best: dict[str, Any], runs: list[dict[str, Any]
         row: dict[str, Any] = {"record": i, "path": name, "cam_rpm": rec.cam_rpm}
         row.update({c: float(np.sqrt(np.mean(v * v))) for c, v in r.items()})
         record_rms.append(row)
-    starts = [{"start": problem.values(x0), "value": problem.values(r["x"]),
-               "chi_square": float(c), "success": r["success"], "message": r["message"],
-               "nfev": r["nfev"]} for x0, r, c in zip(x0s, runs, chi2_ends, strict=True)]
-    at_bound = [n_ for n_, v, (lo, hi) in zip(names, x, problem.bounds, strict=True)
-                if min(v - lo, hi - v) <= 1e-6 * (hi - lo)]
+    starts = [
+        {
+            "start": problem.values(x0),
+            "value": problem.values(r["x"]),
+            "chi_square": float(c),
+            "success": r["success"],
+            "message": r["message"],
+            "nfev": r["nfev"],
+        }
+        for x0, r, c in zip(x0s, runs, chi2_ends, strict=True)
+    ]
+    at_bound = [
+        n_
+        for n_, v, (lo, hi) in zip(names, x, problem.bounds, strict=True)
+        if min(v - lo, hi - v) <= 1e-6 * (hi - lo)
+    ]
     success = bool(best["success"]) and math.isfinite(chi2)
     message = best["message"]
     if at_bound:
@@ -271,15 +331,26 @@ def _summarise(problem: Problem, best: dict[str, Any], runs: list[dict[str, Any]
         names=list(names),
         values=problem.values(x),
         stderr={n_: float(s) for n_, s in zip(names, stderr, strict=True)},
-        bounds={n_: (float(lo), float(hi))
-                for n_, (lo, hi) in zip(names, problem.bounds, strict=True)},
+        bounds={
+            n_: (float(lo), float(hi)) for n_, (lo, hi) in zip(names, problem.bounds, strict=True)
+        },
         correlation=[[float(v) for v in row] for row in corr],
         fisher_eigenvalues=summary["eigenvalues"],
         condition_number=summary["condition_number"],
         noise_sigma=dict(problem.noise.sigma),
-        chi_square=chi2, ndata=n, aic=float(aic), bic=float(bic),
-        record_rms=record_rms, starts=starts, identifiability=verdicts,
-        success=success, message=message, n_evaluations=0, n_failures=0, seed=seed,
-        problem_definition=problem.to_dict(), version=valveid.__version__,
+        chi_square=chi2,
+        ndata=n,
+        aic=float(aic),
+        bic=float(bic),
+        record_rms=record_rms,
+        starts=starts,
+        identifiability=verdicts,
+        success=success,
+        message=message,
+        n_evaluations=0,
+        n_failures=0,
+        seed=seed,
+        problem_definition=problem.to_dict(),
+        version=valveid.__version__,
         fisher_weakest_direction=summary["weakest_direction"],
     )

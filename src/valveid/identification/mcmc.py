@@ -854,8 +854,9 @@ def sample(
             int(rng.integers(0, 2**32, dtype=np.uint64))
         ).get_state()
         backend = _CheckpointBackend(str(path), name=CHAIN_GROUP)
-        sampler = emcee.EnsembleSampler(walkers, k, fn, vectorize=True, backend=backend,
-                                        moves=proposal)
+        sampler = emcee.EnsembleSampler(
+            walkers, k, fn, vectorize=True, backend=backend, moves=proposal
+        )
         sampler.random_state = emcee_state  # emcee's setter swallows errors: verify
         if not _same_random_state(sampler.random_state, emcee_state):
             raise RuntimeError("could not seed emcee's random number generator")

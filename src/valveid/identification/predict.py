@@ -221,12 +221,18 @@ def predict_sweep(
         rows.append(row)
         if progress is not None:
             progress(row)
-    return pd.DataFrame(rows), no_follow_by_bisection(valvetrain, sets, speeds, first_jump,
-                                                      resolution_rpm)
+    return pd.DataFrame(rows), no_follow_by_bisection(
+        valvetrain, sets, speeds, first_jump, resolution_rpm
+    )
 
 
-def no_follow_by_bisection(valvetrain, sets: Sequence[Mapping[str, float]], speeds: np.ndarray,
-                           first_jump: np.ndarray, resolution_rpm: float) -> np.ndarray:
+def no_follow_by_bisection(
+    valvetrain,
+    sets: Sequence[Mapping[str, float]],
+    speeds: np.ndarray,
+    first_jump: np.ndarray,
+    resolution_rpm: float,
+) -> np.ndarray:
     """No-follow camshaft speed of each parameter set, from the grid index of its first jump.
 
     ``first_jump[i]`` is the index into ``speeds`` of the first speed where set ``i`` jumps,

@@ -91,8 +91,11 @@ SAMPLE_SETTINGS = SolverSettings(max_steps=20_000)
 FAILED_RESIDUAL = 1e3
 # channel -> (state column, is a velocity, factor to channel units); velocities follow the
 # displacements in the state, so the valve velocity is column n_state // 2.
-_CHANNEL = {"valve_lift_mm": (0, False, 1e3), "tappet_disp_mm": (1, False, 1e3),
-            "valve_velocity_m_s": (0, True, 1.0)}
+_CHANNEL = {
+    "valve_lift_mm": (0, False, 1e3),
+    "tappet_disp_mm": (1, False, 1e3),
+    "valve_velocity_m_s": (0, True, 1.0),
+}
 
 
 class Problem:
@@ -133,14 +136,20 @@ class Problem:
         No records, bad priors, noise or nuisance settings.
     """
 
-    def __init__(self, records: Sequence[Record], valvetrain: Valvetrain,
-                 free: Sequence[str] | None = None, fixed: Mapping[str, float] | None = None,
-                 noise: Mapping[str, float] | None = None,
-                 nuisance: bool | Mapping[str, Any] = False,
-                 priors: Mapping[str, Mapping[str, Any]] | None = None, *,
-                 bounds: Mapping[str, Sequence[float]] | None = None,
-                 settings: SolverSettings | None = None,
-                 _noise_settings: NoiseSettings | None = None) -> None:
+    def __init__(
+        self,
+        records: Sequence[Record],
+        valvetrain: Valvetrain,
+        free: Sequence[str] | None = None,
+        fixed: Mapping[str, float] | None = None,
+        noise: Mapping[str, float] | None = None,
+        nuisance: bool | Mapping[str, Any] = False,
+        priors: Mapping[str, Mapping[str, Any]] | None = None,
+        *,
+        bounds: Mapping[str, Sequence[float]] | None = None,
+        settings: SolverSettings | None = None,
+        _noise_settings: NoiseSettings | None = None,
+    ) -> None:
         self.records = list(records)
         if not self.records:
             raise ConfigError("an identification problem needs at least one record")
@@ -152,8 +161,9 @@ class Problem:
         self.names_nuisance, self._nuis_index = self._nuisance_names()
         self.names: list[str] = [*self.names_physical, *self.names_nuisance]
         self.priors, self.bounds = self._priors_and_bounds(priors or {}, bounds or {})
-        self.channels = sorted({c for r in self.records for c in r.channels},
-                               key=list(_CHANNEL).index)
+        self.channels = sorted(
+            {c for r in self.records for c in r.channels}, key=list(_CHANNEL).index
+        )
         self.noise = _noise_settings or NoiseSettings.from_arg(noise, self.channels)
         self.failures = 0
         self.evaluations = 0
@@ -165,8 +175,9 @@ class Problem:
     def _check_free(self, free: list[str]) -> list[str]:
         for name in free:
             if name not in REGISTRY:
-                raise ParameterError(f"unknown free parameter '{name}'; valid: "
-                                     f"{', '.join(REGISTRY)}")
+                raise ParameterError(
+                    f"unknown free parameter '{name}'; valid: {', '.join(REGISTRY)}"
+                )
         dup = sorted({n for n in free if free.count(n) > 1})
         if dup:
             raise ParameterError(f"free parameter(s) listed twice: {', '.join(dup)}")
@@ -203,13 +214,16 @@ class Problem:
         """Columns of ``theta`` holding a record's nuisance terms: ``"phase"`` and channels."""
         return dict(self._nuis_index[record_index])
 
-    def _priors_and_bounds(self, priors: Mapping[str, Any], bounds: Mapping[str, Any]
-                           ) -> tuple[dict[str, Prior], np.ndarray]:
+    def _priors_and_bounds(
+        self, priors: Mapping[str, Any], bounds: Mapping[str, Any]
+    ) -> tuple[dict[str, Prior], np.ndarray]:
         for what, table in (("prior", priors), ("bounds", bounds)):
             bad = [n for n in table if n not in self.names]
             if bad:
-                raise ParameterError(f"{what} for unknown or non-free name(s) {', '.join(bad)};"
-                                     f" free names: {', '.join(self.names)}")
+                raise ParameterError(
+                    f"{what} for unknown or non-free name(s) {', '.join(bad)};"
+                    f" free names: {', '.join(self.names)}"
+                )
         out_priors: dict[str, Prior] = {}
         box = np.empty((len(self.names), 2))
         for j, name in enumerate(self.names):
@@ -217,8 +231,11 @@ class Problem:
                 reg = (spec(name).lower, spec(name).upper)
                 default = spec(name).fit_bounds
             else:
-                half = (self.nuisance.phase_bound_deg if name.startswith("phase_")
-                        else self.nuisance.offset_bound)
+                half = (
+                    self.nuisance.phase_bound_deg
+                    if name.startswith("phase_")
+                    else self.nuisance.offset_bound
+                )
                 reg, default = (-math.inf, math.inf), (-half, half)
             prior = Prior.from_dict(name, priors[name]) if name in priors else None
             if name in bounds:
@@ -259,14 +276,17 @@ class Problem:
         self.ndata = start
         self._data = np.concatenate(data)
         self._sigma = np.concatenate(sig)
-        self._lognorm = float(np.sum(np.log(self._sigma))
-                              + 0.5 * self.ndata * math.log(2 * math.pi))
+        self._lognorm = float(
+            np.sum(np.log(self._sigma)) + 0.5 * self.ndata * math.log(2 * math.pi)
+        )
 
     def __repr__(self) -> str:
         speeds = ", ".join(f"{s:g}" for s in self.speeds)
-        return (f"Problem({len(self.records)} records at {speeds} cam rpm, {self.ndata} samples, "
-                f"free {self.names_physical}, {len(self.names_nuisance)} nuisance, "
-                f"noise {self.noise.sigma})")
+        return (
+            f"Problem({len(self.records)} records at {speeds} cam rpm, {self.ndata} samples, "
+            f"free {self.names_physical}, {len(self.names_nuisance)} nuisance, "
+            f"noise {self.noise.sigma})"
+        )
 
     # ----------------------------------------------------------------- basic helpers
     @property
@@ -286,18 +306,25 @@ class Problem:
 
     def values(self, theta: Sequence[float]) -> dict[str, float]:
         """``{name: value}`` for one parameter vector."""
-        return {n: float(v) for n, v in zip(self.names, np.asarray(theta, dtype=float),
-                                            strict=True)}
+        return {
+            n: float(v) for n, v in zip(self.names, np.asarray(theta, dtype=float), strict=True)
+        }
 
-    def _replace(self, *, settings: SolverSettings | None = None,
-                 noise: NoiseSettings | None = None) -> Problem:
+    def _replace(
+        self, *, settings: SolverSettings | None = None, noise: NoiseSettings | None = None
+    ) -> Problem:
         """A copy of this problem with other solver settings or noise."""
-        return Problem(self.records, self.valvetrain, self.names_physical, self.fixed,
-                       nuisance=self.nuisance.to_dict() if self.nuisance.enabled else False,
-                       priors={n: p.to_dict() for n, p in self.priors.items()},
-                       bounds={n: tuple(b) for n, b in
-                               zip(self.names, self.bounds.tolist(), strict=True)},
-                       settings=settings or self.settings, _noise_settings=noise or self.noise)
+        return Problem(
+            self.records,
+            self.valvetrain,
+            self.names_physical,
+            self.fixed,
+            nuisance=self.nuisance.to_dict() if self.nuisance.enabled else False,
+            priors={n: p.to_dict() for n, p in self.priors.items()},
+            bounds={n: tuple(b) for n, b in zip(self.names, self.bounds.tolist(), strict=True)},
+            settings=settings or self.settings,
+            _noise_settings=noise or self.noise,
+        )
 
     def with_noise(self, sigma: Mapping[str, float]) -> Problem:
         """The same problem with the noise of the channels not given by the user replaced."""
@@ -321,7 +348,8 @@ class Problem:
         for speed in self.speeds:
             p = self._fm.vector(values, speed)[None, :]
             _, status, _, y_end = self._fm.solve_vectors(
-                speed, p, angle_rad=self._grid, settings=new.settings, return_end=True)
+                speed, p, angle_rad=self._grid, settings=new.settings, return_end=True
+            )
             if status[0] == OK:
                 new._starts[speed] = y_end[0]
         return new
@@ -329,8 +357,9 @@ class Problem:
     def _as_batch(self, theta: np.ndarray) -> np.ndarray:
         theta = np.atleast_2d(np.asarray(theta, dtype=float))
         if theta.ndim != 2 or theta.shape[1] != self.k:
-            raise ParameterError(f"theta must have shape (n, {self.k}) for {self.names}, "
-                                 f"got {theta.shape}")
+            raise ParameterError(
+                f"theta must have shape (n, {self.k}) for {self.names}, got {theta.shape}"
+            )
         return theta
 
     # ----------------------------------------------------------------- priors
@@ -372,13 +401,18 @@ class Problem:
             pv[:, m.OMEGA] = 2 * math.pi * speed / 60.0
             start = self._starts.get(speed)
             y0 = None if start is None else np.tile(start, (n, 1))
-            states, status, _ = self._fm.solve_vectors(speed, pv, angle_rad=self._grid,
-                                                       settings=self.settings, y0=y0)
+            states, status, _ = self._fm.solve_vectors(
+                speed, pv, angle_rad=self._grid, settings=self.settings, y0=y0
+            )
             retry = np.flatnonzero(((status == MAX_STEPS) | (status == STEP_UNDERFLOW)) & ok)
             if retry.size and self.settings != FALLBACK_SETTINGS:
                 st2, status2, _ = self._fm.solve_vectors(
-                    speed, pv[retry], angle_rad=self._grid, settings=FALLBACK_SETTINGS,
-                    y0=None if y0 is None else y0[retry])
+                    speed,
+                    pv[retry],
+                    angle_rad=self._grid,
+                    settings=FALLBACK_SETTINGS,
+                    y0=None if y0 is None else y0[retry],
+                )
                 states[retry], status[retry] = st2, status2
                 self.retries += int(retry.size)
             ok &= (status == OK) | (status == NOT_SETTLED)
@@ -389,8 +423,15 @@ class Problem:
         self.failures += int(np.count_nonzero(~ok))
         return dense, ok
 
-    def _channel(self, states: np.ndarray, rows: np.ndarray, phase_rad: np.ndarray,
-                 angles: np.ndarray, channel: str, omega: float) -> np.ndarray:
+    def _channel(
+        self,
+        states: np.ndarray,
+        rows: np.ndarray,
+        phase_rad: np.ndarray,
+        angles: np.ndarray,
+        channel: str,
+        omega: float,
+    ) -> np.ndarray:
         """Interpolate one channel of ``states[rows]`` to ``angles + phase``: ``(n, m)``."""
         col, is_velocity, factor = _CHANNEL[channel]
         ngrid, half = states.shape[1], states.shape[2] // 2
@@ -406,26 +447,32 @@ class Problem:
             d0 = states[r, i0, dcol] * (self._h / omega)
             d1 = states[r, i1, dcol] * (self._h / omega)
             s2, s3 = s * s, s * s * s
-            value = ((2 * s3 - 3 * s2 + 1) * v0 + (s3 - 2 * s2 + s) * d0
-                     + (3 * s2 - 2 * s3) * v1 + (s3 - s2) * d1)
+            value = (
+                (2 * s3 - 3 * s2 + 1) * v0
+                + (s3 - 2 * s2 + s) * d0
+                + (3 * s2 - 2 * s3) * v1
+                + (s3 - s2) * d1
+            )
         else:
             col = col + half
             im, i2 = (i0 - 1) % ngrid, (i0 + 2) % ngrid
-            value = (-s * (s - 1) * (s - 2) / 6 * states[r, im, col]
-                     + (s + 1) * (s - 1) * (s - 2) / 2 * states[r, i0, col]
-                     - (s + 1) * s * (s - 2) / 2 * states[r, i1, col]
-                     + (s + 1) * s * (s - 1) / 6 * states[r, i2, col])
+            value = (
+                -s * (s - 1) * (s - 2) / 6 * states[r, im, col]
+                + (s + 1) * (s - 1) * (s - 2) / 2 * states[r, i0, col]
+                - (s + 1) * s * (s - 2) / 2 * states[r, i1, col]
+                + (s + 1) * s * (s - 1) / 6 * states[r, i2, col]
+            )
         return value * factor
 
-    def _model(self, dense: list[np.ndarray], rows: np.ndarray, theta: np.ndarray,
-               record_index: int) -> dict[str, np.ndarray]:
+    def _model(
+        self, dense: list[np.ndarray], rows: np.ndarray, theta: np.ndarray, record_index: int
+    ) -> dict[str, np.ndarray]:
         """Model channels of one record, ``(n, m)`` each, for dense rows and nuisance theta."""
         rec = self.records[record_index]
         idx = self._nuis_index[record_index]
         speed = self.speeds[self._rec_speed[record_index]]
         omega = 2 * math.pi * speed / 60.0
-        phase = (np.radians(theta[:, idx["phase"]]) if "phase" in idx
-                 else np.zeros(theta.shape[0]))
+        phase = np.radians(theta[:, idx["phase"]]) if "phase" in idx else np.zeros(theta.shape[0])
         states = dense[self._rec_speed[record_index]]
         out = {}
         for c in rec.channels:
@@ -435,8 +482,7 @@ class Problem:
             out[c] = value
         return out
 
-    def _weighted(self, dense: list[np.ndarray], rows: np.ndarray, theta: np.ndarray
-                  ) -> np.ndarray:
+    def _weighted(self, dense: list[np.ndarray], rows: np.ndarray, theta: np.ndarray) -> np.ndarray:
         """Weighted residuals ``(model - data) / sigma``, ``(n, ndata)``."""
         out = np.empty((theta.shape[0], self.ndata))
         for i in range(len(self.records)):
@@ -492,17 +538,23 @@ class Problem:
         from valveid.errors import SolverError
 
         if not 0 <= record_index < len(self.records):
-            raise ParameterError(f"record_index must be in [0, {len(self.records)}), "
-                                 f"got {record_index}")
+            raise ParameterError(
+                f"record_index must be in [0, {len(self.records)}), got {record_index}"
+            )
         theta2 = self._as_batch(np.asarray(theta, dtype=float)[None, :])
         dense, ok = self._solve(theta2[:, : len(self.names_physical)])
         if not ok[0]:
             raise SolverError(f"forward solve failed for {self.values(theta2[0])}", "failed")
-        return {c: v[0] for c, v in self._model(dense, np.zeros(1, dtype=np.int64), theta2,
-                                                 record_index).items()}
+        return {
+            c: v[0]
+            for c, v in self._model(
+                dense, np.zeros(1, dtype=np.int64), theta2, record_index
+            ).items()
+        }
 
-    def jacobian(self, theta: Sequence[float], *, rel_step: float = 1e-2,
-                 central: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    def jacobian(
+        self, theta: Sequence[float], *, rel_step: float = 1e-2, central: bool = False
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Weighted residuals and their finite-difference Jacobian at one theta.
 
         Steps are ``rel_step`` times each box width (the compiled solver's adaptive step
@@ -574,19 +626,29 @@ class Problem:
             if rec.path is not None:
                 records.append({"path": _rel(rec.path, base_dir)})
             else:
-                records.append({"inline": {
-                    "cam_rpm": rec.cam_rpm, "cam_angle_deg": rec.cam_angle_deg.tolist(),
-                    "channels": {c: v.tolist() for c, v in rec.channels.items()},
-                    "metadata": dict(rec.metadata)}})
+                records.append(
+                    {
+                        "inline": {
+                            "cam_rpm": rec.cam_rpm,
+                            "cam_angle_deg": rec.cam_angle_deg.tolist(),
+                            "channels": {c: v.tolist() for c, v in rec.channels.items()},
+                            "metadata": dict(rec.metadata),
+                        }
+                    }
+                )
         return {
             "format": "valveid-problem/1",
             "records": records,
-            "valvetrain": {"file": source if source == "default" else _rel(source, base_dir),
-                           "lift_table": lift_table},
+            "valvetrain": {
+                "file": source if source == "default" else _rel(source, base_dir),
+                "lift_table": lift_table,
+            },
             "free": list(self.names_physical),
             "names": list(self.names),
-            "bounds": {n: [float(lo), float(hi)]
-                       for n, (lo, hi) in zip(self.names, self.bounds, strict=True)},
+            "bounds": {
+                n: [float(lo), float(hi)]
+                for n, (lo, hi) in zip(self.names, self.bounds, strict=True)
+            },
             "priors": {n: p.to_dict() for n, p in self.priors.items()},
             "noise": {"sigma": dict(self.noise.sigma), "given": sorted(self.noise.given)},
             "nuisance": self.nuisance.to_dict(),
@@ -611,22 +673,37 @@ class Problem:
                     records.append(read_record(_abs(item["path"], base)))
                 else:
                     r = item["inline"]
-                    records.append(make_record(r["cam_angle_deg"], r["cam_rpm"], r["channels"],
-                                               r.get("metadata")))
+                    records.append(
+                        make_record(
+                            r["cam_angle_deg"], r["cam_rpm"], r["channels"], r.get("metadata")
+                        )
+                    )
             vt_def = d["valvetrain"]
-            vt = (Valvetrain.default() if vt_def["file"] == "default"
-                  else Valvetrain.from_toml(_abs(vt_def["file"], base)))
+            vt = (
+                Valvetrain.default()
+                if vt_def["file"] == "default"
+                else Valvetrain.from_toml(_abs(vt_def["file"], base))
+            )
             if vt_def.get("lift_table"):
                 vt = vt.with_cam(_abs(vt_def["lift_table"], base))
             noise_d = d["noise"]
             noise = NoiseSettings.from_arg(
                 {c: noise_d["sigma"][c] for c in noise_d.get("given", [])},
-                sorted({c for r in records for c in r.channels}), noise_d["sigma"])
+                sorted({c for r in records for c in r.channels}),
+                noise_d["sigma"],
+            )
             nuis = d.get("nuisance", {})
-            return cls(records, vt, d["free"], d.get("fixed"),
-                       nuisance=nuis if nuis.get("phase") or nuis.get("offset") else False,
-                       priors=d.get("priors"), bounds=d.get("bounds"),
-                       settings=SolverSettings(**d.get("settings", {})), _noise_settings=noise)
+            return cls(
+                records,
+                vt,
+                d["free"],
+                d.get("fixed"),
+                nuisance=nuis if nuis.get("phase") or nuis.get("offset") else False,
+                priors=d.get("priors"),
+                bounds=d.get("bounds"),
+                settings=SolverSettings(**d.get("settings", {})),
+                _noise_settings=noise,
+            )
         except KeyError as exc:
             raise ConfigError(f"problem definition: missing key '{exc.args[0]}'") from None
 
@@ -638,8 +715,10 @@ def rebase_paths(d: Mapping[str, Any], base_dir: str | os.PathLike[str]) -> dict
     directory can be moved as a whole.
     """
     out = dict(d)
-    out["records"] = [{"path": _rel(r["path"], base_dir)} if "path" in r
-                      and Path(r["path"]).is_absolute() else r for r in d["records"]]
+    out["records"] = [
+        {"path": _rel(r["path"], base_dir)} if "path" in r and Path(r["path"]).is_absolute() else r
+        for r in d["records"]
+    ]
     vt = dict(d["valvetrain"])
     for key in ("file", "lift_table"):
         if vt.get(key) and vt[key] != "default" and Path(vt[key]).is_absolute():

@@ -152,8 +152,10 @@ def build_report_data(
     for i, rec in enumerate(problem.records):
         cols = problem.nuisance_columns(i)
         phase = median[cols["phase"]] if "phase" in cols else 0.0
-        measured = {ch: values - (median[cols[ch]] if ch in cols else 0.0)
-                    for ch, values in rec.channels.items()}
+        measured = {
+            ch: values - (median[cols[ch]] if ch in cols else 0.0)
+            for ch, values in rec.channels.items()
+        }
         label = Path(rec.path).name if rec.path else f"record {i}"
         views.append(
             RecordView(

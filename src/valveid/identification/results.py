@@ -117,8 +117,14 @@ class FitResult:
         """JSON-able dict in the documented layout (non-finite numbers kept as floats)."""
         return {
             "format": FORMAT,
-            "parameters": {n: {"value": self.values[n], "stderr": self.stderr[n],
-                               "bounds": list(self.bounds[n])} for n in self.names},
+            "parameters": {
+                n: {
+                    "value": self.values[n],
+                    "stderr": self.stderr[n],
+                    "bounds": list(self.bounds[n]),
+                }
+                for n in self.names
+            },
             "correlation": self.correlation,
             "fisher_eigenvalues": self.fisher_eigenvalues,
             "condition_number": self.condition_number,
@@ -149,8 +155,9 @@ class FitResult:
             names=names,
             values={n: _num(params[n]["value"]) for n in names},
             stderr={n: _num(params[n]["stderr"]) for n in names},
-            bounds={n: (float(params[n]["bounds"][0]), float(params[n]["bounds"][1]))
-                    for n in names},
+            bounds={
+                n: (float(params[n]["bounds"][0]), float(params[n]["bounds"][1])) for n in names
+            },
             correlation=[[_num(v) for v in row] for row in d["correlation"]],
             fisher_eigenvalues=[_num(v) for v in d["fisher_eigenvalues"]],
             condition_number=_num(d["condition_number"]),
@@ -231,8 +238,7 @@ class FitResult:
         from valveid.identification.problem import Problem
 
         base = base_dir if base_dir is not None else self.base_dir
-        return Problem.from_dict(self.problem_definition,
-                                 Path(base) if base is not None else None)
+        return Problem.from_dict(self.problem_definition, Path(base) if base is not None else None)
 
     def to_pandas(self) -> pd.DataFrame:
         """Parameter table: value, stderr, relative stderr, bounds, unit and verdict."""
@@ -249,11 +255,19 @@ class FitResult:
             elif n.startswith("phase_"):
                 unit = "deg"
             else:  # offset_<channel>_r<i>
-                unit = UNITS.get(n[len("offset_"):n.rfind("_r")], "")
-            rows.append({"name": n, "value": v, "stderr": se,
-                         "rel_stderr": se / abs(v) if v != 0 else math.inf,
-                         "lower": self.bounds[n][0], "upper": self.bounds[n][1], "unit": unit,
-                         "verdict": self.identifiability.get(n, {}).get("verdict")})
+                unit = UNITS.get(n[len("offset_") : n.rfind("_r")], "")
+            rows.append(
+                {
+                    "name": n,
+                    "value": v,
+                    "stderr": se,
+                    "rel_stderr": se / abs(v) if v != 0 else math.inf,
+                    "lower": self.bounds[n][0],
+                    "upper": self.bounds[n][1],
+                    "unit": unit,
+                    "verdict": self.identifiability.get(n, {}).get("verdict"),
+                }
+            )
         return pd.DataFrame(rows).set_index("name")
 
 

@@ -23,8 +23,11 @@ import numpy as np
 
 def fit_key(definition: dict[str, Any], starts: np.ndarray, **options: Any) -> str:
     """A digest of everything that decides a start's outcome."""
-    text = json.dumps({"problem": definition, "starts": np.asarray(starts).tolist(),
-                       "options": options}, sort_keys=True, default=str)
+    text = json.dumps(
+        {"problem": definition, "starts": np.asarray(starts).tolist(), "options": options},
+        sort_keys=True,
+        default=str,
+    )
     return hashlib.sha256(text.encode()).hexdigest()
 
 

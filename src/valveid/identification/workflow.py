@@ -35,9 +35,15 @@ DEMO_FREE = ("alpha", "beta", "c_cam", "c_tappet", "c_valve")
 DEMO_MAX_STEPS = 12000
 
 
-def build_problem(record_paths: Sequence[str | Path], valvetrain, config: FitConfig | None = None,
-                  *, free: Sequence[str] | None = None, nuisance: bool | dict | None = None,
-                  fixed: dict[str, float] | None = None) -> Problem:
+def build_problem(
+    record_paths: Sequence[str | Path],
+    valvetrain,
+    config: FitConfig | None = None,
+    *,
+    free: Sequence[str] | None = None,
+    nuisance: bool | dict | None = None,
+    fixed: dict[str, float] | None = None,
+) -> Problem:
     """A problem from record files, a valve train and an identification config.
 
     Explicit ``free``, ``nuisance`` and ``fixed`` win over the config.
@@ -46,25 +52,36 @@ def build_problem(record_paths: Sequence[str | Path], valvetrain, config: FitCon
     if not record_paths:
         raise ConfigError("give at least one record file")
     records = [read_record(p) for p in record_paths]
-    return Problem(records, valvetrain,
-                   free=list(free) if free is not None else config.free,
-                   fixed={**config.fixed, **(fixed or {})},
-                   noise=config.noise or None,
-                   nuisance=config.nuisance if nuisance is None else nuisance,
-                   priors=config.priors or None,
-                   bounds=config.bounds or None)
+    return Problem(
+        records,
+        valvetrain,
+        free=list(free) if free is not None else config.free,
+        fixed={**config.fixed, **(fixed or {})},
+        noise=config.noise or None,
+        nuisance=config.nuisance if nuisance is None else nuisance,
+        priors=config.priors or None,
+        bounds=config.bounds or None,
+    )
 
 
-def run_fit(problem: Problem, out_path: str | Path, *, starts: int = 8, seed: int | None = 0,
-            profile: bool = True, progress: bool = False) -> FitResult:
+def run_fit(
+    problem: Problem,
+    out_path: str | Path,
+    *,
+    starts: int = 8,
+    seed: int | None = 0,
+    profile: bool = True,
+    progress: bool = False,
+) -> FitResult:
     """Multistart least squares, written to ``out_path`` as JSON (paths relative to it).
 
     Finished starts are journalled next to the output (``<out>.starts.jsonl``) so that a rerun
     after an interruption continues; the journal is removed once the result is written.
     """
     journal = Path(f"{out_path}.starts.jsonl")
-    result = least_squares_fit(problem, starts=starts, seed=seed, profile=profile,
-                               progress=progress, journal=journal)
+    result = least_squares_fit(
+        problem, starts=starts, seed=seed, profile=profile, progress=progress, journal=journal
+    )
     result.to_json(out_path)
     journal.unlink(missing_ok=True)
     return result
@@ -82,10 +99,19 @@ def start_and_scale(fit: FitResult, problem: Problem) -> tuple[np.ndarray, np.nd
     return start, scale
 
 
-def sample_from_fit(fit: FitResult, out_path: str | Path, *, walkers: int | None = None,
-                    max_steps: int = 20000, check_every: int = 200, moves: str | None = None,
-                    seed: int | None = 0, resume: bool = False, overwrite: bool = False,
-                    progress: bool = False) -> SamplingResult:
+def sample_from_fit(
+    fit: FitResult,
+    out_path: str | Path,
+    *,
+    walkers: int | None = None,
+    max_steps: int = 20000,
+    check_every: int = 200,
+    moves: str | None = None,
+    seed: int | None = 0,
+    resume: bool = False,
+    overwrite: bool = False,
+    progress: bool = False,
+) -> SamplingResult:
     """MCMC from a fit result into an HDF5 checkpoint (resumable).
 
     The fit result is stored with the chain, its record paths relative to the chain's folder,
@@ -98,11 +124,21 @@ def sample_from_fit(fit: FitResult, out_path: str | Path, *, walkers: int | None
     problem = fitted.for_sampling(start)
     definition: dict[str, Any] = fit.to_dict()
     definition["problem"] = problem.to_dict(Path(out_path).resolve().parent)
-    return sample(problem, None if resume else start, None if resume else scale,
-                  path=Path(out_path), walkers=walkers, max_steps=max_steps,
-                  check_every=check_every, moves=moves, seed=seed, resume=resume,
-                  overwrite=overwrite,
-                  definition=json.dumps(definition), progress=progress)
+    return sample(
+        problem,
+        None if resume else start,
+        None if resume else scale,
+        path=Path(out_path),
+        walkers=walkers,
+        max_steps=max_steps,
+        check_every=check_every,
+        moves=moves,
+        seed=seed,
+        resume=resume,
+        overwrite=overwrite,
+        definition=json.dumps(definition),
+        progress=progress,
+    )
 
 
 def sample_fit(fit_path: str | Path, out_path: str | Path, **options: Any) -> SamplingResult:
@@ -110,11 +146,19 @@ def sample_fit(fit_path: str | Path, out_path: str | Path, **options: Any) -> Sa
     return sample_from_fit(FitResult.from_json(Path(fit_path).resolve()), out_path, **options)
 
 
-def fit(records: Sequence[str | Path | Record], *, valvetrain=None,
-        config: FitConfig | None = None, free: Sequence[str] | None = None,
-        nuisance: bool | dict | None = None, fixed: dict[str, float] | None = None,
-        starts: int = 8, seed: int | None = 0, profile: bool = True,
-        progress: bool = False) -> FitResult:
+def fit(
+    records: Sequence[str | Path | Record],
+    *,
+    valvetrain=None,
+    config: FitConfig | None = None,
+    free: Sequence[str] | None = None,
+    nuisance: bool | dict | None = None,
+    fixed: dict[str, float] | None = None,
+    starts: int = 8,
+    seed: int | None = 0,
+    profile: bool = True,
+    progress: bool = False,
+) -> FitResult:
     """Fit records (files or :class:`~valveid.io.records.Record`), like ``valveid fit``.
 
     Examples
@@ -129,13 +173,17 @@ def fit(records: Sequence[str | Path | Record], *, valvetrain=None,
     if not recs:
         raise ConfigError("give at least one record")
     config = config or FitConfig()
-    problem = Problem(recs, valvetrain or Valvetrain.default(),
-                      free=list(free) if free is not None else config.free,
-                      fixed={**config.fixed, **(fixed or {})}, noise=config.noise or None,
-                      nuisance=config.nuisance if nuisance is None else nuisance,
-                      priors=config.priors or None, bounds=config.bounds or None)
-    return least_squares_fit(problem, starts=starts, seed=seed, profile=profile,
-                             progress=progress)
+    problem = Problem(
+        recs,
+        valvetrain or Valvetrain.default(),
+        free=list(free) if free is not None else config.free,
+        fixed={**config.fixed, **(fixed or {})},
+        noise=config.noise or None,
+        nuisance=config.nuisance if nuisance is None else nuisance,
+        priors=config.priors or None,
+        bounds=config.bounds or None,
+    )
+    return least_squares_fit(problem, starts=starts, seed=seed, profile=profile, progress=progress)
 
 
 def demo_dataset_dir() -> Path:
@@ -172,8 +220,12 @@ def run_demo(
     records = sorted(data.glob("rec_*.csv"))[1:]  # 1600, 2400, 3000 camshaft rpm
     if quick:
         records = records[:2]
-    problem = build_problem(records, Valvetrain.default(), free=DEMO_FREE,
-                            nuisance={"phase": True, "offset": True, "shared": True})
+    problem = build_problem(
+        records,
+        Valvetrain.default(),
+        free=DEMO_FREE,
+        nuisance={"phase": True, "offset": True, "shared": True},
+    )
     say(f"fitting {len(records)} records from {data} ({', '.join(problem.names)})")
     fit_path = out / "fit.json"
     fit = run_fit(
@@ -192,8 +244,14 @@ def run_demo(
         progress=progress,
     )
     say(f"MCMC: {res.message}")
-    bar = tqdm(total=len(problem.speeds) + 1, desc="report", unit="step", file=sys.stderr,
-               disable=not progress, leave=False)
+    bar = tqdm(
+        total=len(problem.speeds) + 1,
+        desc="report",
+        unit="step",
+        file=sys.stderr,
+        disable=not progress,
+        leave=False,
+    )
 
     def step(text: str) -> None:
         bar.update(1)

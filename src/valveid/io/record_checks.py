@@ -293,8 +293,11 @@ def check_samples(
         angle = float(meta.values.get("cam_angle_at_t0_deg", 0.0)) + 6.0 * speed * x
         bad = np.flatnonzero(~np.isfinite(angle))
         if bad.size:
-            fail(bad[0], f"column {axis}: the cam angle from time and camshaft speed "
-                         f"({speed!r} rev/min) is not finite; expected a realistic speed")
+            fail(
+                bad[0],
+                f"column {axis}: the cam angle from time and camshaft speed "
+                f"({speed!r} rev/min) is not finite; expected a realistic speed",
+            )
     _check_grid(angle, fail)
     channels: dict[str, np.ndarray] = {}
     for name in (n for n in data if n in CHANNELS):

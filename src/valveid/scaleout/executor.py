@@ -93,8 +93,16 @@ class Executor:
         Numba threads per job in a worker.
     """
 
-    def __init__(self, kind: str, workers: int, *, numba_threads: int = 1,
-                 pool: Any = None, client: Any = None, cluster: Any = None) -> None:
+    def __init__(
+        self,
+        kind: str,
+        workers: int,
+        *,
+        numba_threads: int = 1,
+        pool: Any = None,
+        client: Any = None,
+        cluster: Any = None,
+    ) -> None:
         self.kind = kind
         self.workers = workers
         self.numba_threads = int(numba_threads)
@@ -172,10 +180,15 @@ def _count(name: str, value: int | None) -> int | None:
     return value
 
 
-def make_executor(kind: str = "process", workers: int | None = None,
-                  scheduler: str | None = None, *, numba_threads: int = 1,
-                  connect_timeout_s: float = 10.0,
-                  dask_options: dict[str, Any] | None = None) -> Executor:
+def make_executor(
+    kind: str = "process",
+    workers: int | None = None,
+    scheduler: str | None = None,
+    *,
+    numba_threads: int = 1,
+    connect_timeout_s: float = 10.0,
+    dask_options: dict[str, Any] | None = None,
+) -> Executor:
     """Start an executor for :func:`~valveid.scaleout.jobs.fit_many` and friends.
 
     Parameters
@@ -223,26 +236,36 @@ def make_executor(kind: str = "process", workers: int | None = None,
         return Executor("serial", 1, numba_threads=numba_threads)
     if kind == "process":
         n = workers or os.cpu_count() or 1
-        pool = cf.ProcessPoolExecutor(max_workers=n,
-                                      mp_context=multiprocessing.get_context("spawn"))
+        pool = cf.ProcessPoolExecutor(
+            max_workers=n, mp_context=multiprocessing.get_context("spawn")
+        )
         return Executor("process", n, numba_threads=numba_threads, pool=pool)
     distributed = _dask()
     if scheduler is not None:
         if workers is not None:
-            raise ConfigError("give either a scheduler address or a number of local Dask "
-                              "workers, not both (the cluster's workers are its own)")
+            raise ConfigError(
+                "give either a scheduler address or a number of local Dask "
+                "workers, not both (the cluster's workers are its own)"
+            )
         try:
             client = distributed.Client(scheduler, timeout=f"{connect_timeout_s}s")
         except (OSError, TimeoutError) as exc:
-            raise ConfigError(f"cannot reach the Dask scheduler at {scheduler} ({exc}); start "
-                              "one with `dask scheduler` and workers with `dask worker "
-                              f"{scheduler}`") from None
+            raise ConfigError(
+                f"cannot reach the Dask scheduler at {scheduler} ({exc}); start "
+                "one with `dask scheduler` and workers with `dask worker "
+                f"{scheduler}`"
+            ) from None
         n = len(client.scheduler_info().get("workers", {}))
         logger.info("connected to %s with %d workers", scheduler, n)
         return Executor("dask", n, numba_threads=numba_threads, client=client)
     n = workers or 2
-    options = {"n_workers": n, "threads_per_worker": 1, "processes": True,
-               "dashboard_address": None, **(dask_options or {})}
+    options = {
+        "n_workers": n,
+        "threads_per_worker": 1,
+        "processes": True,
+        "dashboard_address": None,
+        **(dask_options or {}),
+    }
     cluster = distributed.LocalCluster(**options)
     try:
         client = distributed.Client(cluster)

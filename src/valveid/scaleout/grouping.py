@@ -27,13 +27,16 @@ def safe_name(name: str) -> str:
 
 
 def _records_under(folder: Path) -> list[Path]:
-    return sorted(p for p in folder.rglob("*")
-                  if p.is_file() and p.suffix.lower() in RECORD_SUFFIXES
-                  and not any(part.startswith(".") for part in p.relative_to(folder).parts))
+    return sorted(
+        p
+        for p in folder.rglob("*")
+        if p.is_file()
+        and p.suffix.lower() in RECORD_SUFFIXES
+        and not any(part.startswith(".") for part in p.relative_to(folder).parts)
+    )
 
 
-def group_records(folder: str | os.PathLike[str], by: str = "subfolder"
-                  ) -> dict[str, list[Path]]:
+def group_records(folder: str | os.PathLike[str], by: str = "subfolder") -> dict[str, list[Path]]:
     """Record files of ``folder`` grouped into one fit job per group.
 
     Parameters
@@ -72,21 +75,22 @@ def group_records(folder: str | os.PathLike[str], by: str = "subfolder"
     if by == "subfolder":
         loose = [p.name for p in files if p.parent == root]
         if loose:
-            raise ConfigError(f"{root}: record files outside any subfolder ({', '.join(loose)}); "
-                              "with group-by subfolder put each group's records in its own "
-                              "subfolder, or group by metadata:<key>")
+            raise ConfigError(
+                f"{root}: record files outside any subfolder ({', '.join(loose)}); "
+                "with group-by subfolder put each group's records in its own "
+                "subfolder, or group by metadata:<key>"
+            )
         for path in files:
             groups.setdefault(path.relative_to(root).parts[0], []).append(path)
-    elif by.startswith("metadata:") and by[len("metadata:"):].strip():
+    elif by.startswith("metadata:") and by[len("metadata:") :].strip():
         from valveid.io.records import read_record
 
-        key = by[len("metadata:"):].strip()
+        key = by[len("metadata:") :].strip()
         for path in files:
             meta = read_record(path).metadata
             if key not in meta:
                 known = ", ".join(sorted(meta)) or "none"
-                raise ConfigError(f"{path}: no metadata key '{key}' to group by (it has: "
-                                  f"{known})")
+                raise ConfigError(f"{path}: no metadata key '{key}' to group by (it has: {known})")
             groups.setdefault(meta[key], []).append(path)
     else:
         raise ConfigError(f"unknown grouping {by!r}; valid: 'subfolder' or 'metadata:<key>'")
@@ -94,6 +98,8 @@ def group_records(folder: str | os.PathLike[str], by: str = "subfolder"
     for name in groups:
         other = seen.setdefault(safe_name(name), name)
         if other != name:
-            raise ConfigError(f"{root}: groups {other!r} and {name!r} both give the output "
-                              f"name {safe_name(name)!r}; rename one")
+            raise ConfigError(
+                f"{root}: groups {other!r} and {name!r} both give the output "
+                f"name {safe_name(name)!r}; rename one"
+            )
     return {name: sorted(groups[name]) for name in sorted(groups)}

@@ -105,15 +105,34 @@ class GroupFit:
     def to_dict(self) -> dict[str, Any]:
         """JSON-able summary (as in ``fit_many.json``)."""
         chi2 = self.chi_square if np.isfinite(self.chi_square) else None
-        return {"name": self.name, "records": list(self.records), "seed": self.seed,
-                "path": self.path.name, "success": self.success, "message": self.message,
-                "chi_square": chi2, "values": self.values, "error": self.error}
+        return {
+            "name": self.name,
+            "records": list(self.records),
+            "seed": self.seed,
+            "path": self.path.name,
+            "success": self.success,
+            "message": self.message,
+            "chi_square": chi2,
+            "values": self.values,
+            "error": self.error,
+        }
 
 
-def _fit_group(name: str, records: Sequence[str], out_path: str, seed: int, *,
-               valvetrain_file: str | None, cam_file: str | None, free: Sequence[str] | None,
-               starts: int, nuisance: bool | None, profile: bool, config_file: str | None,
-               fixed: Mapping[str, float] | None) -> GroupFit:
+def _fit_group(
+    name: str,
+    records: Sequence[str],
+    out_path: str,
+    seed: int,
+    *,
+    valvetrain_file: str | None,
+    cam_file: str | None,
+    free: Sequence[str] | None,
+    starts: int,
+    nuisance: bool | None,
+    profile: bool,
+    config_file: str | None,
+    fixed: Mapping[str, float] | None,
+) -> GroupFit:
     """One group's fit, as ``valveid fit`` does it (runs in a worker)."""
     t0 = time.perf_counter()
     from valveid.identification.fit_file import FitConfig, read_fit_config
@@ -121,25 +140,46 @@ def _fit_group(name: str, records: Sequence[str], out_path: str, seed: int, *,
     from valveid.valvetrain import Valvetrain
 
     try:
-        vt = Valvetrain.default() if valvetrain_file is None else Valvetrain.from_toml(
-            valvetrain_file)
+        vt = (
+            Valvetrain.default()
+            if valvetrain_file is None
+            else Valvetrain.from_toml(valvetrain_file)
+        )
         if cam_file is not None:
             vt = vt.with_cam(cam_file)
         config = read_fit_config(config_file) if config_file else FitConfig()
-        problem = build_problem(list(records), vt, config, free=free, nuisance=nuisance,
-                                fixed=dict(fixed or {}))
+        problem = build_problem(
+            list(records), vt, config, free=free, nuisance=nuisance, fixed=dict(fixed or {})
+        )
         result = run_fit(problem, out_path, starts=starts, seed=seed, profile=profile)
     except (ValveidError, OSError) as exc:
-        return GroupFit(name, tuple(records), seed, Path(out_path), False, str(exc),
-                        error=f"{type(exc).__name__}: {exc}", wall_s=time.perf_counter() - t0)
-    return GroupFit(name, tuple(records), seed, Path(out_path), bool(result.success),
-                    result.message, float(result.chi_square), dict(result.values),
-                    wall_s=time.perf_counter() - t0)
+        return GroupFit(
+            name,
+            tuple(records),
+            seed,
+            Path(out_path),
+            False,
+            str(exc),
+            error=f"{type(exc).__name__}: {exc}",
+            wall_s=time.perf_counter() - t0,
+        )
+    return GroupFit(
+        name,
+        tuple(records),
+        seed,
+        Path(out_path),
+        bool(result.success),
+        result.message,
+        float(result.chi_square),
+        dict(result.values),
+        wall_s=time.perf_counter() - t0,
+    )
 
 
-def _named_groups(record_groups: Sequence[Sequence[str | os.PathLike[str]]]
-                  | Mapping[str, Sequence[str | os.PathLike[str]]]
-                  ) -> list[tuple[str, list[str]]]:
+def _named_groups(
+    record_groups: Sequence[Sequence[str | os.PathLike[str]]]
+    | Mapping[str, Sequence[str | os.PathLike[str]]],
+) -> list[tuple[str, list[str]]]:
     if isinstance(record_groups, Mapping):
         items = [(str(k), list(v)) for k, v in record_groups.items()]
     else:
@@ -152,20 +192,30 @@ def _named_groups(record_groups: Sequence[Sequence[str | os.PathLike[str]]]
             raise ConfigError(f"group {name!r} has no record files")
         other = seen.setdefault(safe_name(name), name)
         if other != name:
-            raise ConfigError(f"groups {other!r} and {name!r} both give the output name "
-                              f"{safe_name(name)!r}.json; rename one")
+            raise ConfigError(
+                f"groups {other!r} and {name!r} both give the output name "
+                f"{safe_name(name)!r}.json; rename one"
+            )
         out.append((name, [str(Path(p).resolve()) for p in paths]))
     return out
 
 
-def fit_many(record_groups: Sequence[Sequence[str | os.PathLike[str]]]
-             | Mapping[str, Sequence[str | os.PathLike[str]]], *,
-             out_dir: str | os.PathLike[str], valvetrain_file: str | os.PathLike[str] | None = None,
-             cam_file: str | os.PathLike[str] | None = None, free: Sequence[str] | None = None,
-             starts: int = 8, seed: int = 0, nuisance: bool | None = None,
-             profile: bool = False, config_file: str | os.PathLike[str] | None = None,
-             fixed: Mapping[str, float] | None = None,
-             executor: Executor | None = None) -> list[GroupFit]:
+def fit_many(
+    record_groups: Sequence[Sequence[str | os.PathLike[str]]]
+    | Mapping[str, Sequence[str | os.PathLike[str]]],
+    *,
+    out_dir: str | os.PathLike[str],
+    valvetrain_file: str | os.PathLike[str] | None = None,
+    cam_file: str | os.PathLike[str] | None = None,
+    free: Sequence[str] | None = None,
+    starts: int = 8,
+    seed: int = 0,
+    nuisance: bool | None = None,
+    profile: bool = False,
+    config_file: str | os.PathLike[str] | None = None,
+    fixed: Mapping[str, float] | None = None,
+    executor: Executor | None = None,
+) -> list[GroupFit]:
     """Fit each group of records on its own, in parallel; one fit JSON per group.
 
     Parameters
@@ -206,28 +256,41 @@ def fit_many(record_groups: Sequence[Sequence[str | os.PathLike[str]]]
         raise ConfigError(f"starts must be a whole number >= 1, got {starts!r}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    options = dict(valvetrain_file=None if valvetrain_file is None else str(
-                       Path(valvetrain_file).resolve()),
-                   cam_file=None if cam_file is None else str(Path(cam_file).resolve()),
-                   free=None if free is None else list(free), starts=int(starts),
-                   nuisance=nuisance, profile=bool(profile),
-                   config_file=None if config_file is None else str(Path(config_file).resolve()),
-                   fixed=dict(fixed or {}))
+    options = dict(
+        valvetrain_file=None if valvetrain_file is None else str(Path(valvetrain_file).resolve()),
+        cam_file=None if cam_file is None else str(Path(cam_file).resolve()),
+        free=None if free is None else list(free),
+        starts=int(starts),
+        nuisance=nuisance,
+        profile=bool(profile),
+        config_file=None if config_file is None else str(Path(config_file).resolve()),
+        fixed=dict(fixed or {}),
+    )
     own = executor is None
     ex = make_executor() if own else executor
     try:
-        futures = [ex.submit(_fit_group, name, paths, str((out / f"{safe_name(name)}.json")
-                                                          .resolve()),
-                             job_seed(seed, name), **options)
-                   for name, paths in groups]
+        futures = [
+            ex.submit(
+                _fit_group,
+                name,
+                paths,
+                str((out / f"{safe_name(name)}.json").resolve()),
+                job_seed(seed, name),
+                **options,
+            )
+            for name, paths in groups
+        ]
         results = [f.result() for f in futures]
     finally:
         if own:
             ex.close()
     from valveid.io.atomic import atomic_write_text
 
-    index = {"format": "valveid-fit-many/1", "seed": int(seed),
-             "groups": [r.to_dict() for r in results]}
+    index = {
+        "format": "valveid-fit-many/1",
+        "seed": int(seed),
+        "groups": [r.to_dict() for r in results],
+    }
     atomic_write_text(out / INDEX_FILE, json.dumps(index, indent=2) + "\n")
     for r in results:
         if r.error:
@@ -264,9 +327,15 @@ class SweepPrediction:
     draws: int
 
 
-def _sweep_chunk(posterior: str, speeds: Sequence[float], n_draws: int, seed: int,
-                 resolution_rpm: float, chunk: int, n_chunks: int
-                 ) -> tuple[list[list[dict[str, Any]]], np.ndarray, int]:
+def _sweep_chunk(
+    posterior: str,
+    speeds: Sequence[float],
+    n_draws: int,
+    seed: int,
+    resolution_rpm: float,
+    chunk: int,
+    n_chunks: int,
+) -> tuple[list[list[dict[str, Any]]], np.ndarray, int]:
     """Per-speed summaries and no-follow speeds of one chunk of a posterior's draws."""
     from valveid.dynamics.sweep import summarize
     from valveid.identification.posterior import Posterior
@@ -285,8 +354,9 @@ def _sweep_chunk(posterior: str, speeds: Sequence[float], n_draws: int, seed: in
         if not sets:
             rows.append([])
             continue
-        res = vt.forward_model.solve_results(speed, sets, angle_rad=vt.output_angles_rad(None,
-                                                                                          0.25))
+        res = vt.forward_model.solve_results(
+            speed, sets, angle_rad=vt.output_angles_rad(None, 0.25)
+        )
         summ = [summarize(r) for r in res]
         jump = np.array([s["jump"] for s in summ], dtype=bool)
         first_jump[(first_jump < 0) & jump] = k
@@ -301,8 +371,12 @@ def _sweep_table(speeds: np.ndarray, per_speed: list[list[dict[str, Any]]]) -> p
         summ = pd.DataFrame(summaries)
         jump = summ["jump"].to_numpy(bool)
         q = summ[list(_SWEEP_QUANTITIES)].quantile([0.05, 0.5, 0.95])
-        row = {"cam_rpm": speed, "engine_rpm": 2 * speed, "jump_probability": float(jump.mean()),
-               "bounce_count_mean": float(summ["bounce_count"].mean())}
+        row = {
+            "cam_rpm": speed,
+            "engine_rpm": 2 * speed,
+            "jump_probability": float(jump.mean()),
+            "bounce_count_mean": float(summ["bounce_count"].mean()),
+        }
         for col in q.columns:
             for level, tag in zip((0.05, 0.5, 0.95), ("q05", "median", "q95"), strict=True):
                 row[f"{col}_{tag}"] = float(q.loc[level, col])
@@ -310,11 +384,17 @@ def _sweep_table(speeds: np.ndarray, per_speed: list[list[dict[str, Any]]]) -> p
     return pd.DataFrame(rows)
 
 
-def predict_sweep_many(posterior_paths: Sequence[str | os.PathLike[str]],
-                       speeds: Sequence[float], *, draws: int = 100, seed: int = 0,
-                       resolution_rpm: float = 10.0, chunks: int = 1,
-                       executor: Executor | None = None,
-                       out_dir: str | os.PathLike[str] | None = None) -> list[SweepPrediction]:
+def predict_sweep_many(
+    posterior_paths: Sequence[str | os.PathLike[str]],
+    speeds: Sequence[float],
+    *,
+    draws: int = 100,
+    seed: int = 0,
+    resolution_rpm: float = 10.0,
+    chunks: int = 1,
+    executor: Executor | None = None,
+    out_dir: str | os.PathLike[str] | None = None,
+) -> list[SweepPrediction]:
     """Posterior-predictive sweeps of several posteriors (or one, split into draw chunks).
 
     Parameters
@@ -352,10 +432,16 @@ def predict_sweep_many(posterior_paths: Sequence[str | os.PathLike[str]],
     if not posterior_paths:
         raise ConfigError("predict_sweep_many needs at least one posterior")
     grid = np.asarray(speeds, dtype=float)
-    if grid.ndim != 1 or grid.size == 0 or not np.all(np.isfinite(grid)) or np.any(grid <= 0) \
-            or np.any(np.diff(grid) <= 0):
-        raise ConfigError("speeds must be positive, finite and strictly increasing camshaft "
-                          "rev/min")
+    if (
+        grid.ndim != 1
+        or grid.size == 0
+        or not np.all(np.isfinite(grid))
+        or np.any(grid <= 0)
+        or np.any(np.diff(grid) <= 0)
+    ):
+        raise ConfigError(
+            "speeds must be positive, finite and strictly increasing camshaft rev/min"
+        )
     for name, value in (("draws", draws), ("chunks", chunks)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ConfigError(f"{name} must be a whole number >= 1, got {value!r}")
@@ -365,26 +451,42 @@ def predict_sweep_many(posterior_paths: Sequence[str | os.PathLike[str]],
     own = executor is None
     ex = make_executor() if own else executor
     try:
-        futures = [[ex.submit(_sweep_chunk, p, grid.tolist(), int(draws), int(seed),
-                              float(resolution_rpm), c, int(chunks)) for c in range(chunks)]
-                   for p in paths]
+        futures = [
+            [
+                ex.submit(
+                    _sweep_chunk,
+                    p,
+                    grid.tolist(),
+                    int(draws),
+                    int(seed),
+                    float(resolution_rpm),
+                    c,
+                    int(chunks),
+                )
+                for c in range(chunks)
+            ]
+            for p in paths
+        ]
         parts = [[f.result() for f in fs] for fs in futures]
     finally:
         if own:
             ex.close()
     out = []
     for p, chunk_results in zip(paths, parts, strict=True):
-        per_speed = [[s for rows, _, _ in chunk_results for s in rows[k]]
-                     for k in range(grid.size)]
+        per_speed = [[s for rows, _, _ in chunk_results for s in rows[k]] for k in range(grid.size)]
         no_follow = np.concatenate([nf for _, nf, _ in chunk_results])
-        out.append(SweepPrediction(Path(p), _sweep_table(grid, per_speed), no_follow,
-                                   int(seed), chunk_results[0][2]))
+        out.append(
+            SweepPrediction(
+                Path(p), _sweep_table(grid, per_speed), no_follow, int(seed), chunk_results[0][2]
+            )
+        )
     if out_dir is not None:
         from valveid.io.atomic import atomic_write_text
 
         folder = Path(out_dir)
         folder.mkdir(parents=True, exist_ok=True)
         for pred in out:
-            atomic_write_text(folder / f"{pred.posterior.stem}_sweep.csv",
-                              pred.table.to_csv(index=False))
+            atomic_write_text(
+                folder / f"{pred.posterior.stem}_sweep.csv", pred.table.to_csv(index=False)
+            )
     return out
