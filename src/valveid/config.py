@@ -29,6 +29,7 @@ class Key:
     to_si: float
     rule: str
     comment: str
+    choices: tuple[str, ...] = ()
 
 
 MM, UM = 1e-3, 1e-6
@@ -97,6 +98,14 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "beta": Key(0.3, 1.0, _FRAC, "blend coefficient on Ct (Eq. 6), to be identified"),
     },
     "contacts": {
+        "values": Key(
+            "table2",
+            1.0,
+            _TEXT,
+            '"table2": the paper\'s stated contact stiffnesses and dampings (Table 2); "derived": '
+            "Hertz stiffness from the dimensions below, damping from damping_ratio",
+            choices=("table2", "derived"),
+        ),
         "damping_ratio": Key(0.06, 1.0, _NONNEG, "contact damping ratio of critical (paper)"),
         "youngs_modulus_Pa": Key(
             2.1e11, 1.0, _POS, "Young's modulus of all contact bodies (steel)"
@@ -106,13 +115,18 @@ SCHEMA: dict[str, dict[str, Key]] = {
             2.36,
             MM,
             _POS,
-            "effective (crowned) cam-pad contact length; reproduces Table 2's Kcf = 8.37e7 N/m",
+            "effective lumped cam-pad contact length (not a drawing dimension): with "
+            '"derived", Hertz gives Table 2\'s Kcf = 8.37e7 N/m',
         ),
         "cam_force_min_N": Key(50.0, 1.0, _POS, "Hertz fit force range, cam contact"),
         "cam_force_max_N": Key(1200.0, 1.0, _POS, "Hertz fit force range, cam contact"),
         "tappet_ball_radius_mm": Key(4.0, MM, _POS, "tappet ball radius"),
         "tappet_socket_radius_mm": Key(
-            6.76, MM, _POS, "follower socket radius; reproduces Table 2's Ktf = 5.52e7 N/m"
+            6.76,
+            MM,
+            _POS,
+            'effective lumped socket radius: with "derived", Hertz gives Table 2\'s '
+            "Ktf = 5.52e7 N/m",
         ),
         "tappet_force_min_N": Key(20.0, 1.0, _POS, "Hertz fit force range, tappet contact"),
         "tappet_force_max_N": Key(500.0, 1.0, _POS, "Hertz fit force range, tappet contact"),
@@ -120,15 +134,30 @@ SCHEMA: dict[str, dict[str, Key]] = {
             0.84,
             MM,
             _POS,
-            "effective (crowned) valve-end contact length; reproduces Table 2's Kvf = 4.33e7 N/m",
+            "effective lumped valve-end contact length: with "
+            '"derived", Hertz gives Kvf = 4.31e7 N/m against Table 2\'s 4.33e7',
         ),
         "valve_tip_depth_mm": Key(
             3.0, MM, _POS, "reference depth of the flat valve tip (stem radius)"
         ),
         "valve_force_min_N": Key(50.0, 1.0, _POS, "Hertz fit force range, valve contact"),
         "valve_force_max_N": Key(900.0, 1.0, _POS, "Hertz fit force range, valve contact"),
-        "seat_stiffness_N_per_m": Key(1.31e8, 1.0, _POS, "valve-seat stiffness (Chan and Pisano)"),
+        "seat_stiffness_N_per_m": Key(
+            1.31e7,
+            1.0,
+            _POS,
+            "valve-seat stiffness Kse (paper Table 2: 1.31e7, which with Cse gives the seat "
+            "damping ratio 0.30 of Chan and Pisano)",
+        ),
         "seat_damping_N_s_per_m": Key(634.77, 1.0, _NONNEG, "valve-seat damping (paper Table 2)"),
+    },
+    "events": {
+        "bounce_lift_um": Key(
+            2.0, UM, _POS, "re-lift off the seat that counts as a valve bounce (docs/model.md)"
+        ),
+        "separation_gap_um": Key(
+            1.0, UM, _POS, "contact gap that counts as a separation, and at the cam as jump"
+        ),
     },
 }
 
@@ -194,18 +223,21 @@ def _check_value(where: str, name: str, key: Key, raw: Any) -> Any:
     if key.rule == _TEXT:
         if not isinstance(raw, str):
             raise ConfigError(f"{where}: key '{name}' must be a string, got {raw!r}")
+        if key.choices and raw not in key.choices:
+            raise _unknown(f"value of '{name}'", raw, list(key.choices), where)
         return raw
     if isinstance(raw, bool) or not isinstance(raw, (int, float)):
         raise ConfigError(f"{where}: key '{name}' must be a number, got {raw!r}")
     value = float(raw)
+    si = value * key.to_si
     problems = {
         _INT: not (value >= 1.0 and value.is_integer()),
-        _POS: not value > 0.0,
+        _POS: not (value > 0.0 and si > 0.0),  # a subnormal in the file can vanish in SI
         _NONNEG: not value >= 0.0,
         _FRAC: not 0.0 <= value <= 1.0,
         _ANY: False,
     }
-    if not math.isfinite(value) or problems[key.rule]:
+    if not math.isfinite(value) or not math.isfinite(si) or problems[key.rule]:
         expected = {
             _POS: "> 0",
             _NONNEG: ">= 0",
@@ -214,7 +246,7 @@ def _check_value(where: str, name: str, key: Key, raw: Any) -> Any:
             _INT: "an integer >= 1",
         }[key.rule]
         raise ConfigError(f"{where}: key '{name}' = {raw!r} must be {expected}")
-    return value * key.to_si
+    return si
 
 
 def parse_config(data: dict[str, Any], source: str, base_dir: Path | None) -> ValvetrainConfig:

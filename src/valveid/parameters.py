@@ -63,8 +63,14 @@ class ParameterSpec:
 
 
 _P = ParameterSpec
-_HERTZ = "Hertz contact theory, least-squares line over the stated force range (paper 2.1)"
-_ZETA = "damping ratio 0.06 of critical, Eq. 1 with the equivalent masses (paper 2.1)"
+_TABLE2 = (
+    'paper Table 2 (stated); with [contacts] values = "derived": Hertz theory, least-squares '
+    "line over the stated force range (paper 2.1)"
+)
+_TABLE2_ZETA = (
+    'paper Table 2 (stated); with [contacts] values = "derived": damping ratio 0.06 of '
+    "critical, Eq. 1 with the equivalent masses (paper 2.1)"
+)
 
 REGISTRY: dict[str, ParameterSpec] = {
     p.name: p
@@ -126,10 +132,10 @@ REGISTRY: dict[str, ParameterSpec] = {
             "N/m",
             1e5,
             1e10,
-            "cam-follower contact stiffness Kcf",
-            _HERTZ,
+            "cam-follower contact stiffness Kcf (along the common normal)",
+            _TABLE2,
             scale="log",
-            derived="cam and pad radii, pad width, materials",
+            derived="cam and pad radii, pad width, materials (derived contacts)",
         ),
         _P(
             "k_tappet",
@@ -137,9 +143,9 @@ REGISTRY: dict[str, ParameterSpec] = {
             1e5,
             1e10,
             "tappet-follower contact stiffness Ktf",
-            _HERTZ,
+            _TABLE2,
             scale="log",
-            derived="ball and socket radii, materials",
+            derived="ball and socket radii, materials (derived contacts)",
         ),
         _P(
             "k_valve",
@@ -147,9 +153,9 @@ REGISTRY: dict[str, ParameterSpec] = {
             1e5,
             1e10,
             "follower-valve contact stiffness Kvf",
-            _HERTZ,
+            _TABLE2,
             scale="log",
-            derived="valve-end radius and width, materials",
+            derived="valve-end radius and width, materials (derived contacts)",
         ),
         _P(
             "k_seat",
@@ -157,7 +163,8 @@ REGISTRY: dict[str, ParameterSpec] = {
             1e5,
             1e10,
             "valve-seat stiffness Kse",
-            "paper Table 2 mantissa 1.31 (Chan and Pisano 1987); exponent 8 chosen",
+            "paper Table 2 (Chan and Pisano 1987), 1.31e7: checked, with Cse it gives their "
+            "seat damping ratio 0.30 to five figures",
             scale="log",
         ),
         _P(
@@ -166,9 +173,9 @@ REGISTRY: dict[str, ParameterSpec] = {
             0.0,
             5000.0,
             "cam-follower contact damping Ccf",
-            _ZETA,
+            _TABLE2_ZETA,
             fit_upper=1000.0,
-            derived="contact damping ratio, follower equivalent mass",
+            derived="contact damping ratio, follower equivalent mass (derived contacts)",
         ),
         _P(
             "c_tappet",
@@ -176,9 +183,9 @@ REGISTRY: dict[str, ParameterSpec] = {
             0.0,
             5000.0,
             "tappet-follower contact damping Ctf",
-            _ZETA,
+            _TABLE2_ZETA,
             fit_upper=1000.0,
-            derived="contact damping ratio, tappet and follower masses",
+            derived="contact damping ratio, tappet and follower masses (derived contacts)",
         ),
         _P(
             "c_valve",
@@ -186,9 +193,9 @@ REGISTRY: dict[str, ParameterSpec] = {
             0.0,
             5000.0,
             "follower-valve contact damping Cvf",
-            _ZETA,
+            _TABLE2_ZETA,
             fit_upper=1000.0,
-            derived="contact damping ratio, valve and follower masses",
+            derived="contact damping ratio, valve and follower masses (derived contacts)",
         ),
         _P(
             "c_seat",
@@ -224,8 +231,8 @@ REGISTRY: dict[str, ParameterSpec] = {
             0.0,
             1.0,
             "blend coefficient on the oil-chamber stiffness (Eq. 6)",
-            "to be identified (paper: tuned against records); default 0.8 gives about 0.1 mm of "
-            "plunger travel at moderate speed, as the paper measured",
+            "to be identified (paper: tuned against records); default 0.8 keeps the plunger's "
+            "travel within the paper's 'at most about 0.1 mm'",
             fit_lower=0.05,
         ),
         _P(
@@ -274,6 +281,20 @@ REGISTRY: dict[str, ParameterSpec] = {
         ),
     )
 }
+
+
+#: Parameters that enter the model only through their product: freeing both of a pair in an
+#: identification is exactly degenerate (any change of one is undone by the other), so the
+#: estimator refuses it. Name, name, and what the product is.
+EXACT_PRODUCTS: tuple[tuple[str, str, str], ...] = (
+    ("alpha", "tappet_ke", "the oil chamber's blended stiffness alpha Ke"),
+    ("beta", "tappet_ct", "the leakage damping beta Ct"),
+)
+
+
+def degenerate_pairs(names: list[str] | tuple[str, ...]) -> list[tuple[str, str, str]]:
+    """The :data:`EXACT_PRODUCTS` pairs whose both names are in ``names``."""
+    return [(a, b, what) for a, b, what in EXACT_PRODUCTS if a in names and b in names]
 
 
 def spec(name: str) -> ParameterSpec:

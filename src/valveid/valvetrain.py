@@ -12,6 +12,8 @@ import pandas as pd
 
 from valveid.config import ValvetrainConfig, default_config, read_config
 from valveid.dynamics.derive import derive_parameters
+from valveid.dynamics.events import EventThresholds
+from valveid.dynamics.model import BasePose
 from valveid.dynamics.simulate import ForwardModel, SimulationResult, SolverSettings
 from valveid.errors import ConfigError, GeometryError, ParameterError
 from valveid.io.lift_table import read_lift_table
@@ -142,17 +144,25 @@ class Valvetrain:
 
     @cached_property
     def forward_model(self) -> ForwardModel:
-        """The solver-ready model (kinematics table on a 0.25 deg grid, base values)."""
+        """The solver-ready model (kinematics table on a 0.25 deg grid, base values, event
+        thresholds)."""
         kin = self.kinematics_table(DYNAMICS_GRID_DEG)
         start = self.cam.base_circle_middle_rad()
-        base = int(np.argmin(np.abs(np.angle(np.exp(1j * (kin.cam_angle_rad - start))))))
-        arms = (kin.arm_tappet_m[base], kin.arm_cam_m[base], kin.arm_valve_m[base])
+        pose = BasePose.from_kinematics(kin, self.geometry, start)
+        events = self.config.sections["events"]
+        thresholds = EventThresholds(events["bounce_lift_um"], events["separation_gap_um"])
         with _named(self.config):
-            params = derive_parameters(self.config, self.cam, arms)
+            params = derive_parameters(self.config, self.cam, pose)
             params.update(self.config.parameters)
             check_values(params, context="derived parameter")
             return ForwardModel(
-                kin, params, start, spring_masses=int(self.config.get("spring", "masses"))
+                kin,
+                self.cam,
+                self.geometry,
+                params,
+                start,
+                spring_masses=int(self.config.get("spring", "masses")),
+                thresholds=thresholds,
             )
 
     @property

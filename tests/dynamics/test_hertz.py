@@ -85,29 +85,78 @@ TABLE_2 = {
     "c_cam": 197.97,
     "c_tappet": 118.97,
     "c_valve": 94.13,
+    "k_seat": 1.31e7,
+    "c_seat": 634.77,
 }
 
 
+@pytest.fixture(scope="module")
+def derived_vt():
+    """The default train with its contacts derived from the Hertz dimensions and the damping
+    ratio instead of Table 2's stated values."""
+    from valveid.config import default_config
+    from valveid.valvetrain import Valvetrain
+
+    config = default_config()
+    config.sections["contacts"]["values"] = "derived"
+    return Valvetrain(config)
+
+
 @pytest.mark.parametrize("name", list(TABLE_2))
-def test_default_contacts_reproduce_table_2(default_vt, name):
-    """Derived contact stiffness (Hertz fits) and damping (zeta 0.06 of Eq. 1's critical value)
-    of the default valve train within 2 % of the paper's Table 2."""
-    assert default_vt.parameters[name] == pytest.approx(TABLE_2[name], rel=0.02)
+def test_default_contacts_are_table_2(default_vt, name):
+    """The default train uses the paper's stated contact values (Table 2)."""
+    assert default_vt.parameters[name] == pytest.approx(TABLE_2[name], rel=1e-12)
+
+
+def test_seat_values_give_chan_and_pisanos_damping_ratio(default_vt):
+    """Cse = 2 * 0.30 * sqrt(Kse Mv) to five figures with Kse = 1.31e7 N/m (the OCR lost the
+    exponent; 1.31e8 would give a damping ratio of 0.095)."""
+    p = default_vt.parameters
+    zeta = p["c_seat"] / (2.0 * np.sqrt(p["k_seat"] * p["valve_mass"]))
+    assert zeta == pytest.approx(0.30, rel=2e-5)
 
 
 @pytest.mark.parametrize(
-    ("c", "k", "arm_index", "other"),
+    ("name", "rel"),
+    [("k_cam", 5e-3), ("k_tappet", 5e-3), ("k_valve", 5e-3), ("c_tappet", 3e-3), ("c_valve", 3e-3)],
+)
+def test_derived_contacts_reproduce_table_2(derived_vt, name, rel):
+    """The Hertz dimensions of the default file are effective lumped compliances: with them
+    the derived stiffnesses are Table 2's within 0.5 %, and the dampings of the two vertical
+    contacts within 0.3 %. (The cam's differs: its force acts along the tilted common normal,
+    whose equivalent mass is not the paper's vertical one.)"""
+    assert derived_vt.parameters[name] == pytest.approx(TABLE_2[name], rel=rel)
+
+
+@pytest.mark.parametrize(
+    ("c", "k", "other"),
     [
-        ("c_cam", "k_cam", 1, None),
-        ("c_tappet", "k_tappet", 0, "tappet_mass"),
-        ("c_valve", "k_valve", 2, "valve_mass"),
+        ("c_cam", "k_cam", None),
+        ("c_tappet", "k_tappet", "tappet_mass"),
+        ("c_valve", "k_valve", "valve_mass"),
     ],
 )
-def test_contact_damping_is_six_percent_of_critical(default_vt, c, k, arm_index, other):
-    """c = 0.06 * 2 sqrt(k M1 M2 / (M1 + M2)), follower side 1/Me = 1/Mf + l^2/If at the
-    base-circle lever arm, cam side infinite (Eq. 1), recomputed here from the registry values."""
-    p = default_vt.parameters
-    arm = default_vt.forward_model.arms[arm_index]
-    me = 1.0 / (1.0 / p["follower_mass"] + arm**2 / p["follower_inertia"])
+def test_derived_damping_is_six_percent_of_critical(derived_vt, c, k, other):
+    """c = 0.06 * 2 sqrt(k M1 M2 / (M1 + M2)) (Eq. 1) with the follower's equivalent mass at
+    the contact 1 / (J M^-1 J^T) from its mass matrix about the pivot (vertical travel and
+    rotation, mass centre at G - P) and the contact's compression gradient J, both rebuilt here
+    from the geometry, the cam's common normal by brute force."""
+    from energy_tools import nearest_normal
+
+    p = derived_vt.parameters
+    g = derived_vt.geometry
+    gx, gy = g.mass_center_x_m - g.pivot_x_m, g.mass_center_y_m - g.pivot_y_m
+    mf, inertia = p["follower_mass"], p["follower_inertia"]
+    mass = np.array([[mf, mf * gx], [mf * gx, inertia + mf * (gx**2 + gy**2)]])
+    pad = g.pad_center_base(derived_vt.cam.base_circle_radius_m)
+    theta = np.array([derived_vt.forward_model.theta_start])
+    nx, ny, _ = nearest_normal(derived_vt.cam, theta, pad[:1], pad[1:])
+    arm = (pad[0] - g.pivot_x_m) * ny[0] - (pad[1] - g.pivot_y_m) * nx[0]
+    jac = {
+        "c_cam": np.array([ny[0], arm]),
+        "c_tappet": np.array([1.0, 0.0]),
+        "c_valve": np.array([1.0, g.valve_end_x_m - g.pivot_x_m]),
+    }[c]
+    me = 1.0 / (jac @ np.linalg.inv(mass) @ jac)
     reduced = me if other is None else me * p[other] / (me + p[other])
     assert p[c] == pytest.approx(0.06 * 2.0 * np.sqrt(p[k] * reduced), rel=1e-9)

@@ -30,6 +30,7 @@ def plain_revolutions(fm, p: np.ndarray, cam_rpm: float, tol: float) -> tuple[in
             np.empty(0),
             *fm._compiled_options(max_step, w, one),
             np.empty((0, fm.n_state)),
+            *fm._event_arrays(()),
         )
         assert status in (compiled.OK, compiled.NOT_SETTLED)
         change = np.max(np.abs(y_end - y) * w)

@@ -322,3 +322,23 @@ def test_sampling_problem_warm_starts_from_the_estimate_and_agrees_with_cold_sta
     )
     np.testing.assert_allclose(ll_warm, ll_cold, atol=0.02, rtol=0)
     assert revs_warm < 0.8 * revs_cold, (revs_warm, revs_cold)
+
+
+@pytest.mark.parametrize(("a", "b"), [("alpha", "tappet_ke"), ("beta", "tappet_ct")])
+def test_exact_product_pairs_are_degenerate_and_refused(default_vt, a, b):
+    """Doubling one of a declared pair and halving the other leaves every state of a settled
+    revolution unchanged to rounding (the pair really enters only as its product), and a
+    problem freeing both is refused with both names in the message."""
+    from valveid.errors import ParameterError
+    from valveid.io.records import make_record
+
+    p = default_vt.parameters
+    base = default_vt.simulate(3000.0, step_deg=1.0).frame
+    swapped = default_vt.simulate(3000.0, params={a: 0.5 * p[a], b: 2.0 * p[b]}, step_deg=1.0).frame
+    for column in ("valve_lift_mm", "tappet_disp_mm", "force_cam_N"):
+        np.testing.assert_allclose(swapped[column], base[column], rtol=1e-9, atol=1e-12)
+    changed = default_vt.simulate(3000.0, params={a: 0.5 * p[a]}, step_deg=1.0).frame
+    assert np.max(np.abs(changed["tappet_disp_mm"] - base["tappet_disp_mm"])) > 1e-3
+    rec = make_record(base["cam_angle_deg"], 3000.0, {"tappet_disp_mm": base["tappet_disp_mm"]})
+    with pytest.raises(ParameterError, match=f"'{a}' and '{b}'"):
+        Problem([rec], default_vt, free=[a, b], noise={"tappet_disp_mm": 0.001})

@@ -128,14 +128,16 @@ def test_pad_centre_on_its_arm_circle_and_follower_angle_consistent(default_vt, 
 
 
 def test_rocker_ratio_and_valve_lift_recomputed_from_geometry(default_vt):
-    """Rocker ratio (x_valve_end - x_pivot) / (x_contact - x_pivot) from an independent rebuild.
+    """Rocker ratios and lever arms from an independent rebuild.
 
     The valve end is turned about the pivot by the follower angle with a rotation written here;
     the contact point is the brute-force nearest profile point to the pad centre (not the
-    library's contact point). The ratio agrees to 1e-6 relative, the kinematic valve lift is the
-    valve end's vertical travel (1e-12 m), and ``valve_lift = effective_cam_lift * ratio``
-    (definition, 1e-15 m). A lever arm measured from the wrong point or a rotation in the wrong
-    sense breaks this by percent.
+    library's contact point). The lever form ``(x_valve_end - x_pivot) / (x_contact - x_pivot)``
+    and the paper's ``|E - P| / (x_contact - x_pivot)`` agree to 1e-6 relative, the kinematic
+    valve lift is the valve end's vertical travel (1e-12 m), and the normal force's lever arm is
+    the pivot's distance from the line through the pad centre and the contact point (1e-6 m). A
+    lever arm measured from the wrong point or a rotation in the wrong sense breaks this by
+    percent.
     """
     g = default_vt.geometry
     kin = default_vt.kinematics_table(step_deg=5.0)
@@ -144,20 +146,45 @@ def test_rocker_ratio_and_valve_lift_recomputed_from_geometry(default_vt):
     rel = np.array([g.valve_end_x_m - g.pivot_x_m, g.valve_end_y_m - g.pivot_y_m])
     ex = g.pivot_x_m + np.cos(phi) * rel[0] - np.sin(phi) * rel[1]
     ey = g.pivot_y_m + np.sin(phi) * rel[0] + np.cos(phi) * rel[1]
-    contact_x = np.array(
+    contact = np.array(
         [
-            nearest_on_cam(default_vt.cam, t, np.array([x, y]))[0][0]
+            nearest_on_cam(default_vt.cam, t, np.array([x, y]))[0]
             for t, x, y in zip(c.cam_angle_rad, c.pad_center_x_m, c.pad_center_y_m, strict=True)
         ]
     )
-    ratio = (ex - g.pivot_x_m) / (contact_x - g.pivot_x_m)
+    ratio = (ex - g.pivot_x_m) / (contact[:, 0] - g.pivot_x_m)
+    paper = np.hypot(ex - g.pivot_x_m, ey - g.pivot_y_m) / (contact[:, 0] - g.pivot_x_m)
     np.testing.assert_allclose(kin.rocker_ratio, ratio, rtol=1e-6)
+    np.testing.assert_allclose(kin.rocker_ratio_paper, paper, rtol=1e-6)
     np.testing.assert_allclose(kin.valve_lift_m, ey - g.valve_end_y_m, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(
-        kin.valve_lift_m, kin.effective_cam_lift_m * kin.rocker_ratio, rtol=0, atol=1e-15
-    )
-    # the lift event is really covered: the follower turns and the ratio varies
+    # the pivot's distance from the normal line through pad centre and contact point
+    d = np.column_stack([c.pad_center_x_m, c.pad_center_y_m]) - contact
+    d /= np.hypot(d[:, 0], d[:, 1])[:, None]
+    arm = (c.pad_center_x_m - g.pivot_x_m) * d[:, 1] - (c.pad_center_y_m - g.pivot_y_m) * d[:, 0]
+    np.testing.assert_allclose(kin.normal_arm_m, arm, rtol=0, atol=1e-6)
+    # the lift event is really covered: the follower turns and the ratios vary
     assert np.ptp(kin.rocker_ratio) > 0.5
+    assert np.max(np.abs(kin.rocker_ratio_paper / kin.rocker_ratio - 1)) > 0.02
+
+
+def test_transmission_ratio_is_virtual_work(default_vt):
+    """dLv/dtheta = i_n v_n along the whole cycle, 0.1 % where the cam pushes (|v_n| above a
+    tenth of its peak): v_n is the cam surface's velocity along the common normal at the
+    contact point (the rigid rotation's velocity there, per unit cam speed), dLv/dtheta a
+    central difference of the kinematic lift over 0.05 deg. ``i_n`` runs 1.30 to 1.40 where
+    the geometric ratio runs 1.15 to 1.97."""
+    kin = default_vt.kinematics_table(step_deg=0.05)
+    c = kin.contact
+    step = c.cam_angle_rad[1] - c.cam_angle_rad[0]
+    dlift = (np.roll(kin.valve_lift_m, -1) - np.roll(kin.valve_lift_m, 1)) / (2 * step)
+    approach = c.contact_y_m * c.normal_x - c.contact_x_m * c.normal_y  # clockwise rotation
+    np.testing.assert_allclose(approach, kin.cam_normal_velocity_m_per_rad, rtol=0, atol=1e-9)
+    pushing = np.abs(approach) > 0.1 * np.max(np.abs(approach))
+    np.testing.assert_allclose(
+        dlift[pushing], kin.transmission_ratio[pushing] * approach[pushing], rtol=1e-3
+    )
+    assert 1.25 < kin.transmission_ratio.min() < 1.35 < 1.38 < kin.transmission_ratio.max() < 1.45
+    assert kin.rocker_ratio.max() / kin.rocker_ratio.min() > 1.6
 
 
 def test_valve_lift_rate_is_the_valve_end_lever_times_follower_rate(default_vt):

@@ -731,6 +731,7 @@ def test_known_hertz_fit_of_extreme_values(folder):
     from valveid.cli import main
 
     text = template_with("cam_pad_width_mm = 2.36", "cam_pad_width_mm = 1e308")
+    text = text.replace('values = "table2"', 'values = "derived"')  # the Hertz path
     path = _write(folder, "huge.toml", text.encode())
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
         assert main(["params", "--valvetrain", str(path)]) == 2

@@ -2,11 +2,16 @@
 
 This is where every registry default that is *computed* comes from:
 
-* contact stiffness ``k_cam``, ``k_tappet``, ``k_valve`` by :mod:`valveid.dynamics.hertz`;
-* contact damping from a damping ratio ``zeta`` of the critical value of Eq. 1,
-  ``c = 2 zeta sqrt(k M1 M2 / (M1 + M2))``, with the follower's equivalent mass at a point a
-  horizontal distance ``l`` from its mass centre ``1/Me = 1/Mf + l^2/If`` (rigid body; the
-  paper's Eq. 2 is lost) and the cam's mass infinite;
+* contact stiffness and damping: by default (``[contacts] values = "table2"``) the paper's
+  stated Table 2 values, :data:`PAPER_TABLE2`. With ``values = "derived"``, for a user's own
+  geometry: stiffness ``k_cam``, ``k_tappet``, ``k_valve`` by :mod:`valveid.dynamics.hertz`
+  from the contact dimensions (the default dimensions are effective lumped compliances chosen
+  to reproduce Table 2, not drawing dimensions), and damping from a damping ratio ``zeta`` of
+  the critical value of Eq. 1, ``c = 2 zeta sqrt(k M1 M2 / (M1 + M2))``, with the follower's
+  equivalent mass at a contact ``1 / Me = J M^-1 J^T`` from its mass matrix ``M`` in the
+  coordinates of the dynamics and the contact's compression gradient ``J`` (for a vertical
+  force a horizontal distance ``l`` from the mass centre this is the rigid-body
+  ``1/Me = 1/Mf + l^2/If``), the cam's mass infinite;
 * the tappet's oil-chamber stiffness ``Ke = E Ae / He`` (Eq. 4), leakage damping
   ``Ct = 6 pi mu L Rp^3 / h^3`` (Poiseuille flow through the annular clearance, the textbook
   form of the lost Eq. 5), and its static force, supply pressure times plunger area plus the
@@ -19,12 +24,31 @@ import numpy as np
 
 from valveid.config import ValvetrainConfig
 from valveid.dynamics import hertz
+from valveid.dynamics.model import BasePose
 from valveid.kinematics.cam import CamProfile
 
+#: The paper's Table 2 contact values (N/m, N s/m), as stated; the exponents lost in the OCR are
+#: those that give the stated damping ratio with the stated masses (docs/model.md, section 5).
+PAPER_TABLE2 = {
+    "k_cam": 8.37e7,
+    "c_cam": 197.97,
+    "k_tappet": 5.52e7,
+    "c_tappet": 118.97,
+    "k_valve": 4.33e7,
+    "c_valve": 94.13,
+}
 
-def follower_equivalent_mass(mass: float, inertia: float, arm: float) -> float:
-    """Equivalent mass (kg) of the follower at a point ``arm`` metres from its mass centre."""
-    return 1.0 / (1.0 / mass + arm**2 / inertia)
+
+def follower_mass_matrix(mass: float, inertia: float, gx: float, gy: float) -> np.ndarray:
+    """The follower's mass matrix in ``(Yp, phi)``, the vertical travel at its pivot and its
+    rotation about it, with the mass centre at ``(gx, gy)`` from the pivot (kg, kg m, kg m^2)."""
+    return np.array([[mass, mass * gx], [mass * gx, inertia + mass * (gx * gx + gy * gy)]])
+
+
+def equivalent_mass(mass_matrix: np.ndarray, jacobian: np.ndarray) -> float:
+    """Equivalent mass (kg) of a body at a contact whose compression has gradient ``jacobian``
+    in the body's coordinates: ``1 / (J M^-1 J^T)``."""
+    return 1.0 / float(jacobian @ np.linalg.solve(mass_matrix, jacobian))
 
 
 def critical_damping(stiffness: float, m1: float, m2: float = np.inf) -> float:
@@ -33,19 +57,8 @@ def critical_damping(stiffness: float, m1: float, m2: float = np.inf) -> float:
     return 2.0 * np.sqrt(stiffness * reduced)
 
 
-def derive_parameters(
-    config: ValvetrainConfig, cam: CamProfile, arms: tuple[float, float, float]
-) -> dict[str, float]:
-    """All registry parameters for a valve train, before ``[parameters]`` overrides.
-
-    Parameters
-    ----------
-    config : ValvetrainConfig
-    cam : CamProfile
-        The cam; its nose radius of curvature enters the cam contact's Hertz fit.
-    arms : tuple of float
-        Lever arms (tappet, cam, valve) from the follower mass centre on the base circle, m.
-    """
+def _hertz_contacts(config: ValvetrainConfig, cam: CamProfile, pose: BasePose) -> dict:
+    """Contact stiffness from Hertz theory and damping from the damping ratio."""
     g = config.get
     steel = hertz.Material(g("contacts", "youngs_modulus_Pa"), g("contacts", "poisson_ratio"))
     psi = np.linspace(-np.pi, np.pi, 3600, endpoint=False)
@@ -78,30 +91,56 @@ def derive_parameters(
         m2=steel,
         flat_second=True,
     )
-    mf, inertia = g("masses", "follower_kg"), g("masses", "follower_inertia_kg_m2")
-    mv, mt = g("masses", "valve_kg"), g("masses", "tappet_kg")
-    arm_t, arm_c, arm_v = arms
+    mass_matrix = follower_mass_matrix(
+        g("masses", "follower_kg"),
+        g("masses", "follower_inertia_kg_m2"),
+        g("geometry", "mass_center_x_mm") - g("geometry", "pivot_x_mm"),
+        g("geometry", "mass_center_y_mm") - g("geometry", "pivot_y_mm"),
+    )
+    me = {name: equivalent_mass(mass_matrix, j) for name, j in pose.contact_jacobians().items()}
     zeta = g("contacts", "damping_ratio")
+    return {
+        "k_cam": k_cam,
+        "k_tappet": k_tappet,
+        "k_valve": k_valve,
+        "c_cam": zeta * critical_damping(k_cam, me["cam"]),
+        "c_tappet": zeta * critical_damping(k_tappet, me["tappet"], g("masses", "tappet_kg")),
+        "c_valve": zeta * critical_damping(k_valve, me["valve"], g("masses", "valve_kg")),
+    }
+
+
+def derive_parameters(
+    config: ValvetrainConfig, cam: CamProfile, pose: BasePose
+) -> dict[str, float]:
+    """All registry parameters for a valve train, before ``[parameters]`` overrides.
+
+    Parameters
+    ----------
+    config : ValvetrainConfig
+    cam : CamProfile
+        The cam; its nose radius of curvature enters the cam contact's Hertz fit.
+    pose : BasePose
+        The follower on the base circle (the contacts' directions and lever arms).
+    """
+    g = config.get
+    contacts = (
+        dict(PAPER_TABLE2)
+        if g("contacts", "values") == "table2"
+        else _hertz_contacts(config, cam, pose)
+    )
     rp = g("tappet", "plunger_radius_mm")
     area = np.pi * rp**2
     return {
-        "valve_mass": mv,
-        "follower_mass": mf,
-        "follower_inertia": inertia,
-        "tappet_mass": mt,
+        "valve_mass": g("masses", "valve_kg"),
+        "follower_mass": g("masses", "follower_kg"),
+        "follower_inertia": g("masses", "follower_inertia_kg_m2"),
+        "tappet_mass": g("masses", "tappet_kg"),
         "spring_rate": g("spring", "rate_N_per_m"),
         "spring_f0": g("spring", "f0_Hz"),
         "spring_zeta": g("spring", "zeta"),
         "spring_preload": g("spring", "installed_force_N"),
-        "k_cam": k_cam,
-        "k_tappet": k_tappet,
-        "k_valve": k_valve,
+        **contacts,
         "k_seat": g("contacts", "seat_stiffness_N_per_m"),
-        "c_cam": zeta * critical_damping(k_cam, follower_equivalent_mass(mf, inertia, arm_c)),
-        "c_tappet": zeta
-        * critical_damping(k_tappet, follower_equivalent_mass(mf, inertia, arm_t), mt),
-        "c_valve": zeta
-        * critical_damping(k_valve, follower_equivalent_mass(mf, inertia, arm_v), mv),
         "c_seat": g("contacts", "seat_damping_N_s_per_m"),
         "tappet_ke": g("tappet", "oil_bulk_modulus_Pa") * area / g("tappet", "chamber_length_mm"),
         "tappet_ct": 6.0

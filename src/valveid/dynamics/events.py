@@ -1,26 +1,73 @@
-"""Events read off a simulated revolution: separation, seating, bounce.
+"""Events of a simulated revolution: separation, seating, bounce, jump.
 
-A contact is *separated* where it carries no force: where its indicator
-(``valveid.dynamics.model._contact_indicator``, the smaller of the elastic force and the elastic
-plus damping force) is not positive, because the bodies have parted or are parting faster than
-the contact spring relaxes. Event angles are located by linear interpolation of that indicator,
-which is continuous and changes sign where a contact opens or closes, between output points, so
-they are found to a small fraction of the output step.
+The solver locates every switch of a contact (where its indicator
+``min(F_pre + k delta, F_pre + k delta + c d(delta)/dt)`` changes sign, see
+``valveid.dynamics.model``) and, for each interval in which a contact carried no force, the
+largest distance by which its surfaces were apart (the smallest elastic force ``F_pre + k
+delta``, over ``k``). Those logs, not an output grid, define the events, so that counts and
+angles do not depend on the output step:
+
+* a **separation** of a contact (cam, tappet, valve) is an interval without force whose gap
+  exceeds :attr:`EventThresholds.separation_gap_m`;
+* the **lift event** is the valve's open interval (seat without force) that reaches the highest
+  lift; its end is the **seating**, and the valve velocity there the seating velocity;
+* a **bounce** is any other open interval of the valve whose re-lift off the seat exceeds
+  :attr:`EventThresholds.bounce_lift_m`;
+* a **jump** is a cam separation that starts within the lift event, before seating.
+
+Intervals shorter in gap than the thresholds (a contact that rings at its preload without
+really parting, surface roughness and oil-film scale) are counted in
+:attr:`Events.below_threshold` but are not events. docs/model.md, section 7, gives the
+thresholds' reasons.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
+
+from valveid.dynamics.solvers.compiled import (
+    EV_AT_END,
+    EV_AT_START,
+    EV_CLOSE_T,
+    EV_FLAGS,
+    EV_OPEN_T,
+    EV_PEAK_EL,
+    EV_PEAK_T,
+    EV_VALVE_V,
+    MAX_EVENTS,
+)
+
+CONTACTS = ("cam", "tappet", "valve", "seat")
+
+
+@dataclass(frozen=True)
+class EventThresholds:
+    """How far surfaces must part to count as an event (m).
+
+    Attributes
+    ----------
+    bounce_lift_m : float
+        Re-lift of the valve off its seat that counts as a bounce (default 2 micrometres).
+    separation_gap_m : float
+        Gap at a follower contact that counts as a separation, and at the cam as a jump
+        (default 1 micrometre).
+    """
+
+    bounce_lift_m: float = 2e-6
+    separation_gap_m: float = 1e-6
 
 
 @dataclass(frozen=True)
 class Interval:
-    """An angular interval, cam degrees, ``start < end`` (may pass the revolution's end)."""
+    """An angular interval in cam degrees, ``start_deg < end_deg`` (it may pass the
+    revolution's end), with the largest gap reached in it and where."""
 
     start_deg: float
     end_deg: float
+    peak_gap_m: float = 0.0
+    peak_deg: float = 0.0
 
     @property
     def span_deg(self) -> float:
@@ -38,13 +85,23 @@ class Events:
         Contact name (``cam``, ``tappet``, ``valve``) to its separation intervals (jump is the
         cam separations within the lift event, see :attr:`jump`).
     valve_open : Interval or None
-        The lift event: the valve's open interval that holds its peak lift.
+        The lift event: the valve's open interval with the highest lift.
     seating_angle_deg, seating_velocity_m_s : float or None
         The seat impact that ends the lift event, and the valve velocity there (negative:
         closing); None if the valve does not reseat within the revolution.
     bounces : list of Interval
-        Every other open interval of the revolution: the valve leaving the seat again after
-        seating (in a periodic revolution, bounces of the previous closing come first).
+        Every other open interval of the valve with a re-lift above the bounce threshold (in a
+        periodic revolution, bounces of the previous closing can come first).
+    below_threshold : dict
+        Contact name (``cam``, ``tappet``, ``valve``, ``seat``) to the number of intervals
+        without force whose gap stayed below the threshold.
+    open_intervals : dict
+        Contact name (``cam``, ``tappet``, ``valve``, ``seat``) to every interval in which it
+        carried no force, below the thresholds too (for the seat: the valve's open intervals).
+    thresholds : EventThresholds
+    log_full : bool
+        True if a contact opened more often than the solver's log holds (later intervals are
+        missing).
     """
 
     separation: dict[str, list[Interval]]
@@ -52,6 +109,10 @@ class Events:
     seating_angle_deg: float | None
     seating_velocity_m_s: float | None
     bounces: list[Interval]
+    below_threshold: dict[str, int] = field(default_factory=dict)
+    open_intervals: dict[str, list[Interval]] = field(default_factory=dict)
+    thresholds: EventThresholds = field(default_factory=EventThresholds)
+    log_full: bool = False
 
     @property
     def bounce_count(self) -> int:
@@ -67,6 +128,25 @@ class Events:
         end = self.seating_angle_deg if self.seating_angle_deg is not None else np.inf
         return [i for i in self.separation["cam"] if self.valve_open.start_deg <= i.start_deg < end]
 
+    @property
+    def lift_event_cam_gap_m(self) -> float:
+        """The largest gap between cam and follower that opens during the lift event, counted
+        as jump or not (0 if the cam contact never unloads there)."""
+        if self.valve_open is None:
+            return 0.0
+        end = self.seating_angle_deg if self.seating_angle_deg is not None else np.inf
+        gaps = [
+            i.peak_gap_m
+            for i in self.open_intervals.get("cam", [])
+            if self.valve_open.start_deg <= i.start_deg < end
+        ]
+        return max([0.0, *gaps])
+
+    @property
+    def max_bounce_lift_m(self) -> float:
+        """The highest re-lift of the valve off its seat after seating (0 without bounce)."""
+        return max([0.0, *(i.peak_gap_m for i in self.bounces)])
+
     def separated(self, contact: str | None = None) -> bool:
         """Whether a contact (or any contact) separated during the revolution."""
         names = [contact] if contact else list(self.separation)
@@ -77,69 +157,92 @@ class Events:
         return asdict(self)
 
 
-def _crossings(angle: np.ndarray, indicator: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Angles where ``indicator > 0`` switches, and the direction (+1 closes, -1 opens)."""
-    closed = indicator > 0.0
-    idx = np.flatnonzero(closed[1:] != closed[:-1])
-    a0, a1 = angle[idx], angle[idx + 1]
-    f0, f1 = indicator[idx], indicator[idx + 1]
-    where = a0 + (a1 - a0) * f0 / (f0 - f1)
-    return where, np.where(closed[idx + 1], 1, -1)
-
-
-def _open_intervals(angle: np.ndarray, indicator: np.ndarray) -> list[Interval]:
-    where, direction = _crossings(angle, indicator)
+def _intervals(
+    rows: np.ndarray, stiffness: float, start_deg: float, deg_per_s: float
+) -> list[tuple[Interval, float, int]]:
+    """Open intervals of one contact from its log rows, joined across the revolution's end
+    (the revolution is periodic), each with the valve velocity at its end and its flags
+    (``EV_AT_END``: it had not ended when the revolution did)."""
     out = []
-    start = angle[0] if indicator[0] <= 0.0 else None
-    for a, d in zip(where, direction, strict=True):
-        if d < 0:
-            start = a
-        elif start is not None:
-            out.append(Interval(float(start), float(a)))
-            start = None
-    if start is not None:
-        out.append(Interval(float(start), float(angle[-1])))
-    return out
+    for r in rows:
+        out.append(
+            [
+                start_deg + r[EV_OPEN_T] * deg_per_s,
+                start_deg + r[EV_CLOSE_T] * deg_per_s,
+                -r[EV_PEAK_EL] / stiffness,
+                start_deg + r[EV_PEAK_T] * deg_per_s,
+                r[EV_VALVE_V],
+                int(r[EV_FLAGS]),
+            ]
+        )
+    if len(out) > 1 and out[0][5] & int(EV_AT_START) and out[-1][5] & int(EV_AT_END):
+        first, last = out.pop(0), out[-1]
+        if first[2] > last[2]:
+            last[2], last[3] = first[2], first[3] + 360.0
+        last[1], last[4], last[5] = first[1] + 360.0, first[4], 0
+    return [(Interval(a, b, gap, at), v, flags) for a, b, gap, at, v, flags in out]
 
 
 def find_events(
-    angle_deg: np.ndarray,
-    contacts: dict[str, np.ndarray],
-    seat: np.ndarray,
-    valve_velocity: np.ndarray,
-    valve_accel: np.ndarray,
+    evlog: np.ndarray,
+    evn: np.ndarray,
+    stiffness: tuple[float, float, float, float],
+    start_deg: float,
     deg_per_s: float,
+    thresholds: EventThresholds,
 ) -> Events:
-    """Locate separations, seating and bounces on a revolution sampled in angle order.
+    """Events from a solver's event log of one revolution.
 
     Parameters
     ----------
-    angle_deg : numpy.ndarray
-        Increasing cam angles of the revolution, starting on the base circle.
-    contacts : dict
-        Contact name to its indicator (N); positive while the contact carries force.
-    seat : numpy.ndarray
-        The seat's indicator (N); positive while the valve is closed.
-    valve_velocity, valve_accel : numpy.ndarray
-        Valve velocity (m/s) and acceleration (m/s^2) at each angle.
+    evlog, evn : numpy.ndarray
+        The log (``(4, MAX_EVENTS, N_EVCOL)``) and the count of intervals per contact, in the
+        order cam, tappet, valve, seat (:mod:`valveid.dynamics.solvers.compiled`).
+    stiffness : tuple of float
+        The contacts' stiffnesses in that order (N/m): a gap is minus the elastic force over it.
+    start_deg : float
+        Cam angle at the revolution's start.
     deg_per_s : float
         Camshaft speed in degrees per second.
-
-    Notes
-    -----
-    The seating velocity is extrapolated from the last sample before the impact with that
-    sample's acceleration, so that it does not depend on the output step (interpolating across
-    the impact would mix in the seat's rebound).
+    thresholds : EventThresholds
     """
-    separation = {name: _open_intervals(angle_deg, on) for name, on in contacts.items()}
-    lifts = _open_intervals(angle_deg, seat)
+    logged = {
+        name: _intervals(
+            evlog[c, : min(int(evn[c]), MAX_EVENTS)], stiffness[c], start_deg, deg_per_s
+        )
+        for c, name in enumerate(CONTACTS)
+    }
+    below = {
+        name: sum(
+            1
+            for i, _, _ in rows
+            if i.peak_gap_m
+            <= (thresholds.bounce_lift_m if name == "seat" else thresholds.separation_gap_m)
+        )
+        for name, rows in logged.items()
+    }
+    separation = {
+        name: [i for i, _, _ in logged[name] if i.peak_gap_m > thresholds.separation_gap_m]
+        for name in CONTACTS[:3]
+    }
+    full = bool(np.any(evn > MAX_EVENTS))
+    every = {name: [i for i, _, _ in rows] for name, rows in logged.items()}
+    lifts = logged["seat"]
     if not lifts:
-        return Events(separation, None, None, None, [])
-    peak = angle_deg[int(np.argmin(seat))]
-    main = next(i for i in lifts if i.start_deg <= peak <= i.end_deg)
-    seating = main.end_deg if main.end_deg < angle_deg[-1] else None
-    seat_v = None
-    if seating is not None:
-        k = int(np.searchsorted(angle_deg, seating)) - 1
-        seat_v = float(valve_velocity[k] + valve_accel[k] * (seating - angle_deg[k]) / deg_per_s)
-    return Events(separation, main, seating, seat_v, [i for i in lifts if i is not main])
+        return Events(separation, None, None, None, [], below, every, thresholds, full)
+    main, seat_v, flags = max(lifts, key=lambda entry: entry[0].peak_gap_m)
+    unseated = bool(flags & int(EV_AT_END))
+    seating = None if unseated else main.end_deg
+    bounces = [i for i, _, _ in lifts if i is not main and i.peak_gap_m > thresholds.bounce_lift_m]
+    below["seat"] -= int(main.peak_gap_m <= thresholds.bounce_lift_m)
+    return Events(
+        separation,
+        main,
+        seating,
+        None if unseated else float(seat_v),
+        bounces,
+        below,
+        every,
+        thresholds,
+        full,
+    )

@@ -1,12 +1,27 @@
 """The equations of motion (the paper's 6 DOF, or more spring masses): the one definition of
 the physics.
 
-State ``y`` (SI): ``[Yv, Yt, Yf, theta_f, Ys1, ..., Ysn]`` and their time derivatives. ``Yv``
-valve lift, ``Yt`` plunger travel into the lash adjuster, ``Yf`` vertical travel of the
-follower's mass centre, ``theta_f`` follower rotation, ``Ys1 ... Ysn`` valve-spring masses
-(``n = 2``, the paper's 6 DOF, unless a richer spring is asked for). All are
-measured from the static equilibrium on the base circle and positive in the valve-opening
-direction (docs/model.md derives every term).
+State ``y`` (SI): ``[Yv, Yt, Yp, phi, Ys1, ..., Ysn]`` and their time derivatives. ``Yv``
+valve lift, ``Yt`` plunger travel into the lash adjuster, ``Yp`` vertical travel of the
+follower at its ball socket (the pivot), ``phi`` the follower's rotation about that point from
+its base pose (its real angle, not a small-angle variable), ``Ys1 ... Ysn`` valve-spring masses
+(``n = 2``, the paper's 6 DOF, unless a richer spring is asked for). Displacements are measured
+from the static equilibrium on the base circle and are positive in the valve-opening direction.
+
+The follower is a rigid body held horizontally by the lash adjuster's ball (a socket on a ball:
+the ball's horizontal reaction does no work) and pushed by three compression-only contacts:
+
+* the **cam**, along the common normal through the pad centre. The compression is exact: the
+  pad circle against the cam's support function ``h = Rc + S``, whose closest point (the normal
+  tilt ``alpha``) is found by a Newton step from the kinematic contact, so the force acts where
+  and in the direction it really does, and the cam's input power is the force times ``omega
+  S'(theta + alpha)``, the cam surface's normal velocity;
+* the **valve** tip, a flat pushed vertically by the follower's cylindrical valve end;
+* the **tappet** ball, vertically at the pivot.
+
+The equations are Lagrange's for the coordinates ``(Yp, phi)``: each contact's generalised
+force is its force times the gradient of its own compression, so virtual work holds by
+construction (docs/model.md, section 4).
 
 The functions here are written once, in plain Python on arrays, and decorated with numba's
 ``register_jitable``: called from Python they run as Python (the ``solver="python"`` path, the
@@ -15,22 +30,25 @@ compiled into it (the compiled solver, and ``rhs_compiled`` that the Radau refer
 There is no second copy of the equations.
 
 Parameter vector ``p``: indices are the module constants below; :func:`build_vector` fills it
-from registry values. Table ``tab`` (``NTAB`` columns over a uniform periodic cam-angle grid):
-effective cam lift ``e``, its derivative ``de/dtheta``, and the lever arms (tappet, cam, valve)
-with their derivatives, for cubic Hermite interpolation.
+from registry values and the base pose. Table ``tab`` (``NTAB`` columns over a uniform periodic
+cam-angle grid): the kinematic follower angle and contact-normal tilt with their cosines and
+sines (the bases of the rotations), and the cam lift ``S`` with ``S'`` against the normal angle,
+for cubic Hermite interpolation.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import dataclass
 
 import numpy as np
 from numba.extending import register_jitable
-from scipy.interpolate import CubicSpline
 
 from valveid.dynamics.spring import SpringChain, TwoMassSpring
 from valveid.errors import GeometryError
+from valveid.kinematics.cam import CamProfile
+from valveid.kinematics.follower import FollowerGeometry
 from valveid.kinematics.table import KinematicsTable
 
 (
@@ -63,31 +81,52 @@ from valveid.kinematics.table import KinematicsTable
     DGRID,
     NGRID,
     NSPRING,
+    PX,
+    PY,
+    RCX,
+    RCY,
+    REX,
+    REY,
+    RGX,
+    RGY,
+    RBASE,
+    RPAD,
     INV_MV,
     INV_MT,
-    INV_MF,
-    INV_IF,
     INV_DGRID,
-) = range(34)
-# INV_* are reciprocals that build_vector derives from the entries they name: the right-hand side
-# multiplies instead of dividing, 5 % of a solve (measured). The valve-spring chain follows the
-# fixed part of p: n masses, n + 1 stiffnesses, n + 1 dampers, then the n masses' reciprocals.
-SPRING = 34
+    IP,
+) = range(43)
+# PX, PY: pivot at the base pose; RC*, RE*, RG*: pad centre, valve-end centre and mass centre
+# relative to it at the base pose; RBASE, RPAD: cam base-circle and pad radii. INV_* and IP (the
+# follower's inertia about the pivot, If + Mf |G - P|^2) are derived by set_reciprocals. The
+# valve-spring chain follows the fixed part of p: n masses, n + 1 stiffnesses, n + 1 dampers,
+# then the n masses' reciprocals.
+SPRING = 43
 # Aliases for the paper's two-mass spring (n = 2).
 M1, M2, K1, K2, K3, C1, C2, C3 = range(SPRING, SPRING + 8)
 NSTATE = 12  # state size with the two-mass spring; in general 2 * (4 + n)
-# Columns of the force vector written by rhs_into; spring element j at F_SPRING1 + j. ON_* are
-# the four compression-only contacts' indicators (see _contact_indicator): positive exactly while
-# the contact carries force, continuous, so their zero crossings are where contacts close and
-# open. The events and the compiled solver's contact switching are read off them.
-(F_CAM, F_TAPPET, F_VALVE, F_SEAT, F_HLA, ARM_T, ARM_C, ARM_V, CAM_E, CAM_DE) = range(10)
+# Columns of the force vector written by rhs_into. Contacts in the order cam, tappet, valve,
+# seat: ON_* their indicators (see _contact_indicator: positive exactly while the contact
+# carries force, continuous, so their zero crossings are where contacts close and open), EL_*
+# their elastic forces F_pre + k delta (negative: the surfaces are apart by -EL/k), DEL_* the
+# elastic forces' rates k d(delta)/dt. Then the valve-spring elements, element j at
+# F_SPRING1 + j.
+(F_CAM, F_TAPPET, F_VALVE, F_SEAT, F_HLA, F_BALL_X, CAM_TILT, CAM_VN, NORMAL_ARM, VALVE_ARM) = (
+    range(10)
+)
 (ON_CAM, ON_TAPPET, ON_VALVE, ON_SEAT) = range(10, 14)
-F_SPRING1 = 14
-F_SPRING2, F_SPRING3 = 15, 16
-NFORCE = 17  # force-vector size with the two-mass spring; in general 15 + n
-# Table columns.
-(T_E, T_DE, T_AT, T_DAT, T_AC, T_DAC, T_AV, T_DAV) = range(8)
-NTAB = 8
+(EL_CAM, EL_TAPPET, EL_VALVE, EL_SEAT) = range(14, 18)
+(DEL_CAM, DEL_TAPPET, DEL_VALVE, DEL_SEAT) = range(18, 22)
+N_CONTACTS = 4
+F_SPRING1 = 22
+NFORCE = 25  # force-vector size with the two-mass spring; in general F_SPRING1 + n + 1
+# Table columns, row i for the grid angle i: the kinematic follower angle, its cosine and sine;
+# the kinematic normal tilt, its change to row i + 1, its cosine and sine; the coefficients of
+# the cubic piece of the cam's support function h = Rc + S on the interval from psi = the grid
+# angle i to i + 1, in the fraction of the interval.
+(T_PHI, T_CPHI, T_SPHI, T_ALF, T_DALF, T_CALF, T_SALF, T_H0, T_H1, T_H2, T_H3) = range(11)
+NTAB = 11
+TAYLOR_LIMIT_RAD = 0.3  # rotations from a table basis are Taylor series up to this angle
 
 
 def n_par(n_spring: int) -> int:
@@ -122,54 +161,103 @@ def _compression_force(indicator, elastic, damping):
 
 
 @register_jitable
-def rhs_into(t, y, p, tab, f, dydt):
-    """Right-hand side ``dy/dt`` of the equations of motion, written into ``dydt``; every
-    internal force of the model (``NFORCE`` columns) is written into ``f``.
-
-    One function body on purpose: split into helpers that return tuples (a table lookup per
-    column, the contact forces), the compiled solver ran 1.6 times slower.
-    """
-    # Cam input and lever arms: cubic Hermite between table rows i0 and i1, with value weights
-    # w* and slope weights g* shared by the four columns (each value, then its derivative).
+def rhs_into(t, y, p, tab, f, dydt, full=True):
+    """Right-hand side ``dy/dt`` of the equations of motion, written into ``dydt``; the model's
+    internal forces (``NFORCE`` columns) are written into ``f``: with ``full`` false only the
+    contacts' indicators, elastic forces and their rates and the spring elements, which is what
+    an integrator needs."""
     theta = p[THETA0] + p[OMEGA] * t
     n = int(p[NGRID])
-    h = p[DGRID]
     u = (theta - p[GRID0]) * p[INV_DGRID]
     k = math.floor(u)
     s = u - k
     i0 = int(k)
     if i0 < 0 or i0 >= n:  # the solvers keep t within one revolution: no division there
         i0 %= n
-    i1 = i0 + 1
-    if i1 == n:
-        i1 = 0
-    s2 = s * s
-    s3 = s2 * s
-    w0, w1, w2, w3 = 2 * s3 - 3 * s2 + 1, (s3 - 2 * s2 + s) * h, 3 * s2 - 2 * s3, (s3 - s2) * h
-    g0, g1, g3 = (6 * s2 - 6 * s) * p[INV_DGRID], 3 * s2 - 4 * s + 1, 3 * s2 - 2 * s
-    a, b = tab[i0], tab[i1]
-    e = w0 * a[T_E] + w1 * a[T_DE] + w2 * b[T_E] + w3 * b[T_DE]
-    de = g0 * (a[T_E] - b[T_E]) + g1 * a[T_DE] + g3 * b[T_DE]
-    at = w0 * a[T_AT] + w1 * a[T_DAT] + w2 * b[T_AT] + w3 * b[T_DAT]
-    dat = g0 * (a[T_AT] - b[T_AT]) + g1 * a[T_DAT] + g3 * b[T_DAT]
-    ac = w0 * a[T_AC] + w1 * a[T_DAC] + w2 * b[T_AC] + w3 * b[T_DAC]
-    dac = g0 * (a[T_AC] - b[T_AC]) + g1 * a[T_DAC] + g3 * b[T_DAC]
-    av = w0 * a[T_AV] + w1 * a[T_DAV] + w2 * b[T_AV] + w3 * b[T_DAV]
-    dav = g0 * (a[T_AV] - b[T_AV]) + g1 * a[T_DAV] + g3 * b[T_DAV]
+    a = tab[i0]
     w = p[OMEGA]
     nq = y.size // 2
-    yv, yt, yf, th = y[0], y[1], y[2], y[3]
-    vv, vt, vf, vth = y[nq], y[nq + 1], y[nq + 2], y[nq + 3]
-    # Follower displacement at a contact is Yf + arm * theta_f; the dampers act on the rate of
-    # the contact compression, which includes the arm's own rate (the contact point slides
-    # along the follower), so a rigid-body motion of the train stretches no damper.
-    el_c = p[FC0] + p[KC] * (e - yf - ac * th)
-    d_c = p[CC] * (w * de - vf - ac * vth - w * dac * th)
-    el_t = p[FT0] + p[KT] * (yf + at * th - yt)
-    d_t = p[CT] * (vf + at * vth + w * dat * th - vt)
-    el_v = p[FV0] + p[KV] * (yf + av * th - yv)
-    d_v = p[CV] * (vf + av * vth + w * dav * th - vv)
-    el_s, d_s = p[FS0] - p[KS] * yv, -p[CS] * vv
+    yv, yt, yp, phi = y[0], y[1], y[2], y[3]
+    vv, vt, vp, vphi = y[nq], y[nq + 1], y[nq + 2], y[nq + 3]
+    # The follower turned by phi about the pivot, which is raised by yp.
+    dphi = phi - a[T_PHI]
+    if abs(dphi) < 0.01:  # Taylor series from the table's basis, exact in double precision
+        d2 = dphi * dphi
+        sd = dphi * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0))
+        cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0))
+    elif abs(dphi) < TAYLOR_LIMIT_RAD:
+        d2 = dphi * dphi
+        sd = dphi * (
+            1.0
+            - d2
+            / 6.0
+            * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0 * (1.0 - d2 / 72.0 * (1.0 - d2 / 110.0))))
+        )
+        cd = 1.0 - d2 / 2.0 * (
+            1.0
+            - d2
+            / 12.0
+            * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0 * (1.0 - d2 / 90.0 * (1.0 - d2 / 132.0))))
+        )
+    else:
+        sd, cd = math.sin(dphi), math.cos(dphi)
+    cphi = a[T_CPHI] * cd - a[T_SPHI] * sd
+    sphi = a[T_SPHI] * cd + a[T_CPHI] * sd
+    rcx, rcy = cphi * p[RCX] - sphi * p[RCY], sphi * p[RCX] + cphi * p[RCY]
+    rex, rey = cphi * p[REX] - sphi * p[REY], sphi * p[REX] + cphi * p[REY]
+    gx, gy = cphi * p[RGX] - sphi * p[RGY], sphi * p[RGX] + cphi * p[RGY]
+    cx, cy = p[PX] + rcx, p[PY] + yp + rcy
+    # Cam: the pad centre's distance from the cam is max over the normal tilt alpha of
+    # C . n(alpha) - h(theta + alpha), n = (-sin alpha, cos alpha). One Newton step on its
+    # stationarity, from the kinematic tilt, finds alpha to far below the tolerances.
+    d = s * a[T_DALF]  # within a grid interval: far below 0.01, where the series is exact
+    alf = a[T_ALF] + d
+    d2 = d * d
+    sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0))
+    cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0)
+    ca = a[T_CALF] * cd - a[T_SALF] * sd
+    sa = a[T_SALF] * cd + a[T_CALF] * sd
+    # The cam's support function h = Rc + S at psi = theta + alpha: the cubic piece of its
+    # interval, h = H0 + x (H1 + x (H2 + x H3)) in x = psi - the interval's start (rad).
+    u = (theta + alf - p[GRID0]) * p[INV_DGRID]
+    k = math.floor(u)
+    x = u - k
+    j = int(k)
+    if j < 0:
+        j += n
+    elif j >= n:
+        j -= n
+    c = tab[j]
+    x *= p[DGRID]
+    hc = c[T_H0] + x * (c[T_H1] + x * (c[T_H2] + x * c[T_H3]))
+    slope = c[T_H1] + x * (2.0 * c[T_H2] + 3.0 * x * c[T_H3])
+    curv = 2.0 * c[T_H2] + 6.0 * x * c[T_H3]
+    jerk = 6.0 * c[T_H3]
+    # Taylor series of f(alpha) = C . n(alpha) - h(theta + alpha) at the first guess, through
+    # the lift's cubic piece: one Newton step, then f, the normal and h' there.
+    f0 = cy * ca - cx * sa - hc
+    g0 = -cx * ca - cy * sa - slope
+    g1 = -(f0 + hc) - curv
+    g2 = -(g0 + slope) - jerk
+    step = -g0 / g1
+    gap = f0 + step * (0.5 * g0 + step * step * g2 / 6.0)
+    half = 0.5 * step * step
+    nx = -(sa + step * ca - half * sa)
+    ny = ca - step * sa - half * ca
+    slope += step * (curv + 0.5 * step * jerk)
+    normal_arm = rcx * ny - rcy * nx  # (C - P) x n: the normal force's arm about the pivot
+    # Each contact's compression rate: the cam's by its surface's normal velocity omega h'.
+    rate_c = w * slope - ny * vp - normal_arm * vphi
+    rate_t = vp - vt
+    rate_v = vp + rex * vphi - vv
+    el_c = p[FC0] + p[KC] * (p[RPAD] - gap)
+    el_t = p[FT0] + p[KT] * (yp - yt)
+    el_v = p[FV0] + p[KV] * (yp + rey - p[REY] - yv)
+    el_s = p[FS0] - p[KS] * yv
+    d_c = p[CC] * rate_c
+    d_t = p[CT] * rate_t
+    d_v = p[CV] * rate_v
+    d_s = -p[CS] * vv
     on_c = _contact_indicator(el_c, d_c)
     on_t = _contact_indicator(el_t, d_t)
     on_v = _contact_indicator(el_v, d_v)
@@ -183,20 +271,36 @@ def rhs_into(t, y, p, tab, f, dydt):
     # hence >= 0. The soft plunger spring pushes in parallel, whatever the oil does.
     leak = p[CH_DOWN] if vt > 0.0 else p[CH_UP]
     fh = max(0.0, p[FH] + p[KH] * yt + leak * vt) + p[FSP] + p[KSP] * yt
-    f[F_CAM] = fc
-    f[F_TAPPET] = ft
-    f[F_VALVE] = fv
-    f[F_SEAT] = fs
-    f[F_HLA] = fh
-    f[ARM_T] = at
-    f[ARM_C] = ac
-    f[ARM_V] = av
-    f[CAM_E] = e
-    f[CAM_DE] = de
+    # Follower: Lagrange's equations in (yp, phi). Generalised forces are each contact force
+    # times the gradient of its compression; the mass matrix is [[Mf, Mf gx], [Mf gx, Ip]].
+    q_y = fc * ny - ft - fv + p[MF] * vphi * vphi * gy
+    q_phi = fc * normal_arm - fv * rex
+    inv_det = 1.0 / (p[MF] * (p[IF] + p[MF] * gy * gy))
+    acc_p = (p[IP] * q_y - p[MF] * gx * q_phi) * inv_det
+    acc_phi = p[MF] * (q_phi - gx * q_y) * inv_det
     f[ON_CAM] = on_c
     f[ON_TAPPET] = on_t
     f[ON_VALVE] = on_v
     f[ON_SEAT] = on_s
+    f[EL_CAM] = el_c
+    f[EL_TAPPET] = el_t
+    f[EL_VALVE] = el_v
+    f[EL_SEAT] = el_s
+    f[DEL_CAM] = p[KC] * rate_c
+    f[DEL_TAPPET] = p[KT] * rate_t
+    f[DEL_VALVE] = p[KV] * rate_v
+    f[DEL_SEAT] = -p[KS] * vv
+    if full:
+        f[F_CAM] = fc
+        f[F_TAPPET] = ft
+        f[F_VALVE] = fv
+        f[F_SEAT] = fs
+        f[F_HLA] = fh
+        f[F_BALL_X] = -p[MF] * (acc_phi * gy + vphi * vphi * gx) - fc * nx
+        f[CAM_TILT] = alf + step
+        f[CAM_VN] = slope
+        f[NORMAL_ARM] = normal_arm
+        f[VALVE_ARM] = rex
     # Spring chain: element j joins node j (0 = valve, j = spring mass j) to node j + 1
     # (n + 1 = the cylinder head); its force is positive in compression beyond the preload.
     ns = int(p[NSPRING])
@@ -210,8 +314,8 @@ def rhs_into(t, y, p, tab, f, dydt):
         dydt[i] = y[nq + i]
     dydt[nq] = (fv + fs - p[F0] - f[F_SPRING1]) * p[INV_MV]
     dydt[nq + 1] = (ft - fh) * p[INV_MT]
-    dydt[nq + 2] = (fc - ft - fv) * p[INV_MF]
-    dydt[nq + 3] = (ac * fc - at * ft - av * fv) * p[INV_IF]
+    dydt[nq + 2] = acc_p
+    dydt[nq + 3] = acc_phi
     for j in range(ns):
         dydt[nq + 4 + j] = (f[F_SPRING1 + j] - f[F_SPRING1 + j + 1]) * p[SPRING + 3 * ns + 2 + j]
 
@@ -225,18 +329,66 @@ def rhs(t, y, p, tab):
     return dydt
 
 
-def build_table(kin: KinematicsTable) -> tuple[np.ndarray, float, float]:
-    """Interpolation table of the cam input and lever arms.
+@dataclass(frozen=True)
+class BasePose:
+    """The follower on the base circle, where every solve starts (SI).
+
+    Attributes
+    ----------
+    normal_x, normal_y : float
+        The cam contact's common normal (from the cam into the pad).
+    normal_arm_m : float
+        The cam normal force's lever arm about the pivot, ``(C - P) x n``.
+    valve_arm_m : float
+        The valve force's lever arm about the pivot, ``E_x - P_x``.
+    mass_center_arm_m : float
+        ``G_x - P_x``.
+    """
+
+    normal_x: float
+    normal_y: float
+    normal_arm_m: float
+    valve_arm_m: float
+    mass_center_arm_m: float
+
+    @classmethod
+    def from_kinematics(
+        cls, kin: KinematicsTable, geometry: FollowerGeometry, theta: float
+    ) -> BasePose:
+        """The pose at the table angle nearest ``theta`` (rad), which must be on the base
+        circle."""
+        i = int(np.argmin(np.abs(np.angle(np.exp(1j * (kin.cam_angle_rad - theta))))))
+        return cls(
+            normal_x=float(kin.contact.normal_x[i]),
+            normal_y=float(kin.contact.normal_y[i]),
+            normal_arm_m=float(kin.normal_arm_m[i]),
+            valve_arm_m=float(kin.valve_arm_m[i]),
+            mass_center_arm_m=geometry.mass_center_x_m - geometry.pivot_x_m,
+        )
+
+    def contact_jacobians(self) -> dict[str, np.ndarray]:
+        """Each contact's compression gradient in the follower coordinates ``(Yp, phi)``."""
+        return {
+            "cam": np.array([-self.normal_y, -self.normal_arm_m]),
+            "tappet": np.array([1.0, 0.0]),
+            "valve": np.array([1.0, self.valve_arm_m]),
+        }
+
+
+def build_table(kin: KinematicsTable, cam: CamProfile) -> tuple[np.ndarray, float, float]:
+    """Interpolation table of the follower's kinematic pose and the cam lift.
 
     Parameters
     ----------
     kin : KinematicsTable
         Kinematics on a uniform grid covering one revolution (endpoint excluded).
+    cam : CamProfile
+        The cam whose lift the table samples against the normal angle, on the same grid.
 
     Returns
     -------
     tab : numpy.ndarray
-        ``(n, NTAB)`` values and cam-angle derivatives from periodic cubic splines.
+        ``(n, NTAB)``.
     grid0, dgrid : float
         First angle and spacing of the grid, radians.
     """
@@ -244,50 +396,55 @@ def build_table(kin: KinematicsTable) -> tuple[np.ndarray, float, float]:
     dgrid = float(theta[1] - theta[0])
     if not np.allclose(np.diff(theta), dgrid) or not np.isclose(theta.size * dgrid, 2 * np.pi):
         raise GeometryError("kinematics for the dynamics must be on a uniform one-revolution grid")
-    knots = np.append(theta, theta[0] + 2 * np.pi)
+    phi = kin.contact.follower_angle_rad
+    tilt = kin.normal_tilt_rad
     tab = np.empty((theta.size, NTAB))
-    for col, values in (
-        (T_E, kin.effective_cam_lift_m),
-        (T_AT, kin.arm_tappet_m),
-        (T_AC, kin.arm_cam_m),
-        (T_AV, kin.arm_valve_m),
-    ):
-        spline = CubicSpline(knots, np.append(values, values[0]), bc_type="periodic")
-        tab[:, col] = values
-        tab[:, col + 1] = spline(theta, 1)
+    tab[:, T_PHI], tab[:, T_CPHI], tab[:, T_SPHI] = phi, np.cos(phi), np.sin(phi)
+    tab[:, T_ALF], tab[:, T_CALF], tab[:, T_SALF] = tilt, np.cos(tilt), np.sin(tilt)
+    tab[:, T_DALF] = np.roll(tilt, -1) - tilt
+    # cubic Hermite of h through the grid values and slopes, as a polynomial in the fraction
+    h0 = cam.support(theta)
+    h1 = np.roll(h0, -1)
+    m0 = dgrid * cam.lift(theta, 1)
+    m1 = np.roll(m0, -1)
+    tab[:, T_H0], tab[:, T_H1] = h0, m0 / dgrid
+    tab[:, T_H2] = (3.0 * (h1 - h0) - 2.0 * m0 - m1) / dgrid**2
+    tab[:, T_H3] = (2.0 * (h0 - h1) + m0 + m1) / dgrid**3
     return tab, float(theta[0]), dgrid
 
 
-def static_preloads(
-    params: Mapping[str, float], arms: tuple[float, float, float]
-) -> dict[str, float]:
-    """Contact forces at rest on the base circle (N): tappet, valve, cam, seat.
+def static_preloads(params: Mapping[str, float], pose: BasePose) -> dict[str, float]:
+    """Contact forces at rest on the base circle (N): tappet, valve, cam, seat, and the ball's
+    horizontal reaction.
 
-    The lash adjuster's static force presses the follower against cam and valve; moment
-    balance about the mass centre splits it; the valve spring's installed force, less the
-    follower's push, rests on the seat.
+    The lash adjuster's static force presses the follower against cam and valve. Moments about
+    the pivot (the tappet force passes through it) give ``Fc d_c = Fv l_v``; vertical balance
+    ``Fc n_y = Ft + Fv``; the ball takes the normal force's horizontal part. The valve spring's
+    installed force, less the follower's push, rests on the seat.
 
     Raises
     ------
     GeometryError
-        If the follower's push on the valve would exceed the spring preload (valve never closes).
+        If there is no equilibrium with every contact in compression.
     """
-    at, ac, av = arms
     ft = params["tappet_preload"]
-    fv = ft * (ac - at) / (av - ac)
-    fc = ft + fv
+    lever = pose.normal_y - pose.normal_arm_m / pose.valve_arm_m
+    fc = ft / lever if lever > 0.0 else -1.0
+    fv = fc * pose.normal_arm_m / pose.valve_arm_m
     fs = params["spring_preload"] - fv
     if fs <= 0.0 or fc <= 0.0 or fv < 0.0:
         raise GeometryError(
             f"no static equilibrium on the base circle: valve push {fv:.1f} N against a spring "
             f"preload of {params['spring_preload']:.1f} N (cam contact {fc:.1f} N)"
         )
-    return {"tappet": ft, "valve": fv, "cam": fc, "seat": fs}
+    return {"tappet": ft, "valve": fv, "cam": fc, "seat": fs, "ball_x": -fc * pose.normal_x}
 
 
 def build_vector(
     params: Mapping[str, float],
-    arms: tuple[float, float, float],
+    pose: BasePose,
+    geometry: FollowerGeometry,
+    base_circle_radius_m: float,
     *,
     omega: float,
     theta_start: float,
@@ -302,8 +459,12 @@ def build_vector(
     ----------
     params : mapping
         Every registry parameter.
-    arms : tuple of float
-        Lever arms (tappet, cam, valve) on the base circle, m.
+    pose : BasePose
+        The follower on the base circle (static preloads).
+    geometry : FollowerGeometry
+        Follower dimensions.
+    base_circle_radius_m : float
+        Cam base-circle radius.
     omega : float
         Camshaft angular speed, rad/s.
     theta_start : float
@@ -321,7 +482,7 @@ def build_vector(
         if spring_masses == 2
         else SpringChain.uniform(rate, f0, zeta, spring_masses)
     )
-    pre = static_preloads(params, arms)
+    pre = static_preloads(params, pose)
     ct = params["beta"] * params["tappet_ct"]
     p = np.empty(n_par(spring.n))
     p[[MV, MT, MF, IF]] = (
@@ -349,6 +510,13 @@ def build_vector(
     p[FH] = pre["tappet"] - p[FSP]
     p[[FC0, FT0, FV0, FS0]] = (pre["cam"], pre["tappet"], pre["valve"], pre["seat"])
     p[[OMEGA, THETA0, GRID0, DGRID, NGRID]] = (omega, theta_start, grid0, dgrid, ngrid)
+    g = geometry
+    c0 = g.pad_center_base(base_circle_radius_m)
+    p[[PX, PY]] = g.pivot_x_m, g.pivot_y_m
+    p[[RCX, RCY]] = c0[0] - g.pivot_x_m, c0[1] - g.pivot_y_m
+    p[[REX, REY]] = g.valve_end_x_m - g.pivot_x_m, g.valve_end_y_m - g.pivot_y_m
+    p[[RGX, RGY]] = g.mass_center_x_m - g.pivot_x_m, g.mass_center_y_m - g.pivot_y_m
+    p[[RBASE, RPAD]] = base_circle_radius_m, g.pad_radius_m
     p[NSPRING] = spring.n
     ns = spring.n
     p[SPRING : SPRING + 3 * ns + 2] = np.concatenate(
@@ -359,9 +527,10 @@ def build_vector(
 
 
 def set_reciprocals(p: np.ndarray) -> None:
-    """Fill the reciprocal entries of a parameter vector (``INV_*``, the spring masses'
-    reciprocals) from the entries they invert, in place; call it after changing a mass or the
-    grid spacing in a vector."""
+    """Fill the derived entries of a parameter vector (``INV_*``, ``IP``, the spring masses'
+    reciprocals) from the entries they come from, in place; call it after changing a mass, the
+    inertia or the grid spacing in a vector."""
     ns = int(p[NSPRING])
-    p[[INV_MV, INV_MT, INV_MF, INV_IF, INV_DGRID]] = 1.0 / p[[MV, MT, MF, IF, DGRID]]
+    p[[INV_MV, INV_MT, INV_DGRID]] = 1.0 / p[[MV, MT, DGRID]]
+    p[IP] = p[IF] + p[MF] * (p[RGX] ** 2 + p[RGY] ** 2)
     p[SPRING + 3 * ns + 2 : SPRING + 4 * ns + 2] = 1.0 / p[SPRING : SPRING + ns]

@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from valveid.dynamics import model as m
-from valveid.dynamics.events import Events, find_events
+from valveid.dynamics.events import Events, EventThresholds, find_events
 from valveid.dynamics.solvers import compiled
 from valveid.dynamics.solvers.reference import solve_periodic_reference
 from valveid.errors import ParameterError
@@ -40,6 +40,7 @@ _FRAME_COLUMNS = pd.Index(
         "force_tappet_N",
         "force_seat_N",
         "force_spring_N",
+        "force_ball_horizontal_N",
     ]
 )
 
@@ -98,8 +99,11 @@ class SimulationResult:
     frame : pandas.DataFrame
         Per output angle: ``cam_angle_deg``, ``time_s``, ``valve_lift_mm``,
         ``valve_velocity_m_s``, ``valve_accel_m_s2``, ``tappet_disp_mm``,
-        ``follower_angle_deg``, ``kinematic_valve_lift_mm``, ``force_cam_N``,
-        ``force_valve_N``, ``force_tappet_N``, ``force_seat_N``, ``force_spring_N``.
+        ``follower_angle_deg`` (the follower's rotation about its ball from the base pose),
+        ``kinematic_valve_lift_mm``, ``force_cam_N`` (the normal contact force),
+        ``force_valve_N``, ``force_tappet_N``, ``force_seat_N``, ``force_spring_N``,
+        ``force_ball_horizontal_N`` (the lash-adjuster ball's horizontal reaction on the
+        follower).
     events : Events
         Separation, seating, bounce.
     params : dict
@@ -154,35 +158,45 @@ class ForwardModel:
     ----------
     kinematics : valveid.kinematics.table.KinematicsTable
         On a uniform one-revolution grid.
+    cam : valveid.kinematics.cam.CamProfile
+        The cam (its lift is tabulated against the normal angle for the exact cam contact).
+    geometry : valveid.kinematics.follower.FollowerGeometry
+        The follower.
     params : mapping
         Base registry values (all of them).
     theta_start : float
         Cam angle where every solve starts (on the base circle), rad.
     spring_masses : int
         Valve-spring masses: 2, the paper's model, or a richer uniform chain.
+    thresholds : EventThresholds, optional
+        What counts as a bounce and a separation.
     """
 
     def __init__(
-        self, kinematics, params: Mapping[str, float], theta_start: float, *, spring_masses: int = 2
+        self,
+        kinematics,
+        cam,
+        geometry,
+        params: Mapping[str, float],
+        theta_start: float,
+        *,
+        spring_masses: int = 2,
+        thresholds: EventThresholds | None = None,
     ) -> None:
         self.kinematics = kinematics
+        self.cam = cam
+        self.geometry = geometry
         self.spring_masses = int(spring_masses)
         self.n_state = m.n_state(self.spring_masses)
         self.params = dict(params)
         self.theta_start = float(theta_start)
-        self.tab, self.grid0, self.dgrid = m.build_table(kinematics)
+        self.thresholds = thresholds or EventThresholds()
+        self.tab, self.grid0, self.dgrid = m.build_table(kinematics, cam)
         self._kinematic_lift = (  # closed over the revolution, for np.interp
             np.append(kinematics.cam_angle_rad, kinematics.cam_angle_rad[0] + 2 * np.pi),
             np.append(kinematics.valve_lift_m, kinematics.valve_lift_m[0]),
         )
-        base = int(
-            np.argmin(np.abs(np.angle(np.exp(1j * (kinematics.cam_angle_rad - theta_start)))))
-        )
-        self.arms = (
-            float(kinematics.arm_tappet_m[base]),
-            float(kinematics.arm_cam_m[base]),
-            float(kinematics.arm_valve_m[base]),
-        )
+        self.pose = m.BasePose.from_kinematics(kinematics, geometry, self.theta_start)
 
     def resolve(self, overrides: Mapping[str, float] | None) -> dict[str, float]:
         """Base values with checked overrides applied."""
@@ -198,7 +212,9 @@ class ForwardModel:
             )
         return m.build_vector(
             params,
-            self.arms,
+            self.pose,
+            self.geometry,
+            self.cam.base_circle_radius_m,
             omega=2 * np.pi * cam_rpm / 60.0,
             theta_start=self.theta_start,
             grid0=self.grid0,
@@ -268,6 +284,7 @@ class ForwardModel:
         y0 = np.zeros(self.n_state)
         if solver == "compiled":
             out = np.empty((sorted_t.size, self.n_state))
+            evlog, evn = self._event_arrays(())
             status, revs, counts, _ = compiled.solve_periodic(
                 y0,
                 p,
@@ -276,10 +293,12 @@ class ForwardModel:
                 sorted_t,
                 *self._compiled_options(max_step, w, settings),
                 out,
+                evlog,
+                evn,
             )
             nsteps = int(counts[0])
         else:
-            status, revs, counts, _, out = solve_periodic_reference(
+            status, revs, counts, _, out, evlog, evn = solve_periodic_reference(
                 y0,
                 p,
                 self.tab,
@@ -305,6 +324,7 @@ class ForwardModel:
             angle_rad,
             t_out,
             states,
+            (evlog, evn),
             solver=solver,
             status=int(status),
             revolutions=int(revs),
@@ -348,8 +368,8 @@ class ForwardModel:
         values = [self.resolve(ps) for ps in param_sets]
         pvecs = np.array([self.vector(v, cam_rpm) for v in values])
         start = time.perf_counter()
-        states, status, revs = self.solve_vectors(
-            cam_rpm, pvecs, angle_rad=angle_rad, settings=settings
+        states, status, revs, evlog, evn = self.solve_vectors(
+            cam_rpm, pvecs, angle_rad=angle_rad, settings=settings, return_events=True
         )
         wall = (time.perf_counter() - start) / max(len(values), 1)
         t_out, _ = self.output_times(angle_rad, cam_rpm)
@@ -361,6 +381,7 @@ class ForwardModel:
                 angle_rad,
                 t_out,
                 y,
+                (log, count),
                 solver="compiled",
                 status=int(st),
                 revolutions=int(rv),
@@ -368,7 +389,9 @@ class ForwardModel:
                 nsteps=-1,
                 wall_s=wall,
             )
-            for v, p, y, st, rv in zip(values, pvecs, states, status, revs, strict=True)
+            for v, p, y, log, count, st, rv in zip(
+                values, pvecs, states, evlog, evn, status, revs, strict=True
+            )
         ]
 
     def solve_vectors(
@@ -380,6 +403,7 @@ class ForwardModel:
         settings: SolverSettings,
         y0: np.ndarray | None = None,
         return_end: bool = False,
+        return_events: bool = False,
     ) -> tuple[np.ndarray, ...]:
         """:meth:`solve_batch` on ready solver vectors (the estimator's fast path).
 
@@ -391,6 +415,8 @@ class ForwardModel:
             revolutions; the result is the same periodic state within ``settle_tol_m``.
         return_end : bool
             Also return each set's final state (to warm-start the next call).
+        return_events : bool
+            Also return each set's event log and counts (last, after the end states).
         """
         period, max_step, w = self._limits(cam_rpm, settings)
         t_out, order = self.output_times(angle_rad, cam_rpm)
@@ -400,6 +426,7 @@ class ForwardModel:
         starts = (
             np.zeros((n, self.n_state)) if y0 is None else np.ascontiguousarray(y0, dtype=float)
         )
+        evlog, evn = self._event_arrays((n,))
         status, revs, _ = compiled.solve_periodic_batch(
             starts,
             pvecs,
@@ -409,12 +436,21 @@ class ForwardModel:
             *self._compiled_options(max_step, w, settings),
             out,
             y_end,
+            evlog,
+            evn,
         )
         states = np.empty_like(out)
         states[:, order] = out
-        if return_end:
-            return states, status, revs, y_end
-        return states, status, revs
+        result = (states, status, revs) + ((y_end,) if return_end else ())
+        return result + ((evlog, evn) if return_events else ())
+
+    @staticmethod
+    def _event_arrays(sets: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """Empty event logs and counts for the compiled solvers, with leading axes ``sets``."""
+        return (
+            np.zeros((*sets, m.N_CONTACTS, compiled.MAX_EVENTS, compiled.N_EVCOL)),
+            np.zeros((*sets, m.N_CONTACTS), dtype=np.int64),
+        )
 
     def result(
         self,
@@ -424,6 +460,7 @@ class ForwardModel:
         angle_rad: np.ndarray,
         t_out: np.ndarray,
         states: np.ndarray,
+        event_log: tuple[np.ndarray, np.ndarray],
         *,
         solver: str,
         status: int,
@@ -452,20 +489,16 @@ class ForwardModel:
             forces[:, m.F_TAPPET],
             forces[:, m.F_SEAT],
             p[m.F0] + forces[:, m.F_SPRING1],
+            forces[:, m.F_BALL_X],
         )
         # one float block from one array: a dict of columns costs pandas 0.5 ms a call
         frame = pd.DataFrame(np.column_stack(columns), columns=_FRAME_COLUMNS, copy=False)
-        order = np.argsort(t_out, kind="stable")
-        f = forces[order]
-        contacts = {"cam": f[:, m.ON_CAM], "tappet": f[:, m.ON_TAPPET], "valve": f[:, m.ON_VALVE]}
-        angle_unwrapped = np.degrees(self.theta_start + p[m.OMEGA] * t_out[order])
         events = find_events(
-            angle_unwrapped,
-            contacts,
-            f[:, m.ON_SEAT],
-            states[order, nq],
-            dydt[order, nq],
+            *event_log,
+            (p[m.KC], p[m.KT], p[m.KV], p[m.KS]),
+            float(np.degrees(self.theta_start)),
             6.0 * cam_rpm,
+            self.thresholds,
         )
         ok = status == compiled.OK
         return SimulationResult(

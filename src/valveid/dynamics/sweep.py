@@ -1,10 +1,12 @@
 """Speed sweeps: how the valve train behaves from idle to beyond its no-follow speed.
 
 The *no-follow (jump) speed* is the lowest camshaft speed at which the follower leaves the cam
-during the lift event (cam force zero between valve opening and first seating). Separations
-that start after the valve has seated are the rebound of the seat impact and are reported as
-bounce, not jump (Pisano and Freudenstein 1983 make the same distinction). The sweep runs the
-requested grid, then bisects between the last following and the first jumping speed.
+during the lift event: a cam separation (a gap above the separation threshold,
+:mod:`valveid.dynamics.events`) that starts between valve opening and first seating.
+Separations that start after the valve has seated are the rebound of the seat impact and are
+reported as bounce, not jump (Pisano and Freudenstein 1983 make the same distinction). The
+sweep runs the requested grid, then bisects between the last following and the first jumping
+speed.
 """
 
 from __future__ import annotations
@@ -33,8 +35,10 @@ SWEEP_COLUMNS = (
     "separation_valve_deg",
     "jump",
     "jump_deg",
+    "cam_gap_lift_um",
     "seating_velocity_m_s",
     "bounce_count",
+    "max_bounce_lift_um",
 )
 
 
@@ -59,10 +63,12 @@ def summarize(result: SimulationResult) -> dict[str, float]:
         "separation_valve_deg": span["valve"],
         "jump": bool(e.jump),
         "jump_deg": sum(i.span_deg for i in e.jump),
+        "cam_gap_lift_um": e.lift_event_cam_gap_m * 1e6,
         "seating_velocity_m_s": np.nan
         if e.seating_velocity_m_s is None
         else e.seating_velocity_m_s,
         "bounce_count": e.bounce_count,
+        "max_bounce_lift_um": e.max_bounce_lift_m * 1e6,
     }
 
 

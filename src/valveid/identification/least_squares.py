@@ -12,8 +12,11 @@ handled natively) from several starts:
 3. if the noise of some channel was not given, the fit above uses a rough guess
    (0.01 channel units); the noise is then estimated per channel from the residuals at the
    best fit, ``sigma_c^2 = SS_c / (n_c - k n_c / n)`` (the ``k`` degrees of freedom shared in
-   proportion to the samples), and the fit is repeated once with it, from the
-   :data:`REFITS` end points that are best under the new weights;
+   proportion to the samples), and the fit is repeated with it, from the :data:`REFITS` end
+   points that are best under the new weights; the noise is estimated again at the new
+   optimum and the fit repeated from there until the estimate changes by at most
+   :data:`NOISE_RTOL` (at most :data:`NOISE_ROUNDS` fits), since the rough first weights can
+   hold the first optimum, and the noise estimated there, far from the weighted one;
 4. at the optimum the Jacobian is recomputed with central differences; the covariance of the
    box-scaled parameters is ``inv(Js^T Js)`` (no rescaling by the reduced chi-square: the
    residuals are already divided by the given or estimated noise), giving standard errors,
@@ -47,6 +50,8 @@ logger = logging.getLogger(__name__)
 METHODS = ("least_squares", "leastsq", "nelder", "powell")
 REL_STEP = 1e-2
 #: End points re-fitted after the noise estimate (best first, under the new weights).
+NOISE_ROUNDS = 3
+NOISE_RTOL = 0.01
 REFITS = 3
 #: Residual evaluations per re-fit of a profile point.
 PROFILE_NFEV = 15
@@ -132,13 +137,23 @@ def fit(
         final = problem.with_noise(sigma)
         # the new weights move the optimum: refit from the best few end points under them
         ends = final.chi_square(np.array([r["x"] for r in runs]))
-        order = [i for i in np.argsort(ends)[:REFITS] if np.isfinite(ends[i])]
-        logger.info("estimated noise %s; refitting from %d end points", sigma, len(order))
-        refits = [
-            _minimize(final, runs[i]["x"], method=method, max_nfev=nfev, rel_step=rel_step)
-            for i in order
-        ]
-        best = min(refits, key=lambda r: r["chi2"]) if refits else best
+        starts_x = [runs[i]["x"] for i in np.argsort(ends)[:REFITS] if np.isfinite(ends[i])]
+        for round_ in range(NOISE_ROUNDS):
+            logger.info("estimated noise %s; refitting from %d end points", sigma, len(starts_x))
+            refits = [
+                _minimize(final, x, method=method, max_nfev=nfev, rel_step=rel_step)
+                for x in starts_x
+            ]
+            best = min(refits, key=lambda r: r["chi2"]) if refits else best
+            # the first pass's weights can hold its optimum far from the noise-weighted one, and
+            # the noise estimated there with it: estimate again at the new optimum until stable
+            again = estimate_noise(problem, best["x"])
+            stable = all(abs(again[c] / sigma[c] - 1.0) <= NOISE_RTOL for c in sigma)
+            if stable or round_ == NOISE_ROUNDS - 1:
+                break
+            sigma = again
+            final = problem.with_noise(sigma)
+            starts_x = [best["x"]]
     # chi-square of every start's end point under the final noise, in one batch
     chi2_ends = final.chi_square(np.array([r["x"] for r in runs]))
     result = _summarise(

@@ -63,7 +63,7 @@ from valveid.identification.fit_config import (
     check_box,
 )
 from valveid.io.records import Record, make_record, read_record
-from valveid.parameters import REGISTRY, check_values, spec
+from valveid.parameters import REGISTRY, check_values, degenerate_pairs, spec
 from valveid.valvetrain import Valvetrain
 
 logger = logging.getLogger(__name__)
@@ -186,6 +186,11 @@ class Problem:
             raise ParameterError(f"parameter(s) both free and fixed: {', '.join(both)}")
         if not free:
             raise ParameterError(f"no free parameter; choose from: {', '.join(REGISTRY)}")
+        for a, b, what in degenerate_pairs(free):
+            raise ParameterError(
+                f"free parameters '{a}' and '{b}' enter the model only as their product ({what}):"
+                f" the data cannot tell them apart; free one of them and fix the other"
+            )
         return free
 
     def _nuisance_names(self) -> tuple[list[str], list[dict[str, int]]]:

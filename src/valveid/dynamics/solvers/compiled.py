@@ -30,11 +30,29 @@ from pathlib import Path
 import numpy as np
 from numba import njit, prange
 
-from valveid.dynamics.model import ON_CAM, ON_SEAT, n_force, rhs, rhs_into
+from valveid.dynamics.model import (
+    DEL_CAM,
+    EL_CAM,
+    N_CONTACTS,
+    ON_CAM,
+    ON_SEAT,
+    n_force,
+    rhs,
+    rhs_into,
+)
 
 OK, NOT_SETTLED, MAX_STEPS, STEP_UNDERFLOW, NONFINITE = 0, 1, 2, 3, 4
 SWITCH_TOL_S = 1e-10  # a step ends at most this long after a contact switch within it
 ANDERSON_DEPTH = 2  # residual differences in the settling extrapolation (_anderson: 1 or 2)
+# The event log of a revolution: per contact (cam, tappet, valve, seat) up to MAX_EVENTS
+# intervals where it carried no force, each a row of EV_* columns: when it opened and closed
+# (s into the revolution), its smallest elastic force (N; negative: the surfaces were apart by
+# -EV_PEAK_EL / k) and when, the valve velocity at closing (m/s), and flags (EV_AT_START: open
+# when the revolution began, EV_AT_END: still open when it ended).
+MAX_EVENTS = 64
+EV_OPEN_T, EV_CLOSE_T, EV_PEAK_EL, EV_PEAK_T, EV_VALVE_V, EV_FLAGS = range(6)
+N_EVCOL = 6
+EV_AT_START, EV_AT_END = 1.0, 2.0
 STATUS_TEXT = {
     OK: "settled periodic solution",
     NOT_SETTLED: "did not settle to a periodic state within the revolution limit",
@@ -142,7 +160,7 @@ def _switch(y, k, t, h, p, tab, on0, f, ytmp, scratch, w, counts):
             x = (a * fb - b * fa) / (fb - fa)
             x = min(max(x, a + 0.01 * (b - a)), b - 0.01 * (b - a))  # stay inside the bracket
             _dense(y, k, h, x, ytmp, w)
-            rhs_into(t + x * h, ytmp, p, tab, scratch, k[7])
+            rhs_into(t + x * h, ytmp, p, tab, scratch, k[7], False)
             counts[1] += 1
             fx = scratch[c]
             if (fx > 0.0) == closed:
@@ -160,25 +178,88 @@ def _switch(y, k, t, h, p, tab, on0, f, ytmp, scratch, w, counts):
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
-def _revolution(y, t0, t1, p, tab, out_t, out, rtol, atol, h, max_step, max_steps, counts):
+def _hermite_min(a, ma, b, mb):
+    """Smallest value on ``[0, 1]`` of the cubic with values ``a``, ``b`` and slopes ``ma``,
+    ``mb`` at its ends, and where it is: ``(value, x)``."""
+    best, at = (a, 0.0) if a <= b else (b, 1.0)
+    qa = 6.0 * (a - b) + 3.0 * (ma + mb)  # the derivative, qa x^2 + qb x + qc
+    qb = -6.0 * (a - b) - 4.0 * ma - 2.0 * mb
+    qc = ma
+    if qa == 0.0:
+        roots = (-qc / qb if qb != 0.0 else -1.0, -1.0)
+    else:
+        disc = qb * qb - 4.0 * qa * qc
+        if disc < 0.0:
+            return best, at
+        sq = np.sqrt(disc)
+        roots = ((-qb - sq) / (2.0 * qa), (-qb + sq) / (2.0 * qa))
+    for x in roots:
+        if 0.0 < x < 1.0:
+            x2 = x * x
+            v = (2 * x2 * x - 3 * x2 + 1) * a + (x2 * x - 2 * x2 + x) * ma
+            v += (3 * x2 - 2 * x2 * x) * b + (x2 * x - x2) * mb
+            if v < best:
+                best, at = v, x
+    return best, at
+
+
+@njit(cache=True, error_model="numpy")
+def _log_open(evlog, evn, c, t, el, flags):
+    """Start contact ``c``'s next open interval at ``t``."""
+    if evn[c] < MAX_EVENTS:
+        row = evlog[c, evn[c]]
+        row[EV_OPEN_T] = t
+        row[EV_CLOSE_T] = t
+        row[EV_PEAK_EL] = el
+        row[EV_PEAK_T] = t
+        row[EV_VALVE_V] = 0.0
+        row[EV_FLAGS] = flags
+
+
+@njit(cache=True, error_model="numpy")
+def _log_close(evlog, evn, c, t, valve_v, flags):
+    """End contact ``c``'s open interval at ``t``."""
+    if evn[c] < MAX_EVENTS:
+        row = evlog[c, evn[c]]
+        row[EV_CLOSE_T] = t
+        row[EV_VALVE_V] = valve_v
+        row[EV_FLAGS] += flags
+    evn[c] += 1
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def _revolution(
+    y, t0, t1, p, tab, out_t, out, rtol, atol, h, max_step, max_steps, counts, evlog, evn
+):
     """Integrate one revolution from ``t0`` to ``t1`` in place; return (status, last step).
 
     A step within which a contact closes or opens is cut back to end just past the switch (see
     :func:`_switch`), so that no step carries the force's jump or kink inside it, where the
     error estimate cannot be trusted; the step after the switch resumes at the size the
-    controller had before it.
+    controller had before it. The switches are the revolution's events: each contact's open
+    intervals are written to ``evlog`` (``evn`` counts them), with the smallest elastic force
+    of each, found on the cubic through each step's end values and rates, so that events do not
+    depend on any output grid.
     """
     n = y.size
+    nq = n // 2
     k = np.empty((8, n))  # the 7 stages, and a scratch row for the switch search
     ytmp = np.empty(n)
     ynew = np.empty(n)
     f = np.empty(n_force(p))
     scratch = np.empty(n_force(p))
     w = np.empty(7)
-    on0 = np.empty(ON_SEAT + 1 - ON_CAM)  # contact indicators at the step's start
-    rhs_into(t0, y, p, tab, f, k[0])
-    for c in range(ON_CAM, ON_SEAT + 1):
-        on0[c - ON_CAM] = f[c]
+    on0 = np.empty(N_CONTACTS)  # contact indicators at the step's start
+    el0 = np.empty(N_CONTACTS)  # elastic forces at the step's start
+    del0 = np.empty(N_CONTACTS)  # and their rates
+    rhs_into(t0, y, p, tab, f, k[0], False)
+    for c in range(N_CONTACTS):
+        on0[c] = f[ON_CAM + c]
+        el0[c] = f[EL_CAM + c]
+        del0[c] = f[DEL_CAM + c]
+        evn[c] = 0
+        if on0[c] <= 0.0:
+            _log_open(evlog, evn, c, 0.0, el0[c], EV_AT_START)
     counts[1] += 1
     t = t0
     j = 0
@@ -198,13 +279,13 @@ def _revolution(y, t0, t1, p, tab, out_t, out, rtol, atol, h, max_step, max_step
                 for m in range(s):
                     acc += _A[s, m] * k[m, i]
                 ytmp[i] = y[i] + h * acc
-            rhs_into(t + _C[s] * h, ytmp, p, tab, f, k[s])
+            rhs_into(t + _C[s] * h, ytmp, p, tab, f, k[s], False)
         for i in range(n):
             acc = 0.0
             for m in range(6):
                 acc += _B[m] * k[m, i]
             ynew[i] = y[i] + h * acc
-        rhs_into(t + h, ynew, p, tab, f, k[6])
+        rhs_into(t + h, ynew, p, tab, f, k[6], False)
         counts[1] += 6
         err = 0.0
         for i in range(n):
@@ -219,8 +300,8 @@ def _revolution(y, t0, t1, p, tab, out_t, out, rtol, atol, h, max_step, max_step
             return 4, h
         steps += 1
         x_switch = 2.0
-        for c in range(ON_CAM, ON_SEAT + 1):  # the search only when a sign changed: calls cost
-            if (f[c] > 0.0) != (on0[c - ON_CAM] > 0.0):
+        for c in range(N_CONTACTS):  # the search only when a sign changed: calls cost
+            if (f[ON_CAM + c] > 0.0) != (on0[c] > 0.0):
                 x_switch = _switch(y, k, t, h, p, tab, on0, f, ytmp, scratch, w, counts)
                 break
         if x_switch < 1.0 and (1.0 - x_switch) * h > SWITCH_TOL_S:
@@ -234,12 +315,25 @@ def _revolution(y, t0, t1, p, tab, out_t, out, rtol, atol, h, max_step, max_step
             while j < n_out and t0 + out_t[j] <= t_new:
                 _dense(y, k, h, (t0 + out_t[j] - t) / h, out[j], w)
                 j += 1
+            for c in range(N_CONTACTS):
+                on1 = f[ON_CAM + c]
+                if on0[c] <= 0.0 and evn[c] < MAX_EVENTS:  # open over the step: its deepest gap
+                    low, x = _hermite_min(el0[c], h * del0[c], f[EL_CAM + c], h * f[DEL_CAM + c])
+                    row = evlog[c, evn[c]]
+                    if low < row[EV_PEAK_EL]:
+                        row[EV_PEAK_EL] = low
+                        row[EV_PEAK_T] = t + x * h
+                if on0[c] <= 0.0 < on1:
+                    _log_close(evlog, evn, c, t_new, ynew[nq], 0.0)
+                elif on1 <= 0.0 < on0[c]:
+                    _log_open(evlog, evn, c, t_new, f[EL_CAM + c], 0.0)
+                on0[c] = on1
+                el0[c] = f[EL_CAM + c]
+                del0[c] = f[DEL_CAM + c]
             t = t_new
             for i in range(n):
                 y[i] = ynew[i]
                 k[0, i] = k[6, i]
-            for c in range(ON_CAM, ON_SEAT + 1):
-                on0[c - ON_CAM] = f[c]
             counts[0] += 1
             if x_switch <= 1.0 and h_resume > 0.0:  # just past a switch: resume the step size
                 h = h_resume
@@ -253,6 +347,9 @@ def _revolution(y, t0, t1, p, tab, out_t, out, rtol, atol, h, max_step, max_step
         else:
             h = h * max(0.2, 0.9 * err**-0.2)
             rejected = True
+    for c in range(N_CONTACTS):
+        if on0[c] <= 0.0:
+            _log_close(evlog, evn, c, t1 - t0, y[nq], EV_AT_END)
     return 0, h
 
 
@@ -296,9 +393,23 @@ def _anderson(starts, ends, kept, w, y):
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
 def solve_periodic(
-    y0, p, tab, period, out_t, rtol, atol, max_step, max_steps, max_revs, settle_tol, settle_w, out
+    y0,
+    p,
+    tab,
+    period,
+    out_t,
+    rtol,
+    atol,
+    max_step,
+    max_steps,
+    max_revs,
+    settle_tol,
+    settle_w,
+    out,
+    evlog,
+    evn,
 ):
-    """Integrate revolutions until periodic; fill ``out`` for the last one.
+    """Integrate revolutions until periodic; fill ``out`` and the event log for the last one.
 
     From the third revolution on, each starts from Anderson's extrapolation of the periodic
     state (:func:`_anderson`) instead of the previous revolution's end: at 3000 rpm from the
@@ -350,6 +461,8 @@ def solve_periodic(
             max_step,
             max_steps,
             counts,
+            evlog,
+            evn,
         )
         if status != 0:
             return status, rev + 1, counts, y
@@ -412,9 +525,12 @@ def solve_periodic_batch(
     settle_w,
     out,
     y_end,
+    evlog,
+    evn,
 ):
     """:func:`solve_periodic` for each row of ``pvecs`` from the start state ``y0s[s]``, in
-    parallel; ``out`` is 3-D and ``y_end`` receives each set's final state."""
+    parallel; ``out``, ``evlog`` and ``evn`` have a leading set axis and ``y_end`` receives
+    each set's final state."""
     n_sets = pvecs.shape[0]
     status = np.empty(n_sets, dtype=np.int64)
     revs = np.empty(n_sets, dtype=np.int64)
@@ -434,6 +550,8 @@ def solve_periodic_batch(
             settle_tol,
             settle_w,
             out[s],
+            evlog[s],
+            evn[s],
         )
         status[s] = st
         revs[s] = rv
