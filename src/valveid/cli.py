@@ -148,11 +148,12 @@ def _run_kinematics(args: argparse.Namespace) -> int:
     write_csv(args.output, kin, "kinematics CSV")
     angle = np.radians(kin["cam_angle_deg"].to_numpy())
     base = int(np.argmin(np.abs(np.angle(np.exp(1j * (angle - vt.cam.base_circle_middle_rad()))))))
-    ratio = kin["rocker_ratio"]
+    ratio, trans = kin["rocker_ratio"], kin["transmission_ratio"]
     peak = int(kin["kinematic_valve_lift_mm"].idxmax())
     print(
         f"rocker ratio {ratio.iloc[base]:.4f} on the base circle (min {ratio.min():.4f}, "
-        f"max {ratio.max():.4f}); peak valve lift "
+        f"max {ratio.max():.4f}); transmission ratio {trans.iloc[base]:.4f} (min "
+        f"{trans.min():.4f}, max {trans.max():.4f}); peak valve lift "
         f"{kin['kinematic_valve_lift_mm'].iloc[peak]:.3f} mm at cam angle "
         f"{kin['cam_angle_deg'].iloc[peak]:.1f} deg; {len(kin)} rows -> {args.output}"
     )

@@ -491,7 +491,7 @@ class ForwardModel:
             p[m.F0] + forces[:, m.F_SPRING1],
             forces[:, m.F_BALL_X],
         )
-        # one float block from one array: a dict of columns costs pandas 0.5 ms a call
+        # one float block from one array: a dict of columns is much slower in pandas
         frame = pd.DataFrame(np.column_stack(columns), columns=_FRAME_COLUMNS, copy=False)
         events = find_events(
             *event_log,

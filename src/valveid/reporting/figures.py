@@ -127,11 +127,15 @@ def traces(chain: np.ndarray, names: Sequence[str], burn_in: int) -> Figure:
 
 
 def kinematics(kin: pd.DataFrame) -> Figure:
-    """Rocker ratio, kinematic valve lift and cam contact position over cam angle."""
+    """Rocker and transmission ratios, kinematic valve lift and cam contact position over cam
+    angle."""
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
     x = kin["cam_angle_deg"]
-    axes[0].plot(x, kin["rocker_ratio"], color="C2")
-    axes[0].set_ylabel("rocker ratio [-]")
+    axes[0].plot(x, kin["rocker_ratio"], color="C2", label="rocker ratio (geometric)")
+    axes[0].plot(x, kin["rocker_ratio_paper"], color="C2", ls=":", label="paper's definition")
+    axes[0].plot(x, kin["transmission_ratio"], color="C3", label="transmission (virtual work)")
+    axes[0].set_ylabel("ratio [-]")
+    axes[0].legend(fontsize=8)
     axes[1].plot(x, kin["kinematic_valve_lift_mm"], color="C0", label="valve (kinematic)")
     axes[1].plot(x, kin["cam_lift_mm"], color="C1", label="cam (flat follower)")
     axes[1].set_ylabel("lift [mm]")

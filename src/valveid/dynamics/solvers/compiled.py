@@ -7,10 +7,11 @@ of microseconds. Error control is the usual mixed absolute/relative RMS norm wit
 per-component ``atol``. Contacts closing and opening are located, not stepped over: where a
 contact's indicator changes sign within a step, the step is cut back to end just past the switch
 (found on the step's interpolant), because the error estimate of a step with the damper's force
-jump inside it cannot be trusted. Without that, the seat force after an impact was 0.1 to 0.2 %
-of its peak off the reference at 3000 rpm and 4 to 13 % at 4000 rpm; with it, 0.006 % and
-0.18 %, at the same tolerances. ``max_step`` is a safety cap, and ``max_steps`` per revolution
-makes a pathological parameter set fail quickly instead of hanging.
+jump inside it cannot be trusted (docs/model.md, section 6, shows the agreement this gives).
+The switches are also the revolution's events: each contact's intervals without force, with
+the largest gap of each, are logged as the solver meets them. ``max_step`` is a safety cap, and
+``max_steps`` per revolution makes a pathological parameter set fail quickly instead of
+hanging.
 
 Revolutions are integrated one after another from the given start state, each over the same
 times ``[0, period]`` (the model is periodic in cam angle, and the table lookup then never wraps
@@ -86,13 +87,12 @@ def _drop_stale_cache() -> None:
 _drop_stale_cache()
 
 # LLVM's fast-math flags for the integrator's hot loop (reciprocals, fused multiply-adds,
-# reassociated sums, approximate ``pow``): 10-20 % faster on the 3000 rpm solve. They change only
-# rounding: the solution moves by a few nanometres, far inside the tolerances. Left out: the
-# flags that assume no inf or nan (a blown-up state must still fail ``np.isfinite`` and be
-# reported as NONFINITE), and "nsz", with which a freshly compiled solver and one loaded from
-# numba's cache gave results that differ in the last bits (measured; these four give the same
-# bits either way). ``rhs_compiled`` and ``along`` stay strict IEEE: the reference solver and the
-# output forces use them.
+# reassociated sums, approximate ``pow``); they change only rounding, far inside the tolerances.
+# Left out: the flags that assume no inf or nan (a blown-up state must still fail
+# ``np.isfinite`` and be reported as NONFINITE), and "nsz", with which a freshly compiled solver
+# and one loaded from numba's cache gave results that differ in the last bits.
+# ``rhs_compiled`` and ``along`` stay strict IEEE: the reference solver and the output forces use
+# them.
 _FAST = {"arcp", "contract", "reassoc", "afn"}
 
 _C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0])
@@ -363,9 +363,9 @@ def _anderson(starts, ends, kept, w, y):
     ``d_j = r_{j+1} - r_j``, the coefficients ``g`` minimise ``|r_last - sum_j g_j d_j|``, and
     the next start is ``ends[-1] - sum_j g_j (ends[j+1] - ends[j])`` (Walker and Ni 2011,
     "Anderson acceleration for fixed-point iterations", SIAM J. Numer. Anal. 49, eq. 1.1, in
-    difference form). The one or two normal equations are summed and solved in closed form:
-    through ``np.linalg`` and ``np.dot`` (BLAS) the first compile took 6 s longer (measured),
-    for a 2 x 2 system.
+    difference form). The one or two normal equations are summed and solved in closed form,
+    without ``np.linalg`` or ``np.dot``, which make the first compile much slower for a 2 x 2
+    system.
     """
     m = kept - 1
     a11 = a12 = a22 = b1 = b2 = 0.0  # the normal equations
@@ -412,13 +412,13 @@ def solve_periodic(
     """Integrate revolutions until periodic; fill ``out`` and the event log for the last one.
 
     From the third revolution on, each starts from Anderson's extrapolation of the periodic
-    state (:func:`_anderson`) instead of the previous revolution's end: at 3000 rpm from the
-    static equilibrium the slowest transient, spring surge, decays about tenfold per
-    revolution, and the extrapolation settles in 4 revolutions instead of 5 (5 instead of 7 at
-    4000 rpm, where more parameter sets settle within the limit at all). A revolution whose
-    change grew starts the extrapolation afresh. Settling is judged, as without it, on a whole
-    revolution integrated from its start state, and the last revolution is never followed by an
-    extrapolation, so ``y_end`` is always an integrated state.
+    state (:func:`_anderson`) instead of the previous revolution's end: the slowest transient,
+    spring surge, decays only about tenfold per revolution at high speed, and the extrapolation
+    removes it in fewer revolutions (docs/model.md, section 6). A revolution whose change grew
+    starts the extrapolation afresh. Settling is judged, as without it, on a whole revolution
+    integrated from its start state, and the last revolution is never followed by an
+    extrapolation, so ``y_end`` is always an integrated state. ``evlog`` and ``evn`` receive
+    the event log of the last revolution (:data:`EV_OPEN_T` ...).
 
     Returns
     -------
