@@ -54,8 +54,12 @@ def main() -> None:
         print(f"  {name:28s} {row['value']:12.6g} +- {row['stderr']:.3g}  truth {t}  {dist}")
     print(f"  noise {result.noise_sigma}")
     if args.out:
-        args.out.write_text(json.dumps({"data": str(args.data), "rows": rows,
-                                        "noise": result.noise_sigma}, indent=2) + "\n")
+        args.out.write_text(
+            json.dumps(
+                {"data": str(args.data), "rows": rows, "noise": result.noise_sigma}, indent=2
+            )
+            + "\n"
+        )
 
 
 if __name__ == "__main__":

@@ -25,7 +25,6 @@ from valveid.config import default_config
 from valveid.dynamics import model as m
 from valveid.dynamics.derive import PAPER_TABLE2
 from valveid.dynamics.solvers import compiled
-from valveid.dynamics.simulate import SolverSettings
 
 DOC = Path(__file__).with_name("model.md")
 SPEEDS = (500.0, 1000.0, 2000.0, 3000.0)
@@ -298,7 +297,8 @@ def render(text: str, vt, only: set[str] | None = None) -> str:
         pattern = re.compile(rf"(<!-- numbers:{name} -->\n).*?(\n<!-- /numbers:{name} -->)", re.S)
         if not pattern.search(text):
             raise SystemExit(f"docs/model.md has no block '{name}'")
-        text = pattern.sub(lambda mt, body=fn(vt): mt.group(1) + body + mt.group(2), text)
+        body = fn(vt)
+        text = pattern.sub(lambda mt, body=body: mt.group(1) + body + mt.group(2), text)
     return text
 
 
