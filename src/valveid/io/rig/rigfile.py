@@ -18,7 +18,14 @@ import numpy as np
 
 from valveid.errors import InputFileError, MissingFileError, ValveidError
 
-__all__ = ["ChannelData", "RigDependencyError", "RigFile", "file_sha256", "synthetic_flag"]
+__all__ = [
+    "ChannelData",
+    "RigDependencyError",
+    "RigFile",
+    "file_sha256",
+    "normalise_unit",
+    "synthetic_flag",
+]
 
 _RIG_HINT = "pip install valveid[rig]"
 
@@ -53,12 +60,20 @@ class ChannelData:
         Samples as floats, in ``unit``.
     unit : str
         The unit the file states for the channel; ``""`` when it states none.
+    group : str
+        The acquisition group holding it (a TDMS group, an MDF channel group), for messages.
     """
 
     name: str
     time_s: np.ndarray
     values: np.ndarray
     unit: str = ""
+    group: str = ""
+
+    @property
+    def where(self) -> str:
+        """``channel 'X' (group 'G')`` for messages."""
+        return f"channel {self.name!r}" + (f" (group {self.group!r})" if self.group else "")
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,6 +104,14 @@ class RigFile:
     metadata: dict[str, str] = field(default_factory=dict)
 
 
+_MICRO = str.maketrans({"\u00b5": "u", "\u03bc": "u"})
+
+
+def normalise_unit(unit: str) -> str:
+    """A unit string as compared: stripped, spaces removed, micro sign / Greek mu as ``u``."""
+    return unit.strip().translate(_MICRO).replace(" ", "")
+
+
 def file_sha256(path: str | os.PathLike[str]) -> str:
     """Hex SHA-256 of a file, read in 1 MiB chunks."""
     digest = hashlib.sha256()
@@ -116,28 +139,30 @@ def missing_channel(path: str, name: str, available: Iterable[str], where: str =
     raise InputFileError(path, msg + "; fix the name in the channel map")
 
 
-def as_samples(path: str, name: str, time_s: object, values: object, unit: str) -> ChannelData:
+def as_samples(
+    path: str, name: str, time_s: object, values: object, unit: str, group: str = ""
+) -> ChannelData:
     """Check one channel's arrays (1-D, equal length, finite, increasing time) and wrap them."""
+    label = ChannelData(name, np.empty(0), np.empty(0), group=group).where
     try:
         t = np.asarray(time_s, dtype=float).ravel()
         v = np.asarray(values, dtype=float).ravel()
     except (TypeError, ValueError):
-        raise InputFileError(path, f"channel {name!r}: samples are not numbers") from None
+        raise InputFileError(path, f"{label}: samples are not numbers") from None
     if t.size != v.size:
-        msg = f"channel {name!r} has {v.size} samples but {t.size} time stamps"
-        raise InputFileError(path, msg)
+        raise InputFileError(path, f"{label} has {v.size} samples but {t.size} time stamps")
     if t.size < 2:
-        raise InputFileError(path, f"channel {name!r} has {t.size} samples; expected many")
+        raise InputFileError(path, f"{label} has {t.size} samples; expected many")
     bad = np.flatnonzero(~np.isfinite(v))
     if bad.size:
-        msg = f"channel {name!r}: sample {bad[0]} (t = {t[bad[0]]:.6g} s) is {v[bad[0]]!r}"
+        msg = f"{label}: sample {bad[0]} (t = {t[bad[0]]:.6g} s) is {v[bad[0]]!r}"
         raise InputFileError(path, f"{msg}; expected finite numbers")
     step = np.diff(t)
     bad = np.flatnonzero(~(step > 0))
     if bad.size:
-        msg = f"channel {name!r}: time does not increase at sample {bad[0] + 1} "
+        msg = f"{label}: time does not increase at sample {bad[0] + 1} "
         raise InputFileError(path, msg + f"(t = {t[bad[0] + 1]!r} s); expected increasing time")
-    return ChannelData(name, t, v, unit.strip())
+    return ChannelData(name, t, v, unit.strip(), group)
 
 
 _SYNTHETIC_XML = re.compile(r'name\s*=\s*"synthetic"[^>]*>\s*(true|false)\s*<', re.I)
