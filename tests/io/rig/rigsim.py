@@ -218,7 +218,7 @@ def write_tdms(path: Path, rig: Rig) -> Path:
 
 
 MDF_MAP = f"""
-speed_tolerance = 0.02
+speed_tolerance = 0.005
 grid_step_deg = 0.5
 min_cycles = 5
 

@@ -1,4 +1,4 @@
-"""Time to cam angle on small arrays with exact answers."""
+"""Pulses to cam angle, revolutions and statistics on small arrays with exact answers."""
 
 from __future__ import annotations
 
@@ -6,17 +6,10 @@ import numpy as np
 import pytest
 
 from valveid.errors import InputFileError
-from valveid.io.rig.angle import (
-    counter_edges,
-    cycle_statistics,
-    encoder_angle,
-    resample_cycles,
-    rising_edges,
-    sensor_noise,
-    speed_steps,
-    split_cycles,
-    trigger_angle,
-)
+from valveid.io.rig.angle import encoder_angle, trigger_angle
+from valveid.io.rig.cycles import split_cycles
+from valveid.io.rig.edges import counter_edges, rising_edges
+from valveid.io.rig.statistics import cycle_statistics, resample_cycles, sensor_noise
 
 
 def test_rising_edges_interpolate_the_level_crossing():
@@ -84,24 +77,19 @@ def test_split_cycles_speeds_and_variation():
     assert len(shifted) == 3
 
 
-def test_speed_steps_group_ramps_and_drop_outliers():
-    rpm = np.r_[np.full(6, 1000.0), 1200, 1500, 1800, np.full(5, 2000.0), 2100, np.full(4, 2000)]
-    steps = speed_steps(rpm, 0.02)
-    assert [round(s.nominal_rpm) for s in steps] == [1000, 1200, 1500, 1800, 2000]
-    assert [s.kept.size for s in steps] == [6, 1, 1, 1, 9]
-    np.testing.assert_array_equal(steps[-1].dropped, [14])
-
-
 def test_resample_and_statistics_of_a_linear_signal():
     base = trigger_angle(np.array([0.0, 1.0, 2.0, 3.0]), angle_at_index_deg=0.0)
     t = np.linspace(0.0, 3.0, 3001)
-    matrix = resample_cycles(
+    matrix, factor = resample_cycles(
         base, t, 2.0 * ((t * 360.0) % 360.0), np.array([0.0, 360.0]), np.arange(0.0, 360.0, 45.0)
     )
     np.testing.assert_allclose(matrix, [2.0 * np.arange(0.0, 360.0, 45.0)] * 2, atol=1e-9)
-    stats = cycle_statistics(np.array([[0.0, 1.0], [2.0, 3.0]]))
+    # grid times 0.125 s apart on samples 1 ms apart: every grid point lands on a sample
+    np.testing.assert_allclose(factor, 1.0, atol=1e-9)
+    stats = cycle_statistics(np.array([[0.0, 1.0], [2.0, 3.0]]), 180.0)
     np.testing.assert_allclose(stats.mean, [1.0, 2.0])
-    assert stats.noise == pytest.approx(np.sqrt(2.0)) and stats.n_cycles == 2
+    assert stats.spread == pytest.approx(np.sqrt(2.0)) and stats.n_cycles == 2
+    assert stats.mean_stderr == pytest.approx(1.0) and stats.model is None
 
 
 def test_sensor_noise_of_white_noise_on_a_smooth_signal():

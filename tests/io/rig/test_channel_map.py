@@ -25,7 +25,8 @@ def test_reads_the_example_map(tmp_path):
     assert cmap.angle.kind == "encoder" and cmap.angle.pulses_per_rev == 360
     assert cmap.angle.cam_deg_per_index == 360.0
     assert cmap.grid_start_deg == cmap.angle.angle_at_index_deg == 37.0
-    assert (cmap.speed_tolerance, cmap.grid_step_deg, cmap.min_cycles) == (0.02, 0.5, 5)
+    assert (cmap.speed_tolerance, cmap.grid_step_deg, cmap.min_cycles) == (0.005, 0.5, 5)
+    assert cmap.gap_tolerance == 0.5
     assert cmap.file_channels == ("LVDT_valve", "HLA_disp", "ENC_A", "ENC_Z")
 
 

@@ -14,8 +14,9 @@ from valveid.errors import ConfigError, InputFileError
 from valveid.io.records import read_record
 from valveid.io.rig import RigDependencyError, analyse_rig_file, import_rig_file
 from valveid.io.rig.channel_map import read_channel_map
-from valveid.io.rig.importer import angle_from_rig, read_rig_file
+from valveid.io.rig.importer import read_rig_file
 from valveid.io.rig.mdf import read_mdf
+from valveid.io.rig.timeline import angle_base
 
 pytest.importorskip("asammdf")
 pytest.importorskip("nptdms")
@@ -41,7 +42,7 @@ def result(case):
 def test_angle_of_every_sample_within_a_tenth_of_a_degree(case, rig):
     path, map_path = case
     cmap = read_channel_map(map_path)
-    base = angle_from_rig(read_rig_file(path, cmap), cmap)
+    base = angle_base(read_rig_file(path, cmap), cmap)
     assigned = base.angle_at(rig.t_lift)
     inside = np.isfinite(assigned)
     assert inside.mean() > 0.9
@@ -58,12 +59,11 @@ def test_three_speed_steps_within_a_tenth_of_a_percent(result):
         assert step.record.cam_rpm == step.cam_rpm
 
 
-def test_ramp_cycles_skipped_and_glitch_dropped(result, rig):
-    kept = [s for s in result.steps if s.record is not None]
-    assert [s.kept.size for s in kept] == [20, 19, 20]
-    assert [s.dropped.size for s in kept] == [0, 1, 0]  # the +5 % glitch cycle at 2000 rpm
-    skipped = sum(s.cycles.size for s in result.skipped)
-    assert skipped == 2 * rig.ramp_cycles
+def test_ramp_cycles_are_transitions_and_glitch_dropped(result, rig):
+    assert [s.kept.size for s in result.steps] == [20, 19, 20]
+    assert [s.dropped.size for s in result.steps] == [0, 1, 0]  # the +5 % glitch at 2000 rpm
+    assert not result.skipped
+    assert result.transitions.size == 2 * rig.ramp_cycles
     assert len(result.cycles) == 3 * rig.cycles_per_step + 2 * rig.ramp_cycles
 
 
@@ -93,28 +93,30 @@ def test_noise_estimates(result):
             assert step.sensor_noise[channel] == pytest.approx(noise, rel=0.05)
             # resampled values: interpolating between two samples averages them, so the
             # cycle spread is about sqrt(2/3) of the sensor noise
-            assert 0.7 * noise < step.stats[channel].noise < 0.9 * noise
+            assert 0.7 * noise < step.stats[channel].spread < 0.9 * noise
+            # the cycle model takes that averaging out again
+            assert step.stats[channel].model.sensor_noise == pytest.approx(noise, rel=0.05)
 
 
 def test_within_revolution_speed_variation(result):
     wobble = 2.0 * np.radians(WOBBLE_DEG)  # relative speed amplitude of the angle wobble
-    for step in (s for s in result.steps if s.record is not None):
-        assert wobble * 0.95 < step.speed_variation < wobble + 0.01
+    for step in result.steps:
+        assert step.speed_variation == pytest.approx(wobble, rel=0.03)
 
 
 def test_import_writes_records_with_provenance(case, tmp_path):
     path, map_path = case
     written = import_rig_file(path, map_path, tmp_path / "out")
     assert [p.name for p in written] == [
-        f"run01_step{n:02d}_{rpm}rpm.csv" for n, rpm in ((1, 1000), (6, 2000), (11, 3000))
+        f"run01_step{n:02d}_{rpm}rpm.csv" for n, rpm in ((1, 1000), (2, 2000), (3, 3000))
     ]
     rec = read_record(written[1])
     meta = rec.metadata
     assert meta["source_sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
     assert meta["source"] == str(path) and meta["synthetic"] == "true"
-    assert (meta["cycles_kept"], meta["cycles_dropped"], meta["steps_skipped"]) == ("19", "1", "8")
-    assert meta["cycles_in_skipped_steps"] == "8"
-    assert float(meta["noise_valve_lift_mm"]) == pytest.approx(0.8 * NOISE_MM, rel=0.15)
+    assert (meta["cycles_kept"], meta["cycles_dropped"], meta["steps_skipped"]) == ("19", "1", "0")
+    assert meta["cycles_between_steps"] == "8" and meta["speed_step"] == "2 of 3"
+    assert float(meta["cycle_spread_valve_lift_mm"]) == pytest.approx(0.8 * NOISE_MM, rel=0.15)
     assert float(meta["sensor_noise_valve_lift_mm"]) == pytest.approx(NOISE_MM, rel=0.05)
     assert "speed_variation_within_rev" in meta and "valve_lift_mm = " in meta["source_channels"]
     assert rec.cam_rpm == pytest.approx(2000.0, rel=1e-3)
@@ -132,7 +134,7 @@ def test_trigger_only_at_constant_speed(tmp_path):
         f'[angle]\nkind = "trigger"\nchannel = "ENC_Z"\nangle_at_index_deg = {ANGLE_AT_INDEX}\n'
     )
     cmap = read_channel_map(map_path)
-    base = angle_from_rig(read_rig_file(path, cmap), cmap)
+    base = angle_base(read_rig_file(path, cmap), cmap)
     assigned = base.angle_at(rig.t_lift)
     inside = np.isfinite(assigned)
     assert np.max(np.abs(assigned[inside] - rig.phi_lift[inside])) < 0.1
@@ -183,7 +185,8 @@ def test_unit_mismatch_names_channel_and_units(mdf_file, tmp_path):
     with pytest.raises(InputFileError) as info:
         analyse_rig_file(mdf_file, bad)
     message = str(info.value)
-    assert str(mdf_file) in message and "'LVDT_valve' (valve_lift_mm)" in message
+    assert str(mdf_file) in message
+    assert "channel 'LVDT_valve' (group 'displacements') (valve_lift_mm)" in message
     assert "the file states unit 'um' but the channel map says 'mm'" in message
 
 
@@ -205,12 +208,11 @@ def test_missing_encoder_pulses(small_rig, tmp_path):
 
 def test_too_few_cycles(small_rig, tmp_path):
     path = rigsim.write_mdf(tmp_path / "short.mf4", small_rig)
-    with pytest.raises(InputFileError, match="no speed step has min_cycles = 8") as info:
+    with pytest.raises(InputFileError, match="no 8 consecutive revolutions") as info:
         import_rig_file(
             path, _map(tmp_path, **{"min_cycles = 5": "min_cycles = 8"}), tmp_path / "out"
         )
-    assert "step 1: 1500" in str(info.value) or "step 1: 1499.9" in str(info.value)
-    assert "rpm, 6 cycles" in str(info.value)
+    assert "the longest: 6 at 1499.9 cam rpm" in str(info.value)
     assert not (tmp_path / "out").exists()
 
 
@@ -240,7 +242,7 @@ def test_crankshaft_encoder(tmp_path):
     path = rigsim.write_mdf(tmp_path / "crank.mf4", rig)
     map_path = _map(tmp_path, **{'encoder_on = "camshaft"': 'encoder_on = "crankshaft"'})
     cmap = read_channel_map(map_path)
-    base = angle_from_rig(read_rig_file(path, cmap), cmap)
+    base = angle_base(read_rig_file(path, cmap), cmap)
     assert base.deg_per_pulse == 0.5
     assigned = base.angle_at(rig.t_lift)
     inside = np.isfinite(assigned)

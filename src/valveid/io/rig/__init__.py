@@ -2,9 +2,13 @@
 
 The flow: a channel map (:mod:`~valveid.io.rig.channel_map`) names the file's channels; a
 reader (:mod:`~valveid.io.rig.mdf`, :mod:`~valveid.io.rig.tdms`) returns them with their
-units; :mod:`~valveid.io.rig.angle` turns time into cam angle and cuts cycles and speed
-steps; :mod:`~valveid.io.rig.importer` writes one record per speed step. asammdf and npTDMS
-are optional: ``pip install valveid[rig]``. See docs/rig-import.md.
+units on one time axis; :mod:`~valveid.io.rig.coverage` finds their gaps;
+:mod:`~valveid.io.rig.timeline` builds the cam angle (:mod:`~valveid.io.rig.edges`,
+:mod:`~valveid.io.rig.angle`) on every continuous span and cuts it into revolutions
+(:mod:`~valveid.io.rig.cycles`); :mod:`~valveid.io.rig.plateaus` finds the speed steps;
+:mod:`~valveid.io.rig.statistics` resamples and averages them; :mod:`~valveid.io.rig.importer`
+writes one record per step with its provenance (:mod:`~valveid.io.rig.provenance`). asammdf
+and npTDMS are optional: ``pip install valveid[rig]``. See docs/rig-import.md.
 """
 
 from __future__ import annotations

@@ -2,9 +2,10 @@
 
 A channel map is a small TOML file (docs/rig-import.md)::
 
-    speed_tolerance = 0.02        # optional, relative
+    speed_tolerance = 0.005       # optional, relative band of a speed step
+    min_cycles = 10               # optional, fewest revolutions of a speed step
+    gap_tolerance = 0.5           # optional, a sample step beyond 1.5 intervals is a gap
     grid_step_deg = 0.5           # optional
-    min_cycles = 5                # optional
     group = "rig"                 # optional, TDMS only
 
     [channels.valve_lift_mm]
@@ -37,12 +38,14 @@ from typing import Any
 
 from valveid.errors import ConfigError
 from valveid.io.record_checks import CHANNELS
+from valveid.io.rig.rigfile import normalise_unit
 from valveid.io.toml_file import read_toml
 
 __all__ = [
     "AngleSource",
     "ChannelMap",
     "ChannelSpec",
+    "SPEED_UNIT_FACTORS",
     "UNIT_FACTORS",
     "normalise_unit",
     "read_channel_map",
@@ -58,11 +61,26 @@ UNIT_FACTORS: dict[str, dict[str, float]] = {
 }
 """Per valveid channel: unit as the file states it -> factor to the valveid unit (mm, m/s)."""
 
+SPEED_UNIT_FACTORS: dict[str, float] = {
+    "rpm": 6.0,
+    "1/min": 6.0,
+    "rev/min": 6.0,
+    "Hz": 360.0,
+    "rev/s": 360.0,
+    "rad/s": 180.0 / math.pi,
+    "deg/s": 1.0,
+}
+"""A speed channel's unit -> degrees per second of the shaft it is on."""
+
+SPEED_TOLERANCE, MIN_CYCLES = 0.005, 10
+"""Defaults of a speed step: every revolution within 0.5 % of the step's median, 10 at least."""
+
 _TOP = (
     "speed_tolerance",
+    "min_cycles",
+    "gap_tolerance",
     "grid_step_deg",
     "grid_start_deg",
-    "min_cycles",
     "group",
     "time_channel",
     "channels",
@@ -72,14 +90,8 @@ _CHANNEL_KEYS = ("name", "unit", "sign", "scale")
 _ANGLE_COMMON = ("kind", "channel", "encoder_on", "angle_at_index_deg", "threshold")
 _ANGLE_KEYS = {
     "encoder": (*_ANGLE_COMMON, "signal", "pulses_per_rev", "index_channel", "index_threshold"),
-    "trigger": _ANGLE_COMMON,
+    "trigger": (*_ANGLE_COMMON, "speed_channel", "speed_unit", "speed_on"),
 }
-_MICRO = str.maketrans({"\u00b5": "u", "\u03bc": "u"})
-
-
-def normalise_unit(unit: str) -> str:
-    """A unit string as compared: stripped, spaces removed, micro sign / Greek mu as ``u``."""
-    return unit.strip().translate(_MICRO).replace(" ", "")
 
 
 @dataclass(frozen=True)
@@ -138,6 +150,13 @@ class AngleSource:
         channel's smallest and largest value.
     index_threshold : float or None
         The same for the index channel.
+    speed_channel : str or None
+        A trigger's speed channel (a dyno or tachometer speed), whose profile the angle
+        follows between triggers; None: the speed profile of the trigger periods.
+    speed_unit : str or None
+        Its unit, a key of :data:`SPEED_UNIT_FACTORS`.
+    speed_on : str
+        The shaft it measures, ``"camshaft"`` or ``"crankshaft"``.
     """
 
     kind: str
@@ -149,6 +168,17 @@ class AngleSource:
     signal: str = "digital"
     threshold: float | None = None
     index_threshold: float | None = None
+    speed_channel: str | None = None
+    speed_unit: str | None = None
+    speed_on: str = "camshaft"
+
+    @property
+    def speed_factor(self) -> float:
+        """Speed channel value -> cam degrees per second."""
+        if self.speed_unit is None:
+            raise ValueError("no speed channel")
+        shaft = 0.5 if self.speed_on == "crankshaft" else 1.0
+        return SPEED_UNIT_FACTORS[self.speed_unit] * shaft
 
     @property
     def cam_deg_per_index(self) -> float:
@@ -158,7 +188,8 @@ class AngleSource:
     @property
     def file_channels(self) -> tuple[str, ...]:
         """The file channels the angle needs."""
-        return (self.channel,) + ((self.index_channel,) if self.index_channel else ())
+        extra = (self.index_channel, self.speed_channel)
+        return (self.channel, *(name for name in extra if name))
 
 
 @dataclass(frozen=True)
@@ -173,13 +204,17 @@ class ChannelMap:
         By valveid channel.
     angle : AngleSource
     speed_tolerance : float
-        Relative speed band of a speed step (default 0.02).
+        A speed step's revolutions all lie within this of its median (relative, default
+        0.005; :mod:`valveid.io.rig.plateaus`).
+    min_cycles : int
+        Fewest revolutions of a speed step, and so of a record (default 10).
+    gap_tolerance : float
+        A step between two time stamps longer than ``1 + gap_tolerance`` times the channel's
+        sample interval is a gap (default 0.5; :mod:`valveid.io.rig.coverage`).
     grid_step_deg : float
         Cam-angle grid step of the records (default 0.5); must divide 360.
     grid_start_deg : float
         First grid angle; each cycle runs from it over 360 degrees (default: the index angle).
-    min_cycles : int
-        Fewest cycles a speed step needs to become a record (default 5).
     group : str or None
         TDMS group holding the channels (None: search every group).
     time_channel : str or None
@@ -189,10 +224,11 @@ class ChannelMap:
     path: str
     channels: dict[str, ChannelSpec]
     angle: AngleSource
-    speed_tolerance: float = 0.02
+    speed_tolerance: float = SPEED_TOLERANCE
+    min_cycles: int = MIN_CYCLES
+    gap_tolerance: float = 0.5
     grid_step_deg: float = 0.5
     grid_start_deg: float = 0.0
-    min_cycles: int = 5
     group: str | None = None
     time_channel: str | None = None
 
@@ -242,11 +278,17 @@ def parse_channel_map(table: dict[str, Any], source: str = "<memory>") -> Channe
             raise ConfigError(_unknown_msg(source, "[channels]", channel, CHANNELS, "channel"))
         channels[channel] = _channel_spec(channel, raw, source)
     angle = _angle_source(_table(table, "angle", source, ""), source)
-    tolerance = _number(table, "speed_tolerance", source, "", 0.02)
+    tolerance = _number(table, "speed_tolerance", source, "", SPEED_TOLERANCE)
     if not 0 < tolerance < 0.5:
         raise ConfigError(
             f"{source}: speed_tolerance = {tolerance!r}: expected a relative "
-            "tolerance between 0 and 0.5, e.g. 0.02"
+            f"tolerance between 0 and 0.5, e.g. {SPEED_TOLERANCE}"
+        )
+    gap = _number(table, "gap_tolerance", source, "", 0.5)
+    if not 0 < gap <= 100:
+        raise ConfigError(
+            f"{source}: gap_tolerance = {gap!r}: expected a fraction of the sample "
+            "interval between 0 and 100, e.g. 0.5"
         )
     step = _number(table, "grid_step_deg", source, "", 0.5)
     count = 360.0 / step if step > 0 else 0.0
@@ -256,15 +298,16 @@ def parse_channel_map(table: dict[str, Any], source: str = "<memory>") -> Channe
             "that divides 360 into at least 8 steps, e.g. 0.5"
         )
     start = _number(table, "grid_start_deg", source, "", angle.angle_at_index_deg)
-    min_cycles = _integer(table, "min_cycles", source, "", 5, minimum=2)
+    min_cycles = _integer(table, "min_cycles", source, "", MIN_CYCLES, minimum=2)
     return ChannelMap(
         path=source,
         channels=channels,
         angle=angle,
         speed_tolerance=tolerance,
+        min_cycles=min_cycles,
+        gap_tolerance=gap,
         grid_step_deg=step,
         grid_start_deg=start,
-        min_cycles=min_cycles,
         group=_string(table, "group", source, "", None),
         time_channel=_string(table, "time_channel", source, "", None),
     )
@@ -328,7 +371,7 @@ def _angle_source(raw: dict[str, Any], source: str) -> AngleSource:
         threshold=threshold,
     )
     if kind == "trigger":
-        return AngleSource(**common)
+        return AngleSource(**common, **_speed_channel(raw, source, where))
     signal = _string(raw, "signal", source, where, "digital")
     if signal not in ("digital", "counter"):
         raise ConfigError(
@@ -342,6 +385,28 @@ def _angle_source(raw: dict[str, Any], source: str) -> AngleSource:
         signal=signal,
         index_threshold=_number(raw, "index_threshold", source, where, None),
     )
+
+
+def _speed_channel(raw: dict[str, Any], source: str, where: str) -> dict[str, Any]:
+    """The optional speed channel of a trigger: name, unit and shaft."""
+    name = _string(raw, "speed_channel", source, where, None)
+    given = [k for k in ("speed_unit", "speed_on") if k in raw]
+    if name is None:
+        if given:
+            raise ConfigError(f"{source}: {where} '{given[0]}' needs 'speed_channel'")
+        return {}
+    unit = normalise_unit(_string(raw, "speed_unit", source, where))
+    if unit not in SPEED_UNIT_FACTORS:
+        raise ConfigError(
+            f"{source}: {where} speed_unit = {unit!r}: expected one of "
+            + ", ".join(SPEED_UNIT_FACTORS)
+        )
+    shaft = _string(raw, "speed_on", source, where, "camshaft")
+    if shaft not in ("camshaft", "crankshaft"):
+        raise ConfigError(
+            f"{source}: {where} speed_on = {shaft!r}: expected 'camshaft' or 'crankshaft'"
+        )
+    return {"speed_channel": name, "speed_unit": unit, "speed_on": shaft}
 
 
 _REQUIRED = object()

@@ -1,16 +1,18 @@
 """Import a rig file (MDF4 or TDMS) as valveid records, one per speed step.
 
-:func:`analyse_rig_file` reads the channels a channel map names, checks their units, derives
-the cam angle, splits the record into cycles, groups them into speed steps, drops outlying
-cycles and computes the ensemble mean and spread of every channel per step.
-:func:`import_rig_file` then writes one record per step with at least ``min_cycles`` cycles
-(:func:`valveid.io.records.write_record`), with its provenance in the metadata.
+:func:`analyse_rig_file` reads the channels a channel map names and checks their units;
+:mod:`~valveid.io.rig.timeline` finds the gaps, builds the cam angle on every continuous
+span of the angle channels and cuts it into revolutions; within each span that every channel
+covers, :mod:`~valveid.io.rig.plateaus` finds the speed steps; per step every channel is
+resampled per revolution and its ensemble mean and spread computed
+(:mod:`~valveid.io.rig.statistics`). :func:`import_rig_file` then writes one record per step
+(:func:`valveid.io.records.write_record`) with its provenance in the metadata
+(:mod:`~valveid.io.rig.provenance`).
 """
 
 from __future__ import annotations
 
 import logging
-import math
 import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -19,31 +21,21 @@ import numpy as np
 
 from valveid.errors import InputFileError
 from valveid.io.records import Record, make_record, write_record
-from valveid.io.rig.angle import (
-    AngleBase,
-    CycleStats,
-    CycleTable,
-    SpeedStep,
-    counter_edges,
-    cycle_statistics,
-    encoder_angle,
-    resample_cycles,
-    rising_edges,
-    sensor_noise,
-    speed_steps,
-    split_cycles,
-    trigger_angle,
-)
-from valveid.io.rig.channel_map import ChannelMap, ChannelSpec, normalise_unit, read_channel_map
+from valveid.io.rig.angle import AngleBase
+from valveid.io.rig.channel_map import ChannelMap, ChannelSpec, read_channel_map
+from valveid.io.rig.cycles import CycleTable, step_speed
 from valveid.io.rig.mdf import read_mdf
-from valveid.io.rig.rigfile import RigFile, check_exists
+from valveid.io.rig.plateaus import SpeedStep, find_steps
+from valveid.io.rig.provenance import angle_warnings, record_metadata, summary_lines
+from valveid.io.rig.rigfile import RigFile, check_exists, normalise_unit
+from valveid.io.rig.statistics import CycleStats, cycle_statistics, resample_cycles, sensor_noise
 from valveid.io.rig.tdms import read_tdms
+from valveid.io.rig.timeline import GapSplit, Timeline, build_timeline
 
 __all__ = [
     "RigImport",
     "StepResult",
     "analyse_rig_file",
-    "angle_from_rig",
     "import_rig_file",
     "read_rig_file",
     "write_records",
@@ -64,18 +56,23 @@ class StepResult:
     number : int
         1-based, in time order.
     nominal_rpm : float
-        Median cam speed of the step's cycles, rev/min.
+        Median cam speed of the step's kept revolutions, rev/min.
     cam_rpm : float
-        Mean cam speed of the kept cycles (the record's ``cam_rpm``), rev/min.
+        Mean cam speed of the kept revolutions (the record's ``cam_rpm``), rev/min.
     cycles, kept, dropped : numpy.ndarray
-        Cycle indices (into :attr:`RigImport.cycles`): all, within tolerance, beyond it.
+        Revolution indices (into :attr:`RigImport.cycles`): all from the first to the last,
+        within tolerance, isolated ones beyond it.
     start_s, end_s : float
         Time span of the step in the file, s.
     speed_variation : float
-        Median over kept cycles of the largest within-revolution speed deviation (relative);
-        NaN for a trigger.
+        Largest deviation of the smoothed speed from its mean over the step's mean
+        revolution (relative; :func:`~valveid.io.rig.cycles.step_speed`); NaN where the
+        angle source cannot measure it.
+    interpolation_error_deg : float
+        The angle error that variation implies for the angle source's interpolation between
+        its pulses, cam degrees; NaN where not measured.
     stats : dict of str to CycleStats
-        Per valveid channel: ensemble mean, per-angle spread, noise (empty when skipped).
+        Per valveid channel: ensemble mean, per-angle spread and its sources.
     sensor_noise : dict of str to float
         Per valveid channel: noise of the raw samples (second differences), valveid units.
     record : Record or None
@@ -93,6 +90,7 @@ class StepResult:
     start_s: float
     end_s: float
     speed_variation: float
+    interpolation_error_deg: float
     stats: dict[str, CycleStats] = field(default_factory=dict)
     sensor_noise: dict[str, float] = field(default_factory=dict)
     record: Record | None = None
@@ -108,27 +106,39 @@ class RigImport:
     path, format, sha256 : str
         The rig file, ``"mdf"`` or ``"tdms"``, its SHA-256.
     channel_map : ChannelMap
-    angle : AngleBase
-        Cam angle against time.
+    angle : tuple of AngleBase
+        Cam angle against time, one per continuous span of the angle channels.
     cycles : CycleTable
-        Every whole cycle covered by all channels.
+        Every whole revolution of the angle source.
     steps : list of StepResult
         Every speed step, skipped ones included.
     grid_deg : numpy.ndarray
         The records' cam-angle grid.
+    gaps : tuple of GapSplit
+        Where the file was split, and the revolutions each gap cost.
     cycles_uncovered : int
-        Whole cycles of the angle base that some channel does not cover (not used).
+        Revolutions outside the time every channel covers (the file's ends).
+    transitions : numpy.ndarray
+        Revolutions usable but in no speed step (ramps, unsteady stretches).
+    warnings : tuple of str
+        What the import warned about besides the gaps (also logged).
+    synthetic : bool
+        The file says it is synthetic.
     """
 
     path: str
     format: str
     sha256: str
     channel_map: ChannelMap
-    angle: AngleBase
+    angle: tuple[AngleBase, ...]
     cycles: CycleTable
     steps: list[StepResult]
     grid_deg: np.ndarray
+    gaps: tuple[GapSplit, ...] = ()
     cycles_uncovered: int = 0
+    transitions: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=int))
+    warnings: tuple[str, ...] = ()
+    synthetic: bool = False
 
     @property
     def records(self) -> list[Record]:
@@ -138,22 +148,24 @@ class RigImport:
     @property
     def skipped(self) -> list[StepResult]:
         """The steps that gave no record."""
-        return [s for s in self.steps if s.record is None]
+        return [s for s in self.steps if s.skipped is not None]
+
+    @property
+    def cycles_at_gaps(self) -> int:
+        """Revolutions dropped at gaps (partly estimated where the angle has the gap)."""
+        return sum(g.revolutions for g in self.gaps)
+
+    def angle_at(self, time_s: np.ndarray) -> np.ndarray:
+        """Cam angle at ``time_s`` from whichever piece covers it; NaN where none does."""
+        out = np.full(np.shape(time_s), np.nan)
+        for base in self.angle:
+            here = base.angle_at(time_s)
+            out = np.where(np.isfinite(here), here, out)
+        return out
 
     def summary(self) -> str:
-        """A few lines for the command line: steps kept and skipped, cycles, speeds."""
-        lines = [
-            f"{self.path} ({self.format}, sha256 {self.sha256[:12]}...): {len(self.cycles)} "
-            f"cycles, {len(self.steps)} speed steps"
-        ]
-        for s in self.steps:
-            what = (
-                f"{s.kept.size} cycles kept, {s.dropped.size} dropped"
-                if s.skipped is None
-                else f"skipped: {s.skipped}"
-            )
-            lines.append(f"  step {s.number}: {s.nominal_rpm:.1f} cam rpm, {what}")
-        return "\n".join(lines)
+        """A few lines for the command line: gaps, steps, revolutions unused, warnings."""
+        return "\n".join(summary_lines(self))
 
 
 def read_rig_file(path: str | os.PathLike[str], channel_map: ChannelMap) -> RigFile:
@@ -177,7 +189,7 @@ def _convert(rig: RigFile, spec: ChannelSpec) -> tuple[np.ndarray, np.ndarray]:
     stated = normalise_unit(data.unit)
     if stated and stated != spec.unit:
         msg = (
-            f"channel {spec.name!r} ({spec.channel}): the file states unit {data.unit!r} "
+            f"{data.where} ({spec.channel}): the file states unit {data.unit!r} "
             f"but the channel map says {spec.unit!r}; set unit = {stated!r} in "
             f"[channels.{spec.channel}] if the file is right (valveid then converts it)"
         )
@@ -189,46 +201,18 @@ def _convert(rig: RigFile, spec: ChannelSpec) -> tuple[np.ndarray, np.ndarray]:
     return data.time_s, data.values * spec.factor
 
 
-def angle_from_rig(rig: RigFile, cmap: ChannelMap) -> AngleBase:
-    """The cam-angle base from the angle channels of ``rig`` (encoder or trigger, per ``cmap``)."""
+def _check_speed_unit(rig: RigFile, cmap: ChannelMap) -> None:
     src = cmap.angle
-    main = rig.channels[src.channel]
-    if src.kind == "encoder" and src.signal == "counter":
-        edges = counter_edges(main.time_s, main.values, path=rig.path, channel=src.channel)
-    else:
-        edges = rising_edges(
-            main.time_s, main.values, threshold=src.threshold, path=rig.path, channel=src.channel
+    if src.speed_channel is None:
+        return
+    data = rig.channels[src.speed_channel]
+    stated = normalise_unit(data.unit)
+    if stated and stated != src.speed_unit:
+        msg = (
+            f"speed channel {data.where}: the file states unit {data.unit!r} but the "
+            f"channel map says speed_unit = {src.speed_unit!r}; expected the same"
         )
-    if src.kind == "trigger":
-        return trigger_angle(
-            edges,
-            encoder_on=src.encoder_on,
-            angle_at_index_deg=src.angle_at_index_deg,
-            path=rig.path,
-            channel=src.channel,
-        )
-    assert src.index_channel is not None and src.pulses_per_rev is not None
-    index = rig.channels[src.index_channel]
-    try:
-        index_edges = rising_edges(
-            index.time_s,
-            index.values,
-            threshold=src.index_threshold,
-            path=rig.path,
-            channel=src.index_channel,
-        )
-    except InputFileError:
-        index_edges = np.empty(0)
-    return encoder_angle(
-        edges,
-        index_edges,
-        pulses_per_rev=src.pulses_per_rev,
-        encoder_on=src.encoder_on,
-        angle_at_index_deg=src.angle_at_index_deg,
-        path=rig.path,
-        channel=src.channel,
-        index_channel=src.index_channel,
-    )
+        raise InputFileError(rig.path, msg)
 
 
 def analyse_rig_file(
@@ -246,8 +230,8 @@ def analyse_rig_file(
     Returns
     -------
     RigImport
-        With a :class:`~valveid.io.records.Record` for each step of at least ``min_cycles``
-        kept cycles; other steps are listed with the reason they were skipped.
+        With a :class:`~valveid.io.records.Record` for each speed step; gaps, revolutions
+        dropped and warnings listed.
 
     Raises
     ------
@@ -255,74 +239,101 @@ def analyse_rig_file(
         For a bad channel map.
     InputFileError
         For a missing channel (the message lists the file's channels), a unit that differs
-        from the map's, missing index pulses, a wrong pulse count, or no whole cycle.
+        from the map's, missing index pulses, a wrong pulse count, a speed channel that
+        disagrees with the trigger, no whole revolution, or no speed step.
     RigDependencyError
         If asammdf (MDF) or npTDMS (TDMS) is not installed.
     """
     cmap = channel_map if isinstance(channel_map, ChannelMap) else read_channel_map(channel_map)
     rig = read_rig_file(path, cmap)
     converted = {ch: _convert(rig, spec) for ch, spec in cmap.channels.items()}
-    base = angle_from_rig(rig, cmap)
-    all_cycles = split_cycles(base, cmap.grid_start_deg)
-    covered = np.ones(len(all_cycles), dtype=bool)
-    for t, _ in converted.values():
-        covered &= (all_cycles.start_s >= t[0]) & (all_cycles.end_s <= t[-1])
-    cycles = CycleTable(
-        *(
-            getattr(all_cycles, f)[covered]
-            for f in ("start_angle_deg", "start_s", "end_s", "cam_rpm", "speed_variation")
-        )
-    )
-    if len(cycles) == 0:
+    _check_speed_unit(rig, cmap)
+    timeline = build_timeline(rig, cmap)
+    cycles = timeline.cycles
+    usable = timeline.segment >= 0
+    if not usable.any():
         msg = (
             f"no whole cam revolution covered by the angle source ({cmap.angle.channel!r}) "
-            f"and every channel; found {len(all_cycles)} revolutions of the angle source"
+            f"and every channel without a gap; found {len(cycles)} revolutions of the angle "
+            f"source, {int(np.sum(timeline.segment < 0))} not covered"
         )
         raise InputFileError(rig.path, msg)
     offsets = np.arange(0.0, 360.0, cmap.grid_step_deg)
-    groups = speed_steps(cycles.cam_rpm, cmap.speed_tolerance)
-    ctx = _Context(rig, cmap, base, cycles, converted, offsets, int((~covered).sum()), len(groups))
+    groups, transitions = [], []
+    for k in np.unique(timeline.segment[usable]):
+        members = np.flatnonzero(timeline.segment == k)
+        found, between = find_steps(
+            cycles.cam_rpm[members], tolerance=cmap.speed_tolerance, min_cycles=cmap.min_cycles
+        )
+        groups += [
+            SpeedStep(members[g.cycles], members[g.kept], members[g.dropped], g.nominal_rpm)
+            for g in found
+        ]
+        transitions.append(members[between])
+    ctx = _Context(rig, cmap, timeline, converted, offsets, len(groups))
     steps = [_step(ctx, number, group) for number, group in enumerate(groups, start=1)]
-    steps = _count_skipped(steps)
-    grid = cmap.grid_start_deg + offsets
+    warnings = angle_warnings(cmap, timeline.pieces, steps) + [
+        f"speed step {s.number} ({s.nominal_rpm:.1f} cam rpm) skipped: {s.skipped}"
+        for s in steps
+        if s.skipped is not None
+    ]
+    for text in warnings:
+        logger.warning("%s: %s", rig.path, text)
     result = RigImport(
-        rig.path, rig.format, rig.sha256, cmap, base, cycles, steps, grid, int((~covered).sum())
+        rig.path,
+        rig.format,
+        rig.sha256,
+        cmap,
+        timeline.pieces,
+        cycles,
+        steps,
+        cmap.grid_start_deg + offsets,
+        timeline.gaps,
+        timeline.uncovered,
+        np.concatenate(transitions) if transitions else np.empty(0, dtype=int),
+        tuple(warnings),
+        rig.metadata.get("synthetic", "false") == "true",
     )
-    for s in result.skipped:
-        logger.warning(
-            "%s: speed step %d (%.1f cam rpm) skipped: %s",
-            rig.path,
-            s.number,
-            s.nominal_rpm,
-            s.skipped,
-        )
+    result = replace(result, steps=_with_records(result))
     if not result.records:
-        found = "; ".join(
-            f"step {s.number}: {s.nominal_rpm:.1f} rpm, {s.kept.size} cycles" for s in steps
-        )
+        longest = _longest_run(cycles.cam_rpm[usable], cmap)
         msg = (
-            f"no speed step has min_cycles = {cmap.min_cycles} cycles within "
-            f"speed_tolerance = {cmap.speed_tolerance:g} ({found}); record longer at each "
+            f"no speed step: no {cmap.min_cycles} consecutive revolutions (min_cycles) within "
+            f"speed_tolerance = {cmap.speed_tolerance:g} of their median among "
+            f"{int(usable.sum())} usable revolutions ({longest}); record longer at each "
             "speed, or lower min_cycles / raise speed_tolerance in the channel map"
         )
         raise InputFileError(rig.path, msg)
     return result
 
 
-def _count_skipped(steps: list[StepResult]) -> list[StepResult]:
-    """Add the file-wide counts of skipped steps and their cycles to every record."""
-    skipped = [s for s in steps if s.record is None]
-    extra = {
-        "steps_skipped": str(len(skipped)),
-        "cycles_in_skipped_steps": str(sum(int(s.cycles.size) for s in skipped)),
-    }
+def _longest_run(speeds: np.ndarray, cmap: ChannelMap) -> str:
+    """The longest steady run there is, for the error that finds no step."""
+    for n in range(cmap.min_cycles - 1, 1, -1):
+        found, _ = find_steps(speeds, tolerance=cmap.speed_tolerance, min_cycles=n)
+        if found:
+            best = max(found, key=lambda s: s.kept.size)
+            return f"the longest: {best.kept.size} at {best.nominal_rpm:.1f} cam rpm"
+    return "not even two revolutions agree"
+
+
+def _with_records(result: RigImport) -> list[StepResult]:
+    """Every step's record: the ensemble means, with the provenance and file-wide counts."""
     out = []
-    for step in steps:
-        rec = step.record
-        if rec is not None:
-            meta = {**rec.metadata, **extra}
-            rec = Record(rec.path, rec.cam_rpm, rec.cam_angle_deg, rec.channels, meta)
-        out.append(replace(step, record=rec))
+    for step in result.steps:
+        if step.skipped is None:
+            means = {ch: s.mean for ch, s in step.stats.items()}
+            meta = record_metadata(result, step)
+            try:
+                record = make_record(result.grid_deg, step.cam_rpm, means, meta)
+            except InputFileError as exc:
+                msg = (
+                    f"speed step {step.number}: the record is invalid ({exc}); check the "
+                    "map's units and scale"
+                )
+                raise InputFileError(result.path, msg) from None
+            step = replace(step, record=record)
+        out.append(step)
     return out
 
 
@@ -332,104 +343,39 @@ class _Context:
 
     rig: RigFile
     cmap: ChannelMap
-    base: AngleBase
-    cycles: CycleTable
+    timeline: Timeline
     converted: dict[str, tuple[np.ndarray, np.ndarray]]
     offsets: np.ndarray
-    uncovered: int
     n_steps: int
 
 
 def _step(ctx: _Context, number: int, group: SpeedStep) -> StepResult:
     """Statistics and record of one speed step, or the reason it is skipped."""
-    cmap, cycles = ctx.cmap, ctx.cycles
-    kept, dropped = group.kept, group.dropped
-    span = (float(cycles.start_s[group.cycles[0]]), float(cycles.end_s[group.cycles[-1]]))
-    variation = (
-        float(np.median(cycles.speed_variation[kept]))
-        if kept.size and np.all(np.isfinite(cycles.speed_variation[kept]))
-        else math.nan
-    )
-    cam_rpm = float(np.mean(cycles.cam_rpm[kept])) if kept.size else group.nominal_rpm
+    cmap, cycles = ctx.cmap, ctx.timeline.cycles
+    kept = group.kept
+    variation, error = step_speed(cycles, kept)
     common = dict(
         number=number,
         nominal_rpm=group.nominal_rpm,
-        cam_rpm=cam_rpm,
+        cam_rpm=float(np.mean(cycles.cam_rpm[kept])),
         cycles=group.cycles,
         kept=kept,
-        dropped=dropped,
-        start_s=span[0],
-        end_s=span[1],
+        dropped=group.dropped,
+        start_s=float(cycles.start_s[group.cycles[0]]),
+        end_s=float(cycles.end_s[group.cycles[-1]]),
         speed_variation=variation,
+        interpolation_error_deg=error,
     )
-    if kept.size < cmap.min_cycles:
-        why = (
-            f"{kept.size} cycle{'s' if kept.size != 1 else ''} within the speed tolerance, "
-            f"fewer than min_cycles = {cmap.min_cycles}"
-        )
-        return StepResult(**common, skipped=why)
+    base = ctx.timeline.pieces[int(cycles.piece[kept[0]])]
     stats, noise = {}, {}
     for ch, (t, v) in ctx.converted.items():
-        matrix = resample_cycles(ctx.base, t, v, cycles.start_angle_deg[kept], ctx.offsets)
+        matrix, factor = resample_cycles(base, t, v, cycles.start_angle_deg[kept], ctx.offsets)
         if not np.all(np.isfinite(matrix)):
-            return StepResult(**common, skipped=f"channel {ch} does not cover every cycle")
-        stats[ch] = cycle_statistics(matrix)
+            return StepResult(**common, skipped=f"channel {ch} does not cover every revolution")
+        stats[ch] = cycle_statistics(matrix, cmap.grid_step_deg, factor)
         inside = (t >= cycles.start_s[kept[0]]) & (t <= cycles.end_s[kept[-1]])
         noise[ch] = sensor_noise(v[inside])
-    result = StepResult(**common, stats=stats, sensor_noise=noise)
-    grid = cmap.grid_start_deg + ctx.offsets
-    means = {ch: s.mean for ch, s in stats.items()}
-    try:
-        record = make_record(grid, cam_rpm, means, _metadata(ctx, result))
-    except InputFileError as exc:
-        msg = f"speed step {number}: the record is invalid ({exc}); check the map's units/scale"
-        raise InputFileError(ctx.rig.path, msg) from None
-    return replace(result, record=record)
-
-
-def _metadata(ctx: _Context, step: StepResult) -> dict[str, object]:
-    """Provenance of a step's record."""
-    rig, cmap = ctx.rig, ctx.cmap
-    src = cmap.angle
-    if src.kind == "encoder":
-        angle = (
-            f"encoder {src.channel} ({src.signal}, {src.pulses_per_rev}/rev on the "
-            f"{src.encoder_on}), index {src.index_channel} at {src.angle_at_index_deg:g} deg"
-        )
-    else:
-        angle = f"trigger {src.channel} on the {src.encoder_on} at {src.angle_at_index_deg:g} deg"
-    channels = "; ".join(
-        f"{ch} = {spec.name} [{spec.unit}] x {spec.sign * spec.scale:g}"
-        for ch, spec in cmap.channels.items()
-    )
-    speeds = ctx.cycles.cam_rpm[step.kept]
-    meta: dict[str, object] = {
-        "source": rig.path,
-        "source_format": rig.format,
-        "source_sha256": rig.sha256,
-        "source_channels": channels,
-        "channel_map": cmap.path,
-        "angle_source": angle,
-        "speed_step": f"{step.number} of {ctx.n_steps}",
-        "source_start_s": step.start_s,
-        "source_end_s": step.end_s,
-        "nominal_cam_rpm": float(np.median(speeds)),
-        "cam_rpm_cycle_std": float(np.std(speeds, ddof=1)) if speeds.size > 1 else 0.0,
-        "speed_tolerance": cmap.speed_tolerance,
-        "cycles_kept": int(step.kept.size),
-        "cycles_dropped": int(step.dropped.size),
-        "cycles_uncovered": ctx.uncovered,
-        "grid_step_deg": cmap.grid_step_deg,
-        "synthetic": rig.metadata.get("synthetic", "false") == "true",
-    }
-    if math.isfinite(step.speed_variation):
-        meta["speed_variation_within_rev"] = step.speed_variation
-    for ch, stats in step.stats.items():
-        meta[f"noise_{ch}"] = stats.noise
-        meta[f"noise_of_mean_{ch}"] = stats.noise_of_mean
-        if math.isfinite(step.sensor_noise[ch]):
-            meta[f"sensor_noise_{ch}"] = step.sensor_noise[ch]
-    return meta
+    return StepResult(**common, stats=stats, sensor_noise=noise)
 
 
 def import_rig_file(
