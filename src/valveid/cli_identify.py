@@ -419,9 +419,18 @@ def _add_import(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_import(args: argparse.Namespace) -> int:
+    import logging
+
     from valveid.io.rig import analyse_rig_file, write_records
 
-    result = analyse_rig_file(args.rig_file, args.map)
+    rig_log, quiet = logging.getLogger("valveid.io.rig"), logging.NullHandler()
+    rig_log.addHandler(quiet)  # the summary printed below holds every gap and warning
+    rig_log.propagate = False
+    try:
+        result = analyse_rig_file(args.rig_file, args.map)
+    finally:
+        rig_log.removeHandler(quiet)
+        rig_log.propagate = True
     args.output.mkdir(parents=True, exist_ok=True)
     paths = write_records(result, args.output)
     print(result.summary())
