@@ -2,9 +2,10 @@
 
 A **speed step** is a run of at least ``min_cycles`` consecutive revolutions whose speeds all
 lie within ``tolerance`` (relative) of the run's own median, and whose least-squares linear
-trend changes the speed by at most ``tolerance`` (relative) from the run's first revolution to
-its last. The second rule tells the slow ends of a ramp from a step: near its ends an S-shaped
-ramp may stay within the band for a dozen revolutions, but it keeps climbing.
+trend changes the speed by at most ``DRIFT_FRACTION * tolerance`` (relative) from the run's
+first revolution to its last. The second rule tells the slow ends of a ramp from a step: near
+its ends an S-shaped ramp may stay within the band for a dozen revolutions, but it keeps
+climbing, while a steady speed scatters about a level.
 
 How the runs are found:
 
@@ -20,9 +21,9 @@ a step of its own. Revolutions in no step are **transitions** (ramps, unsteady s
 isolated revolution off the band, whose neighbour beyond is back in it, does not end a step:
 it is **dropped** (counted in the step) and the run goes on.
 
-A linear ramp gives a step only if its speed changes by less than ``tolerance`` over
-``min_cycles`` revolutions: slower than that it cannot be told from a steady speed at that
-tolerance. A step whose speed drifts by more than ``tolerance`` ends and another starts. The
+A linear ramp gives a step only if its speed changes by less than ``DRIFT_FRACTION *
+tolerance`` over ``min_cycles`` revolutions: slower than that it cannot be told from a steady
+speed at that tolerance. A step whose speed drifts by more than that ends and another starts. The
 rules are written out here, rather than taken from a change-point library, because they are
 the definition the channel map's two numbers state.
 """
@@ -34,7 +35,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SpeedStep", "find_steps"]
+__all__ = ["DRIFT_FRACTION", "SpeedStep", "find_steps"]
+
+DRIFT_FRACTION = 0.25
+"""A step's linear trend may change its speed by this fraction of the tolerance, first to last."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -85,16 +89,20 @@ class _Run:
         x = float(index - self.origin)
         return np.array([1.0, x, value, x * value, x * x])
 
-    def fits(self, index: int, value: float) -> bool:
-        """Would the run with revolution ``index`` at ``value`` still meet both rules?"""
+    def in_band(self, value: float) -> bool:
+        """Would the run with ``value`` added still lie within tolerance of its median?"""
         med = self.median(value)
         low, high = min(self.sorted[0], value), max(self.sorted[-1], value)
-        band = self.tolerance * med
-        if high - med > band or med - low > band:
+        return high - med <= self.tolerance * med and med - low <= self.tolerance * med
+
+    def fits(self, index: int, value: float) -> bool:
+        """Would the run with revolution ``index`` at ``value`` still meet both rules?"""
+        if not self.in_band(value):
             return False
         n, sx, sy, sxy, sxx = self.sums + self._terms(index, value)
         slope = (n * sxy - sx * sy) / (n * sxx - sx * sx)
-        return abs(slope) * (max(self.high, index) - min(self.low, index)) <= band
+        span = max(self.high, index) - min(self.low, index)
+        return abs(slope) * span <= DRIFT_FRACTION * self.tolerance * self.median(value)
 
     def add(self, index: int, value: float) -> None:
         bisect.insort(self.sorted, value)
@@ -116,7 +124,8 @@ def find_steps(
     cam_rpm : numpy.ndarray
         Mean speed of each revolution, in time order (one continuous span of the file).
     tolerance : float
-        Relative band around a step's median and largest relative trend along it, e.g. 0.005.
+        Relative band around a step's median, e.g. 0.005 (its trend may change the speed by
+        :data:`DRIFT_FRACTION` of it).
     min_cycles : int
         Fewest revolutions of a step (at least 2).
 
@@ -196,8 +205,9 @@ def _grow(
             run.add(j, float(speeds[j]))
             kept.append(j)
             j += direction
-        elif (
+        elif (  # an isolated revolution off the band (a glitch), not a trend
             run.size >= 2
+            and not run.in_band(float(speeds[j]))
             and free(j + direction)
             and run.fits(j + direction, float(speeds[j + direction]))
         ):
