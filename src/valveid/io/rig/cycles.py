@@ -10,7 +10,8 @@ differences of pulse times (which edge-timing noise inflates). Per revolution, w
 
 - encoder: the pulse times are fitted by least squares with
   ``t(u) = c0 + c1 u + c2 u^2 + sum_k a_k cos(2 pi k u) + b_k sin(2 pi k u)``, cam orders
-  ``k = 1 .. SPEED_ORDERS``; the speed relative to the revolution's mean is
+  ``k = 1 .. SPEED_ORDERS``, each order kept only where it stands above the fit's noise
+  (:data:`SIGNIFICANCE`); the speed relative to the revolution's mean is
   ``c1 / t_p'(u)`` with ``t_p`` the fit without the trend ``c2``;
 - trigger with a speed channel of at least :data:`MIN_SPEED_SAMPLES` samples per revolution:
   the samples are fitted the same way (``s(u) = d0 + d1 u + Fourier terms``) and the
@@ -44,6 +45,9 @@ __all__ = [
 
 SPEED_ORDERS = 8
 """Highest cam order of the smoothed within-revolution speed."""
+SIGNIFICANCE = 4.0
+"""A cam order enters the smoothed speed when its amplitude exceeds this many standard errors
+(the fit's residual says how large they are): noise on the pulse times stays out."""
 MIN_SPEED_SAMPLES = 32
 """Fewest speed-channel samples per revolution for it to measure the within-revolution speed."""
 FINE_POINTS = 1441
@@ -212,6 +216,23 @@ def _fourier(u: np.ndarray, orders: int) -> np.ndarray:
     return np.concatenate([np.cos(phase), np.sin(phase)], axis=-1)
 
 
+def _fit(design: np.ndarray, data: np.ndarray, orders: int) -> np.ndarray:
+    """Least squares with the last ``2 orders`` columns Fourier terms; orders not above noise
+    (amplitude below :data:`SIGNIFICANCE` standard errors) are set to zero.
+
+    ``data`` has one column per cycle; so has the result.
+    """
+    coef = np.linalg.solve(design.T @ design, design.T @ data)  # well conditioned, small
+    residual = data - design @ coef
+    n, p = design.shape
+    sigma = np.sqrt(np.sum(residual**2, axis=0) / max(n - p, 1) * 2.0 / n)
+    a, b = coef[p - 2 * orders : p - orders], coef[p - orders :]
+    quiet = np.hypot(a, b) < SIGNIFICANCE * sigma
+    coef[p - 2 * orders : p - orders][quiet] = 0.0
+    coef[p - orders :][quiet] = 0.0
+    return coef
+
+
 def _encoder_speed(base: AngleBase, starts: np.ndarray) -> np.ndarray:
     """Relative speed on the fine grid of every cycle, from a fit of the pulse times."""
     step = base.deg_per_pulse
@@ -225,7 +246,7 @@ def _encoder_speed(base: AngleBase, starts: np.ndarray) -> np.ndarray:
     u = (base.knot_angle_deg[index[0]] - starts[0]) / 360.0  # the same in every cycle
     times = base.knot_time_s[index] - base.knot_time_s[index[:, :1]]
     design = np.column_stack([np.ones_like(u), u, u**2, _fourier(u, orders)])
-    coef = np.linalg.pinv(design) @ times.T  # (3 + 2 K, cycles)
+    coef = _fit(design, times.T, orders)  # (3 + 2 K, cycles)
     fine = np.linspace(0.0, 1.0, FINE_POINTS)
     k = np.arange(1, orders + 1)
     phase = 2.0 * np.pi * np.multiply.outer(fine, k)
@@ -254,7 +275,7 @@ def _channel_speed(
         u = (base.angle_at(t) - starts[j]) / 360.0
         orders = min(SPEED_ORDERS, (u.size - 4) // 4)
         design = np.column_stack([np.ones_like(u), u, _fourier(u, orders)])
-        coef = np.linalg.pinv(design) @ speed[lo[j] : hi[j]]
+        coef = _fit(design, speed[lo[j] : hi[j]][:, None], orders)[:, 0]
         mean = coef[0] + 0.5 * coef[1]
         out[j] = 1.0 + _fourier(fine, orders) @ coef[2:] / mean
     return out
