@@ -157,6 +157,6 @@ def summary_lines(result: RigImport) -> list[str]:
         (result.cycles_at_gaps, "at gaps"),
         (result.cycles_uncovered, "outside the time every channel covers"),
     ]
-    lines += [f"  {n} revolutions {why}: not used" for n, why in unused if n]
+    lines += [f"  {n} revolution{'s' if n != 1 else ''} {why}: not used" for n, why in unused if n]
     lines += [f"  warning: {w}" for w in result.warnings]
     return lines

@@ -231,7 +231,7 @@ def _check_speed_channel(rig: RigFile, cmap: ChannelMap, cycles: CycleTable) -> 
     ratio = float(np.median(measured / cycles.cam_rpm)) if len(cycles) else 1.0
     if abs(ratio - 1.0) > SPEED_CHANNEL_AGREEMENT:
         msg = (
-            f"speed channel {data.where} gives {ratio:.3g} times the camshaft speed of the "
+            f"speed {data.where} gives {ratio:.3g} times the camshaft speed of the "
             f"trigger {src.channel!r} (speed_unit = {src.speed_unit!r}, speed_on = "
             f"{src.speed_on!r}); expected the same speed within "
             f"{SPEED_CHANNEL_AGREEMENT:.0%}: check speed_unit, speed_on and the channel"
