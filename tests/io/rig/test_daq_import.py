@@ -352,3 +352,13 @@ def test_cli_names_the_gap_and_writes_every_step(gap_files, tmp_path, capsys):
     assert "gap: a gap of 20.02 ms at t = 4.49998" in captured.out
     assert "4 records" in captured.out and captured.err == ""
     assert len(list(out.glob("*.csv"))) == 4
+
+
+def test_speed_channel_unit_checked_against_the_file(files):
+    text = daqsim.channel_map("trigger_dyno")
+    with pytest.raises(InputFileError, match="the file states unit 'rpm' but the channel map"):
+        analyse_rig_file(
+            files["mdf"], parse_channel_map(tomllib.loads(text.replace('"rpm"', '"Hz"')))
+        )
+    synonym = parse_channel_map(tomllib.loads(text.replace('"rpm"', '"1/min"')))
+    assert len(analyse_rig_file(files["mdf"], synonym).records) == 3

@@ -22,12 +22,18 @@ import numpy as np
 from valveid.errors import InputFileError
 from valveid.io.records import Record, make_record, write_record
 from valveid.io.rig.angle import AngleBase
-from valveid.io.rig.channel_map import ChannelMap, ChannelSpec, read_channel_map
+from valveid.io.rig.channel_map import (
+    SPEED_UNIT_FACTORS,
+    UNIT_FACTORS,
+    ChannelMap,
+    ChannelSpec,
+    read_channel_map,
+)
 from valveid.io.rig.cycles import CycleTable, step_speed
 from valveid.io.rig.mdf import read_mdf
 from valveid.io.rig.plateaus import SpeedStep, find_steps
 from valveid.io.rig.provenance import angle_warnings, record_metadata, summary_lines
-from valveid.io.rig.rigfile import RigFile, check_exists, normalise_unit
+from valveid.io.rig.rigfile import ChannelData, RigFile, check_exists, normalise_unit
 from valveid.io.rig.statistics import CycleStats, cycle_statistics, resample_cycles, sensor_noise
 from valveid.io.rig.tdms import read_tdms
 from valveid.io.rig.timeline import GapSplit, Timeline, build_timeline
@@ -183,36 +189,38 @@ def read_rig_file(path: str | os.PathLike[str], channel_map: ChannelMap) -> RigF
     raise InputFileError(str(file), f"unknown rig-file suffix {file.suffix!r}; expected {valid}")
 
 
+def _check_unit(
+    rig: RigFile,
+    data: ChannelData,
+    label: str,
+    where: tuple[str, str, str],
+    factors: dict[str, float],
+) -> None:
+    """The unit the file states for ``data`` must convert as the map's does.
+
+    ``where`` is (key, table, unit) of the map's entry; ``factors`` maps the units valveid
+    knows for that entry to their conversion factors (synonyms convert alike).
+    """
+    key, table, mapped = where
+    stated = normalise_unit(data.unit)
+    if not stated:
+        logger.info("%s: %s states no unit; using the map's %r", rig.path, label, mapped)
+    elif factors.get(stated) != factors[mapped]:
+        msg = (
+            f"{label}: the file states unit {data.unit!r} but the channel map says "
+            f"{mapped!r}; set {key} = {stated!r} in {table} if the file is right (valveid "
+            "then converts it)"
+        )
+        raise InputFileError(rig.path, msg)
+
+
 def _convert(rig: RigFile, spec: ChannelSpec) -> tuple[np.ndarray, np.ndarray]:
     """A mapped channel's time and values in valveid units; the file's unit must match."""
     data = rig.channels[spec.name]
-    stated = normalise_unit(data.unit)
-    if stated and stated != spec.unit:
-        msg = (
-            f"{data.where} ({spec.channel}): the file states unit {data.unit!r} "
-            f"but the channel map says {spec.unit!r}; set unit = {stated!r} in "
-            f"[channels.{spec.channel}] if the file is right (valveid then converts it)"
-        )
-        raise InputFileError(rig.path, msg)
-    if not stated:
-        logger.info(
-            "%s: channel %r states no unit; using the map's %r", rig.path, spec.name, spec.unit
-        )
+    label = f"{data.where} ({spec.channel})"
+    where = ("unit", f"[channels.{spec.channel}]", spec.unit)
+    _check_unit(rig, data, label, where, UNIT_FACTORS[spec.channel])
     return data.time_s, data.values * spec.factor
-
-
-def _check_speed_unit(rig: RigFile, cmap: ChannelMap) -> None:
-    src = cmap.angle
-    if src.speed_channel is None:
-        return
-    data = rig.channels[src.speed_channel]
-    stated = normalise_unit(data.unit)
-    if stated and stated != src.speed_unit:
-        msg = (
-            f"speed channel {data.where}: the file states unit {data.unit!r} but the "
-            f"channel map says speed_unit = {src.speed_unit!r}; expected the same"
-        )
-        raise InputFileError(rig.path, msg)
 
 
 def analyse_rig_file(
@@ -247,7 +255,10 @@ def analyse_rig_file(
     cmap = channel_map if isinstance(channel_map, ChannelMap) else read_channel_map(channel_map)
     rig = read_rig_file(path, cmap)
     converted = {ch: _convert(rig, spec) for ch, spec in cmap.channels.items()}
-    _check_speed_unit(rig, cmap)
+    if cmap.angle.speed_channel is not None:
+        speed = rig.channels[cmap.angle.speed_channel]
+        where = ("speed_unit", "[angle]", cmap.angle.speed_unit or "")
+        _check_unit(rig, speed, f"speed {speed.where}", where, SPEED_UNIT_FACTORS)
     timeline = build_timeline(rig, cmap)
     cycles = timeline.cycles
     usable = timeline.segment >= 0
