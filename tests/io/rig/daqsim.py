@@ -6,8 +6,9 @@ whole cam orders. The true cam angle is ``theta = psi + w(psi)``: ``psi`` is the
 ``1 + sum(a_k cos(k (psi - index) + phase_k))`` and every revolution takes exactly the
 programme's period. Four acquisition groups, each on its own clock and start time:
 
-- ``digital`` (100 kHz): a 360-pulse cam encoder ``ENC_A`` with its index ``ENC_Z``, a
-  180-pulse crank encoder ``CRK_A`` / ``CRK_Z``, and a Hall cam trigger ``HALL`` (0/1);
+- ``digital`` (100 kHz): a 360-pulse (``encoder_ppr``) cam encoder ``ENC_A`` with its index
+  ``ENC_Z``, a 180-pulse crank encoder ``CRK_A`` / ``CRK_Z``, and a Hall cam trigger
+  ``HALL`` (0/1);
 - ``counter`` (100 kHz): ``CNT``, a hardware count of the cam encoder's rising edges;
 - ``analog`` (50 kHz): valve lift ``LIFT`` as uint16 counts (µm = 0.25 counts - 500) and
   tappet ``HLA`` in mm with the opposite sign; optionally ``TACHO``, the instantaneous cam
@@ -95,6 +96,7 @@ class DaqSpec:
     preroll_s: float = 0.08
     tail_s: float = 0.08
     tacho: bool = False
+    encoder_ppr: int = 360
     seed: int = 0
 
 
@@ -296,9 +298,10 @@ class DaqRun:
 
     def _digital(self, rng) -> None:
         t = self.sample_times("digital")
-        m, rise, fall = self._pulses(rng, INDEX_DEG, 1.0, 0.5)
+        ppr = self.spec.encoder_ppr
+        m, rise, fall = self._pulses(rng, INDEX_DEG, 360.0 / ppr, 180.0 / ppr)
         self._enc_rise = rise
-        on = m % 360 == 0
+        on = m % ppr == 0
         self._add("digital", "ENC_A", t, self._level(t, rise, fall))
         z_rise = rise[on] + rng.normal(0.0, self.spec.edge_jitter_s, on.sum())
         self._add("digital", "ENC_Z", t, self._level(t, z_rise, fall[on]))
@@ -509,8 +512,13 @@ ANGLE_AT = {"encoder": INDEX_DEG, "counter": INDEX_DEG, "crank": INDEX_DEG + 0.5
 
 
 def channel_map(
-    angle: str = "encoder", *, top: str = "", angle_at_index_deg: float | None = None
+    angle: str = "encoder",
+    *,
+    top: str = "",
+    angle_at_index_deg: float | None = None,
+    pulses_per_rev: int = 360,
 ) -> str:
     """Channel-map TOML text for ``run``'s files with the angle from ``angle`` (see _ANGLES)."""
     at = ANGLE_AT.get(angle, HALL_DEG) if angle_at_index_deg is None else angle_at_index_deg
-    return f"{top}\n{_MEASURED}\n[angle]\n{_ANGLES[angle]}angle_at_index_deg = {at}\n"
+    source = _ANGLES[angle].replace("pulses_per_rev = 360", f"pulses_per_rev = {pulses_per_rev}")
+    return f"{top}\n{_MEASURED}\n[angle]\n{source}angle_at_index_deg = {at}\n"

@@ -362,3 +362,26 @@ def test_speed_channel_unit_checked_against_the_file(files):
         )
     synonym = parse_channel_map(tomllib.loads(text.replace('"rpm"', '"1/min"')))
     assert len(analyse_rig_file(files["mdf"], synonym).records) == 3
+
+
+def test_a_coarse_encoder_warns_where_its_angle_cannot_follow_the_speed(folder):
+    """Too few pulses to measure the speed: warned; enough to measure it but too far apart
+    for a strong high-order ripple: the implied angle error is warned about."""
+    coarse = daqsim.simulate(encoder_ppr=16, steps_rpm=(1600.0,), step_revs=15)
+    path = daqsim.write_mdf(folder / "ppr16.mf4", coarse)
+    result = analyse_rig_file(path, cmap(pulses_per_rev=16))
+    (warning,) = result.warnings
+    assert "encoder (16 pulses a revolution) 'ENC_A'" in warning
+    assert "cannot be measured" in warning and math.isnan(result.steps[0].speed_variation)
+    strong = (daqsim.Ripple(8, 0.08, 30.0),)
+    run = daqsim.simulate(encoder_ppr=36, ripple=strong, steps_rpm=(1600.0,), step_revs=15)
+    path = daqsim.write_mdf(folder / "ppr36.mf4", run)
+    result = analyse_rig_file(path, cmap(pulses_per_rev=36))
+    (step,) = result.steps
+    # (an 8 % ripple is smoothed as time per angle, a cosine there: its speed peaks higher)
+    assert step.speed_variation == pytest.approx(run.speed_variation(), rel=0.15)
+    # linear between pulses 10 degrees apart misses (a / k) (1 - cos(k d / 2)) of the angle
+    expected = math.degrees(0.08 / 8 * (1 - math.cos(math.radians(8 * 5.0))))
+    assert step.interpolation_error_deg == pytest.approx(expected, rel=0.1)
+    (warning,) = result.warnings
+    assert "implies an angle error of" in warning and "'ENC_A'" in warning

@@ -8,15 +8,16 @@ The **within-revolution speed variation** comes from a smoothed speed estimate, 
 differences of pulse times (which edge-timing noise inflates). Per revolution, with
 ``u = (angle - start) / 360``:
 
-- encoder: the pulse times are fitted by least squares with
+- encoder of at least :data:`MIN_SPEED_SAMPLES` pulses a revolution: the pulse times are
+  fitted by least squares with
   ``t(u) = c0 + c1 u + c2 u^2 + sum_k a_k cos(2 pi k u) + b_k sin(2 pi k u)``, cam orders
   ``k = 1 .. SPEED_ORDERS``, each order kept only where it stands above the fit's noise
   (:data:`SIGNIFICANCE`); the speed relative to the revolution's mean is
   ``c1 / t_p'(u)`` with ``t_p`` the fit without the trend ``c2``;
-- trigger with a speed channel of at least :data:`MIN_SPEED_SAMPLES` samples per revolution:
+- trigger with a speed channel of at least :data:`MIN_SPEED_SAMPLES` samples a revolution:
   the samples are fitted the same way (``s(u) = d0 + d1 u + Fourier terms``) and the
   relative speed is the Fourier part over the mean;
-- a trigger alone (or a slower speed channel) cannot see it: NaN.
+- a trigger alone, a slower speed channel or a coarser encoder cannot see it: NaN.
 
 Per revolution the table holds the largest ``|relative speed - 1|`` and the angle error that
 the smoothed speed implies for an angle linear in time between the angle source's pulses
@@ -48,8 +49,9 @@ SPEED_ORDERS = 8
 SIGNIFICANCE = 4.0
 """A cam order enters the smoothed speed when its amplitude exceeds this many standard errors
 (the fit's residual says how large they are): noise on the pulse times stays out."""
-MIN_SPEED_SAMPLES = 32
-"""Fewest speed-channel samples per revolution for it to measure the within-revolution speed."""
+MIN_SPEED_SAMPLES = 4 * SPEED_ORDERS + 4
+"""Fewest pulses (encoder) or samples (speed channel) per revolution for the smoothed speed
+to reach cam order :data:`SPEED_ORDERS`; with fewer it is not measured at all."""
 FINE_POINTS = 1441
 """Angles per revolution (both ends included) at which the smoothed speed is evaluated."""
 
@@ -237,8 +239,8 @@ def _encoder_speed(base: AngleBase, starts: np.ndarray) -> np.ndarray:
     """Relative speed on the fine grid of every cycle, from a fit of the pulse times."""
     step = base.deg_per_pulse
     per_rev = round(360.0 / step)
-    orders = min(SPEED_ORDERS, (per_rev - 4) // 4)
-    if orders < 1:
+    orders = SPEED_ORDERS
+    if per_rev < MIN_SPEED_SAMPLES:
         return np.full((starts.size, FINE_POINTS), np.nan)
     first = np.ceil((starts - base.knot_angle_deg[0]) / step - 1e-9).astype(int)
     count = min(per_rev + 1, base.knot_time_s.size - int(first.max()))
@@ -273,11 +275,10 @@ def _channel_speed(
             continue
         t = time_s[lo[j] : hi[j]]
         u = (base.angle_at(t) - starts[j]) / 360.0
-        orders = min(SPEED_ORDERS, (u.size - 4) // 4)
-        design = np.column_stack([np.ones_like(u), u, _fourier(u, orders)])
-        coef = _fit(design, speed[lo[j] : hi[j]][:, None], orders)[:, 0]
+        design = np.column_stack([np.ones_like(u), u, _fourier(u, SPEED_ORDERS)])
+        coef = _fit(design, speed[lo[j] : hi[j]][:, None], SPEED_ORDERS)[:, 0]
         mean = coef[0] + 0.5 * coef[1]
-        out[j] = 1.0 + _fourier(fine, orders) @ coef[2:] / mean
+        out[j] = 1.0 + _fourier(fine, SPEED_ORDERS) @ coef[2:] / mean
     return out
 
 

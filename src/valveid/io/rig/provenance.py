@@ -14,6 +14,7 @@ import numpy as np
 
 from valveid.io.rig.angle import AngleBase
 from valveid.io.rig.channel_map import ChannelMap
+from valveid.io.rig.cycles import MIN_SPEED_SAMPLES
 
 if TYPE_CHECKING:  # the importer imports this module
     from valveid.io.rig.importer import RigImport, StepResult
@@ -38,24 +39,29 @@ def angle_warnings(
 ) -> list[str]:
     """Warnings on the cam angle's accuracy under within-revolution speed variation.
 
-    A trigger whose within-revolution speed is not measured (no speed channel, or one with
-    too few samples per revolution) always gets one: nothing in the file can bound its
-    error. Any step whose measured variation implies an angle error above
+    An angle source that cannot measure the within-revolution speed (a trigger without a
+    speed channel of enough samples a revolution, an encoder with too few pulses for the
+    smoothed speed) always gets one: nothing in the file can bound its error between pulses.
+    Any step whose measured variation implies an angle error above
     :data:`ANGLE_ERROR_LIMIT_DEG` for the angle source's interpolation gets one.
     """
     out = []
     src = cmap.angle
-    unmeasured = [s for s in steps if not math.isfinite(s.interpolation_error_deg)]
-    if src.kind == "trigger" and unmeasured:
-        how = pieces[0].profile if pieces else "trigger"
+    if any(not math.isfinite(s.interpolation_error_deg) for s in steps):
+        how = pieces[0].profile if pieces else src.kind
+        if src.kind == "trigger":
+            what = "the once-per-revolution trigger"
+            fix = f"an encoder, or a speed channel sampled at least {MIN_SPEED_SAMPLES} times"
+        else:
+            what = f"the encoder ({src.pulses_per_rev} pulses a revolution)"
+            fix = "an encoder with more pulses"
         out.append(
-            f"cam angle from the once-per-revolution trigger {src.channel!r} ({how}): the "
-            "speed variation within a revolution cannot be measured here, and it moves the "
-            "angle between triggers: a ripple of relative amplitude a at cam order k by up to "
-            f"2a/k rad, {ANGLE_ERROR_LIMIT_DEG:g} deg already at a = "
+            f"cam angle from {what} {src.channel!r} ({how}): the speed variation within a "
+            "revolution cannot be measured here, and it moves the angle between pulses: "
+            "between once-per-revolution triggers, a ripple of relative amplitude a at cam "
+            f"order k by up to 2a/k rad, {ANGLE_ERROR_LIMIT_DEG:g} deg already at a = "
             f"{_ripple_for_limit(2):.3%} (k = 2) or {_ripple_for_limit(4):.3%} (k = 4); see "
-            "the accuracy table in docs/rig-import.md, or map an encoder or a speed channel "
-            "sampled at least 32 times a revolution"
+            f"the accuracy table in docs/rig-import.md, or map {fix} a revolution"
         )
     for s in steps:
         if s.interpolation_error_deg > ANGLE_ERROR_LIMIT_DEG:
