@@ -66,6 +66,8 @@ def test_crank_encoder_halves_the_cam_angle_per_index():
         (lambda t: t.update(grid_step_deg=0.7), ["grid_step_deg = 0.7", "divides 360"]),
         (lambda t: t.update(min_cycles=1), ["'min_cycles'", ">= 2"]),
         (lambda t: t.pop("angle"), ["missing key 'angle'"]),
+        (lambda t: t.update(gap_tolerance=0.0), ["gap_tolerance = 0.0", "fraction of the sample"]),
+        (lambda t: t.update(speed_tolerance=0.5), ["speed_tolerance = 0.5", "e.g. 0.005"]),
     ],
 )
 def test_bad_maps_name_the_key(edit, needles):
@@ -89,6 +91,33 @@ def test_trigger_rejects_encoder_keys():
     }
     with pytest.raises(ConfigError, match="'pulses_per_rev' is not used with kind = 'trigger'"):
         parse_channel_map(raw)
+
+
+TRIGGER = {"kind": "trigger", "channel": "TRG", "angle_at_index_deg": 0.0}
+
+
+@pytest.mark.parametrize(
+    ("extra", "needle"),
+    [
+        ({"speed_unit": "rpm"}, "[angle] 'speed_unit' needs 'speed_channel'"),
+        ({"speed_channel": "N"}, "missing key [angle] 'speed_unit'"),
+        ({"speed_channel": "N", "speed_unit": "kph"}, "speed_unit = 'kph': expected one of rpm"),
+        ({"speed_channel": "N", "speed_unit": "rpm", "speed_on": "cam"}, "speed_on = 'cam'"),
+    ],
+)
+def test_trigger_speed_channel_keys(extra, needle):
+    raw = table()
+    raw["angle"] = {**TRIGGER, **extra}
+    with pytest.raises(ConfigError) as info:
+        parse_channel_map(raw)
+    assert needle in str(info.value)
+
+
+def test_trigger_speed_channel_converts_to_cam_degrees_per_second():
+    raw = table()
+    raw["angle"] = {**TRIGGER, "speed_channel": "N", "speed_unit": "rpm", "speed_on": "crankshaft"}
+    angle = parse_channel_map(raw).angle
+    assert angle.speed_factor == 3.0 and angle.file_channels == ("TRG", "N")
 
 
 def test_file_errors(tmp_path):

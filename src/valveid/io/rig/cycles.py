@@ -40,6 +40,7 @@ __all__ = [
     "SPEED_ORDERS",
     "CycleTable",
     "interpolation_error_deg",
+    "relative_speed",
     "split_cycles",
     "step_speed",
 ]
@@ -76,10 +77,12 @@ class CycleTable:
         between its pulses, cam degrees; NaN where it is not measured.
     piece : numpy.ndarray
         Which angle base (continuous span of the angle channels) each cycle is in.
-    relative_speed : numpy.ndarray
-        Shape ``(cycles, FINE_POINTS)``: the smoothed speed over its revolution mean at
-        evenly spaced angles of the revolution (first and last the same); NaN where not
-        measured.
+    speed_fourier : numpy.ndarray
+        Shape ``(cycles, 2 SPEED_ORDERS)``: the smoothed speed's Fourier coefficients (cosines
+        of orders 1 to ``SPEED_ORDERS``, then sines), relative to the revolution's mean, of
+        the time per angle (``speed_form = "slowness"``: an encoder) or of the speed itself
+        (``"speed"``: a speed channel); NaN where not measured. :func:`relative_speed`
+        evaluates them.
     pulse_deg, pulse_phase_deg : numpy.ndarray
         Spacing of the pulses the angle is interpolated between, and where one falls from
         the cycle's start, cam degrees (for :func:`interpolation_error_deg`).
@@ -92,25 +95,30 @@ class CycleTable:
     speed_variation: np.ndarray
     interpolation_error_deg: np.ndarray
     piece: np.ndarray
-    relative_speed: np.ndarray
+    speed_fourier: np.ndarray
     pulse_deg: np.ndarray
     pulse_phase_deg: np.ndarray
+    speed_form: str = "slowness"
 
     def __len__(self) -> int:
         return int(self.cam_rpm.size)
 
     def take(self, which: np.ndarray) -> CycleTable:
         """The cycles ``which`` (indices or a boolean mask), in that order."""
-        return CycleTable(*(getattr(self, f)[which] for f in _FIELDS))
+        return CycleTable(*(getattr(self, f)[which] for f in _FIELDS), self.speed_form)
 
     @staticmethod
     def concatenate(tables: list[CycleTable]) -> CycleTable:
         """Tables joined in the order given."""
         if not tables:
             empty = np.empty(0)
-            fine = np.empty((0, FINE_POINTS))
-            return CycleTable(*(empty,) * 6, np.empty(0, dtype=int), fine, empty, empty)
-        return CycleTable(*(np.concatenate([getattr(t, f) for t in tables]) for f in _FIELDS))
+            coef = np.empty((0, 2 * SPEED_ORDERS))
+            return CycleTable(*(empty,) * 6, np.empty(0, dtype=int), coef, empty, empty)
+        forms = {t.speed_form for t in tables}
+        if len(forms) > 1:
+            raise ValueError(f"cycle tables of different speed forms: {sorted(forms)}")
+        joined = (np.concatenate([getattr(t, f) for t in tables]) for f in _FIELDS)
+        return CycleTable(*joined, forms.pop())
 
 
 _FIELDS = (
@@ -121,10 +129,25 @@ _FIELDS = (
     "speed_variation",
     "interpolation_error_deg",
     "piece",
-    "relative_speed",
+    "speed_fourier",
     "pulse_deg",
     "pulse_phase_deg",
 )
+_FINE_U = np.linspace(0.0, 1.0, FINE_POINTS)
+
+
+def relative_speed(coef: np.ndarray, form: str) -> np.ndarray:
+    """Speed over its revolution mean at ``FINE_POINTS`` angles of a revolution.
+
+    Parameters
+    ----------
+    coef : numpy.ndarray
+        ``2 SPEED_ORDERS`` Fourier coefficients (:attr:`CycleTable.speed_fourier`).
+    form : {"slowness", "speed"}
+        Whether they describe the time per angle or the speed.
+    """
+    series = _fourier(_FINE_U, SPEED_ORDERS) @ coef
+    return 1.0 / (1.0 + series) if form == "slowness" else 1.0 + series
 
 
 def split_cycles(
@@ -160,42 +183,44 @@ def split_cycles(
     starts = start0 + 360.0 * np.arange(n)
     t0, t1 = base.time_at(starts), base.time_at(starts + 360.0)
     rpm = 60.0 / (t1 - t0)
-    relative = np.full((n, FINE_POINTS), np.nan)
+    coef = np.full((n, 2 * SPEED_ORDERS), np.nan)
+    form = "speed" if base.source == "trigger" else "slowness"
     if n and base.source == "encoder":
-        relative = _encoder_speed(base, starts)
+        coef = _encoder_speed(base, starts)
     elif n and speed is not None:
-        relative = _channel_speed(base, starts, t0, t1, speed_time_s, speed)
-    variation = np.max(np.abs(relative - 1.0), axis=1) if n else np.empty(0)
+        coef = _channel_speed(base, starts, t0, t1, speed_time_s, speed)
     pulse_deg = np.full(n, base.deg_per_pulse)
     if base.source == "trigger" and speed is not None and n:
         # the angle follows the speed channel: its samples are the pulses that count
         pulse_deg = 360.0 * float(np.median(np.diff(speed_time_s))) / (t1 - t0)
     phase = base.knot_angle_deg[0] - starts
-    error = np.array(
-        [
-            interpolation_error_deg(rel, pulse, at)
-            for rel, pulse, at in zip(relative, pulse_deg, phase, strict=True)
-        ]
-    )
+    variation, error = np.full(n, np.nan), np.full(n, np.nan)
+    for j in range(n):
+        if np.all(np.isfinite(coef[j])):
+            rel = relative_speed(coef[j], form)
+            variation[j] = np.max(np.abs(rel - 1.0))
+            error[j] = interpolation_error_deg(rel, pulse_deg[j], phase[j])
     return CycleTable(
         starts,
         t0,
         t1,
         rpm,
         variation,
-        error.reshape(n),
+        error,
         np.full(n, piece, dtype=int),
-        relative,
+        coef,
         pulse_deg,
         phase,
+        form,
     )
 
 
 def step_speed(cycles: CycleTable, which: np.ndarray) -> tuple[float, float]:
     """Speed variation and implied angle error of the mean revolution of cycles ``which``.
 
-    The smoothed relative speed is averaged over the cycles first, which keeps what is
-    locked to the cam angle (ripple at cam orders) and averages the edge-timing noise away.
+    The smoothed speed's coefficients are averaged over the cycles first, which keeps what
+    is locked to the cam angle (ripple at cam orders) and averages the edge-timing noise
+    away.
 
     Returns
     -------
@@ -204,9 +229,10 @@ def step_speed(cycles: CycleTable, which: np.ndarray) -> tuple[float, float]:
     error_deg : float
         :func:`interpolation_error_deg` of it, at the cycles' median pulse spacing.
     """
-    mean = np.mean(cycles.relative_speed[which], axis=0)
-    if not np.all(np.isfinite(mean)):
+    coef = np.mean(cycles.speed_fourier[which], axis=0)
+    if not np.all(np.isfinite(coef)):
         return math.nan, math.nan
+    mean = relative_speed(coef, cycles.speed_form)
     pulse = float(np.median(cycles.pulse_deg[which]))
     phase = float(cycles.pulse_phase_deg[which][0])
     return float(np.max(np.abs(mean - 1.0))), interpolation_error_deg(mean, pulse, phase)
@@ -236,12 +262,12 @@ def _fit(design: np.ndarray, data: np.ndarray, orders: int) -> np.ndarray:
 
 
 def _encoder_speed(base: AngleBase, starts: np.ndarray) -> np.ndarray:
-    """Relative speed on the fine grid of every cycle, from a fit of the pulse times."""
+    """Fourier coefficients of every cycle's relative time per angle, from the pulse times."""
     step = base.deg_per_pulse
     per_rev = round(360.0 / step)
     orders = SPEED_ORDERS
     if per_rev < MIN_SPEED_SAMPLES:
-        return np.full((starts.size, FINE_POINTS), np.nan)
+        return np.full((starts.size, 2 * SPEED_ORDERS), np.nan)
     first = np.ceil((starts - base.knot_angle_deg[0]) / step - 1e-9).astype(int)
     count = min(per_rev + 1, base.knot_time_s.size - int(first.max()))
     index = first[:, None] + np.arange(count)[None, :]
@@ -249,13 +275,11 @@ def _encoder_speed(base: AngleBase, starts: np.ndarray) -> np.ndarray:
     times = base.knot_time_s[index] - base.knot_time_s[index[:, :1]]
     design = np.column_stack([np.ones_like(u), u, u**2, _fourier(u, orders)])
     coef = _fit(design, times.T, orders)  # (3 + 2 K, cycles)
-    fine = np.linspace(0.0, 1.0, FINE_POINTS)
-    k = np.arange(1, orders + 1)
-    phase = 2.0 * np.pi * np.multiply.outer(fine, k)
+    k = np.arange(1, orders + 1)[:, None]
     a, b = coef[3 : 3 + orders], coef[3 + orders :]
-    slope = 2.0 * np.pi * (-np.sin(phase) * k) @ a + 2.0 * np.pi * (np.cos(phase) * k) @ b
-    c1 = coef[1]
-    return (c1[None, :] / (c1[None, :] + slope)).T
+    c1 = coef[1][None, :]
+    # time per angle over its mean: 1 + sum (2 pi k b / c1) cos - (2 pi k a / c1) sin
+    return np.concatenate([2 * np.pi * k * b / c1, -2 * np.pi * k * a / c1]).T
 
 
 def _channel_speed(
@@ -266,9 +290,8 @@ def _channel_speed(
     time_s: np.ndarray,
     speed: np.ndarray,
 ) -> np.ndarray:
-    """Relative speed on the fine grid of every cycle, from a fit of a speed channel."""
-    out = np.full((starts.size, FINE_POINTS), np.nan)
-    fine = np.linspace(0.0, 1.0, FINE_POINTS)
+    """Fourier coefficients of every cycle's relative speed, from a fit of a speed channel."""
+    out = np.full((starts.size, 2 * SPEED_ORDERS), np.nan)
     lo, hi = np.searchsorted(time_s, t0), np.searchsorted(time_s, t1, side="right")
     for j in range(starts.size):
         if hi[j] - lo[j] < MIN_SPEED_SAMPLES:
@@ -277,8 +300,7 @@ def _channel_speed(
         u = (base.angle_at(t) - starts[j]) / 360.0
         design = np.column_stack([np.ones_like(u), u, _fourier(u, SPEED_ORDERS)])
         coef = _fit(design, speed[lo[j] : hi[j]][:, None], SPEED_ORDERS)[:, 0]
-        mean = coef[0] + 0.5 * coef[1]
-        out[j] = 1.0 + _fourier(fine, SPEED_ORDERS) @ coef[2:] / mean
+        out[j] = coef[2:] / (coef[0] + 0.5 * coef[1])
     return out
 
 

@@ -281,7 +281,7 @@ def analyse_rig_file(
             for g in found
         ]
         transitions.append(members[between])
-    ctx = _Context(rig, cmap, timeline, converted, offsets, len(groups))
+    ctx = _Context(rig, cmap, timeline, converted, offsets)
     steps = [_step(ctx, number, group) for number, group in enumerate(groups, start=1)]
     warnings = angle_warnings(cmap, timeline.pieces, steps) + [
         f"speed step {s.number} ({s.nominal_rpm:.1f} cam rpm) skipped: {s.skipped}"
@@ -357,11 +357,10 @@ class _Context:
     timeline: Timeline
     converted: dict[str, tuple[np.ndarray, np.ndarray]]
     offsets: np.ndarray
-    n_steps: int
 
 
 def _step(ctx: _Context, number: int, group: SpeedStep) -> StepResult:
-    """Statistics and record of one speed step, or the reason it is skipped."""
+    """Statistics of one speed step (its record comes later), or why it is skipped."""
     cmap, cycles = ctx.cmap, ctx.timeline.cycles
     kept = group.kept
     variation, error = step_speed(cycles, kept)
