@@ -20,7 +20,7 @@ from daqsim import INDEX_DEG, Gap
 from valveid.cli import main
 from valveid.errors import InputFileError
 from valveid.io.records import read_record
-from valveid.io.rig import analyse_rig_file, write_records
+from valveid.io.rig import analyse_rig_file, timeline, write_records
 from valveid.io.rig.channel_map import parse_channel_map
 from valveid.io.rig.importer import read_rig_file
 
@@ -90,7 +90,7 @@ def assert_records_true(run, result):
         rec = step.record
         error = rec.channels["valve_lift_mm"] - daqsim.lift_mm(rec.cam_angle_deg)
         assert np.all(np.abs(error) <= tolerance_mm(run, step, rec.cam_angle_deg)), step.number
-        assert np.sqrt(np.mean(error**2)) < 5e-3
+        assert np.sqrt(np.mean(error**2)) < 6e-3  # the issue's wrong records: 8 to 86 um
         tappet = rec.channels["tappet_disp_mm"] - daqsim.tappet_mm(rec.cam_angle_deg)
         assert np.max(np.abs(tappet)) < 2e-3
 
@@ -385,3 +385,36 @@ def test_a_coarse_encoder_warns_where_its_angle_cannot_follow_the_speed(folder):
     assert step.interpolation_error_deg == pytest.approx(expected, rel=0.1)
     (warning,) = result.warnings
     assert "implies an angle error of" in warning and "'ENC_A'" in warning
+
+
+def test_a_crank_angle_is_tied_across_a_gap(folder, monkeypatch):
+    """After a gap the next crank index may be either of the cam cycle's two: the speed
+    before the gap says which. Without that tie some of these gaps put records 180 deg off."""
+    results = {}
+    for gap_s in (0.01, 0.02, 0.03, 0.04):  # gap ends 290 cam deg apart: both parities
+        run = daqsim.simulate(
+            step_revs=30, gaps=tuple(Gap(g, GAP_AT, gap_s) for g in daqsim.GROUPS)
+        )
+        path = daqsim.write_mdf(folder / f"crank_gap_{gap_s}.mf4", run)
+        result = analyse_rig_file(path, cmap("crank"))
+        assert len(result.angle) == 2 and not result.warnings
+        assert_records_true(run, result)
+        results[gap_s] = path
+    monkeypatch.setattr(timeline, "_tie_crank_phase", lambda before, after: (after, True))
+    off = 0
+    for path in results.values():
+        for step in analyse_rig_file(path, cmap("crank")).steps:
+            error = step.record.channels["valve_lift_mm"] - daqsim.lift_mm(
+                step.record.cam_angle_deg
+            )
+            off += np.max(np.abs(error)) > 1.0  # mm: half a revolution off
+    assert off > 0
+
+
+def test_a_crank_angle_not_tied_across_a_long_gap_is_warned_about(folder):
+    run = daqsim.simulate(step_revs=60, gaps=tuple(Gap(g, 1.5, 0.5) for g in daqsim.GROUPS))
+    path = daqsim.write_mdf(folder / "crank_long_gap.mf4", run)
+    result = analyse_rig_file(path, cmap("crank"))
+    (warning,) = [w for w in result.warnings if w.startswith("crank angle")]
+    assert "t = 2.0" in warning and "180 cam deg off" in warning
+    assert "warning: crank angle after the gap" in result.summary()

@@ -283,13 +283,14 @@ def analyse_rig_file(
         transitions.append(members[between])
     ctx = _Context(rig, cmap, timeline, converted, offsets)
     steps = [_step(ctx, number, group) for number, group in enumerate(groups, start=1)]
-    warnings = angle_warnings(cmap, timeline.pieces, steps) + [
+    found_warnings = angle_warnings(cmap, timeline.pieces, steps) + [
         f"speed step {s.number} ({s.nominal_rpm:.1f} cam rpm) skipped: {s.skipped}"
         for s in steps
         if s.skipped is not None
     ]
-    for text in warnings:
+    for text in found_warnings:
         logger.warning("%s: %s", rig.path, text)
+    warnings = list(timeline.warnings) + found_warnings
     result = RigImport(
         rig.path,
         rig.format,

@@ -14,14 +14,17 @@
 
 When the angle channels themselves have a gap, the revolutions inside it were never seen:
 their number is estimated from the gap's length and the neighbouring speeds (``about``).
-On a crankshaft encoder or trigger, the first index pulse of each piece is taken as the one at
-``angle_at_index_deg``, as at the start of a file.
+On the crankshaft an index pulse comes every 180 cam degrees, so after such a gap the next
+index may be either of the cam cycle's two: the piece after the gap is tied to the one before
+it by the angle the speed before the gap predicts, as long as a speed change of
+:data:`CRANK_TIE_SPEED_CHANGE` over the gap could not move that prediction by 45 degrees;
+after a longer gap the piece is taken as at the start of a file, and that is warned about.
 """
 
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -33,12 +36,14 @@ from valveid.io.rig.cycles import CycleTable, split_cycles
 from valveid.io.rig.edges import counter_edges, rising_edges
 from valveid.io.rig.rigfile import ChannelData, RigFile
 
-__all__ = ["GapSplit", "Timeline", "angle_base", "build_timeline"]
+__all__ = ["CRANK_TIE_SPEED_CHANGE", "GapSplit", "Timeline", "angle_base", "build_timeline"]
 
 logger = logging.getLogger(__name__)
 
 SPEED_CHANNEL_AGREEMENT = 0.05
 """A trigger's speed channel must give the trigger periods' speed within 5 % (median)."""
+CRANK_TIE_SPEED_CHANGE = 0.05
+"""The largest relative speed change assumed across a gap when tying a crank angle over it."""
 
 
 @dataclass(frozen=True)
@@ -81,6 +86,8 @@ class Timeline:
     gaps : tuple of GapSplit
     uncovered : int
         Revolutions outside the span every channel covers (not at a gap).
+    warnings : tuple of str
+        Crank angles that could not be tied across a gap.
     """
 
     pieces: tuple[AngleBase, ...]
@@ -88,6 +95,7 @@ class Timeline:
     segment: np.ndarray
     gaps: tuple[GapSplit, ...]
     uncovered: int
+    warnings: tuple[str, ...] = ()
 
 
 def _inside(data: ChannelData, start: float, end: float) -> tuple[np.ndarray, np.ndarray]:
@@ -173,11 +181,20 @@ def build_timeline(rig: RigFile, cmap: ChannelMap) -> Timeline:
         msg = "the angle channels " + ", ".join(c.where for c in angle_data)
         raise InputFileError(rig.path, msg + " share no time; expected them recorded together")
     whole = len(spans) == 1
-    pieces, tables = [], []
+    pieces, tables, warnings = [], [], []
     for start, end in spans:
         base = angle_base(rig, cmap) if whole else angle_base(rig, cmap, start, end)
         if base is None:
             continue
+        if pieces and cmap.angle.encoder_on == "crankshaft":
+            base, tied = _tie_crank_phase(pieces[-1], base)
+            if not tied:
+                warnings.append(
+                    f"crank angle after the gap ending at t = {base.knot_time_s[0]:.6f} s: the "
+                    "gap is too long to tell which of the cam cycle's two crank revolutions "
+                    f"the next index begins, so it is taken at {cmap.angle.angle_at_index_deg:g}"
+                    " deg as at a file start; the records after it may be 180 cam deg off"
+                )
         speed_t = speed = None
         if cmap.angle.speed_channel is not None:
             speed_t, speed = _inside(rig.channels[cmap.angle.speed_channel], start, end)
@@ -199,9 +216,25 @@ def build_timeline(rig: RigFile, cmap: ChannelMap) -> Timeline:
     for split in gaps:
         at_gaps |= (cycles.end_s > split.gap.start_s) & (cycles.start_s < split.gap.end_s)
     uncovered = int(np.sum((segment < 0) & ~at_gaps))
-    for split in gaps:
-        logger.warning("%s: %s", rig.path, split.describe())
-    return Timeline(tuple(pieces), cycles, segment, tuple(gaps), uncovered)
+    for text in [split.describe() for split in gaps] + warnings:
+        logger.warning("%s: %s", rig.path, text)
+    return Timeline(tuple(pieces), cycles, segment, tuple(gaps), uncovered, tuple(warnings))
+
+
+def _tie_crank_phase(before: AngleBase, after: AngleBase) -> tuple[AngleBase, bool]:
+    """``after`` shifted by 180 cam degrees where the speed before the gap says so.
+
+    Returns the piece and whether the tie is sure (see :data:`CRANK_TIE_SPEED_CHANGE`).
+    """
+    t_end, a_end = float(before.knot_time_s[-1]), float(before.knot_angle_deg[-1])
+    a_back = max(float(before.knot_angle_deg[0]), a_end - 360.0)
+    t_back = float(before.time_at(np.array([a_back]))[0])
+    speed = (a_end - a_back) / (t_end - t_back)
+    elapsed = float(after.knot_time_s[0]) - t_end
+    offset = (a_end + speed * elapsed - float(after.knot_angle_deg[0])) % 360.0
+    shift = 180.0 if 90.0 <= offset < 270.0 else 0.0
+    tied = CRANK_TIE_SPEED_CHANGE * speed * elapsed < 45.0
+    return replace(after, knot_angle_deg=after.knot_angle_deg + shift), tied
 
 
 def _gap_splits(gaps: list[Gap], cycles: CycleTable, segment: np.ndarray) -> list[GapSplit]:
