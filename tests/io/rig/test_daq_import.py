@@ -20,7 +20,7 @@ from daqsim import INDEX_DEG, Gap
 from valveid.cli import main
 from valveid.errors import InputFileError
 from valveid.io.records import read_record
-from valveid.io.rig import analyse_rig_file, timeline, write_records
+from valveid.io.rig import analyse_rig_file, write_records
 from valveid.io.rig.channel_map import parse_channel_map
 from valveid.io.rig.importer import read_rig_file
 
@@ -400,6 +400,8 @@ def test_a_crank_angle_is_tied_across_a_gap(folder, monkeypatch):
         assert len(result.angle) == 2 and not result.warnings
         assert_records_true(run, result)
         results[gap_s] = path
+    from valveid.io.rig import timeline  # here: the module is new with the tie
+
     monkeypatch.setattr(timeline, "_tie_crank_phase", lambda before, after: (after, True))
     off = 0
     for path in results.values():
