@@ -10,13 +10,12 @@ everything is SI.
 
 from __future__ import annotations
 
-import difflib
 import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from valveid.errors import ConfigError
+from valveid.errors import ConfigError, did_you_mean
 from valveid.io.toml_file import read_toml
 from valveid.parameters import REGISTRY, check_values, unknown_parameter_message
 
@@ -185,8 +184,7 @@ def default_config() -> ValvetrainConfig:
 
 
 def _unknown(kind: str, name: str, valid: list[str], where: str) -> ConfigError:
-    close = difflib.get_close_matches(name, valid, n=2)
-    hint = f" (did you mean {' or '.join(close)}?)" if close else ""
+    hint = did_you_mean(name, valid, n=2)
     return ConfigError(f"{where}: unknown {kind} '{name}'{hint}; valid: {', '.join(valid)}")
 
 

@@ -7,6 +7,9 @@ the file, row, column, key or parameter at fault and say what was expected.
 
 from __future__ import annotations
 
+import difflib
+from collections.abc import Iterable
+
 
 class ValveidError(Exception):
     """Root of all errors raised deliberately by valveid."""
@@ -63,3 +66,58 @@ class SolverError(ValveidError, RuntimeError):
     def __init__(self, message: str, status: str = "failed") -> None:
         self.status = status
         super().__init__(message)
+
+
+def close_matches(name: str, valid: Iterable[str], *, n: int = 1, cutoff: float = 0.6) -> list[str]:
+    """The valid names closest to a misspelt one (:func:`difflib.get_close_matches`).
+
+    Parameters
+    ----------
+    name : str
+        What the user wrote.
+    valid : iterable of str
+        The names that would have been accepted.
+    n : int, default 1
+        At most this many suggestions, best first.
+    cutoff : float, default 0.6
+        Similarity (0 to 1) below which a name is not suggested.
+
+    Returns
+    -------
+    list of str
+    """
+    return difflib.get_close_matches(str(name), list(valid), n=n, cutoff=cutoff)
+
+
+def did_you_mean(name: str, valid: Iterable[str], *, n: int = 1, template: str = "{}") -> str:
+    """The ``" (did you mean X?)"`` part of an unknown-name message, or ``""`` if none is close.
+
+    Every "unknown key / section / parameter" message of valveid builds its suggestion here;
+    the message itself then lists all valid names.
+
+    Parameters
+    ----------
+    name : str
+        The unknown name.
+    valid : iterable of str
+        The valid names.
+    n : int, default 1
+        Suggest at most this many names (joined with "or").
+    template : str, default "{}"
+        How one suggestion is written, e.g. ``"'{}'"`` or ``"[{}]"``.
+
+    Returns
+    -------
+    str
+
+    Examples
+    --------
+    >>> did_you_mean("geometri", ["cam", "geometry"])
+    ' (did you mean geometry?)'
+    >>> did_you_mean("x", ["cam", "geometry"])
+    ''
+    """
+    close = close_matches(name, valid, n=n)
+    if not close:
+        return ""
+    return f" (did you mean {' or '.join(template.format(c) for c in close)}?)"

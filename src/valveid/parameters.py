@@ -11,12 +11,11 @@ from what.
 
 from __future__ import annotations
 
-import difflib
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from valveid.errors import ParameterError
+from valveid.errors import ParameterError, did_you_mean
 
 
 @dataclass(frozen=True)
@@ -292,8 +291,7 @@ def spec(name: str) -> ParameterSpec:
 
 def unknown_parameter_message(name: str) -> str:
     """Error text for an unknown parameter name, with suggestions and the valid names."""
-    close = difflib.get_close_matches(name, REGISTRY, n=3)
-    hint = f" (did you mean {', '.join(close)}?)" if close else ""
+    hint = did_you_mean(name, REGISTRY, n=3)
     return f"unknown parameter '{name}'{hint}; valid names: {', '.join(REGISTRY)}"
 
 

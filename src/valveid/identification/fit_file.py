@@ -15,12 +15,11 @@ Command-line options given explicitly win over the file.
 
 from __future__ import annotations
 
-import difflib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from valveid.errors import ConfigError
+from valveid.errors import ConfigError, did_you_mean
 from valveid.io.toml_file import read_toml
 
 _KEYS: dict[str, tuple[str, ...] | None] = {
@@ -56,8 +55,7 @@ def _check_keys(source: str, section: str, table: Any, valid: tuple[str, ...] | 
     if valid is not None:
         for key in table:
             if key not in valid:
-                close = difflib.get_close_matches(key, valid, n=1)
-                hint = f" (did you mean {close[0]}?)" if close else ""
+                hint = did_you_mean(key, valid)
                 raise ConfigError(
                     f"{source}: unknown key '{section}.{key}'{hint}; valid: {', '.join(valid)}"
                 )
@@ -74,8 +72,7 @@ def parse_fit_config(data: dict[str, Any], source: str = "<config>") -> FitConfi
     """Check the structure of a parsed identification config."""
     for section in data:
         if section not in _KEYS:
-            close = difflib.get_close_matches(section, _KEYS, n=1)
-            hint = f" (did you mean [{close[0]}]?)" if close else ""
+            hint = did_you_mean(section, _KEYS, template="[{}]")
             raise ConfigError(
                 f"{source}: unknown section [{section}]{hint}; valid: {', '.join(_KEYS)}"
             )

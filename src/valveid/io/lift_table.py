@@ -9,14 +9,13 @@ physical line and the column at fault, and says what was expected.
 from __future__ import annotations
 
 import csv
-import difflib
 import math
 import os
 from pathlib import Path
 
 import numpy as np
 
-from valveid.errors import InputFileError, MissingFileError
+from valveid.errors import InputFileError, MissingFileError, close_matches
 from valveid.io.atomic import atomic_write
 
 ANGLE = "cam_angle_deg"
@@ -46,7 +45,7 @@ def _suggest(name: str, missing: list[str]) -> str | None:
     for col, keys in ((LIFT, ("lift",)), (ANGLE, ("angle", "theta", "deg"))):
         if col in missing and any(k in low for k in keys):
             return col
-    close = difflib.get_close_matches(low, missing, n=1, cutoff=0.6)
+    close = close_matches(low, missing)
     return close[0] if close else None
 
 

@@ -28,14 +28,13 @@ A channel's value in valveid units is ``sign * scale * value * UNIT_FACTORS[unit
 
 from __future__ import annotations
 
-import difflib
 import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from valveid.errors import ConfigError
+from valveid.errors import ConfigError, did_you_mean
 from valveid.io.record_checks import CHANNELS
 from valveid.io.toml_file import read_toml
 
@@ -356,8 +355,7 @@ def _known(table: dict[str, Any], valid: tuple[str, ...], source: str, where: st
 def _unknown_msg(
     source: str, where: str, key: str, valid: tuple[str, ...], kind: str = "key"
 ) -> str:
-    close = difflib.get_close_matches(str(key), valid, n=1)
-    hint = f" (did you mean '{close[0]}'?)" if close else ""
+    hint = did_you_mean(str(key), valid, template="'{}'")
     place = f" {where}" if where else ""
     return f"{source}:{place} unknown {kind} '{key}'{hint}; valid: {', '.join(valid)}"
 
