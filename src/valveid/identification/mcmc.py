@@ -74,7 +74,7 @@ from tqdm import tqdm
 
 from valveid.errors import ConfigError, InputFileError, MissingFileError
 from valveid.identification import diagnostics as diag
-from valveid.io.atomic import atomic_write
+from valveid.io.atomic import atomic_path
 
 __all__ = ["SamplingResult", "SamplingTarget", "checkpoint_iteration", "sample"]
 
@@ -440,26 +440,22 @@ def checkpoint_iteration(path: str | Path) -> int:
 
 
 def _write_snapshot(path: Path) -> None:
-    snap = _snapshot_path(path)
-    tmp = snap.with_name(snap.name + ".tmp")
-    shutil.copyfile(path, tmp)
-    with open(tmp, "rb+") as fh:
-        os.fsync(fh.fileno())
-    os.replace(tmp, snap)
+    with atomic_path(_snapshot_path(path)) as tmp:
+        shutil.copyfile(path, tmp)
 
 
 def _compact(path: Path) -> None:
     """Rewrite a finished checkpoint without the space its per-step rewrites left behind.
 
     HDF5 does not reuse the space of attributes rewritten at every step (the random state),
-    so a chain's file grows by a few kilobytes a step beyond its data; a copy of its groups
-    holds the same data, bit for bit, in a quarter of the size. Written to a temporary file
-    and renamed over the original (:func:`valveid.io.atomic.atomic_write`).
+    so a chain's file grows at every step beyond its data; a copy of its groups holds the
+    same data, bit for bit, in less space. Written to a temporary file and renamed over the
+    original (:func:`valveid.io.atomic.atomic_path`).
     """
     with (
-        atomic_write(path, mode="wb") as tmp,  # renames after both files below are closed
+        atomic_path(path) as tmp,  # renames after both files below are closed
         h5py.File(path, "r", locking=False) as src,
-        h5py.File(tmp.name, "w") as dst,
+        h5py.File(tmp, "w") as dst,
     ):
         for name in src:
             src.copy(src[name], dst, name=name)
@@ -848,7 +844,7 @@ def sample(
         start, scale = _check_start(names, bounds, start, scale)
         rng, seed_used = _rng(seed)
         coords, lp = _initial_walkers(fn, start, scale, bounds, walkers, rng)
-        for p in (path, snap, snap.with_name(snap.name + ".tmp")):  # now the chain can start
+        for p in (path, snap):  # now the chain can start
             p.unlink(missing_ok=True)
         emcee_state = np.random.RandomState(
             int(rng.integers(0, 2**32, dtype=np.uint64))

@@ -3,7 +3,7 @@
 emcee stores samples as ``(steps, walkers, k)``; ArviZ wants ``(chain, draw, ...)``, so each
 walker becomes a chain and each step a draw. Works with ArviZ 0.x (``InferenceData``) and
 ArviZ 1.x (``arviz_base.from_dict`` returning an ``xarray.DataTree``); both write netCDF,
-here atomically (a temporary file in the same directory, then :func:`os.replace`).
+here atomically (:func:`valveid.io.atomic.atomic_path`).
 ArviZ is optional: ``pip install valveid[arviz]``.
 
 Examples
@@ -16,10 +16,8 @@ Examples
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -27,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from valveid.errors import ConfigError, ValveidError
+from valveid.io.atomic import atomic_path
 
 __all__ = [
     "ArvizDependencyError",
@@ -231,7 +230,7 @@ def _point_dim(name: str, coords: Mapping[str, Any], size: int) -> str:
 
 
 def write_netcdf(obj: Any, path: str | os.PathLike[str]) -> Path:
-    """Write an ArviZ object to netCDF atomically: a temporary file, then :func:`os.replace`.
+    """Write an ArviZ object to netCDF atomically (:func:`valveid.io.atomic.atomic_path`).
 
     Parameters
     ----------
@@ -246,20 +245,13 @@ def write_netcdf(obj: Any, path: str | os.PathLike[str]) -> Path:
     pathlib.Path
     """
     target = Path(path)
-    handle, temp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-    os.close(handle)
-    try:
+    with atomic_path(target) as temp:
         try:
             obj.to_netcdf(temp, engine="h5netcdf")
         except (ValueError, ImportError) as exc:
             if "h5netcdf" not in str(exc):
                 raise
             obj.to_netcdf(temp)  # another engine (netCDF4, scipy) where h5netcdf is missing
-        os.replace(temp, target)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(temp)
-        raise
     logger.info("wrote %s", target)
     return target
 

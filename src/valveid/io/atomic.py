@@ -25,7 +25,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text"]
+__all__ = ["atomic_path", "atomic_write", "atomic_write_bytes", "atomic_write_text"]
 
 _MODES = ("w", "wt", "wb")
 
@@ -62,29 +62,64 @@ def atomic_write(
     if mode not in _MODES:
         raise ValueError(f"atomic_write: mode {mode!r} is not supported; expected one of {_MODES}")
     target = Path(path)
-    directory = target.parent
-    # Closed by the ``with handle`` below; the name must outlive it for os.replace.
-    handle = tempfile.NamedTemporaryFile(  # noqa: SIM115
-        mode=mode,
-        encoding=None if "b" in mode else encoding,
-        dir=directory,
-        prefix=f".{target.name}.",
-        suffix=".tmp",
-        delete=False,
-    )
-    temp_name = handle.name
+    handle = _temporary(target, mode, encoding)
     try:
         with handle:
             yield handle
             handle.flush()
             os.fsync(handle.fileno())
-        os.chmod(temp_name, _permissions_for(target))
-        os.replace(temp_name, target)
+        _move_into_place(Path(handle.name), target)
     except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(temp_name)
+        _discard(handle.name)
         raise
-    _fsync_directory(directory)
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """A temporary file name that replaces ``path`` when the ``with`` block succeeds.
+
+    For writers that take a file name rather than an open file (h5py, netCDF, a file copy):
+    they write the temporary file, which is then ``fsync``-ed and moved onto ``path`` as
+    :func:`atomic_write` does. The temporary file exists (empty) when the block starts.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Destination file; its directory must exist.
+
+    Yields
+    ------
+    pathlib.Path
+        The temporary file to write, in the destination's directory.
+
+    Raises
+    ------
+    OSError
+        If the temporary file cannot be created or moved onto ``path``.
+
+    Examples
+    --------
+    >>> import pathlib, shutil, tempfile
+    >>> folder = pathlib.Path(tempfile.mkdtemp())
+    >>> (folder / "a.txt").write_text("copied whole")
+    12
+    >>> with atomic_path(folder / "b.txt") as temp:
+    ...     _ = shutil.copyfile(folder / "a.txt", temp)
+    >>> (folder / "b.txt").read_text()
+    'copied whole'
+    """
+    target = Path(path)
+    handle = _temporary(target, "wb", None)
+    handle.close()
+    temp = Path(handle.name)
+    try:
+        yield temp
+        with open(temp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        _move_into_place(temp, target)
+    except BaseException:
+        _discard(temp)
+        raise
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str, *, encoding: str = "utf-8") -> None:
@@ -115,6 +150,31 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
     """
     with atomic_write(path, mode="wb") as handle:
         handle.write(data)
+
+
+def _temporary(target: Path, mode: str, encoding: str | None) -> IO[Any]:
+    """An open, named temporary file next to ``target`` (kept after closing)."""
+    # Closed by the caller; the name must outlive it for os.replace.
+    return tempfile.NamedTemporaryFile(  # noqa: SIM115
+        mode=mode,
+        encoding=None if "b" in mode else encoding,
+        dir=target.parent,
+        prefix=f".{target.name}.",
+        suffix=".tmp",
+        delete=False,
+    )
+
+
+def _move_into_place(temp: Path, target: Path) -> None:
+    """Give the finished temporary file the target's permissions and rename it onto it."""
+    os.chmod(temp, _permissions_for(target))
+    os.replace(temp, target)
+    _fsync_directory(target.parent)
+
+
+def _discard(temp: str | os.PathLike[str]) -> None:
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(temp)
 
 
 def _permissions_for(target: Path) -> int:
