@@ -9,7 +9,7 @@ requested grid, then bisects between the last following and the first jumping sp
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -92,6 +92,40 @@ class SweepResult:
         return self.table
 
 
+def bisect_no_follow(
+    jumps: Callable[[float], bool], follow: float, jump: float, resolution_rpm: float
+) -> tuple[float, float]:
+    """Narrow a bracket of the no-follow speed by bisection.
+
+    Parameters
+    ----------
+    jumps : callable
+        ``jumps(cam_rpm)``: whether the follower jumps at that camshaft speed.
+    follow, jump : float
+        Camshaft speeds (rev/min) known to follow the cam and to jump, ``follow < jump``.
+    resolution_rpm : float
+        Stop when the bracket is this narrow.
+
+    Returns
+    -------
+    tuple of float
+        The narrowed ``(follow, jump)`` bracket.
+
+    Examples
+    --------
+    >>> bisect_no_follow(lambda rpm: rpm >= 3210.0, 3000.0, 4000.0, 10.0)
+    (3203.125, 3210.9375)
+    """
+    lo, hi = follow, jump
+    while hi - lo > resolution_rpm:
+        mid = 0.5 * (lo + hi)
+        if jumps(mid):
+            hi = mid
+        else:
+            lo = mid
+    return lo, hi
+
+
 def sweep(
     valvetrain,
     speeds_cam_rpm: np.ndarray,
@@ -136,14 +170,7 @@ def sweep(
             break
         follow = speed
     if jump is not None and follow is not None:
-        lo, hi = follow, jump
-        while hi - lo > resolution_rpm:
-            mid = 0.5 * (lo + hi)
-            if run(mid)["jump"]:
-                hi = mid
-            else:
-                lo = mid
-        follow, jump = lo, hi
+        follow, jump = bisect_no_follow(lambda s: run(s)["jump"], follow, jump, resolution_rpm)
     for speed in grid[done:]:
         run(speed)
     table = pd.DataFrame(rows, columns=list(SWEEP_COLUMNS)).sort_values("cam_rpm")

@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from valveid.dynamics.simulate import SimulationResult
-from valveid.dynamics.sweep import summarize
+from valveid.dynamics.sweep import bisect_no_follow, summarize
 from valveid.parameters import REGISTRY
 
 BAND_QUANTITIES = (
@@ -244,12 +244,11 @@ def no_follow_by_bisection(
         if k <= 0:
             no_follow[i] = speeds[0] if k == 0 else np.nan
             continue
-        lo, hi = speeds[k - 1], speeds[k]
-        while hi - lo > resolution_rpm:
-            mid = 0.5 * (lo + hi)
-            if valvetrain.simulate(mid, params=sets[i], step_deg=0.25).events.jump:
-                hi = mid
-            else:
-                lo = mid
-        no_follow[i] = hi
+        params = sets[i]
+        no_follow[i] = bisect_no_follow(
+            lambda s, p=params: bool(valvetrain.simulate(s, params=p, step_deg=0.25).events.jump),
+            speeds[k - 1],
+            speeds[k],
+            resolution_rpm,
+        )[1]
     return no_follow
