@@ -26,7 +26,7 @@ import numpy as np
 
 import valveid
 from valveid.identification.least_squares import fit
-from valveid.identification.mcmc import MOVES, sample
+from valveid.identification.mcmc import MOVES, run_mcmc
 from valveid.identification.problem import Problem
 from valveid.io.atomic import atomic_write_text
 
@@ -78,7 +78,7 @@ def main() -> None:
         for moves in MOVES:
             for seed in seeds:
                 start = time.perf_counter()
-                res = sample(
+                res = run_mcmc(
                     target,
                     target.mean,
                     0.1 * se,
@@ -87,7 +87,7 @@ def main() -> None:
                     max_steps=30000,
                     check_every=200,
                     moves=moves,
-                    seed=seed,
+                    rng=seed,
                     overwrite=True,
                 )
                 runs.append(

@@ -117,7 +117,7 @@ from valveid.identification.predict import predict  # noqa: E402
 from valveid.identification.report_data import build_report_data  # noqa: E402
 from valveid.reporting.report import write_report  # noqa: E402
 
-draws = posterior.draws(min(8 if QUICK else 64, len(posterior.samples)), seed=2)
+draws = posterior.draws(min(8 if QUICK else 64, len(posterior.samples)), rng=2)
 pred = predict(vt, posterior.names, draws, 3200.0, noise=result.noise_sigma)
 print(pred.derived_summary())
 data = build_report_data(

@@ -292,7 +292,7 @@ def _run_predict(args: argparse.Namespace) -> int:
     post = Posterior.load(args.posterior)
     fit = post.fit_result()
     problem = post.problem()
-    draws = post.draws(min(args.draws, len(post.samples)), args.seed)
+    draws = post.draws(min(args.draws, len(post.samples)), rng=args.seed)
     if args.sweep:
         speeds = parse_speed_range(args.sweep)
         if executor_requested(args):

@@ -23,8 +23,9 @@ import pytest
 from scipy import stats
 
 from valveid.errors import ConfigError, InputFileError, MissingFileError
-from valveid.identification.mcmc import SamplingResult, checkpoint_iteration, sample
-from valveid.identification.posterior import Posterior, read_chain
+from valveid.identification import checkpoint
+from valveid.identification.mcmc import SamplingResult, run_mcmc
+from valveid.identification.posterior import Posterior
 
 MEAN = np.array([1.0, -2.0, 0.5])
 SD = np.array([1.0, 0.5, 2.0])
@@ -69,8 +70,8 @@ class GaussianTarget:
 
 def _run(path: Path, **kw) -> SamplingResult:
     target = kw.pop("target", None) or GaussianTarget()
-    options = {"walkers": 16, "max_steps": 300, "check_every": 50, "seed": 11} | kw
-    return sample(target, MEAN, 0.1 * SD, path=path, **options)
+    options = {"walkers": 16, "max_steps": 300, "check_every": 50, "rng": 11} | kw
+    return run_mcmc(target, MEAN, 0.1 * SD, path=path, **options)
 
 
 def _chain(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -91,7 +92,7 @@ def gaussian(request, tmp_path_factory):
     tests (the default differential-evolution moves and emcee's stretch move)."""
     path = tmp_path_factory.mktemp("gauss") / "chain.h5"
     target = GaussianTarget()
-    result = sample(
+    result = run_mcmc(
         target,
         MEAN,
         0.1 * SD,
@@ -100,7 +101,7 @@ def gaussian(request, tmp_path_factory):
         max_steps=10000,
         check_every=100,
         moves=request.param,
-        seed=2024,
+        rng=2024,
         definition='{"kind": "test"}',
     )
     assert result.moves == request.param
@@ -187,14 +188,14 @@ def test_posterior_tables_and_draws(gaussian):
     assert list(frame.columns) == ["a", "b", "c", "log_prob"] and len(frame) == len(post.samples)
     table = post.summary_frame()
     assert list(table.index) == ["a", "b", "c"] and "q975" in table.columns
-    d1, d2 = post.draws(50, seed=3), post.draws(50, seed=3)
+    d1, d2 = post.draws(50, rng=3), post.draws(50, rng=3)
     assert d1.shape == (50, 3) and np.array_equal(d1, d2)
-    assert not np.array_equal(d1, post.draws(50, seed=4))
+    assert not np.array_equal(d1, post.draws(50, rng=4))
     assert all(any(np.array_equal(row, s) for s in post.samples[:, :]) for row in d1[:3])
     with pytest.raises(ConfigError, match="replace=True"):
         post.draws(len(post.samples) + 1)
-    assert post.draws(len(post.samples) + 1, seed=0, replace=True).shape[0] == len(post.samples) + 1
-    chain, log_prob = read_chain(post.path)
+    assert post.draws(len(post.samples) + 1, rng=0, replace=True).shape[0] == len(post.samples) + 1
+    chain, log_prob = checkpoint.read_chain(post.path)
     assert chain.shape == (post.steps, 32, 3) and log_prob.shape == (post.steps, 32)
     np.testing.assert_array_equal(chain[post.burn_in :: post.thin].reshape(-1, 3), post.samples)
     fixed = Posterior.load(post.path, burn_in=10, thin=1)
@@ -209,16 +210,16 @@ def test_posterior_tables_and_draws(gaussian):
 
 
 def test_same_seed_same_chain_different_seed_different(tmp_path):
-    _run(tmp_path / "a.h5", seed=5, max_steps=150)
-    _run(tmp_path / "b.h5", seed=5, max_steps=150)
-    _run(tmp_path / "c.h5", seed=6, max_steps=150)
-    res = _run(tmp_path / "d.h5", seed=np.random.default_rng(5), max_steps=150)
+    _run(tmp_path / "a.h5", rng=5, max_steps=150)
+    _run(tmp_path / "b.h5", rng=5, max_steps=150)
+    _run(tmp_path / "c.h5", rng=6, max_steps=150)
+    res = _run(tmp_path / "d.h5", rng=np.random.default_rng(5), max_steps=150)
     assert res.seed is None  # a Generator cannot be recorded as a seed
     a, b, c, d = (_chain(tmp_path / f"{n}.h5") for n in "abcd")
     for x, y in zip(a, b, strict=True):
         assert np.array_equal(x, y)
     assert not np.array_equal(a[0][0], c[0][0]) and not np.array_equal(a[0][-1], c[0][-1])
-    assert np.array_equal(a[0], d[0])  # default_rng(5) is the stream of seed=5
+    assert np.array_equal(a[0], d[0])  # default_rng(5) is the stream of rng=5
 
 
 def test_existing_chain_is_not_overwritten_by_accident(tmp_path):
@@ -237,9 +238,9 @@ def test_resume_in_process_equals_uninterrupted(tmp_path, stop):
 
     path = tmp_path / "part.h5"
     first = _run(path, max_steps=stop)
-    assert first.steps == stop and checkpoint_iteration(path) == stop
+    assert first.steps == stop and checkpoint.iteration(path) == stop
     assert Posterior.load(path).steps == stop  # readable between sessions
-    again = _run(path, max_steps=300, resume=True, seed=999)  # stored state wins over seed
+    again = _run(path, max_steps=300, resume=True, rng=999)  # stored state wins over seed
     assert again.steps == 300 and again.seed == 11
     for x, y in zip(_chain(tmp_path / "whole.h5"), _chain(path), strict=True):
         assert np.array_equal(x, y)
@@ -285,7 +286,7 @@ def test_resume_recovers_from_the_snapshot_when_the_file_is_damaged(tmp_path, ca
     shutil.copyfile(path, str(path) + ".snapshot")  # what a run leaves at its last check
     with open(path, "r+b") as fh:  # damage the main file as a crash mid-flush might
         fh.truncate(os.path.getsize(path) // 2)
-    assert checkpoint_iteration(path) == 100
+    assert checkpoint.iteration(path) == 100
     with caplog.at_level(logging.WARNING, logger="valveid.identification.mcmc"):
         res = _run(path, max_steps=200, resume=True)
     assert "snapshot" in caplog.text and res.steps == 200
@@ -297,9 +298,9 @@ import sys
 sys.path.insert(0, {test_dir!r})
 import numpy as np
 from test_mcmc import MEAN, SD, GaussianTarget
-from valveid.identification.mcmc import sample
-sample(GaussianTarget(sleep=0.005), MEAN, 0.1 * SD, path=sys.argv[1], walkers=16,
-       max_steps=300, check_every=25, seed=77)
+from valveid.identification.mcmc import run_mcmc
+run_mcmc(GaussianTarget(sleep=0.005), MEAN, 0.1 * SD, path=sys.argv[1], walkers=16,
+       max_steps=300, check_every=25, rng=77)
 """
 
 
@@ -316,7 +317,7 @@ def test_resume_after_kill_9_loses_no_finished_step(tmp_path, caplog):
         while time.monotonic() < deadline and proc.poll() is None:
             if path.exists():
                 try:
-                    n = checkpoint_iteration(path)
+                    n = checkpoint.iteration(path)
                 except InputFileError:
                     n = 0
             if n >= 40:
@@ -329,12 +330,12 @@ def test_resume_after_kill_9_loses_no_finished_step(tmp_path, caplog):
         proc.wait()
     assert proc.returncode == -signal.SIGKILL
 
-    after_kill = checkpoint_iteration(path)  # the file (or its snapshot) reads back
+    after_kill = checkpoint.iteration(path)  # the file (or its snapshot) reads back
     assert 40 <= after_kill < 300
     chain_at_kill = _chain(path)[0] if Posterior.load(path).path == path else None
 
     with caplog.at_level(logging.INFO, logger="valveid.identification.mcmc"):
-        resumed = sample(
+        resumed = run_mcmc(
             GaussianTarget(),
             MEAN,
             0.1 * SD,
@@ -348,7 +349,7 @@ def test_resume_after_kill_9_loses_no_finished_step(tmp_path, caplog):
     assert start and start[0] >= after_kill
     assert resumed.steps == 300
 
-    whole = sample(
+    whole = run_mcmc(
         GaussianTarget(),
         MEAN,
         0.1 * SD,
@@ -356,7 +357,7 @@ def test_resume_after_kill_9_loses_no_finished_step(tmp_path, caplog):
         walkers=16,
         max_steps=300,
         check_every=25,
-        seed=77,
+        rng=77,
     )
     assert whole.steps == 300
     final, reference = _chain(path), _chain(tmp_path / "whole.h5")
@@ -394,7 +395,7 @@ def test_target_without_counters_reports_no_failure_count(tmp_path):
         def log_posterior(self, theta):
             return -0.5 * np.sum(theta**2, axis=1)
 
-    res = sample(
+    res = run_mcmc(
         Plain(),
         np.zeros(2),
         np.ones(2),
@@ -402,7 +403,7 @@ def test_target_without_counters_reports_no_failure_count(tmp_path):
         walkers=8,
         max_steps=40,
         check_every=20,
-        seed=1,
+        rng=1,
     )
     assert res.n_failures is None and res.n_evaluations == 8 + 40 * 8
     assert Posterior.load(tmp_path / "p.h5").summary()["n_failures"] is None
@@ -411,8 +412,8 @@ def test_target_without_counters_reports_no_failure_count(tmp_path):
 def test_walkers_start_inside_the_box_where_the_posterior_is_finite(tmp_path):
     target = GaussianTarget(fail_fraction=0.2)
     start = target.bounds[:, 0] + 0.01 * SD  # at the lower edge: reflection keeps them in
-    res = sample(
-        target, start, SD, path=tmp_path / "e.h5", walkers=16, max_steps=1, check_every=1, seed=3
+    res = run_mcmc(
+        target, start, SD, path=tmp_path / "e.h5", walkers=16, max_steps=1, check_every=1, rng=3
     )
     first = _chain(tmp_path / "e.h5")[0][0]
     assert res.steps == 1 and np.all(first >= target.bounds[:, 0])
@@ -433,7 +434,7 @@ def test_impossible_target_raises(tmp_path):
         ({"walkers": 5}, "even"),
         ({"walkers": 4}, "at least"),
         ({"max_steps": 0}, "max_steps"),
-        ({"seed": -1}, "seed"),
+        ({"rng": -1}, "seed"),
         ({"moves": "walk"}, "unknown moves 'walk'; valid: de, stretch"),
     ],
 )
@@ -445,13 +446,13 @@ def test_bad_options_are_rejected(tmp_path, options, match):
 def test_bad_start_and_scale_are_rejected(tmp_path):
     t = GaussianTarget()
     with pytest.raises(ConfigError, match="outside the bounds"):
-        sample(t, MEAN + 100 * SD, SD, path=tmp_path / "x.h5")
+        run_mcmc(t, MEAN + 100 * SD, SD, path=tmp_path / "x.h5")
     with pytest.raises(ConfigError, match="3 values"):
-        sample(t, MEAN[:2], SD[:2], path=tmp_path / "x.h5")
+        run_mcmc(t, MEAN[:2], SD[:2], path=tmp_path / "x.h5")
     with pytest.raises(ConfigError, match="positive"):
-        sample(t, MEAN, 0 * SD, path=tmp_path / "x.h5")
+        run_mcmc(t, MEAN, 0 * SD, path=tmp_path / "x.h5")
     with pytest.raises(ConfigError, match="log_posterior"):
-        sample(object(), MEAN, SD, path=tmp_path / "x.h5")
+        run_mcmc(object(), MEAN, SD, path=tmp_path / "x.h5")
 
 
 def test_bad_log_posterior_output_is_an_error(tmp_path):

@@ -24,8 +24,7 @@ import numpy as np
 import pytest
 
 from valveid.errors import InputFileError
-from valveid.identification.mcmc import checkpoint_iteration
-from valveid.identification.posterior import read_chain
+from valveid.identification import checkpoint
 
 MAX_STEPS = 100
 CHECK_EVERY = 10
@@ -125,7 +124,7 @@ def reference(fit_json: Path) -> tuple[np.ndarray, np.ndarray, float]:
     )
     wall = time.perf_counter() - t0
     assert proc.returncode == 0, proc.stderr
-    chain, log_prob = read_chain(out)
+    chain, log_prob = checkpoint.read_chain(out)
     assert chain.shape == (MAX_STEPS, WALKERS, 2)
     return chain, log_prob, wall
 
@@ -140,12 +139,12 @@ def _iteration_after_kill(path: Path) -> int:
     if not path.exists() and not snap.exists():
         return 0
     try:
-        it = checkpoint_iteration(path)
+        it = checkpoint.iteration(path)
     except InputFileError:
         assert not snap.exists(), "the main file and its snapshot are both unreadable"
         return 0
     if it > 0:
-        chain, log_prob = read_chain(path)  # the steps themselves read back, not just the count
+        chain, log_prob = checkpoint.read_chain(path)  # the steps read back, not just the count
         assert chain.shape[0] == it and np.all(np.isfinite(chain))
         assert np.all(np.isfinite(log_prob))
     return it
@@ -157,7 +156,7 @@ def _kill_at_step(proc: subprocess.Popen, path: Path, step: int, timeout: float)
     try:
         while time.monotonic() < deadline and proc.poll() is None:
             try:
-                if checkpoint_iteration(path) >= step:
+                if checkpoint.iteration(path) >= step:
                     break
             except (InputFileError, OSError):
                 pass
@@ -209,8 +208,8 @@ def test_killed_and_resumed_chain_equals_uninterrupted_run(fit_json, reference):
     )
     assert done.returncode == 0, done.stderr
     assert mid_run >= 1, "no kill landed while the chain was being sampled"
-    chain, log_prob = read_chain(out)
-    assert checkpoint_iteration(out) == MAX_STEPS >= seen
+    chain, log_prob = checkpoint.read_chain(out)
+    assert checkpoint.iteration(out) == MAX_STEPS >= seen
     assert np.array_equal(chain, ref_chain)
     assert np.array_equal(log_prob, ref_log_prob)
     assert not out.with_name(out.name + ".snapshot").exists()
@@ -233,7 +232,7 @@ def test_resume_from_snapshot_when_main_file_is_damaged(fit_json, reference, tmp
     size = out.stat().st_size
     with open(out, "r+b") as fh:  # what a crash in the middle of an HDF5 flush can leave
         fh.truncate(size // 3)
-    it_snap = checkpoint_iteration(out)  # falls back to the snapshot
+    it_snap = checkpoint.iteration(out)  # falls back to the snapshot
     assert it_snap >= CHECK_EVERY and it_snap % CHECK_EVERY == 0
     done = subprocess.run(
         _sample_cmd(fit_json, out, "--resume"),
@@ -243,7 +242,7 @@ def test_resume_from_snapshot_when_main_file_is_damaged(fit_json, reference, tmp
         timeout=300,
     )
     assert done.returncode == 0, done.stderr
-    chain, log_prob = read_chain(out)
+    chain, log_prob = checkpoint.read_chain(out)
     assert np.array_equal(chain, ref_chain)
     assert np.array_equal(log_prob, ref_log_prob)
 

@@ -182,7 +182,7 @@ def test_chunked_sweep_equals_predict_sweep(records, tmp_path):
     post = Posterior.load(post_path)
     problem = post.problem()
     table, no_follow = predict_sweep(
-        problem.valvetrain, post.names, post.draws(5, 4), speeds, fixed=problem.fixed
+        problem.valvetrain, post.names, post.draws(5, rng=4), speeds, fixed=problem.fixed
     )
     assert chunked.draws == 5
     assert chunked.table.equals(table)

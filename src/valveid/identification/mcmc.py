@@ -1,10 +1,20 @@
-"""Bayesian sampling of identified parameters with emcee, checkpointed to HDF5.
+"""Bayesian sampling with emcee until the chain has converged, resumable exactly.
 
-:func:`sample` runs emcee's ensemble sampler (differential-evolution moves by default,
-:data:`MOVES`) on any *target* that follows the protocol below (the identification
-``Problem`` does), writes every step to an HDF5 file as it goes, stops when the chain has
-converged by the emcee recipe, and can resume an interrupted run so that the resumed chain is
-bit-for-bit the chain an uninterrupted run would have made.
+The sampler knows nothing of files beyond :mod:`valveid.identification.checkpoint`, which
+writes every step as it is taken. A run has three parts, each a function:
+
+* :func:`start_chain` places the walkers of a new chain around a start point (the
+  least-squares estimate) where the log posterior is finite, seeds emcee's generator and
+  creates the checkpoint;
+* :func:`reopen_chain` continues a chain from its checkpoint: its last finished step and the
+  random state stored with it, so the resumed chain is bit for bit the chain an uninterrupted
+  run would have made;
+* :func:`run_until_converged` takes steps until the chain has converged by the emcee recipe
+  (:func:`valveid.identification.diagnostics.is_converged`) or reaches ``max_steps``.
+
+:func:`run_mcmc` does the three in one call. The proposal moves are differential evolution by
+default (:data:`MOVES`). Walkers move in the coordinates of the target's
+:mod:`~valveid.identification.scales` (the log of a log-scale parameter).
 
 Target protocol
 ---------------
@@ -15,85 +25,60 @@ Target protocol
 ``log_posterior(theta) -> numpy.ndarray``
     ``theta`` of shape ``(n, k)`` (all walkers to evaluate in one call), returns shape ``(n,)``;
     ``-inf`` outside the prior and where a forward solve failed, never ``nan``.
+``scales : Scales`` (optional)
+    The coordinates the walkers move in; default every parameter linear.
 ``failures : int`` and ``evaluations : int`` (optional)
     Running counters; if ``failures`` exists, the failed solves during sampling are reported.
 
-Checkpoint file
----------------
-One HDF5 file holds
-
-* group ``mcmc``: emcee's :class:`emcee.backends.HDFBackend` layout (``chain``, ``log_prob``,
-  ``accepted``; attributes ``iteration`` and ``random_state_0..4``). emcee writes one step per
-  call of ``save_step``, *including the state of its random number generator after that
-  step*, opening and closing the file each time, so the file on disk is complete and closed
-  between steps and every finished step carries what is needed to continue exactly from it;
-* group ``valveid``: the parameter names and bounds, the walkers' start positions
-  (``initial_coords``), the seed, ``check_every``, the moves, the
-  ``definition`` text (a scalar string dataset rather than an attribute, because the fit
-  result JSON can exceed HDF5's 64 KiB attribute limit) and the run state at the last
-  convergence check (``converged``, ``message``, cumulative ``n_evaluations``,
-  ``n_failures`` and ``wall_s``).
-
-Crash safety. A process killed between steps leaves a valid file. A process killed *while*
-HDF5 flushes a step (a sub-millisecond window per step) could leave the file unreadable,
-because HDF5 has no journal; so after every ``check_every`` steps (and when a run starts) the
-file is copied to ``<path>.snapshot`` atomically (write a temporary copy, ``fsync``,
-``os.replace``). :func:`sample` with ``resume=True`` and
-:meth:`valveid.identification.posterior.Posterior.load` use the main file when it reads
-back, else the snapshot (losing at most ``check_every`` steps, with a warning). The snapshot
-is removed when a run returns normally. Counters (evaluations, failures, wall time) are saved
-at each check, so a kill loses the counts since the last check, never steps.
-
-Resuming. ``resume=True`` reopens the file, takes the last stored step with its random state
-(``backend.get_last_sample()``), and continues. Convergence is checked only when the
-iteration is a multiple of ``check_every`` (counted from the start of the chain), and the
-autocorrelation time of the previous check is recomputed from the stored prefix, so a resumed
-run makes the same decisions at the same iterations as an uninterrupted one. The acceptance
-counts are recounted from the chain first, so a step that a kill interrupted and the resume
-redid is not counted twice.
+Resuming and crash safety
+-------------------------
+The checkpoint is complete between steps and snapshotted at every convergence check (see
+:mod:`valveid.identification.checkpoint`); :func:`reopen_chain` uses the snapshot when a kill
+in the middle of a write left the main file unreadable (losing at most ``check_every``
+steps, with a warning). Convergence is checked only when the iteration is a multiple of
+``check_every`` (counted from the start of the chain), and the autocorrelation time of the
+previous check is recomputed from the stored prefix, so a resumed run makes the same
+decisions at the same iterations as an uninterrupted one. The acceptance counts are recounted
+from the chain first, so a step that a kill interrupted and the resume redid is not counted
+twice. Counters (evaluations, failures, wall time) are saved at each check, so a kill loses
+the counts since the last check, never steps.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import math
-import os
-import shutil
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import emcee
-import h5py
 import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from valveid.errors import ConfigError, InputFileError, MissingFileError
+from valveid import defaults
+from valveid.errors import ConfigError, InputFileError
+from valveid.identification import checkpoint
 from valveid.identification import diagnostics as diag
-from valveid.io.atomic import atomic_path
+from valveid.identification.scales import Scales
 
-__all__ = ["SamplingResult", "SamplingTarget", "checkpoint_iteration", "sample"]
+__all__ = [
+    "Chain",
+    "SamplingResult",
+    "SamplingTarget",
+    "reopen_chain",
+    "run_mcmc",
+    "run_until_converged",
+    "start_chain",
+]
 
 logger = logging.getLogger(__name__)
 
-#: Name of the emcee group in the checkpoint file.
-CHAIN_GROUP = "mcmc"
-#: Name of valveid's own group in the checkpoint file.
-META_GROUP = "valveid"
-#: Layout version of the checkpoint file.
-FORMAT_VERSION = 1
-#: Walkers of a new chain unless told otherwise.
-DEFAULT_WALKERS = 32
 #: Redraw rounds for walkers that start where the posterior is ``-inf``.
 INIT_ROUNDS = 100
-#: Seconds to wait for another process that holds a lock on the checkpoint file.
-LOCK_WAIT_S = 30.0
-#: Proposal moves of a new chain unless told otherwise (one of :data:`MOVES`).
-DEFAULT_MOVES = "de"
 
 
 def _de_moves() -> list[tuple[emcee.moves.Move, float]]:
@@ -104,18 +89,18 @@ def _stretch_moves() -> list[tuple[emcee.moves.Move, float]]:
     return [(emcee.moves.StretchMove(), 1.0)]
 
 
-#: Proposal moves by name. ``"de"``: emcee's differential-evolution move, with one step in
-#: five a snooker update (ter Braak and Vrugt 2008): on valveid posteriors (alpha and beta
-#: tightly correlated, dampings spread against the box) it gives autocorrelation times about
-#: a third of the stretch move's and reaches convergence in about 60 % of the walker-steps
-#: (benchmarks/README.md). ``"stretch"``: emcee's affine-invariant stretch move (Goodman and
-#: Weare 2010), emcee's own default.
-MOVES = {"de": _de_moves, "stretch": _stretch_moves}
+#: Proposal moves by name (:data:`valveid.defaults.MOVE_NAMES`). ``"de"``: emcee's
+#: differential-evolution move, with one step in five a snooker update (ter Braak and Vrugt
+#: 2008), which samples valveid posteriors (alpha and beta tightly correlated, dampings spread
+#: against the box) in fewer walker-steps than the stretch move (benchmarks/README.md).
+#: ``"stretch"``: emcee's affine-invariant stretch move (Goodman and Weare 2010), emcee's own
+#: default.
+MOVES = dict(zip(defaults.MOVE_NAMES, (_de_moves, _stretch_moves), strict=True))
 
 
 @runtime_checkable
 class SamplingTarget(Protocol):
-    """What :func:`sample` samples: names, a box and a batched log posterior."""
+    """What the sampler samples: names, a box and a batched log posterior."""
 
     names: list[str]
     bounds: np.ndarray
@@ -127,15 +112,15 @@ class SamplingTarget(Protocol):
 
 @dataclass(frozen=True, eq=False)
 class SamplingResult:
-    """Outcome of :func:`sample`.
+    """Outcome of :func:`run_until_converged` (and :func:`run_mcmc`).
 
     Attributes
     ----------
     names : tuple of str
         Parameter names, in chain column order.
     path : pathlib.Path
-        The HDF5 checkpoint holding the chain (read it with
-        :meth:`valveid.identification.posterior.Posterior.load`).
+        The HDF5 checkpoint holding the chain (:mod:`valveid.identification.checkpoint`; read
+        it with :meth:`valveid.identification.posterior.Posterior.load`).
     steps : int
         Steps in the chain (all sessions, when resumed).
     converged : bool
@@ -165,7 +150,7 @@ class SamplingResult:
     wall_s : float
         Wall time of this call, in seconds.
     seed : int or None
-        The seed that reproduces the chain when passed back (``None`` when a
+        The seed that reproduces the chain when passed back as ``rng`` (``None`` when a
         :class:`numpy.random.Generator` was given).
     moves : str
         The proposal moves, a key of :data:`MOVES`.
@@ -187,7 +172,7 @@ class SamplingResult:
     n_evaluations: int
     wall_s: float
     seed: int | None
-    moves: str = DEFAULT_MOVES
+    moves: str = defaults.MOVES
 
     @property
     def success(self) -> bool:
@@ -233,309 +218,19 @@ def _floats(a: np.ndarray) -> list[float | None]:
     return [float(v) if np.isfinite(v) else None for v in np.asarray(a, dtype=float)]
 
 
-# --------------------------------------------------------------------------------------------
-# HDF5 storage
-# --------------------------------------------------------------------------------------------
-
-
-def _snapshot_path(path: Path) -> Path:
-    return path.with_name(path.name + ".snapshot")
-
-
-def _is_lock_error(exc: OSError) -> bool:
-    return "lock" in str(exc).lower()
-
-
-class _CheckpointBackend(emcee.backends.HDFBackend):
-    """emcee's HDF5 backend, made safe to share the file with readers.
-
-    * ``open`` waits (up to :data:`LOCK_WAIT_S`) while another process holds an HDF5 file lock
-      instead of failing mid-run;
-    * ``initialized`` lets errors through: emcee's version answers ``False`` on any
-      ``OSError``, after which the sampler would *reset* (erase) a perfectly good chain;
-    * ``shape`` and ``has_blobs`` are not re-read from the file at every step, and
-      ``save_step`` opens the file once per step, not four times.
-    """
-
-    def open(self, mode: str = "r") -> h5py.File:
-        deadline = time.monotonic() + LOCK_WAIT_S
-        while True:
-            try:
-                return super().open(mode)
-            except OSError as exc:
-                if not _is_lock_error(exc) or time.monotonic() > deadline:
-                    raise
-                time.sleep(0.05)
-
-    @property
-    def initialized(self) -> bool:
-        if not os.path.exists(self.filename):
-            return False
-        with self.open() as f:
-            return self.name in f
-
-    # emcee re-reads these from the file several times per step; they never change
-    # (valveid never stores blobs), so read them once.
-    @property
-    def shape(self) -> tuple[int, int]:
-        if getattr(self, "_shape", None) is None:
-            self._shape = super().shape
-        return self._shape
-
-    def reset(self, nwalkers: int, ndim: int) -> None:
-        super().reset(nwalkers, ndim)
-        self._shape = None
-
-    def has_blobs(self) -> bool:
-        return False
-
-    def save_step(self, state: emcee.State, accepted: np.ndarray) -> None:
-        """emcee's ``HDFBackend.save_step`` in one open of the file instead of four.
-
-        Same layout and order: the step, the acceptance counts and the random state are
-        written before ``iteration`` is advanced, so a reader never counts a step whose data
-        are missing.
-        """
-        if state.blobs is not None:
-            raise ValueError("valveid's checkpoint does not store blobs")
-        with self.open("a") as f:
-            g = f[self.name]
-            iteration = int(g.attrs["iteration"])
-            g["chain"][iteration, :, :] = state.coords
-            g["log_prob"][iteration, :] = state.log_prob
-            g["accepted"][:] += accepted
-            for i, v in enumerate(state.random_state):
-                g.attrs[f"random_state_{i}"] = v
-            g.attrs["iteration"] = iteration + 1
-
-
-@dataclass(frozen=True)
-class _Stored:
-    """What a readable checkpoint file holds, besides the chain."""
-
-    iteration: int
-    walkers: int
-    ndim: int
-    names: tuple[str, ...]
-    bounds: np.ndarray
-    seed: int | None
-    check_every: int
-    moves: str
-    definition: str | None
-    attrs: dict[str, Any]
-
-
-def _read_stored(path: Path) -> _Stored:
-    """Read and check a checkpoint file without locking it; raise if anything is off."""
-    with h5py.File(path, "r", locking=False) as f:
-        if CHAIN_GROUP not in f or META_GROUP not in f:
-            raise InputFileError(
-                str(path),
-                f"not a valveid MCMC checkpoint (needs groups {CHAIN_GROUP!r} and "
-                f"{META_GROUP!r}, found {sorted(f)})",
-            )
-        g = f[CHAIN_GROUP]
-        meta = f[META_GROUP]
-        it = int(g.attrs["iteration"])
-        walkers, ndim = int(g.attrs["nwalkers"]), int(g.attrs["ndim"])
-        chain, log_prob = g["chain"], g["log_prob"]
-        if chain.shape[0] < it or log_prob.shape[0] < it or chain.shape[1:] != (walkers, ndim):
-            raise InputFileError(str(path), f"chain of shape {chain.shape} cannot hold {it} steps")
-        if it > 0:
-            last = np.asarray(chain[it - 1])
-            last_lp = np.asarray(log_prob[it - 1])
-            if not (np.all(np.isfinite(last)) and np.all(np.isfinite(last_lp))):
-                raise InputFileError(str(path), f"step {it} is not finite (partial write?)")
-            n_state = sum(1 for key in g.attrs if key.startswith("random_state_"))
-            if n_state != 5:
-                raise InputFileError(str(path), "the random state of the last step is missing")
-        names = tuple(json.loads(meta.attrs["names"]))
-        if len(names) != ndim:
-            raise InputFileError(str(path), f"{len(names)} names for {ndim} parameters")
-        seed = int(meta.attrs["seed"]) if "seed" in meta.attrs else None
-        definition = meta["definition"][()].decode() if "definition" in meta else None
-        attrs = {key: _plain(v) for key, v in meta.attrs.items()}
-        return _Stored(
-            iteration=it,
-            walkers=walkers,
-            ndim=ndim,
-            names=names,
-            bounds=np.asarray(meta["bounds"][...], dtype=float),
-            seed=seed,
-            check_every=int(meta.attrs["check_every"]),
-            moves=str(_plain(meta.attrs.get("moves", "stretch"))),  # files before moves: stretch
-            definition=definition,
-            attrs=attrs,
-        )
-
-
-def _plain(v: Any) -> Any:
-    if isinstance(v, bytes):
-        return v.decode()
-    if isinstance(v, np.generic):
-        return v.item()
-    return v
-
-
-def _locate(path: Path, *, tries: int = 1) -> tuple[Path, _Stored, Exception | None]:
-    """The main file if it reads back, else its snapshot, with what it holds.
-
-    The main file is tried ``tries`` times, 20 ms apart (a writer in another process may be
-    mid-step), before falling back to the snapshot. Returns the file used, its contents and
-    the error that ruled out the main file (``None`` when it was used).
-
-    Raises
-    ------
-    MissingFileError
-        If neither file exists.
-    InputFileError
-        If neither reads back.
-    """
-    path = Path(path)
-    snap = _snapshot_path(path)
-    if not path.exists() and not snap.exists():
-        raise MissingFileError(str(path), "MCMC checkpoint")
-    main_error: Exception | None = None
-    for attempt in range(max(1, tries)):
-        if attempt:
-            time.sleep(0.02)
-        try:
-            return path, _read_stored(path), None
-        except (OSError, KeyError, ValueError) as exc:
-            main_error = exc
-    try:
-        return snap, _read_stored(snap), main_error
-    except (OSError, KeyError, ValueError) as exc:
-        raise InputFileError(
-            str(path),
-            f"checkpoint is unreadable ({main_error}) and so is its snapshot {snap} ({exc}); "
-            "start again without resume",
-        ) from main_error
-
-
-def checkpoint_iteration(path: str | Path) -> int:
-    """Number of finished steps in a checkpoint (read without locking it).
-
-    Safe to call while another process samples into the file (it never blocks the writer);
-    falls back to the snapshot written at the last check when the main file stays unreadable
-    (damaged by a crash mid-write).
-
-    Parameters
-    ----------
-    path : str or pathlib.Path
-        The HDF5 checkpoint.
-
-    Returns
-    -------
-    int
-
-    Raises
-    ------
-    MissingFileError
-        If there is no checkpoint at ``path``.
-    InputFileError
-        If neither the file nor its snapshot can be read.
-    """
-    return _locate(Path(path), tries=10)[1].iteration
-
-
-def _write_snapshot(path: Path) -> None:
-    with atomic_path(_snapshot_path(path)) as tmp:
-        shutil.copyfile(path, tmp)
-
-
-def _compact(path: Path) -> None:
-    """Rewrite a finished checkpoint without the space its per-step rewrites left behind.
-
-    HDF5 does not reuse the space of attributes rewritten at every step (the random state),
-    so a chain's file grows at every step beyond its data; a copy of its groups holds the
-    same data, bit for bit, in less space. Written to a temporary file and renamed over the
-    original (:func:`valveid.io.atomic.atomic_path`).
-    """
-    with (
-        atomic_path(path) as tmp,  # renames after both files below are closed
-        h5py.File(path, "r", locking=False) as src,
-        h5py.File(tmp, "w") as dst,
-    ):
-        for name in src:
-            src.copy(src[name], dst, name=name)
-        for key, value in src.attrs.items():
-            dst.attrs[key] = value
-
-
-def _write_meta(
-    f: h5py.File,
-    names: list[str],
-    bounds: np.ndarray,
-    seed: int | None,
-    check_every: int,
-    moves: str,
-    definition: str | None,
-) -> None:
-    if META_GROUP in f:
-        del f[META_GROUP]
-    meta = f.create_group(META_GROUP)
-    meta.attrs["format_version"] = FORMAT_VERSION
-    meta.attrs["names"] = json.dumps(list(names))
-    meta.attrs["check_every"] = int(check_every)
-    meta.attrs["moves"] = moves
-    if seed is not None:
-        meta.attrs["seed"] = int(seed)
-    meta.create_dataset("bounds", data=np.asarray(bounds, dtype=float))
-    if definition is not None:
-        _write_definition(meta, definition)
-    _write_run_state(meta, converged=False, message="sampling started", totals=(0, None, 0.0))
-
-
-def _recount_accepted(f: h5py.File, iteration: int) -> None:
-    """Recount each walker's accepted proposals from the stored chain before a resume.
-
-    emcee adds a step's acceptances to a running count before it advances ``iteration``; a
-    kill between the two makes the resumed run redo that step and count it twice. A proposal
-    was accepted exactly when the walker moved (a proposal never equals the current point), so
-    the count follows from the chain and the start positions; chains written before the start
-    positions were stored keep their count.
-    """
-    meta, g = f[META_GROUP], f[CHAIN_GROUP]
-    if "initial_coords" not in meta:
-        return
-    chain = g["chain"][:iteration]
-    before = np.concatenate([meta["initial_coords"][...][None], chain[:-1]])
-    g["accepted"][:] = np.count_nonzero(np.any(chain != before, axis=2), axis=0)
-
-
-def _write_definition(meta: h5py.Group, definition: str) -> None:
-    if "definition" in meta:
-        del meta["definition"]
-    meta.create_dataset("definition", data=definition.encode(), dtype=h5py.string_dtype())
-
-
-def _write_run_state(
-    meta: h5py.Group, *, converged: bool, message: str, totals: tuple[int, int | None, float]
-) -> None:
-    n_eval, n_fail, wall = totals
-    meta.attrs["converged"] = bool(converged)
-    meta.attrs["message"] = message
-    meta.attrs["n_evaluations"] = int(n_eval)
-    meta.attrs["n_failures"] = -1 if n_fail is None else int(n_fail)
-    meta.attrs["wall_s"] = float(wall)
-
-
-# --------------------------------------------------------------------------------------------
-# Sampling
-# --------------------------------------------------------------------------------------------
-
-
 class _Counted:
-    """Wrap ``target.log_posterior``: count points, check the shape, refuse ``nan``."""
+    """The log density of the walkers' coordinates: ``target.log_posterior`` of their values
+    plus the log-scale Jacobian; counts points, checks the shape, refuses ``nan``."""
 
-    def __init__(self, target: Any, k: int) -> None:
+    def __init__(self, target: Any, k: int, scales: Scales) -> None:
         self.target = target
         self.k = k
+        self.scales = scales
         self.evaluations = 0
 
-    def __call__(self, theta: np.ndarray) -> np.ndarray:
-        theta = np.atleast_2d(np.asarray(theta, dtype=float))
+    def __call__(self, coords: np.ndarray) -> np.ndarray:
+        coords = np.atleast_2d(np.asarray(coords, dtype=float))
+        theta = self.scales.to_physical(coords)
         lp = np.asarray(self.target.log_posterior(theta), dtype=float)
         self.evaluations += theta.shape[0]
         if lp.shape != (theta.shape[0],):
@@ -549,24 +244,14 @@ class _Counted:
                 f"log_posterior returned {lp[bad][0]} at theta={theta[bad][0].tolist()}; "
                 "return -inf for failed solves and points outside the prior"
             )
+        if self.scales.any_log:
+            lp = lp + self.scales.log_jacobian(coords)
         return lp
 
 
 def _failures(target: Any) -> int | None:
     value = getattr(target, "failures", None)
     return None if value is None else int(value)
-
-
-def _rng(seed: int | np.random.Generator | None) -> tuple[np.random.Generator, int | None]:
-    if isinstance(seed, np.random.Generator):
-        return seed, None
-    if seed is None:
-        seed = int(np.random.SeedSequence().entropy % (2**63))
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-        raise ConfigError(
-            f"seed must be a non-negative int, a numpy Generator or None, got {seed!r}"
-        )
-    return np.random.default_rng(int(seed)), int(seed)
 
 
 def _into_box(x: np.ndarray, bounds: np.ndarray) -> np.ndarray:
@@ -621,8 +306,6 @@ def _check_start(
     names: list[str], bounds: np.ndarray, start: Any, scale: Any
 ) -> tuple[np.ndarray, np.ndarray]:
     k = len(names)
-    if start is None or scale is None:
-        raise ConfigError("start and scale are needed to start a new chain")
     start = np.asarray(start, dtype=float).reshape(-1)
     scale = np.asarray(scale, dtype=float).reshape(-1)
     if start.shape != (k,) or scale.shape != (k,):
@@ -637,20 +320,11 @@ def _check_start(
     return start, scale
 
 
-def _moves(name: str) -> list[tuple[emcee.moves.Move, float]]:
-    """Fresh emcee moves for a name of :data:`MOVES`."""
-    if name not in MOVES:
-        raise ConfigError(f"unknown moves {name!r}; valid: {', '.join(MOVES)}")
-    return MOVES[name]()
-
-
-def _check_counts(k: int, walkers: int, max_steps: int, check_every: int) -> None:
+def _check_counts(k: int, walkers: int, check_every: int) -> None:
     if walkers < 2 * k or walkers % 2:
         raise ConfigError(f"walkers must be even and at least 2k = {2 * k}, got {walkers}")
-    if max_steps < 1 or check_every < 1:
-        raise ConfigError(
-            f"max_steps and check_every must be >= 1, got {max_steps} and {check_every}"
-        )
+    if check_every < 1:
+        raise ConfigError(f"check_every must be >= 1, got {check_every}")
 
 
 def _same_random_state(a: Any, b: Any) -> bool:
@@ -683,17 +357,442 @@ def _verdict(
     )
 
 
-def sample(
+
+
+@dataclass(eq=False)
+class Chain:
+    """A chain ready to take steps: emcee's sampler on its checkpoint and its current state.
+
+    Made by :func:`start_chain` or :func:`reopen_chain`, run by :func:`run_until_converged`.
+
+    Attributes
+    ----------
+    path : pathlib.Path
+        The checkpoint.
+    names : list of str
+    scales : Scales
+        The coordinates the walkers move in.
+    sampler : emcee.EnsembleSampler
+        On a :class:`~valveid.identification.checkpoint.ChainBackend` of ``path``.
+    state : emcee.State
+        The walkers now (the start positions, or the last stored step).
+    check_every : int
+    moves : str
+    seed : int or None
+    fresh : bool
+        Whether the chain has no step yet (emcee then checks the start positions).
+    """
+
+    target: Any = field(repr=False)
+    path: Path
+    names: list[str]
+    scales: Scales
+    sampler: emcee.EnsembleSampler = field(repr=False)
+    state: emcee.State = field(repr=False)
+    check_every: int
+    moves: str
+    seed: int | None
+    fresh: bool
+    log_density: _Counted = field(repr=False)
+    before: checkpoint.RunState = field(repr=False)
+    failures0: int | None = field(repr=False)
+    t0: float = field(repr=False)
+
+    @property
+    def iteration(self) -> int:
+        """Steps in the chain."""
+        return int(self.sampler.iteration)
+
+    def totals(self) -> checkpoint.RunState:
+        """The run state over all sessions (counters of earlier sessions plus this one's)."""
+        fail = _failures(self.target)
+        before = self.before
+        n_fail = (
+            None
+            if (fail is None or self.failures0 is None or before.n_failures is None)
+            else before.n_failures + fail - self.failures0
+        )
+        return replace(
+            before,
+            n_evaluations=before.n_evaluations + self.log_density.evaluations,
+            n_failures=n_fail,
+            wall_s=before.wall_s + time.perf_counter() - self.t0,
+        )
+
+
+def _rng(rng: int | np.random.Generator | None) -> tuple[np.random.Generator, int | None]:
+    """A generator and the seed that reproduces it (``None`` for a given Generator)."""
+    if isinstance(rng, np.random.Generator):
+        return rng, None
+    if rng is None:
+        rng = int(np.random.SeedSequence().entropy % (2**63))
+    if isinstance(rng, bool) or not isinstance(rng, int | np.integer) or rng < 0:
+        raise ConfigError(
+            f"rng must be a non-negative int seed, a numpy Generator or None, got {rng!r}"
+        )
+    return np.random.default_rng(int(rng)), int(rng)
+
+
+def _moves(name: str) -> list[tuple[emcee.moves.Move, float]]:
+    """Fresh emcee moves for a name of :data:`MOVES`."""
+    if name not in MOVES:
+        raise ConfigError(f"unknown moves {name!r}; valid: {', '.join(MOVES)}")
+    return MOVES[name]()
+
+
+def _scales(target: Any, names: list[str], bounds: np.ndarray) -> Scales:
+    scales = getattr(target, "scales", None)
+    if scales is None:
+        return Scales.linear(len(names))
+    scales = scales if isinstance(scales, Scales) else Scales(tuple(scales))
+    if len(scales.kinds) != len(names):
+        raise ConfigError(f"target.scales has {len(scales.kinds)} entries for {len(names)} names")
+    scales.check_box(names, bounds)
+    return scales
+
+
+def start_chain(
     target: SamplingTarget,
-    start: np.ndarray | None,
-    scale: np.ndarray | None,
+    *,
+    path: str | Path,
+    start: np.ndarray,
+    scale: np.ndarray,
+    walkers: int = defaults.WALKERS,
+    check_every: int = defaults.CHECK_EVERY,
+    moves: str = defaults.MOVES,
+    rng: int | np.random.Generator | None = None,
+    overwrite: bool = False,
+    definition: str | None = None,
+) -> Chain:
+    """A new chain: walkers placed around ``start``, the checkpoint created at ``path``.
+
+    Parameters
+    ----------
+    target : SamplingTarget
+        See the module docstring.
+    path : str or pathlib.Path
+        The checkpoint to create.
+    start : numpy.ndarray
+        Centre of the initial walkers, shape ``(k,)`` (the least-squares estimate), inside the
+        bounds.
+    scale : numpy.ndarray
+        Spread of the initial walkers, shape ``(k,)`` (e.g. the least-squares standard
+        errors): walkers start at ``start + scale * N(0, 1)`` (in the target's coordinates),
+        reflected into the box and redrawn where the log posterior is ``-inf``.
+    walkers : int
+        Even and at least ``2 k``.
+    check_every : int
+        Steps between convergence checks (and snapshots).
+    moves : str
+        Proposal moves, a key of :data:`MOVES`.
+    rng : int, numpy.random.Generator or None
+        Seeds the initial walkers and emcee's generator; the same seed gives the same chain.
+        ``None`` draws a fresh seed, recorded with the chain.
+    overwrite : bool
+        Replace an existing chain at ``path`` (otherwise that is an error, so hours of
+        sampling are not lost by a repeated command).
+    definition : str, optional
+        Opaque text stored with the chain so a later process can rebuild the problem (the fit
+        result JSON).
+
+    Returns
+    -------
+    Chain
+
+    Raises
+    ------
+    ConfigError
+        For invalid options, a target that does not follow the protocol, walkers that cannot
+        be placed where the posterior is finite, or an existing chain without ``overwrite``.
+    """
+    t0 = time.perf_counter()
+    names, bounds = _check_target(target)
+    k = len(names)
+    path = Path(path)
+    snap = checkpoint.snapshot_path(path)
+    if (path.exists() or snap.exists()) and not overwrite:
+        raise ConfigError(
+            f"{path} already exists; pass resume=True to continue that chain or "
+            "overwrite=True to replace it"
+        )
+    scales = _scales(target, names, bounds)
+    walkers = int(walkers)
+    proposal = _moves(moves)
+    _check_counts(k, walkers, check_every)
+    start, scale = _check_start(names, bounds, start, scale)
+    generator, seed = _rng(rng)
+    fn = _Counted(target, k, scales)
+    failures0 = _failures(target)
+    coords, lp = _initial_walkers(
+        fn,
+        scales.to_internal(start),
+        scales.spread(start, scale),
+        scales.box(bounds),
+        walkers,
+        generator,
+    )
+    for p in (path, snap):  # now the chain can start
+        p.unlink(missing_ok=True)
+    emcee_state = np.random.RandomState(
+        int(generator.integers(0, 2**32, dtype=np.uint64))
+    ).get_state()
+    backend = checkpoint.ChainBackend(path)
+    sampler = emcee.EnsembleSampler(walkers, k, fn, vectorize=True, backend=backend, moves=proposal)
+    sampler.random_state = emcee_state  # emcee's setter swallows errors: verify
+    if not _same_random_state(sampler.random_state, emcee_state):
+        raise RuntimeError("could not seed emcee's random number generator")
+    with backend.open("a") as f:
+        checkpoint.write_header(
+            f,
+            names=names,
+            bounds=bounds,
+            scales=scales,
+            seed=seed,
+            check_every=check_every,
+            moves=moves,
+            definition=definition,
+            initial_coords=coords,
+        )
+    return Chain(
+        target=target,
+        path=path,
+        names=names,
+        scales=scales,
+        sampler=sampler,
+        state=emcee.State(coords, log_prob=lp, random_state=emcee_state),
+        check_every=int(check_every),
+        moves=moves,
+        seed=seed,
+        fresh=True,
+        log_density=fn,
+        before=checkpoint.RunState(n_failures=None if failures0 is None else 0),
+        failures0=failures0,
+        t0=t0,
+    )
+
+
+def reopen_chain(
+    target: SamplingTarget,
     *,
     path: str | Path,
     walkers: int | None = None,
-    max_steps: int = 20000,
-    check_every: int = 200,
     moves: str | None = None,
-    seed: int | np.random.Generator | None = None,
+    definition: str | None = None,
+) -> Chain:
+    """A chain continued from its checkpoint at its last finished step, exactly.
+
+    Parameters
+    ----------
+    target : SamplingTarget
+        The target the chain was sampled from (same names and scales).
+    path : str or pathlib.Path
+        The checkpoint; if it is unreadable, its snapshot replaces it (with a warning).
+    walkers, moves : optional
+        If given, they must equal the stored ones.
+    definition : str, optional
+        Must match the stored text, if any; stored if the file has none.
+
+    Returns
+    -------
+    Chain
+
+    Raises
+    ------
+    ConfigError
+        If the file does not match the target or the options, or holds no finished step.
+    MissingFileError, InputFileError
+        If there is no checkpoint, or neither it nor its snapshot can be read.
+    """
+    t0 = time.perf_counter()
+    names, bounds = _check_target(target)
+    k = len(names)
+    path = Path(path)
+    stored = checkpoint.read_header(path)
+    if stored.fallback is not None:
+        logger.warning(
+            "%s is unreadable (%s); resuming from the snapshot %s of the last check",
+            path,
+            stored.fallback,
+            stored.path,
+        )
+        checkpoint.restore_snapshot(path)
+    if list(stored.names) != names:
+        raise ConfigError(f"{path} holds a chain of {list(stored.names)}, the target has {names}")
+    scales = _scales(target, names, bounds)
+    if scales != stored.scales:
+        raise ConfigError(
+            f"{path} was sampled with scales {list(stored.scales.kinds)}, the target has "
+            f"{list(scales.kinds)}"
+        )
+    if walkers is not None and stored.walkers != walkers:
+        raise ConfigError(f"{path} was sampled with walkers={stored.walkers}, not {walkers}")
+    if moves is not None and moves != stored.moves:
+        raise ConfigError(f"{path} was sampled with moves={stored.moves!r}, not {moves!r}")
+    _check_counts(k, stored.walkers, stored.check_every)
+    if stored.definition is not None and definition is not None:
+        if stored.definition != definition:
+            raise ConfigError(
+                f"definition differs from the one stored in {path}; resume with the same "
+                "fit result, or start a new chain"
+            )
+    if stored.iteration == 0:
+        raise ConfigError(f"{path} holds no finished step; start again without resume")
+    fn = _Counted(target, k, scales)
+    failures0 = _failures(target)
+    backend = checkpoint.ChainBackend(path)
+    with backend.open("a") as f:
+        if definition is not None and stored.definition is None:
+            checkpoint.write_definition(f, definition)
+        checkpoint.recount_accepted(f, stored.iteration)
+    sampler = emcee.EnsembleSampler(
+        stored.walkers, k, fn, vectorize=True, backend=backend, moves=_moves(stored.moves)
+    )  # restores emcee's generator from the last stored step
+    if sampler.iteration != stored.iteration:
+        raise InputFileError(str(path), "the chain changed while it was being reopened")
+    state = backend.get_last_sample()
+    if not _same_random_state(sampler.random_state, state.random_state):
+        raise InputFileError(str(path), "could not restore the stored random state")
+    logger.info("resuming %s at step %d", path, stored.iteration)
+    return Chain(
+        target=target,
+        path=path,
+        names=names,
+        scales=scales,
+        sampler=sampler,
+        state=state,
+        check_every=stored.check_every,
+        moves=stored.moves,
+        seed=stored.seed,
+        fresh=False,
+        log_density=fn,
+        before=stored.run,
+        failures0=failures0,
+        t0=t0,
+    )
+
+
+def run_until_converged(
+    chain: Chain, *, max_steps: int = defaults.MAX_STEPS, progress: bool = False
+) -> SamplingResult:
+    """Take steps until the chain has converged or holds ``max_steps`` steps.
+
+    Convergence is checked, and the checkpoint snapshotted, every ``chain.check_every`` steps
+    (counted from the start of the chain). The snapshot is removed and the file compacted
+    when the call returns.
+
+    Parameters
+    ----------
+    chain : Chain
+        From :func:`start_chain` or :func:`reopen_chain`.
+    max_steps : int
+        Total steps of the chain (counting steps of earlier sessions).
+    progress : bool
+        Show a tqdm progress bar on stderr.
+
+    Returns
+    -------
+    SamplingResult
+    """
+    if isinstance(max_steps, bool) or not isinstance(max_steps, int | np.integer) or max_steps < 1:
+        raise ConfigError(f"max_steps must be >= 1, got {max_steps!r}")
+    sampler, check_every, path = chain.sampler, chain.check_every, chain.path
+    it = chain.iteration
+    tau: np.ndarray | None = None
+    tau_previous: np.ndarray | None = None
+    converged = False
+    message = ""
+    if it > 0:
+        stored = sampler.get_chain()
+        boundary = (it // check_every) * check_every
+        if boundary == it:
+            tau = diag.integrated_autocorr_time(stored)
+            before = it - check_every
+            tau_previous = diag.integrated_autocorr_time(stored[:before]) if before > 0 else None
+            converged, message = _verdict(it, tau, tau_previous, max_steps)
+            tau_previous = tau
+        elif boundary > 0:
+            tau_previous = diag.integrated_autocorr_time(stored[:boundary])
+    checkpoint.write_snapshot(path)
+
+    with tqdm(
+        total=max_steps,
+        initial=min(it, max_steps),
+        file=sys.stderr,
+        disable=not progress,
+        desc="MCMC",
+        unit="step",
+        dynamic_ncols=True,
+    ) as bar:
+        while not converged and it < max_steps:
+            n = min(check_every - it % check_every, max_steps - it)
+            for now in sampler.sample(
+                chain.state, iterations=n, progress=False, skip_initial_state_check=not chain.fresh
+            ):
+                chain.state = now
+                bar.update(1)
+            chain.fresh = False
+            it = sampler.iteration
+            # = sampler.get_autocorr_time(tol=0); the same function recomputes tau_previous
+            # from the stored prefix on resume, so both paths decide identically
+            tau = diag.integrated_autocorr_time(sampler.get_chain())
+            converged, message = _verdict(it, tau, tau_previous, max_steps)
+            if it % check_every == 0:
+                tau_previous = tau
+            else:
+                converged = False  # only checks at multiples of check_every decide
+                message = _verdict(it, tau, None, max_steps)[1]
+            bar.set_postfix_str(f"max tau {np.max(tau):.1f}")
+            logger.info("step %d: tau=%s; %s", it, np.round(tau, 2).tolist(), message)
+            with chain.sampler.backend.open("a") as f:
+                checkpoint.write_run_state(
+                    f, replace(chain.totals(), converged=converged, message=message)
+                )
+            checkpoint.write_snapshot(path)
+
+    if not message:  # nothing left to sample (max_steps reached before this call)
+        tau = diag.integrated_autocorr_time(sampler.get_chain())
+        converged = False
+        message = _verdict(it, tau, None, max_steps)[1]
+    checkpoint.snapshot_path(path).unlink(missing_ok=True)
+    checkpoint.compact(path)
+
+    d = diag.chain_diagnostics(sampler.get_chain())
+    acc = np.asarray(sampler.acceptance_fraction, dtype=float)
+    fail_now = _failures(chain.target)
+    return SamplingResult(
+        names=tuple(chain.names),
+        path=path,
+        steps=int(it),
+        converged=bool(converged),
+        message=message,
+        acceptance_fraction=float(np.mean(acc)),
+        acceptance_per_walker=acc,
+        tau=d.tau,
+        ess=d.ess,
+        rhat=d.rhat,
+        burn_in=d.burn_in,
+        thin=d.thin,
+        n_failures=(
+            None if (fail_now is None or chain.failures0 is None) else fail_now - chain.failures0
+        ),
+        n_evaluations=chain.log_density.evaluations,
+        wall_s=time.perf_counter() - chain.t0,
+        seed=chain.seed,
+        moves=chain.moves,
+    )
+
+
+def run_mcmc(
+    target: SamplingTarget,
+    start: np.ndarray | None = None,
+    scale: np.ndarray | None = None,
+    *,
+    path: str | Path,
+    walkers: int | None = None,
+    max_steps: int = defaults.MAX_STEPS,
+    check_every: int = defaults.CHECK_EVERY,
+    moves: str | None = None,
+    rng: int | np.random.Generator | None = None,
     resume: bool = False,
     overwrite: bool = False,
     definition: str | None = None,
@@ -701,44 +800,41 @@ def sample(
 ) -> SamplingResult:
     """Sample a posterior with emcee until converged, checkpointing every step to HDF5.
 
+    :func:`start_chain` (or, with ``resume``, :func:`reopen_chain`), then
+    :func:`run_until_converged`.
+
     Parameters
     ----------
     target : SamplingTarget
         Object with ``names``, ``bounds`` ``(k, 2)`` and a batched ``log_posterior`` (see the
-        module docstring); optionally ``failures`` and ``evaluations`` counters.
-    start : numpy.ndarray or None
-        Centre of the initial walkers, shape ``(k,)`` (the least-squares estimate), inside the
-        bounds. Ignored (may be ``None``) when resuming.
-    scale : numpy.ndarray or None
-        Spread of the initial walkers, shape ``(k,)`` (e.g. the least-squares standard
-        errors): walkers start at ``start + scale * N(0, 1)``, reflected into the box and
-        redrawn where the log posterior is ``-inf``. Ignored (may be ``None``) when resuming.
+        module docstring).
+    start, scale : numpy.ndarray, optional
+        Centre and spread of the initial walkers (:func:`start_chain`); needed for a new chain,
+        ignored when resuming.
     path : str or pathlib.Path
         HDF5 checkpoint file, written at every step.
     walkers : int, optional
-        Number of walkers; even and at least ``2 k``. Default 32 for a new chain, the stored
-        number when resuming (a different number is an error).
-    max_steps : int, default 20000
+        Number of walkers; default :data:`valveid.defaults.WALKERS` for a new chain, the
+        stored number when resuming (a different number is an error).
+    max_steps : int
         Total steps of the chain (counting steps of earlier sessions when resuming).
-    check_every : int, default 200
+    check_every : int
         Steps between convergence checks (and snapshots). When resuming, the stored value is
         used.
     moves : str, optional
-        Proposal moves, a key of :data:`MOVES`; default :data:`DEFAULT_MOVES` for a new chain,
-        the stored moves when resuming (different moves are an error).
-    seed : int, numpy.random.Generator or None
-        Seeds the initial walkers and emcee's generator; the same seed gives the same chain.
-        ``None`` draws a fresh seed, reported in the result. Ignored when resuming: the stored
-        generator state continues.
-    resume : bool, default False
+        Proposal moves, a key of :data:`MOVES`; default :data:`valveid.defaults.MOVES` for a
+        new chain, the stored moves when resuming (different moves are an error).
+    rng : int, numpy.random.Generator or None
+        Seeds a new chain (:func:`start_chain`). Ignored when resuming: the stored generator
+        state continues.
+    resume : bool
         Continue the chain in ``path`` from its last finished step.
-    overwrite : bool, default False
-        Replace an existing chain at ``path`` when not resuming (otherwise that is an error,
-        so hours of sampling are not lost by a repeated command).
+    overwrite : bool
+        Replace an existing chain at ``path`` when not resuming.
     definition : str, optional
-        Opaque text stored with the chain so a later process can rebuild the problem (the fit
-        result JSON). When resuming it must match the stored text, if any.
-    progress : bool, default False
+        Opaque text stored with the chain (the fit result JSON); when resuming it must match
+        the stored text, if any.
+    progress : bool
         Show a tqdm progress bar on stderr.
 
     Returns
@@ -765,193 +861,28 @@ def sample(
     ...         return -0.5 * np.sum(theta**2, axis=1)
     >>> import tempfile
     >>> with tempfile.TemporaryDirectory() as d:
-    ...     res = sample(Normal(), np.zeros(2), np.ones(2), path=f"{d}/c.h5", walkers=8,
-    ...                  max_steps=100, check_every=50, seed=1)
+    ...     res = run_mcmc(Normal(), np.zeros(2), np.ones(2), path=f"{d}/c.h5", walkers=8,
+    ...                    max_steps=100, check_every=50, rng=1)
     >>> res.steps, res.converged
     (100, False)
     """
-    t0 = time.perf_counter()
-    names, bounds = _check_target(target)
-    k = len(names)
-    path = Path(path)
-    fn = _Counted(target, k)
-    failures0 = _failures(target)
-    snap = _snapshot_path(path)
-
+    if isinstance(max_steps, bool) or not isinstance(max_steps, int | np.integer) or max_steps < 1:
+        raise ConfigError(f"max_steps must be >= 1, got {max_steps!r}")
     if resume:
-        usable, _, damage = _locate(path)
-        if damage is not None:
-            logger.warning(
-                "%s is unreadable (%s); resuming from the snapshot %s of the last check",
-                path,
-                damage,
-                usable,
-            )
-            shutil.copyfile(usable, path)
-        stored = _read_stored(path)
-        if list(stored.names) != names:
-            raise ConfigError(
-                f"{path} holds a chain of {list(stored.names)}, the target has {names}"
-            )
-        if walkers is not None and stored.walkers != walkers:
-            raise ConfigError(f"{path} was sampled with walkers={stored.walkers}, not {walkers}")
-        walkers = stored.walkers
-        if moves is not None and moves != stored.moves:
-            raise ConfigError(f"{path} was sampled with moves={stored.moves!r}, not {moves!r}")
-        moves = stored.moves
-        _check_counts(k, walkers, max_steps, stored.check_every)
-        if stored.definition is not None and definition is not None:
-            if stored.definition != definition:
-                raise ConfigError(
-                    f"definition differs from the one stored in {path}; resume with the same "
-                    "fit result, or start a new chain"
-                )
-        if stored.iteration == 0:
-            raise ConfigError(f"{path} holds no finished step; start again without resume")
-        check_every = stored.check_every
-        seed_used = stored.seed
-        totals0 = (
-            int(stored.attrs.get("n_evaluations", 0)),
-            None
-            if int(stored.attrs.get("n_failures", -1)) < 0
-            else int(stored.attrs["n_failures"]),
-            float(stored.attrs.get("wall_s", 0.0)),
-        )
-        backend = _CheckpointBackend(str(path), name=CHAIN_GROUP)
-        with backend.open("a") as f:
-            if definition is not None and stored.definition is None:
-                _write_definition(f[META_GROUP], definition)
-            _recount_accepted(f, stored.iteration)
-        sampler = emcee.EnsembleSampler(
-            walkers, k, fn, vectorize=True, backend=backend, moves=_moves(moves)
-        )  # restores emcee's generator from the last stored step
-        if sampler.iteration != stored.iteration:
-            raise InputFileError(str(path), "the chain changed while it was being reopened")
-        state = backend.get_last_sample()
-        if not _same_random_state(sampler.random_state, state.random_state):
-            raise InputFileError(str(path), "could not restore the stored random state")
-        logger.info("resuming %s at step %d", path, stored.iteration)
+        chain = reopen_chain(target, path=path, walkers=walkers, moves=moves, definition=definition)
     else:
-        if (path.exists() or snap.exists()) and not overwrite:
-            raise ConfigError(
-                f"{path} already exists; pass resume=True to continue that chain or "
-                "overwrite=True to replace it"
-            )
-        walkers = DEFAULT_WALKERS if walkers is None else int(walkers)
-        moves = DEFAULT_MOVES if moves is None else moves
-        proposal = _moves(moves)
-        _check_counts(k, walkers, max_steps, check_every)
-        start, scale = _check_start(names, bounds, start, scale)
-        rng, seed_used = _rng(seed)
-        coords, lp = _initial_walkers(fn, start, scale, bounds, walkers, rng)
-        for p in (path, snap):  # now the chain can start
-            p.unlink(missing_ok=True)
-        emcee_state = np.random.RandomState(
-            int(rng.integers(0, 2**32, dtype=np.uint64))
-        ).get_state()
-        backend = _CheckpointBackend(str(path), name=CHAIN_GROUP)
-        sampler = emcee.EnsembleSampler(
-            walkers, k, fn, vectorize=True, backend=backend, moves=proposal
+        if start is None or scale is None:
+            raise ConfigError("start and scale are needed to start a new chain")
+        chain = start_chain(
+            target,
+            path=path,
+            start=start,
+            scale=scale,
+            walkers=defaults.WALKERS if walkers is None else walkers,
+            check_every=check_every,
+            moves=defaults.MOVES if moves is None else moves,
+            rng=rng,
+            overwrite=overwrite,
+            definition=definition,
         )
-        sampler.random_state = emcee_state  # emcee's setter swallows errors: verify
-        if not _same_random_state(sampler.random_state, emcee_state):
-            raise RuntimeError("could not seed emcee's random number generator")
-        with backend.open("a") as f:
-            _write_meta(f, names, bounds, seed_used, check_every, moves, definition)
-            f[META_GROUP].create_dataset("initial_coords", data=coords)
-        state = emcee.State(coords, log_prob=lp, random_state=emcee_state)
-        totals0 = (0, None if failures0 is None else 0, 0.0)
-
-    it = sampler.iteration
-    tau: np.ndarray | None = None
-    tau_previous: np.ndarray | None = None
-    converged = False
-    message = ""
-    if it > 0:
-        chain = sampler.get_chain()
-        boundary = (it // check_every) * check_every
-        if boundary == it:
-            tau = diag.integrated_autocorr_time(chain)
-            before = it - check_every
-            tau_previous = diag.integrated_autocorr_time(chain[:before]) if before > 0 else None
-            converged, message = _verdict(it, tau, tau_previous, max_steps)
-            tau_previous = tau
-        elif boundary > 0:
-            tau_previous = diag.integrated_autocorr_time(chain[:boundary])
-    _write_snapshot(path)
-
-    def totals() -> tuple[int, int | None, float]:
-        fail = _failures(target)
-        n_fail = (
-            None
-            if (fail is None or failures0 is None or totals0[1] is None)
-            else (totals0[1] + fail - failures0)
-        )
-        return (totals0[0] + fn.evaluations, n_fail, totals0[2] + time.perf_counter() - t0)
-
-    first = not resume
-    with tqdm(
-        total=max_steps,
-        initial=min(it, max_steps),
-        file=sys.stderr,
-        disable=not progress,
-        desc="MCMC",
-        unit="step",
-        dynamic_ncols=True,
-    ) as bar:
-        while not converged and it < max_steps:
-            n = min(check_every - it % check_every, max_steps - it)
-            for now in sampler.sample(
-                state, iterations=n, progress=False, skip_initial_state_check=not first
-            ):
-                state = now
-                bar.update(1)
-            first = False
-            it = sampler.iteration
-            # = sampler.get_autocorr_time(tol=0); the same function recomputes tau_previous
-            # from the stored prefix on resume, so both paths decide identically
-            tau = diag.integrated_autocorr_time(sampler.get_chain())
-            converged, message = _verdict(it, tau, tau_previous, max_steps)
-            if it % check_every == 0:
-                tau_previous = tau
-            else:
-                converged = False  # only checks at multiples of check_every decide
-                message = _verdict(it, tau, None, max_steps)[1]
-            bar.set_postfix_str(f"max tau {np.max(tau):.1f}")
-            logger.info("step %d: tau=%s; %s", it, np.round(tau, 2).tolist(), message)
-            with backend.open("a") as f:
-                _write_run_state(
-                    f[META_GROUP], converged=converged, message=message, totals=totals()
-                )
-            _write_snapshot(path)
-
-    if not message:  # nothing left to sample (max_steps reached before this call)
-        tau = diag.integrated_autocorr_time(sampler.get_chain())
-        converged = False
-        message = _verdict(it, tau, None, max_steps)[1]
-    snap.unlink(missing_ok=True)
-    _compact(path)
-
-    chain = sampler.get_chain()
-    d = diag.chain_diagnostics(chain)
-    acc = np.asarray(sampler.acceptance_fraction, dtype=float)
-    fail_now = _failures(target)
-    return SamplingResult(
-        names=tuple(names),
-        path=path,
-        steps=int(it),
-        converged=bool(converged),
-        message=message,
-        acceptance_fraction=float(np.mean(acc)),
-        acceptance_per_walker=acc,
-        tau=d.tau,
-        ess=d.ess,
-        rhat=d.rhat,
-        burn_in=d.burn_in,
-        thin=d.thin,
-        n_failures=None if (fail_now is None or failures0 is None) else fail_now - failures0,
-        n_evaluations=fn.evaluations,
-        wall_s=time.perf_counter() - t0,
-        seed=seed_used,
-        moves=moves,
-    )
+    return run_until_converged(chain, max_steps=max_steps, progress=progress)

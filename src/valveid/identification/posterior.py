@@ -1,36 +1,34 @@
 """Read a sampled posterior back from its HDF5 checkpoint.
 
-:meth:`Posterior.load` opens the file written by :func:`valveid.identification.mcmc.sample`
-(without locking it, so it is safe while a sampler is still writing; the snapshot from the
-last check is used if the main file is mid-write or damaged), discards burn-in, thins, and
-gives the flat samples, their log posterior, the stored ``definition`` text (the fit result
-JSON, from which the problem can be rebuilt) and the diagnostics. :meth:`Posterior.summary`
-gives quantiles per parameter; :meth:`Posterior.draws` gives parameter sets for
-posterior-predictive simulation.
+:meth:`Posterior.load` reads the checkpoint written by the sampler
+(:func:`valveid.identification.checkpoint.read`: safe while a sampler is still writing; the
+snapshot from the last check is used if the main file is mid-write or damaged), discards
+burn-in, thins, and gives the flat samples, their log posterior, the stored ``definition``
+text (the fit result JSON, from which the problem can be rebuilt) and the diagnostics.
+:meth:`Posterior.summary` gives quantiles per parameter; :meth:`Posterior.draws` gives
+parameter sets for posterior-predictive simulation.
 """
 
 from __future__ import annotations
 
 import json
 import logging
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import h5py
 import numpy as np
 import pandas as pd
 
 from valveid.errors import ConfigError, InputFileError
+from valveid.identification import checkpoint
 from valveid.identification import diagnostics as diag
-from valveid.identification.mcmc import CHAIN_GROUP, _locate, _Stored
 
 if TYPE_CHECKING:
     from valveid.identification.problem import Problem
     from valveid.identification.results import FitResult
 
-__all__ = ["Posterior", "read_chain"]
+__all__ = ["Posterior"]
 
 logger = logging.getLogger(__name__)
 
@@ -106,7 +104,7 @@ class Posterior:
         Parameters
         ----------
         path : str or pathlib.Path
-            The HDF5 file written by :func:`valveid.identification.mcmc.sample`.
+            The HDF5 checkpoint written by :func:`valveid.identification.mcmc.run_mcmc`.
         burn_in : int, optional
             Steps to discard; by default ``int(2 * max(tau))`` (at most half the chain).
         thin : int, optional
@@ -123,66 +121,50 @@ class Posterior:
         ConfigError
             If ``burn_in`` or ``thin`` are out of range.
         """
-        path = Path(path)
-        last: Exception | None = None
-        for _ in range(5):  # a writer in another process may be mid-step: try again
-            used, stored, damage = _locate(path, tries=10)
-            if damage is not None:
-                logger.info("%s is unreadable (%s); reading the snapshot %s", path, damage, used)
-            try:
-                return cls._read(used, stored, burn_in, thin)
-            except (OSError, KeyError) as exc:
-                last = exc
-                time.sleep(0.02)
-        raise InputFileError(str(path), f"cannot read the chain: {last}") from last
-
-    @classmethod
-    def _read(cls, path: Path, stored: _Stored, burn_in: int | None, thin: int | None) -> Posterior:
-        if stored.iteration == 0:
-            raise InputFileError(str(path), "the chain holds no finished step yet")
-        with h5py.File(path, "r", locking=False) as f:
-            g = f[CHAIN_GROUP]
-            chain = np.asarray(g["chain"][: stored.iteration], dtype=float)
-            log_prob = np.asarray(g["log_prob"][: stored.iteration], dtype=float)
-            accepted = np.asarray(g["accepted"][...], dtype=float)
-        d = diag.chain_diagnostics(chain)
+        stored = checkpoint.read(path)
+        header = stored.header
+        if header.fallback is not None:
+            logger.info(
+                "%s is unreadable (%s); reading the snapshot %s", path, header.fallback, header.path
+            )
+        if header.iteration == 0:
+            raise InputFileError(str(header.path), "the chain holds no finished step yet")
+        d = diag.chain_diagnostics(stored.coords)
         burn = d.burn_in if burn_in is None else int(burn_in)
         step = d.thin if thin is None else int(thin)
-        if not 0 <= burn < stored.iteration or step < 1:
+        if not 0 <= burn < header.iteration or step < 1:
             raise ConfigError(
-                f"need 0 <= burn_in < {stored.iteration} steps and thin >= 1, got "
+                f"need 0 <= burn_in < {header.iteration} steps and thin >= 1, got "
                 f"burn_in={burn}, thin={step}"
             )
-        kept = chain[burn::step]
         ess = (
             d.ess
             if burn_in is None
-            else diag.effective_sample_size(stored.walkers, stored.iteration - burn, d.tau)
+            else diag.effective_sample_size(header.walkers, header.iteration - burn, d.tau)
         )
-        attrs = stored.attrs
-        n_fail = int(attrs.get("n_failures", -1))
+        run = header.run
         return cls(
-            names=stored.names,
-            samples=kept.reshape(-1, stored.ndim),
-            log_prob=log_prob[burn::step].reshape(-1),
-            definition=stored.definition,
-            path=path,
-            steps=stored.iteration,
-            walkers=stored.walkers,
+            names=header.names,
+            samples=stored.values[burn::step].reshape(-1, header.ndim),
+            log_prob=stored.log_posterior[burn::step].reshape(-1),
+            definition=header.definition,
+            path=header.path,
+            steps=header.iteration,
+            walkers=header.walkers,
             burn_in=burn,
             thin=step,
             tau=d.tau,
             ess=ess,
             rhat=d.rhat,
-            acceptance_fraction=float(np.mean(accepted / stored.iteration)),
-            converged=bool(attrs.get("converged", False)),
-            message=str(attrs.get("message", "")),
-            bounds=stored.bounds,
-            seed=stored.seed,
+            acceptance_fraction=float(np.mean(stored.accepted / header.iteration)),
+            converged=run.converged,
+            message=run.message,
+            bounds=header.bounds,
+            seed=header.seed,
             run={
-                "n_evaluations": int(attrs.get("n_evaluations", 0)),
-                "n_failures": None if n_fail < 0 else n_fail,
-                "wall_s": float(attrs.get("wall_s", 0.0)),
+                "n_evaluations": run.n_evaluations,
+                "n_failures": run.n_failures,
+                "wall_s": run.wall_s,
             },
         )
 
@@ -260,7 +242,7 @@ class Posterior:
         return self.fit_result().problem(Path(self.path).resolve().parent)
 
     def draws(
-        self, n: int, seed: int | np.random.Generator | None = None, *, replace: bool = False
+        self, n: int, *, rng: int | np.random.Generator | None = None, replace: bool = False
     ) -> np.ndarray:
         """Random posterior samples for posterior-predictive simulation.
 
@@ -268,8 +250,8 @@ class Posterior:
         ----------
         n : int
             Number of parameter sets.
-        seed : int, numpy.random.Generator or None
-            Seed of the selection; the same seed gives the same draws.
+        rng : int, numpy.random.Generator or None
+            Seed (or generator) of the selection; the same seed gives the same draws.
         replace : bool, default False
             Draw with replacement (needed when ``n`` exceeds the number of samples).
 
@@ -289,44 +271,8 @@ class Posterior:
                 f"cannot draw {n} of {m} posterior samples without replacement; pass "
                 "replace=True or sample a longer chain"
             )
-        rng = np.random.default_rng(seed)
+        rng = np.random.default_rng(rng)
         return self.samples[rng.choice(m, size=n, replace=replace)].copy()
-
-
-def read_chain(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """The whole stored chain, burn-in included, without locking the file.
-
-    Safe while a sampler in another process writes the file (an emcee ``HDFBackend`` opened
-    for reading takes an HDF5 lock the writer must wait for); uses the snapshot from the last
-    check if the main file stays unreadable.
-
-    Parameters
-    ----------
-    path : str or pathlib.Path
-        The HDF5 checkpoint.
-
-    Returns
-    -------
-    chain : numpy.ndarray
-        Shape ``(steps, walkers, k)``.
-    log_prob : numpy.ndarray
-        Shape ``(steps, walkers)``.
-    """
-    path = Path(path)
-    last: Exception | None = None
-    for _ in range(5):
-        used, stored, _ = _locate(path, tries=10)
-        try:
-            with h5py.File(used, "r", locking=False) as f:
-                g = f[CHAIN_GROUP]
-                n = stored.iteration
-                return np.asarray(g["chain"][:n], dtype=float), np.asarray(
-                    g["log_prob"][:n], dtype=float
-                )
-        except (OSError, KeyError) as exc:
-            last = exc
-            time.sleep(0.02)
-    raise InputFileError(str(path), f"cannot read the chain: {last}") from last
 
 
 def _num(v: float) -> float | None:

@@ -20,7 +20,8 @@ import numpy as np
 import pandas as pd
 
 import valveid
-from valveid.identification.posterior import Posterior, read_chain
+from valveid.identification import checkpoint
+from valveid.identification.posterior import Posterior
 from valveid.identification.predict import Prediction, predict, predict_sweep
 from valveid.parameters import REGISTRY
 
@@ -136,7 +137,7 @@ def build_report_data(
     problem = post.problem()
     names = list(post.names)
     rng = np.random.default_rng(seed)
-    draws = post.draws(min(n_draws, len(post.samples)), rng)
+    draws = post.draws(min(n_draws, len(post.samples)), rng=rng)
     median = np.median(post.samples, axis=0)
     vt = problem.valvetrain
     fixed = dict(problem.fixed)
@@ -223,7 +224,7 @@ def build_report_data(
         summary=summary,
         names=names,
         samples=post.samples,
-        chain=read_chain(path)[0],
+        chain=checkpoint.read_chain(path)[0],
         burn_in=post.burn_in,
         records=views,
         kinematics=vt.kinematics(),

@@ -20,7 +20,7 @@ from tqdm import tqdm
 from valveid.errors import ConfigError
 from valveid.identification.fit_file import FitConfig
 from valveid.identification.least_squares import fit as least_squares_fit
-from valveid.identification.mcmc import SamplingResult, sample
+from valveid.identification.mcmc import SamplingResult, run_mcmc
 from valveid.identification.problem import Problem
 from valveid.identification.results import FitResult
 from valveid.io.records import Record, read_record
@@ -124,7 +124,7 @@ def sample_from_fit(
     problem = fitted.for_sampling(start)
     definition: dict[str, Any] = fit.to_dict()
     definition["problem"] = problem.to_dict(Path(out_path).resolve().parent)
-    return sample(
+    return run_mcmc(
         problem,
         None if resume else start,
         None if resume else scale,
@@ -133,7 +133,7 @@ def sample_from_fit(
         max_steps=max_steps,
         check_every=check_every,
         moves=moves,
-        seed=seed,
+        rng=seed,
         resume=resume,
         overwrite=overwrite,
         definition=json.dumps(definition),

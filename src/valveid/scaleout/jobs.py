@@ -343,7 +343,7 @@ def _sweep_chunk(
 
     post = Posterior.load(posterior)
     problem = post.problem()
-    draws = post.draws(min(n_draws, len(post.samples)), seed)
+    draws = post.draws(min(n_draws, len(post.samples)), rng=seed)
     mine = np.array_split(np.arange(len(draws)), n_chunks)[chunk]
     sets = physical_sets(post.names, draws[mine], problem.fixed)
     vt = problem.valvetrain

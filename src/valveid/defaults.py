@@ -1,0 +1,42 @@
+"""Default settings of the library and the command line: one place for each.
+
+The functions that use a setting take its default from here, the identification config file
+(:mod:`valveid.identification.fit_file`) leaves out what it does not set, and ``valveid
+--help`` shows these values (``%(default)s``). Plain constants, so that building the command
+line does not import the solvers.
+"""
+
+from __future__ import annotations
+
+#: Least-squares starts: the valve train's own values, then Latin-hypercube points.
+STARTS = 8
+#: Seed of a fit, a chain and the draws of a prediction when the user gives none on the command
+#: line or in a config file (the library's algorithm functions take ``rng=None``: fresh entropy).
+SEED = 0
+#: Whether ``valveid fit`` and :func:`valveid.fit` compute profile likelihoods.
+PROFILE = True
+
+#: MCMC walkers of a new chain.
+WALKERS = 32
+#: MCMC step limit of a chain (all sessions together); the chain stops earlier once converged.
+MAX_STEPS = 20_000
+#: Steps between two convergence checks (and snapshots of the checkpoint).
+CHECK_EVERY = 200
+#: Names of the MCMC proposal moves (:data:`valveid.identification.mcmc.MOVES`).
+MOVE_NAMES = ("de", "stretch")
+#: Proposal moves of a new chain.
+MOVES = "de"
+
+#: Posterior draws re-simulated by ``valveid predict`` and a posterior-predictive sweep.
+PREDICT_DRAWS = 100
+#: Posterior draws re-simulated for the bands and derived quantities of a report.
+REPORT_DRAWS = 64
+#: Of those, the draws whose no-follow speed a report's sweep finds (each needs a bisection).
+REPORT_SWEEP_DRAWS = 32
+#: Posterior samples replicated for the posterior-predictive group of an ArviZ export.
+PREDICTIVE_DRAWS = 400
+
+#: Cam-angle step of simulated and predicted output tables, degrees.
+OUTPUT_STEP_DEG = 0.5
+#: Camshaft-speed resolution of a no-follow speed found by bisection, rev/min.
+RESOLUTION_RPM = 10.0
