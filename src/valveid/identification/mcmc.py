@@ -357,8 +357,6 @@ def _verdict(
     )
 
 
-
-
 @dataclass(eq=False)
 class Chain:
     """A chain ready to take steps: emcee's sampler on its checkpoint and its current state.
