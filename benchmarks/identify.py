@@ -35,9 +35,9 @@ from pathlib import Path
 import numpy as np
 
 import valveid
-from valveid.identification.least_squares import fit
+from valveid.identification.least_squares import minimize
 from valveid.identification.problem import Problem
-from valveid.identification.workflow import sample_fit
+from valveid.pipeline import sample
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEEDS = ("1600", "2400", "3000")
@@ -97,7 +97,7 @@ def main() -> None:
     like_s = _likelihood_s(problem, batch, repeats)
 
     start = time.perf_counter()
-    result = fit(problem, starts=2 if args.quick else 8, seed=1, profile=False)
+    result = minimize(problem, starts=2 if args.quick else 8, rng=1, profile=False)
     fit_s = time.perf_counter() - start
     theta = np.array([result.values[n] for n in problem.names])
     sampling = problem.for_sampling(theta)
@@ -106,14 +106,14 @@ def main() -> None:
     work = Path(tempfile.mkdtemp(prefix="valveid-bench-"))
     result.to_json(work / "fit.json")
     start = time.perf_counter()
-    sampled = sample_fit(
+    sampled = sample(
         work / "fit.json",
         work / "post.h5",
         walkers=args.walkers,
         max_steps=200 if args.quick else args.max_steps,
         check_every=100 if args.quick else 200,
         moves=args.moves,
-        seed=1,
+        rng=1,
     )
     sample_s = time.perf_counter() - start
     n_eval = sampled.n_evaluations

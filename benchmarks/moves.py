@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 import valveid
-from valveid.identification.least_squares import fit
+from valveid.identification.least_squares import minimize
 from valveid.identification.mcmc import MOVES, run_mcmc
 from valveid.identification.problem import Problem
 from valveid.io.atomic import atomic_write_text
@@ -57,7 +57,7 @@ def _stand_in() -> tuple[TruncatedGaussian, np.ndarray]:
     folder = ROOT / "datasets" / "model_synthetic_B"
     records = [valveid.read_record(folder / f"rec_{s}.csv") for s in SPEEDS]
     problem = Problem(records, valveid.Valvetrain.default(), free=FREE)
-    result = fit(problem, starts=8, seed=1, profile=False)
+    result = minimize(problem, starts=8, rng=1, profile=False)
     mean = np.array([result.values[n] for n in FREE])
     se = np.array([result.stderr[n] for n in FREE])
     cov = np.asarray(result.correlation, dtype=float) * np.outer(se, se)

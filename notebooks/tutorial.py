@@ -6,7 +6,7 @@
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
-#       jupytext_version: 1.19.7
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3
 #     language: python
@@ -35,7 +35,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import valveid
-from valveid.identification.least_squares import fit
+from valveid.identification.least_squares import minimize
 from valveid.identification.problem import Problem
 
 QUICK = os.environ.get("VALVEID_TUTORIAL_QUICK") == "1"
@@ -87,23 +87,22 @@ records = [
 if QUICK:
     records = records[1:3]
 problem = Problem(records, vt, free=["alpha", "beta", "c_cam"])
-result = fit(problem, starts=2 if QUICK else 6, seed=1, profile=not QUICK)
+result = minimize(problem, starts=2 if QUICK else 6, rng=1, profile=not QUICK)
 print(result.to_pandas())
 fit_path = WORK / "fit.json"
 result.to_json(fit_path)
 
 # %%
 from valveid.identification.posterior import Posterior  # noqa: E402
-from valveid.identification.workflow import sample_fit  # noqa: E402
 
 post_path = WORK / "posterior.h5"
-sampled = sample_fit(
+sampled = valveid.sample(
     fit_path,
     post_path,
     walkers=8 if QUICK else 24,
     max_steps=60 if QUICK else 3000,
     check_every=30 if QUICK else 200,
-    seed=1,
+    rng=1,
 )
 print(sampled.message)
 posterior = Posterior.load(post_path)
@@ -114,19 +113,17 @@ print(posterior.summary_frame()[["median", "q05", "q95", "ess", "rhat"]])
 
 # %%
 from valveid.identification.predict import predict  # noqa: E402
-from valveid.identification.report_data import build_report_data  # noqa: E402
-from valveid.reporting.report import write_report  # noqa: E402
 
 draws = posterior.draws(min(8 if QUICK else 64, len(posterior.samples)), rng=2)
 pred = predict(vt, posterior.names, draws, 3200.0, noise=result.noise_sigma)
 print(pred.derived_summary())
-data = build_report_data(
+paths = valveid.report(
     post_path,
-    n_draws=6 if QUICK else 48,
+    WORK / "report",
+    draws=6 if QUICK else 48,
     sweep_draws=3 if QUICK else 16,
     sweep_speeds_cam_rpm=np.array([3000.0, 3600.0]) if QUICK else None,
 )
-paths = write_report(data, WORK / "report")
 print("report:", paths["html"])
 
 # %% [markdown]

@@ -76,24 +76,21 @@ def _add_fit(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_fit(args: argparse.Namespace) -> int:
-    from valveid.identification.fit_file import FitConfig, read_fit_config
-    from valveid.identification.workflow import build_problem, run_fit
+    from valveid import pipeline
 
     check_writable(args.output, "fit result")
-    config = read_fit_config(args.config) if args.config else FitConfig()
-    problem = build_problem(
+    result = pipeline.fit(
         args.records,
-        load_valvetrain(args),
-        config,
+        valvetrain=load_valvetrain(args),
+        config=args.config,
         free=_names(args.free),
         nuisance=True if args.nuisance else None,
         fixed=parse_overrides(args.overrides),
-    )
-    starts = args.starts if args.starts is not None else (config.starts or 8)
-    seed = args.seed if args.seed is not None else (config.seed or 0)
-    profile = not args.no_profile and (config.profile is not False)
-    result = run_fit(
-        problem, args.output, starts=starts, seed=seed, profile=profile, progress=progress_enabled()
+        starts=args.starts,
+        rng=args.seed,
+        profile=False if args.no_profile else None,
+        output=args.output,
+        progress=progress_enabled(),
     )
     rows = [
         [
@@ -147,10 +144,8 @@ def _add_fit_many(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_fit_many(args: argparse.Namespace) -> int:
-    from valveid.identification.fit_file import FitConfig, read_fit_config
     from valveid.scaleout import fit_many, group_records
 
-    config = read_fit_config(args.config) if args.config else FitConfig()
     groups = group_records(args.folder, by=args.group_by)
     with executor_from_args(args) as executor:
         results = fit_many(
@@ -159,10 +154,10 @@ def _run_fit_many(args: argparse.Namespace) -> int:
             valvetrain_file=args.valvetrain,
             cam_file=args.cam,
             free=_names(args.free),
-            starts=args.starts if args.starts is not None else (config.starts or 8),
-            seed=args.seed if args.seed is not None else (config.seed or 0),
+            starts=args.starts,
+            rng=args.seed,
             nuisance=True if args.nuisance else None,
-            profile=not args.no_profile and config.profile is not False,
+            profile=False if args.no_profile else None,
             config_file=args.config,
             fixed=parse_overrides(args.overrides),
             executor=executor,
@@ -189,12 +184,14 @@ def _run_fit_many(args: argparse.Namespace) -> int:
 
 def _add_sample(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("fit", type=Path, metavar="FIT.json", help="result of valveid fit")
+    parser.add_argument(
+        "--config", type=Path, help="identification config TOML whose [sample] section applies"
+    )
     parser.add_argument("--walkers", type=int, help="ensemble walkers (default 32, >= 2k)")
-    parser.add_argument("--max-steps", type=int, default=20000, help="step limit (default 20000)")
+    parser.add_argument("--max-steps", type=int, help="step limit (default 20000)")
     parser.add_argument(
         "--check-every",
         type=int,
-        default=200,
         help="steps between convergence checks and snapshots (default 200)",
     )
     parser.add_argument(
@@ -202,7 +199,7 @@ def _add_sample(parser: argparse.ArgumentParser) -> None:
         help="proposal moves: de (default; differential evolution with snooker updates) or "
         "stretch (emcee's default); a resumed chain keeps its own",
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the chain (default 0)")
+    parser.add_argument("--seed", type=int, help="seed of the chain (default 0)")
     parser.add_argument(
         "--resume", action="store_true", help="continue an interrupted chain in the output file"
     )
@@ -211,16 +208,17 @@ def _add_sample(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_sample(args: argparse.Namespace) -> int:
-    from valveid.identification.workflow import sample_fit
+    from valveid import pipeline
 
-    res = sample_fit(
+    res = pipeline.sample(
         args.fit,
         args.output,
+        config=args.config,
         walkers=args.walkers,
         max_steps=args.max_steps,
         check_every=args.check_every,
         moves=args.moves,
-        seed=args.seed,
+        rng=args.seed,
         resume=args.resume,
         overwrite=args.overwrite,
         progress=progress_enabled(),
@@ -303,7 +301,7 @@ def _run_predict(args: argparse.Namespace) -> int:
                     [args.posterior],
                     speeds,
                     draws=args.draws,
-                    seed=args.seed,
+                    rng=args.seed,
                     executor=executor,
                     chunks=args.chunks or max(1, executor.workers),
                 )[0]
@@ -360,11 +358,9 @@ def _add_report(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_report(args: argparse.Namespace) -> int:
-    from valveid.identification.report_data import build_report_data
-    from valveid.reporting.report import write_report
+    from valveid import pipeline
 
-    data = build_report_data(args.posterior, n_draws=args.draws, seed=args.seed)
-    paths = write_report(data, args.output)
+    paths = pipeline.report(args.posterior, args.output, draws=args.draws, rng=args.seed)
     print(f"report -> {paths['html']} and {paths['pdf']}")
     return 0
 
@@ -384,7 +380,7 @@ def _add_demo(parser: argparse.ArgumentParser) -> None:
 def _run_demo(args: argparse.Namespace) -> int:
     import sys
 
-    from valveid.identification.workflow import run_demo
+    from valveid.pipeline import run_demo
 
     paths = run_demo(
         args.output,
@@ -469,15 +465,13 @@ def _run_export(args: argparse.Namespace) -> int:
         fit = FitResult.from_json(args.source)
         table, document = fit.to_pandas().reset_index(), fit.to_dict()
     else:
+        from valveid import pipeline
         from valveid.identification.posterior import Posterior
-        from valveid.io.arviz_export import from_posterior, write_netcdf
 
         post = Posterior.load(args.source)
         if args.arviz:
-            predictive, observed = _posterior_predictive(post, args.predictive_draws, args.seed)
-            write_netcdf(
-                from_posterior(post, posterior_predictive=predictive, observed=observed),
-                args.arviz,
+            pipeline.export_arviz(
+                args.source, args.arviz, predictive_draws=args.predictive_draws, rng=args.seed
             )
         table, document = post.summary_frame().reset_index(), post.summary()
     if args.json:
@@ -486,31 +480,6 @@ def _run_export(args: argparse.Namespace) -> int:
         write_csv(args.csv, table, "parameter table")
     print(f"exported {args.source}")
     return 0
-
-
-def _posterior_predictive(post, draws: int, seed: int) -> tuple[dict | None, dict | None]:
-    """Replicated records (model plus measurement noise) for the last steps of every walker."""
-
-    if draws <= 0:
-        return None, None
-    fit = post.fit_result()
-    problem = post.problem()
-    chain = post.samples.reshape(-1, post.walkers, len(post.names))
-    steps = max(1, min(chain.shape[0], draws // post.walkers))
-    rng = np.random.default_rng(seed)
-    predictive, observed = {}, {}
-    for i, rec in enumerate(problem.records):
-        for ch, values in rec.channels.items():
-            key = f"{ch}_r{i}"
-            observed[key] = np.asarray(values)
-            predictive[key] = np.empty((steps, post.walkers, values.size))
-        for s in range(steps):
-            for w in range(post.walkers):
-                model = problem.predict(chain[-steps + s, w], i)
-                for ch in rec.channels:
-                    noise = rng.normal(0.0, fit.noise_sigma.get(ch, 0.0), model[ch].size)
-                    predictive[f"{ch}_r{i}"][s, w] = model[ch] + noise
-    return predictive, observed
 
 
 IDENTIFY_COMMANDS: tuple[Command, ...] = (

@@ -13,10 +13,11 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from valveid.identification.least_squares import fit
+from valveid.identification.least_squares import minimize
 from valveid.identification.posterior import Posterior
 from valveid.identification.problem import Problem
 from valveid.io.records import make_record
+from valveid.pipeline import sample
 
 TRUTH = {"alpha": 0.6, "beta": 0.4, "c_cam": 250.0}
 SIGMA = {"valve_lift_mm": 0.003, "tappet_disp_mm": 0.001}
@@ -39,8 +40,8 @@ def _records(vt, seed: int, step: float = 2.0):
 
 def _intervals(vt, seed: int, path, *, steps: int) -> dict[str, tuple[float, float]]:
     problem = Problem(_records(vt, seed), vt, free=FREE, noise=SIGMA)
-    result = fit(problem, starts=2, seed=seed, profile=False)
-    result.sample(path, walkers=12, max_steps=steps, check_every=100, seed=seed)
+    result = minimize(problem, starts=2, rng=seed, profile=False)
+    sample(result, path, walkers=12, max_steps=steps, check_every=100, rng=seed)
     summary = Posterior.load(path).summary()["parameters"]
     return {n: (summary[n]["q05"], summary[n]["q95"]) for n in FREE}
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from valveid.errors import ConfigError
-from valveid.identification.least_squares import fit, start_points
+from valveid.identification.least_squares import minimize, start_points
 from valveid.identification.problem import Problem
 from valveid.identification.results import FitResult
 from valveid.io.records import make_record
@@ -45,7 +45,7 @@ def fitted(default_vt):
     """5 free parameters, 3 speeds, 1 deg records, noise estimated; 3 starts."""
     records = noisy_records(default_vt, SPEEDS, 1.0, seed=11)
     problem = Problem(records, default_vt)  # default free names, noise to be estimated
-    return problem, fit(problem, starts=3, seed=5)
+    return problem, minimize(problem, starts=3, rng=5)
 
 
 def test_recovers_the_truth_within_three_standard_errors(fitted):
@@ -139,7 +139,7 @@ def test_parameter_without_effect_is_not_identifiable(default_vt):
     # check the premise numerically: the whole box changes chi-square by far less than 1
     chi2 = problem.chi_square(np.array([[0.6, 0.0], [0.6, 1000.0]]))
     assert abs(chi2[0] - chi2[1]) < 0.5
-    result = fit(problem, starts=1, seed=0, profile=True, profile_points=5)
+    result = minimize(problem, starts=1, rng=0, profile=True, profile_points=5)
     assert result.verdicts["alpha"] == "identifiable"
     assert result.verdicts["c_tappet"] == "not identifiable"
     profile = result.identifiability["c_tappet"]["profile"]
@@ -164,9 +164,9 @@ def test_bad_options_are_rejected(default_vt):
     records = noisy_records(default_vt, (1500.0,), 6.0, seed=1)
     problem = Problem(records, default_vt, free=["alpha"], noise=SIGMA)
     with pytest.raises(ConfigError, match="valid: least_squares"):
-        fit(problem, method="bfgs")
+        minimize(problem, method="bfgs")
     with pytest.raises(ConfigError, match="starts must be at least 1"):
-        fit(problem, starts=0)
+        minimize(problem, starts=0)
 
 
 def test_result_json_refers_to_record_files_relative_to_itself(default_vt, tmp_path):
@@ -183,7 +183,7 @@ def test_result_json_refers_to_record_files_relative_to_itself(default_vt, tmp_p
         fixed={k: v for k, v in TRUTH.items() if k != "alpha"},
         noise=SIGMA,
     )
-    result = fit(problem, starts=1, seed=0)
+    result = minimize(problem, starts=1, rng=0)
     result.to_json(work / "out" / "fit.json")
     assert json.loads((work / "out" / "fit.json").read_text())["problem"]["records"] == [
         {"path": "../data/r.csv"}
@@ -211,7 +211,7 @@ def test_phase_and_offset_nuisance_are_recovered(default_vt):
         nuisance=True,
         noise={"valve_lift_mm": 0.002},
     )  # tappet noise estimated
-    result = fit(problem, starts=2, seed=3)
+    result = minimize(problem, starts=2, rng=3)
     truth = {
         "alpha": 0.6,
         "phase_r0": phase,
@@ -238,7 +238,7 @@ def test_interrupted_multistart_continues_from_its_journal(default_vt, tmp_path,
         free=["alpha", "beta"],
         noise={"valve_lift_mm": 0.002, "tappet_disp_mm": 0.0005},
     )
-    whole = fit(problem, starts=4, seed=2)
+    whole = minimize(problem, starts=4, rng=2)
     journal = tmp_path / "fit.json.starts.jsonl"
     real = least_squares._minimize
     calls = {"n": 0}
@@ -251,25 +251,28 @@ def test_interrupted_multistart_continues_from_its_journal(default_vt, tmp_path,
 
     monkeypatch.setattr(least_squares, "_minimize", dies_after_two)
     with pytest.raises(KeyboardInterrupt):
-        fit(problem, starts=4, seed=2, journal=journal)
+        minimize(problem, starts=4, rng=2, journal=journal)
     assert len(journal.read_text().splitlines()) == 3  # header + two finished starts
     calls["n"] = -10
-    resumed = fit(problem, starts=4, seed=2, journal=journal)
+    resumed = minimize(problem, starts=4, rng=2, journal=journal)
     assert calls["n"] == -10 + 2, "only the two unfinished starts may run again"
     for name in whole.names:
         assert resumed.values[name] == pytest.approx(whole.values[name], rel=1e-9)
-    other = fit(problem, starts=4, seed=3, journal=journal)  # another fit: journal replaced
+    other = minimize(problem, starts=4, rng=3, journal=journal)  # another fit: journal replaced
     assert other.starts[1]["start"] != resumed.starts[1]["start"]
 
 
 def test_python_api_mirrors_the_cli(default_vt, tmp_path):
-    """``valveid.fit(records)`` gives a fit result and ``.sample(path)`` a posterior, like
-    ``valveid fit`` and ``valveid sample``."""
+    """``valveid.fit(records)`` gives a fit result and ``valveid.sample(result, path)`` a
+    posterior, like ``valveid fit`` and ``valveid sample``."""
     import valveid
 
     records = noisy_records(default_vt, (1500.0,), 2.0, seed=4)
-    result = valveid.fit(records, free=["alpha", "beta"], starts=2, seed=1, profile=False)
+    result = valveid.fit(records, free=["alpha", "beta"], starts=2, rng=1, profile=False)
     assert isinstance(result, valveid.FitResult) and result.success
-    posterior = result.sample(tmp_path / "post.h5", walkers=6, max_steps=40, check_every=20, seed=1)
+    sampled = valveid.sample(
+        result, tmp_path / "post.h5", walkers=6, max_steps=40, check_every=20, rng=1
+    )
+    posterior = valveid.Posterior.load(sampled.path)
     assert isinstance(posterior, valveid.Posterior)
     assert list(posterior.names) == ["alpha", "beta"] and posterior.steps == 40

@@ -263,7 +263,7 @@ def test_shared_nuisance_is_one_phase_and_one_offset_per_channel_for_all_records
     channel, and every record reads the same columns."""
     import valveid
     from valveid.identification.problem import Problem
-    from valveid.identification.workflow import demo_dataset_dir
+    from valveid.pipeline.demo import demo_dataset_dir
 
     records = [valveid.read_record(p) for p in sorted(demo_dataset_dir().glob("rec_*.csv"))[:3]]
     shared = Problem(

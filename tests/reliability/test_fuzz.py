@@ -510,7 +510,7 @@ def test_cli_cam_file(folder, lift_text, data):
 
 
 class _Fitted(Exception):
-    """Raised by the stand-in for run_fit: the record was read and the problem built."""
+    """Raised by the stand-in for the least squares: the record was read, the problem built."""
 
 
 @pytest.fixture
@@ -521,12 +521,12 @@ def fit_cli(monkeypatch):
     stores ``--set`` as ``args.overrides`` (reported; see test_fit_cli_reads_set_option).
     """
     import valveid.cli_identify as cli_identify
-    import valveid.identification.workflow as workflow
+    import valveid.pipeline.steps as steps
 
     def no_fit(*args, **kwargs):
         raise _Fitted
 
-    monkeypatch.setattr(workflow, "run_fit", no_fit)
+    monkeypatch.setattr(steps, "minimize", no_fit)
     original = cli_identify.add_set_option
 
     def both_names(parser):  # harmless once _run_fit reads args.overrides
@@ -562,12 +562,12 @@ def test_cli_fit_record(folder, record_texts, fit_cli, data, which):
 
 
 def test_fit_cli_reads_set_option(folder, record_texts, monkeypatch):
-    import valveid.identification.workflow as workflow
+    import valveid.pipeline.steps as steps
 
     def no_fit(*args, **kwargs):
         raise _Fitted
 
-    monkeypatch.setattr(workflow, "run_fit", no_fit)
+    monkeypatch.setattr(steps, "minimize", no_fit)
     path = _write(folder, "set_record.csv", record_texts[0].encode())
     with pytest.raises(_Fitted):
         _run_cli(

@@ -85,11 +85,9 @@ def fit_json(tmp_path_factory: pytest.TempPathFactory) -> Path:
     except AttributeError:  # cli_identify._run_fit reads args.set (dest is "overrides")
         rc = None
     if rc is None:  # the same calls `valveid fit` makes, until that is fixed
-        from valveid import Valvetrain
-        from valveid.identification.workflow import build_problem, run_fit
+        from valveid import pipeline
 
-        problem = build_problem([rec], Valvetrain.default(), free=["alpha", "beta"])
-        run_fit(problem, fit, starts=2, seed=0, profile=False)
+        pipeline.fit([rec], free=["alpha", "beta"], starts=2, rng=0, profile=False, output=fit)
     assert fit.is_file()
     return fit
 

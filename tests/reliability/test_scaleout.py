@@ -82,7 +82,7 @@ def test_fit_results_do_not_depend_on_the_executor(records, tmp_path, kind):
     if kind == "dask":
         pytest.importorskip("dask.distributed")
     groups = group_records(records)
-    options = dict(free=["alpha", "beta"], starts=2, seed=11)
+    options = dict(free=["alpha", "beta"], starts=2, rng=11)
     serial = fit_many(
         groups, out_dir=tmp_path / "serial", executor=make_executor("serial"), **options
     )
@@ -113,7 +113,7 @@ def test_a_bad_group_does_not_stop_the_others(records, tmp_path):
         out_dir=tmp_path / "out",
         free=["alpha"],
         starts=1,
-        seed=0,
+        rng=0,
         executor=make_executor("serial"),
     )
     good, broken = out
@@ -162,22 +162,22 @@ def test_chunked_sweep_equals_predict_sweep(records, tmp_path):
     """One posterior split into draw chunks gives predict_sweep's table and speeds exactly."""
     from valveid.identification.posterior import Posterior
     from valveid.identification.predict import predict_sweep
-    from valveid.identification.workflow import sample_fit
+    from valveid.pipeline import sample
 
     fit = fit_many(
         {"engineA": [records / "engineA" / "rec.csv"]},
         out_dir=tmp_path,
         free=["alpha", "beta"],
         starts=1,
-        seed=0,
+        rng=0,
         executor=make_executor("serial"),
     )[0]
     post_path = tmp_path / "post.h5"
-    sample_fit(fit.path, post_path, walkers=4, max_steps=12, check_every=6, seed=2)
+    sample(fit.path, post_path, walkers=4, max_steps=12, check_every=6, rng=2)
     speeds = [2500.0, 3500.0, 4500.0]
     with make_executor("serial") as ex:
         chunked = predict_sweep_many(
-            [post_path], speeds, draws=5, seed=4, chunks=2, executor=ex, out_dir=tmp_path / "sweeps"
+            [post_path], speeds, draws=5, rng=4, chunks=2, executor=ex, out_dir=tmp_path / "sweeps"
         )[0]
     post = Posterior.load(post_path)
     problem = post.problem()

@@ -14,7 +14,7 @@ import pandas as pd
 import pytest
 
 from valveid.cli import main
-from valveid.identification.workflow import run_demo
+from valveid.pipeline import run_demo
 from valveid.reporting.report import SECTION_IDS
 
 

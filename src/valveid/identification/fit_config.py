@@ -187,7 +187,7 @@ class NoiseSettings:
     """Measurement noise standard deviation per channel (channel units).
 
     ``given`` are channels the user fixed; the others hold a value to be (re-)estimated from
-    the residuals by :func:`valveid.identification.least_squares.fit`.
+    the residuals by :func:`valveid.identification.least_squares.minimize`.
     """
 
     sigma: dict[str, float] = field(default_factory=dict)

@@ -8,19 +8,26 @@ Sections (all optional; unknown sections and keys are refused with the valid one
     [priors.alpha]   dist = "normal", mu = 0.6, sigma = 0.1
     [noise]          valve_lift_mm = 0.003               # given sigma; others are estimated
     [nuisance]       phase = true, offset = true, shared = true
-    [sample]         walkers = 32, max_steps = 20000, check_every = 200, seed = 1
+    [sample]         walkers = 32, max_steps = 20000, check_every = 200, seed = 1, moves = "de"
 
-Command-line options given explicitly win over the file.
+``[fit]`` is read by ``valveid fit`` (and :func:`valveid.fit`), ``[sample]`` by ``valveid
+sample --config`` (and :func:`valveid.sample`); the problem sections are applied by the fit
+and stored in its result, so a chain sampled from that result uses them. An option given
+explicitly (on the command line or as a keyword) wins over the file, which wins over the
+default of :mod:`valveid.defaults` (:func:`resolve`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
+from valveid import defaults
 from valveid.errors import ConfigError, did_you_mean
 from valveid.io.toml_file import read_toml
+
+_T = TypeVar("_T")
 
 _KEYS: dict[str, tuple[str, ...] | None] = {
     "fit": ("free", "starts", "seed", "profile"),
@@ -29,13 +36,41 @@ _KEYS: dict[str, tuple[str, ...] | None] = {
     "priors": None,
     "noise": None,
     "nuisance": None,
-    "sample": ("walkers", "max_steps", "check_every", "seed"),
+    "sample": ("walkers", "max_steps", "check_every", "seed", "moves"),
 }
+
+
+def resolve(given: _T | None, configured: _T | None, default: _T) -> _T:
+    """The setting to use: the explicit value if given, else the config file's, else the default.
+
+    Examples
+    --------
+    >>> resolve(None, 4, 8), resolve(2, 4, 8), resolve(None, None, 8)
+    (4, 2, 8)
+    """
+    if given is not None:
+        return given
+    return configured if configured is not None else default
+
+
+@dataclass(frozen=True)
+class SampleConfig:
+    """The ``[sample]`` section: MCMC settings (``None`` where the file does not set them)."""
+
+    walkers: int | None = None
+    max_steps: int | None = None
+    check_every: int | None = None
+    seed: int | None = None
+    moves: str | None = None
 
 
 @dataclass(frozen=True)
 class FitConfig:
-    """Parsed identification config (values unchecked beyond structure; the problem checks)."""
+    """Parsed identification config (values unchecked beyond structure; the problem checks).
+
+    ``free``, ``starts``, ``seed`` and ``profile`` are the ``[fit]`` section (``None`` where
+    the file does not set them), ``sample`` the ``[sample]`` section.
+    """
 
     free: list[str] | None = None
     starts: int | None = None
@@ -46,7 +81,7 @@ class FitConfig:
     priors: dict[str, dict[str, Any]] = field(default_factory=dict)
     noise: dict[str, float] = field(default_factory=dict)
     nuisance: dict[str, Any] | bool = False
-    sample: dict[str, int] = field(default_factory=dict)
+    sample: SampleConfig = field(default_factory=SampleConfig)
 
 
 def _check_keys(source: str, section: str, table: Any, valid: tuple[str, ...] | None) -> dict:
@@ -91,6 +126,11 @@ def parse_fit_config(data: dict[str, Any], source: str = "<config>") -> FitConfi
         ):
             raise ConfigError(f"{source}: 'bounds.{name}' must be [lower, upper]")
     nuisance = tables["nuisance"] if tables["nuisance"] else False
+    moves = sample.get("moves")
+    if moves is not None and moves not in defaults.MOVE_NAMES:
+        raise ConfigError(
+            f"{source}: 'sample.moves' = {moves!r}; valid: {', '.join(defaults.MOVE_NAMES)}"
+        )
     return FitConfig(
         free=free,
         starts=_int(source, "fit.starts", fit["starts"], 1) if "starts" in fit else None,
@@ -101,18 +141,37 @@ def parse_fit_config(data: dict[str, Any], source: str = "<config>") -> FitConfi
         priors={k: dict(v) for k, v in tables["priors"].items()},
         noise=dict(tables["noise"]),
         nuisance=nuisance,
-        sample={
-            k: _int(source, f"sample.{k}", v, 0 if k == "seed" else 1) for k, v in sample.items()
-        },
+        sample=SampleConfig(
+            moves=moves,
+            **{
+                k: _int(source, f"sample.{k}", v, 0 if k == "seed" else 1)
+                for k, v in sample.items()
+                if k != "moves"
+            },
+        ),
     )
 
 
-def read_fit_config(path: str | Path) -> FitConfig:
+def read_fit_config(path: str | Path | FitConfig | None) -> FitConfig:
     """Read and check an identification config file.
+
+    Parameters
+    ----------
+    path : str, pathlib.Path, FitConfig or None
+        The file; a ``FitConfig`` is returned as it is, ``None`` gives the empty config.
+
+    Returns
+    -------
+    FitConfig
 
     Raises
     ------
     MissingFileError, InputFileError, ConfigError
+        If the file is missing, not TOML, or has unknown or malformed sections and keys.
     """
+    if path is None:
+        return FitConfig()
+    if isinstance(path, FitConfig):
+        return path
     data = read_toml(path, "identification config")
     return parse_fit_config(data, str(path))

@@ -1,11 +1,11 @@
 """Multistart bounded least squares with lmfit, noise estimation and uncertainty.
 
-:func:`fit` minimises the chi-square of a :class:`~valveid.identification.problem.Problem`
+:func:`minimize` minimises the chi-square of a :class:`~valveid.identification.problem.Problem`
 with lmfit's ``least_squares`` method (scipy's trust-region reflective algorithm, bounds
 handled natively) from several starts:
 
 1. the valve train's own values clipped into the box, then ``starts - 1`` Latin-hypercube
-   points in the box (:class:`scipy.stats.qmc.LatinHypercube`, seeded from ``seed``);
+   points in the box (:class:`scipy.stats.qmc.LatinHypercube`, seeded from ``rng``);
 2. the Jacobian is supplied (:meth:`Problem.jacobian`): forward differences of 1 % of each box
    width, all perturbed sets solved in one parallel batch per speed. Much smaller steps (scipy's
    default) would differentiate the adaptive solver's step-sequence noise;
@@ -36,6 +36,7 @@ import numpy as np
 from scipy.stats import qmc
 
 import valveid
+from valveid import defaults, seeding
 from valveid.errors import ConfigError
 from valveid.identification import identifiability as ident
 from valveid.identification.problem import FAILED_RESIDUAL, Problem
@@ -54,11 +55,11 @@ PROFILE_NFEV = 15
 TOLERANCES = {"ftol": 1e-7, "xtol": 1e-7, "gtol": 1e-8}
 
 
-def fit(
+def minimize(
     problem: Problem,
     *,
-    starts: int = 8,
-    seed: int | np.random.Generator | None = None,
+    starts: int = defaults.STARTS,
+    rng: int | np.random.Generator | None = None,
     method: str = "least_squares",
     progress: bool | Callable[[int, int], None] | None = None,
     profile: bool = False,
@@ -74,8 +75,9 @@ def fit(
     problem : Problem
     starts : int
         Number of starts (the first is the valve train's values clipped into the box).
-    seed : int, numpy.random.Generator or None
-        Seeds the Latin-hypercube starts (normalised by :func:`numpy.random.default_rng`).
+    rng : int, numpy.random.Generator or None
+        Seeds the Latin-hypercube starts (normalised by :func:`numpy.random.default_rng`); an
+        int is recorded in the result as ``seed``.
     method : str
         lmfit method; ``"least_squares"`` (trust region reflective, default) gets the batched
         Jacobian. Valid: ``least_squares``, ``leastsq``, ``nelder``, ``powell``.
@@ -107,7 +109,7 @@ def fit(
         raise ConfigError(f"unknown least-squares method '{method}'; valid: {', '.join(METHODS)}")
     if int(starts) < 1:
         raise ConfigError(f"starts must be at least 1, got {starts}")
-    rng = np.random.default_rng(seed)
+    rng, seed = seeding.generator(rng)
     k = problem.k
     nfev = int(max_nfev) if max_nfev is not None else 30 * (k + 1)
     x0s = start_points(problem, int(starts), rng)
@@ -151,7 +153,7 @@ def fit(
         profile=profile,
         profile_points=profile_points,
         method=method,
-        seed=int(seed) if isinstance(seed, (int, np.integer)) else None,
+        seed=seed,
     )
     n_eval = problem.evaluations + (final.evaluations if final is not problem else 0)
     n_fail = problem.failures + (final.failures if final is not problem else 0)

@@ -59,7 +59,7 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from valveid import defaults
+from valveid import defaults, seeding
 from valveid.errors import ConfigError, InputFileError
 from valveid.identification import checkpoint
 from valveid.identification import diagnostics as diag
@@ -418,19 +418,6 @@ class Chain:
         )
 
 
-def _rng(rng: int | np.random.Generator | None) -> tuple[np.random.Generator, int | None]:
-    """A generator and the seed that reproduces it (``None`` for a given Generator)."""
-    if isinstance(rng, np.random.Generator):
-        return rng, None
-    if rng is None:
-        rng = int(np.random.SeedSequence().entropy % (2**63))
-    if isinstance(rng, bool) or not isinstance(rng, int | np.integer) or rng < 0:
-        raise ConfigError(
-            f"rng must be a non-negative int seed, a numpy Generator or None, got {rng!r}"
-        )
-    return np.random.default_rng(int(rng)), int(rng)
-
-
 def _moves(name: str) -> list[tuple[emcee.moves.Move, float]]:
     """Fresh emcee moves for a name of :data:`MOVES`."""
     if name not in MOVES:
@@ -518,7 +505,7 @@ def start_chain(
     proposal = _moves(moves)
     _check_counts(k, walkers, check_every)
     start, scale = _check_start(names, bounds, start, scale)
-    generator, seed = _rng(rng)
+    generator, seed = seeding.generator(rng, record_fresh=True)
     fn = _Counted(target, k, scales)
     failures0 = _failures(target)
     coords, lp = _initial_walkers(

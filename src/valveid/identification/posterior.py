@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
+from valveid import seeding
 from valveid.errors import ConfigError, InputFileError
 from valveid.identification import checkpoint
 from valveid.identification import diagnostics as diag
@@ -271,7 +272,7 @@ class Posterior:
                 f"cannot draw {n} of {m} posterior samples without replacement; pass "
                 "replace=True or sample a longer chain"
             )
-        rng = np.random.default_rng(rng)
+        rng, _ = seeding.generator(rng)
         return self.samples[rng.choice(m, size=n, replace=replace)].copy()
 
 

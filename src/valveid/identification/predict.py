@@ -1,23 +1,41 @@
-"""Posterior-predictive uncertainty: bands over cam angle and distributions of derived quantities.
+"""Posterior-predictive uncertainty: bands, derived quantities, sweeps and replicated records.
 
-Every quantity is computed by re-simulating the valve train for posterior draws (batch,
-compiled, both cores), at any camshaft speed, measured or not. Bands are quantiles across
-draws at each cam angle; "with noise" bands add the estimated measurement noise of the channel
-to each draw, which is what a new record would scatter within. Nuisance parameters of the fit
-(sensor offsets, phase) describe the old records, not the valve train, and are left out.
+Every quantity is computed by re-simulating the valve train for posterior draws in one batched
+solve per camshaft speed (:meth:`ForwardModel.solve_results
+<valveid.dynamics.simulate.ForwardModel.solve_results>`, or :meth:`Problem.predict_batch
+<valveid.identification.problem.Problem.predict_batch>` at a record's angles), compiled and in
+parallel over draws.
+
+* :func:`predict`: at any camshaft speed, measured or not, bands over cam angle (quantiles
+  across draws at each angle; "with noise" bands add the estimated measurement noise of the
+  channel, which is what a new record would scatter within) and the distribution of derived
+  quantities. Nuisance parameters of the fit (sensor offsets, phase) describe the old records,
+  not the valve train, and are left out.
+* :func:`predict_sweep`: over a speed grid, the jump probability and margins, and each draw's
+  no-follow speed.
+* :func:`replicate_records` and :func:`replicate_walkers`: replicated records (model with the
+  record's own nuisance terms, plus measurement noise) at the measured angles, the posterior
+  predictive of the data that an ArviZ export carries.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
 
+from valveid import defaults, seeding
 from valveid.dynamics.simulate import SimulationResult
 from valveid.dynamics.sweep import bisect_no_follow, summarize
+from valveid.errors import ConfigError, SolverError
 from valveid.parameters import REGISTRY
+
+if TYPE_CHECKING:
+    from valveid.identification.posterior import Posterior
+    from valveid.identification.problem import Problem
 
 BAND_QUANTITIES = (
     "valve_lift_mm",
@@ -141,12 +159,10 @@ def predict(
     rng : int or numpy.random.Generator, optional
         Seed for the noise added to the with-noise bands.
     """
-    rng = np.random.default_rng(rng)
+    rng, _ = seeding.generator(rng)
     results = simulate_draws(valvetrain, names, draws, cam_rpm, fixed=fixed, step_deg=step_deg)
     good = [r for r in results if r.status in (0, 1)]
     if not good:
-        from valveid.errors import SolverError
-
         raise SolverError(
             f"every posterior draw failed to solve at {cam_rpm} camshaft rpm", "failed"
         )
@@ -174,6 +190,48 @@ def simulate_draws(
     return valvetrain.forward_model.solve_results(float(cam_rpm), sets, angle_rad=angles)
 
 
+def summarize_draws(
+    valvetrain, sets: Sequence[Mapping[str, float]], cam_rpm: float
+) -> list[dict[str, float]]:
+    """:func:`~valveid.dynamics.sweep.summarize` of each parameter set at one camshaft speed,
+    from one batched solve."""
+    results = valvetrain.forward_model.solve_results(
+        float(cam_rpm), sets, angle_rad=valvetrain.output_angles_rad(None, 0.25)
+    )
+    return [summarize(r) for r in results]
+
+
+#: Derived quantities whose 5/50/95 % quantiles a sweep table gives per speed.
+SWEEP_QUANTITIES = ("min_force_cam_lift_N", "seating_velocity_m_s", "peak_valve_lift_mm")
+
+
+def sweep_row(cam_rpm: float, summaries: Sequence[Mapping[str, float]]) -> dict[str, float]:
+    """One row of a posterior-predictive sweep table from every draw's summary at a speed."""
+    summ = pd.DataFrame(list(summaries))
+    jump = summ["jump"].to_numpy(bool)
+    q = summ[list(SWEEP_QUANTITIES)].quantile([0.05, 0.5, 0.95])
+    row = {
+        "cam_rpm": cam_rpm,
+        "engine_rpm": 2 * cam_rpm,
+        "jump_probability": float(jump.mean()),
+        "bounce_count_mean": float(summ["bounce_count"].mean()),
+    }
+    for col in q.columns:
+        for level, tag in zip((0.05, 0.5, 0.95), ("q05", "median", "q95"), strict=True):
+            row[f"{col}_{tag}"] = float(q.loc[level, col])
+    return row
+
+
+def first_jumps(per_speed: Sequence[Sequence[Mapping[str, float]]]) -> np.ndarray:
+    """Per draw, the index of the first speed at which it jumps (-1: none), from the summaries
+    of every draw at every speed (``per_speed[k][i]``)."""
+    first = np.full(len(per_speed[0]) if per_speed else 0, -1)
+    for k, summaries in enumerate(per_speed):
+        jump = np.array([bool(s["jump"]) for s in summaries], dtype=bool)
+        first[(first < 0) & jump] = k
+    return first
+
+
 def predict_sweep(
     valvetrain,
     names: Sequence[str],
@@ -181,7 +239,7 @@ def predict_sweep(
     speeds_cam_rpm: Sequence[float],
     *,
     fixed: Mapping[str, float] | None = None,
-    resolution_rpm: float = 10.0,
+    resolution_rpm: float = defaults.RESOLUTION_RPM,
     progress=None,
 ) -> tuple[pd.DataFrame, np.ndarray]:
     """Speed sweep over posterior draws and the no-follow speed of each draw.
@@ -198,31 +256,14 @@ def predict_sweep(
     """
     speeds = np.asarray(speeds_cam_rpm, dtype=float)
     sets = physical_sets(names, draws, fixed)
-    rows, first_jump = [], np.full(len(sets), -1)
-    for k, speed in enumerate(speeds):
-        res = valvetrain.forward_model.solve_results(
-            speed, sets, angle_rad=valvetrain.output_angles_rad(None, 0.25)
-        )
-        summ = pd.DataFrame([summarize(r) for r in res])
-        jump = summ["jump"].to_numpy(bool)
-        first_jump[(first_jump < 0) & jump] = k
-        q = summ[["min_force_cam_lift_N", "seating_velocity_m_s", "peak_valve_lift_mm"]].quantile(
-            [0.05, 0.5, 0.95]
-        )
-        row = {
-            "cam_rpm": speed,
-            "engine_rpm": 2 * speed,
-            "jump_probability": float(jump.mean()),
-            "bounce_count_mean": float(summ["bounce_count"].mean()),
-        }
-        for col in q.columns:
-            for level, tag in zip((0.05, 0.5, 0.95), ("q05", "median", "q95"), strict=True):
-                row[f"{col}_{tag}"] = float(q.loc[level, col])
-        rows.append(row)
+    per_speed, rows = [], []
+    for speed in speeds:
+        per_speed.append(summarize_draws(valvetrain, sets, speed))
+        rows.append(sweep_row(speed, per_speed[-1]))
         if progress is not None:
-            progress(row)
+            progress(rows[-1])
     return pd.DataFrame(rows), no_follow_by_bisection(
-        valvetrain, sets, speeds, first_jump, resolution_rpm
+        valvetrain, sets, speeds, first_jumps(per_speed), resolution_rpm
     )
 
 
@@ -252,3 +293,99 @@ def no_follow_by_bisection(
             resolution_rpm,
         )[1]
     return no_follow
+
+
+def replicate_records(
+    problem: Problem,
+    theta: np.ndarray,
+    *,
+    noise: Mapping[str, float] | None = None,
+    rng: int | np.random.Generator | None = None,
+) -> list[dict[str, np.ndarray]]:
+    """Replicated records: the model at every record's angles plus measurement noise.
+
+    Parameters
+    ----------
+    problem : Problem
+        The fitted problem (its records give the angles and nuisance terms).
+    theta : numpy.ndarray
+        ``(n, k)`` parameter vectors in ``problem.names`` order (nuisance terms included).
+    noise : mapping, optional
+        Noise standard deviation per channel (the fit's ``noise_sigma``); channels left out
+        get none.
+    rng : int, numpy.random.Generator or None
+        Seed of the noise. It is drawn record by record, then row by row, then channel by
+        channel, ``m`` values at a time.
+
+    Returns
+    -------
+    list of dict
+        Per record, channel name -> ``(n, m)``.
+
+    Raises
+    ------
+    SolverError
+        If the solve of any row fails.
+    """
+    rng, _ = seeding.generator(rng)
+    sigma = dict(noise or {})
+    models = problem.predict_batch(theta)
+    out = []
+    for model in models:
+        replicated = {c: v.copy() for c, v in model.items()}
+        for row in range(np.shape(theta)[0]):
+            for c, values in replicated.items():
+                values[row] += rng.normal(0.0, sigma.get(c, 0.0), values.shape[1])
+        out.append(replicated)
+    return out
+
+
+def replicate_walkers(
+    posterior: Posterior, draws: int, *, rng: int | np.random.Generator | None = None
+) -> tuple[dict[str, np.ndarray] | None, dict[str, np.ndarray] | None]:
+    """Replicated records for the last steps of every walker, in ArviZ's layout.
+
+    The last ``max(1, draws // walkers)`` kept steps of every walker are re-simulated at the
+    records' angles with the fit's nuisance terms, and the fit's noise is added
+    (:func:`replicate_records`).
+
+    Parameters
+    ----------
+    posterior : Posterior
+        With the fit result stored in its file.
+    draws : int
+        About this many samples; 0 gives ``(None, None)``.
+    rng : int, numpy.random.Generator or None
+        Seed of the noise.
+
+    Returns
+    -------
+    predictive : dict or None
+        ``"<channel>_r<i>"`` -> ``(steps, walkers, m)`` for record ``i``.
+    observed : dict or None
+        ``"<channel>_r<i>"`` -> the record's ``(m,)`` measured values.
+
+    Raises
+    ------
+    ConfigError
+        If ``draws`` is negative.
+    SolverError
+        If a sample's solve fails.
+    """
+    if draws < 0:
+        raise ConfigError(f"draws must be >= 0, got {draws}")
+    if draws == 0:
+        return None, None
+    fit = posterior.fit_result()
+    problem = posterior.problem()
+    walkers, k = posterior.walkers, len(posterior.names)
+    chain = posterior.samples.reshape(-1, walkers, k)
+    steps = max(1, min(chain.shape[0], draws // walkers))
+    theta = chain[-steps:].reshape(-1, k)  # step-major: row s * walkers + w
+    replicated = replicate_records(problem, theta, noise=fit.noise_sigma, rng=rng)
+    predictive, observed = {}, {}
+    for i, (rec, channels) in enumerate(zip(problem.records, replicated, strict=True)):
+        for c, values in rec.channels.items():
+            observed[f"{c}_r{i}"] = np.asarray(values)
+            predictive[f"{c}_r{i}"] = channels[c].reshape(steps, walkers, -1)
+    return predictive, observed

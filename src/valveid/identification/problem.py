@@ -55,7 +55,7 @@ import numpy as np
 from valveid.dynamics import model as m
 from valveid.dynamics.simulate import SolverSettings
 from valveid.dynamics.solvers.compiled import MAX_STEPS, NOT_SETTLED, OK, STEP_UNDERFLOW
-from valveid.errors import ConfigError, ParameterError, ValveidError
+from valveid.errors import ConfigError, ParameterError, SolverError, ValveidError
 from valveid.identification.fit_config import (
     NoiseSettings,
     NuisanceSettings,
@@ -114,7 +114,7 @@ class Problem:
     noise : dict, optional
         Noise standard deviation per channel (channel units). Channels left out hold a rough
         guess (:data:`~valveid.identification.fit_config.NOISE_GUESS`) that
-        :func:`~valveid.identification.least_squares.fit` replaces by an estimate.
+        :func:`~valveid.identification.least_squares.minimize` replaces by an estimate.
     nuisance : bool or dict
         ``True`` adds per record ``phase_r<i>`` (cam deg, +/-2) and ``offset_<channel>_r<i>``
         (+/-0.2 channel units) for its displacement channels; a dict sets
@@ -535,22 +535,40 @@ class Problem:
         SolverError
             If the solve fails.
         """
-        from valveid.errors import SolverError
-
         if not 0 <= record_index < len(self.records):
             raise ParameterError(
                 f"record_index must be in [0, {len(self.records)}), got {record_index}"
             )
         theta2 = self._as_batch(np.asarray(theta, dtype=float)[None, :])
-        dense, ok = self._solve(theta2[:, : len(self.names_physical)])
-        if not ok[0]:
-            raise SolverError(f"forward solve failed for {self.values(theta2[0])}", "failed")
-        return {
-            c: v[0]
-            for c, v in self._model(
-                dense, np.zeros(1, dtype=np.int64), theta2, record_index
-            ).items()
-        }
+        return {c: v[0] for c, v in self.predict_batch(theta2)[record_index].items()}
+
+    def predict_batch(self, theta: np.ndarray) -> list[dict[str, np.ndarray]]:
+        """Model channels at every record's angles (with its nuisance terms) for many thetas.
+
+        One batched solve per camshaft speed for all rows, as :meth:`log_posterior` does.
+
+        Parameters
+        ----------
+        theta : numpy.ndarray
+            ``(n, k)`` parameter vectors.
+
+        Returns
+        -------
+        list of dict
+            Per record, channel name -> ``(n, m)`` model values at the record's ``m`` angles.
+
+        Raises
+        ------
+        SolverError
+            If the solve of any row fails (naming the first such row's values).
+        """
+        theta = self._as_batch(theta)
+        dense, ok = self._solve(theta[:, : len(self.names_physical)])
+        if not np.all(ok):
+            first = int(np.flatnonzero(~ok)[0])
+            raise SolverError(f"forward solve failed for {self.values(theta[first])}", "failed")
+        rows = np.arange(theta.shape[0])
+        return [self._model(dense, rows, theta, i) for i in range(len(self.records))]
 
     def jacobian(
         self, theta: Sequence[float], *, rel_step: float = 1e-2, central: bool = False

@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import os
 import platform
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -20,6 +21,7 @@ import numpy as np
 import pandas as pd
 
 import valveid
+from valveid import defaults, seeding
 from valveid.identification import checkpoint
 from valveid.identification.posterior import Posterior
 from valveid.identification.predict import Prediction, predict, predict_sweep
@@ -107,11 +109,11 @@ def _parameter_table(fit: dict, summary: dict, problem_dict: dict) -> pd.DataFra
 def build_report_data(
     posterior_path: str | Path,
     *,
-    n_draws: int = 64,
+    n_draws: int = defaults.REPORT_DRAWS,
     sweep_speeds_cam_rpm: np.ndarray | None = None,
-    sweep_draws: int = 32,
-    seed: int = 0,
-    progress=None,
+    sweep_draws: int = defaults.REPORT_SWEEP_DRAWS,
+    rng: int | np.random.Generator | None = defaults.SEED,
+    progress: Callable[[str], None] | None = None,
 ) -> ReportData:
     """Compute the content of the report for a posterior file.
 
@@ -126,8 +128,9 @@ def build_report_data(
         times the highest, in 250 rpm steps.
     sweep_draws : int
         Draws used for the sweep (each needs a bisection).
-    seed : int
-        Seed of the draw selection and of the with-noise bands.
+    rng : int, numpy.random.Generator or None
+        Seed of the draw selection and of the with-noise bands (an int is recorded in the
+        provenance).
     progress : callable, optional
         ``progress(text)`` after each long step.
     """
@@ -136,7 +139,7 @@ def build_report_data(
     fit = post.fit_result().to_dict()
     problem = post.problem()
     names = list(post.names)
-    rng = np.random.default_rng(seed)
+    rng, seed = seeding.generator(rng)
     draws = post.draws(min(n_draws, len(post.samples)), rng=rng)
     median = np.median(post.samples, axis=0)
     vt = problem.valvetrain

@@ -1,7 +1,7 @@
 """Typed, serialisable results of an identification.
 
-:class:`FitResult` is what :func:`valveid.identification.least_squares.fit` returns. Its JSON
-form (:meth:`FitResult.to_json`) has the top-level keys ``parameters`` (name ->
+:class:`FitResult` is what :func:`valveid.identification.least_squares.minimize` returns. Its
+JSON form (:meth:`FitResult.to_json`) has the top-level keys ``parameters`` (name ->
 ``{"value", "stderr", "bounds"}``), ``correlation``, ``fisher_eigenvalues``,
 ``condition_number``, ``noise_sigma``, ``aic``, ``bic``, ``record_rms``, ``identifiability``,
 ``success``, ``message``, then ``chi_square``, ``ndata``, ``fisher_weakest_direction``,
@@ -26,7 +26,6 @@ from valveid.io.atomic import atomic_write_text
 if TYPE_CHECKING:
     import pandas as pd
 
-    from valveid.identification.posterior import Posterior
     from valveid.identification.problem import Problem
 
 FORMAT = "valveid-fit/1"
@@ -216,18 +215,6 @@ class FitResult:
             return dataclasses.replace(cls.from_dict(d), base_dir=str(path.resolve().parent))
         except (KeyError, TypeError, ValueError) as exc:
             raise InputFileError(str(path), f"malformed fit result ({exc!r})") from None
-
-    def sample(self, path: str | os.PathLike[str], **options: Any) -> Posterior:
-        """MCMC started at this optimum, checkpointed to ``path``; returns the posterior.
-
-        Options are those of :func:`valveid.identification.workflow.sample_from_fit`
-        (``walkers``, ``max_steps``, ``check_every``, ``seed``, ``resume``, ...).
-        """
-        from valveid.identification.posterior import Posterior
-        from valveid.identification.workflow import sample_from_fit
-
-        sample_from_fit(self, path, **options)
-        return Posterior.load(path)
 
     def problem(self, base_dir: str | os.PathLike[str] | None = None) -> Problem:
         """Rebuild the fitted problem (with the noise used), e.g. to start MCMC from it.

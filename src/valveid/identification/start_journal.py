@@ -4,9 +4,9 @@ The journal is a JSON-lines file: a header line with a key that identifies the f
 problem's definition, the start points, the method and its limits), then one line per finished
 start, appended and flushed to disk as soon as the start ends. A rerun of the same fit reads the
 finished starts back and runs only the others; a line cut short by a crash is ignored, and a
-journal of a different fit is replaced. :func:`valveid.identification.least_squares.fit` uses it
-when given ``journal=PATH``; ``valveid fit -o FIT.json`` keeps it at ``FIT.json.starts.jsonl``
-until the result is written.
+journal of a different fit is replaced. :func:`valveid.identification.least_squares.minimize`
+uses it when given ``journal=PATH``; ``valveid fit -o FIT.json`` keeps it at
+``FIT.json.starts.jsonl`` until the result is written.
 """
 
 from __future__ import annotations

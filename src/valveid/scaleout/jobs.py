@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from valveid import defaults, seeding
 from valveid.errors import ConfigError, ValveidError
 from valveid.scaleout.executor import Executor, make_executor
 from valveid.scaleout.grouping import safe_name
@@ -37,7 +38,6 @@ __all__ = ["GroupFit", "SweepPrediction", "fit_many", "job_seed", "predict_sweep
 logger = logging.getLogger(__name__)
 
 INDEX_FILE = "fit_many.json"
-_SWEEP_QUANTITIES = ("min_force_cam_lift_N", "seating_velocity_m_s", "peak_valve_lift_mm")
 
 
 def job_seed(base_seed: int, name: str) -> int:
@@ -127,16 +127,15 @@ def _fit_group(
     valvetrain_file: str | None,
     cam_file: str | None,
     free: Sequence[str] | None,
-    starts: int,
+    starts: int | None,
     nuisance: bool | None,
-    profile: bool,
+    profile: bool | None,
     config_file: str | None,
     fixed: Mapping[str, float] | None,
 ) -> GroupFit:
     """One group's fit, as ``valveid fit`` does it (runs in a worker)."""
     t0 = time.perf_counter()
-    from valveid.identification.fit_file import FitConfig, read_fit_config
-    from valveid.identification.workflow import build_problem, run_fit
+    from valveid import pipeline
     from valveid.valvetrain import Valvetrain
 
     try:
@@ -147,11 +146,18 @@ def _fit_group(
         )
         if cam_file is not None:
             vt = vt.with_cam(cam_file)
-        config = read_fit_config(config_file) if config_file else FitConfig()
-        problem = build_problem(
-            list(records), vt, config, free=free, nuisance=nuisance, fixed=dict(fixed or {})
+        result = pipeline.fit(
+            list(records),
+            valvetrain=vt,
+            config=config_file,
+            free=free,
+            nuisance=nuisance,
+            fixed=dict(fixed or {}),
+            starts=starts,
+            rng=seed,
+            profile=profile,
+            output=out_path,
         )
-        result = run_fit(problem, out_path, starts=starts, seed=seed, profile=profile)
     except (ValveidError, OSError) as exc:
         return GroupFit(
             name,
@@ -208,10 +214,10 @@ def fit_many(
     valvetrain_file: str | os.PathLike[str] | None = None,
     cam_file: str | os.PathLike[str] | None = None,
     free: Sequence[str] | None = None,
-    starts: int = 8,
-    seed: int = 0,
+    starts: int | None = None,
+    rng: int | np.random.Generator | None = None,
     nuisance: bool | None = None,
-    profile: bool = False,
+    profile: bool | None = False,
     config_file: str | os.PathLike[str] | None = None,
     fixed: Mapping[str, float] | None = None,
     executor: Executor | None = None,
@@ -230,13 +236,18 @@ def fit_many(
         As ``valveid fit --valvetrain/--cam``; default the built-in valve train.
     free : sequence of str, optional
         Free parameters (default as ``valveid fit``).
-    starts : int
-        Least-squares starts per group.
-    seed : int
-        Base seed; group ``name`` uses ``job_seed(seed, name)``.
-    nuisance, profile, config_file, fixed
-        As ``valveid fit --nuisance``, ``--no-profile`` (inverted), ``--config``, ``--set``
-        (``fixed`` must be checked values, e.g. from ``parse_overrides``).
+    starts : int, optional
+        Least-squares starts per group; default the config's ``[fit] starts``, else
+        :data:`valveid.defaults.STARTS`.
+    rng : int, numpy.random.Generator or None
+        Base seed; group ``name`` uses ``job_seed(base, name)``. Default the config's ``[fit]
+        seed``, else :data:`valveid.defaults.SEED`; a Generator draws the base seed.
+    profile : bool or None, default False
+        Compute profile likelihoods; ``None`` takes the config's ``[fit] profile``, else
+        :data:`valveid.defaults.PROFILE` (what ``valveid fit-many`` does).
+    nuisance, config_file, fixed
+        As ``valveid fit --nuisance``, ``--config``, ``--set`` (``fixed`` must be checked
+        values, e.g. from ``parse_overrides``).
     executor : Executor, optional
         Where to run; default a local process pool (:func:`make_executor`), closed after.
 
@@ -251,9 +262,16 @@ def fit_many(
     ConfigError
         No groups, an empty group, colliding group names, or invalid options.
     """
+    from valveid.identification.fit_file import read_fit_config, resolve
+
     groups = _named_groups(record_groups)
+    config = read_fit_config(config_file)
+    starts = resolve(starts, config.starts, defaults.STARTS)
     if isinstance(starts, bool) or not isinstance(starts, int) or starts < 1:
         raise ConfigError(f"starts must be a whole number >= 1, got {starts!r}")
+    if isinstance(rng, np.random.Generator):
+        rng = int(rng.integers(2**32))
+    seed = resolve(rng, config.seed, defaults.SEED)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     options = dict(
@@ -262,7 +280,7 @@ def fit_many(
         free=None if free is None else list(free),
         starts=int(starts),
         nuisance=nuisance,
-        profile=bool(profile),
+        profile=resolve(profile, config.profile, defaults.PROFILE),
         config_file=None if config_file is None else str(Path(config_file).resolve()),
         fixed=dict(fixed or {}),
     )
@@ -337,9 +355,13 @@ def _sweep_chunk(
     n_chunks: int,
 ) -> tuple[list[list[dict[str, Any]]], np.ndarray, int]:
     """Per-speed summaries and no-follow speeds of one chunk of a posterior's draws."""
-    from valveid.dynamics.sweep import summarize
     from valveid.identification.posterior import Posterior
-    from valveid.identification.predict import no_follow_by_bisection, physical_sets
+    from valveid.identification.predict import (
+        first_jumps,
+        no_follow_by_bisection,
+        physical_sets,
+        summarize_draws,
+    )
 
     post = Posterior.load(posterior)
     problem = post.problem()
@@ -348,49 +370,27 @@ def _sweep_chunk(
     sets = physical_sets(post.names, draws[mine], problem.fixed)
     vt = problem.valvetrain
     speeds = np.asarray(speeds, dtype=float)
-    rows: list[list[dict[str, Any]]] = []
-    first_jump = np.full(len(sets), -1)
-    for k, speed in enumerate(speeds):
-        if not sets:
-            rows.append([])
-            continue
-        res = vt.forward_model.solve_results(
-            speed, sets, angle_rad=vt.output_angles_rad(None, 0.25)
-        )
-        summ = [summarize(r) for r in res]
-        jump = np.array([s["jump"] for s in summ], dtype=bool)
-        first_jump[(first_jump < 0) & jump] = k
-        rows.append(summ)
-    return rows, no_follow_by_bisection(vt, sets, speeds, first_jump, resolution_rpm), len(draws)
+    rows = [summarize_draws(vt, sets, speed) if sets else [] for speed in speeds]
+    no_follow = no_follow_by_bisection(vt, sets, speeds, first_jumps(rows), resolution_rpm)
+    return rows, no_follow, len(draws)
 
 
 def _sweep_table(speeds: np.ndarray, per_speed: list[list[dict[str, Any]]]) -> pd.DataFrame:
     """The table of ``predict_sweep`` from every draw's summary at each speed."""
-    rows = []
-    for speed, summaries in zip(speeds, per_speed, strict=True):
-        summ = pd.DataFrame(summaries)
-        jump = summ["jump"].to_numpy(bool)
-        q = summ[list(_SWEEP_QUANTITIES)].quantile([0.05, 0.5, 0.95])
-        row = {
-            "cam_rpm": speed,
-            "engine_rpm": 2 * speed,
-            "jump_probability": float(jump.mean()),
-            "bounce_count_mean": float(summ["bounce_count"].mean()),
-        }
-        for col in q.columns:
-            for level, tag in zip((0.05, 0.5, 0.95), ("q05", "median", "q95"), strict=True):
-                row[f"{col}_{tag}"] = float(q.loc[level, col])
-        rows.append(row)
-    return pd.DataFrame(rows)
+    from valveid.identification.predict import sweep_row
+
+    return pd.DataFrame(
+        [sweep_row(speed, summ) for speed, summ in zip(speeds, per_speed, strict=True)]
+    )
 
 
 def predict_sweep_many(
     posterior_paths: Sequence[str | os.PathLike[str]],
     speeds: Sequence[float],
     *,
-    draws: int = 100,
-    seed: int = 0,
-    resolution_rpm: float = 10.0,
+    draws: int = defaults.PREDICT_DRAWS,
+    rng: int | np.random.Generator | None = defaults.SEED,
+    resolution_rpm: float = defaults.RESOLUTION_RPM,
     chunks: int = 1,
     executor: Executor | None = None,
     out_dir: str | os.PathLike[str] | None = None,
@@ -404,9 +404,10 @@ def predict_sweep_many(
     speeds : sequence of float
         Camshaft speeds, rev/min, increasing.
     draws : int
-        Posterior draws per posterior (at most its samples), drawn with ``seed`` as
+        Posterior draws per posterior (at most its samples), drawn with ``rng`` as
         ``valveid predict --draws --seed`` does.
-    seed : int
+    rng : int, numpy.random.Generator or None
+        Seed of the draws (a Generator or ``None`` draws one, recorded in each result).
     resolution_rpm : float
         Bisection resolution of each draw's no-follow speed.
     chunks : int
@@ -447,6 +448,9 @@ def predict_sweep_many(
             raise ConfigError(f"{name} must be a whole number >= 1, got {value!r}")
     if not resolution_rpm > 0:
         raise ConfigError(f"resolution_rpm must be positive, got {resolution_rpm!r}")
+    seed = seeding.generator(rng, record_fresh=True)[1]
+    if seed is None:  # a Generator: one seed from it serves every chunk
+        seed = int(rng.integers(2**32))
     paths = [str(Path(p).resolve()) for p in posterior_paths]
     own = executor is None
     ex = make_executor() if own else executor

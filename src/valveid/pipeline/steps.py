@@ -1,0 +1,304 @@
+"""The steps of an identification, each from files to files: fit, sample, report, export.
+
+Every option that the identification config file can also set is ``None`` by default here,
+meaning "not given": the value then comes from the config, else from :mod:`valveid.defaults`
+(:func:`~valveid.identification.fit_file.resolve`). ``valveid fit``, ``valveid sample`` and
+``valveid fit-many`` pass only the options the user typed, so the command line and the Python
+API resolve a setting the same way.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from valveid import defaults
+from valveid.errors import ConfigError
+from valveid.identification.fit_file import FitConfig, read_fit_config, resolve
+from valveid.identification.least_squares import minimize
+from valveid.identification.mcmc import SamplingResult, run_mcmc
+from valveid.identification.problem import Problem
+from valveid.identification.results import FitResult
+from valveid.io.records import Record, read_record
+from valveid.valvetrain import Valvetrain
+
+__all__ = ["build_problem", "export_arviz", "fit", "report", "sample", "start_and_scale"]
+
+Config = FitConfig | str | os.PathLike[str] | None
+
+
+def build_problem(
+    records: Sequence[str | os.PathLike[str] | Record],
+    valvetrain: Valvetrain | None = None,
+    config: Config = None,
+    *,
+    free: Sequence[str] | None = None,
+    nuisance: bool | Mapping[str, Any] | None = None,
+    fixed: Mapping[str, float] | None = None,
+) -> Problem:
+    """A problem from records, a valve train and an identification config.
+
+    Parameters
+    ----------
+    records : sequence of paths or Record
+        Record files (CSV or Parquet) or records.
+    valvetrain : Valvetrain, optional
+        Default :meth:`Valvetrain.default`.
+    config : FitConfig or path, optional
+        The identification config (:mod:`valveid.identification.fit_file`).
+    free, nuisance : optional
+        Win over the config's ``[fit] free`` and ``[nuisance]``.
+    fixed : mapping, optional
+        Added to (and winning over) the config's ``[fixed]``.
+
+    Returns
+    -------
+    Problem
+
+    Raises
+    ------
+    ConfigError
+        No record.
+    """
+    config = read_fit_config(config)
+    if not records:
+        raise ConfigError("give at least one record file")
+    recs = [r if isinstance(r, Record) else read_record(r) for r in records]
+    free = resolve(free, config.free, None)
+    return Problem(
+        recs,
+        valvetrain if valvetrain is not None else Valvetrain.default(),
+        free=None if free is None else list(free),
+        fixed={**config.fixed, **(fixed or {})},
+        noise=config.noise or None,
+        nuisance=resolve(nuisance, config.nuisance, False),
+        priors=config.priors or None,
+        bounds=config.bounds or None,
+    )
+
+
+def fit(
+    records: Sequence[str | os.PathLike[str] | Record],
+    *,
+    valvetrain: Valvetrain | None = None,
+    config: Config = None,
+    free: Sequence[str] | None = None,
+    nuisance: bool | Mapping[str, Any] | None = None,
+    fixed: Mapping[str, float] | None = None,
+    starts: int | None = None,
+    rng: int | np.random.Generator | None = None,
+    profile: bool | None = None,
+    output: str | os.PathLike[str] | None = None,
+    progress: bool = False,
+) -> FitResult:
+    """Multistart least squares of records, like ``valveid fit``.
+
+    Parameters
+    ----------
+    records, valvetrain, config, free, nuisance, fixed
+        As :func:`build_problem`.
+    starts : int, optional
+        Least-squares starts; default the config's ``[fit] starts``, else
+        :data:`valveid.defaults.STARTS`.
+    rng : int, numpy.random.Generator or None
+        Seed of the Latin-hypercube starts; default the config's ``[fit] seed``, else
+        :data:`valveid.defaults.SEED`.
+    profile : bool, optional
+        Compute profile likelihoods; default the config's ``[fit] profile``, else
+        :data:`valveid.defaults.PROFILE`.
+    output : path, optional
+        Write the result here as JSON (record paths relative to it). Finished starts are
+        journalled next to it (``<output>.starts.jsonl``) so that a rerun after an interruption
+        continues; the journal is removed once the result is written.
+    progress : bool
+        Show a progress bar over the starts.
+
+    Returns
+    -------
+    FitResult
+
+    Examples
+    --------
+    >>> result = valveid.fit(["rec_1600.csv", "rec_3000.csv"], free=["alpha", "beta"])
+    ... # doctest: +SKIP
+    >>> valveid.sample(result, "posterior.h5")  # doctest: +SKIP
+    """
+    config = read_fit_config(config)
+    problem = build_problem(records, valvetrain, config, free=free, nuisance=nuisance, fixed=fixed)
+    journal = None if output is None else Path(f"{output}.starts.jsonl")
+    result = minimize(
+        problem,
+        starts=resolve(starts, config.starts, defaults.STARTS),
+        rng=resolve(rng, config.seed, defaults.SEED),
+        profile=resolve(profile, config.profile, defaults.PROFILE),
+        progress=progress,
+        journal=journal,
+    )
+    if output is not None:
+        result.to_json(output)
+        journal.unlink(missing_ok=True)
+    return result
+
+
+def start_and_scale(fit: FitResult, problem: Problem) -> tuple[np.ndarray, np.ndarray]:
+    """MCMC start (the least-squares optimum) and initial spread (its standard errors, capped
+    at 5 % of the box; 0.1 % of the box where a standard error is unavailable)."""
+    names = problem.names
+    start = np.array([fit.values[n] for n in names], dtype=float)
+    width = problem.bounds[:, 1] - problem.bounds[:, 0]
+    se = np.array([fit.stderr.get(n, np.nan) for n in names], dtype=float)
+    good = np.isfinite(se) & (se > 0)
+    scale = np.where(good, np.minimum(np.where(good, se, 0.0), 0.05 * width), 1e-3 * width)
+    return start, scale
+
+
+def sample(
+    fit: FitResult | str | os.PathLike[str],
+    path: str | os.PathLike[str],
+    *,
+    config: Config = None,
+    walkers: int | None = None,
+    max_steps: int | None = None,
+    check_every: int | None = None,
+    moves: str | None = None,
+    rng: int | np.random.Generator | None = None,
+    resume: bool = False,
+    overwrite: bool = False,
+    progress: bool = False,
+) -> SamplingResult:
+    """MCMC from a fit result into an HDF5 checkpoint (resumable), like ``valveid sample``.
+
+    The chain samples :meth:`Problem.for_sampling` of the fitted problem (warm starts at the
+    optimum) from the least-squares estimate (:func:`start_and_scale`). The fit result is
+    stored with the chain, its record paths relative to the chain's folder, so the posterior
+    file (with the records beside it, as they were) is enough to rebuild the problem for
+    predictions and reports, also after the folder moves.
+
+    Parameters
+    ----------
+    fit : FitResult or path
+        A fit result, or its JSON file.
+    path : path
+        The checkpoint (:mod:`valveid.identification.checkpoint`).
+    config : FitConfig or path, optional
+        Its ``[sample]`` section gives the settings not given here.
+    walkers, max_steps, check_every, moves : optional
+        As :func:`valveid.identification.mcmc.run_mcmc`; default the config's ``[sample]``
+        values, else :mod:`valveid.defaults`. A resumed chain keeps its stored walkers, moves
+        and check interval (a different number of walkers or moves is an error).
+    rng : int, numpy.random.Generator or None
+        Seed of a new chain; default the config's ``[sample] seed``, else
+        :data:`valveid.defaults.SEED`.
+    resume, overwrite, progress : bool
+        As :func:`valveid.identification.mcmc.run_mcmc`.
+
+    Returns
+    -------
+    SamplingResult
+    """
+    if not isinstance(fit, FitResult):
+        fit = FitResult.from_json(Path(fit).resolve())
+    settings = read_fit_config(config).sample
+    fitted = fit.problem(fit.base_dir)
+    start, scale = start_and_scale(fit, fitted)
+    problem = fitted.for_sampling(start)
+    definition: dict[str, Any] = fit.to_dict()
+    definition["problem"] = problem.to_dict(Path(path).resolve().parent)
+    return run_mcmc(
+        problem,
+        None if resume else start,
+        None if resume else scale,
+        path=Path(path),
+        walkers=resolve(walkers, settings.walkers, None if resume else defaults.WALKERS),
+        max_steps=resolve(max_steps, settings.max_steps, defaults.MAX_STEPS),
+        check_every=resolve(check_every, settings.check_every, defaults.CHECK_EVERY),
+        moves=resolve(moves, settings.moves, None if resume else defaults.MOVES),
+        rng=resolve(rng, settings.seed, defaults.SEED),
+        resume=resume,
+        overwrite=overwrite,
+        definition=json.dumps(definition),
+        progress=progress,
+    )
+
+
+def report(
+    posterior: str | os.PathLike[str],
+    out_dir: str | os.PathLike[str],
+    *,
+    draws: int = defaults.REPORT_DRAWS,
+    sweep_draws: int = defaults.REPORT_SWEEP_DRAWS,
+    sweep_speeds_cam_rpm: np.ndarray | None = None,
+    rng: int | np.random.Generator | None = defaults.SEED,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, Path]:
+    """The identification report of a posterior: ``report.html``, ``report.pdf``,
+    ``summary.json`` in ``out_dir`` (like ``valveid report``).
+
+    Parameters
+    ----------
+    posterior : path
+        The MCMC checkpoint.
+    out_dir : path
+        Created if missing.
+    draws, sweep_draws, sweep_speeds_cam_rpm, rng, progress
+        As :func:`valveid.identification.report_data.build_report_data`.
+
+    Returns
+    -------
+    dict of str to pathlib.Path
+        ``html``, ``pdf`` and ``summary``.
+    """
+    from valveid.identification.report_data import build_report_data
+    from valveid.reporting.report import write_report
+
+    data = build_report_data(
+        posterior,
+        n_draws=draws,
+        sweep_draws=sweep_draws,
+        sweep_speeds_cam_rpm=sweep_speeds_cam_rpm,
+        rng=rng,
+        progress=progress,
+    )
+    return write_report(data, out_dir)
+
+
+def export_arviz(
+    posterior: str | os.PathLike[str],
+    output: str | os.PathLike[str],
+    *,
+    predictive_draws: int = defaults.PREDICTIVE_DRAWS,
+    rng: int | np.random.Generator | None = defaults.SEED,
+) -> Path:
+    """A posterior as ArviZ netCDF, with replicated records as its posterior predictive.
+
+    Parameters
+    ----------
+    posterior : path
+        The MCMC checkpoint.
+    output : path
+        The ``.nc`` file, written atomically.
+    predictive_draws : int
+        Posterior samples (the last steps of every walker) re-simulated for the
+        ``posterior_predictive`` group (:func:`valveid.identification.predict.replicate_walkers`);
+        0 leaves the group (and ``observed_data``) out.
+    rng : int, numpy.random.Generator or None
+        Seed of the measurement noise added to the replicated records.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    from valveid.identification.posterior import Posterior
+    from valveid.identification.predict import replicate_walkers
+    from valveid.io.arviz_export import from_posterior, write_netcdf
+
+    post = Posterior.load(posterior)
+    predictive, observed = replicate_walkers(post, predictive_draws, rng=rng)
+    return write_netcdf(
+        from_posterior(post, posterior_predictive=predictive, observed=observed), output
+    )
