@@ -167,3 +167,94 @@ def test_fit_many_over_subfolders_with_a_process_pool(record, tmp_path, capsys):
     assert b["parameters"]["alpha"]["value"] == pytest.approx(
         a["parameters"]["alpha"]["value"], abs=1e-3
     )
+
+
+def test_config_sections_set_what_the_options_do_not(record, tmp_path, capsys):
+    """``[fit]`` sets the starts and seed of ``valveid fit``, ``[sample]`` the walkers, steps,
+    check interval, moves and seed of ``valveid sample --config``; an option given wins."""
+    import h5py
+
+    from valveid.identification import checkpoint
+
+    config = tmp_path / "fit.toml"
+    config.write_text(
+        '[fit]\nfree = ["alpha"]\nstarts = 3\nseed = 7\n'
+        '[sample]\nwalkers = 6\nmax_steps = 20\ncheck_every = 10\nseed = 3\nmoves = "stretch"\n'
+    )
+    fit_json = tmp_path / "fit.json"
+    assert (
+        main(["fit", str(record), "--config", str(config), "--no-profile", "-o", str(fit_json)])
+        == 0
+    )
+    fit = json.loads(fit_json.read_text())
+    assert len(fit["starts"]) == 3 and fit["seed"] == 7
+    assert (
+        main(
+            [
+                "fit",
+                str(record),
+                "--config",
+                str(config),
+                "--no-profile",
+                "--starts",
+                "1",
+                "--seed",
+                "2",
+                "-o",
+                str(fit_json),
+            ]
+        )
+        == 0
+    )
+    fit = json.loads(fit_json.read_text())
+    assert len(fit["starts"]) == 1 and fit["seed"] == 2, "options win over [fit]"
+
+    post = tmp_path / "post.h5"
+    assert main(["sample", str(fit_json), "--config", str(config), "-o", str(post)]) == 0
+    header = checkpoint.read_header(post)
+    assert (header.walkers, header.iteration, header.check_every) == (6, 20, 10)
+    assert (header.seed, header.moves) == (3, "stretch")
+    other = tmp_path / "other.h5"
+    assert (
+        main(
+            [
+                "sample",
+                str(fit_json),
+                "--config",
+                str(config),
+                "--walkers",
+                "4",
+                "--max-steps",
+                "10",
+                "--seed",
+                "5",
+                "--moves",
+                "de",
+                "-o",
+                str(other),
+            ]
+        )
+        == 0
+    )
+    header = checkpoint.read_header(other)
+    assert (header.walkers, header.iteration, header.seed, header.moves) == (4, 10, 5, "de")
+    with h5py.File(other, "r") as f:  # the checkpoint holds what was sampled, nothing more
+        assert f["mcmc"]["chain"].shape[:2] == (10, 4)
+    capsys.readouterr()
+
+
+def test_a_bad_sample_section_is_refused(record, tmp_path, capsys):
+    config = tmp_path / "bad.toml"
+    config.write_text('[sample]\nmoves = "walk"\n')
+    argv = [
+        "sample",
+        str(tmp_path / "fit.json"),
+        "--config",
+        str(config),
+        "-o",
+        str(tmp_path / "p.h5"),
+    ]
+    (tmp_path / "fit.json").write_text("{}")
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "sample.moves" in err[0] and "valid: de, stretch" in err[0]

@@ -7,22 +7,28 @@ Each subcommand is an ``_add_<name>(parser)`` that declares its options and a
 ``run`` functions raise :class:`~valveid.errors.ValveidError` (or ``OSError`` for files) on
 failure; :func:`main` prints one ``valveid: error: <message>`` line and returns 2.
 
-Output goes to stdout, errors, warnings and progress bars to stderr. Speeds are always
-camshaft or engine (crankshaft) speeds in rev/min; engine speed is twice camshaft speed.
+Output goes to stdout; errors, log messages (``-v`` for more, ``-q`` for errors only) and
+progress bars (``--no-progress`` for none) to stderr. Every option's help ends with its
+default (:class:`~valveid.cli_util.HelpFormatter`). Speeds are always camshaft or engine
+(crankshaft) speeds in rev/min; engine speed is twice camshaft speed.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from valveid import __version__
+from valveid import __version__, defaults
 from valveid.cli_identify import IDENTIFY_COMMANDS
 from valveid.cli_util import (
+    ATOMIC,
     Command,
+    HelpFormatter,
+    add_common_options,
     add_output_option,
     add_set_option,
     add_solver_option,
@@ -35,6 +41,7 @@ from valveid.cli_util import (
     parse_overrides,
     parse_speed_range,
     separations_text,
+    session,
     sweep_progress,
     synthetic_record,
     write_csv,
@@ -44,6 +51,8 @@ from valveid.cli_util import (
 from valveid.errors import ParameterError, SolverError, ValveidError
 
 DEFAULT_CHANNELS = "valve_lift_mm,tappet_disp_mm"
+
+logger = logging.getLogger(__name__)
 
 
 # --- params --------------------------------------------------------------------------------
@@ -102,7 +111,12 @@ def _run_params(args: argparse.Namespace) -> int:
 
 
 def _add_init(parser: argparse.ArgumentParser) -> None:
-    add_output_option(parser, "FILE.toml", "valve-train file")
+    add_output_option(
+        parser,
+        "FILE.toml",
+        "valve-train file",
+        how="written atomically; an existing file is kept unless --force",
+    )
     parser.add_argument("--force", action="store_true", help="replace an existing file")
 
 
@@ -132,9 +146,9 @@ def _add_kinematics(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--step-deg",
         type=float,
-        default=0.5,
+        default=defaults.OUTPUT_STEP_DEG,
         metavar="DEG",
-        help="cam-angle step; must divide 360 (default 0.5)",
+        help="cam-angle step; must divide 360",
     )
     add_output_option(parser, "FILE.csv", "kinematics table (CSV)")
 
@@ -164,12 +178,18 @@ def _run_kinematics(args: argparse.Namespace) -> int:
 
 def _add_speed_options(parser: argparse.ArgumentParser) -> None:
     speed = parser.add_mutually_exclusive_group(required=True)
-    speed.add_argument("--cam-rpm", type=float, metavar="R", help="camshaft speed, rev/min")
+    speed.add_argument(
+        "--cam-rpm",
+        type=float,
+        metavar="SPEED",
+        help="camshaft speed, rev/min (this or the engine speed is required)",
+    )
     speed.add_argument(
         "--engine-rpm",
         type=float,
-        metavar="R",
-        help="engine (crankshaft) speed, rev/min: twice the camshaft speed",
+        metavar="SPEED",
+        help="engine (crankshaft) speed, rev/min: twice the camshaft speed (this or the "
+        "camshaft speed is required)",
     )
 
 
@@ -181,16 +201,17 @@ def _add_simulate(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--step-deg",
         type=float,
-        default=0.5,
+        default=defaults.OUTPUT_STEP_DEG,
         metavar="DEG",
-        help="output cam-angle step, in (0, 10] (default 0.5)",
+        help="output cam-angle step, in (0, 10]",
     )
     add_output_option(parser, "FILE.csv", "per-angle simulation table (CSV)")
     parser.add_argument(
         "--events-json",
         type=Path,
         metavar="FILE.json",
-        help="also write the events (separation, seating, bounce) as JSON",
+        help=f"also write the events (separation, seating, bounce) as JSON, {ATOMIC} "
+        "(default: not written)",
     )
     record = parser.add_argument_group("synthetic record")
     record.add_argument(
@@ -198,29 +219,31 @@ def _add_simulate(parser: argparse.ArgumentParser) -> None:
         type=Path,
         metavar="OUT.csv",
         help="also write a synthetic rig record (docs/data-format.md) of the "
-        "channels at the output angles, truth in its metadata",
+        f"channels at the output angles, truth in its metadata, {ATOMIC} (default: not "
+        "written)",
     )
     record.add_argument(
         "--noise-mm",
         type=float,
-        metavar="SIGMA",
+        metavar="MM",
         default=None,
-        help="standard deviation of Gaussian noise added to the mm channels "
-        "(default 0.0); needs --record",
+        help="standard deviation of Gaussian noise added to the mm channels; needs --record "
+        "(default: 0.0)",
     )
     record.add_argument(
         "--seed",
         type=int,
         metavar="N",
         default=None,
-        help="seed of numpy.random.default_rng for the noise (default 0); needs --record",
+        help=f"seed of numpy.random.default_rng for the noise; needs --record (default: "
+        f"{defaults.SEED})",
     )
     record.add_argument(
         "--channels",
-        metavar="LIST",
+        metavar="NAMES",
         default=None,
-        help=f"comma-separated record channels (default {DEFAULT_CHANNELS}); "
-        "valve_velocity_m_s is recorded without noise; needs --record",
+        help="comma-separated record channels; valve_velocity_m_s is recorded without noise; "
+        f"needs --record (default: {DEFAULT_CHANNELS})",
     )
 
 
@@ -242,7 +265,7 @@ def _record_options(args: argparse.Namespace) -> tuple[list[str], float, int] | 
         return None
     channels = parse_channels(args.channels or DEFAULT_CHANNELS)
     noise = 0.0 if args.noise_mm is None else args.noise_mm
-    seed = 0 if args.seed is None else args.seed
+    seed = defaults.SEED if args.seed is None else args.seed
     return channels, noise, seed
 
 
@@ -266,9 +289,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
             status=str(result.status),
         )
     if not result.success:
-        print(
-            f"valveid: warning: {result.message}; the last revolution is reported", file=sys.stderr
-        )
+        logger.warning("%s; the last revolution is reported", result.message)
     if record_opts is not None:  # built (and validated) before anything is written
         from valveid.io.records import write_record
 
@@ -324,9 +345,9 @@ def _add_sweep(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--resolution-rpm",
         type=float,
-        default=10.0,
-        metavar="R",
-        help="camshaft-speed resolution of the no-follow speed, rev/min (default 10)",
+        default=defaults.RESOLUTION_RPM,
+        metavar="SPEED",
+        help="camshaft-speed resolution of the no-follow speed, rev/min",
     )
     add_output_option(parser, "FILE.csv", "per-speed sweep table (CSV)")
 
@@ -406,12 +427,21 @@ def build_parser(commands: Sequence[Command] = _COMMANDS) -> argparse.ArgumentPa
         prog="valveid",
         description="Identify parameters of a finger-follower cam-valve train with a hydraulic "
         "lash adjuster from rig records.",
+        formatter_class=HelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"valveid {__version__}")
-    sub = parser.add_subparsers(dest="command_name", metavar="COMMAND", required=True)
+    sub = parser.add_subparsers(
+        dest="command_name", metavar="COMMAND", required=True, help="`valveid COMMAND --help`"
+    )
     for command in commands:
-        p = sub.add_parser(command.name, help=command.help, description=command.help)
+        p = sub.add_parser(
+            command.name,
+            help=command.help,
+            description=command.help,
+            formatter_class=HelpFormatter,
+        )
         command.add_arguments(p)
+        add_common_options(p)
         p.set_defaults(run=command.run)
     return parser
 
@@ -429,7 +459,8 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:  # argparse printed the usage error, --help or --version
         return exc.code if isinstance(exc.code, int) else int(exc.code is not None) * 2
     try:
-        return args.run(args)
+        with session(args):
+            return args.run(args)
     except (ValveidError, OSError) as exc:
         print(f"valveid: error: {error_message(exc)}", file=sys.stderr)
         return 2

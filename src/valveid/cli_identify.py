@@ -12,8 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
+from valveid import defaults
 from valveid.cli_util import (
+    ATOMIC,
     Command,
+    StoreGiven,
     add_executor_options,
     add_output_option,
     add_set_option,
@@ -22,7 +25,9 @@ from valveid.cli_util import (
     executor_from_args,
     executor_requested,
     format_table,
+    given,
     load_valvetrain,
+    one_of,
     parse_overrides,
     parse_speed_range,
     progress_enabled,
@@ -44,6 +49,55 @@ def _names(text: str | None) -> list[str] | None:
 # --- fit -----------------------------------------------------------------------------------
 
 
+def _add_fit_options(parser: argparse.ArgumentParser, *, groups: bool = False) -> None:
+    """The options ``fit`` and ``fit-many`` (``groups``) share."""
+    per = " per group" if groups else ""
+    derived = " (each group's is derived from it and the group's name)" if groups else ""
+    parser.add_argument(
+        "--free",
+        metavar="NAMES",
+        help="comma-separated free parameters (default: [fit] free of --config, else "
+        f"{','.join(defaults.FREE)})",
+    )
+    parser.add_argument(
+        "--config",
+        type=Path,
+        metavar="FIT.toml",
+        help="identification config: free parameters, priors, bounds, noise, nuisance terms, "
+        "fixed values, fit and sampler settings (default: none)",
+    )
+    parser.add_argument(
+        "--starts",
+        type=int,
+        action=StoreGiven,
+        default=defaults.STARTS,
+        metavar="N",
+        help=f"least-squares starts{per}; [fit] starts of --config applies when not given",
+    )
+    parser.add_argument(
+        "--seed",
+        type=int,
+        action=StoreGiven,
+        default=defaults.SEED,
+        metavar="N",
+        help=f"seed of the space-filling starts{derived}; [fit] seed of --config applies when "
+        "not given",
+    )
+    parser.add_argument(
+        "--nuisance",
+        action="store_true",
+        help="fit a sensor offset per channel and a cam-angle phase per record",
+    )
+    parser.add_argument(
+        "--no-profile",
+        action="store_true",
+        help="skip the profile likelihoods (faster; default: computed unless [fit] profile = "
+        "false)",
+    )
+    add_valvetrain_options(parser)
+    add_set_option(parser)
+
+
 def _add_fit(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "records",
@@ -51,28 +105,14 @@ def _add_fit(parser: argparse.ArgumentParser) -> None:
         metavar="RECORD",
         help="record files (CSV or Parquet, docs/data-format.md)",
     )
-    parser.add_argument(
-        "--free", help="comma-separated free parameters (default alpha,beta,c_cam,c_tappet,c_valve)"
+    _add_fit_options(parser)
+    add_output_option(
+        parser,
+        "FIT.json",
+        "fit result",
+        how=ATOMIC + "; finished starts are kept in FIT.json.starts.jsonl until then, "
+        "so a rerun continues",
     )
-    parser.add_argument(
-        "--config",
-        type=Path,
-        help="identification config TOML (priors, "
-        "bounds, noise, nuisance, fixed values, sampler settings)",
-    )
-    parser.add_argument("--starts", type=int, help="least-squares starts (default 8)")
-    parser.add_argument("--seed", type=int, help="seed of the space-filling starts (default 0)")
-    parser.add_argument(
-        "--nuisance",
-        action="store_true",
-        help="fit a sensor offset per channel and a cam-angle phase per record",
-    )
-    parser.add_argument(
-        "--no-profile", action="store_true", help="skip the profile likelihoods (faster)"
-    )
-    add_valvetrain_options(parser)
-    add_set_option(parser)
-    add_output_option(parser, "FIT.json", "fit result")
 
 
 def _run_fit(args: argparse.Namespace) -> int:
@@ -86,8 +126,8 @@ def _run_fit(args: argparse.Namespace) -> int:
         free=_names(args.free),
         nuisance=True if args.nuisance else None,
         fixed=parse_overrides(args.overrides),
-        starts=args.starts,
-        rng=args.seed,
+        starts=given(args, "starts"),
+        rng=given(args, "seed"),
         profile=False if args.no_profile else None,
         output=args.output,
         progress=progress_enabled(),
@@ -113,33 +153,25 @@ def _run_fit(args: argparse.Namespace) -> int:
 
 
 def _add_fit_many(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("folder", type=Path, metavar="FOLDER", help="folder of records")
+    parser.add_argument(
+        "folder", type=Path, metavar="FOLDER", help="folder of records (CSV or Parquet)"
+    )
     parser.add_argument(
         "--group-by",
         default="subfolder",
         metavar="subfolder|metadata:KEY",
-        help="one fit per subfolder (default) or per value of a metadata key",
+        help="one fit per subfolder or per value of a record metadata key",
     )
-    parser.add_argument("--free", help="comma-separated free parameters")
-    parser.add_argument("--config", type=Path, help="identification config TOML")
-    parser.add_argument("--starts", type=int, help="least-squares starts per group (default 8)")
-    parser.add_argument(
-        "--seed",
-        type=int,
-        help="base seed; each group's seed is derived from it and the group's name",
-    )
-    parser.add_argument("--nuisance", action="store_true", help="sensor offsets and phase")
-    parser.add_argument("--no-profile", action="store_true", help="skip profile likelihoods")
-    add_valvetrain_options(parser)
-    add_set_option(parser)
-    add_executor_options(parser)
+    _add_fit_options(parser, groups=True)
+    add_executor_options(parser, without="one process per CPU")
     parser.add_argument(
         "-o",
         "--output",
         type=Path,
         required=True,
         metavar="DIR",
-        help="folder for GROUP.json per group and fit_many.json",
+        help="folder (created if missing) for GROUP.json per group and fit_many.json, each "
+        "written atomically",
     )
 
 
@@ -154,8 +186,8 @@ def _run_fit_many(args: argparse.Namespace) -> int:
             valvetrain_file=args.valvetrain,
             cam_file=args.cam,
             free=_names(args.free),
-            starts=args.starts,
-            rng=args.seed,
+            starts=given(args, "starts"),
+            rng=given(args, "seed"),
             nuisance=True if args.nuisance else None,
             profile=False if args.no_profile else None,
             config_file=args.config,
@@ -185,26 +217,74 @@ def _run_fit_many(args: argparse.Namespace) -> int:
 def _add_sample(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("fit", type=Path, metavar="FIT.json", help="result of valveid fit")
     parser.add_argument(
-        "--config", type=Path, help="identification config TOML whose [sample] section applies"
+        "--config",
+        type=Path,
+        metavar="FIT.toml",
+        help="identification config whose [sample] section gives the settings not given "
+        "here (default: none)",
     )
-    parser.add_argument("--walkers", type=int, help="ensemble walkers (default 32, >= 2k)")
-    parser.add_argument("--max-steps", type=int, help="step limit (default 20000)")
-    parser.add_argument(
+    chain = parser.add_argument_group(
+        "chain",
+        "Settings of a new chain; a resumed chain keeps its walkers, moves and check "
+        "interval. An option given here wins over [sample] of --config.",
+    )
+    chain.add_argument(
+        "--walkers",
+        type=int,
+        action=StoreGiven,
+        default=defaults.WALKERS,
+        metavar="N",
+        help="ensemble walkers, even and at least twice the free parameters",
+    )
+    chain.add_argument(
+        "--max-steps",
+        type=int,
+        action=StoreGiven,
+        default=defaults.MAX_STEPS,
+        metavar="N",
+        help="steps of the chain in all, resumed sessions included; it stops earlier once "
+        "converged",
+    )
+    chain.add_argument(
         "--check-every",
         type=int,
-        help="steps between convergence checks and snapshots (default 200)",
+        action=StoreGiven,
+        default=defaults.CHECK_EVERY,
+        metavar="N",
+        help="steps between convergence checks and snapshots of the checkpoint",
     )
-    parser.add_argument(
+    chain.add_argument(
         "--moves",
-        help="proposal moves: de (default; differential evolution with snooker updates) or "
-        "stretch (emcee's default); a resumed chain keeps its own",
+        choices=defaults.MOVE_NAMES,
+        type=one_of("moves", defaults.MOVE_NAMES),
+        action=StoreGiven,
+        default=defaults.MOVES,
+        help="proposal moves: de (differential evolution with snooker updates) or stretch "
+        "(emcee's own default)",
     )
-    parser.add_argument("--seed", type=int, help="seed of the chain (default 0)")
+    chain.add_argument(
+        "--seed",
+        type=int,
+        action=StoreGiven,
+        default=defaults.SEED,
+        metavar="N",
+        help="seed of the chain",
+    )
     parser.add_argument(
-        "--resume", action="store_true", help="continue an interrupted chain in the output file"
+        "--resume",
+        action="store_true",
+        help="continue the chain in the output file from its last finished step",
     )
-    parser.add_argument("--overwrite", action="store_true", help="replace an existing chain")
-    add_output_option(parser, "POSTERIOR.h5", "posterior checkpoint")
+    parser.add_argument(
+        "--overwrite", action="store_true", help="replace an existing chain in the output file"
+    )
+    add_output_option(
+        parser,
+        "POSTERIOR.h5",
+        "MCMC checkpoint",
+        how="written at every step and snapshotted at every check, so a killed run resumes; "
+        "an existing chain is kept unless --resume or --overwrite",
+    )
 
 
 def _run_sample(args: argparse.Namespace) -> int:
@@ -214,11 +294,11 @@ def _run_sample(args: argparse.Namespace) -> int:
         args.fit,
         args.output,
         config=args.config,
-        walkers=args.walkers,
-        max_steps=args.max_steps,
-        check_every=args.check_every,
-        moves=args.moves,
-        rng=args.seed,
+        walkers=given(args, "walkers"),
+        max_steps=given(args, "max_steps"),
+        check_every=given(args, "check_every"),
+        moves=given(args, "moves"),
+        rng=given(args, "seed"),
         resume=args.resume,
         overwrite=args.overwrite,
         progress=progress_enabled(),
@@ -234,8 +314,10 @@ def _run_sample(args: argparse.Namespace) -> int:
 
 
 def _add_summary(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("posterior", type=Path, metavar="POSTERIOR.h5")
-    parser.add_argument("--json", action="store_true", help="machine-readable output")
+    parser.add_argument(
+        "posterior", type=Path, metavar="POSTERIOR.h5", help="MCMC checkpoint of valveid sample"
+    )
+    parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
 
 def _run_summary(args: argparse.Namespace) -> int:
@@ -262,23 +344,50 @@ def _run_summary(args: argparse.Namespace) -> int:
 
 
 def _add_predict(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("posterior", type=Path, metavar="POSTERIOR.h5")
+    parser.add_argument(
+        "posterior", type=Path, metavar="POSTERIOR.h5", help="MCMC checkpoint of valveid sample"
+    )
     what = parser.add_mutually_exclusive_group(required=True)
-    what.add_argument("--cam-rpm", type=float, help="camshaft speed of the bands, rev/min")
-    what.add_argument("--engine-rpm", type=float, help="engine speed of the bands, rev/min")
+    one_of = "(one of the camshaft speed, the engine speed and a sweep is required)"
+    what.add_argument(
+        "--cam-rpm",
+        type=float,
+        metavar="SPEED",
+        help=f"camshaft speed of the bands, rev/min {one_of}",
+    )
+    what.add_argument(
+        "--engine-rpm",
+        type=float,
+        metavar="SPEED",
+        help=f"engine speed of the bands, rev/min {one_of}",
+    )
     what.add_argument(
         "--sweep",
         metavar="START:STOP:STEP",
-        help="camshaft speeds of a posterior-predictive sweep, rev/min",
+        help=f"camshaft speeds of a posterior-predictive sweep, rev/min, STOP included {one_of}",
     )
-    parser.add_argument("--draws", type=int, default=100, help="posterior draws (default 100)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the draws (default 0)")
-    parser.add_argument("--step-deg", type=float, default=0.5, help="output step, cam degrees")
     parser.add_argument(
-        "--chunks", type=int, help="with an executor: split the sweep's draws into this many jobs"
+        "--draws", type=int, default=defaults.PREDICT_DRAWS, metavar="N", help="posterior draws"
     )
-    add_executor_options(parser)
-    add_output_option(parser, "FILE.csv", "prediction table")
+    parser.add_argument(
+        "--seed", type=int, default=defaults.SEED, metavar="N", help="seed of the draws"
+    )
+    parser.add_argument(
+        "--step-deg",
+        type=float,
+        default=defaults.OUTPUT_STEP_DEG,
+        metavar="DEG",
+        help="cam-angle step of the bands",
+    )
+    parser.add_argument(
+        "--chunks",
+        type=int,
+        metavar="N",
+        help="with an executor: split the sweep's draws into this many jobs (default: one per "
+        "worker)",
+    )
+    add_executor_options(parser, without="in this process")
+    add_output_option(parser, "FILE.csv", "prediction table (bands, or one row per speed)")
 
 
 def _run_predict(args: argparse.Namespace) -> int:
@@ -344,16 +453,27 @@ def _run_predict(args: argparse.Namespace) -> int:
 
 
 def _add_report(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("posterior", type=Path, metavar="POSTERIOR.h5")
-    parser.add_argument("--draws", type=int, default=64, help="posterior draws (default 64)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the draws (default 0)")
+    parser.add_argument(
+        "posterior", type=Path, metavar="POSTERIOR.h5", help="MCMC checkpoint of valveid sample"
+    )
+    parser.add_argument(
+        "--draws",
+        type=int,
+        default=defaults.REPORT_DRAWS,
+        metavar="N",
+        help="posterior draws re-simulated for the bands and derived quantities",
+    )
+    parser.add_argument(
+        "--seed", type=int, default=defaults.SEED, metavar="N", help="seed of the draws"
+    )
     parser.add_argument(
         "-o",
         "--output",
         type=Path,
         required=True,
         metavar="DIR",
-        help="folder for report.html, report.pdf, summary.json",
+        help="folder (created if missing) for report.html, report.pdf and summary.json, each "
+        "written atomically",
     )
 
 
@@ -372,7 +492,7 @@ def _add_demo(parser: argparse.ArgumentParser) -> None:
         type=Path,
         default=Path("reports/demo"),
         metavar="DIR",
-        help="output folder (default reports/demo)",
+        help="folder (created if missing) for fit.json, posterior.h5 and the report",
     )
     parser.add_argument("--quick", action="store_true", help="tiny budgets (a smoke test)")
 
@@ -386,7 +506,7 @@ def _run_demo(args: argparse.Namespace) -> int:
         args.output,
         quick=args.quick,
         progress=progress_enabled(),
-        say=lambda text: print(text, file=sys.stderr),
+        say=(lambda text: None) if args.quiet else (lambda text: print(text, file=sys.stderr)),
     )
     print(f"demo report -> {paths['html']} and {paths['pdf']}")
     return 0
@@ -396,7 +516,9 @@ def _run_demo(args: argparse.Namespace) -> int:
 
 
 def _add_import(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("rig_file", type=Path, metavar="RIG_FILE", help="MDF4 (.mf4) or TDMS")
+    parser.add_argument(
+        "rig_file", type=Path, metavar="RIG_FILE", help="rig file: MDF4 (.mf4) or TDMS (.tdms)"
+    )
     parser.add_argument(
         "--map",
         type=Path,
@@ -410,7 +532,7 @@ def _add_import(parser: argparse.ArgumentParser) -> None:
         type=Path,
         required=True,
         metavar="DIR",
-        help="folder for one record per speed step",
+        help="folder (created if missing) for one record per speed step, each written atomically",
     )
 
 
@@ -432,24 +554,38 @@ def _add_export(parser: argparse.ArgumentParser) -> None:
         metavar="POSTERIOR.h5|FIT.json",
         help="a posterior (valveid sample) or a fit result (valveid fit)",
     )
-    parser.add_argument(
-        "--arviz", type=Path, metavar="OUT.nc", help="ArviZ netCDF file (posteriors only)"
+    out = parser.add_argument_group(
+        "outputs", "At least one; each written atomically, an existing file replaced."
     )
-    parser.add_argument(
+    out.add_argument(
+        "--arviz",
+        type=Path,
+        metavar="OUT.nc",
+        help="ArviZ netCDF file, posteriors only (default: not written)",
+    )
+    out.add_argument(
         "--json",
         type=Path,
         metavar="OUT.json",
-        help="the summary (posterior) or the result (fit) as plain JSON",
+        help="the summary (posterior) or the result (fit) as plain JSON (default: not written)",
     )
-    parser.add_argument("--csv", type=Path, metavar="TABLE.csv", help="the parameter table as CSV")
+    out.add_argument(
+        "--csv",
+        type=Path,
+        metavar="TABLE.csv",
+        help="the parameter table as CSV (default: not written)",
+    )
     parser.add_argument(
         "--predictive-draws",
         type=int,
-        default=400,
+        default=defaults.PREDICTIVE_DRAWS,
+        metavar="N",
         help="posterior samples (the last steps of every walker) re-simulated "
-        "for the ArviZ posterior-predictive group (default 400; 0: none)",
+        "for the ArviZ posterior-predictive group; 0: none",
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the predictive noise")
+    parser.add_argument(
+        "--seed", type=int, default=defaults.SEED, metavar="N", help="seed of the predictive noise"
+    )
 
 
 def _run_export(args: argparse.Namespace) -> int:

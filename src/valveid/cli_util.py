@@ -1,8 +1,10 @@
 """Helpers of the command line (:mod:`valveid.cli`): shared options, parsing, output files.
 
-Everything here is quiet (no printing): it parses option values into checked Python values,
-loads the valve train the options name, writes output files atomically, and builds the
-synthetic records of ``valveid simulate --record``. Errors are :class:`~valveid.errors.ValveidError`
+Everything here is quiet (no printing): it declares the options shared by several commands
+(with their help, metavar and shown default), parses option values into checked Python
+values, sets up logging and progress bars for one command (:func:`session`), loads the valve
+train the options name, writes output files atomically, and builds the synthetic records of
+``valveid simulate --record``. Errors are :class:`~valveid.errors.ValveidError`
 (bad values, bad input files) or :class:`OSError` naming the output file; :func:`valveid.cli.main`
 turns either into one ``valveid: error: ...`` line and exit status 2.
 
@@ -15,6 +17,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import errno
+import logging
 import math
 import os
 import sys
@@ -42,6 +45,8 @@ SOLVER_NAMES = ("compiled", "reference", "python")
 the parser does not import numba."""
 MM_CHANNEL_SUFFIX = "_mm"
 NO_PROGRESS_ENV = "VALVEID_NO_PROGRESS"
+#: What ``-o`` promises for a file written in one go.
+ATOMIC = "written atomically: complete or not at all; an existing file is replaced"
 
 
 @dataclass(frozen=True)
@@ -58,6 +63,122 @@ class Command:
     run: Callable[[argparse.Namespace], int]
 
 
+class HelpFormatter(argparse.HelpFormatter):
+    """argparse's formatter with every option's default at the end of its help.
+
+    An option with a default shows ``(default: %(default)s)``, a flag ``(default: off)``, a
+    required option ``(required)``; an option whose default is ``None`` says what happens
+    without it in its own help (``default: ...``), which a test checks for every command.
+    """
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if not action.option_strings or "default:" in text or "%(default)" in text:
+            return text
+        if action.required:
+            return f"{text} (required)"
+        if action.nargs == 0 and action.default is False:
+            return f"{text} (default: off)"
+        if action.default is not None and action.default is not argparse.SUPPRESS:
+            return f"{text} (default: %(default)s)"
+        return text
+
+
+class StoreGiven(argparse.Action):
+    """``store`` that remembers the option was given, for :func:`given`.
+
+    For options whose value may also come from a config file or a stored chain: their
+    ``default`` (from :mod:`valveid.defaults`) is shown in ``--help``, and the library gets
+    ``None`` unless the user typed the option, so that the config or the chain decides.
+    """
+
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: Any,
+        option_string: str | None = None,
+    ) -> None:
+        setattr(namespace, self.dest, values)
+        namespace.given = {*getattr(namespace, "given", ()), self.dest}
+
+
+def one_of(what: str, names: Sequence[str]) -> Callable[[str], str]:
+    """An argparse ``type`` for an option with ``choices``: the usage error names the option's
+    value the way the library does (``unknown moves 'walk'; valid: de, stretch``)."""
+
+    def check(text: str) -> str:
+        if text not in names:
+            raise argparse.ArgumentTypeError(f"unknown {what} {text!r}; valid: {', '.join(names)}")
+        return text
+
+    return check
+
+
+def given(args: argparse.Namespace, dest: str) -> Any:
+    """The value of a :class:`StoreGiven` option if the user typed it, else ``None``."""
+    return getattr(args, dest) if dest in getattr(args, "given", ()) else None
+
+
+def add_common_options(parser: argparse.ArgumentParser) -> None:
+    """``-v/--verbose``, ``-q/--quiet`` and ``--no-progress``, shared by every command."""
+    group = parser.add_argument_group("messages")
+    group.add_argument(
+        "-v",
+        "--verbose",
+        action="count",
+        default=0,
+        help="more messages on stderr: -v what each step does, -vv debugging detail "
+        "(default: warnings and errors only)",
+    )
+    group.add_argument(
+        "-q",
+        "--quiet",
+        action="store_true",
+        help="errors only, and no progress bars",
+    )
+    group.add_argument(
+        "--no-progress",
+        action="store_true",
+        help=f"no progress bars (they are shown only on a terminal, and never when "
+        f"{NO_PROGRESS_ENV} is set)",
+    )
+
+
+class _LogFormatter(logging.Formatter):
+    def format(self, record: logging.LogRecord) -> str:
+        return f"valveid: {record.levelname.lower()}: {record.getMessage()}"
+
+
+_progress_off = False
+
+
+@contextlib.contextmanager
+def session(args: argparse.Namespace) -> Iterator[None]:
+    """Logging and progress bars for one command, as ``-v``, ``-q`` and ``--no-progress`` say.
+
+    valveid's log messages go to stderr as ``valveid: <level>: <message>``, from level
+    WARNING (``-v``: INFO, ``-vv``: DEBUG, ``-q``: ERROR). Everything is restored afterwards,
+    so :func:`valveid.cli.main` can be called repeatedly in one process.
+    """
+    global _progress_off
+    verbose, quiet = getattr(args, "verbose", 0), getattr(args, "quiet", False)
+    level = logging.ERROR if quiet else {0: logging.WARNING, 1: logging.INFO}.get(verbose, 10)
+    logger = logging.getLogger("valveid")
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_LogFormatter())
+    old_level, old_off = logger.level, _progress_off
+    logger.addHandler(handler)
+    logger.setLevel(level)
+    _progress_off = quiet or getattr(args, "no_progress", False)
+    try:
+        yield
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(old_level)
+        _progress_off = old_off
+
+
 # --- shared options -----------------------------------------------------------------------
 
 
@@ -67,15 +188,16 @@ def add_valvetrain_options(parser: argparse.ArgumentParser, *, cam: bool = True)
         "--valvetrain",
         metavar="FILE.toml",
         type=Path,
-        help="valve-train file (see `valveid init`); default: the built-in "
-        "valve train of the paper",
+        help="valve-train file (see `valveid init`) (default: the built-in valve train of the "
+        "paper)",
     )
     if cam:
         parser.add_argument(
             "--cam",
             metavar="LIFT.csv",
             type=Path,
-            help="cam lift table (cam_angle_deg, cam_lift_mm) replacing the valve-train file's cam",
+            help="cam lift table (cam_angle_deg, cam_lift_mm) replacing the valve-train "
+            "file's cam (default: the valve-train file's cam)",
         )
 
 
@@ -88,7 +210,7 @@ def add_set_option(parser: argparse.ArgumentParser) -> None:
         default=[],
         dest="overrides",
         help="override a model parameter, value in SI units (`valveid params` "
-        "lists names, units and bounds); repeatable",
+        "lists names, units and bounds); repeatable (default: none)",
     )
 
 
@@ -98,20 +220,22 @@ def add_solver_option(parser: argparse.ArgumentParser) -> None:
         "--solver",
         choices=SOLVER_NAMES,
         default="compiled",
-        help="compiled Dormand-Prince (default), scipy Radau reference, or "
+        help="compiled Dormand-Prince, scipy Radau reference, or "
         "scipy LSODA on the pure-Python right-hand side",
     )
 
 
-def add_output_option(parser: argparse.ArgumentParser, metavar: str, what: str) -> None:
-    """Required ``-o/--output``."""
+def add_output_option(
+    parser: argparse.ArgumentParser, metavar: str, what: str, *, how: str = ATOMIC
+) -> None:
+    """Required ``-o/--output``; ``how`` says how the file is written (default :data:`ATOMIC`)."""
     parser.add_argument(
         "-o",
         "--output",
         metavar=metavar,
         type=Path,
         required=True,
-        help=f"{what} to write (replaced atomically)",
+        help=f"{what}, {how}",
     )
 
 
@@ -318,9 +442,12 @@ def format_table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
 
 
 def progress_enabled(stream: TextIO | None = None) -> bool:
-    """Progress bars only on a terminal, and not when ``VALVEID_NO_PROGRESS`` is set."""
+    """Progress bars only on a terminal, not with ``--no-progress`` or ``-q``
+    (:func:`session`), and not when ``VALVEID_NO_PROGRESS`` is set."""
     stream = sys.stderr if stream is None else stream
-    return NO_PROGRESS_ENV not in os.environ and bool(getattr(stream, "isatty", lambda: False)())
+    if _progress_off or NO_PROGRESS_ENV in os.environ:
+        return False
+    return bool(getattr(stream, "isatty", lambda: False)())
 
 
 def sweep_progress(total: int):
@@ -351,23 +478,28 @@ def sweep_progress(total: int):
 # --- executors (scale-out) -----------------------------------------------------------------
 
 
-def add_executor_options(parser: argparse.ArgumentParser) -> None:
-    """``--workers N`` | ``--dask-workers N`` | ``--scheduler ADDRESS``."""
+def add_executor_options(parser: argparse.ArgumentParser, *, without: str) -> None:
+    """``--workers N`` | ``--dask-workers N`` | ``--scheduler ADDRESS``; ``without`` says where
+    the jobs run when none is given."""
     where = parser.add_mutually_exclusive_group()
     where.add_argument(
-        "--workers", type=int, metavar="N", help="local worker processes (default: the CPU count)"
+        "--workers",
+        type=int,
+        metavar="N",
+        help=f"local worker processes (default: {without})",
     )
     where.add_argument(
         "--dask-workers",
         type=int,
         metavar="N",
-        help="local Dask cluster of N single-threaded worker processes (needs valveid[dask])",
+        help="local Dask cluster of N single-threaded worker processes (needs valveid[dask]) "
+        "(default: none)",
     )
     where.add_argument(
         "--scheduler",
         metavar="ADDRESS",
         help="Dask scheduler, e.g. tcp://host:8786; its workers must see the "
-        "files under the same paths",
+        "files under the same paths (default: none)",
     )
 
 

@@ -8,6 +8,8 @@ line does not import the solvers.
 
 from __future__ import annotations
 
+#: Free parameters of a fit when neither the caller nor the config names them.
+FREE = ("alpha", "beta", "c_cam", "c_tappet", "c_valve")
 #: Least-squares starts: the valve train's own values, then Latin-hypercube points.
 STARTS = 8
 #: Seed of a fit, a chain and the draws of a prediction when the user gives none on the command

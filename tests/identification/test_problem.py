@@ -12,10 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from valveid import defaults
 from valveid.dynamics.simulate import ForwardModel
 from valveid.dynamics.solvers.compiled import NONFINITE
 from valveid.errors import ConfigError, ParameterError
-from valveid.identification.problem import DEFAULT_FREE, Problem, rebase_paths
+from valveid.identification.problem import Problem, rebase_paths
 from valveid.io.records import make_record, write_record
 
 TRUTH = {"alpha": 0.6, "beta": 0.4, "c_cam": 250.0, "c_valve": 120.0, "c_tappet": 90.0}
@@ -50,7 +51,7 @@ def truth_theta(prob):
 def test_default_free_names_and_bounds(problem):
     from valveid.parameters import REGISTRY
 
-    assert problem.names == list(DEFAULT_FREE)
+    assert problem.names == list(defaults.FREE)
     for name, (lo, hi) in zip(problem.names, problem.bounds, strict=True):
         assert (lo, hi) == REGISTRY[name].fit_bounds
     assert problem.speeds == [1000.0, 2500.0]

@@ -13,7 +13,6 @@ from typing import Any
 
 _LAZY = {
     "Problem": "valveid.identification.problem",
-    "DEFAULT_FREE": "valveid.identification.problem",
     "fit": "valveid.identification.least_squares",
     "estimate_noise": "valveid.identification.least_squares",
     "FitResult": "valveid.identification.results",

@@ -52,6 +52,7 @@ from typing import Any
 
 import numpy as np
 
+from valveid import defaults
 from valveid.dynamics import model as m
 from valveid.dynamics.simulate import SolverSettings
 from valveid.dynamics.solvers.compiled import MAX_STEPS, NOT_SETTLED, OK, STEP_UNDERFLOW
@@ -68,7 +69,6 @@ from valveid.valvetrain import Valvetrain
 
 logger = logging.getLogger(__name__)
 
-DEFAULT_FREE = ("alpha", "beta", "c_cam", "c_tappet", "c_valve")
 DENSE_STEP_DEG = 0.25
 #: Solver accuracy for identification. At rtol 1e-8 (the simulator's default) the adaptive
 #: step sequence leaves a chi-square "roughness" of about 0.1 between nearby parameter sets
@@ -108,7 +108,7 @@ class Problem:
     valvetrain : Valvetrain
         The model (its parameters are the defaults of everything not free).
     free : list of str, optional
-        Free registry parameters; default :data:`DEFAULT_FREE`.
+        Free registry parameters; default :data:`valveid.defaults.FREE`.
     fixed : dict, optional
         Registry overrides applied to every solve (SI); may not name a free parameter.
     noise : dict, optional
@@ -156,7 +156,7 @@ class Problem:
         self.valvetrain = valvetrain
         self.settings = settings or FIT_SETTINGS
         self.fixed = check_values(dict(fixed or {}), context="fixed")
-        self.names_physical = self._check_free(list(DEFAULT_FREE if free is None else free))
+        self.names_physical = self._check_free(list(defaults.FREE if free is None else free))
         self.nuisance = NuisanceSettings.from_arg(nuisance)
         self.names_nuisance, self._nuis_index = self._nuisance_names()
         self.names: list[str] = [*self.names_physical, *self.names_nuisance]

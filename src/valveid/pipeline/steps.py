@@ -201,9 +201,9 @@ def sample(
     -------
     SamplingResult
     """
+    settings = read_fit_config(config).sample
     if not isinstance(fit, FitResult):
         fit = FitResult.from_json(Path(fit).resolve())
-    settings = read_fit_config(config).sample
     fitted = fit.problem(fit.base_dir)
     start, scale = start_and_scale(fit, fitted)
     problem = fitted.for_sampling(start)
