@@ -35,7 +35,8 @@ class ParameterSpec:
     source : str
         Where the default came from.
     scale : str
-        ``"linear"`` or ``"log"``: how an optimiser or sampler should move it.
+        ``"linear"`` or ``"log"``: the coordinate in which least squares and MCMC move it
+        when it is free (:mod:`valveid.identification.scales`; a problem may override it).
     fit_lower, fit_upper : float or None
         Default prior/search box for identification when narrower than the bounds.
     derived : str or None

@@ -161,15 +161,17 @@ def minimize(
 
 
 def start_points(problem: Problem, starts: int, rng: np.random.Generator) -> np.ndarray:
-    """The default point clipped into the box, then Latin-hypercube points scaled into it."""
-    lo, width = problem.bounds[:, 0], problem.width
+    """The default point clipped into the box, then Latin-hypercube points scaled into it
+    (uniform in each parameter's coordinate: log-uniform on a log scale)."""
+    box = problem.scales.box(problem.bounds)
+    lo, width = box[:, 0], box[:, 1] - box[:, 0]
     points = [problem.default_theta()]
     if starts > 1:
         try:
             sampler = qmc.LatinHypercube(d=problem.k, rng=rng)
         except TypeError:  # scipy < 1.15
             sampler = qmc.LatinHypercube(d=problem.k, seed=rng)
-        points.extend(lo + width * sampler.random(starts - 1))
+        points.extend(problem.scales.to_physical(lo + width * sampler.random(starts - 1)))
     return np.array(points)
 
 
@@ -194,17 +196,28 @@ def _minimize(
     rel_step: float,
     fixed_index: int | None = None,
 ) -> dict[str, Any]:
-    """One lmfit minimisation from ``x0`` (optionally with one parameter held fixed)."""
-    names = problem.names
+    """One lmfit minimisation from ``x0`` (optionally with one parameter held fixed).
+
+    lmfit varies each parameter's coordinate (:attr:`Problem.scales`: the log of a log-scale
+    parameter) within the box in that coordinate.
+    """
+    scales = problem.scales
+    box = scales.box(problem.bounds)
+    u0 = scales.to_internal(np.clip(x0, problem.bounds[:, 0], problem.bounds[:, 1]))
     params = lmfit.Parameters()
-    for j in range(len(names)):
-        lo, hi = problem.bounds[j]
-        value = float(np.clip(x0[j], lo, hi))
-        params.add(_lmfit_name(j), value=value, min=float(lo), max=float(hi), vary=j != fixed_index)
+    for j in range(problem.k):
+        lo, hi = box[j]
+        params.add(
+            _lmfit_name(j),
+            value=float(np.clip(u0[j], lo, hi)),
+            min=float(lo),
+            max=float(hi),
+            vary=j != fixed_index,
+        )
     vary = [j for j in range(problem.k) if j != fixed_index]
 
     def vector(p: lmfit.Parameters) -> np.ndarray:
-        return np.array([p[_lmfit_name(j)].value for j in range(problem.k)])
+        return scales.to_physical(np.array([p[_lmfit_name(j)].value for j in range(problem.k)]))
 
     def residual(p: lmfit.Parameters) -> np.ndarray:
         return problem.residuals(vector(p))
@@ -213,9 +226,13 @@ def _minimize(
     if method == "least_squares":
 
         def jac(p: lmfit.Parameters) -> np.ndarray:
-            return problem.jacobian(vector(p), rel_step=rel_step)[1][:, vary]
+            x = vector(p)
+            jx = problem.jacobian(x, rel_step=rel_step)[1]
+            if scales.any_log:  # d r / d log x = x d r / d x
+                jx = jx * np.where(scales.log, x, 1.0)
+            return jx[:, vary]
 
-        kws = {"Dfun": jac, "x_scale": problem.width[vary], **TOLERANCES}
+        kws = {"Dfun": jac, "x_scale": (box[:, 1] - box[:, 0])[vary], **TOLERANCES}
     out = lmfit.minimize(
         residual, params, method=method, max_nfev=max_nfev, calc_covar=False, **kws
     )

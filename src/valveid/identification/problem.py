@@ -63,6 +63,7 @@ from valveid.identification.fit_config import (
     Prior,
     check_box,
 )
+from valveid.identification.scales import Scales
 from valveid.io.records import Record, make_record, read_record
 from valveid.parameters import REGISTRY, check_values, spec
 from valveid.valvetrain import Valvetrain
@@ -111,10 +112,12 @@ class Problem:
         Free registry parameters; default :data:`valveid.defaults.FREE`.
     fixed : dict, optional
         Registry overrides applied to every solve (SI); may not name a free parameter.
-    noise : dict, optional
+    noise : dict or NoiseSettings, optional
         Noise standard deviation per channel (channel units). Channels left out hold a rough
         guess (:data:`~valveid.identification.fit_config.NOISE_GUESS`) that
-        :func:`~valveid.identification.least_squares.minimize` replaces by an estimate.
+        :func:`~valveid.identification.least_squares.minimize` replaces by an estimate. A
+        :class:`~valveid.identification.fit_config.NoiseSettings` (given and estimated
+        sigmas) is used as it is.
     nuisance : bool or dict
         ``True`` adds per record ``phase_r<i>`` (cam deg, +/-2) and ``offset_<channel>_r<i>``
         (+/-0.2 channel units) for its displacement channels; a dict sets
@@ -124,6 +127,10 @@ class Problem:
         (:mod:`valveid.identification.fit_config`). A uniform prior sets the box.
     bounds : dict, optional
         Per free name, ``(lower, upper)``; default the registry's ``fit_bounds``.
+    scales : dict, optional
+        Per free registry name, ``"linear"`` or ``"log"``: the coordinate in which the
+        optimiser and the sampler move it (:mod:`valveid.identification.scales`); default the
+        registry's ``scale``. Nuisance terms are linear. A log scale needs a positive box.
     settings : SolverSettings, optional
         Solver accuracy for every solve; default :data:`FIT_SETTINGS`.
 
@@ -140,15 +147,15 @@ class Problem:
         self,
         records: Sequence[Record],
         valvetrain: Valvetrain,
+        *,
         free: Sequence[str] | None = None,
         fixed: Mapping[str, float] | None = None,
-        noise: Mapping[str, float] | None = None,
+        noise: Mapping[str, float] | NoiseSettings | None = None,
         nuisance: bool | Mapping[str, Any] = False,
         priors: Mapping[str, Mapping[str, Any]] | None = None,
-        *,
         bounds: Mapping[str, Sequence[float]] | None = None,
+        scales: Mapping[str, str] | None = None,
         settings: SolverSettings | None = None,
-        _noise_settings: NoiseSettings | None = None,
     ) -> None:
         self.records = list(records)
         if not self.records:
@@ -164,7 +171,12 @@ class Problem:
         self.channels = sorted(
             {c for r in self.records for c in r.channels}, key=list(_CHANNEL).index
         )
-        self.noise = _noise_settings or NoiseSettings.from_arg(noise, self.channels)
+        self.noise = (
+            noise
+            if isinstance(noise, NoiseSettings)
+            else NoiseSettings.from_arg(noise, self.channels)
+        )
+        self.scales = self._scales(scales or {})
         self.failures = 0
         self.evaluations = 0
         self.retries = 0  # solves repeated with FALLBACK_SETTINGS
@@ -252,6 +264,19 @@ class Problem:
             out_priors[name] = prior if prior is not None else Prior("uniform", lo, hi)
         return out_priors, box
 
+    def _scales(self, scales: Mapping[str, str]) -> Scales:
+        bad = [n for n in scales if n not in self.names_physical]
+        if bad:
+            raise ParameterError(
+                f"scales for unknown or non-free name(s) {', '.join(bad)}; free registry names: "
+                f"{', '.join(self.names_physical)}"
+            )
+        out = Scales(
+            tuple(scales.get(n, spec(n).scale) if n in REGISTRY else "linear" for n in self.names)
+        )
+        out.check_box(self.names, self.bounds)
+        return out
+
     def _setup_model(self) -> None:
         fm = self.valvetrain.forward_model
         self._fm = fm
@@ -317,14 +342,22 @@ class Problem:
         return Problem(
             self.records,
             self.valvetrain,
-            self.names_physical,
-            self.fixed,
+            free=self.names_physical,
+            fixed=self.fixed,
+            noise=noise or self.noise,
             nuisance=self.nuisance.to_dict() if self.nuisance.enabled else False,
             priors={n: p.to_dict() for n, p in self.priors.items()},
             bounds={n: tuple(b) for n, b in zip(self.names, self.bounds.tolist(), strict=True)},
+            scales=self._scale_dict(),
             settings=settings or self.settings,
-            _noise_settings=noise or self.noise,
         )
+
+    def _scale_dict(self) -> dict[str, str]:
+        return {
+            n: kind
+            for n, kind in zip(self.names, self.scales.kinds, strict=True)
+            if n in self.names_physical
+        }
 
     def with_noise(self, sigma: Mapping[str, float]) -> Problem:
         """The same problem with the noise of the channels not given by the user replaced."""
@@ -575,9 +608,11 @@ class Problem:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Weighted residuals and their finite-difference Jacobian at one theta.
 
-        Steps are ``rel_step`` times each box width (the compiled solver's adaptive step
-        sequence makes derivatives from much smaller steps noisy); physical parameters are
-        perturbed in one parallel batch per speed, nuisance terms reuse the base solution.
+        Steps are ``rel_step`` times each box width in the parameter's coordinate (its log for
+        a log-scale parameter, :attr:`scales`; the compiled solver's adaptive step sequence
+        makes derivatives from much smaller steps noisy); physical parameters are perturbed in
+        one parallel batch per speed, nuisance terms reuse the base solution. The derivatives
+        are with respect to the values themselves.
 
         Returns
         -------
@@ -589,15 +624,16 @@ class Problem:
         """
         x = np.asarray(theta, dtype=float)
         kp, k = len(self.names_physical), self.k
-        h = rel_step * self.width
-        up = np.where(x + h <= self.bounds[:, 1], h, -h)  # step inwards at the upper bound
+        u, box = self.scales.to_internal(x), self.scales.box(self.bounds)
+        h = rel_step * (box[:, 1] - box[:, 0])
+        up = np.where(u + h <= box[:, 1], h, -h)  # step inwards at the upper bound
         steps = [up] if not central else [h, -h]
         rows = [x]
         for st in steps:
             for j in range(k):
-                xj = x.copy()
-                xj[j] = np.clip(x[j] + st[j], self.bounds[j, 0], self.bounds[j, 1])
-                rows.append(xj)
+                uj = u.copy()
+                uj[j] = np.clip(u[j] + st[j], box[j, 0], box[j, 1])
+                rows.append(self.scales.to_physical(uj))
         thetas = np.array(rows)
         sets = [0] + [1 + i * k + j for i in range(len(steps)) for j in range(kp)]
         dense, ok_sets = self._solve(thetas[sets, :kp])
@@ -670,6 +706,7 @@ class Problem:
             "priors": {n: p.to_dict() for n, p in self.priors.items()},
             "noise": {"sigma": dict(self.noise.sigma), "given": sorted(self.noise.given)},
             "nuisance": self.nuisance.to_dict(),
+            "scales": self._scale_dict(),
             "fixed": dict(self.fixed),
             "settings": dataclasses.asdict(self.settings),
         }
@@ -714,13 +751,14 @@ class Problem:
             return cls(
                 records,
                 vt,
-                d["free"],
-                d.get("fixed"),
+                free=d["free"],
+                fixed=d.get("fixed"),
+                noise=noise,
                 nuisance=nuis if nuis.get("phase") or nuis.get("offset") else False,
                 priors=d.get("priors"),
                 bounds=d.get("bounds"),
+                scales=d.get("scales"),  # definitions before scales: the registry's
                 settings=SolverSettings(**d.get("settings", {})),
-                _noise_settings=noise,
             )
         except KeyError as exc:
             raise ConfigError(f"problem definition: missing key '{exc.args[0]}'") from None
