@@ -164,6 +164,31 @@ def test_cli_export_arviz_with_posterior_predictive(demo, tmp_path):
     assert "median" in pd.read_csv(table).columns
 
 
+def test_replicated_records_are_the_per_draw_solves_batched(demo):
+    """The ArviZ export's posterior predictive (one batched solve per speed for all draws) is,
+    value for value, what one solve per record and draw gives with the noise drawn in the same
+    order (record, step, walker, channel)."""
+    from valveid.identification.posterior import Posterior
+    from valveid.identification.predict import replicate_walkers
+
+    post = Posterior.load(demo["posterior"])
+    problem, sigma = post.problem(), post.fit_result().noise_sigma
+    predictive, observed = replicate_walkers(post, 2 * post.walkers, rng=5)
+    chain = post.samples.reshape(-1, post.walkers, len(post.names))[-2:]
+    rng = np.random.default_rng(5)
+    for i, rec in enumerate(problem.records):
+        expected = {c: np.empty((2, post.walkers, v.size)) for c, v in rec.channels.items()}
+        for s in range(2):
+            for w in range(post.walkers):
+                model = problem.predict(chain[s, w], i)
+                for c in rec.channels:
+                    expected[c][s, w] = model[c] + rng.normal(0.0, sigma[c], model[c].size)
+        for c, values in expected.items():
+            assert np.array_equal(predictive[f"{c}_r{i}"], values), (i, c)
+            assert np.array_equal(observed[f"{c}_r{i}"], rec.channels[c])
+    assert replicate_walkers(post, 0) == (None, None)
+
+
 def test_posterior_refers_to_its_records_relative_to_itself(demo):
     """A posterior keeps working when the folder tree moves (a fresh clone elsewhere)."""
     import os
