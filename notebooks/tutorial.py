@@ -106,7 +106,7 @@ sampled = valveid.sample(
 )
 print(sampled.message)
 posterior = Posterior.load(post_path)
-print(posterior.summary_frame()[["median", "q05", "q95", "ess", "rhat"]])
+print(posterior.summary()[["median", "q05", "q95", "ess", "rhat"]])
 
 # %% [markdown]
 # ## 4. Predictions at an unmeasured speed, and the report

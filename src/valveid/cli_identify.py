@@ -323,7 +323,7 @@ def _add_summary(parser: argparse.ArgumentParser) -> None:
 def _run_summary(args: argparse.Namespace) -> int:
     from valveid.identification.posterior import Posterior
 
-    summary = Posterior.load(args.posterior).summary()
+    summary = Posterior.load(args.posterior).to_dict()
     if args.json:
         print(json.dumps(summary, indent=2, default=float))
         return 0
@@ -609,7 +609,7 @@ def _run_export(args: argparse.Namespace) -> int:
             pipeline.export_arviz(
                 args.source, args.arviz, predictive_draws=args.predictive_draws, rng=args.seed
             )
-        table, document = post.summary_frame().reset_index(), post.summary()
+        table, document = post.summary().reset_index(), post.to_dict()
     if args.json:
         write_text(args.json, json.dumps(document, indent=2, default=float) + "\n", "JSON")
     if args.csv:

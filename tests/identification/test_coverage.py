@@ -42,7 +42,7 @@ def _intervals(vt, seed: int, path, *, steps: int) -> dict[str, tuple[float, flo
     problem = Problem(_records(vt, seed), vt, free=FREE, noise=SIGMA)
     result = minimize(problem, starts=2, rng=seed, profile=False)
     sample(result, path, walkers=12, max_steps=steps, check_every=100, rng=seed)
-    summary = Posterior.load(path).summary()["parameters"]
+    summary = Posterior.load(path).to_dict()["parameters"]
     return {n: (summary[n]["q05"], summary[n]["q95"]) for n in FREE}
 
 

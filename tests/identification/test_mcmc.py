@@ -19,6 +19,7 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+import pandas as pd
 import pytest
 from scipy import stats
 
@@ -160,7 +161,7 @@ def test_marginals_pass_ks_and_negative_controls_fail(gaussian):
 
 def test_summary_quantiles_match_the_analytic_normal(gaussian):
     _, _, post = gaussian
-    s = post.summary()
+    s = post.to_dict()
     assert set(s) >= {"parameters", "converged", "acceptance", "tau", "steps", "message"}
     assert list(s["parameters"]) == ["a", "b", "c"]
     for j, name in enumerate(post.names):
@@ -186,8 +187,10 @@ def test_posterior_tables_and_draws(gaussian):
     _, _, post = gaussian
     frame = post.to_pandas()
     assert list(frame.columns) == ["a", "b", "c", "log_prob"] and len(frame) == len(post.samples)
-    table = post.summary_frame()
+    table = post.summary()
     assert list(table.index) == ["a", "b", "c"] and "q975" in table.columns
+    assert table.index.name == "parameter" and isinstance(table, pd.DataFrame)
+    assert table.loc["b", "q05"] == post.to_dict()["parameters"]["b"]["q05"]
     d1, d2 = post.draws(50, rng=3), post.draws(50, rng=3)
     assert d1.shape == (50, 3) and np.array_equal(d1, d2)
     assert not np.array_equal(d1, post.draws(50, rng=4))
@@ -384,7 +387,7 @@ def test_failed_solves_are_survived_and_counted(tmp_path):
     chain, log_prob, _ = _chain(tmp_path / "f.h5")
     assert np.all(np.isfinite(log_prob)) and np.all(np.isfinite(chain))
     assert 0.1 < res.acceptance_fraction < 0.8
-    assert Posterior.load(tmp_path / "f.h5").summary()["n_failures"] == res.n_failures
+    assert Posterior.load(tmp_path / "f.h5").to_dict()["n_failures"] == res.n_failures
 
 
 def test_target_without_counters_reports_no_failure_count(tmp_path):
@@ -406,7 +409,7 @@ def test_target_without_counters_reports_no_failure_count(tmp_path):
         rng=1,
     )
     assert res.n_failures is None and res.n_evaluations == 8 + 40 * 8
-    assert Posterior.load(tmp_path / "p.h5").summary()["n_failures"] is None
+    assert Posterior.load(tmp_path / "p.h5").to_dict()["n_failures"] is None
 
 
 def test_walkers_start_inside_the_box_where_the_posterior_is_finite(tmp_path):

@@ -185,6 +185,6 @@ def test_chunked_sweep_equals_predict_sweep(records, tmp_path):
         problem.valvetrain, post.names, post.draws(5, rng=4), speeds, fixed=problem.fixed
     )
     assert chunked.draws == 5
-    assert chunked.table.equals(table)
+    assert chunked.table.equals(table) and chunked.to_pandas().equals(table)
     assert np.array_equal(chunked.no_follow, no_follow, equal_nan=True)
     assert (tmp_path / "sweeps" / "post_sweep.csv").is_file()

@@ -5,7 +5,8 @@
 snapshot from the last check is used if the main file is mid-write or damaged), discards
 burn-in, thins, and gives the flat samples, their log posterior, the stored ``definition``
 text (the fit result JSON, from which the problem can be rebuilt) and the diagnostics.
-:meth:`Posterior.summary` gives quantiles per parameter; :meth:`Posterior.draws` gives
+:meth:`Posterior.summary` gives a table of quantiles per parameter (:meth:`Posterior.to_dict`
+the same with the chain's facts, for JSON); :meth:`Posterior.draws` gives
 parameter sets for posterior-predictive simulation.
 """
 
@@ -169,35 +170,49 @@ class Posterior:
             },
         )
 
-    def summary(self) -> dict[str, Any]:
-        """Per-parameter quantiles and diagnostics, ready for JSON.
+    def summary(self) -> pd.DataFrame:
+        """Per-parameter quantiles and diagnostics, one row per parameter (like ``az.summary``).
 
         Returns
         -------
-        dict
-            ``parameters`` maps each name to ``median``, ``q025``, ``q05``, ``q95``, ``q975``,
-            ``mean``, ``std``, ``ess`` and ``rhat``; besides it ``converged``, ``message``,
-            ``acceptance``, ``tau`` (by name), ``steps``, ``walkers``, ``burn_in``, ``thin``,
-            ``samples`` (how many) and the cumulative ``n_evaluations``, ``n_failures`` and
-            ``wall_s``.
+        pandas.DataFrame
+            Indexed by ``parameter``, columns ``q025``, ``q05``, ``median``, ``q95``, ``q975``
+            (:data:`QUANTILES`), ``mean``, ``std``, ``ess`` and ``rhat`` (NaN where they cannot
+            be computed).
         """
         q = np.quantile(self.samples, list(QUANTILES.values()), axis=0)
-        mean = self.samples.mean(axis=0)
         std = (
             self.samples.std(axis=0, ddof=1)
             if len(self.samples) > 1
             else np.full(len(self.names), np.nan)
         )
-        parameters = {}
-        for j, name in enumerate(self.names):
-            entry = {key: float(q[i, j]) for i, key in enumerate(QUANTILES)}
-            entry.update(
-                mean=float(mean[j]),
-                std=_num(std[j]),
-                ess=_num(self.ess[j]),
-                rhat=_num(self.rhat[j]),
-            )
-            parameters[name] = entry
+        table = pd.DataFrame(
+            {
+                **{key: q[i] for i, key in enumerate(QUANTILES)},
+                "mean": self.samples.mean(axis=0),
+                "std": std,
+                "ess": np.asarray(self.ess, dtype=float),
+                "rhat": np.asarray(self.rhat, dtype=float),
+            },
+            index=pd.Index(list(self.names), name="parameter"),
+        )
+        return table
+
+    def to_dict(self) -> dict[str, Any]:
+        """The summary and the facts of the chain, ready for JSON (``valveid summary --json``).
+
+        Returns
+        -------
+        dict
+            ``parameters`` maps each name to its row of :meth:`summary` (``None`` for NaN);
+            besides it ``converged``, ``message``, ``acceptance``, ``tau`` (by name),
+            ``steps``, ``walkers``, ``burn_in``, ``thin``, ``samples`` (how many) and the
+            cumulative ``n_evaluations``, ``n_failures`` and ``wall_s``.
+        """
+        parameters = {
+            name: {key: _num(value) for key, value in row.items()}
+            for name, row in self.summary().to_dict(orient="index").items()
+        }
         return {
             "parameters": parameters,
             "converged": self.converged,
@@ -211,12 +226,6 @@ class Posterior:
             "samples": int(len(self.samples)),
             **self.run,
         }
-
-    def summary_frame(self) -> pd.DataFrame:
-        """:meth:`summary`'s ``parameters`` as a table, one row per parameter."""
-        frame = pd.DataFrame.from_dict(self.summary()["parameters"], orient="index")
-        frame.index.name = "parameter"
-        return frame
 
     def to_pandas(self) -> pd.DataFrame:
         """The samples as a table: one column per parameter, plus ``log_prob``."""

@@ -97,6 +97,10 @@ class Prediction:
     derived: pd.DataFrame
     n_failed: int
 
+    def to_pandas(self) -> pd.DataFrame:
+        """The bands over cam angle (:attr:`bands`), what ``valveid predict`` writes."""
+        return self.bands
+
     def derived_summary(self) -> pd.DataFrame:
         """Median and 90 % interval of each derived quantity."""
         d = self.derived.astype(float)

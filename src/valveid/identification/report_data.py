@@ -180,7 +180,7 @@ def build_report_data(
     )
     if progress:
         progress("speed sweep")
-    summary = post.summary()
+    summary = post.to_dict()
     diagnostics = pd.DataFrame(
         {
             "parameter": names,

@@ -2,11 +2,16 @@
 
 Nothing here computes a model quantity; every input comes from the identification and
 prediction layers. Axes carry units, cam angle is in degrees, speeds say camshaft or engine.
+
+Every function takes ``ax=None``: by default it makes its own figure; given axes (one
+:class:`~matplotlib.axes.Axes`, or as many as the figure has panels, in reading order) it
+draws on them and returns their figure, so a figure can be one panel of the user's own.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import matplotlib
 
@@ -15,6 +20,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 LABELS = {
@@ -29,6 +35,27 @@ LABELS = {
 }
 CAM_ANGLE = "cam angle [deg]"
 
+AxesArg = Axes | Sequence[Axes] | np.ndarray | None
+
+
+def _axes(ax: AxesArg, n: int, **subplots: Any) -> tuple[Figure, list[Axes], bool]:
+    """The figure and ``n`` axes to draw on: the given ones, or a new figure's.
+
+    Returns the figure, the axes in reading order, and whether the figure is new.
+
+    Raises
+    ------
+    ValueError
+        If ``ax`` holds another number of axes than the figure has panels.
+    """
+    if ax is None:
+        fig, axes = plt.subplots(squeeze=False, **subplots)
+        return fig, list(axes.ravel()), True
+    axes = list(np.asarray(ax, dtype=object).ravel())
+    if len(axes) != n:
+        raise ValueError(f"this figure has {n} panel(s); ax holds {len(axes)} axes")
+    return axes[0].figure, axes, False
+
 
 def _band(ax, x, bands: pd.DataFrame, q: str, color: str, label: str) -> None:
     ax.fill_between(
@@ -41,67 +68,93 @@ def _band(ax, x, bands: pd.DataFrame, q: str, color: str, label: str) -> None:
 
 
 def record_fit(
-    angle_deg: np.ndarray, measured: Mapping[str, np.ndarray], bands: pd.DataFrame, title: str
+    angle_deg: np.ndarray,
+    measured: Mapping[str, np.ndarray],
+    bands: pd.DataFrame,
+    title: str,
+    *,
+    ax: AxesArg = None,
 ) -> Figure:
-    """Measured channels with the posterior-predictive model bands (at the record's angles)."""
+    """Measured channels with the posterior-predictive model bands (at the record's angles).
+
+    One panel per channel.
+    """
     channels = list(measured)
-    fig, axes = plt.subplots(
-        len(channels), 1, figsize=(8, 2.8 * len(channels)), sharex=True, squeeze=False
-    )
-    for ax, ch in zip(axes[:, 0], channels, strict=True):
-        ax.plot(angle_deg, measured[ch], ".", ms=2, color="0.3", label="record")
-        _band(ax, bands["cam_angle_deg"], bands, ch, "C0", "model")
-        ax.set_ylabel(LABELS.get(ch, ch))
-        ax.grid(alpha=0.3)
-    axes[0, 0].set_title(title)
-    axes[0, 0].legend(fontsize=7, ncol=2, loc="upper right")
-    axes[-1, 0].set_xlabel(CAM_ANGLE)
-    fig.tight_layout()
+    n = len(channels)
+    fig, axes, new = _axes(ax, n, nrows=n, ncols=1, figsize=(8, 2.8 * n), sharex=True)
+    for a, ch in zip(axes, channels, strict=True):
+        a.plot(angle_deg, measured[ch], ".", ms=2, color="0.3", label="record")
+        _band(a, bands["cam_angle_deg"], bands, ch, "C0", "model")
+        a.set_ylabel(LABELS.get(ch, ch))
+        a.grid(alpha=0.3)
+    axes[0].set_title(title)
+    axes[0].legend(fontsize=7, ncol=2, loc="upper right")
+    axes[-1].set_xlabel(CAM_ANGLE)
+    if new:
+        fig.tight_layout()
     return fig
 
 
-def residuals(angle_deg: np.ndarray, resid: Mapping[str, np.ndarray], title: str) -> Figure:
-    """Residuals (record minus best-fit model) over cam angle, in micrometres."""
-    fig, axes = plt.subplots(
-        len(resid), 1, figsize=(8, 2.2 * len(resid)), sharex=True, squeeze=False
-    )
-    for ax, (ch, r) in zip(axes[:, 0], resid.items(), strict=True):
+def residuals(
+    angle_deg: np.ndarray, resid: Mapping[str, np.ndarray], title: str, *, ax: AxesArg = None
+) -> Figure:
+    """Residuals (record minus best-fit model) over cam angle, in micrometres.
+
+    One panel per channel.
+    """
+    n = len(resid)
+    fig, axes, new = _axes(ax, n, nrows=n, ncols=1, figsize=(8, 2.2 * n), sharex=True)
+    for a, (ch, r) in zip(axes, resid.items(), strict=True):
         scale = 1e3 if ch.endswith("_mm") else 1.0
         unit = "µm" if ch.endswith("_mm") else "m/s"
-        ax.plot(angle_deg, r * scale, ".", ms=2, color="C3")
-        ax.axhline(0.0, color="0.5", lw=0.8)
-        ax.set_ylabel(f"{ch.split('_mm')[0].replace('_', ' ')} residual [{unit}]")
-        ax.grid(alpha=0.3)
-    axes[0, 0].set_title(title)
-    axes[-1, 0].set_xlabel(CAM_ANGLE)
-    fig.tight_layout()
+        a.plot(angle_deg, r * scale, ".", ms=2, color="C3")
+        a.axhline(0.0, color="0.5", lw=0.8)
+        a.set_ylabel(f"{ch.split('_mm')[0].replace('_', ' ')} residual [{unit}]")
+        a.grid(alpha=0.3)
+    axes[0].set_title(title)
+    axes[-1].set_xlabel(CAM_ANGLE)
+    if new:
+        fig.tight_layout()
     return fig
 
 
-def correlation(names: Sequence[str], corr: np.ndarray) -> Figure:
-    """Correlation matrix of the least-squares estimate."""
+def correlation(names: Sequence[str], corr: np.ndarray, *, ax: AxesArg = None) -> Figure:
+    """Correlation matrix of the least-squares estimate (one panel)."""
     k = len(names)
-    fig, ax = plt.subplots(figsize=(1.0 + 0.8 * k, 0.8 + 0.7 * k))
-    im = ax.imshow(np.asarray(corr, dtype=float), vmin=-1, vmax=1, cmap="RdBu_r")
-    ax.set_xticks(range(k), names, rotation=45, ha="right")
-    ax.set_yticks(range(k), names)
+    fig, (a,), new = _axes(ax, 1, figsize=(1.0 + 0.8 * k, 0.8 + 0.7 * k))
+    im = a.imshow(np.asarray(corr, dtype=float), vmin=-1, vmax=1, cmap="RdBu_r")
+    a.set_xticks(range(k), names, rotation=45, ha="right")
+    a.set_yticks(range(k), names)
     for i in range(k):
         for j in range(k):
-            ax.text(j, i, f"{corr[i][j]:.2f}", ha="center", va="center", fontsize=7)
-    fig.colorbar(im, ax=ax, label="correlation coefficient")
-    ax.set_title("parameter correlation (least squares)")
-    fig.tight_layout()
+            a.text(j, i, f"{corr[i][j]:.2f}", ha="center", va="center", fontsize=7)
+    fig.colorbar(im, ax=a, label="correlation coefficient")
+    a.set_title("parameter correlation (least squares)")
+    if new:
+        fig.tight_layout()
     return fig
 
 
 def corner_plot(
-    samples: np.ndarray, names: Sequence[str], truths: Sequence[float] | None = None
+    samples: np.ndarray,
+    names: Sequence[str],
+    truths: Sequence[float] | None = None,
+    *,
+    ax: AxesArg = None,
 ) -> Figure:
-    """Pairwise posterior marginals (the ``corner`` package)."""
+    """Pairwise posterior marginals (the ``corner`` package).
+
+    ``ax``: the ``k x k`` axes of a figure that has exactly those (``corner``'s layout).
+    """
     import corner
 
+    k = len(names)
+    fig = None if ax is None else _axes(ax, k * k)[0]
+    if fig is not None and len(fig.axes) != k * k:
+        raise ValueError(f"the corner plot needs a figure of exactly {k * k} axes")
     fig = corner.corner(
         samples,
+        fig=fig,
         labels=list(names),
         truths=truths,
         quantiles=[0.05, 0.5, 0.95],
@@ -112,23 +165,24 @@ def corner_plot(
     return fig
 
 
-def traces(chain: np.ndarray, names: Sequence[str], burn_in: int) -> Figure:
-    """Walker traces per parameter; the burn-in discarded is shaded."""
+def traces(chain: np.ndarray, names: Sequence[str], burn_in: int, *, ax: AxesArg = None) -> Figure:
+    """Walker traces per parameter (one panel each); the burn-in discarded is shaded."""
     steps, _, k = chain.shape
-    fig, axes = plt.subplots(k, 1, figsize=(8, 1.6 * k), sharex=True, squeeze=False)
-    for i, ax in enumerate(axes[:, 0]):
-        ax.plot(np.arange(steps), chain[:, :, i], lw=0.4, alpha=0.5, color="C0")
-        ax.axvspan(0, burn_in, color="0.85")
-        ax.set_ylabel(names[i])
-    axes[-1, 0].set_xlabel("MCMC step")
-    axes[0, 0].set_title("walker traces (grey: burn-in, discarded)")
-    fig.tight_layout()
+    fig, axes, new = _axes(ax, k, nrows=k, ncols=1, figsize=(8, 1.6 * k), sharex=True)
+    for i, a in enumerate(axes):
+        a.plot(np.arange(steps), chain[:, :, i], lw=0.4, alpha=0.5, color="C0")
+        a.axvspan(0, burn_in, color="0.85")
+        a.set_ylabel(names[i])
+    axes[-1].set_xlabel("MCMC step")
+    axes[0].set_title("walker traces (grey: burn-in, discarded)")
+    if new:
+        fig.tight_layout()
     return fig
 
 
-def kinematics(kin: pd.DataFrame) -> Figure:
-    """Rocker ratio, kinematic valve lift and cam contact position over cam angle."""
-    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+def kinematics(kin: pd.DataFrame, *, ax: AxesArg = None) -> Figure:
+    """Rocker ratio, kinematic valve lift and cam contact position over cam angle (3 panels)."""
+    fig, axes, new = _axes(ax, 3, nrows=3, ncols=1, figsize=(8, 7), sharex=True)
     x = kin["cam_angle_deg"]
     axes[0].plot(x, kin["rocker_ratio"], color="C2")
     axes[0].set_ylabel("rocker ratio [-]")
@@ -139,32 +193,34 @@ def kinematics(kin: pd.DataFrame) -> Figure:
     axes[2].plot(x, kin["contact_x_mm"], color="C4")
     axes[2].set_ylabel("cam contact x [mm]")
     axes[2].set_xlabel(CAM_ANGLE)
-    for ax in axes:
-        ax.grid(alpha=0.3)
+    for a in axes:
+        a.grid(alpha=0.3)
     axes[0].set_title("kinematics (rigid train, fixed pivot)")
-    fig.tight_layout()
+    if new:
+        fig.tight_layout()
     return fig
 
 
-def forces(bands: pd.DataFrame, cam_rpm: float) -> Figure:
-    """Contact forces with posterior bands at one camshaft speed."""
+def forces(bands: pd.DataFrame, cam_rpm: float, *, ax: AxesArg = None) -> Figure:
+    """Contact forces with posterior bands at one camshaft speed (4 panels)."""
     names = ("force_cam_N", "force_valve_N", "force_tappet_N", "force_seat_N")
-    fig, axes = plt.subplots(len(names), 1, figsize=(8, 8), sharex=True)
-    for ax, q in zip(axes, names, strict=True):
-        _band(ax, bands["cam_angle_deg"], bands, q, "C1", "model")
-        ax.set_ylabel(LABELS[q])
-        ax.grid(alpha=0.3)
+    fig, axes, new = _axes(ax, len(names), nrows=len(names), ncols=1, figsize=(8, 8), sharex=True)
+    for a, q in zip(axes, names, strict=True):
+        _band(a, bands["cam_angle_deg"], bands, q, "C1", "model")
+        a.set_ylabel(LABELS[q])
+        a.grid(alpha=0.3)
     axes[0].set_title(
         f"contact forces at {cam_rpm:.0f} camshaft rpm ({2 * cam_rpm:.0f} engine rpm)"
     )
     axes[0].legend(fontsize=7, ncol=3)
     axes[-1].set_xlabel(CAM_ANGLE)
-    fig.tight_layout()
+    if new:
+        fig.tight_layout()
     return fig
 
 
-def derived(derived_by_speed: Mapping[float, pd.DataFrame]) -> Figure:
-    """Posterior distributions of derived quantities at each speed."""
+def derived(derived_by_speed: Mapping[float, pd.DataFrame], *, ax: AxesArg = None) -> Figure:
+    """Posterior distributions of derived quantities at each speed (4 panels)."""
     cols = (
         "peak_valve_lift_mm",
         "seating_velocity_m_s",
@@ -177,21 +233,23 @@ def derived(derived_by_speed: Mapping[float, pd.DataFrame]) -> Figure:
         "min cam force during lift [N]",
         "max tappet travel [mm]",
     )
-    fig, axes = plt.subplots(2, 2, figsize=(9, 6))
-    for ax, col, label in zip(axes.ravel(), cols, labels, strict=True):
+    fig, axes, new = _axes(ax, 4, nrows=2, ncols=2, figsize=(9, 6))
+    for a, col, label in zip(axes, cols, labels, strict=True):
         for speed, frame in derived_by_speed.items():
-            ax.hist(frame[col].astype(float), bins=20, alpha=0.5, label=f"{speed:.0f} camshaft rpm")
-        ax.set_xlabel(label)
-        ax.set_ylabel("draws")
-    axes[0, 0].legend(fontsize=7)
-    fig.suptitle("derived quantities: posterior-predictive distributions")
-    fig.tight_layout()
+            a.hist(frame[col].astype(float), bins=20, alpha=0.5, label=f"{speed:.0f} camshaft rpm")
+        a.set_xlabel(label)
+        a.set_ylabel("draws")
+    axes[0].legend(fontsize=7)
+    if new:
+        fig.suptitle("derived quantities: posterior-predictive distributions")
+        fig.tight_layout()
     return fig
 
 
-def sweep_margin(table: pd.DataFrame, no_follow: np.ndarray) -> Figure:
-    """No-follow margin over speed (min cam force during lift) and the no-follow speed."""
-    fig, axes = plt.subplots(2, 1, figsize=(8, 6.5))
+def sweep_margin(table: pd.DataFrame, no_follow: np.ndarray, *, ax: AxesArg = None) -> Figure:
+    """No-follow margin over speed (min cam force during lift) and the no-follow speed
+    (2 panels)."""
+    fig, axes, new = _axes(ax, 2, nrows=2, ncols=1, figsize=(8, 6.5))
     x = table["cam_rpm"]
     ax = axes[0]
     ax.fill_between(
@@ -217,5 +275,6 @@ def sweep_margin(table: pd.DataFrame, no_follow: np.ndarray) -> Figure:
     axes[1].set_xlabel("no-follow (jump) camshaft speed [rpm]")
     axes[1].set_ylabel("draws")
     axes[1].set_title(f"{finite.size} of {no_follow.size} draws jump within the sweep range")
-    fig.tight_layout()
+    if new:
+        fig.tight_layout()
     return fig

@@ -344,6 +344,10 @@ class SweepPrediction:
     seed: int
     draws: int
 
+    def to_pandas(self) -> pd.DataFrame:
+        """The per-speed table (:attr:`table`)."""
+        return self.table
+
 
 def _sweep_chunk(
     posterior: str,
