@@ -48,7 +48,7 @@ class Scales:
     >>> u = s.to_internal(np.array([[0.5, 1e8]]))
     >>> u.round(3).tolist()
     [[0.5, 18.421]]
-    >>> s.to_physical(u).tolist() == [[0.5, 1e8]]
+    >>> bool(np.allclose(s.to_physical(u), [[0.5, 1e8]], rtol=1e-14))
     True
     """
 

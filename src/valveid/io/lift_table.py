@@ -233,7 +233,7 @@ def write_lift_table(
     cam_angle_deg, cam_lift_mm : numpy.ndarray
         1-D arrays of equal length, written at full (round-trip) precision.
     comment : str, optional
-        Written first, each of its lines prefixed ``# ``.
+        Written first, each of its lines prefixed with ``#`` and a space.
 
     Raises
     ------
