@@ -256,8 +256,8 @@ def test_resume_in_process_equals_uninterrupted(tmp_path, stop):
 
 
 def test_a_finished_chain_file_is_compact_and_still_resumes_exactly(tmp_path):
-    """Each step rewrites the random state; HDF5 keeps the old space, about 4 kB a step. A
-    finished run rewrites its file to hold only the data."""
+    """Each step rewrites the random state, and HDF5 keeps the old space; a finished run
+    rewrites its file to hold only the data."""
     path = tmp_path / "c.h5"
     _run(path, max_steps=300)
     data_bytes = 300 * 16 * (3 + 1) * 8  # chain and log-probability

@@ -15,8 +15,7 @@ How a batch of ``n`` parameter sets is evaluated:
    0.25 cam degrees over one revolution;
 3. the dense solution is interpolated to each record's angles shifted by its phase nuisance:
    cubic Hermite for displacements (the solver's velocities give the slopes, so the error is
-   O(h^4), about 1e-7 mm), four-point cubic Lagrange for the valve velocity; an offset nuisance
-   is then added.
+   O(h^4)), four-point cubic Lagrange for the valve velocity; an offset nuisance is then added.
 
 A set whose solve fails (status other than ``OK`` / ``NOT_SETTLED``, a non-finite state, or a
 parameter combination without static equilibrium) gets ``-inf`` log-likelihood and is counted
@@ -71,23 +70,24 @@ from valveid.valvetrain import Valvetrain
 logger = logging.getLogger(__name__)
 
 DENSE_STEP_DEG = 0.25
-#: Solver accuracy for identification. At rtol 1e-8 (the simulator's default) the adaptive
-#: step sequence leaves a chi-square "roughness" of about 0.1 between nearby parameter sets
-#: (0.3 at rtol 1e-7), comparable to the whole chi-square change of a weakly identified
-#: damping coefficient across its box, which traps the optimiser in spurious local minima;
-#: rtol 1e-9 brings it to about 0.01 for some 30-50 % more cost. Solves start from the static
-#: equilibrium, so the objective is a pure function of theta. A smooth solve takes about 1,600
-#: steps a revolution at rtol 1e-9; a set that hits the 20,000-step limit (a stiff corner of
-#: the box where the explicit solver is stability-bound) is re-solved once with
-#: :data:`FALLBACK_SETTINGS`, the simulator's default, rather than spending 200,000 steps at
-#: the tighter tolerance.
-FIT_SETTINGS = SolverSettings(rtol=1e-9, atol_m=1e-12, max_steps=20_000)
+#: Step limit of one revolution in identification, far above a smooth solve's steps; a set
+#: that reaches it is in a stiff corner of the box where the explicit solver is stability-bound.
+IDENTIFICATION_MAX_STEPS = 20_000
+#: Solver accuracy for least squares. At the simulator's tolerances the adaptive step sequence
+#: leaves a chi-square "roughness" between nearby parameter sets comparable to the whole
+#: chi-square change of a weakly identified damping coefficient across its box, which traps
+#: the optimiser in spurious local minima; rtol 1e-9 makes it smaller for a modest extra cost
+#: (``benchmarks/settings.py`` measures both). Solves start from the
+#: static equilibrium, so the objective is a pure function of theta. A set that reaches the
+#: step limit is re-solved once with :data:`FALLBACK_SETTINGS`, the simulator's default, rather
+#: than spending the simulator's much larger step limit at the tighter tolerance.
+FIT_SETTINGS = SolverSettings(rtol=1e-9, atol_m=1e-12, max_steps=IDENTIFICATION_MAX_STEPS)
 FALLBACK_SETTINGS = SolverSettings()
 #: Solver accuracy for MCMC (:meth:`Problem.for_sampling`): the simulator's tolerances. Their
-#: chi-square roughness of about 0.1 is 0.05 in log-likelihood, far below the posterior's own
-#: scale (one standard deviation is 1 in chi-square); only an optimiser's finite differences
-#: need the smoother FIT_SETTINGS. About 30 % fewer steps a revolution.
-SAMPLE_SETTINGS = SolverSettings(max_steps=20_000)
+#: chi-square roughness is a small fraction of the posterior's own scale (one standard
+#: deviation is 1 in chi-square); only an optimiser's finite differences need the smoother
+#: FIT_SETTINGS, which take more steps a revolution (``benchmarks/settings.py``).
+SAMPLE_SETTINGS = SolverSettings(max_steps=IDENTIFICATION_MAX_STEPS)
 #: Weighted residual given to every sample of a failed solve in :meth:`Problem.residuals`.
 FAILED_RESIDUAL = 1e3
 # channel -> (state column, is a velocity, factor to channel units); velocities follow the
@@ -370,11 +370,11 @@ class Problem:
 
         Solves use :data:`SAMPLE_SETTINGS`, and at each camshaft speed they start from the
         periodic state at ``theta`` instead of the static equilibrium. Every walker sits close
-        to that state, so a solve settles in fewer revolutions (34 instead of 48 for 8 walkers
-        near the truth in ``tests/identification/test_problem.py``), and the result is the same
-        periodic state within the settling tolerance. The start states depend on ``theta`` alone,
-        never on the chain's history, so the likelihood stays a pure function of the walker's
-        position and a resumed chain continues exactly.
+        to that state, so a solve settles in fewer revolutions (``benchmarks/settings.py``
+        counts them; ``tests/identification/test_problem.py`` checks it), and the result is the
+        same periodic state within the settling tolerance. The start states depend on
+        ``theta`` alone, never on the chain's history, so the likelihood stays a pure function
+        of the walker's position and a resumed chain continues exactly.
         """
         new = self._replace(settings=SAMPLE_SETTINGS)
         values = self._physical_values(np.asarray(theta, dtype=float))
