@@ -132,3 +132,12 @@ def test_the_check_finds_a_planted_backward_import(tmp_path, importer, statement
     planted.write_text(statement + "\n")
     offences = backward_imports(tmp_path)
     assert bool(offences) == backward, offences
+
+
+@pytest.mark.parametrize("package", ["valveid", "valveid.identification"])
+def test_every_lazy_public_name_resolves(package):
+    import importlib
+
+    module = importlib.import_module(package)
+    for name in module.__all__:
+        assert getattr(module, name) is not None, f"{package}.{name}"

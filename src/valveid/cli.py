@@ -298,7 +298,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
             result,
             channels,
             noise_mm=noise,
-            seed=seed,
+            rng=seed,
             extra_metadata={"valvetrain": vt.config.source, "cam": vt.cam.name},
         )
     if record_opts is not None:  # first: write_record refuses an unknown suffix

@@ -389,12 +389,12 @@ def synthetic_record(
     channels: Sequence[str],
     *,
     noise_mm: float,
-    seed: int,
+    rng: int,
     extra_metadata: Mapping[str, Any] | None = None,
 ) -> Record:
     """A record of simulated channels at the result's angles, with Gaussian noise on mm channels.
 
-    Noise of standard deviation ``noise_mm`` is drawn from ``numpy.random.default_rng(seed)``
+    Noise of standard deviation ``noise_mm`` is drawn from ``numpy.random.default_rng(rng)``
     channel by channel in the order given; channels not in mm (``valve_velocity_m_s``) are
     exact. The metadata carry the speed, noise, seed, solver, valveid version and every
     parameter value as ``param_<name>`` (repr floats), so the truth is recoverable.
@@ -404,9 +404,9 @@ def synthetic_record(
 
     if not math.isfinite(noise_mm) or noise_mm < 0.0:
         raise ParameterError(f"--noise-mm must be a non-negative number of mm, got {noise_mm}")
-    if seed < 0:
-        raise ParameterError(f"--seed must be a non-negative integer, got {seed}")
-    rng = np.random.default_rng(seed)
+    if rng < 0:
+        raise ParameterError(f"--seed must be a non-negative integer, got {rng}")
+    seed, rng = int(rng), np.random.default_rng(rng)
     data = {}
     for name in channels:
         values = result.frame[name].to_numpy(dtype=float)

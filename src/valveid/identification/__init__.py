@@ -1,9 +1,12 @@
-"""Identification: the problem definition, least squares, identifiability, results.
+"""Identification: the problem definition, least squares, identifiability, MCMC, predictions.
 
-``Problem`` (:mod:`.problem`) is the objective shared by least squares (:func:`fit`,
-:mod:`.least_squares`) and MCMC (:mod:`.mcmc`); :class:`FitResult` (:mod:`.results`) is the
-typed, JSON-serialisable outcome of a fit. Names are imported on first use so that
-``import valveid.identification`` stays cheap.
+``Problem`` (:mod:`.problem`) is the objective shared by least squares (:func:`minimize`,
+:mod:`.least_squares`) and MCMC (:func:`run_mcmc`, :mod:`.mcmc`, storing its chain through
+:mod:`.checkpoint`); :class:`FitResult` (:mod:`.results`) is the typed, JSON-serialisable
+outcome of a fit and :class:`Posterior` (:mod:`.posterior`) the chain read back;
+:mod:`.predict` re-simulates posterior draws. Names are imported on first use so that
+``import valveid.identification`` stays cheap. The workflow from record files to a report is
+:mod:`valveid.pipeline`.
 """
 
 from __future__ import annotations
@@ -13,9 +16,12 @@ from typing import Any
 
 _LAZY = {
     "Problem": "valveid.identification.problem",
-    "fit": "valveid.identification.least_squares",
+    "minimize": "valveid.identification.least_squares",
     "estimate_noise": "valveid.identification.least_squares",
     "FitResult": "valveid.identification.results",
+    "run_mcmc": "valveid.identification.mcmc",
+    "Posterior": "valveid.identification.posterior",
+    "Scales": "valveid.identification.scales",
     "fisher_summary": "valveid.identification.identifiability",
     "verdicts": "valveid.identification.identifiability",
 }
