@@ -25,21 +25,18 @@ Prints a table and writes JSON atomically. Nothing is asserted.
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+from common import ROOT, write_results
 
 import valveid
 from valveid.identification.least_squares import minimize
 from valveid.identification.problem import Problem
 from valveid.pipeline import sample
 
-ROOT = Path(__file__).resolve().parents[1]
 SPEEDS = ("1600", "2400", "3000")
 FREE = ["alpha", "beta", "c_cam", "c_tappet", "c_valve"]
 
@@ -164,24 +161,16 @@ def main() -> None:
         else:
             text = f"{value:.4g}" if isinstance(value, float) else str(value)
         print(f"{key:42s} {text}{mark}")
-    out = {
-        "results": rows,
-        "targets_s": targets,
-        "quick": args.quick,
-        "records": [f"datasets/model_synthetic_B/rec_{s}.csv" for s in SPEEDS],
-        "free": FREE,
-        "machine": {
-            "platform": platform.platform(),
-            "cpus": os.cpu_count(),
-            "python": platform.python_version(),
+    write_results(
+        args.out,
+        {
+            "results": rows,
+            "targets_s": targets,
+            "quick": args.quick,
+            "records": [f"datasets/model_synthetic_B/rec_{s}.csv" for s in SPEEDS],
+            "free": FREE,
         },
-        "valveid": valveid.__version__,
-        "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-    }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    from valveid.io.atomic import atomic_write_text
-
-    atomic_write_text(args.out, json.dumps(out, indent=2, default=float) + "\n")
+    )
 
 
 if __name__ == "__main__":

@@ -20,16 +20,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
-
-ROOT = Path(__file__).resolve().parents[1]
+from common import ROOT, write_results
 
 #: What is compared: benchmark script -> name -> path to the value in its JSON (lower is better).
 MEASURES = {
@@ -111,23 +108,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{name:38s} {row['base_median']:10.4g} {row['this_median']:10.4g} "
             f"{row['ratio_median']:10.3f} {min(r):6.2f}-{max(r):.2f}"
         )
-    out = {
-        "base": str(trees["base"]),
-        "rounds": args.rounds,
-        "results": table,
-        "machine": {
-            "platform": platform.platform(),
-            "cpus": os.cpu_count(),
-            "python": platform.python_version(),
-            "load_average_end": list(os.getloadavg()),
-        },
-        "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-    }
-    sys.path.insert(0, str(ROOT / "src"))
-    from valveid.io.atomic import atomic_write_text
-
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(args.out, json.dumps(out, indent=2) + "\n")
+    write_results(args.out, {"base": str(trees["base"]), "rounds": args.rounds, "results": table})
     return 0
 
 

@@ -23,20 +23,15 @@ Nothing is asserted except that the two ways agree.
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import time
 from pathlib import Path
 
 import numpy as np
+from common import ROOT, write_results
 
-import valveid
 from valveid.identification.posterior import Posterior
 from valveid.identification.predict import replicate_records
-from valveid.io.atomic import atomic_write_text
 
-ROOT = Path(__file__).resolve().parents[1]
 POSTERIOR = ROOT / "reports" / "demo" / "posterior.h5"
 
 
@@ -107,28 +102,21 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'batched':10s} {batched_ms:12.1f}")
     print(f"median paired ratio per draw / batched: {ratio:.1f} ({n} draws, {pairs} pairs)")
 
-    result = {
-        "posterior": str(POSTERIOR.relative_to(ROOT)),
-        "records": len(problem.records),
-        "speeds_cam_rpm": problem.speeds,
-        "free": list(post.names),
-        "draws": n,
-        "pairs": rows,
-        "per_draw_ms_per_draw": per_draw_ms,
-        "batched_ms_per_draw": batched_ms,
-        "ratio_per_draw_vs_batched": ratio,
-        "quick": args.quick,
-        "machine": {
-            "platform": platform.platform(),
-            "cpus": os.cpu_count(),
-            "python": platform.python_version(),
-            "load_average_end": list(os.getloadavg()),
+    write_results(
+        args.out,
+        {
+            "posterior": str(POSTERIOR.relative_to(ROOT)),
+            "records": len(problem.records),
+            "speeds_cam_rpm": problem.speeds,
+            "free": list(post.names),
+            "draws": n,
+            "pairs": rows,
+            "per_draw_ms_per_draw": per_draw_ms,
+            "batched_ms_per_draw": batched_ms,
+            "ratio_per_draw_vs_batched": ratio,
+            "quick": args.quick,
         },
-        "valveid": valveid.__version__,
-        "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-    }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(args.out, json.dumps(result, indent=2, default=float) + "\n")
+    )
     return 0
 
 

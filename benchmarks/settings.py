@@ -27,20 +27,16 @@ Prints a table and writes JSON atomically. Nothing is asserted.
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import time
 from pathlib import Path
 
 import numpy as np
+from common import ROOT, write_results
 
 import valveid
 from valveid.dynamics.simulate import ForwardModel, SolverSettings
 from valveid.identification.problem import FIT_SETTINGS, SAMPLE_SETTINGS, Problem
-from valveid.io.atomic import atomic_write_text
 
-ROOT = Path(__file__).resolve().parents[1]
 SPEEDS = ("1600", "2400", "3000")
 FREE = ["alpha", "beta", "c_cam", "c_tappet", "c_valve"]
 SETTINGS = {
@@ -147,23 +143,16 @@ def main(argv: list[str] | None = None) -> int:
         f"revolutions to settle {warm['walkers']} walkers near the truth (3 speeds): "
         f"{warm['revolutions_cold']} from equilibrium, {warm['revolutions_warm']} warm-started"
     )
-    out = {
-        "results": rows,
-        "warm_start": warm,
-        "quick": args.quick,
-        "records": [f"datasets/model_synthetic_B/rec_{s}.csv" for s in SPEEDS],
-        "free": FREE,
-        "machine": {
-            "platform": platform.platform(),
-            "cpus": os.cpu_count(),
-            "python": platform.python_version(),
-            "load_average_end": list(os.getloadavg()),
+    write_results(
+        args.out,
+        {
+            "results": rows,
+            "warm_start": warm,
+            "quick": args.quick,
+            "records": [f"datasets/model_synthetic_B/rec_{s}.csv" for s in SPEEDS],
+            "free": FREE,
         },
-        "valveid": valveid.__version__,
-        "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-    }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(args.out, json.dumps(out, indent=2, default=float) + "\n")
+    )
     return 0
 
 

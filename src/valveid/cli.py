@@ -29,9 +29,11 @@ from valveid.cli_util import (
     Command,
     HelpFormatter,
     add_common_options,
+    add_number_option,
     add_output_option,
     add_set_option,
     add_solver_option,
+    add_step_option,
     add_valvetrain_options,
     check_writable,
     error_message,
@@ -143,13 +145,7 @@ def _run_init(args: argparse.Namespace) -> int:
 
 def _add_kinematics(parser: argparse.ArgumentParser) -> None:
     add_valvetrain_options(parser)
-    parser.add_argument(
-        "--step-deg",
-        type=float,
-        default=defaults.OUTPUT_STEP_DEG,
-        metavar="DEG",
-        help="cam-angle step; must divide 360",
-    )
+    add_step_option(parser, "cam-angle step; must divide 360")
     add_output_option(parser, "FILE.csv", "kinematics table (CSV)")
 
 
@@ -198,13 +194,7 @@ def _add_simulate(parser: argparse.ArgumentParser) -> None:
     add_set_option(parser)
     add_valvetrain_options(parser)
     add_solver_option(parser)
-    parser.add_argument(
-        "--step-deg",
-        type=float,
-        default=defaults.OUTPUT_STEP_DEG,
-        metavar="DEG",
-        help="output cam-angle step, in (0, 10]",
-    )
+    add_step_option(parser, "output cam-angle step, in (0, 10]")
     add_output_option(parser, "FILE.csv", "per-angle simulation table (CSV)")
     parser.add_argument(
         "--events-json",
@@ -342,12 +332,13 @@ def _add_sweep(parser: argparse.ArgumentParser) -> None:
     add_set_option(parser)
     add_valvetrain_options(parser)
     add_solver_option(parser)
-    parser.add_argument(
+    add_number_option(
+        parser,
         "--resolution-rpm",
-        type=float,
-        default=defaults.RESOLUTION_RPM,
+        defaults.RESOLUTION_RPM,
+        "camshaft-speed resolution of the no-follow speed, rev/min",
         metavar="SPEED",
-        help="camshaft-speed resolution of the no-follow speed, rev/min",
+        type=float,
     )
     add_output_option(parser, "FILE.csv", "per-speed sweep table (CSV)")
 

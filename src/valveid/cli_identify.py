@@ -18,8 +18,10 @@ from valveid.cli_util import (
     Command,
     StoreGiven,
     add_executor_options,
+    add_number_option,
     add_output_option,
     add_set_option,
+    add_step_option,
     add_valvetrain_options,
     check_writable,
     executor_from_args,
@@ -66,22 +68,19 @@ def _add_fit_options(parser: argparse.ArgumentParser, *, groups: bool = False) -
         help="identification config: free parameters, priors, bounds, noise, nuisance terms, "
         "fixed values, fit and sampler settings (default: none)",
     )
-    parser.add_argument(
+    add_number_option(
+        parser,
         "--starts",
-        type=int,
-        action=StoreGiven,
-        default=defaults.STARTS,
-        metavar="N",
-        help=f"least-squares starts{per}; [fit] starts of --config applies when not given",
+        defaults.STARTS,
+        f"least-squares starts{per}; [fit] starts of --config applies when not given",
+        from_config=True,
     )
-    parser.add_argument(
+    add_number_option(
+        parser,
         "--seed",
-        type=int,
-        action=StoreGiven,
-        default=defaults.SEED,
-        metavar="N",
-        help=f"seed of the space-filling starts{derived}; [fit] seed of --config applies when "
-        "not given",
+        defaults.SEED,
+        f"seed of the space-filling starts{derived}; [fit] seed of --config applies when not given",
+        from_config=True,
     )
     parser.add_argument(
         "--nuisance",
@@ -228,30 +227,26 @@ def _add_sample(parser: argparse.ArgumentParser) -> None:
         "Settings of a new chain; a resumed chain keeps its walkers, moves and check "
         "interval. An option given here wins over [sample] of --config.",
     )
-    chain.add_argument(
+    add_number_option(
+        chain,
         "--walkers",
-        type=int,
-        action=StoreGiven,
-        default=defaults.WALKERS,
-        metavar="N",
-        help="ensemble walkers, even and at least twice the free parameters",
+        defaults.WALKERS,
+        "ensemble walkers, even and at least twice the free parameters",
+        from_config=True,
     )
-    chain.add_argument(
+    add_number_option(
+        chain,
         "--max-steps",
-        type=int,
-        action=StoreGiven,
-        default=defaults.MAX_STEPS,
-        metavar="N",
-        help="steps of the chain in all, resumed sessions included; it stops earlier once "
-        "converged",
+        defaults.MAX_STEPS,
+        "steps of the chain in all, resumed sessions included; it stops earlier once converged",
+        from_config=True,
     )
-    chain.add_argument(
+    add_number_option(
+        chain,
         "--check-every",
-        type=int,
-        action=StoreGiven,
-        default=defaults.CHECK_EVERY,
-        metavar="N",
-        help="steps between convergence checks and snapshots of the checkpoint",
+        defaults.CHECK_EVERY,
+        "steps between convergence checks and snapshots of the checkpoint",
+        from_config=True,
     )
     chain.add_argument(
         "--moves",
@@ -262,14 +257,7 @@ def _add_sample(parser: argparse.ArgumentParser) -> None:
         help="proposal moves: de (differential evolution with snooker updates) or stretch "
         "(emcee's own default)",
     )
-    chain.add_argument(
-        "--seed",
-        type=int,
-        action=StoreGiven,
-        default=defaults.SEED,
-        metavar="N",
-        help="seed of the chain",
-    )
+    add_number_option(chain, "--seed", defaults.SEED, "seed of the chain", from_config=True)
     parser.add_argument(
         "--resume",
         action="store_true",
@@ -366,19 +354,9 @@ def _add_predict(parser: argparse.ArgumentParser) -> None:
         metavar="START:STOP:STEP",
         help=f"camshaft speeds of a posterior-predictive sweep, rev/min, STOP included {one_of}",
     )
-    parser.add_argument(
-        "--draws", type=int, default=defaults.PREDICT_DRAWS, metavar="N", help="posterior draws"
-    )
-    parser.add_argument(
-        "--seed", type=int, default=defaults.SEED, metavar="N", help="seed of the draws"
-    )
-    parser.add_argument(
-        "--step-deg",
-        type=float,
-        default=defaults.OUTPUT_STEP_DEG,
-        metavar="DEG",
-        help="cam-angle step of the bands",
-    )
+    add_number_option(parser, "--draws", defaults.PREDICT_DRAWS, "posterior draws")
+    add_number_option(parser, "--seed", defaults.SEED, "seed of the draws")
+    add_step_option(parser, "cam-angle step of the bands")
     parser.add_argument(
         "--chunks",
         type=int,
@@ -456,16 +434,13 @@ def _add_report(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "posterior", type=Path, metavar="POSTERIOR.h5", help="MCMC checkpoint of valveid sample"
     )
-    parser.add_argument(
+    add_number_option(
+        parser,
         "--draws",
-        type=int,
-        default=defaults.REPORT_DRAWS,
-        metavar="N",
-        help="posterior draws re-simulated for the bands and derived quantities",
+        defaults.REPORT_DRAWS,
+        "posterior draws re-simulated for the bands and derived quantities",
     )
-    parser.add_argument(
-        "--seed", type=int, default=defaults.SEED, metavar="N", help="seed of the draws"
-    )
+    add_number_option(parser, "--seed", defaults.SEED, "seed of the draws")
     parser.add_argument(
         "-o",
         "--output",
@@ -575,17 +550,14 @@ def _add_export(parser: argparse.ArgumentParser) -> None:
         metavar="TABLE.csv",
         help="the parameter table as CSV (default: not written)",
     )
-    parser.add_argument(
+    add_number_option(
+        parser,
         "--predictive-draws",
-        type=int,
-        default=defaults.PREDICTIVE_DRAWS,
-        metavar="N",
-        help="posterior samples (the last steps of every walker) re-simulated "
-        "for the ArviZ posterior-predictive group; 0: none",
+        defaults.PREDICTIVE_DRAWS,
+        "posterior samples (the last steps of every walker) re-simulated for the ArviZ "
+        "posterior-predictive group; 0: none",
     )
-    parser.add_argument(
-        "--seed", type=int, default=defaults.SEED, metavar="N", help="seed of the predictive noise"
-    )
+    add_number_option(parser, "--seed", defaults.SEED, "seed of the predictive noise")
 
 
 def _run_export(args: argparse.Namespace) -> int:

@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any, TextIO
 
 import numpy as np
 
+from valveid import defaults
 from valveid.errors import ParameterError
 from valveid.io.atomic import atomic_write_text
 from valveid.parameters import check_values
@@ -118,6 +119,35 @@ def one_of(what: str, names: Sequence[str]) -> Callable[[str], str]:
 def given(args: argparse.Namespace, dest: str) -> Any:
     """The value of a :class:`StoreGiven` option if the user typed it, else ``None``."""
     return getattr(args, dest) if dest in getattr(args, "given", ()) else None
+
+
+def add_number_option(
+    parser: argparse.ArgumentParser | argparse._ArgumentGroup,
+    flag: str,
+    default: float,
+    help: str,
+    *,
+    metavar: str = "N",
+    type: Callable[[str], Any] = int,
+    from_config: bool = False,
+) -> None:
+    """A numeric option with its default (from :mod:`valveid.defaults`) shown in ``--help``;
+    ``from_config``: a :class:`StoreGiven` option, passed on only when typed (:func:`given`)."""
+    parser.add_argument(
+        flag,
+        type=type,
+        default=default,
+        metavar=metavar,
+        help=help,
+        action=StoreGiven if from_config else "store",
+    )
+
+
+def add_step_option(parser: argparse.ArgumentParser, help: str) -> None:
+    """``--step-deg DEG``, the cam-angle step of an output table."""
+    add_number_option(
+        parser, "--step-deg", defaults.OUTPUT_STEP_DEG, help, metavar="DEG", type=float
+    )
 
 
 def add_common_options(parser: argparse.ArgumentParser) -> None:

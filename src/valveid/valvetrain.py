@@ -77,6 +77,8 @@ class Valvetrain:
 
     def __init__(self, config: ValvetrainConfig, cam: CamProfile | None = None) -> None:
         self.config = config
+        #: Whether the cam replaces the definition's own lift table (:meth:`with_cam`).
+        self.cam_replaced = cam is not None
         with _named(config):
             self.cam = cam if cam is not None else self._load_cam(config)
 

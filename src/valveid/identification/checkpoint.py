@@ -537,8 +537,9 @@ def write_snapshot(path: str | os.PathLike[str]) -> None:
 
 
 def restore_snapshot(path: str | os.PathLike[str]) -> None:
-    """Replace an unreadable checkpoint by its snapshot (before resuming from it)."""
-    shutil.copyfile(snapshot_path(path), path)
+    """Replace an unreadable checkpoint by a copy of its snapshot (before resuming), atomically."""
+    with atomic_path(path) as tmp:
+        shutil.copyfile(snapshot_path(path), tmp)
 
 
 def compact(path: str | os.PathLike[str]) -> None:

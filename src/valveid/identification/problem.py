@@ -673,7 +673,7 @@ class Problem:
         vt = self.valvetrain
         source = vt.config.source
         lift_table = None
-        if vt.cam.name != Valvetrain._load_cam(vt.config).name:
+        if vt.cam_replaced:
             lift_table = _rel(vt.cam.name, base_dir)
         records = []
         for rec in self.records:
