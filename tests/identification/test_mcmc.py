@@ -25,8 +25,9 @@ from scipy import stats
 
 from valveid.errors import ConfigError, InputFileError, MissingFileError
 from valveid.identification import checkpoint
-from valveid.identification.mcmc import SamplingResult, run_mcmc
+from valveid.identification.mcmc import run_mcmc
 from valveid.identification.posterior import Posterior
+from valveid.identification.results import SamplingResult
 
 MEAN = np.array([1.0, -2.0, 0.5])
 SD = np.array([1.0, 0.5, 2.0])

@@ -13,22 +13,10 @@ writes every step as it is taken. A run has three parts, each a function:
   (:func:`valveid.identification.diagnostics.is_converged`) or reaches ``max_steps``.
 
 :func:`run_mcmc` does the three in one call. The proposal moves are differential evolution by
-default (:data:`MOVES`). Walkers move in the coordinates of the target's
-:mod:`~valveid.identification.scales` (the log of a log-scale parameter).
-
-Target protocol
----------------
-``names : list[str]``
-    Parameter names, ``k`` of them.
-``bounds : numpy.ndarray``
-    Box of shape ``(k, 2)``; walkers start inside it.
-``log_posterior(theta) -> numpy.ndarray``
-    ``theta`` of shape ``(n, k)`` (all walkers to evaluate in one call), returns shape ``(n,)``;
-    ``-inf`` outside the prior and where a forward solve failed, never ``nan``.
-``scales : Scales`` (optional)
-    The coordinates the walkers move in; default every parameter linear.
-``failures : int`` and ``evaluations : int`` (optional)
-    Running counters; if ``failures`` exists, the failed solves during sampling are reported.
+default (:data:`MOVES`). A target is anything with names, a box and a batched log posterior
+(:mod:`valveid.identification.target`, which also places the first walkers); walkers move in
+the coordinates of its :mod:`~valveid.identification.scales` (the log of a log-scale
+parameter). The outcome is a :class:`~valveid.identification.results.SamplingResult`.
 
 Resuming and crash safety
 -------------------------
@@ -52,23 +40,30 @@ import sys
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 import emcee
 import numpy as np
-import pandas as pd
 from tqdm import tqdm
 
 from valveid import defaults, seeding
 from valveid.errors import ConfigError, InputFileError
 from valveid.identification import checkpoint
 from valveid.identification import diagnostics as diag
+from valveid.identification.results import SamplingResult
 from valveid.identification.scales import Scales
+from valveid.identification.target import (
+    LogDensity,
+    SamplingTarget,
+    check_start,
+    check_target,
+    failures,
+    initial_walkers,
+    target_scales,
+)
 
 __all__ = [
     "Chain",
-    "SamplingResult",
-    "SamplingTarget",
     "reopen_chain",
     "run_mcmc",
     "run_until_converged",
@@ -76,9 +71,6 @@ __all__ = [
 ]
 
 logger = logging.getLogger(__name__)
-
-#: Redraw rounds for walkers that start where the posterior is ``-inf``.
-INIT_ROUNDS = 100
 
 
 def _de_moves() -> list[tuple[emcee.moves.Move, float]]:
@@ -96,228 +88,6 @@ def _stretch_moves() -> list[tuple[emcee.moves.Move, float]]:
 #: ``"stretch"``: emcee's affine-invariant stretch move (Goodman and Weare 2010), emcee's own
 #: default.
 MOVES = dict(zip(defaults.MOVE_NAMES, (_de_moves, _stretch_moves), strict=True))
-
-
-@runtime_checkable
-class SamplingTarget(Protocol):
-    """What the sampler samples: names, a box and a batched log posterior."""
-
-    names: list[str]
-    bounds: np.ndarray
-
-    def log_posterior(self, theta: np.ndarray) -> np.ndarray:  # pragma: no cover - protocol
-        """Log posterior of each row of ``theta`` (shape ``(n, k)``), ``-inf`` where invalid."""
-        ...
-
-
-@dataclass(frozen=True, eq=False)
-class SamplingResult:
-    """Outcome of :func:`run_until_converged` (and :func:`run_mcmc`).
-
-    Attributes
-    ----------
-    names : tuple of str
-        Parameter names, in chain column order.
-    path : pathlib.Path
-        The HDF5 checkpoint holding the chain (:mod:`valveid.identification.checkpoint`; read
-        it with :meth:`valveid.identification.posterior.Posterior.load`).
-    steps : int
-        Steps in the chain (all sessions, when resumed).
-    converged : bool
-        Whether the emcee convergence rule held at the last check.
-    message : str
-        What happened, with the numbers behind ``converged`` and what to do if it is false.
-    acceptance_fraction : float
-        Mean acceptance fraction over walkers (about 0.2-0.5 is healthy).
-    acceptance_per_walker : numpy.ndarray
-        Acceptance fraction of each walker, shape ``(walkers,)``.
-    tau : numpy.ndarray
-        Integrated autocorrelation time per parameter, in steps.
-    ess : numpy.ndarray
-        Effective sample size per parameter after burn-in, ``walkers * (steps - burn_in) / tau``.
-    rhat : numpy.ndarray
-        Gelman-Rubin R-hat per parameter between 4 groups of walkers after burn-in and
-        thinning.
-    burn_in : int
-        Burn-in in steps, ``int(2 * max(tau))`` (at most half the chain).
-    thin : int
-        Thinning, ``max(1, int(min(tau) / 2))``.
-    n_failures : int or None
-        Failed forward solves during this call (from the target's ``failures`` counter);
-        ``None`` when the target does not count them.
-    n_evaluations : int
-        Points at which this call evaluated the log posterior.
-    wall_s : float
-        Wall time of this call, in seconds.
-    seed : int or None
-        The seed that reproduces the chain when passed back as ``rng`` (``None`` when a
-        :class:`numpy.random.Generator` was given).
-    moves : str
-        The proposal moves, a key of :data:`MOVES`.
-    """
-
-    names: tuple[str, ...]
-    path: Path
-    steps: int
-    converged: bool
-    message: str
-    acceptance_fraction: float
-    acceptance_per_walker: np.ndarray = field(repr=False)
-    tau: np.ndarray
-    ess: np.ndarray
-    rhat: np.ndarray
-    burn_in: int
-    thin: int
-    n_failures: int | None
-    n_evaluations: int
-    wall_s: float
-    seed: int | None
-    moves: str = defaults.MOVES
-
-    @property
-    def success(self) -> bool:
-        """Same as :attr:`converged`."""
-        return self.converged
-
-    @property
-    def walkers(self) -> int:
-        """Number of walkers."""
-        return int(self.acceptance_per_walker.size)
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dictionary of the result."""
-        return {
-            "names": list(self.names),
-            "path": str(self.path),
-            "steps": self.steps,
-            "walkers": self.walkers,
-            "converged": self.converged,
-            "message": self.message,
-            "acceptance_fraction": self.acceptance_fraction,
-            "tau": _floats(self.tau),
-            "ess": _floats(self.ess),
-            "rhat": _floats(self.rhat),
-            "burn_in": self.burn_in,
-            "thin": self.thin,
-            "n_failures": self.n_failures,
-            "n_evaluations": self.n_evaluations,
-            "wall_s": self.wall_s,
-            "seed": self.seed,
-            "moves": self.moves,
-        }
-
-    def to_pandas(self) -> pd.DataFrame:
-        """Per-parameter diagnostics: columns ``tau``, ``ess``, ``rhat``, indexed by name."""
-        return pd.DataFrame(
-            {"tau": self.tau, "ess": self.ess, "rhat": self.rhat},
-            index=pd.Index(list(self.names), name="parameter"),
-        )
-
-
-def _floats(a: np.ndarray) -> list[float | None]:
-    return [float(v) if np.isfinite(v) else None for v in np.asarray(a, dtype=float)]
-
-
-class _Counted:
-    """The log density of the walkers' coordinates: ``target.log_posterior`` of their values
-    plus the log-scale Jacobian; counts points, checks the shape, refuses ``nan``."""
-
-    def __init__(self, target: Any, k: int, scales: Scales) -> None:
-        self.target = target
-        self.k = k
-        self.scales = scales
-        self.evaluations = 0
-
-    def __call__(self, coords: np.ndarray) -> np.ndarray:
-        coords = np.atleast_2d(np.asarray(coords, dtype=float))
-        theta = self.scales.to_physical(coords)
-        lp = np.asarray(self.target.log_posterior(theta), dtype=float)
-        self.evaluations += theta.shape[0]
-        if lp.shape != (theta.shape[0],):
-            raise ValueError(
-                f"log_posterior of {theta.shape[0]} points returned shape {lp.shape}, "
-                f"expected ({theta.shape[0]},)"
-            )
-        bad = np.isnan(lp) | (lp == np.inf)
-        if np.any(bad):
-            raise ValueError(
-                f"log_posterior returned {lp[bad][0]} at theta={theta[bad][0].tolist()}; "
-                "return -inf for failed solves and points outside the prior"
-            )
-        if self.scales.any_log:
-            lp = lp + self.scales.log_jacobian(coords)
-        return lp
-
-
-def _failures(target: Any) -> int | None:
-    value = getattr(target, "failures", None)
-    return None if value is None else int(value)
-
-
-def _into_box(x: np.ndarray, bounds: np.ndarray) -> np.ndarray:
-    lo, hi = bounds[:, 0], bounds[:, 1]
-    x = np.where(x < lo, 2 * lo - x, x)
-    x = np.where(x > hi, 2 * hi - x, x)
-    return np.clip(x, lo, hi)
-
-
-def _initial_walkers(
-    fn: _Counted,
-    start: np.ndarray,
-    scale: np.ndarray,
-    bounds: np.ndarray,
-    walkers: int,
-    rng: np.random.Generator,
-) -> tuple[np.ndarray, np.ndarray]:
-    k = start.size
-    coords = _into_box(start + scale * rng.standard_normal((walkers, k)), bounds)
-    lp = fn(coords)
-    for _ in range(INIT_ROUNDS):
-        bad = ~np.isfinite(lp)
-        if not np.any(bad):
-            return coords, lp
-        coords[bad] = _into_box(start + scale * rng.standard_normal((int(bad.sum()), k)), bounds)
-        lp[bad] = fn(coords[bad])
-    bad = ~np.isfinite(lp)
-    at_start = float(fn(start[np.newaxis])[0])
-    raise ConfigError(
-        f"could not place {int(bad.sum())} of {walkers} walkers where the log posterior is "
-        f"finite after {INIT_ROUNDS} redraws (log posterior at start: {at_start}); start "
-        "from the least-squares estimate and shrink scale, or check the bounds and the prior"
-    )
-
-
-def _check_target(target: Any) -> tuple[list[str], np.ndarray]:
-    missing = [a for a in ("names", "bounds", "log_posterior") if not hasattr(target, a)]
-    if missing:
-        raise ConfigError(
-            f"target lacks {missing}; it needs names, bounds (k, 2) and a batched "
-            "log_posterior(theta (n, k)) -> (n,)"
-        )
-    names = [str(n) for n in target.names]
-    k = len(names)
-    bounds = np.asarray(target.bounds, dtype=float)
-    if bounds.shape != (k, 2) or np.any(bounds[:, 0] > bounds[:, 1]):
-        raise ConfigError(f"target.bounds must be (k, 2) = ({k}, 2) with lower <= upper")
-    return names, bounds
-
-
-def _check_start(
-    names: list[str], bounds: np.ndarray, start: Any, scale: Any
-) -> tuple[np.ndarray, np.ndarray]:
-    k = len(names)
-    start = np.asarray(start, dtype=float).reshape(-1)
-    scale = np.asarray(scale, dtype=float).reshape(-1)
-    if start.shape != (k,) or scale.shape != (k,):
-        raise ConfigError(
-            f"start and scale need {k} values for {names}, got {start.size} and {scale.size}"
-        )
-    if not (np.all(np.isfinite(scale)) and np.all(scale > 0)):
-        raise ConfigError(f"scale must be positive and finite, got {scale.tolist()}")
-    outside = [n for n, x, (lo, hi) in zip(names, start, bounds, strict=True) if not lo <= x <= hi]
-    if outside or not np.all(np.isfinite(start)):
-        raise ConfigError(f"start is outside the bounds (or not finite) for {outside or names}")
-    return start, scale
 
 
 def _check_counts(k: int, walkers: int, check_every: int) -> None:
@@ -391,7 +161,7 @@ class Chain:
     moves: str
     seed: int | None
     fresh: bool
-    log_density: _Counted = field(repr=False)
+    log_density: LogDensity = field(repr=False)
     before: checkpoint.RunState = field(repr=False)
     failures0: int | None = field(repr=False)
     t0: float = field(repr=False)
@@ -403,7 +173,7 @@ class Chain:
 
     def totals(self) -> checkpoint.RunState:
         """The run state over all sessions (counters of earlier sessions plus this one's)."""
-        fail = _failures(self.target)
+        fail = failures(self.target)
         before = self.before
         n_fail = (
             None
@@ -423,17 +193,6 @@ def _moves(name: str) -> list[tuple[emcee.moves.Move, float]]:
     if name not in MOVES:
         raise ConfigError(f"unknown moves {name!r}; valid: {', '.join(MOVES)}")
     return MOVES[name]()
-
-
-def _scales(target: Any, names: list[str], bounds: np.ndarray) -> Scales:
-    scales = getattr(target, "scales", None)
-    if scales is None:
-        return Scales.linear(len(names))
-    scales = scales if isinstance(scales, Scales) else Scales(tuple(scales))
-    if len(scales.kinds) != len(names):
-        raise ConfigError(f"target.scales has {len(scales.kinds)} entries for {len(names)} names")
-    scales.check_box(names, bounds)
-    return scales
 
 
 def start_chain(
@@ -491,7 +250,7 @@ def start_chain(
         be placed where the posterior is finite, or an existing chain without ``overwrite``.
     """
     t0 = time.perf_counter()
-    names, bounds = _check_target(target)
+    names, bounds = check_target(target)
     k = len(names)
     path = Path(path)
     snap = checkpoint.snapshot_path(path)
@@ -500,15 +259,15 @@ def start_chain(
             f"{path} already exists; pass resume=True to continue that chain or "
             "overwrite=True to replace it"
         )
-    scales = _scales(target, names, bounds)
+    scales = target_scales(target, names, bounds)
     walkers = int(walkers)
     proposal = _moves(moves)
     _check_counts(k, walkers, check_every)
-    start, scale = _check_start(names, bounds, start, scale)
+    start, scale = check_start(names, bounds, start, scale)
     generator, seed = seeding.generator(rng, record_fresh=True)
-    fn = _Counted(target, k, scales)
-    failures0 = _failures(target)
-    coords, lp = _initial_walkers(
+    fn = LogDensity(target, k, scales)
+    failures0 = failures(target)
+    coords, lp = initial_walkers(
         fn,
         scales.to_internal(start),
         scales.spread(start, scale),
@@ -589,7 +348,7 @@ def reopen_chain(
         If there is no checkpoint, or neither it nor its snapshot can be read.
     """
     t0 = time.perf_counter()
-    names, bounds = _check_target(target)
+    names, bounds = check_target(target)
     k = len(names)
     path = Path(path)
     stored = checkpoint.read_header(path)
@@ -603,7 +362,7 @@ def reopen_chain(
         checkpoint.restore_snapshot(path)
     if list(stored.names) != names:
         raise ConfigError(f"{path} holds a chain of {list(stored.names)}, the target has {names}")
-    scales = _scales(target, names, bounds)
+    scales = target_scales(target, names, bounds)
     if scales != stored.scales:
         raise ConfigError(
             f"{path} was sampled with scales {list(stored.scales.kinds)}, the target has "
@@ -622,8 +381,8 @@ def reopen_chain(
             )
     if stored.iteration == 0:
         raise ConfigError(f"{path} holds no finished step; start again without resume")
-    fn = _Counted(target, k, scales)
-    failures0 = _failures(target)
+    fn = LogDensity(target, k, scales)
+    failures0 = failures(target)
     backend = checkpoint.ChainBackend(path)
     with backend.open("a") as f:
         if definition is not None and stored.definition is None:
@@ -743,7 +502,7 @@ def run_until_converged(
 
     d = diag.chain_diagnostics(sampler.get_chain())
     acc = np.asarray(sampler.acceptance_fraction, dtype=float)
-    fail_now = _failures(chain.target)
+    fail_now = failures(chain.target)
     return SamplingResult(
         names=tuple(chain.names),
         path=path,

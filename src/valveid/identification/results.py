@@ -1,7 +1,8 @@
-"""Typed, serialisable results of an identification.
+"""Typed, serialisable results of an identification: least squares and MCMC.
 
-:class:`FitResult` is what :func:`valveid.identification.least_squares.minimize` returns. Its
-JSON form (:meth:`FitResult.to_json`) has the top-level keys ``parameters`` (name ->
+:class:`SamplingResult` is what :func:`valveid.identification.mcmc.run_until_converged`
+returns. :class:`FitResult` is what :func:`valveid.identification.least_squares.minimize`
+returns. Its JSON form (:meth:`FitResult.to_json`) has the top-level keys ``parameters`` (name ->
 ``{"value", "stderr", "bounds"}``), ``correlation``, ``fisher_eigenvalues``,
 ``condition_number``, ``noise_sigma``, ``aic``, ``bic``, ``record_rms``, ``identifiability``,
 ``success``, ``message``, then ``chi_square``, ``ndata``, ``fisher_weakest_direction``,
@@ -20,6 +21,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
+from valveid import defaults
 from valveid.errors import InputFileError, MissingFileError
 from valveid.io.atomic import atomic_write_text
 
@@ -271,3 +275,113 @@ def _finite(obj: Any) -> Any:
     if isinstance(obj, (list, tuple)):
         return [_finite(v) for v in obj]
     return obj
+
+
+@dataclass(frozen=True, eq=False)
+class SamplingResult:
+    """Outcome of :func:`run_until_converged` (and :func:`run_mcmc`).
+
+    Attributes
+    ----------
+    names : tuple of str
+        Parameter names, in chain column order.
+    path : pathlib.Path
+        The HDF5 checkpoint holding the chain (:mod:`valveid.identification.checkpoint`; read
+        it with :meth:`valveid.identification.posterior.Posterior.load`).
+    steps : int
+        Steps in the chain (all sessions, when resumed).
+    converged : bool
+        Whether the emcee convergence rule held at the last check.
+    message : str
+        What happened, with the numbers behind ``converged`` and what to do if it is false.
+    acceptance_fraction : float
+        Mean acceptance fraction over walkers (about 0.2-0.5 is healthy).
+    acceptance_per_walker : numpy.ndarray
+        Acceptance fraction of each walker, shape ``(walkers,)``.
+    tau : numpy.ndarray
+        Integrated autocorrelation time per parameter, in steps.
+    ess : numpy.ndarray
+        Effective sample size per parameter after burn-in, ``walkers * (steps - burn_in) / tau``.
+    rhat : numpy.ndarray
+        Gelman-Rubin R-hat per parameter between 4 groups of walkers after burn-in and
+        thinning.
+    burn_in : int
+        Burn-in in steps, ``int(2 * max(tau))`` (at most half the chain).
+    thin : int
+        Thinning, ``max(1, int(min(tau) / 2))``.
+    n_failures : int or None
+        Failed forward solves during this call (from the target's ``failures`` counter);
+        ``None`` when the target does not count them.
+    n_evaluations : int
+        Points at which this call evaluated the log posterior.
+    wall_s : float
+        Wall time of this call, in seconds.
+    seed : int or None
+        The seed that reproduces the chain when passed back as ``rng`` (``None`` when a
+        :class:`numpy.random.Generator` was given).
+    moves : str
+        The proposal moves, a key of :data:`MOVES`.
+    """
+
+    names: tuple[str, ...]
+    path: Path
+    steps: int
+    converged: bool
+    message: str
+    acceptance_fraction: float
+    acceptance_per_walker: np.ndarray = field(repr=False)
+    tau: np.ndarray
+    ess: np.ndarray
+    rhat: np.ndarray
+    burn_in: int
+    thin: int
+    n_failures: int | None
+    n_evaluations: int
+    wall_s: float
+    seed: int | None
+    moves: str = defaults.MOVES
+
+    @property
+    def success(self) -> bool:
+        """Same as :attr:`converged`."""
+        return self.converged
+
+    @property
+    def walkers(self) -> int:
+        """Number of walkers."""
+        return int(self.acceptance_per_walker.size)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dictionary of the result."""
+        return {
+            "names": list(self.names),
+            "path": str(self.path),
+            "steps": self.steps,
+            "walkers": self.walkers,
+            "converged": self.converged,
+            "message": self.message,
+            "acceptance_fraction": self.acceptance_fraction,
+            "tau": _floats(self.tau),
+            "ess": _floats(self.ess),
+            "rhat": _floats(self.rhat),
+            "burn_in": self.burn_in,
+            "thin": self.thin,
+            "n_failures": self.n_failures,
+            "n_evaluations": self.n_evaluations,
+            "wall_s": self.wall_s,
+            "seed": self.seed,
+            "moves": self.moves,
+        }
+
+    def to_pandas(self) -> pd.DataFrame:
+        """Per-parameter diagnostics: columns ``tau``, ``ess``, ``rhat``, indexed by name."""
+        import pandas as pd
+
+        return pd.DataFrame(
+            {"tau": self.tau, "ess": self.ess, "rhat": self.rhat},
+            index=pd.Index(list(self.names), name="parameter"),
+        )
+
+
+def _floats(a: np.ndarray) -> list[float | None]:
+    return [float(v) if np.isfinite(v) else None for v in np.asarray(a, dtype=float)]

@@ -21,9 +21,9 @@ from valveid import defaults
 from valveid.errors import ConfigError
 from valveid.identification.fit_file import FitConfig, read_fit_config, resolve
 from valveid.identification.least_squares import minimize
-from valveid.identification.mcmc import SamplingResult, run_mcmc
+from valveid.identification.mcmc import run_mcmc
 from valveid.identification.problem import Problem
-from valveid.identification.results import FitResult
+from valveid.identification.results import FitResult, SamplingResult
 from valveid.io.records import Record, read_record
 from valveid.valvetrain import Valvetrain
 
