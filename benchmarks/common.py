@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import platform
@@ -11,6 +12,16 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def add_out_option(parser: argparse.ArgumentParser, name: str) -> None:
+    """``--out FILE.json``, by default ``benchmarks/results/<name>.json``."""
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=ROOT / "benchmarks" / "results" / f"{name}.json",
+        help=f"JSON results (default benchmarks/results/{name}.json)",
+    )
 
 
 def machine() -> dict[str, Any]:

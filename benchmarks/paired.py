@@ -26,7 +26,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from common import ROOT, write_results
+from common import ROOT, add_out_option, write_results
 
 #: What is compared: benchmark script -> name -> path to the value in its JSON (lower is better).
 MEASURES = {
@@ -69,12 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--base", type=Path, required=True, help="the other source tree")
     parser.add_argument("--rounds", type=int, default=3, help="counted rounds (default 3)")
-    parser.add_argument(
-        "--out",
-        type=Path,
-        default=ROOT / "benchmarks/results/paired.json",
-        help="JSON results (default benchmarks/results/paired.json)",
-    )
+    add_out_option(parser, "paired")
     args = parser.parse_args(argv)
     trees = {"base": args.base.resolve(), "this": ROOT}
     work = Path(tempfile.mkdtemp(prefix="valveid-paired-"))

@@ -24,10 +24,9 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 
 import numpy as np
-from common import ROOT, write_results
+from common import ROOT, add_out_option, write_results
 
 from valveid.identification.posterior import Posterior
 from valveid.identification.predict import replicate_records
@@ -65,12 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="fewer draws and pairs (smoke test)")
     parser.add_argument("--draws", type=int, default=36, help="draws per timing (default 36)")
     parser.add_argument("--pairs", type=int, default=5, help="timing pairs (default 5)")
-    parser.add_argument(
-        "--out",
-        type=Path,
-        default=ROOT / "benchmarks/results/predictive.json",
-        help="JSON results (default benchmarks/results/predictive.json)",
-    )
+    add_out_option(parser, "predictive")
     args = parser.parse_args(argv)
     draws, pairs = (18, 2) if args.quick else (args.draws, args.pairs)
 

@@ -28,10 +28,9 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 
 import numpy as np
-from common import ROOT, write_results
+from common import ROOT, add_out_option, write_results
 
 import valveid
 from valveid.dynamics.simulate import ForwardModel, SolverSettings
@@ -117,12 +116,7 @@ def _warm_start_revolutions(walkers: int = 8) -> dict:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="one timing each (smoke test)")
-    parser.add_argument(
-        "--out",
-        type=Path,
-        default=ROOT / "benchmarks/results/settings.json",
-        help="JSON results (default benchmarks/results/settings.json)",
-    )
+    add_out_option(parser, "settings")
     args = parser.parse_args(argv)
     rows = [_measure(name, s, 1 if args.quick else 5) for name, s in SETTINGS.items()]
     base = next(r for r in rows if r["settings"].startswith("sample"))
