@@ -579,7 +579,7 @@ def _run_export(args: argparse.Namespace) -> int:
         post = Posterior.load(args.source)
         if args.arviz:
             pipeline.export_arviz(
-                args.source, args.arviz, predictive_draws=args.predictive_draws, rng=args.seed
+                post, args.arviz, predictive_draws=args.predictive_draws, rng=args.seed
             )
         table, document = post.summary().reset_index(), post.to_dict()
     if args.json:

@@ -193,7 +193,11 @@ def session(args: argparse.Namespace) -> Iterator[None]:
     """
     global _progress_off
     verbose, quiet = getattr(args, "verbose", 0), getattr(args, "quiet", False)
-    level = logging.ERROR if quiet else {0: logging.WARNING, 1: logging.INFO}.get(verbose, 10)
+    level = (
+        logging.ERROR
+        if quiet
+        else {0: logging.WARNING, 1: logging.INFO}.get(verbose, logging.DEBUG)
+    )
     logger = logging.getLogger("valveid")
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(_LogFormatter())

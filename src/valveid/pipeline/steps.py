@@ -22,6 +22,7 @@ from valveid.errors import ConfigError
 from valveid.identification.fit_file import FitConfig, read_fit_config, resolve
 from valveid.identification.least_squares import minimize
 from valveid.identification.mcmc import run_mcmc
+from valveid.identification.posterior import Posterior
 from valveid.identification.problem import Problem
 from valveid.identification.results import FitResult, SamplingResult
 from valveid.io.records import Record, read_record
@@ -268,7 +269,7 @@ def report(
 
 
 def export_arviz(
-    posterior: str | os.PathLike[str],
+    posterior: Posterior | str | os.PathLike[str],
     output: str | os.PathLike[str],
     *,
     predictive_draws: int = defaults.PREDICTIVE_DRAWS,
@@ -278,8 +279,8 @@ def export_arviz(
 
     Parameters
     ----------
-    posterior : path
-        The MCMC checkpoint.
+    posterior : Posterior or path
+        The posterior, or its MCMC checkpoint.
     output : path
         The ``.nc`` file, written atomically.
     predictive_draws : int
@@ -293,11 +294,10 @@ def export_arviz(
     -------
     pathlib.Path
     """
-    from valveid.identification.posterior import Posterior
     from valveid.identification.predict import replicate_walkers
     from valveid.io.arviz_export import from_posterior, write_netcdf
 
-    post = Posterior.load(posterior)
+    post = posterior if isinstance(posterior, Posterior) else Posterior.load(posterior)
     predictive, observed = replicate_walkers(post, predictive_draws, rng=rng)
     return write_netcdf(
         from_posterior(post, posterior_predictive=predictive, observed=observed), output
