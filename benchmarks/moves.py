@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 
 import valveid
-from valveid.identification.least_squares import fit
-from valveid.identification.mcmc import MOVES, sample
+from valveid.identification.least_squares import minimize
+from valveid.identification.mcmc import MOVES, run_mcmc
 from valveid.identification.problem import Problem
 from valveid.io.atomic import atomic_write_text
 
@@ -57,7 +57,7 @@ def _stand_in() -> tuple[TruncatedGaussian, np.ndarray]:
     folder = ROOT / "datasets" / "model_synthetic_B"
     records = [valveid.read_record(folder / f"rec_{s}.csv") for s in SPEEDS]
     problem = Problem(records, valveid.Valvetrain.default(), free=FREE)
-    result = fit(problem, starts=8, seed=1, profile=False)
+    result = minimize(problem, starts=8, rng=1, profile=False)
     mean = np.array([result.values[n] for n in FREE])
     se = np.array([result.stderr[n] for n in FREE])
     cov = np.asarray(result.correlation, dtype=float) * np.outer(se, se)
@@ -78,7 +78,7 @@ def main() -> None:
         for moves in MOVES:
             for seed in seeds:
                 start = time.perf_counter()
-                res = sample(
+                res = run_mcmc(
                     target,
                     target.mean,
                     0.1 * se,
@@ -87,7 +87,7 @@ def main() -> None:
                     max_steps=30000,
                     check_every=200,
                     moves=moves,
-                    seed=seed,
+                    rng=seed,
                     overwrite=True,
                 )
                 runs.append(

@@ -20,8 +20,15 @@ import json
 from pathlib import Path
 
 import valveid
-from valveid.identification.least_squares import fit
-from valveid.identification.workflow import DEMO_FREE, build_problem
+
+try:  # the layout since the pipeline layer
+    from valveid.identification.least_squares import minimize as fit
+    from valveid.pipeline.demo import DEMO_FREE
+    from valveid.pipeline.steps import build_problem
+except ImportError:  # older checkouts
+    from valveid.identification.workflow import DEMO_FREE, build_problem
+
+    from valveid.identification.least_squares import fit
 
 
 def main() -> None:
@@ -36,7 +43,10 @@ def main() -> None:
         free=DEMO_FREE,
         nuisance={"phase": True, "offset": True, "shared": True},
     )
-    result = fit(problem, starts=4, seed=1)
+    try:
+        result = fit(problem, starts=4, rng=1)
+    except TypeError:  # older checkouts name the seed seed
+        result = fit(problem, starts=4, seed=1)
     truth_file = args.data.parent / "truth.json"
     truth = json.loads(truth_file.read_text())["parameters"] if truth_file.exists() else {}
     rows = {

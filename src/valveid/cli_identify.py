@@ -12,17 +12,24 @@ from pathlib import Path
 
 import numpy as np
 
+from valveid import defaults
 from valveid.cli_util import (
+    ATOMIC,
     Command,
+    StoreGiven,
     add_executor_options,
+    add_number_option,
     add_output_option,
     add_set_option,
+    add_step_option,
     add_valvetrain_options,
     check_writable,
     executor_from_args,
     executor_requested,
     format_table,
+    given,
     load_valvetrain,
+    one_of,
     parse_overrides,
     parse_speed_range,
     progress_enabled,
@@ -44,6 +51,52 @@ def _names(text: str | None) -> list[str] | None:
 # --- fit -----------------------------------------------------------------------------------
 
 
+def _add_fit_options(parser: argparse.ArgumentParser, *, groups: bool = False) -> None:
+    """The options ``fit`` and ``fit-many`` (``groups``) share."""
+    per = " per group" if groups else ""
+    derived = " (each group's is derived from it and the group's name)" if groups else ""
+    parser.add_argument(
+        "--free",
+        metavar="NAMES",
+        help="comma-separated free parameters (default: [fit] free of --config, else "
+        f"{','.join(defaults.FREE)})",
+    )
+    parser.add_argument(
+        "--config",
+        type=Path,
+        metavar="FIT.toml",
+        help="identification config: free parameters, priors, bounds, noise, nuisance terms, "
+        "fixed values, fit and sampler settings (default: none)",
+    )
+    add_number_option(
+        parser,
+        "--starts",
+        defaults.STARTS,
+        f"least-squares starts{per}; [fit] starts of --config applies when not given",
+        from_config=True,
+    )
+    add_number_option(
+        parser,
+        "--seed",
+        defaults.SEED,
+        f"seed of the space-filling starts{derived}; [fit] seed of --config applies when not given",
+        from_config=True,
+    )
+    parser.add_argument(
+        "--nuisance",
+        action="store_true",
+        help="fit a sensor offset per channel and a cam-angle phase per record",
+    )
+    parser.add_argument(
+        "--no-profile",
+        action="store_true",
+        help="skip the profile likelihoods (faster; default: computed unless [fit] profile = "
+        "false)",
+    )
+    add_valvetrain_options(parser)
+    add_set_option(parser)
+
+
 def _add_fit(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "records",
@@ -51,49 +104,32 @@ def _add_fit(parser: argparse.ArgumentParser) -> None:
         metavar="RECORD",
         help="record files (CSV or Parquet, docs/data-format.md)",
     )
-    parser.add_argument(
-        "--free", help="comma-separated free parameters (default alpha,beta,c_cam,c_tappet,c_valve)"
+    _add_fit_options(parser)
+    add_output_option(
+        parser,
+        "FIT.json",
+        "fit result",
+        how=ATOMIC + "; finished starts are kept in FIT.json.starts.jsonl until then, "
+        "so a rerun continues",
     )
-    parser.add_argument(
-        "--config",
-        type=Path,
-        help="identification config TOML (priors, "
-        "bounds, noise, nuisance, fixed values, sampler settings)",
-    )
-    parser.add_argument("--starts", type=int, help="least-squares starts (default 8)")
-    parser.add_argument("--seed", type=int, help="seed of the space-filling starts (default 0)")
-    parser.add_argument(
-        "--nuisance",
-        action="store_true",
-        help="fit a sensor offset per channel and a cam-angle phase per record",
-    )
-    parser.add_argument(
-        "--no-profile", action="store_true", help="skip the profile likelihoods (faster)"
-    )
-    add_valvetrain_options(parser)
-    add_set_option(parser)
-    add_output_option(parser, "FIT.json", "fit result")
 
 
 def _run_fit(args: argparse.Namespace) -> int:
-    from valveid.identification.fit_file import FitConfig, read_fit_config
-    from valveid.identification.workflow import build_problem, run_fit
+    from valveid import pipeline
 
     check_writable(args.output, "fit result")
-    config = read_fit_config(args.config) if args.config else FitConfig()
-    problem = build_problem(
+    result = pipeline.fit(
         args.records,
-        load_valvetrain(args),
-        config,
+        valvetrain=load_valvetrain(args),
+        config=args.config,
         free=_names(args.free),
         nuisance=True if args.nuisance else None,
         fixed=parse_overrides(args.overrides),
-    )
-    starts = args.starts if args.starts is not None else (config.starts or 8)
-    seed = args.seed if args.seed is not None else (config.seed or 0)
-    profile = not args.no_profile and (config.profile is not False)
-    result = run_fit(
-        problem, args.output, starts=starts, seed=seed, profile=profile, progress=progress_enabled()
+        starts=given(args, "starts"),
+        rng=given(args, "seed"),
+        profile=False if args.no_profile else None,
+        output=args.output,
+        progress=progress_enabled(),
     )
     rows = [
         [
@@ -116,41 +152,31 @@ def _run_fit(args: argparse.Namespace) -> int:
 
 
 def _add_fit_many(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("folder", type=Path, metavar="FOLDER", help="folder of records")
+    parser.add_argument(
+        "folder", type=Path, metavar="FOLDER", help="folder of records (CSV or Parquet)"
+    )
     parser.add_argument(
         "--group-by",
         default="subfolder",
         metavar="subfolder|metadata:KEY",
-        help="one fit per subfolder (default) or per value of a metadata key",
+        help="one fit per subfolder or per value of a record metadata key",
     )
-    parser.add_argument("--free", help="comma-separated free parameters")
-    parser.add_argument("--config", type=Path, help="identification config TOML")
-    parser.add_argument("--starts", type=int, help="least-squares starts per group (default 8)")
-    parser.add_argument(
-        "--seed",
-        type=int,
-        help="base seed; each group's seed is derived from it and the group's name",
-    )
-    parser.add_argument("--nuisance", action="store_true", help="sensor offsets and phase")
-    parser.add_argument("--no-profile", action="store_true", help="skip profile likelihoods")
-    add_valvetrain_options(parser)
-    add_set_option(parser)
-    add_executor_options(parser)
+    _add_fit_options(parser, groups=True)
+    add_executor_options(parser, without="one process per CPU")
     parser.add_argument(
         "-o",
         "--output",
         type=Path,
         required=True,
         metavar="DIR",
-        help="folder for GROUP.json per group and fit_many.json",
+        help="folder (created if missing) for GROUP.json per group and fit_many.json, each "
+        "written atomically",
     )
 
 
 def _run_fit_many(args: argparse.Namespace) -> int:
-    from valveid.identification.fit_file import FitConfig, read_fit_config
     from valveid.scaleout import fit_many, group_records
 
-    config = read_fit_config(args.config) if args.config else FitConfig()
     groups = group_records(args.folder, by=args.group_by)
     with executor_from_args(args) as executor:
         results = fit_many(
@@ -159,10 +185,10 @@ def _run_fit_many(args: argparse.Namespace) -> int:
             valvetrain_file=args.valvetrain,
             cam_file=args.cam,
             free=_names(args.free),
-            starts=args.starts if args.starts is not None else (config.starts or 8),
-            seed=args.seed if args.seed is not None else (config.seed or 0),
+            starts=given(args, "starts"),
+            rng=given(args, "seed"),
             nuisance=True if args.nuisance else None,
-            profile=not args.no_profile and config.profile is not False,
+            profile=False if args.no_profile else None,
             config_file=args.config,
             fixed=parse_overrides(args.overrides),
             executor=executor,
@@ -189,38 +215,78 @@ def _run_fit_many(args: argparse.Namespace) -> int:
 
 def _add_sample(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("fit", type=Path, metavar="FIT.json", help="result of valveid fit")
-    parser.add_argument("--walkers", type=int, help="ensemble walkers (default 32, >= 2k)")
-    parser.add_argument("--max-steps", type=int, default=20000, help="step limit (default 20000)")
     parser.add_argument(
+        "--config",
+        type=Path,
+        metavar="FIT.toml",
+        help="identification config whose [sample] section gives the settings not given "
+        "here (default: none)",
+    )
+    chain = parser.add_argument_group(
+        "chain",
+        "Settings of a new chain; a resumed chain keeps its walkers, moves and check "
+        "interval. An option given here wins over [sample] of --config.",
+    )
+    add_number_option(
+        chain,
+        "--walkers",
+        defaults.WALKERS,
+        "ensemble walkers, even and at least twice the free parameters",
+        from_config=True,
+    )
+    add_number_option(
+        chain,
+        "--max-steps",
+        defaults.MAX_STEPS,
+        "steps of the chain in all, resumed sessions included; it stops earlier once converged",
+        from_config=True,
+    )
+    add_number_option(
+        chain,
         "--check-every",
-        type=int,
-        default=200,
-        help="steps between convergence checks and snapshots (default 200)",
+        defaults.CHECK_EVERY,
+        "steps between convergence checks and snapshots of the checkpoint",
+        from_config=True,
     )
-    parser.add_argument(
+    chain.add_argument(
         "--moves",
-        help="proposal moves: de (default; differential evolution with snooker updates) or "
-        "stretch (emcee's default); a resumed chain keeps its own",
+        choices=defaults.MOVE_NAMES,
+        type=one_of("moves", defaults.MOVE_NAMES),
+        action=StoreGiven,
+        default=defaults.MOVES,
+        help="proposal moves: de (differential evolution with snooker updates) or stretch "
+        "(emcee's own default)",
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the chain (default 0)")
+    add_number_option(chain, "--seed", defaults.SEED, "seed of the chain", from_config=True)
     parser.add_argument(
-        "--resume", action="store_true", help="continue an interrupted chain in the output file"
+        "--resume",
+        action="store_true",
+        help="continue the chain in the output file from its last finished step",
     )
-    parser.add_argument("--overwrite", action="store_true", help="replace an existing chain")
-    add_output_option(parser, "POSTERIOR.h5", "posterior checkpoint")
+    parser.add_argument(
+        "--overwrite", action="store_true", help="replace an existing chain in the output file"
+    )
+    add_output_option(
+        parser,
+        "POSTERIOR.h5",
+        "MCMC checkpoint",
+        how="written at every step and snapshotted at every check, so a killed run resumes; "
+        "an existing chain is kept unless --resume or --overwrite",
+    )
 
 
 def _run_sample(args: argparse.Namespace) -> int:
-    from valveid.identification.workflow import sample_fit
+    from valveid import pipeline
 
-    res = sample_fit(
+    res = pipeline.sample(
         args.fit,
         args.output,
-        walkers=args.walkers,
-        max_steps=args.max_steps,
-        check_every=args.check_every,
-        moves=args.moves,
-        seed=args.seed,
+        config=args.config,
+        walkers=given(args, "walkers"),
+        max_steps=given(args, "max_steps"),
+        check_every=given(args, "check_every"),
+        moves=given(args, "moves"),
+        rng=given(args, "seed"),
         resume=args.resume,
         overwrite=args.overwrite,
         progress=progress_enabled(),
@@ -236,14 +302,16 @@ def _run_sample(args: argparse.Namespace) -> int:
 
 
 def _add_summary(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("posterior", type=Path, metavar="POSTERIOR.h5")
-    parser.add_argument("--json", action="store_true", help="machine-readable output")
+    parser.add_argument(
+        "posterior", type=Path, metavar="POSTERIOR.h5", help="MCMC checkpoint of valveid sample"
+    )
+    parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
 
 def _run_summary(args: argparse.Namespace) -> int:
     from valveid.identification.posterior import Posterior
 
-    summary = Posterior.load(args.posterior).summary()
+    summary = Posterior.load(args.posterior).to_dict()
     if args.json:
         print(json.dumps(summary, indent=2, default=float))
         return 0
@@ -264,23 +332,40 @@ def _run_summary(args: argparse.Namespace) -> int:
 
 
 def _add_predict(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("posterior", type=Path, metavar="POSTERIOR.h5")
+    parser.add_argument(
+        "posterior", type=Path, metavar="POSTERIOR.h5", help="MCMC checkpoint of valveid sample"
+    )
     what = parser.add_mutually_exclusive_group(required=True)
-    what.add_argument("--cam-rpm", type=float, help="camshaft speed of the bands, rev/min")
-    what.add_argument("--engine-rpm", type=float, help="engine speed of the bands, rev/min")
+    one_of = "(one of the camshaft speed, the engine speed and a sweep is required)"
+    what.add_argument(
+        "--cam-rpm",
+        type=float,
+        metavar="SPEED",
+        help=f"camshaft speed of the bands, rev/min {one_of}",
+    )
+    what.add_argument(
+        "--engine-rpm",
+        type=float,
+        metavar="SPEED",
+        help=f"engine speed of the bands, rev/min {one_of}",
+    )
     what.add_argument(
         "--sweep",
         metavar="START:STOP:STEP",
-        help="camshaft speeds of a posterior-predictive sweep, rev/min",
+        help=f"camshaft speeds of a posterior-predictive sweep, rev/min, STOP included {one_of}",
     )
-    parser.add_argument("--draws", type=int, default=100, help="posterior draws (default 100)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the draws (default 0)")
-    parser.add_argument("--step-deg", type=float, default=0.5, help="output step, cam degrees")
+    add_number_option(parser, "--draws", defaults.PREDICT_DRAWS, "posterior draws")
+    add_number_option(parser, "--seed", defaults.SEED, "seed of the draws")
+    add_step_option(parser, "cam-angle step of the bands")
     parser.add_argument(
-        "--chunks", type=int, help="with an executor: split the sweep's draws into this many jobs"
+        "--chunks",
+        type=int,
+        metavar="N",
+        help="with an executor: split the sweep's draws into this many jobs (default: one per "
+        "worker)",
     )
-    add_executor_options(parser)
-    add_output_option(parser, "FILE.csv", "prediction table")
+    add_executor_options(parser, without="in this process")
+    add_output_option(parser, "FILE.csv", "prediction table (bands, or one row per speed)")
 
 
 def _run_predict(args: argparse.Namespace) -> int:
@@ -292,7 +377,7 @@ def _run_predict(args: argparse.Namespace) -> int:
     post = Posterior.load(args.posterior)
     fit = post.fit_result()
     problem = post.problem()
-    draws = post.draws(min(args.draws, len(post.samples)), args.seed)
+    draws = post.draws(min(args.draws, len(post.samples)), rng=args.seed)
     if args.sweep:
         speeds = parse_speed_range(args.sweep)
         if executor_requested(args):
@@ -303,7 +388,7 @@ def _run_predict(args: argparse.Namespace) -> int:
                     [args.posterior],
                     speeds,
                     draws=args.draws,
-                    seed=args.seed,
+                    rng=args.seed,
                     executor=executor,
                     chunks=args.chunks or max(1, executor.workers),
                 )[0]
@@ -346,25 +431,31 @@ def _run_predict(args: argparse.Namespace) -> int:
 
 
 def _add_report(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("posterior", type=Path, metavar="POSTERIOR.h5")
-    parser.add_argument("--draws", type=int, default=64, help="posterior draws (default 64)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the draws (default 0)")
+    parser.add_argument(
+        "posterior", type=Path, metavar="POSTERIOR.h5", help="MCMC checkpoint of valveid sample"
+    )
+    add_number_option(
+        parser,
+        "--draws",
+        defaults.REPORT_DRAWS,
+        "posterior draws re-simulated for the bands and derived quantities",
+    )
+    add_number_option(parser, "--seed", defaults.SEED, "seed of the draws")
     parser.add_argument(
         "-o",
         "--output",
         type=Path,
         required=True,
         metavar="DIR",
-        help="folder for report.html, report.pdf, summary.json",
+        help="folder (created if missing) for report.html, report.pdf and summary.json, each "
+        "written atomically",
     )
 
 
 def _run_report(args: argparse.Namespace) -> int:
-    from valveid.identification.report_data import build_report_data
-    from valveid.reporting.report import write_report
+    from valveid import pipeline
 
-    data = build_report_data(args.posterior, n_draws=args.draws, seed=args.seed)
-    paths = write_report(data, args.output)
+    paths = pipeline.report(args.posterior, args.output, draws=args.draws, rng=args.seed)
     print(f"report -> {paths['html']} and {paths['pdf']}")
     return 0
 
@@ -376,7 +467,7 @@ def _add_demo(parser: argparse.ArgumentParser) -> None:
         type=Path,
         default=Path("reports/demo"),
         metavar="DIR",
-        help="output folder (default reports/demo)",
+        help="folder (created if missing) for fit.json, posterior.h5 and the report",
     )
     parser.add_argument("--quick", action="store_true", help="tiny budgets (a smoke test)")
 
@@ -384,13 +475,13 @@ def _add_demo(parser: argparse.ArgumentParser) -> None:
 def _run_demo(args: argparse.Namespace) -> int:
     import sys
 
-    from valveid.identification.workflow import run_demo
+    from valveid.pipeline import run_demo
 
     paths = run_demo(
         args.output,
         quick=args.quick,
         progress=progress_enabled(),
-        say=lambda text: print(text, file=sys.stderr),
+        say=(lambda text: None) if args.quiet else (lambda text: print(text, file=sys.stderr)),
     )
     print(f"demo report -> {paths['html']} and {paths['pdf']}")
     return 0
@@ -400,7 +491,9 @@ def _run_demo(args: argparse.Namespace) -> int:
 
 
 def _add_import(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("rig_file", type=Path, metavar="RIG_FILE", help="MDF4 (.mf4) or TDMS")
+    parser.add_argument(
+        "rig_file", type=Path, metavar="RIG_FILE", help="rig file: MDF4 (.mf4) or TDMS (.tdms)"
+    )
     parser.add_argument(
         "--map",
         type=Path,
@@ -414,7 +507,7 @@ def _add_import(parser: argparse.ArgumentParser) -> None:
         type=Path,
         required=True,
         metavar="DIR",
-        help="folder for one record per speed step",
+        help="folder (created if missing) for one record per speed step, each written atomically",
     )
 
 
@@ -445,24 +538,35 @@ def _add_export(parser: argparse.ArgumentParser) -> None:
         metavar="POSTERIOR.h5|FIT.json",
         help="a posterior (valveid sample) or a fit result (valveid fit)",
     )
-    parser.add_argument(
-        "--arviz", type=Path, metavar="OUT.nc", help="ArviZ netCDF file (posteriors only)"
+    out = parser.add_argument_group(
+        "outputs", "At least one; each written atomically, an existing file replaced."
     )
-    parser.add_argument(
+    out.add_argument(
+        "--arviz",
+        type=Path,
+        metavar="OUT.nc",
+        help="ArviZ netCDF file, posteriors only (default: not written)",
+    )
+    out.add_argument(
         "--json",
         type=Path,
         metavar="OUT.json",
-        help="the summary (posterior) or the result (fit) as plain JSON",
+        help="the summary (posterior) or the result (fit) as plain JSON (default: not written)",
     )
-    parser.add_argument("--csv", type=Path, metavar="TABLE.csv", help="the parameter table as CSV")
-    parser.add_argument(
+    out.add_argument(
+        "--csv",
+        type=Path,
+        metavar="TABLE.csv",
+        help="the parameter table as CSV (default: not written)",
+    )
+    add_number_option(
+        parser,
         "--predictive-draws",
-        type=int,
-        default=400,
-        help="posterior samples (the last steps of every walker) re-simulated "
-        "for the ArviZ posterior-predictive group (default 400; 0: none)",
+        defaults.PREDICTIVE_DRAWS,
+        "posterior samples (the last steps of every walker) re-simulated for the ArviZ "
+        "posterior-predictive group; 0: none",
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the predictive noise")
+    add_number_option(parser, "--seed", defaults.SEED, "seed of the predictive noise")
 
 
 def _run_export(args: argparse.Namespace) -> int:
@@ -478,48 +582,21 @@ def _run_export(args: argparse.Namespace) -> int:
         fit = FitResult.from_json(args.source)
         table, document = fit.to_pandas().reset_index(), fit.to_dict()
     else:
+        from valveid import pipeline
         from valveid.identification.posterior import Posterior
-        from valveid.io.arviz_export import from_posterior, write_netcdf
 
         post = Posterior.load(args.source)
         if args.arviz:
-            predictive, observed = _posterior_predictive(post, args.predictive_draws, args.seed)
-            write_netcdf(
-                from_posterior(post, posterior_predictive=predictive, observed=observed),
-                args.arviz,
+            pipeline.export_arviz(
+                post, args.arviz, predictive_draws=args.predictive_draws, rng=args.seed
             )
-        table, document = post.summary_frame().reset_index(), post.summary()
+        table, document = post.summary().reset_index(), post.to_dict()
     if args.json:
         write_text(args.json, json.dumps(document, indent=2, default=float) + "\n", "JSON")
     if args.csv:
         write_csv(args.csv, table, "parameter table")
     print(f"exported {args.source}")
     return 0
-
-
-def _posterior_predictive(post, draws: int, seed: int) -> tuple[dict | None, dict | None]:
-    """Replicated records (model plus measurement noise) for the last steps of every walker."""
-
-    if draws <= 0:
-        return None, None
-    fit = post.fit_result()
-    problem = post.problem()
-    chain = post.samples.reshape(-1, post.walkers, len(post.names))
-    steps = max(1, min(chain.shape[0], draws // post.walkers))
-    rng = np.random.default_rng(seed)
-    predictive, observed = {}, {}
-    for i, rec in enumerate(problem.records):
-        for ch, values in rec.channels.items():
-            key = f"{ch}_r{i}"
-            observed[key] = np.asarray(values)
-            predictive[key] = np.empty((steps, post.walkers, values.size))
-        for s in range(steps):
-            for w in range(post.walkers):
-                model = problem.predict(chain[-steps + s, w], i)
-                for ch in rec.channels:
-                    noise = rng.normal(0.0, fit.noise_sigma.get(ch, 0.0), model[ch].size)
-                    predictive[f"{ch}_r{i}"][s, w] = model[ch] + noise
-    return predictive, observed
 
 
 IDENTIFY_COMMANDS: tuple[Command, ...] = (

@@ -11,12 +11,11 @@ from what.
 
 from __future__ import annotations
 
-import difflib
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from valveid.errors import ParameterError
+from valveid.errors import ParameterError, did_you_mean
 
 
 @dataclass(frozen=True)
@@ -36,7 +35,8 @@ class ParameterSpec:
     source : str
         Where the default came from.
     scale : str
-        ``"linear"`` or ``"log"``: how an optimiser or sampler should move it.
+        ``"linear"`` or ``"log"``: the coordinate in which least squares and MCMC move it
+        when it is free (:mod:`valveid.identification.scales`; a problem may override it).
     fit_lower, fit_upper : float or None
         Default prior/search box for identification when narrower than the bounds.
     derived : str or None
@@ -313,8 +313,7 @@ def spec(name: str) -> ParameterSpec:
 
 def unknown_parameter_message(name: str) -> str:
     """Error text for an unknown parameter name, with suggestions and the valid names."""
-    close = difflib.get_close_matches(name, REGISTRY, n=3)
-    hint = f" (did you mean {', '.join(close)}?)" if close else ""
+    hint = did_you_mean(name, REGISTRY, n=3)
     return f"unknown parameter '{name}'{hint}; valid names: {', '.join(REGISTRY)}"
 
 

@@ -1,11 +1,11 @@
 """Multistart bounded least squares with lmfit, noise estimation and uncertainty.
 
-:func:`fit` minimises the chi-square of a :class:`~valveid.identification.problem.Problem`
+:func:`minimize` minimises the chi-square of a :class:`~valveid.identification.problem.Problem`
 with lmfit's ``least_squares`` method (scipy's trust-region reflective algorithm, bounds
 handled natively) from several starts:
 
 1. the valve train's own values clipped into the box, then ``starts - 1`` Latin-hypercube
-   points in the box (:class:`scipy.stats.qmc.LatinHypercube`, seeded from ``seed``);
+   points in the box (:class:`scipy.stats.qmc.LatinHypercube`, seeded from ``rng``);
 2. the Jacobian is supplied (:meth:`Problem.jacobian`): forward differences of 1 % of each box
    width, all perturbed sets solved in one parallel batch per speed. Much smaller steps (scipy's
    default) would differentiate the adaptive solver's step-sequence noise;
@@ -39,6 +39,7 @@ import numpy as np
 from scipy.stats import qmc
 
 import valveid
+from valveid import defaults, seeding
 from valveid.errors import ConfigError
 from valveid.identification import identifiability as ident
 from valveid.identification.problem import FAILED_RESIDUAL, Problem
@@ -59,11 +60,11 @@ PROFILE_NFEV = 15
 TOLERANCES = {"ftol": 1e-7, "xtol": 1e-7, "gtol": 1e-8}
 
 
-def fit(
+def minimize(
     problem: Problem,
     *,
-    starts: int = 8,
-    seed: int | np.random.Generator | None = None,
+    starts: int = defaults.STARTS,
+    rng: int | np.random.Generator | None = None,
     method: str = "least_squares",
     progress: bool | Callable[[int, int], None] | None = None,
     profile: bool = False,
@@ -79,8 +80,9 @@ def fit(
     problem : Problem
     starts : int
         Number of starts (the first is the valve train's values clipped into the box).
-    seed : int, numpy.random.Generator or None
-        Seeds the Latin-hypercube starts (normalised by :func:`numpy.random.default_rng`).
+    rng : int, numpy.random.Generator or None
+        Seeds the Latin-hypercube starts (normalised by :func:`numpy.random.default_rng`); an
+        int is recorded in the result as ``seed``.
     method : str
         lmfit method; ``"least_squares"`` (trust region reflective, default) gets the batched
         Jacobian. Valid: ``least_squares``, ``leastsq``, ``nelder``, ``powell``.
@@ -112,7 +114,7 @@ def fit(
         raise ConfigError(f"unknown least-squares method '{method}'; valid: {', '.join(METHODS)}")
     if int(starts) < 1:
         raise ConfigError(f"starts must be at least 1, got {starts}")
-    rng = np.random.default_rng(seed)
+    rng, seed = seeding.generator(rng)
     k = problem.k
     nfev = int(max_nfev) if max_nfev is not None else 30 * (k + 1)
     x0s = start_points(problem, int(starts), rng)
@@ -166,7 +168,7 @@ def fit(
         profile=profile,
         profile_points=profile_points,
         method=method,
-        seed=int(seed) if isinstance(seed, (int, np.integer)) else None,
+        seed=seed,
     )
     n_eval = problem.evaluations + (final.evaluations if final is not problem else 0)
     n_fail = problem.failures + (final.failures if final is not problem else 0)
@@ -174,15 +176,17 @@ def fit(
 
 
 def start_points(problem: Problem, starts: int, rng: np.random.Generator) -> np.ndarray:
-    """The default point clipped into the box, then Latin-hypercube points scaled into it."""
-    lo, width = problem.bounds[:, 0], problem.width
+    """The default point clipped into the box, then Latin-hypercube points scaled into it
+    (uniform in each parameter's coordinate: log-uniform on a log scale)."""
+    box = problem.scales.box(problem.bounds)
+    lo, width = box[:, 0], box[:, 1] - box[:, 0]
     points = [problem.default_theta()]
     if starts > 1:
         try:
             sampler = qmc.LatinHypercube(d=problem.k, rng=rng)
         except TypeError:  # scipy < 1.15
             sampler = qmc.LatinHypercube(d=problem.k, seed=rng)
-        points.extend(lo + width * sampler.random(starts - 1))
+        points.extend(problem.scales.to_physical(lo + width * sampler.random(starts - 1)))
     return np.array(points)
 
 
@@ -207,17 +211,28 @@ def _minimize(
     rel_step: float,
     fixed_index: int | None = None,
 ) -> dict[str, Any]:
-    """One lmfit minimisation from ``x0`` (optionally with one parameter held fixed)."""
-    names = problem.names
+    """One lmfit minimisation from ``x0`` (optionally with one parameter held fixed).
+
+    lmfit varies each parameter's coordinate (:attr:`Problem.scales`: the log of a log-scale
+    parameter) within the box in that coordinate.
+    """
+    scales = problem.scales
+    box = scales.box(problem.bounds)
+    u0 = scales.to_internal(np.clip(x0, problem.bounds[:, 0], problem.bounds[:, 1]))
     params = lmfit.Parameters()
-    for j in range(len(names)):
-        lo, hi = problem.bounds[j]
-        value = float(np.clip(x0[j], lo, hi))
-        params.add(_lmfit_name(j), value=value, min=float(lo), max=float(hi), vary=j != fixed_index)
+    for j in range(problem.k):
+        lo, hi = box[j]
+        params.add(
+            _lmfit_name(j),
+            value=float(np.clip(u0[j], lo, hi)),
+            min=float(lo),
+            max=float(hi),
+            vary=j != fixed_index,
+        )
     vary = [j for j in range(problem.k) if j != fixed_index]
 
     def vector(p: lmfit.Parameters) -> np.ndarray:
-        return np.array([p[_lmfit_name(j)].value for j in range(problem.k)])
+        return scales.to_physical(np.array([p[_lmfit_name(j)].value for j in range(problem.k)]))
 
     def residual(p: lmfit.Parameters) -> np.ndarray:
         return problem.residuals(vector(p))
@@ -226,9 +241,13 @@ def _minimize(
     if method == "least_squares":
 
         def jac(p: lmfit.Parameters) -> np.ndarray:
-            return problem.jacobian(vector(p), rel_step=rel_step)[1][:, vary]
+            x = vector(p)
+            jx = problem.jacobian(x, rel_step=rel_step)[1]
+            if scales.any_log:  # d r / d log x = x d r / d x
+                jx = jx * np.where(scales.log, x, 1.0)
+            return jx[:, vary]
 
-        kws = {"Dfun": jac, "x_scale": problem.width[vary], **TOLERANCES}
+        kws = {"Dfun": jac, "x_scale": (box[:, 1] - box[:, 0])[vary], **TOLERANCES}
     out = lmfit.minimize(
         residual, params, method=method, max_nfev=max_nfev, calc_covar=False, **kws
     )

@@ -15,8 +15,7 @@ How a batch of ``n`` parameter sets is evaluated:
    0.25 cam degrees over one revolution;
 3. the dense solution is interpolated to each record's angles shifted by its phase nuisance:
    cubic Hermite for displacements (the solver's velocities give the slopes, so the error is
-   O(h^4), about 1e-7 mm), four-point cubic Lagrange for the valve velocity; an offset nuisance
-   is then added.
+   O(h^4)), four-point cubic Lagrange for the valve velocity; an offset nuisance is then added.
 
 A set whose solve fails (status other than ``OK`` / ``NOT_SETTLED``, a non-finite state, or a
 parameter combination without static equilibrium) gets ``-inf`` log-likelihood and is counted
@@ -52,41 +51,43 @@ from typing import Any
 
 import numpy as np
 
+from valveid import defaults
 from valveid.dynamics import model as m
 from valveid.dynamics.simulate import SolverSettings
 from valveid.dynamics.solvers.compiled import MAX_STEPS, NOT_SETTLED, OK, STEP_UNDERFLOW
-from valveid.errors import ConfigError, ParameterError, ValveidError
+from valveid.errors import ConfigError, ParameterError, SolverError, ValveidError
 from valveid.identification.fit_config import (
     NoiseSettings,
     NuisanceSettings,
     Prior,
     check_box,
 )
+from valveid.identification.scales import Scales
 from valveid.io.records import Record, make_record, read_record
 from valveid.parameters import REGISTRY, check_values, degenerate_pairs, spec
 from valveid.valvetrain import Valvetrain
 
 logger = logging.getLogger(__name__)
 
-DEFAULT_FREE = ("alpha", "beta", "c_cam", "c_tappet", "c_valve")
 DENSE_STEP_DEG = 0.25
-#: Solver accuracy for identification. At rtol 1e-8 (the simulator's default) the adaptive
-#: step sequence leaves a chi-square "roughness" of about 0.1 between nearby parameter sets
-#: (0.3 at rtol 1e-7), comparable to the whole chi-square change of a weakly identified
-#: damping coefficient across its box, which traps the optimiser in spurious local minima;
-#: rtol 1e-9 brings it to about 0.01 for some 30-50 % more cost. Solves start from the static
-#: equilibrium, so the objective is a pure function of theta. A smooth solve takes about 1,600
-#: steps a revolution at rtol 1e-9; a set that hits the 20,000-step limit (a stiff corner of
-#: the box where the explicit solver is stability-bound) is re-solved once with
-#: :data:`FALLBACK_SETTINGS`, the simulator's default, rather than spending 200,000 steps at
-#: the tighter tolerance.
-FIT_SETTINGS = SolverSettings(rtol=1e-9, atol_m=1e-12, max_steps=20_000)
+#: Step limit of one revolution in identification, far above a smooth solve's steps; a set
+#: that reaches it is in a stiff corner of the box where the explicit solver is stability-bound.
+IDENTIFICATION_MAX_STEPS = 20_000
+#: Solver accuracy for least squares. At the simulator's tolerances the adaptive step sequence
+#: leaves a chi-square "roughness" between nearby parameter sets comparable to the whole
+#: chi-square change of a weakly identified damping coefficient across its box, which traps
+#: the optimiser in spurious local minima; rtol 1e-9 makes it smaller for a modest extra cost
+#: (``benchmarks/settings.py`` measures both). Solves start from the
+#: static equilibrium, so the objective is a pure function of theta. A set that reaches the
+#: step limit is re-solved once with :data:`FALLBACK_SETTINGS`, the simulator's default, rather
+#: than spending the simulator's much larger step limit at the tighter tolerance.
+FIT_SETTINGS = SolverSettings(rtol=1e-9, atol_m=1e-12, max_steps=IDENTIFICATION_MAX_STEPS)
 FALLBACK_SETTINGS = SolverSettings()
 #: Solver accuracy for MCMC (:meth:`Problem.for_sampling`): the simulator's tolerances. Their
-#: chi-square roughness of about 0.1 is 0.05 in log-likelihood, far below the posterior's own
-#: scale (one standard deviation is 1 in chi-square); only an optimiser's finite differences
-#: need the smoother FIT_SETTINGS. About 30 % fewer steps a revolution.
-SAMPLE_SETTINGS = SolverSettings(max_steps=20_000)
+#: chi-square roughness is a small fraction of the posterior's own scale (one standard
+#: deviation is 1 in chi-square); only an optimiser's finite differences need the smoother
+#: FIT_SETTINGS, which take more steps a revolution (``benchmarks/settings.py``).
+SAMPLE_SETTINGS = SolverSettings(max_steps=IDENTIFICATION_MAX_STEPS)
 #: Weighted residual given to every sample of a failed solve in :meth:`Problem.residuals`.
 FAILED_RESIDUAL = 1e3
 # channel -> (state column, is a velocity, factor to channel units); velocities follow the
@@ -108,13 +109,15 @@ class Problem:
     valvetrain : Valvetrain
         The model (its parameters are the defaults of everything not free).
     free : list of str, optional
-        Free registry parameters; default :data:`DEFAULT_FREE`.
+        Free registry parameters; default :data:`valveid.defaults.FREE`.
     fixed : dict, optional
         Registry overrides applied to every solve (SI); may not name a free parameter.
-    noise : dict, optional
+    noise : dict or NoiseSettings, optional
         Noise standard deviation per channel (channel units). Channels left out hold a rough
         guess (:data:`~valveid.identification.fit_config.NOISE_GUESS`) that
-        :func:`~valveid.identification.least_squares.fit` replaces by an estimate.
+        :func:`~valveid.identification.least_squares.minimize` replaces by an estimate. A
+        :class:`~valveid.identification.fit_config.NoiseSettings` (given and estimated
+        sigmas) is used as it is.
     nuisance : bool or dict
         ``True`` adds per record ``phase_r<i>`` (cam deg, +/-2) and ``offset_<channel>_r<i>``
         (+/-0.2 channel units) for its displacement channels; a dict sets
@@ -124,6 +127,10 @@ class Problem:
         (:mod:`valveid.identification.fit_config`). A uniform prior sets the box.
     bounds : dict, optional
         Per free name, ``(lower, upper)``; default the registry's ``fit_bounds``.
+    scales : dict, optional
+        Per free registry name, ``"linear"`` or ``"log"``: the coordinate in which the
+        optimiser and the sampler move it (:mod:`valveid.identification.scales`); default the
+        registry's ``scale``. Nuisance terms are linear. A log scale needs a positive box.
     settings : SolverSettings, optional
         Solver accuracy for every solve; default :data:`FIT_SETTINGS`.
 
@@ -140,15 +147,15 @@ class Problem:
         self,
         records: Sequence[Record],
         valvetrain: Valvetrain,
+        *,
         free: Sequence[str] | None = None,
         fixed: Mapping[str, float] | None = None,
-        noise: Mapping[str, float] | None = None,
+        noise: Mapping[str, float] | NoiseSettings | None = None,
         nuisance: bool | Mapping[str, Any] = False,
         priors: Mapping[str, Mapping[str, Any]] | None = None,
-        *,
         bounds: Mapping[str, Sequence[float]] | None = None,
+        scales: Mapping[str, str] | None = None,
         settings: SolverSettings | None = None,
-        _noise_settings: NoiseSettings | None = None,
     ) -> None:
         self.records = list(records)
         if not self.records:
@@ -156,7 +163,7 @@ class Problem:
         self.valvetrain = valvetrain
         self.settings = settings or FIT_SETTINGS
         self.fixed = check_values(dict(fixed or {}), context="fixed")
-        self.names_physical = self._check_free(list(DEFAULT_FREE if free is None else free))
+        self.names_physical = self._check_free(list(defaults.FREE if free is None else free))
         self.nuisance = NuisanceSettings.from_arg(nuisance)
         self.names_nuisance, self._nuis_index = self._nuisance_names()
         self.names: list[str] = [*self.names_physical, *self.names_nuisance]
@@ -164,7 +171,12 @@ class Problem:
         self.channels = sorted(
             {c for r in self.records for c in r.channels}, key=list(_CHANNEL).index
         )
-        self.noise = _noise_settings or NoiseSettings.from_arg(noise, self.channels)
+        self.noise = (
+            noise
+            if isinstance(noise, NoiseSettings)
+            else NoiseSettings.from_arg(noise, self.channels)
+        )
+        self.scales = self._scales(scales or {})
         self.failures = 0
         self.evaluations = 0
         self.retries = 0  # solves repeated with FALLBACK_SETTINGS
@@ -257,6 +269,19 @@ class Problem:
             out_priors[name] = prior if prior is not None else Prior("uniform", lo, hi)
         return out_priors, box
 
+    def _scales(self, scales: Mapping[str, str]) -> Scales:
+        bad = [n for n in scales if n not in self.names_physical]
+        if bad:
+            raise ParameterError(
+                f"scales for unknown or non-free name(s) {', '.join(bad)}; free registry names: "
+                f"{', '.join(self.names_physical)}"
+            )
+        out = Scales(
+            tuple(scales.get(n, spec(n).scale) if n in REGISTRY else "linear" for n in self.names)
+        )
+        out.check_box(self.names, self.bounds)
+        return out
+
     def _setup_model(self) -> None:
         fm = self.valvetrain.forward_model
         self._fm = fm
@@ -322,14 +347,22 @@ class Problem:
         return Problem(
             self.records,
             self.valvetrain,
-            self.names_physical,
-            self.fixed,
+            free=self.names_physical,
+            fixed=self.fixed,
+            noise=noise or self.noise,
             nuisance=self.nuisance.to_dict() if self.nuisance.enabled else False,
             priors={n: p.to_dict() for n, p in self.priors.items()},
             bounds={n: tuple(b) for n, b in zip(self.names, self.bounds.tolist(), strict=True)},
+            scales=self._scale_dict(),
             settings=settings or self.settings,
-            _noise_settings=noise or self.noise,
         )
+
+    def _scale_dict(self) -> dict[str, str]:
+        return {
+            n: kind
+            for n, kind in zip(self.names, self.scales.kinds, strict=True)
+            if n in self.names_physical
+        }
 
     def with_noise(self, sigma: Mapping[str, float]) -> Problem:
         """The same problem with the noise of the channels not given by the user replaced."""
@@ -342,11 +375,11 @@ class Problem:
 
         Solves use :data:`SAMPLE_SETTINGS`, and at each camshaft speed they start from the
         periodic state at ``theta`` instead of the static equilibrium. Every walker sits close
-        to that state, so a solve settles in fewer revolutions (34 instead of 48 for 8 walkers
-        near the truth in ``tests/identification/test_problem.py``), and the result is the same
-        periodic state within the settling tolerance. The start states depend on ``theta`` alone,
-        never on the chain's history, so the likelihood stays a pure function of the walker's
-        position and a resumed chain continues exactly.
+        to that state, so a solve settles in fewer revolutions (``benchmarks/settings.py``
+        counts them; ``tests/identification/test_problem.py`` checks it), and the result is the
+        same periodic state within the settling tolerance. The start states depend on
+        ``theta`` alone, never on the chain's history, so the likelihood stays a pure function
+        of the walker's position and a resumed chain continues exactly.
         """
         new = self._replace(settings=SAMPLE_SETTINGS)
         values = self._physical_values(np.asarray(theta, dtype=float))
@@ -540,31 +573,51 @@ class Problem:
         SolverError
             If the solve fails.
         """
-        from valveid.errors import SolverError
-
         if not 0 <= record_index < len(self.records):
             raise ParameterError(
                 f"record_index must be in [0, {len(self.records)}), got {record_index}"
             )
         theta2 = self._as_batch(np.asarray(theta, dtype=float)[None, :])
-        dense, ok = self._solve(theta2[:, : len(self.names_physical)])
-        if not ok[0]:
-            raise SolverError(f"forward solve failed for {self.values(theta2[0])}", "failed")
-        return {
-            c: v[0]
-            for c, v in self._model(
-                dense, np.zeros(1, dtype=np.int64), theta2, record_index
-            ).items()
-        }
+        return {c: v[0] for c, v in self.predict_batch(theta2)[record_index].items()}
+
+    def predict_batch(self, theta: np.ndarray) -> list[dict[str, np.ndarray]]:
+        """Model channels at every record's angles (with its nuisance terms) for many thetas.
+
+        One batched solve per camshaft speed for all rows, as :meth:`log_posterior` does.
+
+        Parameters
+        ----------
+        theta : numpy.ndarray
+            ``(n, k)`` parameter vectors.
+
+        Returns
+        -------
+        list of dict
+            Per record, channel name -> ``(n, m)`` model values at the record's ``m`` angles.
+
+        Raises
+        ------
+        SolverError
+            If the solve of any row fails (naming the first such row's values).
+        """
+        theta = self._as_batch(theta)
+        dense, ok = self._solve(theta[:, : len(self.names_physical)])
+        if not np.all(ok):
+            first = int(np.flatnonzero(~ok)[0])
+            raise SolverError(f"forward solve failed for {self.values(theta[first])}", "failed")
+        rows = np.arange(theta.shape[0])
+        return [self._model(dense, rows, theta, i) for i in range(len(self.records))]
 
     def jacobian(
         self, theta: Sequence[float], *, rel_step: float = 1e-2, central: bool = False
     ) -> tuple[np.ndarray, np.ndarray]:
         """Weighted residuals and their finite-difference Jacobian at one theta.
 
-        Steps are ``rel_step`` times each box width (the compiled solver's adaptive step
-        sequence makes derivatives from much smaller steps noisy); physical parameters are
-        perturbed in one parallel batch per speed, nuisance terms reuse the base solution.
+        Steps are ``rel_step`` times each box width in the parameter's coordinate (its log for
+        a log-scale parameter, :attr:`scales`; the compiled solver's adaptive step sequence
+        makes derivatives from much smaller steps noisy); physical parameters are perturbed in
+        one parallel batch per speed, nuisance terms reuse the base solution. The derivatives
+        are with respect to the values themselves.
 
         Returns
         -------
@@ -576,15 +629,16 @@ class Problem:
         """
         x = np.asarray(theta, dtype=float)
         kp, k = len(self.names_physical), self.k
-        h = rel_step * self.width
-        up = np.where(x + h <= self.bounds[:, 1], h, -h)  # step inwards at the upper bound
+        u, box = self.scales.to_internal(x), self.scales.box(self.bounds)
+        h = rel_step * (box[:, 1] - box[:, 0])
+        up = np.where(u + h <= box[:, 1], h, -h)  # step inwards at the upper bound
         steps = [up] if not central else [h, -h]
         rows = [x]
         for st in steps:
             for j in range(k):
-                xj = x.copy()
-                xj[j] = np.clip(x[j] + st[j], self.bounds[j, 0], self.bounds[j, 1])
-                rows.append(xj)
+                uj = u.copy()
+                uj[j] = np.clip(u[j] + st[j], box[j, 0], box[j, 1])
+                rows.append(self.scales.to_physical(uj))
         thetas = np.array(rows)
         sets = [0] + [1 + i * k + j for i in range(len(steps)) for j in range(kp)]
         dense, ok_sets = self._solve(thetas[sets, :kp])
@@ -624,7 +678,7 @@ class Problem:
         vt = self.valvetrain
         source = vt.config.source
         lift_table = None
-        if vt.cam.name != Valvetrain._load_cam(vt.config).name:
+        if vt.cam_replaced:
             lift_table = _rel(vt.cam.name, base_dir)
         records = []
         for rec in self.records:
@@ -657,6 +711,7 @@ class Problem:
             "priors": {n: p.to_dict() for n, p in self.priors.items()},
             "noise": {"sigma": dict(self.noise.sigma), "given": sorted(self.noise.given)},
             "nuisance": self.nuisance.to_dict(),
+            "scales": self._scale_dict(),
             "fixed": dict(self.fixed),
             "settings": dataclasses.asdict(self.settings),
         }
@@ -701,13 +756,14 @@ class Problem:
             return cls(
                 records,
                 vt,
-                d["free"],
-                d.get("fixed"),
+                free=d["free"],
+                fixed=d.get("fixed"),
+                noise=noise,
                 nuisance=nuis if nuis.get("phase") or nuis.get("offset") else False,
                 priors=d.get("priors"),
                 bounds=d.get("bounds"),
+                scales=d.get("scales"),  # definitions before scales: the registry's
                 settings=SolverSettings(**d.get("settings", {})),
-                _noise_settings=noise,
             )
         except KeyError as exc:
             raise ConfigError(f"problem definition: missing key '{exc.args[0]}'") from None
