@@ -460,6 +460,66 @@ def _run_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_identify(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "records",
+        nargs="+",
+        metavar="RECORD",
+        help="record files (CSV or Parquet, docs/data-format.md) at one or more camshaft speeds",
+    )
+    parser.add_argument(
+        "--config",
+        type=Path,
+        metavar="FIT.toml",
+        help="identification config: [models] candidates, [known] measured inputs, [holdout], "
+        "priors, bounds, noise, nuisance terms, sampler settings (default: none)",
+    )
+    parser.add_argument(
+        "--holdout",
+        type=float,
+        action="append",
+        metavar="SPEED",
+        help="camshaft speed whose records are left out of the fit and predicted from the "
+        "posterior; repeatable (default: [holdout] speeds of --config, else none)",
+    )
+    add_number_option(parser, "--seed", defaults.SEED, "seed of every random step")
+    parser.add_argument("--quick", action="store_true", help="tiny budgets (a smoke test)")
+    add_valvetrain_options(parser)
+    parser.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        required=True,
+        metavar="DIR",
+        help="folder (created if missing) for fit.json, posterior.h5, summary.json and the "
+        "report; its files are replaced",
+    )
+
+
+def _say(args: argparse.Namespace):
+    import sys
+
+    return (lambda text: None) if args.quiet else (lambda text: print(text, file=sys.stderr))
+
+
+def _run_identify(args: argparse.Namespace) -> int:
+    from valveid.pipeline.identify import identify
+
+    paths = identify(
+        args.records,
+        args.output,
+        valvetrain=load_valvetrain(args),
+        config=args.config,
+        holdout_speeds=args.holdout,
+        rng=int(args.seed),
+        quick=args.quick,
+        progress=progress_enabled(),
+        say=_say(args),
+    )
+    print(f"identified -> {paths['fit']}, {paths['posterior']}; report {paths['html']}")
+    return 0
+
+
 def _add_demo(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "-o",
@@ -473,16 +533,9 @@ def _add_demo(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_demo(args: argparse.Namespace) -> int:
-    import sys
-
     from valveid.pipeline import run_demo
 
-    paths = run_demo(
-        args.output,
-        quick=args.quick,
-        progress=progress_enabled(),
-        say=(lambda text: None) if args.quiet else (lambda text: print(text, file=sys.stderr)),
-    )
+    paths = run_demo(args.output, quick=args.quick, progress=progress_enabled(), say=_say(args))
     print(f"demo report -> {paths['html']} and {paths['pdf']}")
     return 0
 
@@ -623,8 +676,12 @@ IDENTIFY_COMMANDS: tuple[Command, ...] = (
     ),
     Command("report", "HTML and PDF identification report", _add_report, _run_report),
     Command(
-        "demo", "fit, sample and report the bundled synthetic rig dataset", _add_demo, _run_demo
+        "identify",
+        "records to a report: candidate models compared, the best sampled, held-out speeds",
+        _add_identify,
+        _run_identify,
     ),
+    Command("demo", "valveid identify on the bundled synthetic rig dataset", _add_demo, _run_demo),
     Command(
         "import", "rig file (MDF4, TDMS) to records, one per speed step", _add_import, _run_import
     ),

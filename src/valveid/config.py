@@ -11,7 +11,8 @@ everything is SI.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -195,9 +196,33 @@ class ValvetrainConfig:
     base_dir: Path | None
     source: str
 
+    #: File keys changed from the file's own values by :meth:`changed` (``"section.key"`` ->
+    #: the value as a file writes it), so that a variant can be written down and rebuilt.
+    changes: dict[str, Any] = field(default_factory=dict)
+
     def get(self, section: str, key: str) -> Any:
         """SI value of ``section.key``."""
         return self.sections[section][key]
+
+    def changed(self, changes: Mapping[str, Any]) -> ValvetrainConfig:
+        """The same definition with some keys set anew, in the file's units (``{"spring.masses":
+        8}``), checked as the file's keys are.
+
+        Raises
+        ------
+        ConfigError
+            Unknown section or key, or a value the key refuses.
+        """
+        sections = {sec: dict(keys) for sec, keys in self.sections.items()}
+        for name, raw in changes.items():
+            sec, _, key = str(name).partition(".")
+            if sec not in SCHEMA:
+                raise _unknown("section", sec, list(SCHEMA), self.source)
+            if key not in SCHEMA[sec]:
+                raise _unknown("key", name, [f"{sec}.{k}" for k in SCHEMA[sec]], self.source)
+            sections[sec][key] = _check_value(self.source, name, SCHEMA[sec][key], raw)
+        merged = {**self.changes, **dict(changes)}
+        return ValvetrainConfig(sections, dict(self.parameters), self.base_dir, self.source, merged)
 
 
 def default_config() -> ValvetrainConfig:

@@ -42,3 +42,11 @@ PREDICTIVE_DRAWS = 400
 OUTPUT_STEP_DEG = 0.5
 #: Camshaft-speed resolution of a no-follow speed found by bisection, rev/min.
 RESOLUTION_RPM = 10.0
+
+#: ``valveid identify``: the candidate valve springs (lumped masses), the nuisance terms (one
+#: rig: a phase and an offset per channel shared by the records), the selection rule and the
+#: least-squares starts of each candidate.
+IDENTIFY_SPRING_MASSES = (2, 4, 8)
+IDENTIFY_NUISANCE = {"phase": True, "offset": True, "shared": True}
+IDENTIFY_SELECT = "loso"
+IDENTIFY_STARTS = 2

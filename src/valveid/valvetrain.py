@@ -6,6 +6,7 @@ from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from functools import cached_property
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -97,6 +98,11 @@ class Valvetrain:
     def with_cam(self, lift_table: str | Path) -> Valvetrain:
         """The same valve train on another cam lift table (CSV)."""
         return Valvetrain(self.config, self._cam_from_table(Path(lift_table)))
+
+    def variant(self, changes: Mapping[str, Any]) -> Valvetrain:
+        """The same valve train (its cam too) with some file keys set anew, in the file's units,
+        e.g. ``{"spring.masses": 8}``: a candidate model. ``config.changes`` keeps them."""
+        return Valvetrain(self.config.changed(changes), self.cam if self.cam_replaced else None)
 
     def _cam_from_table(self, path: Path) -> CamProfile:
         angle_deg, lift_mm = read_lift_table(path)

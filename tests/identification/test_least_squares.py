@@ -91,9 +91,17 @@ def test_starts_statistics_and_diagnostics(fitted):
     np.testing.assert_allclose(np.diag(corr), 1.0)
     assert np.all(np.abs(corr[np.isfinite(corr)]) <= 1.0 + 1e-9)
     assert len(result.fisher_eigenvalues) == 5 and result.condition_number >= 1.0
-    n, k, chi2 = result.ndata, 5, result.chi_square
-    assert result.aic == pytest.approx(n * np.log(chi2 / n) + 2 * k)
-    assert result.bic == pytest.approx(n * np.log(chi2 / n) + np.log(n) * k)
+    # the records' log likelihood, each record and channel's noise at its maximum, from the
+    # residuals here: 5 free parameters and 6 noise scales
+    raw = problem.with_noise(result.noise_sigma).raw_residuals(
+        [result.values[n] for n in result.names]
+    )
+    groups = [r for rec in raw for r in rec.values()]
+    ll = sum(-0.5 * r.size * (np.log(2 * np.pi * np.mean(r * r)) + 1) for r in groups)
+    k, n = 5 + len(groups), sum(r.size for r in groups)
+    assert len(groups) == 6 and n == result.ndata
+    assert result.aic == pytest.approx(2 * k - 2 * ll, rel=1e-9)
+    assert result.bic == pytest.approx(k * np.log(n) - 2 * ll, rel=1e-9)
     assert result.n_evaluations > 0 and result.n_failures >= 0
     for name in ("alpha", "beta"):
         assert result.verdicts[name] == "identifiable", result.identifiability[name]

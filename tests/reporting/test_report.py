@@ -93,7 +93,7 @@ def test_summary_and_fit_outputs(demo):
     for entry in fit["parameters"].values():
         assert {"value", "stderr", "bounds"} <= set(entry)
     summary = json.loads(demo["summary"].read_text())
-    for p in summary["posterior"]["parameters"].values():
+    for p in summary["parameters"].values():
         assert p["q05"] <= p["median"] <= p["q95"]
     assert summary["provenance"]["inputs_sha256"]
 

@@ -9,6 +9,15 @@ Sections (all optional; unknown sections and keys are refused with the valid one
     [noise]          valve_lift_mm = 0.003               # given sigma; others are estimated
     [nuisance]       phase = true, offset = true, shared = true
     [sample]         walkers = 32, max_steps = 20000, check_every = 200, seed = 1, moves = "de"
+    [models]         spring_masses = [2, 4, 8], discrepancy = "gp", select = "loso"
+    [known]          spring_rate = 0.02                  # a measured input: relative sd
+    [holdout]        speeds = [3000.0]                   # or auto = true: each speed in turn
+
+``[models]``, ``[known]`` and ``[holdout]`` are read by ``valveid identify``
+(:mod:`valveid.pipeline.identify`): the candidate models compared (every combination of the
+listed valve-train settings), the discrepancy of the likelihood, the rule that selects a
+candidate, measured inputs freed with a normal prior of the stated relative standard deviation,
+and the speeds held out to check predictions.
 
 ``[fit]`` is read by ``valveid fit`` (and :func:`valveid.fit`), ``[sample]`` by ``valveid
 sample --config`` (and :func:`valveid.sample`); the problem sections are applied by the fit
@@ -37,7 +46,12 @@ _KEYS: dict[str, tuple[str, ...] | None] = {
     "noise": None,
     "nuisance": None,
     "sample": ("walkers", "max_steps", "check_every", "seed", "moves"),
+    "models": ("spring_masses", "discrepancy", "select"),
+    "known": None,
+    "holdout": ("speeds", "auto"),
 }
+DISCREPANCIES = ("gp", "none")
+SELECTIONS = ("loso", "bic")
 
 
 def resolve(given: _T | None, configured: _T | None, default: _T) -> _T:
@@ -65,6 +79,23 @@ class SampleConfig:
 
 
 @dataclass(frozen=True)
+class ModelsConfig:
+    """The ``[models]`` section (``None`` where the file does not set a key)."""
+
+    spring_masses: tuple[int, ...] | None = None
+    discrepancy: str | None = None
+    select: str | None = None
+
+
+@dataclass(frozen=True)
+class HoldoutConfig:
+    """The ``[holdout]`` section: camshaft speeds held out, or each speed in turn (``auto``)."""
+
+    speeds: tuple[float, ...] = ()
+    auto: bool | None = None
+
+
+@dataclass(frozen=True)
 class FitConfig:
     """Parsed identification config (values unchecked beyond structure; the problem checks).
 
@@ -82,6 +113,9 @@ class FitConfig:
     noise: dict[str, float] = field(default_factory=dict)
     nuisance: dict[str, Any] | bool = False
     sample: SampleConfig = field(default_factory=SampleConfig)
+    models: ModelsConfig = field(default_factory=ModelsConfig)
+    known: dict[str, float] = field(default_factory=dict)
+    holdout: HoldoutConfig = field(default_factory=HoldoutConfig)
 
 
 def _check_keys(source: str, section: str, table: Any, valid: tuple[str, ...] | None) -> dict:
@@ -131,6 +165,30 @@ def parse_fit_config(data: dict[str, Any], source: str = "<config>") -> FitConfi
         raise ConfigError(
             f"{source}: 'sample.moves' = {moves!r}; valid: {', '.join(defaults.MOVE_NAMES)}"
         )
+    models, holdout = tables["models"], tables["holdout"]
+    masses = models.get("spring_masses")
+    if masses is not None:
+        if not isinstance(masses, list) or not masses:
+            raise ConfigError(f"{source}: 'models.spring_masses' must be a list of integers")
+        masses = tuple(_int(source, "models.spring_masses", m, 1) for m in masses)
+    for key, valid in (("discrepancy", DISCREPANCIES), ("select", SELECTIONS)):
+        if key in models and models[key] not in valid:
+            raise ConfigError(
+                f"{source}: 'models.{key}' = {models[key]!r}; valid: {', '.join(valid)}"
+            )
+    known = {}
+    for name, rel in tables["known"].items():
+        if isinstance(rel, bool) or not isinstance(rel, (int, float)) or not 0 < rel < 1:
+            raise ConfigError(
+                f"{source}: 'known.{name}' must be a relative standard deviation in (0, 1), "
+                f"got {rel!r}"
+            )
+        known[name] = float(rel)
+    speeds = holdout.get("speeds", [])
+    if not isinstance(speeds, list) or not all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 for v in speeds
+    ):
+        raise ConfigError(f"{source}: 'holdout.speeds' must be a list of camshaft rpm")
     return FitConfig(
         free=free,
         starts=_int(source, "fit.starts", fit["starts"], 1) if "starts" in fit else None,
@@ -148,6 +206,12 @@ def parse_fit_config(data: dict[str, Any], source: str = "<config>") -> FitConfi
                 for k, v in sample.items()
                 if k != "moves"
             },
+        ),
+        models=ModelsConfig(masses, models.get("discrepancy"), models.get("select")),
+        known=known,
+        holdout=HoldoutConfig(
+            tuple(float(v) for v in speeds),
+            bool(holdout["auto"]) if "auto" in holdout else None,
         ),
     )
 

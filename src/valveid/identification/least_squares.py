@@ -30,7 +30,7 @@ import dataclasses
 import logging
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +42,7 @@ import valveid
 from valveid import defaults, seeding
 from valveid.errors import ConfigError
 from valveid.identification import identifiability as ident
+from valveid.identification.criteria import criteria
 from valveid.identification.problem import FAILED_RESIDUAL, Problem
 from valveid.identification.results import FitResult
 from valveid.identification.start_journal import StartJournal, fit_key
@@ -72,6 +73,7 @@ def minimize(
     max_nfev: int | None = None,
     rel_step: float = REL_STEP,
     journal: str | os.PathLike[str] | None = None,
+    start: Sequence[float] | None = None,
 ) -> FitResult:
     """Identify the free parameters of ``problem`` by multistart least squares.
 
@@ -100,6 +102,9 @@ def minimize(
     journal : path, optional
         Record each finished start here (:mod:`valveid.identification.start_journal`); a
         rerun of the same fit with the same journal skips the starts already done.
+    start : sequence of float, optional
+        The first start instead of the problem's default point (a warm start from a related
+        fit; clipped into the box).
 
     Returns
     -------
@@ -117,7 +122,7 @@ def minimize(
     rng, seed = seeding.generator(rng)
     k = problem.k
     nfev = int(max_nfev) if max_nfev is not None else 30 * (k + 1)
-    x0s = start_points(problem, int(starts), rng)
+    x0s = start_points(problem, int(starts), rng, first=start)
     report = _progress(progress, len(x0s))
     book = StartJournal(
         journal, fit_key(problem.to_dict(), x0s, method=method, nfev=nfev, rel_step=rel_step)
@@ -175,12 +180,24 @@ def minimize(
     return dataclasses.replace(result, n_evaluations=n_eval, n_failures=n_fail)
 
 
-def start_points(problem: Problem, starts: int, rng: np.random.Generator) -> np.ndarray:
-    """The default point clipped into the box, then Latin-hypercube points scaled into it
-    (uniform in each parameter's coordinate: log-uniform on a log scale)."""
+def start_points(
+    problem: Problem,
+    starts: int,
+    rng: np.random.Generator,
+    *,
+    first: Sequence[float] | None = None,
+) -> np.ndarray:
+    """``first`` (default: the problem's default point) clipped into the box, then
+    Latin-hypercube points scaled into it (uniform in each parameter's coordinate: log-uniform
+    on a log scale)."""
     box = problem.scales.box(problem.bounds)
     lo, width = box[:, 0], box[:, 1] - box[:, 0]
-    points = [problem.default_theta()]
+    if first is None:
+        points = [problem.default_theta()]
+    else:
+        points = [
+            np.clip(np.asarray(first, dtype=float), problem.bounds[:, 0], problem.bounds[:, 1])
+        ]
     if starts > 1:
         try:
             sampler = qmc.LatinHypercube(d=problem.k, rng=rng)
@@ -303,7 +320,7 @@ def _summarise(
     method: str,
     seed: int | None,
 ) -> FitResult:
-    names, k = problem.names, problem.k
+    names = problem.names
     x = best["x"]
     res, jac = problem.jacobian(x, rel_step=rel_step, central=True)
     chi2 = float(np.sum(res * res))
@@ -332,8 +349,7 @@ def _summarise(
         )
     verdicts = ident.verdicts(problem, x, stderr, summary["sensitivity"], profiles)
     n = problem.ndata
-    aic = n * math.log(chi2 / n) + 2 * k if chi2 > 0 else -math.inf
-    bic = n * math.log(chi2 / n) + math.log(n) * k if chi2 > 0 else -math.inf
+    crit = criteria(problem, x)
     raw = problem.raw_residuals(x)
     record_rms = []
     for i, (rec, r) in enumerate(zip(problem.records, raw, strict=True)):
@@ -374,8 +390,8 @@ def _summarise(
         noise_sigma=dict(problem.noise.sigma),
         chi_square=chi2,
         ndata=n,
-        aic=float(aic),
-        bic=float(bic),
+        aic=crit.aic,
+        bic=crit.bic,
         record_rms=record_rms,
         starts=starts,
         identifiability=verdicts,
@@ -387,4 +403,5 @@ def _summarise(
         problem_definition=problem.to_dict(),
         version=valveid.__version__,
         fisher_weakest_direction=summary["weakest_direction"],
+        assessment={"criteria": crit.to_dict()},
     )

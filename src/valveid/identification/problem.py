@@ -701,6 +701,7 @@ class Problem:
             "valvetrain": {
                 "file": source if source == "default" else _rel(source, base_dir),
                 "lift_table": lift_table,
+                "changes": dict(vt.config.changes),
             },
             "free": list(self.names_physical),
             "names": list(self.names),
@@ -746,6 +747,8 @@ class Problem:
             )
             if vt_def.get("lift_table"):
                 vt = vt.with_cam(_abs(vt_def["lift_table"], base))
+            if vt_def.get("changes"):
+                vt = vt.variant(vt_def["changes"])
             noise_d = d["noise"]
             noise = NoiseSettings.from_arg(
                 {c: noise_d["sigma"][c] for c in noise_d.get("given", [])},

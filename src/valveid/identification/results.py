@@ -6,7 +6,8 @@ returns. Its JSON form (:meth:`FitResult.to_json`) has the top-level keys ``para
 ``{"value", "stderr", "bounds"}``), ``correlation``, ``fisher_eigenvalues``,
 ``condition_number``, ``noise_sigma``, ``aic``, ``bic``, ``record_rms``, ``identifiability``,
 ``success``, ``message``, then ``chi_square``, ``ndata``, ``fisher_weakest_direction``,
-``n_evaluations``, ``n_failures``, ``problem``, ``starts``, ``seed`` and ``version``.
+``n_evaluations``, ``n_failures``, ``problem``, ``starts``, ``seed``, ``version`` and
+``assessment``.
 Non-finite numbers (a standard error that could not be computed) are written as ``null`` and
 read back as NaN, so the file is strict JSON.
 """
@@ -61,7 +62,9 @@ class FitResult:
         Sum of squared weighted residuals at the optimum.
     ndata : int
     aic, bic : float
-        lmfit's definitions: ``n log(chi2 / n) + 2 k`` and ``n log(chi2 / n) + log(n) k``.
+        Akaike's and Schwarz's criteria from the records' log likelihood with each record and
+        channel's noise at its maximum-likelihood value, comparable across models fitted to
+        the same records (:mod:`valveid.identification.criteria`).
     record_rms : list of dict
         Per record: ``record`` (index), ``path`` (file name), ``cam_rpm`` and the residual RMS per
         channel (channel units).
@@ -77,6 +80,12 @@ class FitResult:
         Parameter sets solved through all speeds, and those whose solve failed.
     seed : int or None
         The integer seed, when one was given.
+    assessment : dict
+        How well the model does, where assessed: ``criteria`` (log likelihood, ``k``, ``n``,
+        AIC, AICc, BIC), and from ``valveid identify`` ``model_selection`` (every candidate's
+        criteria, held-out score and the rule that chose), ``adequacy``
+        (:mod:`valveid.identification.adequacy`) and ``held_out``
+        (:mod:`valveid.identification.holdout`).
     problem_definition : dict
         :meth:`Problem.to_dict` of the final problem (with the noise used).
     version : str
@@ -109,6 +118,7 @@ class FitResult:
     problem_definition: dict[str, Any]
     version: str
     fisher_weakest_direction: dict[str, float] = field(default_factory=dict)
+    assessment: dict[str, Any] = field(default_factory=dict)
     base_dir: str | None = field(default=None, compare=False)
 
     @property
@@ -147,6 +157,7 @@ class FitResult:
             "starts": self.starts,
             "seed": self.seed,
             "version": self.version,
+            "assessment": self.assessment,
         }
 
     @classmethod
@@ -180,6 +191,7 @@ class FitResult:
             problem_definition=d.get("problem", {}),
             version=str(d.get("version", "")),
             fisher_weakest_direction=d.get("fisher_weakest_direction", {}),
+            assessment=d.get("assessment", {}),
         )
 
     def to_json(self, path: str | os.PathLike[str]) -> None:

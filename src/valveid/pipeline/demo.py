@@ -1,29 +1,22 @@
-"""``valveid demo``: fit, sample and report the bundled synthetic rig dataset."""
+"""``valveid demo``: ``valveid identify`` on the bundled synthetic rig dataset."""
 
 from __future__ import annotations
 
 import logging
-import sys
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
-from tqdm import tqdm
-
 from valveid.errors import ConfigError
-from valveid.pipeline.steps import build_problem, fit, report, sample
-from valveid.valvetrain import Valvetrain
+from valveid.identification.fit_file import FitConfig, ModelsConfig
+from valveid.pipeline.identify import identify
 
-__all__ = ["DEMO_DATASET", "DEMO_FREE", "DEMO_MAX_STEPS", "demo_dataset_dir", "run_demo"]
+__all__ = ["DEMO_DATASET", "DEMO_FREE", "demo_dataset_dir", "run_demo"]
 
 logger = logging.getLogger(__name__)
 
 DEMO_DATASET = "rig_synthetic_A"
 DEMO_FREE = ("alpha", "beta", "c_cam", "c_tappet", "c_valve")
-#: MCMC step limit of the demo: the chain stops earlier once converged (steps and wall time of
-#: past runs: README.md); ``valveid sample --resume --max-steps N`` continues a chain that hit
-#: the limit.
-DEMO_MAX_STEPS = 12000
 
 
 def demo_dataset_dir() -> Path:
@@ -52,12 +45,16 @@ def run_demo(
     progress: bool = False,
     say: Callable[[str], None] = logger.info,
 ) -> dict[str, Path]:
-    """Fit, sample and report the bundled synthetic rig dataset into ``out_dir``.
+    """``valveid identify`` on the bundled synthetic rig dataset, into ``out_dir``.
+
+    The records at 1600, 2400 and 3000 camshaft rpm (two of them with ``quick``), the default
+    candidates and the demo's free parameters (:data:`DEMO_FREE`).
 
     Parameters
     ----------
     out_dir : path
-        Gets ``fit.json``, ``posterior.h5`` and the report; created if missing.
+        Gets ``fit.json``, ``posterior.h5``, ``summary.json`` and the report; created if
+        missing.
     quick : bool
         Shrink every budget (a smoke test); the full demo takes a few minutes.
     progress : bool
@@ -68,66 +65,14 @@ def run_demo(
     Returns
     -------
     dict of str to pathlib.Path
-        ``fit``, ``posterior``, ``html``, ``pdf`` and ``summary``.
+        ``fit``, ``posterior``, ``summary``, ``html`` and ``pdf``.
     """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     data = demo_dataset_dir()
     records = sorted(data.glob("rec_*.csv"))[1:]  # 1600, 2400, 3000 camshaft rpm
     if quick:
         records = records[:2]
-    nuisance = {"phase": True, "offset": True, "shared": True}
-    vt = Valvetrain.default()
-    problem = build_problem(records, vt, free=DEMO_FREE, nuisance=nuisance)
-    say(f"fitting {len(records)} records from {data} ({', '.join(problem.names)})")
-    fit_path = out / "fit.json"
-    result = fit(
-        records,
-        valvetrain=vt,
-        free=DEMO_FREE,
-        nuisance=nuisance,
-        starts=2 if quick else 4,
-        rng=1,
-        profile=not quick,
-        output=fit_path,
-        progress=progress,
-    )
-    say(f"least squares: {result.message}; chi-square {result.chi_square:.4g}")
-    post_path = out / "posterior.h5"
-    res = sample(
-        fit_path,
-        post_path,
-        walkers=2 * problem.k + 2,
-        max_steps=120 if quick else DEMO_MAX_STEPS,
-        check_every=40 if quick else 100,
-        rng=1,
-        overwrite=True,
-        progress=progress,
-    )
-    say(f"MCMC: {res.message}")
-    bar = tqdm(
-        total=len(problem.speeds) + 1,
-        desc="report",
-        unit="step",
-        file=sys.stderr,
-        disable=not progress,
-        leave=False,
-    )
-
-    def step(text: str) -> None:
-        bar.update(1)
-        bar.set_postfix_str(text, refresh=False)
-        say(text)
-
-    paths = report(
-        post_path,
-        out,
-        draws=12 if quick else 64,
-        sweep_draws=4 if quick else 24,
-        rng=1,
-        sweep_speeds_cam_rpm=np.array([2500.0, 3500.0]) if quick else None,
-        progress=step,
-    )
-    bar.close()
-    say(f"report written to {paths['html']} and {paths['pdf']}")
-    return {"fit": fit_path, "posterior": post_path, **paths}
+    config = FitConfig(free=list(DEMO_FREE))
+    if quick:
+        config = replace(config, models=ModelsConfig(spring_masses=(2,)))
+    say(f"identifying from {len(records)} records in {data}")
+    return identify(records, out_dir, config=config, rng=1, quick=quick, progress=progress, say=say)

@@ -241,8 +241,8 @@ def write_report(data: ReportData, out_dir: str | Path) -> dict[str, Path]:
         }
         atomic_write_text(paths["html"], render_html(doc))
         atomic_write_bytes(paths["pdf"], render_pdf(doc))
-        summary = {
-            "posterior": data.summary,
+        summary = {  # valveid summary --json's layout, and what the report derives
+            **data.summary,
             "no_follow_cam_rpm": [None if not np.isfinite(v) else float(v) for v in data.no_follow],
             "provenance": data.provenance,
         }

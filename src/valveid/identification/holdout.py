@@ -1,0 +1,218 @@
+"""Held-out speeds: fit without a speed's records, predict them, and see whether they fall inside
+the prediction's band.
+
+A model that is right where it was fitted can still be wrong at a speed it has not seen, which is
+what a valve-train model is for (jump, bounce and surge at speeds not measured). For a held-out
+camshaft speed, the problem is refitted on the other records (least squares, warm-started from
+the fit on all of them), and the held-out records are predicted with the refit's parameters and
+shared nuisance terms. The predictive band at each held-out sample is Gaussian: the refit's
+parameter covariance carried through the prediction's Jacobian (a Laplace approximation), plus
+the noise of the channel (and the variance of a discrepancy, when the likelihood has one, as the
+refit found it for that channel). The report is the fraction of held-out samples inside the
+band at its level (:data:`LEVEL`, 90 %) and the mean log predictive density per sample, which
+compares candidate models (:mod:`valveid.pipeline.identify`).
+
+The nuisance terms must be shared by the records (one rig, one probe mounting): a record's own
+phase and offsets cannot be known before it is measured.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy import stats
+
+from valveid.errors import ConfigError
+from valveid.identification.least_squares import minimize
+from valveid.identification.results import FitResult
+from valveid.io.records import Record
+
+LEVEL = 0.9
+
+
+@dataclass(frozen=True)
+class HeldOut:
+    """The prediction of one held-out camshaft speed.
+
+    Attributes
+    ----------
+    cam_rpm : float
+    records : list of str
+        The held-out records' names.
+    level : float
+        The band's nominal coverage.
+    coverage : float
+        Fraction of the held-out samples inside the band, over every channel.
+    coverage_by_channel, rms_by_channel : dict
+        Per channel; the RMS of the prediction's error, in the channel's unit.
+    log_score : float
+        Mean log predictive density per held-out sample.
+    values : dict
+        The refit's free parameters.
+    """
+
+    cam_rpm: float
+    records: list[str]
+    level: float
+    coverage: float
+    coverage_by_channel: dict[str, float]
+    rms_by_channel: dict[str, float]
+    log_score: float
+    values: dict[str, float]
+
+    def to_dict(self) -> dict:
+        """JSON form."""
+        return asdict(self)
+
+
+def _record_name(rec: Record, i: int) -> str:
+    return rec.path.rsplit("/", 1)[-1] if rec.path else f"record {i}"
+
+
+def _covariance(fit: FitResult, names: Sequence[str]) -> np.ndarray:
+    """The fit's parameter covariance in the order ``names`` (0 where a standard error is not
+    finite: a parameter at a bound moves nothing)."""
+    order = [fit.names.index(n) for n in names]
+    se = np.array([fit.stderr[n] for n in names], dtype=float)
+    se = np.where(np.isfinite(se), se, 0.0)
+    corr = np.asarray(fit.correlation, dtype=float)[np.ix_(order, order)]
+    corr = np.where(np.isfinite(corr), corr, 0.0)
+    return corr * np.outer(se, se)
+
+
+def hold_out(
+    build: Callable[..., object],
+    records: Sequence[Record],
+    held: Sequence[int],
+    full: FitResult,
+    *,
+    discrepancy_variance: Mapping[str, float] | None = None,
+    level: float = LEVEL,
+    rng: int | np.random.Generator | None = 0,
+) -> HeldOut:
+    """Refit without the records ``held`` (indices into ``records``) and predict them.
+
+    Parameters
+    ----------
+    build : callable
+        ``build(records, noise=None) -> Problem``: the problem of the fit for other records
+        (the same valve train, free names, priors and nuisance settings); ``noise`` fixes the
+        channels' noise.
+    records : sequence of Record
+        All records of the full fit, in its order.
+    held : sequence of int
+        The held-out records.
+    full : FitResult
+        The fit on all records: the refit starts from it.
+    discrepancy_variance : mapping, optional
+        Channel -> variance of the likelihood's discrepancy relative to the noise, added to
+        the band.
+    level : float
+        Nominal coverage of the band.
+    rng : int or Generator, optional
+        For the refit's starts.
+
+    Raises
+    ------
+    ConfigError
+        If nothing is left to fit on, or the nuisance terms are per record.
+    """
+    held = sorted(set(int(i) for i in held))
+    train = [r for i, r in enumerate(records) if i not in held]
+    if not train:
+        raise ConfigError("holding out every record leaves nothing to fit on")
+    problem = build(train)
+    if problem.nuisance.enabled and not problem.nuisance.shared:
+        raise ConfigError(
+            "held-out speeds need nuisance terms shared by the records (nuisance.shared = true)"
+        )
+    start = [full.values[n] for n in problem.names]
+    refit = minimize(problem, starts=1, rng=rng, start=start)
+    test = build([records[i] for i in held], noise=refit.noise_sigma)
+    theta = np.array([refit.values[n] for n in test.names])
+    cov = _covariance(refit, test.names)
+    _, jac = test.jacobian(theta, central=True)
+    preds = test.predict_batch(theta[None, :])
+    z = stats.norm.ppf(0.5 + 0.5 * level)
+    inside: dict[str, list[np.ndarray]] = {}
+    errors: dict[str, list[np.ndarray]] = {}
+    log_density = []
+    row = 0
+    for rec, pred in zip(test.records, preds, strict=True):
+        for c, model in pred.items():
+            m = rec.cam_angle_deg.size
+            sigma = float(test.noise.sigma[c])
+            j = jac[row : row + m] * sigma  # the Jacobian of weighted residuals, in raw units
+            var = np.einsum("ij,jk,ik->i", j, cov, j) + sigma**2 * (
+                1.0 + float((discrepancy_variance or {}).get(c, 0.0))
+            )
+            err = model[0] - rec.channels[c]
+            inside.setdefault(c, []).append(np.abs(err) <= z * np.sqrt(var))
+            errors.setdefault(c, []).append(err)
+            log_density.append(-0.5 * (np.log(2.0 * math.pi * var) + err * err / var))
+            row += m
+    flags = np.concatenate([np.concatenate(v) for v in inside.values()])
+    return HeldOut(
+        cam_rpm=float(records[held[0]].cam_rpm),
+        records=[_record_name(records[i], i) for i in held],
+        level=float(level),
+        coverage=float(flags.mean()),
+        coverage_by_channel={c: float(np.concatenate(v).mean()) for c, v in inside.items()},
+        rms_by_channel={
+            c: float(np.sqrt(np.mean(np.concatenate(v) ** 2))) for c, v in errors.items()
+        },
+        log_score=float(np.concatenate(log_density).mean()),
+        values={n: float(refit.values[n]) for n in refit.names},
+    )
+
+
+def speed_groups(records: Sequence[Record]) -> dict[float, list[int]]:
+    """Record indices per camshaft speed."""
+    groups: dict[float, list[int]] = {}
+    for i, rec in enumerate(records):
+        groups.setdefault(float(rec.cam_rpm), []).append(i)
+    return groups
+
+
+def leave_one_speed_out(
+    build: Callable[..., object],
+    records: Sequence[Record],
+    full: FitResult,
+    *,
+    speeds: Sequence[float] | None = None,
+    discrepancy_variance: Mapping[str, float] | None = None,
+    level: float = LEVEL,
+    rng: int | np.random.Generator | None = 0,
+) -> list[HeldOut]:
+    """:func:`hold_out` for each camshaft speed in turn (or the ``speeds`` given).
+
+    Raises
+    ------
+    ConfigError
+        A speed given that no record has, or a single speed in all.
+    """
+    groups = speed_groups(records)
+    if len(groups) < 2:
+        raise ConfigError("held-out speeds need records at two camshaft speeds at least")
+    chosen = sorted(groups) if speeds is None else [float(s) for s in speeds]
+    for s in chosen:
+        if s not in groups:
+            raise ConfigError(
+                f"no record at camshaft speed {s:g} rpm to hold out; the records are at "
+                f"{', '.join(f'{g:g}' for g in sorted(groups))}"
+            )
+    return [
+        hold_out(
+            build,
+            records,
+            groups[s],
+            full,
+            discrepancy_variance=discrepancy_variance,
+            level=level,
+            rng=rng,
+        )
+        for s in chosen
+    ]

@@ -1,0 +1,356 @@
+"""``valveid identify``: from rig records to an identification a colleague can trust.
+
+1. **Candidate models.** Every combination of the valve-train settings listed in the
+   identification config's ``[models]`` (by default the valve spring as 2, 4 and 8 lumped
+   masses, :data:`valveid.defaults.IDENTIFY_SPRING_MASSES`) is fitted by least squares, with the
+   measured inputs of ``[known]`` freed under normal priors of their stated uncertainty.
+2. **Comparison.** For each candidate: comparable criteria (log likelihood of the records,
+   AIC, AICc, BIC; :mod:`valveid.identification.criteria`), the leave-one-speed-out predictive
+   score and coverage (:mod:`valveid.identification.holdout`), and the residual diagnostics
+   (:mod:`valveid.identification.adequacy`). One rule selects (``[models] select``: the best
+   held-out score by default, or the lowest BIC); the table goes into ``fit.json``.
+3. **Posterior.** MCMC of the selected candidate to convergence (``posterior.h5``), with the
+   records of any ``--holdout`` speed left out and then predicted from the posterior.
+4. **Report.** Predictions, the no-follow sweep and the report (``report.html``, ``.pdf``),
+   with the posterior's summary in ``summary.json`` (``valveid summary --json``'s layout).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from valveid import defaults
+from valveid.errors import ConfigError
+from valveid.identification import adequacy, criteria, holdout
+from valveid.identification.fit_file import FitConfig, read_fit_config, resolve
+from valveid.identification.least_squares import minimize
+from valveid.identification.posterior import Posterior
+from valveid.identification.predict import replicate_records
+from valveid.identification.problem import Problem
+from valveid.identification.results import FitResult
+from valveid.io.records import Record, read_record
+from valveid.parameters import REGISTRY
+from valveid.pipeline.steps import build_problem, report, sample
+from valveid.valvetrain import Valvetrain
+
+__all__ = ["Candidate", "identify", "fit_candidates", "select"]
+
+logger = logging.getLogger(__name__)
+
+#: The spread of a known input's box around its nominal value, in its standard deviations.
+KNOWN_BOX_SDS = 5.0
+HELD_OUT_DRAWS = 200
+
+
+@dataclass
+class Candidate:
+    """One candidate model, fitted and assessed.
+
+    Attributes
+    ----------
+    name : str
+        What distinguishes it (``"spring.masses=8"``).
+    changes : dict
+        The valve-train file keys it sets.
+    fit : FitResult
+    criteria : valveid.identification.criteria.Criteria
+    held_out : list of valveid.identification.holdout.HeldOut
+    adequacy : valveid.identification.adequacy.Adequacy
+    """
+
+    name: str
+    changes: dict[str, Any]
+    fit: FitResult
+    criteria: criteria.Criteria
+    held_out: list[holdout.HeldOut] = field(default_factory=list)
+    adequacy: adequacy.Adequacy | None = None
+
+    @property
+    def held_out_score(self) -> float:
+        """Mean log predictive density per held-out sample over the held-out speeds."""
+        if not self.held_out:
+            return float("nan")
+        return float(np.mean([h.log_score for h in self.held_out]))
+
+    def row(self) -> dict[str, Any]:
+        """The candidate's line of the comparison table."""
+        return {
+            "candidate": self.name,
+            "changes": dict(self.changes),
+            **self.criteria.to_dict(),
+            "held_out_score": self.held_out_score,
+            "held_out_coverage": [h.coverage for h in self.held_out],
+            "adequate": None if self.adequacy is None else self.adequacy.adequate,
+            "adequacy": None if self.adequacy is None else self.adequacy.verdict,
+            "alpha": self.fit.values.get("alpha"),
+            "beta": self.fit.values.get("beta"),
+        }
+
+
+def candidate_changes(config: FitConfig, base: Valvetrain) -> list[dict[str, Any]]:
+    """The valve-train settings of every candidate."""
+    masses = resolve(None, config.models.spring_masses, defaults.IDENTIFY_SPRING_MASSES)
+    return [{"spring.masses": int(m)} for m in masses]
+
+
+def known_inputs(
+    config: FitConfig, valvetrain: Valvetrain
+) -> tuple[list[str], dict[str, dict], dict[str, tuple[float, float]]]:
+    """Free names, normal priors and boxes of the measured inputs of ``[known]``.
+
+    Raises
+    ------
+    ConfigError
+        An unknown parameter name.
+    """
+    values = valvetrain.parameters
+    priors, boxes = {}, {}
+    for name, rel in config.known.items():
+        if name not in REGISTRY:
+            raise ConfigError(f"[known] {name}: not a registry parameter (`valveid params`)")
+        nominal = values[name]
+        sd = abs(nominal) * rel
+        reg = REGISTRY[name]
+        lo = max(reg.lower, nominal - KNOWN_BOX_SDS * sd)
+        hi = min(reg.upper, nominal + KNOWN_BOX_SDS * sd)
+        priors[name] = {"dist": "normal", "mu": nominal, "sigma": sd}
+        boxes[name] = (lo, hi)
+    return list(config.known), priors, boxes
+
+
+def _problem_builder(
+    valvetrain: Valvetrain, config: FitConfig, free: Sequence[str], nuisance: Any
+) -> Callable[..., Problem]:
+    """``build(records, noise=None)``: the candidate's problem for some of the records."""
+    extra, priors, boxes = known_inputs(config, valvetrain)
+    cfg = replace(
+        config,
+        priors={**config.priors, **priors},
+        bounds={**config.bounds, **{n: list(b) for n, b in boxes.items()}},
+    )
+    names = list(dict.fromkeys([*free, *extra]))
+
+    def build(records: Sequence[Record], noise: Mapping[str, float] | None = None) -> Problem:
+        problem = build_problem(list(records), valvetrain, cfg, free=names, nuisance=nuisance)
+        return problem if noise is None else problem.with_noise(noise)
+
+    return build
+
+
+def fit_candidates(
+    records: Sequence[Record],
+    base: Valvetrain,
+    config: FitConfig,
+    *,
+    free: Sequence[str],
+    nuisance: Any,
+    starts: int,
+    rng: int,
+    say: Callable[[str], None] = logger.info,
+) -> list[Candidate]:
+    """Fit and assess every candidate of the config on the records."""
+    out = []
+    several_speeds = len(holdout.speed_groups(records)) > 1
+    for changes in candidate_changes(config, base):
+        vt = base.variant(changes)
+        build = _problem_builder(vt, config, free, nuisance)
+        problem = build(records)
+        fit = minimize(problem, starts=starts, rng=rng)
+        final = build(records, fit.noise_sigma)
+        theta = [fit.values[n] for n in final.names]
+        crit = criteria.criteria(final, theta)
+        held = holdout.leave_one_speed_out(build, records, fit, rng=rng) if several_speeds else []
+        name = ", ".join(f"{k}={v}" for k, v in changes.items())
+        cand = Candidate(name, changes, fit, crit, held, adequacy.assess(final, theta))
+        say(
+            f"candidate {name}: log likelihood {crit.log_likelihood:.1f}, BIC {crit.bic:.1f}, "
+            f"held-out score {cand.held_out_score:.4f}; {cand.adequacy.verdict}"
+        )
+        out.append(cand)
+    return out
+
+
+def select(candidates: Sequence[Candidate], rule: str) -> Candidate:
+    """The candidate ``rule`` (``"loso"``: best held-out score; ``"bic"``: lowest BIC) picks;
+    without held-out speeds, the lowest BIC."""
+    if rule == "loso" and all(c.held_out for c in candidates):
+        return max(candidates, key=lambda c: c.held_out_score)
+    return min(candidates, key=lambda c: c.criteria.bic)
+
+
+def _selection_table(candidates: Sequence[Candidate], chosen: Candidate, rule: str) -> dict:
+    best_bic = min(c.criteria.bic for c in candidates)
+    rows = []
+    for c in candidates:
+        row = c.row()
+        row["delta_bic"] = c.criteria.bic - best_bic
+        row["selected"] = c is chosen
+        rows.append(row)
+    return {"rule": rule, "selected": chosen.name, "candidates": rows}
+
+
+def held_out_from_posterior(
+    posterior: Posterior,
+    problem: Problem,
+    *,
+    draws: int = HELD_OUT_DRAWS,
+    level: float = holdout.LEVEL,
+    rng: int = 0,
+) -> dict[str, Any]:
+    """Coverage of held-out records by the posterior's predictive band at ``level``.
+
+    ``problem`` holds the held-out records with the fitted problem's settings; its parameters
+    are taken from posterior draws by name (the shared nuisance terms with them), and the
+    replicated records carry the fit's noise.
+    """
+    sample_theta = posterior.draws(min(draws, len(posterior.samples)), rng=rng)
+    idx = [posterior.names.index(n) for n in problem.names]
+    reps = replicate_records(
+        problem, sample_theta[:, idx], noise=posterior.fit_result().noise_sigma, rng=rng
+    )
+    lo_q, hi_q = 0.5 - 0.5 * level, 0.5 + 0.5 * level
+    out: dict[str, Any] = {"level": level, "draws": int(sample_theta.shape[0]), "records": []}
+    flags = []
+    for rec, rep in zip(problem.records, reps, strict=True):
+        row = {"record": Path(rec.path).name if rec.path else None, "cam_rpm": rec.cam_rpm}
+        for c, values in rep.items():
+            lo, hi = np.quantile(values, [lo_q, hi_q], axis=0)
+            inside = (rec.channels[c] >= lo) & (rec.channels[c] <= hi)
+            row[c] = float(inside.mean())
+            flags.append(inside)
+        out["records"].append(row)
+    out["coverage"] = float(np.concatenate(flags).mean())
+    return out
+
+
+def identify(
+    records: Sequence[str | os.PathLike[str] | Record],
+    out_dir: str | os.PathLike[str],
+    *,
+    valvetrain: Valvetrain | None = None,
+    config: FitConfig | str | os.PathLike[str] | None = None,
+    holdout_speeds: Sequence[float] | None = None,
+    rng: int = defaults.SEED,
+    quick: bool = False,
+    progress: bool = False,
+    say: Callable[[str], None] = logger.info,
+) -> dict[str, Path]:
+    """Identify a valve train from records, with model selection, into ``out_dir``.
+
+    Parameters
+    ----------
+    records : sequence of paths or Record
+    out_dir : path
+        Gets ``fit.json``, ``posterior.h5``, ``summary.json``, ``report.html`` and
+        ``report.pdf``; created if missing.
+    valvetrain : Valvetrain, optional
+        Default :meth:`Valvetrain.default`; the candidates vary its settings.
+    config : FitConfig or path, optional
+        The identification config (:mod:`valveid.identification.fit_file`).
+    holdout_speeds : sequence of float, optional
+        Camshaft speeds whose records are left out of the fit and predicted from the
+        posterior; default the config's ``[holdout] speeds``.
+    rng : int
+        Seed of every random step.
+    quick : bool
+        Shrink every budget (a smoke test of the whole chain).
+    progress : bool
+        Progress bars on stderr.
+    say : callable
+        Gets a line of text after each step.
+
+    Returns
+    -------
+    dict of str to pathlib.Path
+        ``fit``, ``posterior``, ``summary``, ``html``, ``pdf``.
+
+    Raises
+    ------
+    ConfigError
+        No record, a held-out speed without records, or nothing left to fit on.
+    """
+    config = read_fit_config(config)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    recs = [r if isinstance(r, Record) else read_record(r) for r in records]
+    if not recs:
+        raise ConfigError("give at least one record file")
+    base = valvetrain if valvetrain is not None else Valvetrain.default()
+    held_speeds = [float(s) for s in resolve(holdout_speeds, config.holdout.speeds or None, ())]
+    groups = holdout.speed_groups(recs)
+    for s in held_speeds:
+        if s not in groups:
+            raise ConfigError(
+                f"--holdout {s:g}: no record at that camshaft speed; the records are at "
+                f"{', '.join(f'{g:g}' for g in sorted(groups))}"
+            )
+    held = [r for r in recs if float(r.cam_rpm) in held_speeds]
+    train = [r for r in recs if float(r.cam_rpm) not in held_speeds]
+    if not train:
+        raise ConfigError("every record is held out: nothing left to fit on")
+    free = resolve(None, config.free, defaults.FREE)
+    nuisance = resolve(None, config.nuisance or None, dict(defaults.IDENTIFY_NUISANCE))
+    rule = resolve(None, config.models.select, defaults.IDENTIFY_SELECT)
+    starts = resolve(None, config.starts, 1 if quick else defaults.IDENTIFY_STARTS)
+    say(
+        f"identifying from {len(train)} records at "
+        f"{', '.join(f'{s:g}' for s in sorted({r.cam_rpm for r in train}))} camshaft rpm"
+        + (f", holding out {', '.join(f'{s:g}' for s in held_speeds)}" if held else "")
+    )
+    cands = fit_candidates(
+        train, base, config, free=free, nuisance=nuisance, starts=starts, rng=rng, say=say
+    )
+    chosen = select(cands, rule)
+    say(f"selected {chosen.name} ({rule})")
+    table = _selection_table(cands, chosen, rule)
+    assessment = {
+        **chosen.fit.assessment,
+        "model_selection": table,
+        "adequacy": chosen.adequacy.to_dict(),
+        "held_out": [h.to_dict() for h in chosen.held_out],
+    }
+    fit_path = out / "fit.json"
+    fit = replace(chosen.fit, assessment=assessment)
+    fit.to_json(fit_path)
+    post_path = out / "posterior.h5"
+    settings = config.sample
+    result = sample(
+        fit_path,
+        post_path,
+        walkers=resolve(None, settings.walkers, 2 * len(fit.names) + 2),
+        max_steps=resolve(None, settings.max_steps, 200 if quick else defaults.MAX_STEPS),
+        check_every=resolve(None, settings.check_every, 50 if quick else 100),
+        rng=resolve(None, settings.seed, rng),
+        overwrite=True,
+        progress=progress,
+    )
+    say(f"MCMC: {result.message}")
+    posterior = Posterior.load(post_path)
+    if held:
+        build = _problem_builder(base.variant(chosen.changes), config, free, nuisance)
+        held_problem = build(held, fit.noise_sigma)
+        coverage = held_out_from_posterior(posterior, held_problem, rng=rng)
+        say(
+            f"held-out {', '.join(f'{s:g}' for s in held_speeds)} camshaft rpm: "
+            f"{coverage['coverage']:.1%} of the samples inside the "
+            f"{coverage['level']:.0%} predictive band"
+        )
+        fit = replace(fit, assessment={**fit.assessment, "held_out_posterior": coverage})
+        fit.to_json(fit_path)
+    paths = report(
+        post_path,
+        out,
+        draws=12 if quick else defaults.REPORT_DRAWS,
+        sweep_draws=4 if quick else defaults.REPORT_SWEEP_DRAWS,
+        sweep_speeds_cam_rpm=np.array([2500.0, 3500.0]) if quick else None,
+        rng=rng,
+    )
+    say(f"report written to {paths['html']} and {paths['pdf']}")
+    return {"fit": fit_path, "posterior": post_path, **paths}

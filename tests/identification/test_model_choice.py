@@ -1,0 +1,121 @@
+"""Model choice on the bundled datasets: the candidate that made the records wins.
+
+``rig_synthetic_A`` was made with an 8-mass valve spring (and a cam grinding error),
+``model_synthetic_B`` with the fitted 2-mass model itself. Fitted with a 2-mass and an 8-mass
+spring, the criteria of :mod:`valveid.identification.criteria` (the records' log likelihood,
+not a chi-square of re-estimated noise) and the leave-one-speed-out score of
+:mod:`valveid.identification.holdout` prefer the spring that made the data, and the residual
+diagnostics of :mod:`valveid.identification.adequacy` flag the wrong one on A, naming the
+tappet channel at the higher speeds.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from valveid.identification.criteria import criteria, likelihood_ratio
+from valveid.identification.fit_file import FitConfig, ModelsConfig
+from valveid.io.records import make_record, read_record
+from valveid.pipeline.identify import fit_candidates, select
+from valveid.valvetrain import Valvetrain
+
+DATA = Path(__file__).resolve().parents[2] / "datasets"
+FREE = ("alpha", "beta", "c_cam", "c_tappet", "c_valve")
+SHARED = {"phase": True, "offset": True, "shared": True}
+
+
+def fitted(dataset: str) -> dict:
+    records = [read_record(p) for p in sorted((DATA / dataset).glob("rec_*.csv"))[1:]]
+    config = FitConfig(free=list(FREE), models=ModelsConfig(spring_masses=(2, 8)))
+    cands = fit_candidates(
+        records, Valvetrain.default(), config, free=FREE, nuisance=SHARED, starts=1, rng=1
+    )
+    return {c.changes["spring.masses"]: c for c in cands}
+
+
+@pytest.fixture(scope="module")
+def on_a():
+    return fitted("rig_synthetic_A")
+
+
+@pytest.fixture(scope="module")
+def on_b():
+    return fitted("model_synthetic_B")
+
+
+def test_the_richer_spring_wins_on_data_it_made(on_a):
+    """On A (8-mass truth) the 8-mass candidate has the higher log likelihood by far (same k),
+    the lower AIC and BIC, the better held-out score at every speed, and selection by either
+    rule picks it; its estimate of beta is closer to the truth 0.45."""
+    two, eight = on_a[2], on_a[8]
+    assert two.criteria.k == eight.criteria.k
+    assert eight.criteria.log_likelihood > two.criteria.log_likelihood + 20
+    assert eight.criteria.bic < two.criteria.bic and eight.criteria.aic < two.criteria.aic
+    assert all(e.log_score > t.log_score for e, t in zip(eight.held_out, two.held_out, strict=True))
+    assert select([two, eight], "loso") is eight and select([two, eight], "bic") is eight
+    assert abs(eight.fit.values["beta"] - 0.45) < abs(two.fit.values["beta"] - 0.45)
+
+
+def test_the_fitted_model_wins_on_its_own_data(on_b):
+    """Negative control: on B (2-mass model data) the 2-mass candidate wins by both rules."""
+    two, eight = on_b[2], on_b[8]
+    assert two.criteria.log_likelihood > eight.criteria.log_likelihood
+    assert select([two, eight], "loso") is two and select([two, eight], "bic") is two
+
+
+def test_adequacy_flags_the_wrong_spring_where_it_misfits(on_a, on_b):
+    """The 2-mass fit of A is a misfit in the tappet channel at 2400 and 3000 camshaft rpm,
+    within the lift event's cam angles; the 8-mass fit of A and the 2-mass fit of B are
+    adequate in every record channel, their residual RMS equal to the noise estimated from the
+    records' base circles within three standard errors of the ratio (the estimate's degrees of
+    freedom and the residuals')."""
+    bad = [c for c in on_a[2].adequacy.channels if c.verdict == "misfit"]
+    assert {(c.cam_rpm, c.channel) for c in bad} >= {(3000.0, "tappet_disp_mm")}
+    assert all(c.channel == "tappet_disp_mm" and c.cam_rpm >= 2400.0 for c in bad)
+    for c in bad:
+        assert all(-80.0 < a < b < 90.0 for a, b in c.misfit_ranges_deg)
+    assert "3000 camshaft rpm" in on_a[2].adequacy.verdict
+    for good in (on_a[8].adequacy, on_b[2].adequacy):
+        assert good.adequate, good.verdict
+        for c in good.channels:
+            tol = 3.0 * np.sqrt(0.5 / c.noise_dof + 0.5 / c.n)
+            assert c.rms_ratio == pytest.approx(1.0, abs=tol), (c.record, c.channel)
+
+
+def test_held_out_speeds_are_covered_at_their_level_on_model_data(on_b):
+    """Leaving each speed of B out in turn, the other two predict it: 80 to 97 % of its
+    samples inside the 90 % band (the band is right when the model is)."""
+    for h in on_b[2].held_out:
+        assert 0.8 <= h.coverage <= 0.97, (h.cam_rpm, h.coverage)
+
+
+def test_likelihood_ratio_rejects_a_wrong_fixed_value_and_keeps_a_right_one(default_vt):
+    """Nested models on one record: beta fixed at its default 0.3 against beta free. On data
+    made with beta 0.45 the test rejects the smaller model (p < 1e-6); on data made with
+    beta 0.3 it does not (p > 0.01)."""
+    from valveid.identification.least_squares import minimize
+    from valveid.identification.problem import Problem
+
+    rng = np.random.default_rng(4)
+    angles = np.arange(-150.0, 150.0, 1.0)
+    p_values = {}
+    for beta in (0.45, 0.3):
+        frame = default_vt.simulate(2400.0, params={"beta": beta}, angles_deg=angles).frame
+        channels = {
+            "valve_lift_mm": frame["valve_lift_mm"].to_numpy() + rng.normal(0, 0.003, angles.size),
+            "tappet_disp_mm": frame["tappet_disp_mm"].to_numpy()
+            + rng.normal(0, 0.001, angles.size),
+        }
+        rec = make_record(angles, 2400.0, channels)
+        crit = {}
+        for free in (["alpha"], ["alpha", "beta"]):
+            problem = Problem([rec], default_vt, free=free)
+            fit = minimize(problem, starts=1, rng=0)
+            final = problem.with_noise(fit.noise_sigma)
+            crit[len(free)] = criteria(final, [fit.values[n] for n in final.names])
+        p_values[beta] = likelihood_ratio(crit[1], crit[2])[2]
+    assert p_values[0.45] < 1e-6
+    assert p_values[0.3] > 0.01
