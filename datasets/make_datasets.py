@@ -61,14 +61,23 @@ def _write(
     write_record(folder / name, record)
 
 
-def make_dataset_a(rng: np.random.Generator) -> None:
-    folder = HERE / "rig_synthetic_A"
-    folder.mkdir(exist_ok=True)
-    vt = _truth_valvetrain(SPRING_MASSES_A, GRINDING_ERROR_MM)
-    for speed in SPEEDS_CAM_RPM:
+def write_rig_records(
+    folder: Path,
+    vt: valveid.Valvetrain,
+    params: dict,
+    rng: np.random.Generator,
+    *,
+    speeds: tuple[float, ...] = SPEEDS_CAM_RPM,
+    metadata: dict | None = None,
+) -> None:
+    """Records of ``vt`` at ``params`` as dataset A's rig makes them: sampled at
+    :data:`SAMPLE_RATE_HZ` in time over one revolution, each probe's offset and white noise added,
+    the encoder's angle :data:`PHASE_ERROR_DEG` ahead of the true one."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for speed in speeds:
         step = 6.0 * speed / SAMPLE_RATE_HZ
         true_angle = -180.0 + step * np.arange(int(np.floor(360.0 / step)))
-        res = vt.simulate(speed, params=TRUTH, angles_deg=true_angle)
+        res = vt.simulate(speed, params=params, angles_deg=true_angle)
         channels = {
             ch: res.frame[ch].to_numpy()
             + OFFSET_MM[ch]
@@ -77,17 +86,25 @@ def make_dataset_a(rng: np.random.Generator) -> None:
         }
         meta = {
             "synthetic": True,
-            "seed": SEED,
-            "source": "datasets/make_datasets.py",
-            "description": "SYNTHETIC rig record, richer truth model (8-mass spring, cam grinding "
-            "error), noise, probe offsets, 20 kHz sampling, 0.3 deg phase error",
+            **(metadata or {}),
             "sample_rate_hz": SAMPLE_RATE_HZ,
             "noise_mm": NOISE_MM["valve_lift_mm"],
-            **{f"truth_{k}": v for k, v in TRUTH.items()},
+            **{f"truth_{k}": v for k, v in params.items()},
         }
         _write(
             folder, f"rec_{speed:04.0f}.csv", true_angle + PHASE_ERROR_DEG, speed, channels, meta
         )
+
+
+def make_dataset_a(rng: np.random.Generator) -> None:
+    metadata = {
+        "seed": SEED,
+        "source": "datasets/make_datasets.py",
+        "description": "SYNTHETIC rig record, richer truth model (8-mass spring, cam grinding "
+        "error), noise, probe offsets, 20 kHz sampling, 0.3 deg phase error",
+    }
+    vt = _truth_valvetrain(SPRING_MASSES_A, GRINDING_ERROR_MM)
+    write_rig_records(HERE / "rig_synthetic_A", vt, TRUTH, rng, metadata=metadata)
 
 
 def make_dataset_b(rng: np.random.Generator) -> None:

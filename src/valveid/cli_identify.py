@@ -311,9 +311,11 @@ def _add_summary(parser: argparse.ArgumentParser) -> None:
 def _run_summary(args: argparse.Namespace) -> int:
     from valveid.identification.posterior import Posterior
 
-    summary = Posterior.load(args.posterior).to_dict()
+    posterior = Posterior.load(args.posterior)
+    summary = posterior.to_dict()
+    assessment = posterior.fit_result().assessment if posterior.definition else {}
     if args.json:
-        print(json.dumps(summary, indent=2, default=float))
+        print(json.dumps({**summary, "assessment": assessment}, indent=2, default=float))
         return 0
     cols = ("median", "q05", "q95", "q025", "q975", "ess", "rhat")
     rows = [
@@ -325,7 +327,57 @@ def _run_summary(args: argparse.Namespace) -> int:
         f"converged: {summary.get('converged')}; steps {summary.get('steps')}; acceptance "
         f"{summary.get('acceptance', float('nan')):.2f}"
     )
+    _print_assessment(assessment)
     return 0
+
+
+def _print_assessment(assessment: dict) -> None:
+    """The model comparison, the adequacy verdict and the held-out coverage, where assessed."""
+    from valveid.identification.criteria import selection_frame
+
+    table = assessment.get("model_selection")
+    if table:
+        frame = selection_frame(table)
+        rows = [
+            [
+                r.candidate,
+                f"{r.k}",
+                f"{r.log_likelihood:.1f}",
+                f"{r.bic:.1f}",
+                f"{r.delta_bic:.1f}",
+                f"{r.held_out_score:.4f}",
+                f"{r.held_out_coverage:.1%}",
+                "yes" if r.adequate else "no",
+                "<-" if r.selected else "",
+            ]
+            for r in frame.itertuples()
+        ]
+        print(f"model selection ({table['rule']}):")
+        print(
+            format_table(
+                [
+                    "candidate",
+                    "k",
+                    "log L",
+                    "BIC",
+                    "dBIC",
+                    "held-out score",
+                    "coverage",
+                    "adequate",
+                    "selected",
+                ],
+                rows,
+            )
+        )
+    if assessment.get("adequacy"):
+        print(f"adequacy: {assessment['adequacy']['verdict']}")
+    held = assessment.get("held_out_posterior")
+    if held:
+        names = ", ".join(str(r["record"]) for r in held["records"])
+        print(
+            f"held out {names}: {held['coverage']:.1%} inside the {held['level']:.0%} "
+            "predictive band"
+        )
 
 
 # --- predict -------------------------------------------------------------------------------

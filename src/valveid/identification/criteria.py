@@ -18,6 +18,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
+import pandas as pd
 from scipy import stats
 
 from valveid.identification.discrepancy import Discrepancy
@@ -115,3 +116,33 @@ def likelihood_ratio(small: Criteria, big: Criteria) -> tuple[float, int, float]
         raise ValueError("the bigger model must have more parameters")
     stat = max(0.0, 2.0 * (big.log_likelihood - small.log_likelihood))
     return stat, dof, float(stats.chi2.sf(stat, dof))
+
+
+SELECTION_COLUMNS = (
+    "candidate",
+    "k",
+    "log_likelihood",
+    "aic",
+    "bic",
+    "delta_bic",
+    "held_out_score",
+    "held_out_coverage",
+    "adequate",
+    "selected",
+)
+
+
+def selection_frame(table: Mapping) -> pd.DataFrame:
+    """The model-selection table of ``valveid identify`` (``fit.json``'s
+    ``assessment.model_selection``) as a frame, one row per candidate, with the held-out
+    coverage as its smallest value over the held-out speeds."""
+    rows = []
+    for row in table.get("candidates", []):
+        cov = row.get("held_out_coverage") or []
+        rows.append(
+            {
+                **{c: row.get(c) for c in SELECTION_COLUMNS},
+                "held_out_coverage": min(cov) if cov else math.nan,
+            }
+        )
+    return pd.DataFrame(rows, columns=list(SELECTION_COLUMNS))

@@ -1,0 +1,174 @@
+"""Does ``valveid identify`` tell the truth when the model is imperfect? Known truths, richer
+than every candidate model, identified with the defaults.
+
+Run from the repository root::
+
+    python benchmarks/honest_uncertainty.py [--cases A,A-holdout,...] [--workdir DIR]
+        [--out benchmarks/results/honest_uncertainty.json]
+
+Cases (every one SYNTHETIC, made as ``datasets/make_datasets.py`` makes rig dataset A: 20 kHz
+sampling, probe offsets, white noise, a 0.3 deg encoder phase error; records at 1600, 2400 and
+3000 camshaft rpm are identified):
+
+* ``A``: the bundled ``rig_synthetic_A`` (8-mass spring, 2 um cam grinding error at 7 per rev);
+* ``A-holdout``: the same with the 3000 rpm record held out and predicted from the posterior;
+* ``spring12``: a 12-mass spring (no candidate has it) and the same grinding error;
+* ``cam-3-11``: the 8-mass spring and another cam error, 3 um at 3 per rev and 1.5 um at 11 per
+  rev, on the lift;
+* ``rate2``: the 8-mass spring with a rate 2 % above the nominal one, identified with the rate
+  as a measured input (``[known] spring_rate = 0.03``);
+* ``rate2-unknown``: the same records with the rate held at its nominal value (a control).
+
+For each case: the selected candidate; alpha's and beta's posterior median, standard deviation
+and 90 % interval against the truth; the truth train's no-follow speed (a sweep of the truth
+itself, bisected to 10 rpm) against the predicted distribution; the held-out coverages. A table
+is printed and everything is written as JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import valveid
+from valveid.identification.fit_file import FitConfig, HoldoutConfig
+from valveid.kinematics.cam import CamProfile
+from valveid.pipeline.identify import identify
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "datasets"))
+import make_datasets as md  # noqa: E402
+
+SPEEDS = ("1600", "2400", "3000")
+FREE = ("alpha", "beta", "c_cam", "c_tappet", "c_valve")
+CASE_SEEDS = {"spring12": 101, "cam-3-11": 102, "rate2": 103}
+
+
+def cam_with_error(harmonics: dict[int, float]) -> CamProfile:
+    """The built-in cam with a lift error ``sum a_k sin(k theta)`` scaled by the lift."""
+    nominal = valveid.Valvetrain.default().cam
+    weight = nominal.lift_m / nominal.peak_lift_m
+    error = sum(a * 1e-6 * np.sin(k * nominal.angle_rad) for k, a in harmonics.items())
+    return CamProfile(
+        nominal.angle_rad,
+        nominal.lift_m + error * weight,
+        nominal.base_circle_radius_m,
+        name=f"built-in cam with error {harmonics}",
+    )
+
+
+def truth_train(case: str) -> tuple[valveid.Valvetrain, dict]:
+    """The truth valve train and parameters of a case."""
+    masses, harmonics, params = 8, {7: 2.0}, dict(md.TRUTH)
+    if case == "spring12":
+        masses = 12
+    elif case == "cam-3-11":
+        harmonics = {3: 3.0, 11: 1.5}
+    elif case.startswith("rate2"):
+        params["spring_rate"] = 1.02 * valveid.Valvetrain.default().parameters["spring_rate"]
+    base = valveid.Valvetrain.default().variant({"spring.masses": masses})
+    return valveid.Valvetrain(base.config, cam_with_error(harmonics)), params
+
+
+def records_of(case: str, workdir: Path) -> list[Path]:
+    if case.startswith("A"):
+        folder = ROOT / "datasets" / "rig_synthetic_A"
+    else:
+        folder = workdir / "data" / case.split("-unknown")[0]
+        if not folder.is_dir():
+            vt, params = truth_train(case)
+            seed = CASE_SEEDS[case.split("-unknown")[0]]
+            md.write_rig_records(
+                folder, vt, params, np.random.default_rng(seed), speeds=(1600.0, 2400.0, 3000.0)
+            )
+    return [folder / f"rec_{s}.csv" for s in SPEEDS]
+
+
+def config_of(case: str) -> FitConfig:
+    if case == "rate2":
+        return FitConfig(free=list(FREE), known={"spring_rate": 0.03})
+    if case == "A-holdout":
+        return FitConfig(free=list(FREE), holdout=HoldoutConfig(speeds=(3000.0,)))
+    return FitConfig(free=list(FREE))
+
+
+def truth_no_follow(case: str) -> float | None:
+    vt, params = truth_train("A" if case.startswith("A") else case)
+    return vt.sweep(np.arange(3000.0, 4001.0, 100.0), params=params).no_follow_cam_rpm
+
+
+def run_case(case: str, workdir: Path) -> dict:
+    out = workdir / case
+    start = time.perf_counter()
+    identify(records_of(case, workdir), out, config=config_of(case), rng=1)
+    wall = time.perf_counter() - start
+    fit = json.loads((out / "fit.json").read_text())
+    summary = json.loads((out / "summary.json").read_text())
+    truth = dict(md.TRUTH)
+    row: dict = {"case": case, "wall_s": wall}
+    row["selected"] = fit["assessment"]["model_selection"]["selected"]
+    for name in ("alpha", "beta"):
+        p = summary["parameters"][name]
+        row[name] = {
+            "truth": truth[name],
+            "median": p["median"],
+            "std": p["std"],
+            "q05": p["q05"],
+            "q95": p["q95"],
+            "z": (p["median"] - truth[name]) / p["std"],
+            "inside_90": p["q05"] <= truth[name] <= p["q95"],
+        }
+    draws = np.array([np.inf if v is None else v for v in summary["no_follow_cam_rpm"]], float)
+    lo, med, hi = np.quantile(draws, [0.05, 0.5, 0.95])
+    true_nf = truth_no_follow(case)
+    row["no_follow"] = {
+        "truth": true_nf,
+        "median": float(med),
+        "q05": float(lo),
+        "q95": float(hi),
+        "draws": int(draws.size),
+        "inside_90": bool(true_nf is not None and lo - 10.0 <= true_nf <= hi + 10.0),
+    }
+    row["held_out_loso"] = [
+        {"cam_rpm": h["cam_rpm"], "coverage": h["coverage"]} for h in fit["assessment"]["held_out"]
+    ]
+    if "held_out_posterior" in fit["assessment"]:
+        row["held_out_posterior"] = fit["assessment"]["held_out_posterior"]["coverage"]
+    row["adequacy"] = fit["assessment"]["adequacy"]["verdict"]
+    row["converged"] = summary.get("converged")
+    return row
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cases", default="A,A-holdout,spring12,cam-3-11,rate2,rate2-unknown")
+    ap.add_argument("--workdir", type=Path, default=Path("benchmarks/results/honest_work"))
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/honest_uncertainty.json"))
+    args = ap.parse_args()
+    rows = []
+    for case in args.cases.split(","):
+        row = run_case(case, args.workdir)
+        rows.append(row)
+        a, b, nf = row["alpha"], row["beta"], row["no_follow"]
+        print(
+            f"{case:14s} {row['selected']:16s} alpha {a['median']:.4f}+-{a['std']:.4f} "
+            f"(z {a['z']:+.1f}, in90 {a['inside_90']})  beta {b['median']:.4f}+-{b['std']:.4f} "
+            f"(z {b['z']:+.1f}, in90 {b['inside_90']})  no-follow truth {nf['truth']} "
+            f"pred {nf['q05']:.0f}-{nf['q95']:.0f} (in90 {nf['inside_90']})  held-out "
+            f"{[round(h['coverage'], 3) for h in row['held_out_loso']]} "
+            f"{row.get('held_out_posterior', '')}  {row['wall_s']:.0f} s",
+            flush=True,
+        )
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = args.out.with_suffix(".tmp")
+        tmp.write_text(json.dumps({"cases": rows}, indent=2, default=float) + "\n")
+        tmp.replace(args.out)
+
+
+if __name__ == "__main__":
+    main()
