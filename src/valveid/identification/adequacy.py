@@ -12,8 +12,8 @@ median):
 * **residual autocorrelation** at lags 1 to :data:`LAGS`, with its null band ``+-1.96/sqrt(n)``
   and the Ljung-Box statistic and p-value (white residuals under an adequate model).
 * **where the misfit is**: windows of about :data:`WINDOW_DEG` cam degrees whose mean square
-  residual exceeds the noise estimate beyond chance (a chi-square test per window at a
-  Bonferroni-corrected level), merged into cam-angle ranges.
+  residual exceeds the noise estimate beyond chance (an F test per window, the estimate's own
+  degrees of freedom counted, at a Bonferroni-corrected level), merged into cam-angle ranges.
 
 A record and channel is a *misfit* when the residual RMS exceeds the noise by more than
 :data:`RMS_RATIO_RELEVANT` with p < :data:`ALPHA`, when the residuals are autocorrelated
@@ -167,15 +167,19 @@ def autocorrelation(r: np.ndarray, lags: int) -> np.ndarray:
     return np.array([float(x[k:] @ x[:-k]) / den for k in range(1, lags + 1)])
 
 
-def _misfit_ranges(angle_deg: np.ndarray, r: np.ndarray, sigma: float) -> list[tuple[float, float]]:
-    """Cam-angle ranges whose windowed mean square exceeds ``sigma^2`` beyond chance."""
+def _misfit_ranges(
+    angle_deg: np.ndarray, r: np.ndarray, sigma: float, dof: float
+) -> list[tuple[float, float]]:
+    """Cam-angle ranges whose windowed mean square exceeds ``sigma^2`` beyond chance: an F test
+    per window (``sigma`` is itself an estimate with ``dof`` degrees of freedom) at the level
+    :data:`ALPHA` shared by the record's windows."""
     spacing = float(np.median(np.diff(angle_deg)))
     w = max(5, int(round(WINDOW_DEG / spacing)))
     if r.size < 2 * w:
         return []
     ms = np.convolve(r * r, np.ones(w) / w, mode="valid")
     windows = r.size / w
-    limit = stats.chi2.ppf(1.0 - ALPHA / windows, w) / w * sigma * sigma
+    limit = stats.f.ppf(1.0 - ALPHA / windows, w, dof) * sigma * sigma
     flagged = ms > limit
     ranges: list[tuple[float, float]] = []
     start = None
@@ -233,7 +237,7 @@ def assess_channel(
         ratio = rms / sigma
         nu1 = max(n - dof, 1)
         p_rms = float(stats.f.sf(ratio * ratio, nu1, nu2))
-        ranges = _misfit_ranges(angle_deg, residuals - residuals.mean(), sigma)
+        ranges = _misfit_ranges(angle_deg, residuals - residuals.mean(), sigma, nu2)
         if p_rms < ALPHA and ratio > RMS_RATIO_RELEVANT:
             reasons.append(f"residual rms {ratio:.2f} x the noise")
         if lb_p < ALPHA:
