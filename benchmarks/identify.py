@@ -4,8 +4,8 @@ Run from the repository root::
 
     python benchmarks/identify.py [--quick] [--out benchmarks/results/identify.json]
 
-On the bundled ``datasets/model_synthetic_B`` records at 1600, 2400 and 3000 camshaft rpm with
-5 free parameters (alpha, beta, c_cam, c_tappet, c_valve), in one run:
+On the bundled ``model_synthetic_B`` records (:mod:`valveid.datasets`) at 1600, 2400 and 3000
+camshaft rpm with 5 free parameters (alpha, beta, c_cam, c_tappet, c_valve), in one run:
 
 1. forward solves per second inside the likelihood (batches of 32 parameter sets, as emcee's
    walkers are evaluated): for least squares (static-equilibrium starts, the fit tolerances)
@@ -33,6 +33,7 @@ import numpy as np
 from common import ROOT, write_results
 
 import valveid
+from valveid import datasets
 from valveid.identification.least_squares import minimize
 from valveid.identification.problem import Problem
 from valveid.pipeline import sample
@@ -42,7 +43,7 @@ FREE = ["alpha", "beta", "c_cam", "c_tappet", "c_valve"]
 
 
 def _problem() -> Problem:
-    folder = ROOT / "datasets" / "model_synthetic_B"
+    folder = datasets.path("model_synthetic_B")
     records = [valveid.read_record(folder / f"rec_{s}.csv") for s in SPEEDS]
     return Problem(records, valveid.Valvetrain.default(), free=FREE)
 
@@ -167,7 +168,7 @@ def main() -> None:
             "results": rows,
             "targets_s": targets,
             "quick": args.quick,
-            "records": [f"datasets/model_synthetic_B/rec_{s}.csv" for s in SPEEDS],
+            "records": [f"src/valveid/datasets/model_synthetic_B/rec_{s}.csv" for s in SPEEDS],
             "free": FREE,
         },
     )

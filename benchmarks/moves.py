@@ -4,7 +4,7 @@ Run from the repository root::
 
     python benchmarks/moves.py [--quick] [--out benchmarks/results/moves.json]
 
-The stand-in is the Gaussian of the least-squares fit of ``datasets/model_synthetic_B`` (the
+The stand-in is the Gaussian of the least-squares fit of the bundled ``model_synthetic_B`` (the
 records and 5 free parameters of ``identify.py``), its covariance from the standard errors and
 correlations, truncated to the fit's box. It has the shape that makes the real posterior slow
 to sample (alpha and beta tight and correlated, the dampings spread across the box and cut by
@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 import valveid
+from valveid import datasets
 from valveid.identification.least_squares import minimize
 from valveid.identification.mcmc import MOVES, run_mcmc
 from valveid.identification.problem import Problem
@@ -54,7 +55,7 @@ class TruncatedGaussian:
 
 
 def _stand_in() -> tuple[TruncatedGaussian, np.ndarray]:
-    folder = ROOT / "datasets" / "model_synthetic_B"
+    folder = datasets.path("model_synthetic_B")
     records = [valveid.read_record(folder / f"rec_{s}.csv") for s in SPEEDS]
     problem = Problem(records, valveid.Valvetrain.default(), free=FREE)
     result = minimize(problem, starts=8, rng=1, profile=False)

@@ -5,7 +5,7 @@ Run from the repository root::
     python benchmarks/predictive.py [--quick] [--draws 36] [--pairs 5] [--out FILE.json]
 
 On the committed demo posterior (``reports/demo/posterior.h5``: three records of
-``datasets/rig_synthetic_A`` at 1600, 2400 and 3000 camshaft rpm, 8 free parameters), the
+the bundled ``rig_synthetic_A`` at 1600, 2400 and 3000 camshaft rpm, 8 free parameters), the
 replicated records that ``valveid export --arviz`` stores as the posterior predictive are made
 for the last steps of every walker in two ways, alternately in one run:
 

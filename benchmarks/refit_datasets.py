@@ -3,7 +3,7 @@ sees them.
 
 Run from the repository root::
 
-    python benchmarks/refit_datasets.py --data datasets/rig_synthetic_A [--out FILE.json]
+    python benchmarks/refit_datasets.py --data src/valveid/datasets/rig_synthetic_A [--out F.json]
 
 The fit is the demo's first step (records at 1600, 2400 and 3000 camshaft rpm; alpha, beta,
 c_cam, c_tappet and c_valve free; a phase and an offset per channel shared by the records;

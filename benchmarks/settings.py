@@ -4,8 +4,8 @@ Run from the repository root::
 
     python benchmarks/settings.py [--quick] [--out benchmarks/results/settings.json]
 
-On ``datasets/model_synthetic_B`` (1600, 2400 and 3000 camshaft rpm; free alpha, beta, c_cam,
-c_tappet, c_valve, at the records' truth), for the tolerances of
+On the bundled ``model_synthetic_B`` (1600, 2400 and 3000 camshaft rpm; free alpha, beta,
+c_cam, c_tappet, c_valve, at the records' truth), for the tolerances of
 :data:`valveid.identification.problem.FIT_SETTINGS` (least squares),
 :data:`~valveid.identification.problem.SAMPLE_SETTINGS` (MCMC, the simulator's tolerances)
 and a looser rtol of 1e-7:
@@ -30,9 +30,10 @@ import argparse
 import time
 
 import numpy as np
-from common import ROOT, add_out_option, write_results
+from common import add_out_option, write_results
 
 import valveid
+from valveid import datasets
 from valveid.dynamics.simulate import ForwardModel, SolverSettings
 from valveid.identification.problem import FIT_SETTINGS, SAMPLE_SETTINGS, Problem
 
@@ -46,7 +47,7 @@ SETTINGS = {
 
 
 def _problem(settings: SolverSettings) -> tuple[Problem, np.ndarray]:
-    folder = ROOT / "datasets" / "model_synthetic_B"
+    folder = datasets.path("model_synthetic_B")
     records = [valveid.read_record(folder / f"rec_{s}.csv") for s in SPEEDS]
     truth = np.array([float(records[0].metadata[f"truth_{n}"]) for n in FREE])
     noise = {c: float(records[0].metadata["noise_mm"]) for c in records[0].channels}
@@ -143,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
             "results": rows,
             "warm_start": warm,
             "quick": args.quick,
-            "records": [f"datasets/model_synthetic_B/rec_{s}.csv" for s in SPEEDS],
+            "records": [f"src/valveid/datasets/model_synthetic_B/rec_{s}.csv" for s in SPEEDS],
             "free": FREE,
         },
     )

@@ -2,7 +2,9 @@
 
     python datasets/make_datasets.py
 
-Everything is seeded; running it again rewrites identical files. Two datasets:
+It writes the package's data, ``src/valveid/datasets/`` (shipped in the wheel and read with
+:mod:`valveid.datasets`). Everything is seeded; running it again rewrites identical files. Two
+datasets:
 
 * ``rig_synthetic_A``: SYNTHETIC rig records from a truth model richer than the fitted one (an
   8-mass valve spring instead of the paper's 2-mass one, and a 2 micrometre cam grinding
@@ -35,7 +37,8 @@ SAMPLE_RATE_HZ = 20_000.0
 PHASE_ERROR_DEG = 0.3
 GRINDING_ERROR_MM = 0.002
 SPRING_MASSES_A = 8
-HERE = Path(__file__).resolve().parent
+#: The package's data folder in this source tree (never the installed package's).
+HERE = Path(__file__).resolve().parents[1] / "src" / "valveid" / "datasets"
 
 
 def _truth_valvetrain(spring_masses: int, grinding_mm: float) -> valveid.Valvetrain:

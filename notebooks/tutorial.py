@@ -19,7 +19,8 @@
 # This notebook walks through a valve-train engineer's day with valveid: the cam and the
 # rocker kinematics, the dynamics at a few speeds, least squares and MCMC on rig records, a
 # report, and finally importing a raw MDF4 rig file. All records used here are **synthetic**
-# (made by `datasets/make_datasets.py` with known truth). It is kept as a jupytext-paired
+# (bundled with the package in `valveid.datasets`, made by `datasets/make_datasets.py` with
+# known truth). It is kept as a jupytext-paired
 # script: edit this `.py` file; `jupytext --sync notebooks/tutorial.py` refreshes the notebook.
 # The test suite runs it with small budgets (`VALVEID_TUTORIAL_QUICK=1`).
 
@@ -35,21 +36,21 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import valveid
+from valveid import datasets
 from valveid.identification.least_squares import minimize
 from valveid.identification.problem import Problem
 
 QUICK = os.environ.get("VALVEID_TUTORIAL_QUICK") == "1"
-ROOT = Path.cwd() if (Path.cwd() / "datasets").is_dir() else Path.cwd().parent
 WORK = Path(tempfile.mkdtemp(prefix="valveid-tutorial-"))
 
 # %% [markdown]
 # ## 1. Cam and kinematics
 # A lift table is a CSV of `cam_angle_deg` and flat-follower lift `cam_lift_mm`. The bundled
-# `datasets/default_cam.csv` is the built-in cam; a valve train of your own is one TOML file
+# `datasets.default_cam_table()` is the built-in cam; a valve train of your own is one TOML file
 # (`valveid init -o my_train.toml`).
 
 # %%
-vt = valveid.Valvetrain.default().with_cam(ROOT / "datasets" / "default_cam.csv")
+vt = valveid.Valvetrain.default().with_cam(datasets.default_cam_table())
 kin = vt.kinematics()
 ratio = kin["rocker_ratio"]
 print(f"rocker ratio: {ratio.iloc[0]:.3f} on the base circle, {ratio.min():.3f}-{ratio.max():.3f}")
@@ -80,10 +81,7 @@ print(f"no-follow speed: {sweep.no_follow_cam_rpm:.0f} camshaft rpm")
 # multistart least squares first, then MCMC started at the optimum.
 
 # %%
-records = [
-    valveid.read_record(p)
-    for p in sorted((ROOT / "datasets" / "model_synthetic_B").glob("rec_*.csv"))
-]
+records = [valveid.read_record(p) for p in datasets.records("model_synthetic_B")]
 if QUICK:
     records = records[1:3]
 problem = Problem(records, vt, free=["alpha", "beta", "c_cam"])

@@ -30,6 +30,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
             "valveid.defaults",
             "valveid.seeding",
             "valveid.parameters",
+            "valveid.datasets",  # the bundled data files, read with importlib.resources
         ),
     ),
     ("io", ("valveid.io",)),

@@ -10,8 +10,6 @@ from __future__ import annotations
 from importlib import import_module
 from typing import Any
 
-__version__ = "0.1.0"
-
 _LAZY = {
     "Valvetrain": "valveid.valvetrain",
     "camshaft_rpm": "valveid.valvetrain",
@@ -35,7 +33,18 @@ __all__ = sorted([*_LAZY, "__version__"])
 
 
 def __getattr__(name: str) -> Any:
-    """Import public names on first use, so ``import valveid`` stays fast (no numba at import)."""
+    """Import public names on first use, so ``import valveid`` stays fast (no numba at import).
+
+    ``__version__`` is the installed distribution's version (its metadata, written from
+    ``pyproject.toml``: the one place the version is set).
+    """
+    if name == "__version__":
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            return version("valveid")
+        except PackageNotFoundError:  # a source tree on sys.path, never installed
+            return "0+unknown"
     if name in _LAZY:
         return getattr(import_module(_LAZY[name]), name)
     raise AttributeError(f"module 'valveid' has no attribute '{name}'")

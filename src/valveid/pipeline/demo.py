@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from valveid.errors import ConfigError
+from valveid import datasets
 from valveid.pipeline.steps import build_problem, fit, report, sample
 from valveid.valvetrain import Valvetrain
 
@@ -27,22 +27,8 @@ DEMO_MAX_STEPS = 12000
 
 
 def demo_dataset_dir() -> Path:
-    """The bundled datasets folder of the source tree valveid is installed from.
-
-    Raises
-    ------
-    ConfigError
-        If valveid is not installed from a source tree with ``datasets/``.
-    """
-    here = Path(__file__).resolve()
-    for parent in here.parents:
-        candidate = parent / "datasets" / DEMO_DATASET
-        if candidate.is_dir():
-            return candidate
-    raise ConfigError(
-        f"the bundled dataset '{DEMO_DATASET}' was not found: valveid demo needs "
-        "the repository's datasets/ folder (install with pip install -e .)"
-    )
+    """The folder of the demo's records inside the installed package (:mod:`valveid.datasets`)."""
+    return datasets.path(DEMO_DATASET)
 
 
 def run_demo(
