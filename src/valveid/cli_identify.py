@@ -465,9 +465,10 @@ def _add_demo(parser: argparse.ArgumentParser) -> None:
         "-o",
         "--output",
         type=Path,
-        default=Path("reports/demo"),
+        default=Path(defaults.DEMO_OUTPUT),
         metavar="DIR",
-        help="folder (created if missing) for fit.json, posterior.h5 and the report",
+        help="folder (created if missing; in the current directory by default) for a copy of "
+        "the records, fit.json, posterior.h5 and the report (default: %(default)s)",
     )
     parser.add_argument("--quick", action="store_true", help="tiny budgets (a smoke test)")
 

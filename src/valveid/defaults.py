@@ -31,10 +31,14 @@ MOVES = "de"
 
 #: Posterior draws re-simulated by ``valveid predict`` and a posterior-predictive sweep.
 PREDICT_DRAWS = 100
-#: Posterior draws re-simulated for the bands and derived quantities of a report.
-REPORT_DRAWS = 64
+#: Folder that ``valveid demo`` writes into, relative to the current directory.
+DEMO_OUTPUT = "valveid-demo"
+
+#: Posterior draws re-simulated for the bands and derived quantities of a report (enough for
+#: the 5 % and 95 % quantiles of their distributions to rest on ten draws each).
+REPORT_DRAWS = 200
 #: Of those, the draws whose no-follow speed a report's sweep finds (each needs a bisection).
-REPORT_SWEEP_DRAWS = 32
+REPORT_SWEEP_DRAWS = 200
 #: Posterior samples replicated for the posterior-predictive group of an ArviZ export.
 PREDICTIVE_DRAWS = 400
 

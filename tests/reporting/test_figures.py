@@ -75,10 +75,21 @@ CASES = {
     "traces": (2, lambda ax: figures.traces(np.zeros((5, 4, 2)), ["a", "b"], 1, ax=ax)),
     "kinematics": (3, lambda ax: figures.kinematics(_kinematics(), ax=ax)),
     "forces": (4, lambda ax: figures.forces(_bands(), 3000.0, ax=ax)),
-    "derived": (4, lambda ax: figures.derived({3000.0: _derived()}, ax=ax)),
+    "derived": (
+        2,
+        lambda ax: figures.derived(
+            {2400.0: _derived(), 3000.0: _derived()}, "seating_velocity_m_s", ax=ax
+        ),
+    ),
     "sweep_margin": (
         2,
-        lambda ax: figures.sweep_margin(_sweep(), np.array([2500.0, np.nan]), ax=ax),
+        lambda ax: figures.sweep_margin(
+            _sweep(),
+            np.array([2500.0, np.nan]),
+            resolution_rpm=10.0,
+            reference_cam_rpm=2000.0,
+            ax=ax,
+        ),
     ),
 }
 

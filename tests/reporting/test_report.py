@@ -1,27 +1,82 @@
-"""End to end on the bundled dataset (tiny budgets): fit, sample, report; then check the report.
+"""End to end on the bundled dataset (tiny budgets): fit, sample, report; then check the report
+as a reader gets it.
 
-The HTML is parsed and every section and figure must be there with an embedded image; every PDF
-page is rendered to pixels and must have content.
+The HTML is parsed: the verdict comes first, then every section and figure with an embedded,
+uncropped image. The PDF is read as a reader's tools read it: its text (the parameter table's
+numbers against the posterior and fit files, the font size of every character), and every page
+rendered to pixels (nothing outside the text area).
 """
 
 from __future__ import annotations
 
+import base64
+import ctypes
+import io
 import json
+import re
+from dataclasses import replace
 from html.parser import HTMLParser
 
+import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 import pytest
 
 from valveid.cli import main
+from valveid.identification.report_data import (
+    ChannelAdequacy,
+    HeldOutCoverage,
+    build_report_data,
+)
 from valveid.pipeline import run_demo
-from valveid.reporting.report import SECTION_IDS
+from valveid.reporting import report as report_module
+from valveid.reporting.html import render_html
+from valveid.reporting.report import (
+    MANIFEST,
+    SECTION_IDS,
+    render_document,
+    report_is_complete,
+    write_report,
+)
+
+pdfium = pytest.importorskip("pypdfium2")
+MM = 72 / 25.4  # PDF points per millimetre
 
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo")
     return run_demo(out, quick=True)
+
+
+@pytest.fixture(scope="module")
+def data(demo):
+    """Report data of the demo's posterior, on small budgets (as the demo's own report)."""
+    return build_report_data(
+        demo["posterior"],
+        n_draws=12,
+        sweep_draws=4,
+        sweep_speeds_cam_rpm=np.array([2500.0, 3500.0]),
+    )
+
+
+@pytest.fixture(scope="module")
+def document(data):
+    doc = render_document(data)
+    yield doc
+    for f in doc.figures:
+        plt.close(f.figure)
+
+
+@pytest.fixture(scope="module")
+def pdf(demo):
+    document = pdfium.PdfDocument(str(demo["pdf"]))
+    yield document
+    document.close()
+
+
+def _page_text(page) -> str:
+    return page.get_textpage().get_text_range()
 
 
 class _Collect(HTMLParser):
@@ -31,7 +86,6 @@ class _Collect(HTMLParser):
         self.figures: list[str] = []
         self.images: list[str] = []
         self.headings = 0
-        self._in_h2 = False
 
     def handle_starttag(self, tag, attrs):
         a = dict(attrs)
@@ -45,18 +99,27 @@ class _Collect(HTMLParser):
             self.headings += 1
 
 
-def test_html_has_every_section_and_figure(demo):
+def _parsed(path) -> _Collect:
     parser = _Collect()
-    parser.feed(demo["html"].read_text(encoding="utf-8"))
-    assert parser.sections == list(SECTION_IDS)
-    assert parser.headings == len(SECTION_IDS)
+    parser.feed(path.read_text(encoding="utf-8"))
+    return parser
+
+
+def test_html_has_the_verdict_then_every_section_and_figure(demo):
+    parser = _parsed(demo["html"])
+    assert parser.sections == ["verdict", *SECTION_IDS]
+    assert parser.headings == len(SECTION_IDS) + 2  # the verdict and the contents
     expected = {
         "fig-correlation",
         "fig-corner",
+        "fig-corner-nuisance",
         "fig-traces",
         "fig-kinematics",
         "fig-forces",
-        "fig-derived",
+        "fig-derived-peak_valve_lift_mm",
+        "fig-derived-seating_velocity_m_s",
+        "fig-derived-min_force_cam_lift_N",
+        "fig-derived-max_tappet_disp_mm",
         "fig-sweep",
         "fig-record-0",
         "fig-record-1",
@@ -73,18 +136,228 @@ def test_html_has_every_section_and_figure(demo):
     assert "http://" not in text and "https://" not in text
 
 
-def test_every_pdf_page_has_content(demo):
-    pdfium = pytest.importorskip("pypdfium2")
-    pdf = pdfium.PdfDocument(str(demo["pdf"]))
-    parser = _Collect()
-    parser.feed(demo["html"].read_text(encoding="utf-8"))
-    assert len(pdf) >= len(parser.figures) + 1
+def test_every_figure_is_whole_with_a_white_margin(demo):
+    """bbox_inches="tight" keeps every label: no ink on the image's outer pixels (the corner
+    plot used to be cut at the right)."""
+    from PIL import Image
+
+    for src in _parsed(demo["html"]).images:
+        png = base64.b64decode(src.split(",", 1)[1])
+        pixels = np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=float)
+        frame = np.concatenate([pixels[:2].ravel(), pixels[-2:].ravel()])
+        frame = np.concatenate([frame, pixels[:, :2].ravel(), pixels[:, -2:].ravel()])
+        assert frame.min() > 240, "a figure's ink reaches the edge of its image (cropped)"
+
+
+def test_verdict_first_in_both_with_not_assessed_where_absent(demo, pdf):
+    summary = json.loads(demo["summary"].read_text())
+    speeds = np.array([v for v in summary["no_follow_cam_rpm"] if v is not None])
+    median = f"{np.median(speeds):.0f} camshaft rpm"
+    html = demo["html"].read_text(encoding="utf-8")
+    verdict = html[html.index('id="verdict"') : html.index('id="summary"')]
+    first = _page_text(pdf[0])
+    for text in (verdict, first):
+        assert "Verdict" in text
+        assert median in text
+        assert "margin to 2400 camshaft rpm (the highest measured speed)" in " ".join(text.split())
+        assert "bisected to 10 rpm" in text
+        for label in ("Model adequacy", "Held-out records"):
+            after = text[text.index(label) :]
+            assert "not assessed" in after[:200], label
+    assert html.index('id="verdict"') < html.index('id="summary"')
+
+
+def test_pdf_parameter_table_holds_the_posterior_and_fit_numbers(demo, pdf):
+    """The numbers read off the PDF's text are the posterior file's quantiles and the fit
+    file's values, each formatted to 4 significant digits."""
+    from valveid.identification.posterior import Posterior
+
+    post = Posterior.load(demo["posterior"])
+    fit = json.loads(demo["fit"].read_text())
+    pages = [_page_text(pdf[i]) for i in range(len(pdf))]
+    table = " ".join(p for p in pages if "parameter table" in p)
+    assert table, "no page carries the parameter table"
+    tokens = set(table.split())
+    quantiles = np.quantile(post.samples, [0.05, 0.5, 0.95], axis=0)
+    for j, name in enumerate(post.names):
+        assert name in tokens
+        expected = [f"{q:.4g}" for q in quantiles[:, j]]
+        expected += [f"{fit['parameters'][name][k]:.4g}" for k in ("value", "stderr")]
+        missing = [e for e in expected if e not in tokens]
+        assert not missing, f"{name}: {missing} not in the PDF's parameter table"
+
+
+def test_pdf_text_is_at_least_8_pt(pdf):
+    """Every character of the PDF (tables, captions, page numbers) is set at 8 pt or more at
+    print size: the font size times the scale of its text matrix."""
+    import pypdfium2.raw as raw
+
+    smallest = np.inf
     for i in range(len(pdf)):
-        pixels = np.asarray(pdf[i].render(scale=0.5).to_pil().convert("L"), dtype=float)
-        ink = np.mean(pixels < 200)
-        text = pdf[i].get_textpage().get_text_range().strip()
-        assert ink > 0.0005, f"page {i + 1} looks blank ({ink:.4f} of pixels inked)"
-        assert len(text) >= 20 or ink > 0.01, f"page {i + 1} has neither text nor a figure"
+        page = pdf[i].get_textpage()
+        for k in range(page.count_chars()):
+            if chr(raw.FPDFText_GetUnicode(page.raw, k)).isspace():
+                continue
+            m = raw.FS_MATRIX()
+            assert raw.FPDFText_GetMatrix(page.raw, k, ctypes.byref(m))
+            size = raw.FPDFText_GetFontSize(page.raw, k) * np.sqrt(abs(m.a * m.d - m.b * m.c))
+            smallest = min(smallest, size)
+    assert 8.0 - 1e-3 <= smallest < 20.0  # font sizes are stored as 32-bit floats
+
+
+def test_no_ink_outside_the_text_area_of_any_page(pdf):
+    """Figures and tables stay inside the text column: nothing in the 16 mm side margins or
+    near the top and bottom edges (page numbers sit 5 mm or more inside)."""
+    assert len(pdf) >= 8
+    for i in range(len(pdf)):
+        pixels = np.asarray(pdf[i].render(scale=1).to_pil().convert("L"), dtype=float)
+        ink = pixels < 200
+        side = int(14 * MM)
+        edge = int(5 * MM)
+        assert not ink[:, :side].any() and not ink[:, -side:].any(), f"page {i + 1}: side margin"
+        assert not ink[:edge].any() and not ink[-edge:].any(), f"page {i + 1}: top or bottom"
+        assert ink.mean() > 0.0005, f"page {i + 1} looks blank"
+
+
+def test_pdf_is_typeset_text_with_page_numbers_and_captions(pdf):
+    pages = [_page_text(pdf[i]) for i in range(len(pdf))]
+    for i, text in enumerate(pages):
+        assert f"page {i + 1} of {len(pdf)}" in text
+    every = "\n".join(pages)
+    assert re.search(r"Figure 1\. record and model", every)
+    assert "Table 1. identified parameters" in every
+    assert "Contents" in pages[0]
+
+
+def test_every_figure_prints_at_its_own_size_with_8_pt_text(document):
+    """No figure is wider than the printed text (so the PDF does not shrink it) and none of its
+    text is smaller than 8 pt."""
+    from valveid.reporting.figures import WIDTH_IN
+
+    for f in document.figures:
+        assert f.figure.get_size_inches()[0] <= WIDTH_IN + 1e-9, f.id
+        sizes = [
+            t.get_fontsize()
+            for t in f.figure.findobj(plt.Text)
+            if t.get_visible() and t.get_text().strip()
+        ]
+        assert sizes and min(sizes) >= 8.0, f.id
+
+
+def _boxes(fig, texts):
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    return [t.get_window_extent(renderer) for t in texts]
+
+
+def test_corner_and_trace_labels_do_not_overlap(document):
+    figs = {f.id: f.figure for f in document.figures}
+    corner = figs["fig-corner"]
+    labels = [a.xaxis.label for a in corner.axes if a.xaxis.label.get_text()]
+    labels += [a.yaxis.label for a in corner.axes if a.yaxis.label.get_text()]
+    assert len(labels) == 2 * 5 - 1  # 5 physical parameters: the bottom row, the left column
+    assert all(t.get_fontsize() >= 9 for t in labels)
+    traces = figs["fig-traces"]
+    names = [t for a in traces.axes for t in a.texts]
+    assert len(names) == 8
+    for fig, texts in ((corner, labels), (traces, names)):
+        boxes = _boxes(fig, texts)
+        for i, a in enumerate(boxes):
+            for b in boxes[i + 1 :]:
+                assert not a.overlaps(b), "two labels overlap"
+
+
+def test_derived_quantities_are_small_multiples_on_their_own_scales(document, data):
+    """One figure per quantity, one panel per speed; in each panel the distribution spans a
+    good part of the axis instead of being one spike on an axis shared by every speed."""
+    figs = {f.id: f.figure for f in document.figures}
+    for quantity in ("seating_velocity_m_s", "min_force_cam_lift_N"):
+        fig = figs[f"fig-derived-{quantity}"]
+        assert len(fig.axes) == len(data.predictions)
+        for a, (speed, pred) in zip(fig.axes, data.predictions.items(), strict=True):
+            assert f"{speed:.0f} camshaft rpm" == a.get_title()
+            values = pred.derived[quantity].astype(float)
+            lo, hi = a.get_xlim()
+            assert (values.max() - values.min()) > 0.4 * (hi - lo), (quantity, speed)
+
+
+def test_optional_verdict_fields_render_when_present(data):
+    adequacy = (
+        ChannelAdequacy(
+            "rec_1600.csv", 1600.0, "valve_lift_mm", 0.0031, 0.0030, "base circle", True
+        ),
+        ChannelAdequacy(
+            "rec_2400.csv",
+            2400.0,
+            "tappet_disp_mm",
+            0.0014,
+            0.0010,
+            "base circle",
+            False,
+            "-40 to 10 deg: residuals follow the spring surge",
+        ),
+    )
+    held = (HeldOutCoverage("rec_3000.csv", 3000.0, 0.9, 0.87),)
+    doc = render_document(replace(data, adequacy=adequacy, held_out=held))
+    try:
+        findings = {f.label: f for f in doc.verdict.findings}
+        assert findings["Model adequacy"].status == "warning"
+        assert "rec_2400.csv (2400 camshaft rpm) tappet_disp_mm" in findings["Model adequacy"].text
+        assert "spring surge" in findings["Model adequacy"].text
+        assert findings["Held-out records"].status == "good"
+        assert "87 % of points inside the 90 % band" in findings["Held-out records"].text
+        html = render_html(doc)
+        assert "not assessed" not in html[: html.index('id="summary"')]
+        assert {"table-adequacy", "table-held-out"} <= set(re.findall(r'id="(table-[^"]+)"', html))
+    finally:
+        for f in doc.figures:
+            plt.close(f.figure)
+
+
+def test_names_from_the_inputs_are_escaped_in_figures_and_html(data):
+    """A record named like mathtext or markup is shown as it is, in figures and in the page."""
+    name = r"$\frac{$<b>.csv"
+    records = [replace(r, label=name) for r in data.records]
+    doc = render_document(replace(data, records=records))
+    try:
+        html = render_html(doc)  # draws every figure: bad mathtext would raise here
+    finally:
+        for f in doc.figures:
+            plt.close(f.figure)
+    assert r"$\frac{$&lt;b&gt;.csv" in html
+    assert "<b>.csv" not in html
+
+
+def test_an_interrupted_write_leaves_the_report_marked_incomplete(data, tmp_path, monkeypatch):
+    # the rendering is tested above; here only the order of the writes matters
+    monkeypatch.setattr(report_module, "render_html", lambda doc: "<html></html>")
+    monkeypatch.setattr(report_module, "render_pdf", lambda doc: b"%PDF-1.7")
+    original = report_module.atomic_write_bytes
+    written = []
+
+    def stop_after_the_first(path, blob):
+        if written:
+            raise KeyboardInterrupt
+        written.append(path)
+        original(path, blob)
+
+    monkeypatch.setattr(report_module, "atomic_write_bytes", stop_after_the_first)
+    with pytest.raises(KeyboardInterrupt):
+        write_report(data, tmp_path)
+    assert written and written[0].exists()
+    assert json.loads((tmp_path / MANIFEST).read_text())["complete"] is False
+    assert not report_is_complete(tmp_path)
+    monkeypatch.setattr(report_module, "atomic_write_bytes", original)
+    paths = write_report(data, tmp_path)
+    assert report_is_complete(tmp_path)
+    paths["summary"].write_text("{}")
+    assert not report_is_complete(tmp_path), "a file changed after the manifest must show"
+
+
+def test_demo_folder_is_complete_and_self_contained(demo):
+    out = demo["html"].parent
+    assert report_is_complete(out)
+    assert sorted(p.name for p in (out / "records").iterdir()) == ["rec_1600.csv", "rec_2400.csv"]
 
 
 def test_summary_and_fit_outputs(demo):
@@ -96,6 +369,9 @@ def test_summary_and_fit_outputs(demo):
     for p in summary["posterior"]["parameters"].values():
         assert p["q05"] <= p["median"] <= p["q95"]
     assert summary["provenance"]["inputs_sha256"]
+    nf = summary["no_follow"]
+    assert nf["resolution_rpm"] == 10.0 and nf["draws"] == len(summary["no_follow_cam_rpm"])
+    assert nf["margin_rpm"]["median"] == pytest.approx(nf["median"] - nf["reference_cam_rpm"])
 
 
 def test_cli_summary_and_predict(demo, tmp_path, capsys):

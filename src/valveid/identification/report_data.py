@@ -5,6 +5,13 @@ rebuilds the problem from the fit stored with the chain, re-simulates posterior 
 measured speed (bands, derived quantities) and over a speed sweep (no-follow margin), and
 collects provenance. Records are shown corrected by the posterior-median sensor offset and
 phase, so that they sit on the valve train's own model.
+
+The report opens with a verdict: the identified parameters with their intervals and
+identifiability (:attr:`ReportData.parameter_table`), the model's adequacy
+(:attr:`ReportData.adequacy`), the coverage of held-out records (:attr:`ReportData.held_out`)
+and the no-follow speed with its margin to a stated speed (:class:`NoFollow`). The fields that
+the identification does not compute yet are optional: ``None`` means "not assessed", and the
+report says so.
 """
 
 from __future__ import annotations
@@ -41,8 +48,171 @@ class RecordView:
 
 
 @dataclass(frozen=True)
+class NoFollow:
+    """The no-follow (jump) camshaft speed over the posterior draws of the report's sweep.
+
+    Attributes
+    ----------
+    draws : numpy.ndarray
+        Per draw, the lowest camshaft speed found to jump, rev/min, refined by bisection
+        (:func:`~valveid.identification.predict.predict_sweep`); NaN where the draw follows the
+        cam up to the highest speed of the sweep.
+    sweep_cam_rpm : tuple of float
+        Lowest and highest camshaft speed of the sweep.
+    resolution_rpm : float
+        Bisection resolution: a draw's jump begins up to this far below its value.
+    median, q05, q95 : float or None
+        Median and 90 % interval of the no-follow speed; None where no draw jumps inside the
+        sweep.
+    method : str
+        How ``median``, ``q05`` and ``q95`` were computed, as the report states it.
+    reference_cam_rpm : float
+        The stated camshaft speed that the margin is taken to.
+    reference : str
+        What that speed is, e.g. "the highest measured speed".
+    """
+
+    draws: np.ndarray
+    sweep_cam_rpm: tuple[float, float]
+    resolution_rpm: float
+    median: float | None
+    q05: float | None
+    q95: float | None
+    method: str
+    reference_cam_rpm: float
+    reference: str
+
+    @property
+    def n_draws(self) -> int:
+        """Draws in the sweep."""
+        return int(self.draws.size)
+
+    @property
+    def n_above_sweep(self) -> int:
+        """Draws that follow the cam up to the highest sweep speed (their speed is above it)."""
+        return int(np.sum(~np.isfinite(self.draws)))
+
+    @property
+    def n_at_lowest_speed(self) -> int:
+        """Draws that jump already at the lowest sweep speed (their speed is at or below it)."""
+        return int(np.sum(self.draws <= self.sweep_cam_rpm[0]))
+
+    @property
+    def margin(self) -> tuple[float, float, float] | None:
+        """Median, 5 % and 95 % quantiles of the no-follow speed minus the reference speed,
+        rev/min; None where no draw jumps inside the sweep."""
+        if self.median is None:
+            return None
+        ref = self.reference_cam_rpm
+        return self.median - ref, self.q05 - ref, self.q95 - ref
+
+
+def no_follow_summary(
+    draws: np.ndarray,
+    sweep_cam_rpm: tuple[float, float],
+    resolution_rpm: float,
+    reference_cam_rpm: float,
+    reference: str,
+) -> NoFollow:
+    """:class:`NoFollow` from each draw's no-follow speed: quantiles of the draws that jump
+    inside the sweep."""
+    draws = np.asarray(draws, dtype=float)
+    finite = draws[np.isfinite(draws)]
+    quantiles = np.quantile(finite, [0.5, 0.05, 0.95]) if finite.size else [None] * 3
+    median, q05, q95 = (None if q is None else float(q) for q in quantiles)
+    return NoFollow(
+        draws=draws,
+        sweep_cam_rpm=(float(sweep_cam_rpm[0]), float(sweep_cam_rpm[1])),
+        resolution_rpm=float(resolution_rpm),
+        median=median,
+        q05=q05,
+        q95=q95,
+        method="quantiles of the draws that jump inside the sweep (draws above it left out)",
+        reference_cam_rpm=float(reference_cam_rpm),
+        reference=reference,
+    )
+
+
+@dataclass(frozen=True)
+class ChannelAdequacy:
+    """Whether the model fits one channel of one record: residuals against the noise.
+
+    Attributes
+    ----------
+    record : str
+        The record's label (its file name).
+    cam_rpm : float
+        Its camshaft speed, rev/min.
+    channel : str
+        The channel, e.g. ``"tappet_disp_mm"``.
+    residual_rms : float
+        RMS of the residuals, in the channel's unit.
+    noise : float or None
+        An independent estimate of the channel's noise in the same unit (None: none).
+    noise_source : str
+        Where that estimate comes from, e.g. "base circle" or "cycle-to-cycle spread".
+    adequate : bool
+        The diagnostics' verdict.
+    misfit : str
+        Where the model misfits (cam-angle range, what the residuals show); empty when adequate.
+    """
+
+    record: str
+    cam_rpm: float
+    channel: str
+    residual_rms: float
+    noise: float | None
+    noise_source: str
+    adequate: bool
+    misfit: str = ""
+
+
+@dataclass(frozen=True)
+class HeldOutCoverage:
+    """How well a record left out of the fit falls inside the predictive band.
+
+    Attributes
+    ----------
+    record : str
+        The held-out record's label (its file name).
+    cam_rpm : float
+        Its camshaft speed, rev/min.
+    level : float
+        Nominal level of the band, e.g. 0.9.
+    coverage : float
+        Fraction of the record's points inside the band.
+    channel : str or None
+        The channel; None: all channels together.
+    """
+
+    record: str
+    cam_rpm: float
+    level: float
+    coverage: float
+    channel: str | None = None
+
+
+@dataclass(frozen=True)
 class ReportData:
-    """Computed content of an identification report."""
+    """Computed content of an identification report.
+
+    ``adequacy``, ``held_out`` and ``model_selection`` are optional: ``None`` means the
+    identification did not assess them, and the report says "not assessed".
+
+    Attributes
+    ----------
+    parameter_table : pandas.DataFrame
+        Per free parameter: least-squares value and standard error, posterior median and 90 %
+        interval (``q05``, ``q95``), prior, identifiability verdict, ESS and R-hat.
+    no_follow : NoFollow
+        The no-follow speed over the sweep's draws, with its margin to a stated speed.
+    adequacy : tuple of ChannelAdequacy, optional
+        Per record and channel; None: not assessed.
+    held_out : tuple of HeldOutCoverage, optional
+        Per held-out record (and channel); None: no record was held out.
+    model_selection : pandas.DataFrame, optional
+        One row per candidate model (name, criteria, whether chosen); None: one model fitted.
+    """
 
     title: str
     fit: dict
@@ -55,11 +225,14 @@ class ReportData:
     kinematics: pd.DataFrame
     predictions: dict[float, Prediction]
     sweep: pd.DataFrame
-    no_follow: np.ndarray
+    no_follow: NoFollow
     parameter_table: pd.DataFrame
     diagnostics_table: pd.DataFrame
     provenance: dict = field(default_factory=dict)
     synthetic: bool = True
+    adequacy: tuple[ChannelAdequacy, ...] | None = None
+    held_out: tuple[HeldOutCoverage, ...] | None = None
+    model_selection: pd.DataFrame | None = None
 
 
 def _relative(path: str | Path, base: Path) -> str:
@@ -78,6 +251,16 @@ def _prior_text(prior: dict | None, bounds) -> str:
     return f"{prior['dist']}({args}) in [{bounds[0]:.4g}, {bounds[1]:.4g}]"
 
 
+def _nuisance_unit(name: str) -> str:
+    """Unit of a nuisance term: phases in cam degrees, offsets in their channel's unit."""
+    if name.startswith("phase"):
+        return "deg"
+    for suffix, unit in (("_mm", "mm"), ("_m_s", "m/s")):
+        if suffix + "_" in name or name.endswith(suffix):
+            return unit
+    return "1"
+
+
 def _parameter_table(fit: dict, summary: dict, problem_dict: dict) -> pd.DataFrame:
     rows = []
     verdicts = fit.get("identifiability", {})
@@ -89,7 +272,8 @@ def _parameter_table(fit: dict, summary: dict, problem_dict: dict) -> pd.DataFra
         rows.append(
             {
                 "parameter": name,
-                "unit": REGISTRY[name].unit if name in REGISTRY else "nuisance",
+                "unit": REGISTRY[name].unit if name in REGISTRY else _nuisance_unit(name),
+                "nuisance": name not in REGISTRY,
                 "least_squares": ls.get("value", np.nan),
                 "stderr": ls.get("stderr", np.nan),
                 "posterior_median": post["median"],
@@ -112,6 +296,7 @@ def build_report_data(
     n_draws: int = defaults.REPORT_DRAWS,
     sweep_speeds_cam_rpm: np.ndarray | None = None,
     sweep_draws: int = defaults.REPORT_SWEEP_DRAWS,
+    reference_cam_rpm: float | None = None,
     rng: int | np.random.Generator | None = defaults.SEED,
     progress: Callable[[str], None] | None = None,
 ) -> ReportData:
@@ -128,6 +313,9 @@ def build_report_data(
         times the highest, in 250 rpm steps.
     sweep_draws : int
         Draws used for the sweep (each needs a bisection).
+    reference_cam_rpm : float, optional
+        The camshaft speed the no-follow margin is taken to (e.g. the rated speed); default the
+        highest measured speed.
     rng : int, numpy.random.Generator or None
         Seed of the draw selection and of the with-noise bands (an int is recorded in the
         provenance).
@@ -175,11 +363,19 @@ def build_report_data(
         sweep_speeds_cam_rpm = np.arange(
             250.0 * np.floor(speeds[0] / 500.0), 1.4 * speeds[-1] + 1.0, 250.0
         )[1:]
-    sweep, no_follow = predict_sweep(
-        vt, names, draws[:sweep_draws], sweep_speeds_cam_rpm, fixed=fixed
+    resolution = defaults.RESOLUTION_RPM
+    sweep, no_follow_draws = predict_sweep(
+        vt, names, draws[:sweep_draws], sweep_speeds_cam_rpm, fixed=fixed, resolution_rpm=resolution
     )
     if progress:
         progress("speed sweep")
+    no_follow = no_follow_summary(
+        no_follow_draws,
+        (float(np.min(sweep_speeds_cam_rpm)), float(np.max(sweep_speeds_cam_rpm))),
+        resolution,
+        speeds[-1] if reference_cam_rpm is None else reference_cam_rpm,
+        "the highest measured speed" if reference_cam_rpm is None else "the stated speed",
+    )
     summary = post.to_dict()
     diagnostics = pd.DataFrame(
         {

@@ -1,4 +1,11 @@
-"""``valveid demo``: fit, sample and report the bundled synthetic rig dataset."""
+"""``valveid demo``: fit, sample and report the bundled synthetic rig dataset.
+
+The demo writes into a folder of its own, ``./valveid-demo/`` by default: a copy of the
+records it fits (``records/``, so that the folder is whole when moved), ``fit.json``,
+``posterior.h5`` and the report. It never writes inside the installed package, and it refuses
+a folder that holds files of something else. The published example, ``reports/demo/`` in the
+source tree, is this folder made by ``valveid demo -o reports/demo`` from the repository root.
+"""
 
 from __future__ import annotations
 
@@ -10,11 +17,20 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from valveid import datasets
+from valveid import datasets, defaults
+from valveid.errors import ConfigError
+from valveid.io.atomic import atomic_write_bytes
 from valveid.pipeline.steps import build_problem, fit, report, sample
 from valveid.valvetrain import Valvetrain
 
-__all__ = ["DEMO_DATASET", "DEMO_FREE", "DEMO_MAX_STEPS", "demo_dataset_dir", "run_demo"]
+__all__ = [
+    "DEMO_DATASET",
+    "DEMO_FREE",
+    "DEMO_MAX_STEPS",
+    "DEMO_OUTPUT",
+    "demo_dataset_dir",
+    "run_demo",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -24,11 +40,36 @@ DEMO_FREE = ("alpha", "beta", "c_cam", "c_tappet", "c_valve")
 #: past runs: README.md); ``valveid sample --resume --max-steps N`` continues a chain that hit
 #: the limit.
 DEMO_MAX_STEPS = 12000
+#: Default folder of ``valveid demo``, relative to the current directory.
+DEMO_OUTPUT = Path(defaults.DEMO_OUTPUT)
 
 
 def demo_dataset_dir() -> Path:
     """The folder of the demo's records inside the installed package (:mod:`valveid.datasets`)."""
     return datasets.path(DEMO_DATASET)
+
+
+def _check_output(out: Path) -> None:
+    """Refuse an output folder inside the installed package, or one holding other files."""
+    from valveid.reporting.report import MANIFEST, REPORT_FILES
+
+    ours = {"records", "fit.json", "fit.json.starts.jsonl", "posterior.h5", MANIFEST, *REPORT_FILES}
+    package = Path(datasets.__file__).resolve().parents[1]
+    where = out.resolve()
+    if where == package or package in where.parents:
+        raise ConfigError(
+            f"demo output {out} is inside the installed valveid package ({package}); "
+            "choose a folder of your own with -o"
+        )
+    if out.is_dir():
+        others = sorted(p.name for p in out.iterdir() if p.name not in ours)
+        if others:
+            raise ConfigError(
+                f"demo output {out} holds files the demo did not write ({', '.join(others[:3])}"
+                f"{', ...' if len(others) > 3 else ''}); choose an empty or new folder with -o"
+            )
+    elif out.exists():
+        raise ConfigError(f"demo output {out} exists and is not a folder")
 
 
 def run_demo(
@@ -43,7 +84,8 @@ def run_demo(
     Parameters
     ----------
     out_dir : path
-        Gets ``fit.json``, ``posterior.h5`` and the report; created if missing.
+        Gets ``records/``, ``fit.json``, ``posterior.h5`` and the report; created if
+        missing (:data:`DEMO_OUTPUT` is the command's default).
     quick : bool
         Shrink every budget (a smoke test); the full demo takes a few minutes.
     progress : bool
@@ -54,18 +96,28 @@ def run_demo(
     Returns
     -------
     dict of str to pathlib.Path
-        ``fit``, ``posterior``, ``html``, ``pdf`` and ``summary``.
+        ``fit``, ``posterior``, ``html``, ``pdf``, ``summary`` and ``manifest``.
+
+    Raises
+    ------
+    ConfigError
+        If ``out_dir`` is inside the installed package, or holds files the demo did not write.
     """
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    data = demo_dataset_dir()
-    records = sorted(data.glob("rec_*.csv"))[1:]  # 1600, 2400, 3000 camshaft rpm
+    _check_output(out)
+    say(f"writing the demo into {out.resolve()}")
+    (out / "records").mkdir(parents=True, exist_ok=True)
+    bundled = datasets.records(DEMO_DATASET)[1:]  # 1600, 2400, 3000 camshaft rpm
     if quick:
-        records = records[:2]
+        bundled = bundled[:2]
+    records = []
+    for source in bundled:
+        records.append(out / "records" / source.name)
+        atomic_write_bytes(records[-1], source.read_bytes())
     nuisance = {"phase": True, "offset": True, "shared": True}
     vt = Valvetrain.default()
     problem = build_problem(records, vt, free=DEMO_FREE, nuisance=nuisance)
-    say(f"fitting {len(records)} records from {data} ({', '.join(problem.names)})")
+    say(f"fitting {len(records)} records of {DEMO_DATASET} ({', '.join(problem.names)})")
     fit_path = out / "fit.json"
     result = fit(
         records,
@@ -108,8 +160,8 @@ def run_demo(
     paths = report(
         post_path,
         out,
-        draws=12 if quick else 64,
-        sweep_draws=4 if quick else 24,
+        draws=12 if quick else defaults.REPORT_DRAWS,
+        sweep_draws=4 if quick else defaults.REPORT_SWEEP_DRAWS,
         rng=1,
         sweep_speeds_cam_rpm=np.array([2500.0, 3500.0]) if quick else None,
         progress=step,

@@ -234,11 +234,12 @@ def report(
     draws: int = defaults.REPORT_DRAWS,
     sweep_draws: int = defaults.REPORT_SWEEP_DRAWS,
     sweep_speeds_cam_rpm: np.ndarray | None = None,
+    reference_cam_rpm: float | None = None,
     rng: int | np.random.Generator | None = defaults.SEED,
     progress: Callable[[str], None] | None = None,
 ) -> dict[str, Path]:
     """The identification report of a posterior: ``report.html``, ``report.pdf``,
-    ``summary.json`` in ``out_dir`` (like ``valveid report``).
+    ``summary.json`` (and their manifest) in ``out_dir`` (like ``valveid report``).
 
     Parameters
     ----------
@@ -246,13 +247,14 @@ def report(
         The MCMC checkpoint.
     out_dir : path
         Created if missing.
-    draws, sweep_draws, sweep_speeds_cam_rpm, rng, progress
+    draws, sweep_draws, sweep_speeds_cam_rpm, reference_cam_rpm, rng, progress
         As :func:`valveid.identification.report_data.build_report_data`.
 
     Returns
     -------
     dict of str to pathlib.Path
-        ``html``, ``pdf`` and ``summary``.
+        ``html``, ``pdf``, ``summary`` and ``manifest``
+        (:func:`valveid.reporting.report.write_report`).
     """
     from valveid.identification.report_data import build_report_data
     from valveid.reporting.report import write_report
@@ -262,6 +264,7 @@ def report(
         n_draws=draws,
         sweep_draws=sweep_draws,
         sweep_speeds_cam_rpm=sweep_speeds_cam_rpm,
+        reference_cam_rpm=reference_cam_rpm,
         rng=rng,
         progress=progress,
     )

@@ -1,0 +1,186 @@
+"""The verdict the report opens with: what was identified and how well, whether the model fits
+the records, how it predicts records it was not fitted to, and the no-follow margin.
+
+It renders computed report data (:class:`~valveid.identification.report_data.ReportData`) as
+findings of one line each, with a status that the page marks:
+
+* identified parameters: "good" when every physical parameter is identifiable;
+* sampling: "good" when the chain converged;
+* model adequacy, per record and channel: "good" when every channel is adequate; "not
+  assessed" when the identification gives no diagnostics;
+* held-out records: "good" when the coverage of every held-out record is within 10 points
+  below the band's level or above it; "not assessed" when no record was held out;
+* no-follow speed: "good" when the 5 % quantile of the margin to the stated speed is positive.
+"""
+
+from __future__ import annotations
+
+import pandas as pd
+
+from valveid.identification.report_data import NoFollow, ReportData
+from valveid.reporting.document import Finding, Table, Verdict
+
+#: Identifiability verdicts (valveid.identification.identifiability) that are not "identifiable".
+WEAK = ("poorly identified", "not identifiable")
+
+
+def _join(names: list[str]) -> str:
+    return ", ".join(names)
+
+
+def _identified(table: pd.DataFrame) -> Finding:
+    verdicts = table.set_index("parameter")["identifiability"]
+    physical = table.loc[~table["nuisance"], "parameter"].tolist()
+    if (verdicts == "n/a").all():
+        return Finding(
+            "Identified parameters",
+            f"{_join(physical)}; identifiability was not assessed (no Fisher information or "
+            "profiles in the fit).",
+            "not assessed",
+        )
+    parts = []
+    good = [n for n in verdicts.index if verdicts[n] == "identifiable"]
+    if good:
+        parts.append(f"identified: {_join(good)}")
+    for what in WEAK:
+        names = [n for n in verdicts.index if verdicts[n] == what]
+        if names:
+            parts.append(f"{what}: {_join(names)}")
+    weak_physical = [n for n in physical if verdicts[n] in WEAK]
+    text = "; ".join(parts) + "."
+    if weak_physical:
+        text += (
+            " The records hardly constrain the weak ones: their intervals show the prior box "
+            "more than the data."
+        )
+    return Finding("Identified parameters", text, "warning" if weak_physical else "good")
+
+
+def _sampling(data: ReportData) -> Finding:
+    mcmc = data.provenance["mcmc"]
+    table = data.diagnostics_table
+    text = (
+        f"{'converged' if mcmc['converged'] else 'NOT converged'} after {mcmc['steps']} steps of "
+        f"{mcmc['walkers']} walkers (R-hat at most {table['rhat'].max():.4g}, effective sample "
+        f"size at least {table['ess'].min():.0f})"
+    )
+    text += "." if mcmc["converged"] else f": {mcmc['message']}."
+    return Finding("Sampling", text, "good" if mcmc["converged"] else "warning")
+
+
+def _adequacy(data: ReportData) -> Finding:
+    if data.adequacy is None:
+        return Finding(
+            "Model adequacy",
+            "not assessed: the identification gives no adequacy diagnostics (residuals against "
+            "an independent noise estimate); the residuals are shown per record below.",
+            "not assessed",
+        )
+    bad = [a for a in data.adequacy if not a.adequate]
+    if not bad:
+        return Finding(
+            "Model adequacy",
+            f"the model fits all {len(data.adequacy)} record channels within their noise.",
+            "good",
+        )
+    misfits = "; ".join(
+        f"{a.record} ({a.cam_rpm:.0f} camshaft rpm) {a.channel}"
+        + (f": {a.misfit}" if a.misfit else "")
+        for a in bad
+    )
+    return Finding(
+        "Model adequacy",
+        f"misfit in {len(bad)} of {len(data.adequacy)} record channels: {misfits}.",
+        "warning",
+    )
+
+
+def _held_out(data: ReportData) -> Finding:
+    if data.held_out is None:
+        return Finding(
+            "Held-out records",
+            "not assessed: every record was used in the fit, none was held out to test the "
+            "predictions.",
+            "not assessed",
+        )
+    parts = [
+        f"{h.record} ({h.cam_rpm:.0f} camshaft rpm{', ' + h.channel if h.channel else ''}): "
+        f"{100 * h.coverage:.0f} % of points inside the {100 * h.level:.0f} % band"
+        for h in data.held_out
+    ]
+    low = any(h.coverage < h.level - 0.10 for h in data.held_out)
+    return Finding("Held-out records", "; ".join(parts) + ".", "warning" if low else "good")
+
+
+def no_follow_text(nf: NoFollow) -> str:
+    """The no-follow speed, its interval and its margin to the stated speed, in one sentence
+    or two; also the draws, the bisection's resolution and the draws outside the sweep."""
+    ref = nf.reference_cam_rpm
+    top = nf.sweep_cam_rpm[1]
+    where = f"{ref:.0f} camshaft rpm ({nf.reference})"
+    if nf.median is None:
+        return (
+            f"above {top:.0f} camshaft rpm ({2 * top:.0f} engine rpm): none of "
+            f"{nf.n_draws} draws jumps within the sweep; margin to {where} more than "
+            f"{top - ref:+.0f} rpm."
+        )
+    margin, m05, m95 = nf.margin
+    interval = f"90 % interval {nf.q05:.0f}–{nf.q95:.0f} rpm"
+    if nf.q95 - nf.q05 < nf.resolution_rpm:
+        interval += f" (narrower than the bisection's resolution, {nf.resolution_rpm:.0f} rpm)"
+    text = (
+        f"{nf.median:.0f} camshaft rpm ({2 * nf.median:.0f} engine rpm), {interval}; "
+        f"margin to {where}: {margin:+.0f} rpm ({100 * margin / ref:+.0f} %), 90 % interval "
+        f"{m05:+.0f} to {m95:+.0f} rpm. From {nf.n_draws} posterior draws, each bisected to "
+        f"{nf.resolution_rpm:.0f} rpm"
+    )
+    notes = []
+    if nf.n_above_sweep:
+        notes.append(
+            f"{nf.n_above_sweep} of {nf.n_draws} draws follow the cam up to the top of the "
+            f"sweep ({top:.0f} rpm)"
+        )
+    if nf.n_at_lowest_speed:
+        notes.append(
+            f"{nf.n_at_lowest_speed} jump already at its lowest speed "
+            f"({nf.sweep_cam_rpm[0]:.0f} rpm)"
+        )
+    if notes:
+        text += f"; {' and '.join(notes)}: the interval is of {nf.method}"
+    return text + "."
+
+
+def _no_follow(nf: NoFollow) -> Finding:
+    status = "good" if nf.margin is None or nf.margin[1] > 0 else "warning"
+    return Finding("No-follow (jump) speed", no_follow_text(nf), status)
+
+
+def parameter_summary(table: pd.DataFrame) -> Table:
+    """The verdict's table: each free parameter's posterior median, 90 % interval and
+    identifiability."""
+    frame = pd.DataFrame(
+        {
+            ("", "parameter"): table["parameter"],
+            ("", "unit"): table["unit"],
+            ("posterior", "median"): table["posterior_median"],
+            ("posterior", "5 %"): table["q05"],
+            ("posterior", "95 %"): table["q95"],
+            ("", "identifiability"): table["identifiability"],
+        }
+    )
+    frame.columns = pd.MultiIndex.from_tuples(frame.columns)
+    return Table(
+        "table-verdict", "identified parameters: posterior median and 90 % interval", frame
+    )
+
+
+def build_verdict(data: ReportData) -> Verdict:
+    """The verdict of a report."""
+    findings = [
+        _identified(data.parameter_table),
+        _sampling(data),
+        _adequacy(data),
+        _held_out(data),
+        _no_follow(data.no_follow),
+    ]
+    return Verdict(findings, parameter_summary(data.parameter_table))
