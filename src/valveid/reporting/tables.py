@@ -70,7 +70,7 @@ def column_parts(table: Table, width_chars: int = PRINT_WIDTH_CHARS) -> list[lis
     Examples
     --------
     >>> frame = pd.DataFrame({"name": ["a"], "x" * 40: [1.0], "y" * 40: [2.0]})
-    >>> column_parts(Table("t", "", frame), width_chars=90)
+    >>> column_parts(Table("t", "", frame), width_chars=80)
     [[0, 1], [0, 2]]
     """
     frame = table.frame
