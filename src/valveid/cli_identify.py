@@ -441,21 +441,43 @@ def _add_report(parser: argparse.ArgumentParser) -> None:
         "posterior draws re-simulated for the bands and derived quantities",
     )
     add_number_option(parser, "--seed", defaults.SEED, "seed of the draws")
+    margin = parser.add_mutually_exclusive_group()
+    margin.add_argument(
+        "--margin-cam-rpm",
+        type=float,
+        metavar="SPEED",
+        help="camshaft speed that the no-follow margin is taken to, e.g. the rated speed, "
+        "rev/min (default: the highest measured speed)",
+    )
+    margin.add_argument(
+        "--margin-engine-rpm",
+        type=float,
+        metavar="SPEED",
+        help="the same as an engine speed, rev/min, twice the camshaft speed (default: the "
+        "highest measured speed)",
+    )
     parser.add_argument(
         "-o",
         "--output",
         type=Path,
         required=True,
         metavar="DIR",
-        help="folder (created if missing) for report.html, report.pdf and summary.json, each "
-        "written atomically",
+        help="folder (created if missing) for report.html, report.pdf and summary.json, written "
+        "as one set under report.manifest.json",
     )
 
 
 def _run_report(args: argparse.Namespace) -> int:
     from valveid import pipeline
 
-    paths = pipeline.report(args.posterior, args.output, draws=args.draws, rng=args.seed)
+    reference = args.margin_cam_rpm
+    if args.margin_engine_rpm is not None:
+        reference = args.margin_engine_rpm / 2.0
+    if reference is not None and not reference > 0:
+        raise ParameterError(f"--margin-cam-rpm/--margin-engine-rpm: {reference} is not > 0")
+    paths = pipeline.report(
+        args.posterior, args.output, draws=args.draws, rng=args.seed, reference_cam_rpm=reference
+    )
     print(f"report -> {paths['html']} and {paths['pdf']}")
     return 0
 

@@ -1,5 +1,5 @@
-"""End to end on the bundled dataset (tiny budgets): fit, sample, report; then check the report
-as a reader gets it.
+"""End to end on the bundled dataset (tiny budgets, the ``demo`` fixture of conftest.py): fit,
+sample, report; then check the report as a reader gets it.
 
 The HTML is parsed: the verdict comes first, then every section and figure with an embedded,
 uncropped image. The PDF is read as a reader's tools read it: its text (the parameter table's
@@ -28,7 +28,6 @@ from valveid.identification.report_data import (
     HeldOutCoverage,
     build_report_data,
 )
-from valveid.pipeline import run_demo
 from valveid.reporting import report as report_module
 from valveid.reporting.html import render_html
 from valveid.reporting.report import (
@@ -41,12 +40,6 @@ from valveid.reporting.report import (
 
 pdfium = pytest.importorskip("pypdfium2")
 MM = 72 / 25.4  # PDF points per millimetre
-
-
-@pytest.fixture(scope="module")
-def demo(tmp_path_factory):
-    out = tmp_path_factory.mktemp("demo")
-    return run_demo(out, quick=True)
 
 
 @pytest.fixture(scope="module")
@@ -372,6 +365,18 @@ def test_summary_and_fit_outputs(demo):
     nf = summary["no_follow"]
     assert nf["resolution_rpm"] == 10.0 and nf["draws"] == len(summary["no_follow_cam_rpm"])
     assert nf["margin_rpm"]["median"] == pytest.approx(nf["median"] - nf["reference_cam_rpm"])
+
+
+def test_cli_report_takes_the_margin_to_a_stated_speed(demo, tmp_path):
+    out = tmp_path / "report"
+    argv = ["report", str(demo["posterior"]), "--draws", "4", "--margin-engine-rpm", "5000"]
+    assert main([*argv, "-o", str(out)]) == 0
+    nf = json.loads((out / "summary.json").read_text())["no_follow"]
+    assert nf["reference_cam_rpm"] == 2500.0 and nf["reference"] == "the stated speed"
+    html = (out / "report.html").read_text(encoding="utf-8")
+    assert "margin to 2500 camshaft rpm (the stated speed)" in html
+    assert report_is_complete(out)
+    assert main([*argv, "--margin-cam-rpm", "2500", "-o", str(out)]) == 2  # one or the other
 
 
 def test_cli_summary_and_predict(demo, tmp_path, capsys):

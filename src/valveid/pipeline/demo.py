@@ -28,6 +28,7 @@ __all__ = [
     "DEMO_FREE",
     "DEMO_MAX_STEPS",
     "DEMO_OUTPUT",
+    "check_demo_folder",
     "demo_dataset_dir",
     "run_demo",
 ]
@@ -49,11 +50,18 @@ def demo_dataset_dir() -> Path:
     return datasets.path(DEMO_DATASET)
 
 
-def _check_output(out: Path) -> None:
-    """Refuse an output folder inside the installed package, or one holding other files."""
+def check_demo_folder(out: Path) -> None:
+    """Refuse a demo folder inside the installed package, or one holding other files than the
+    demo's own (their journals, snapshots and cut-short atomic writes included).
+
+    Raises
+    ------
+    ConfigError
+        Naming the folder and what is wrong with it.
+    """
     from valveid.reporting.report import MANIFEST, REPORT_FILES
 
-    ours = {"records", "fit.json", "fit.json.starts.jsonl", "posterior.h5", MANIFEST, *REPORT_FILES}
+    ours = ("records", "fit.json", "posterior.h5", MANIFEST, *REPORT_FILES)
     package = Path(datasets.__file__).resolve().parents[1]
     where = out.resolve()
     if where == package or package in where.parents:
@@ -62,7 +70,8 @@ def _check_output(out: Path) -> None:
             "choose a folder of your own with -o"
         )
     if out.is_dir():
-        others = sorted(p.name for p in out.iterdir() if p.name not in ours)
+        # the demo's own files, their journals and snapshots, and atomic writes cut short
+        others = sorted(p.name for p in out.iterdir() if not p.name.lstrip(".").startswith(ours))
         if others:
             raise ConfigError(
                 f"demo output {out} holds files the demo did not write ({', '.join(others[:3])}"
@@ -104,7 +113,7 @@ def run_demo(
         If ``out_dir`` is inside the installed package, or holds files the demo did not write.
     """
     out = Path(out_dir)
-    _check_output(out)
+    check_demo_folder(out)
     say(f"writing the demo into {out.resolve()}")
     (out / "records").mkdir(parents=True, exist_ok=True)
     bundled = datasets.records(DEMO_DATASET)[1:]  # 1600, 2400, 3000 camshaft rpm
