@@ -29,7 +29,8 @@ from valveid.reporting import figures
 from valveid.reporting.document import Document, Figure, Section, Table
 from valveid.reporting.html import render_html
 from valveid.reporting.pdf import render_pdf
-from valveid.reporting.verdict import build_verdict, no_follow_text
+from valveid.reporting.tables import grouped
+from valveid.reporting.verdict import build_verdict, no_follow_text, parameter_frame
 
 SECTION_IDS = (
     "summary",
@@ -48,13 +49,6 @@ SECTION_IDS = (
 MANIFEST = "report.manifest.json"
 #: The files of a report, in the order they are written.
 REPORT_FILES = ("report.html", "report.pdf", "summary.json")
-
-
-def _grouped(columns: dict[tuple[str, str], object]) -> pd.DataFrame:
-    """A frame with a two-level header from ``{(group, column): values}``."""
-    frame = pd.DataFrame(columns)
-    frame.columns = pd.MultiIndex.from_tuples(list(columns))
-    return frame
 
 
 def _label(name: str, unit: str) -> str:
@@ -159,22 +153,8 @@ def _adequacy(data: ReportData) -> Section:
 
 
 def _parameters(data: ReportData) -> Section:
-    fit, p = data.fit, data.parameter_table
-    frame = _grouped(
-        {
-            ("", "parameter"): p["parameter"],
-            ("", "unit"): p["unit"],
-            ("least squares", "value"): p["least_squares"],
-            ("least squares", "std. error"): p["stderr"],
-            ("posterior", "median"): p["posterior_median"],
-            ("posterior", "5 %"): p["q05"],
-            ("posterior", "95 %"): p["q95"],
-            ("posterior", "ESS"): p["ess"],
-            ("posterior", "R-hat"): p["rhat"],
-            ("", "prior"): p["prior"],
-            ("", "identifiability"): p["identifiability"],
-        }
-    )
+    fit = data.fit
+    frame = parameter_frame(data.parameter_table, full=True)
     noise = pd.DataFrame(
         {
             "channel": list(fit.get("noise_sigma", {})),
@@ -366,7 +346,7 @@ def _sweep(data: ReportData) -> Section:
             "camshaft speed, and the distribution of the no-follow speed over posterior draws.",
             "No-follow speed: " + no_follow_text(nf),
         ],
-        tables=[Table("table-sweep", "posterior-predictive speed sweep", _grouped(columns))],
+        tables=[Table("table-sweep", "posterior-predictive speed sweep", grouped(columns))],
         figures=[
             Figure(
                 "fig-sweep",

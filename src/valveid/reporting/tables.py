@@ -23,6 +23,14 @@ PRINT_WIDTH_CHARS = 100
 COLUMN_PADDING_CHARS = 2
 
 
+def grouped(columns: dict[tuple[str, str], object]) -> pd.DataFrame:
+    """A frame with a two-level header, from ``{(group, column): values}`` (an empty group:
+    a column of its own)."""
+    frame = pd.DataFrame(columns)
+    frame.columns = pd.MultiIndex.from_tuples(list(columns))
+    return frame
+
+
 def cell_text(value: object) -> tuple[str, bool]:
     """A cell's text, and whether it is a number (numbers align right).
 

@@ -19,6 +19,7 @@ import pandas as pd
 
 from valveid.identification.report_data import NoFollow, ReportData
 from valveid.reporting.document import Finding, Table, Verdict
+from valveid.reporting.tables import grouped
 
 #: Identifiability verdicts (valveid.identification.identifiability) that are not "identifiable".
 WEAK = ("poorly identified", "not identifiable")
@@ -68,13 +69,16 @@ def _sampling(data: ReportData) -> Finding:
     return Finding("Sampling", text, "good" if mcmc["converged"] else "warning")
 
 
+def _not_assessed(label: str, why: str) -> Finding:
+    return Finding(label, f"not assessed: {why}.", "not assessed")
+
+
 def _adequacy(data: ReportData) -> Finding:
     if data.adequacy is None:
-        return Finding(
+        return _not_assessed(
             "Model adequacy",
-            "not assessed: the identification gives no adequacy diagnostics (residuals against "
-            "an independent noise estimate); the residuals are shown per record below.",
-            "not assessed",
+            "the identification gives no adequacy diagnostics (residuals against an "
+            "independent noise estimate); the residuals are shown per record below",
         )
     bad = [a for a in data.adequacy if not a.adequate]
     if not bad:
@@ -97,11 +101,9 @@ def _adequacy(data: ReportData) -> Finding:
 
 def _held_out(data: ReportData) -> Finding:
     if data.held_out is None:
-        return Finding(
+        return _not_assessed(
             "Held-out records",
-            "not assessed: every record was used in the fit, none was held out to test the "
-            "predictions.",
-            "not assessed",
+            "every record was used in the fit, none was held out to test the predictions",
         )
     parts = [
         f"{h.record} ({h.cam_rpm:.0f} camshaft rpm{', ' + h.channel if h.channel else ''}): "
@@ -155,23 +157,22 @@ def _no_follow(nf: NoFollow) -> Finding:
     return Finding("No-follow (jump) speed", no_follow_text(nf), status)
 
 
-def parameter_summary(table: pd.DataFrame) -> Table:
-    """The verdict's table: each free parameter's posterior median, 90 % interval and
-    identifiability."""
-    frame = pd.DataFrame(
-        {
-            ("", "parameter"): table["parameter"],
-            ("", "unit"): table["unit"],
-            ("posterior", "median"): table["posterior_median"],
-            ("posterior", "5 %"): table["q05"],
-            ("posterior", "95 %"): table["q95"],
-            ("", "identifiability"): table["identifiability"],
-        }
-    )
-    frame.columns = pd.MultiIndex.from_tuples(frame.columns)
-    return Table(
-        "table-verdict", "identified parameters: posterior median and 90 % interval", frame
-    )
+def parameter_frame(table: pd.DataFrame, *, full: bool = False) -> pd.DataFrame:
+    """The parameter table as shown: name, unit, posterior median and 90 % interval,
+    identifiability; ``full`` adds the least-squares value and standard error, ESS, R-hat and
+    the prior."""
+    shown = {("", "parameter"): "parameter", ("", "unit"): "unit"}
+    if full:
+        shown[("least squares", "value")] = "least_squares"
+        shown[("least squares", "std. error")] = "stderr"
+    shown[("posterior", "median")] = "posterior_median"
+    shown[("posterior", "5 %")] = "q05"
+    shown[("posterior", "95 %")] = "q95"
+    if full:
+        shown.update({("posterior", "ESS"): "ess", ("posterior", "R-hat"): "rhat"})
+        shown[("", "prior")] = "prior"
+    shown[("", "identifiability")] = "identifiability"
+    return grouped({key: table[column] for key, column in shown.items()})
 
 
 def build_verdict(data: ReportData) -> Verdict:
@@ -183,4 +184,5 @@ def build_verdict(data: ReportData) -> Verdict:
         _held_out(data),
         _no_follow(data.no_follow),
     ]
-    return Verdict(findings, parameter_summary(data.parameter_table))
+    caption = "identified parameters: posterior median and 90 % interval"
+    return Verdict(findings, Table("table-verdict", caption, parameter_frame(data.parameter_table)))
