@@ -329,6 +329,7 @@ def derived(
         a.set_title(f"{speed:.0f} camshaft rpm")
         a.set_xlabel(label)
         a.xaxis.set_major_locator(MaxNLocator(3))
+        a.ticklabel_format(axis="x", useOffset=False)  # an offset text would sit on the label
     axes[0].set_ylabel("draws")
     if new:
         fig.tight_layout()
@@ -341,13 +342,15 @@ def sweep_margin(
     *,
     resolution_rpm: float | None = None,
     reference_cam_rpm: float | None = None,
+    reference_label: str = "stated speed",
     ax: AxesArg = None,
 ) -> Figure:
     """No-follow margin over speed (min cam force during lift) and the no-follow speed
     (2 panels).
 
     ``resolution_rpm``: the bisection's resolution, the histogram's bin width (default 20 bins).
-    ``reference_cam_rpm``: a stated speed, drawn as a dashed line in both panels.
+    ``reference_cam_rpm``: a stated speed, drawn as a dashed line in both panels and named
+    ``reference_label`` in the legend.
     """
     fig, axes, new = _axes(ax, 2, nrows=2, ncols=1, figsize=(WIDTH_IN, 6.2))
     x = table["cam_rpm"]
@@ -377,8 +380,8 @@ def sweep_margin(
         axes[1].hist(finite, bins=bins, color="C3", alpha=0.7)
     if reference_cam_rpm is not None:
         for a in axes:
-            a.axvline(reference_cam_rpm, color="0.3", ls="--", lw=1.0, label="stated speed")
-    ax.legend(loc="lower left")
+            a.axvline(reference_cam_rpm, color="0.3", ls="--", lw=1.0, label=plain(reference_label))
+    ax.legend(loc="center left")
     axes[1].set_xlabel("no-follow (jump) camshaft speed [rpm]")
     axes[1].set_ylabel("draws")
     axes[1].set_title(f"{finite.size} of {no_follow.size} draws jump within the sweep range")

@@ -358,6 +358,7 @@ def _sweep(data: ReportData) -> Section:
                     nf.draws,
                     resolution_rpm=nf.resolution_rpm,
                     reference_cam_rpm=nf.reference_cam_rpm,
+                    reference_label=nf.reference,
                 ),
             )
         ],

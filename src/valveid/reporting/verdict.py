@@ -131,7 +131,7 @@ def no_follow_text(nf: NoFollow) -> str:
     if nf.q95 - nf.q05 < nf.resolution_rpm:
         interval += f" (narrower than the bisection's resolution, {nf.resolution_rpm:.0f} rpm)"
     text = (
-        f"{nf.median:.0f} camshaft rpm ({2 * nf.median:.0f} engine rpm), {interval}; "
+        f"{nf.median:.0f} camshaft rpm ({2 * round(nf.median)} engine rpm), {interval}; "
         f"margin to {where}: {margin:+.0f} rpm ({100 * margin / ref:+.0f} %), 90 % interval "
         f"{m05:+.0f} to {m95:+.0f} rpm. From {nf.n_draws} posterior draws, each bisected to "
         f"{nf.resolution_rpm:.0f} rpm"
