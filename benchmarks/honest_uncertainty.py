@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 import valveid
+from valveid import datasets
 from valveid.identification.fit_file import FitConfig, HoldoutConfig
 from valveid.kinematics.cam import CamProfile
 from valveid.pipeline.identify import identify
@@ -77,7 +78,7 @@ def truth_train(case: str) -> tuple[valveid.Valvetrain, dict]:
 
 def records_of(case: str, workdir: Path) -> list[Path]:
     if case.startswith("A"):
-        folder = ROOT / "datasets" / "rig_synthetic_A"
+        folder = datasets.path("rig_synthetic_A")
     else:
         folder = workdir / "data" / case.split("-unknown")[0]
         if not folder.is_dir():

@@ -7,9 +7,10 @@ from pathlib import Path
 
 import pytest
 
+from valveid import datasets
 from valveid.cli import main
 
-DATA = Path(__file__).resolve().parents[1] / "datasets" / "model_synthetic_B"
+DATA = datasets.path("model_synthetic_B")
 
 
 def records(*speeds: str) -> list[str]:

@@ -11,24 +11,22 @@ tappet channel at the higher speeds.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
+from valveid import datasets
 from valveid.identification.criteria import criteria, likelihood_ratio
 from valveid.identification.fit_file import FitConfig, ModelsConfig
 from valveid.io.records import make_record, read_record
 from valveid.pipeline.identify import fit_candidates, select
 from valveid.valvetrain import Valvetrain
 
-DATA = Path(__file__).resolve().parents[2] / "datasets"
 FREE = ("alpha", "beta", "c_cam", "c_tappet", "c_valve")
 SHARED = {"phase": True, "offset": True, "shared": True}
 
 
 def fitted(dataset: str) -> dict:
-    records = [read_record(p) for p in sorted((DATA / dataset).glob("rec_*.csv"))[1:]]
+    records = [read_record(p) for p in datasets.records(dataset)[1:]]
     config = FitConfig(free=list(FREE), models=ModelsConfig(spring_masses=(2, 8)))
     cands = fit_candidates(
         records, Valvetrain.default(), config, free=FREE, nuisance=SHARED, starts=1, rng=1
