@@ -30,6 +30,8 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
             "valveid.defaults",
             "valveid.seeding",
             "valveid.parameters",
+            "valveid.limits",
+            "valveid.interrupts",
             "valveid.datasets",  # the bundled data files, read with importlib.resources
         ),
     ),

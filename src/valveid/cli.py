@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -50,7 +51,8 @@ from valveid.cli_util import (
     write_text,
     writing,
 )
-from valveid.errors import ParameterError, SolverError, ValveidError
+from valveid.errors import ParameterError, SolverError, Terminated, ValveidError
+from valveid.interrupts import EXIT_STATUS, handle_signals
 
 DEFAULT_CHANNELS = "valve_lift_mm,tappet_disp_mm"
 
@@ -434,12 +436,16 @@ def build_parser(commands: Sequence[Command] = _COMMANDS) -> argparse.ArgumentPa
         )
         command.add_arguments(p)
         add_common_options(p)
-        p.set_defaults(run=command.run)
+        p.set_defaults(run=command.run, on_interrupt=command.on_interrupt)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line; return the exit status (0 success, 2 usage or input error).
+    """Run the command line; return the exit status.
+
+    0 success; 1 a fit or chain that finished without converging; 2 a usage or input error
+    (one ``valveid: error:`` line); 130 Ctrl-C, 143 SIGTERM, 129 SIGHUP (one ``valveid:
+    interrupted`` line saying how to continue; :mod:`valveid.interrupts`).
 
     Parameters
     ----------
@@ -451,11 +457,14 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:  # argparse printed the usage error, --help or --version
         return exc.code if isinstance(exc.code, int) else int(exc.code is not None) * 2
     try:
-        with session(args):
+        with handle_signals(), session(args):
             return args.run(args)
     except (ValveidError, OSError) as exc:
         print(f"valveid: error: {error_message(exc)}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("valveid: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        signum = exc.signal_number if isinstance(exc, Terminated) else signal.SIGINT
+        name = signal.Signals(signum).name
+        hint = f"; {args.on_interrupt}" if args.on_interrupt else ""
+        print(f"valveid: interrupted ({name}){hint}", file=sys.stderr)
+        return EXIT_STATUS.get(signum, 128 + signum)

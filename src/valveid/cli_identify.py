@@ -729,7 +729,11 @@ def _run_export(args: argparse.Namespace) -> int:
 
 IDENTIFY_COMMANDS: tuple[Command, ...] = (
     Command(
-        "fit", "least-squares fit of records (multistart, identifiability)", _add_fit, _run_fit
+        "fit",
+        "least-squares fit of records (multistart, identifiability)",
+        _add_fit,
+        _run_fit,
+        "the finished starts are kept: run the same command again to continue",
     ),
     Command(
         "fit-many",
@@ -738,7 +742,11 @@ IDENTIFY_COMMANDS: tuple[Command, ...] = (
         _run_fit_many,
     ),
     Command(
-        "sample", "MCMC from a fit result, checkpointed and resumable", _add_sample, _run_sample
+        "sample",
+        "MCMC from a fit result, checkpointed and resumable",
+        _add_sample,
+        _run_sample,
+        "the chain is kept up to its last finished step: `--resume` continues it",
     ),
     Command(
         "summary",

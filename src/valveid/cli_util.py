@@ -31,6 +31,7 @@ import numpy as np
 from valveid import defaults
 from valveid.errors import ParameterError
 from valveid.io.atomic import atomic_write_text
+from valveid.limits import MAX_SWEEP_SPEEDS
 from valveid.parameters import check_values
 
 if TYPE_CHECKING:
@@ -40,7 +41,6 @@ if TYPE_CHECKING:
     from valveid.io.records import Record
     from valveid.valvetrain import Valvetrain
 
-MAX_SWEEP_SPEEDS = 2000
 SOLVER_NAMES = ("compiled", "reference", "python")
 """Same as :data:`valveid.dynamics.simulate.SOLVERS` (a test checks), kept here so that building
 the parser does not import numba."""
@@ -55,13 +55,15 @@ class Command:
     """One subcommand: its name, one-line help, how to add its options and how to run it.
 
     ``run`` takes the parsed arguments and returns the exit status; it prints the command's
-    results on stdout and raises ``ValveidError`` or ``OSError`` on failure.
+    results on stdout and raises ``ValveidError`` or ``OSError`` on failure. ``on_interrupt``
+    says how to continue after Ctrl-C or SIGTERM (``""``: nothing was kept, run it again).
     """
 
     name: str
     help: str
     add_arguments: Callable[[argparse.ArgumentParser], None]
     run: Callable[[argparse.Namespace], int]
+    on_interrupt: str = ""
 
 
 class HelpFormatter(argparse.HelpFormatter):

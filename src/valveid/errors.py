@@ -42,6 +42,39 @@ class MissingFileError(InputFileError, FileNotFoundError):
         super().__init__(path, f"{what} not found")
 
 
+class OutputFileError(ValveidError, ValueError):
+    """An output file is one of the command's inputs, or another of its outputs.
+
+    Parameters
+    ----------
+    path : str
+        The output file at fault.
+    message : str
+        What it would overwrite and what to do.
+    """
+
+    def __init__(self, path: str, message: str) -> None:
+        self.path = str(path)
+        super().__init__(f"{self.path}: {message}")
+
+
+class Terminated(KeyboardInterrupt):
+    """The run was stopped by SIGTERM (or SIGHUP); raised by the command line's handler.
+
+    A :class:`KeyboardInterrupt` (not an :class:`Exception`), so no ``except Exception`` on
+    the way swallows it, and every ``finally`` and cleanup runs as on Ctrl-C.
+
+    Attributes
+    ----------
+    signal_number : int
+        The signal (``signal.SIGTERM`` or ``signal.SIGHUP``).
+    """
+
+    def __init__(self, signal_number: int) -> None:
+        self.signal_number = int(signal_number)
+        super().__init__(f"interrupted by signal {self.signal_number}")
+
+
 class ConfigError(ValveidError, ValueError):
     """A valve-train or identification configuration key is unknown, missing or invalid."""
 

@@ -132,7 +132,7 @@ def test_missing_file(tmp_path: Path) -> None:
 
 def test_directory_given(tmp_path: Path) -> None:
     (tmp_path / "adir").mkdir()
-    with pytest.raises(MissingFileError, match=r"adir: .*directory"):
+    with pytest.raises(InputFileError, match=r"adir: .*directory"):
         read_lift_table(tmp_path / "adir")
 
 

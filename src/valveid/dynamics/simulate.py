@@ -22,6 +22,7 @@ from valveid.dynamics.events import Events, EventThresholds, find_events
 from valveid.dynamics.solvers import compiled
 from valveid.dynamics.solvers.reference import solve_periodic_reference
 from valveid.errors import ParameterError
+from valveid.interrupts import deferred
 from valveid.parameters import check_values
 
 SOLVERS = ("compiled", "reference", "python")
@@ -285,17 +286,18 @@ class ForwardModel:
         if solver == "compiled":
             out = np.empty((sorted_t.size, self.n_state))
             evlog, evn = self._event_arrays(())
-            status, revs, counts, _ = compiled.solve_periodic(
-                y0,
-                p,
-                self.tab,
-                period,
-                sorted_t,
-                *self._compiled_options(max_step, w, settings),
-                out,
-                evlog,
-                evn,
-            )
+            with deferred():  # a signal waits for the compiled solve (valveid.interrupts)
+                status, revs, counts, _ = compiled.solve_periodic(
+                    y0,
+                    p,
+                    self.tab,
+                    period,
+                    sorted_t,
+                    *self._compiled_options(max_step, w, settings),
+                    out,
+                    evlog,
+                    evn,
+                )
             nsteps = int(counts[0])
         else:
             status, revs, counts, _, out, evlog, evn = solve_periodic_reference(
@@ -427,18 +429,19 @@ class ForwardModel:
             np.zeros((n, self.n_state)) if y0 is None else np.ascontiguousarray(y0, dtype=float)
         )
         evlog, evn = self._event_arrays((n,))
-        status, revs, _ = compiled.solve_periodic_batch(
-            starts,
-            pvecs,
-            self.tab,
-            period,
-            t_out[order],
-            *self._compiled_options(max_step, w, settings),
-            out,
-            y_end,
-            evlog,
-            evn,
-        )
+        with deferred():
+            status, revs, _ = compiled.solve_periodic_batch(
+                starts,
+                pvecs,
+                self.tab,
+                period,
+                t_out[order],
+                *self._compiled_options(max_step, w, settings),
+                out,
+                y_end,
+                evlog,
+                evn,
+            )
         states = np.empty_like(out)
         states[:, order] = out
         result = (states, status, revs) + ((y_end,) if return_end else ())
@@ -471,7 +474,8 @@ class ForwardModel:
     ) -> SimulationResult:
         """Tabulate states and forces, find events, wrap it all in a result."""
         nq = self.n_state // 2
-        forces, dydt = compiled.along(t_out, states, p, self.tab)
+        with deferred():
+            forces, dydt = compiled.along(t_out, states, p, self.tab)
         kin_lift = np.interp(
             np.mod(angle_rad - self.grid0, 2 * np.pi) + self.grid0, *self._kinematic_lift
         )

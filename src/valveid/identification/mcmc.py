@@ -61,6 +61,7 @@ from valveid.identification.target import (
     initial_walkers,
     target_scales,
 )
+from valveid.interrupts import deferred_each
 
 __all__ = [
     "Chain",
@@ -469,9 +470,10 @@ def run_until_converged(
     ) as bar:
         while not converged and it < max_steps:
             n = min(check_every - it % check_every, max_steps - it)
-            for now in sampler.sample(
+            steps = sampler.sample(
                 chain.state, iterations=n, progress=False, skip_initial_state_check=not chain.fresh
-            ):
+            )
+            for now in deferred_each(steps):  # Ctrl-C stops between two stored steps
                 chain.state = now
                 bar.update(1)
             chain.fresh = False

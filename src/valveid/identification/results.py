@@ -15,7 +15,6 @@ read back as NaN, so the file is strict JSON.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import os
 from dataclasses import dataclass, field
@@ -25,8 +24,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from valveid import defaults
-from valveid.errors import InputFileError, MissingFileError
+from valveid.identification.fit_schema import check_fit_document
 from valveid.io.atomic import atomic_write_text
+from valveid.io.file_checks import MAX_FIT_BYTES
+from valveid.io.json_file import dumps, read_json
+from valveid.io.schema import Where
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -204,8 +206,7 @@ class FitResult:
         d = self.to_dict()
         if d["problem"]:
             d["problem"] = rebase_paths(d["problem"], Path(path).resolve().parent)
-        text = json.dumps(_finite(d), indent=2, allow_nan=False)
-        atomic_write_text(Path(path), text + "\n")
+        atomic_write_text(Path(path), dumps(d, indent=2) + "\n")
 
     @classmethod
     def from_json(cls, path: str | os.PathLike[str]) -> FitResult:
@@ -216,21 +217,17 @@ class FitResult:
         MissingFileError
             If the file does not exist.
         InputFileError
-            If it is not a valveid fit result.
+            If it is not a regular file within :data:`~valveid.io.file_checks.MAX_FIT_BYTES`,
+            not JSON, or not a valveid fit result
+            (:func:`~valveid.identification.fit_schema.check_fit_document` names the key).
         """
         path = Path(path)
-        if not path.is_file():
-            raise MissingFileError(str(path), "fit result")
-        try:
-            d = json.loads(path.read_text(encoding="utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise InputFileError(str(path), f"not a JSON fit result ({exc})") from None
+        d = read_json(path, "fit result", MAX_FIT_BYTES)
+        where = Where(str(path), "fit result")
         if not isinstance(d, dict) or d.get("format") != FORMAT:
-            raise InputFileError(str(path), f"not a valveid fit result (format {FORMAT!r})")
-        try:
-            return dataclasses.replace(cls.from_dict(d), base_dir=str(path.resolve().parent))
-        except (KeyError, TypeError, ValueError) as exc:
-            raise InputFileError(str(path), f"malformed fit result ({exc!r})") from None
+            raise where.fail(f"not a valveid fit result (format {FORMAT!r})")
+        check_fit_document(where, d)
+        return dataclasses.replace(cls.from_dict(d), base_dir=str(path.resolve().parent))
 
     def problem(self, base_dir: str | os.PathLike[str] | None = None) -> Problem:
         """Rebuild the fitted problem (with the noise used), e.g. to start MCMC from it.
@@ -276,17 +273,6 @@ class FitResult:
 
 def _num(v: Any) -> float:
     return math.nan if v is None else float(v)
-
-
-def _finite(obj: Any) -> Any:
-    """Replace non-finite floats by None, recursively (for strict JSON)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    return obj
 
 
 @dataclass(frozen=True, eq=False)

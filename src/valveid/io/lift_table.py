@@ -11,12 +11,12 @@ from __future__ import annotations
 import csv
 import math
 import os
-from pathlib import Path
 
 import numpy as np
 
-from valveid.errors import InputFileError, MissingFileError, close_matches
+from valveid.errors import InputFileError, close_matches
 from valveid.io.atomic import atomic_write
+from valveid.io.file_checks import MAX_LIFT_TABLE_BYTES, read_input_bytes
 
 ANGLE = "cam_angle_deg"
 LIFT = "cam_lift_mm"
@@ -57,6 +57,9 @@ def _column_index(path: str, line: int, header: list[str]) -> dict[str, int]:
     dupes = sorted({repr(h) for h in header if header.count(h) > 1})
     if all(_is_number(h) for h in header):
         msg = f"no header row (found data {found}); {_EXPECTED}"
+    elif not any(h in COLUMNS or _suggest(h, list(COLUMNS)) for h in header):
+        # Not a lift table at all: its first line is not quoted (it may be anything).
+        msg = f"the first line is not a lift-table header; {_EXPECTED}"
     elif dupes:
         msg = f"duplicate column(s) {', '.join(dupes)}; {_EXPECTED}"
     elif missing:
@@ -72,20 +75,15 @@ def _column_index(path: str, line: int, header: list[str]) -> dict[str, int]:
 
 def _read_text(path: str) -> str:
     """Return the file's text with newlines normalised; raise valveid errors if unreadable."""
-    if Path(path).is_dir():
-        raise MissingFileError(path, "lift table file (the path given is a directory)")
+    raw = read_input_bytes(path, "lift table file", MAX_LIFT_TABLE_BYTES)
     try:
-        text = Path(path).read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise MissingFileError(path, "lift table file") from None
+        text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         msg = f"not a UTF-8 text CSV (undecodable byte at offset {exc.start})"
         raise InputFileError(path, msg) from None
-    except OSError as exc:
-        raise InputFileError(path, f"cannot be read: {exc.strerror}") from None
     if "\x00" in text:
         raise InputFileError(path, "not a UTF-8 text CSV (contains NUL bytes)")
-    return text
+    return text.replace("\r\n", "\n").replace("\r", "\n")
 
 
 def _parse_value(path: str, line: int, column: str, text: str) -> float:

@@ -158,8 +158,12 @@ def check_columns(path: str, names: list[str], row: int | None = None) -> str:
     ------
     InputFileError
         For an empty, duplicate or unknown name (with a wrong-units hint), no or both axis
-        columns, or no measurement channel.
+        columns, or no measurement channel. A header with no known column is not quoted.
     """
+    if not any(name in COLUMNS or _column_hint(name) for name in names):
+        # Not a record at all: its text is not quoted (it may be anything, e.g. a secret).
+        msg = "no known column in the column header: not a record; valid columns are "
+        raise InputFileError(path, msg + ", ".join(COLUMNS), row=row)
     seen: dict[str, int] = {}
     for number, name in enumerate(names, start=1):
         if not name:

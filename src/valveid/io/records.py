@@ -32,8 +32,14 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from valveid.errors import InputFileError, MissingFileError
+from valveid.errors import InputFileError
 from valveid.io.atomic import atomic_write, atomic_write_text
+from valveid.io.file_checks import (
+    MAX_RECORD_BYTES,
+    MAX_TOML_BYTES,
+    check_input,
+    read_input_bytes,
+)
 from valveid.io.record_checks import (
     ANGLE_COLUMN,
     CHANNELS,
@@ -135,13 +141,11 @@ def read_record(path: str | os.PathLike[str]) -> Record:
         If the file does not exist.
     InputFileError
         If the file, its metadata or its sidecar is malformed (docs/data-format.md lists the
-        checks); the message names the file, the line or data row and the column.
+        checks), is not a regular file, or is larger than
+        :data:`~valveid.io.file_checks.MAX_RECORD_BYTES`; the message names the file, the line
+        or data row and the column.
     """
-    path = Path(path)
-    if not path.exists():
-        raise MissingFileError(str(path), "record file")
-    if path.is_dir():
-        raise InputFileError(str(path), "is a directory; expected a record file")
+    path = check_input(path, "record file", MAX_RECORD_BYTES)
     reader = _read_parquet if path.suffix.lower() == ".parquet" else _read_csv
     meta, axis, data, locate = reader(path)
     checked = check_samples(meta, axis, data, locate)
@@ -261,10 +265,12 @@ def _as_vector(path: str, name: str, values: Any) -> np.ndarray:
 def _read_sidecar(path: Path, meta: Metadata) -> None:
     """Merge ``PATH.meta.toml`` into ``meta``, if it exists."""
     side = sidecar_path(path)
-    if not side.is_file():
+    if not side.exists():
         return
     try:
-        table = tomllib.loads(side.read_bytes().decode("utf-8-sig"))
+        table = tomllib.loads(
+            read_input_bytes(side, "record sidecar", MAX_TOML_BYTES).decode("utf-8-sig")
+        )
     except UnicodeDecodeError:
         raise InputFileError(str(side), "not a UTF-8 text file; expected a TOML table") from None
     except tomllib.TOMLDecodeError as exc:
@@ -277,7 +283,7 @@ def _read_sidecar(path: Path, meta: Metadata) -> None:
 def _read_csv(path: Path) -> _Parsed:
     """Parse a CSV record into metadata, axis name, float columns and a line locator."""
     name = str(path)
-    raw = path.read_bytes()
+    raw = read_input_bytes(path, "record file", MAX_RECORD_BYTES)
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:

@@ -6,7 +6,8 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from valveid.errors import InputFileError, MissingFileError
+from valveid.errors import InputFileError
+from valveid.io.file_checks import MAX_TOML_BYTES, read_input_bytes
 
 
 def read_toml(path: str | Path, what: str) -> dict[str, Any]:
@@ -22,15 +23,16 @@ def read_toml(path: str | Path, what: str) -> dict[str, Any]:
     Raises
     ------
     MissingFileError
-        If the file does not exist (or is a directory).
+        If the file does not exist.
     InputFileError
-        If it is not UTF-8 text or not valid TOML; the message names the file.
+        If it is a directory or not a regular file, larger than
+        :data:`~valveid.io.file_checks.MAX_TOML_BYTES`, not UTF-8 text or not valid TOML; the
+        message names the file.
     """
     path = Path(path)
-    if not path.is_file():
-        raise MissingFileError(str(path), what)
+    raw = read_input_bytes(path, what, MAX_TOML_BYTES)
     try:
-        return tomllib.loads(path.read_bytes().decode("utf-8-sig"))
+        return tomllib.loads(raw.decode("utf-8-sig"))
     except UnicodeDecodeError:
         raise InputFileError(str(path), f"not a UTF-8 text file; expected a TOML {what}") from None
     except tomllib.TOMLDecodeError as exc:

@@ -20,11 +20,11 @@ from typing import Any
 import numpy as np
 
 from valveid.errors import InputFileError
+from valveid.io.file_checks import MAX_RIG_FILE_BYTES, check_input
 from valveid.io.rig.rigfile import (
     RigDependencyError,
     RigFile,
     as_samples,
-    check_exists,
     file_sha256,
     missing_channel,
     normalise_unit,
@@ -73,7 +73,7 @@ def read_mdf(path: str | os.PathLike[str], names: Sequence[str]) -> RigFile:
         time stamps.
     """
     asammdf = _asammdf()
-    file = check_exists(path, "MDF file")
+    file = check_input(path, "MDF rig file", MAX_RIG_FILE_BYTES)
     name = str(file)
     checksum = file_sha256(file)
     try:

@@ -12,11 +12,10 @@ import os
 import re
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from valveid.errors import InputFileError, MissingFileError, ValveidError
+from valveid.errors import InputFileError, ValveidError
 
 __all__ = [
     "ChannelData",
@@ -119,16 +118,6 @@ def file_sha256(path: str | os.PathLike[str]) -> str:
         for chunk in iter(lambda: handle.read(1 << 20), b""):
             digest.update(chunk)
     return digest.hexdigest()
-
-
-def check_exists(path: str | os.PathLike[str], what: str) -> Path:
-    """Return ``path`` as a Path, or raise MissingFileError / InputFileError."""
-    path = Path(path)
-    if not path.exists():
-        raise MissingFileError(str(path), what)
-    if path.is_dir():
-        raise InputFileError(str(path), f"is a directory; expected {what}")
-    return path
 
 
 def missing_channel(path: str, name: str, available: Iterable[str], where: str = "") -> None:

@@ -32,11 +32,11 @@ from typing import Any
 import numpy as np
 
 from valveid.errors import InputFileError
+from valveid.io.file_checks import MAX_RIG_FILE_BYTES, check_input
 from valveid.io.rig.rigfile import (
     RigDependencyError,
     RigFile,
     as_samples,
-    check_exists,
     file_sha256,
     missing_channel,
     synthetic_flag,
@@ -98,7 +98,7 @@ def read_tdms(
         malformed or cannot be aligned with the others, or its samples are not finite.
     """
     nptdms = _nptdms()
-    file = check_exists(path, "TDMS file")
+    file = check_input(path, "TDMS rig file", MAX_RIG_FILE_BYTES)
     name = str(file)
     checksum = file_sha256(file)
     try:
