@@ -36,7 +36,7 @@ from valveid.cli_util import (
     add_solver_option,
     add_step_option,
     add_valvetrain_options,
-    check_writable,
+    check_files,
     error_message,
     format_table,
     load_valvetrain,
@@ -133,7 +133,7 @@ def _run_init(args: argparse.Namespace) -> int:
         raise FileExistsError(
             errno.EEXIST, "already exists; pass --force to replace it", str(args.output)
         )
-    check_writable(args.output, "valve-train file")
+    check_files([(args.output, "valve-train file")])
     write_text(args.output, template(), "valve-train file")
     print(
         f"wrote the default valve-train file {args.output}; edit it and pass it as "
@@ -154,8 +154,8 @@ def _add_kinematics(parser: argparse.ArgumentParser) -> None:
 def _run_kinematics(args: argparse.Namespace) -> int:
     import numpy as np
 
-    check_writable(args.output, "kinematics CSV")
     vt = load_valvetrain(args)
+    check_files([(args.output, "kinematics CSV")], vt.input_files)
     kin = vt.kinematics(step_deg=args.step_deg)
     write_csv(args.output, kin, "kinematics CSV")
     angle = np.radians(kin["cam_angle_deg"].to_numpy())
@@ -269,12 +269,15 @@ def _run_simulate(args: argparse.Namespace) -> int:
     overrides = parse_overrides(args.overrides)
     speed = camshaft_rpm(args.cam_rpm, args.engine_rpm)
     record_opts = _record_options(args)
-    outputs = [(args.output, "simulation CSV")]
-    outputs += [(args.events_json, "events JSON")] if args.events_json else []
-    outputs += [(args.record, "record")] if args.record else []
-    for path, what in outputs:
-        check_writable(path, what)
     vt = load_valvetrain(args)
+    check_files(
+        [
+            (args.output, "simulation CSV"),
+            (args.events_json, "events JSON"),
+            (args.record, "record"),
+        ],
+        vt.input_files,
+    )
     result = vt.simulate(speed, params=overrides, solver=args.solver, step_deg=args.step_deg)
     if not result.success and result.status != NOT_SETTLED:
         raise SolverError(
@@ -353,8 +356,8 @@ def _run_sweep(args: argparse.Namespace) -> int:
             f"--resolution-rpm must be a positive camshaft speed, got {args.resolution_rpm:g}"
         )
     overrides = parse_overrides(args.overrides)
-    check_writable(args.output, "sweep CSV")
     vt = load_valvetrain(args)
+    check_files([(args.output, "sweep CSV")], vt.input_files)
     bar, update = sweep_progress(speeds.size)
     with bar:
         result = vt.sweep(

@@ -7,7 +7,6 @@ Heavy modules are imported inside the ``_run_`` functions so ``valveid --help`` 
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +22,9 @@ from valveid.cli_util import (
     add_set_option,
     add_step_option,
     add_valvetrain_options,
+    check_files,
     check_writable,
+    counted,
     executor_from_args,
     executor_requested,
     format_table,
@@ -37,6 +38,7 @@ from valveid.cli_util import (
     write_text,
 )
 from valveid.errors import ConfigError, ParameterError
+from valveid.io.json_file import dumps
 
 
 def _names(text: str | None) -> list[str] | None:
@@ -74,6 +76,7 @@ def _add_fit_options(parser: argparse.ArgumentParser, *, groups: bool = False) -
         defaults.STARTS,
         f"least-squares starts{per}; [fit] starts of --config applies when not given",
         from_config=True,
+        count="starts",
     )
     add_number_option(
         parser,
@@ -233,6 +236,7 @@ def _add_sample(parser: argparse.ArgumentParser) -> None:
         defaults.WALKERS,
         "ensemble walkers, even and at least twice the free parameters",
         from_config=True,
+        count="walkers",
     )
     add_number_option(
         chain,
@@ -240,6 +244,7 @@ def _add_sample(parser: argparse.ArgumentParser) -> None:
         defaults.MAX_STEPS,
         "steps of the chain in all, resumed sessions included; it stops earlier once converged",
         from_config=True,
+        count="max_steps",
     )
     add_number_option(
         chain,
@@ -247,6 +252,7 @@ def _add_sample(parser: argparse.ArgumentParser) -> None:
         defaults.CHECK_EVERY,
         "steps between convergence checks and snapshots of the checkpoint",
         from_config=True,
+        count="check_every",
     )
     chain.add_argument(
         "--moves",
@@ -315,7 +321,7 @@ def _run_summary(args: argparse.Namespace) -> int:
     summary = posterior.to_dict()
     assessment = posterior.fit_result().assessment if posterior.definition else {}
     if args.json:
-        print(json.dumps({**summary, "assessment": assessment}, indent=2, default=float))
+        print(dumps({**summary, "assessment": assessment}, indent=2))
         return 0
     cols = ("median", "q05", "q95", "q025", "q975", "ess", "rhat")
     rows = [
@@ -406,12 +412,12 @@ def _add_predict(parser: argparse.ArgumentParser) -> None:
         metavar="START:STOP:STEP",
         help=f"camshaft speeds of a posterior-predictive sweep, rev/min, STOP included {one_of}",
     )
-    add_number_option(parser, "--draws", defaults.PREDICT_DRAWS, "posterior draws")
+    add_number_option(parser, "--draws", defaults.PREDICT_DRAWS, "posterior draws", count="draws")
     add_number_option(parser, "--seed", defaults.SEED, "seed of the draws")
     add_step_option(parser, "cam-angle step of the bands")
     parser.add_argument(
         "--chunks",
-        type=int,
+        type=counted("chunks"),
         metavar="N",
         help="with an executor: split the sweep's draws into this many jobs (default: one per "
         "worker)",
@@ -425,8 +431,8 @@ def _run_predict(args: argparse.Namespace) -> int:
     from valveid.identification.predict import predict, predict_sweep
     from valveid.valvetrain import camshaft_rpm
 
-    check_writable(args.output, "prediction table")
     post = Posterior.load(args.posterior)
+    check_files([(args.output, "prediction table")], post.input_files())
     fit = post.fit_result()
     problem = post.problem()
     draws = post.draws(min(args.draws, len(post.samples)), rng=args.seed)
@@ -491,6 +497,7 @@ def _add_report(parser: argparse.ArgumentParser) -> None:
         "--draws",
         defaults.REPORT_DRAWS,
         "posterior draws re-simulated for the bands and derived quantities",
+        count="draws",
     )
     add_number_option(parser, "--seed", defaults.SEED, "seed of the draws")
     margin = parser.add_mutually_exclusive_group()
@@ -693,6 +700,7 @@ def _add_export(parser: argparse.ArgumentParser) -> None:
         defaults.PREDICTIVE_DRAWS,
         "posterior samples (the last steps of every walker) re-simulated for the ArviZ "
         "posterior-predictive group; 0: none",
+        count="predictive_draws",
     )
     add_number_option(parser, "--seed", defaults.SEED, "seed of the predictive noise")
 
@@ -700,6 +708,7 @@ def _add_export(parser: argparse.ArgumentParser) -> None:
 def _run_export(args: argparse.Namespace) -> int:
     if not (args.arviz or args.json or args.csv):
         raise ConfigError("give at least one of --arviz, --json, --csv")
+    outputs = [(args.arviz, "ArviZ file"), (args.json, "JSON"), (args.csv, "parameter table")]
     if args.source.suffix.lower() == ".json":
         from valveid.identification.results import FitResult
 
@@ -708,19 +717,21 @@ def _run_export(args: argparse.Namespace) -> int:
                 f"{args.source}: --arviz needs a posterior (valveid sample), not a fit result"
             )
         fit = FitResult.from_json(args.source)
+        check_files(outputs, [(args.source, "fit result"), *fit.input_files()])
         table, document = fit.to_pandas().reset_index(), fit.to_dict()
     else:
         from valveid import pipeline
         from valveid.identification.posterior import Posterior
 
         post = Posterior.load(args.source)
+        check_files(outputs, post.input_files())
         if args.arviz:
             pipeline.export_arviz(
                 post, args.arviz, predictive_draws=args.predictive_draws, rng=args.seed
             )
         table, document = post.summary().reset_index(), post.to_dict()
     if args.json:
-        write_text(args.json, json.dumps(document, indent=2, default=float) + "\n", "JSON")
+        write_text(args.json, dumps(document, indent=2) + "\n", "JSON")
     if args.csv:
         write_csv(args.csv, table, "parameter table")
     print(f"exported {args.source}")

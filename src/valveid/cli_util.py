@@ -31,7 +31,7 @@ import numpy as np
 from valveid import defaults
 from valveid.errors import ParameterError
 from valveid.io.atomic import atomic_write_text
-from valveid.limits import MAX_SWEEP_SPEEDS
+from valveid.limits import COUNTS, MAX_SWEEP_SPEEDS
 from valveid.parameters import check_values
 
 if TYPE_CHECKING:
@@ -118,6 +118,22 @@ def one_of(what: str, names: Sequence[str]) -> Callable[[str], str]:
     return check
 
 
+def counted(name: str) -> Callable[[str], int]:
+    """An argparse ``type``: an integer within ``valveid.limits.COUNTS[name]``."""
+    low, high = COUNTS[name]
+
+    def check(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"{value} is outside [{low}, {high}] (valveid.limits)")
+        return value
+
+    return check
+
+
 def given(args: argparse.Namespace, dest: str) -> Any:
     """The value of a :class:`StoreGiven` option if the user typed it, else ``None``."""
     return getattr(args, dest) if dest in getattr(args, "given", ()) else None
@@ -132,12 +148,15 @@ def add_number_option(
     metavar: str = "N",
     type: Callable[[str], Any] = int,
     from_config: bool = False,
+    count: str | None = None,
 ) -> None:
     """A numeric option with its default (from :mod:`valveid.defaults`) shown in ``--help``;
-    ``from_config``: a :class:`StoreGiven` option, passed on only when typed (:func:`given`)."""
+    ``from_config``: a :class:`StoreGiven` option, passed on only when typed (:func:`given`);
+    ``count``: an integer within its range in :data:`valveid.limits.COUNTS` (usage error
+    otherwise)."""
     parser.add_argument(
         flag,
-        type=type,
+        type=type if count is None else counted(count),
         default=default,
         metavar=metavar,
         help=help,
@@ -376,6 +395,38 @@ def check_writable(path: Path, what: str) -> None:
         )
 
 
+def check_files(
+    outputs: Sequence[tuple[Path | None, str]],
+    inputs: Sequence[tuple[str | os.PathLike[str] | None, str]] = (),
+) -> None:
+    """Before any work: every output can be written (:func:`check_writable`) and is neither an
+    input nor another output (:func:`valveid.io.file_checks.check_outputs`).
+
+    ``None`` entries (an output or input not given) are skipped.
+
+    Raises
+    ------
+    OSError
+        An output's directory is missing, or the output is a directory.
+    OutputFileError
+        An output would overwrite an input or another output.
+    """
+    from valveid.io.file_checks import check_outputs
+
+    for path, what in outputs:
+        if path is not None:
+            check_writable(path, what)
+    check_outputs(outputs, inputs)
+
+
+def valvetrain_inputs(args: argparse.Namespace) -> list[tuple[Path | None, str]]:
+    """The input files the valve-train options name (before the valve train is read)."""
+    return [
+        (getattr(args, "valvetrain", None), "valve-train file"),
+        (getattr(args, "cam", None), "cam lift table"),
+    ]
+
+
 @contextlib.contextmanager
 def writing(path: Path, what: str) -> Iterator[None]:
     """Re-raise an OSError while writing ``path`` as one that names it (not a temporary file)."""
@@ -520,13 +571,13 @@ def add_executor_options(parser: argparse.ArgumentParser, *, without: str) -> No
     where = parser.add_mutually_exclusive_group()
     where.add_argument(
         "--workers",
-        type=int,
+        type=counted("workers"),
         metavar="N",
         help=f"local worker processes (default: {without})",
     )
     where.add_argument(
         "--dask-workers",
-        type=int,
+        type=counted("workers"),
         metavar="N",
         help="local Dask cluster of N single-threaded worker processes (needs valveid[dask]) "
         "(default: none)",

@@ -18,6 +18,7 @@ from typing import Any
 
 from valveid.errors import ConfigError, did_you_mean
 from valveid.io.toml_file import read_toml
+from valveid.limits import MAX_SPRING_MASSES
 from valveid.parameters import REGISTRY, check_values, unknown_parameter_message
 
 
@@ -34,7 +35,7 @@ class Key:
 
 MM, UM = 1e-3, 1e-6
 _POS, _NONNEG, _ANY, _FRAC, _TEXT = "positive", "non-negative", "any", "fraction", "text"
-_INT = "integer >= 1"
+_INT = "integer in [1, MAX_SPRING_MASSES]"  # the only integer key: [spring] masses
 
 SCHEMA: dict[str, dict[str, Key]] = {
     "cam": {
@@ -254,7 +255,7 @@ def _check_value(where: str, name: str, key: Key, raw: Any) -> Any:
     value = float(raw)
     si = value * key.to_si
     problems = {
-        _INT: not (value >= 1.0 and value.is_integer()),
+        _INT: not (1.0 <= value <= MAX_SPRING_MASSES and value.is_integer()),
         _POS: not (value > 0.0 and si > 0.0),  # a subnormal in the file can vanish in SI
         _NONNEG: not value >= 0.0,
         _FRAC: not 0.0 <= value <= 1.0,
@@ -266,7 +267,7 @@ def _check_value(where: str, name: str, key: Key, raw: Any) -> Any:
             _NONNEG: ">= 0",
             _FRAC: "in [0, 1]",
             _ANY: "finite",
-            _INT: "an integer >= 1",
+            _INT: f"an integer from 1 to {MAX_SPRING_MASSES} (valveid.limits)",
         }[key.rule]
         raise ConfigError(f"{where}: key '{name}' = {raw!r} must be {expected}")
     return si

@@ -49,6 +49,20 @@ MAX_CHAIN_STEPS = 10_000_000
 #: ``--chunks``).
 MAX_WORKERS = 1024
 
+#: The accepted range of each count a user sets (option or config key, by the settings name):
+#: ``(lowest, highest)``, both included.
+COUNTS: dict[str, tuple[int, int]] = {
+    "starts": (1, MAX_STARTS),
+    "walkers": (2, MAX_WALKERS),
+    "max_steps": (1, MAX_CHAIN_STEPS),
+    "check_every": (1, MAX_CHAIN_STEPS),
+    "draws": (1, MAX_DRAWS),
+    "predictive_draws": (0, MAX_DRAWS),
+    "workers": (1, MAX_WORKERS),
+    "chunks": (1, MAX_WORKERS),
+    "spring_masses": (1, MAX_SPRING_MASSES),
+}
+
 #: Every limit by the name the README gives it, for the test that compares the two.
 ALL: dict[str, int | float] = {
     name: value for name, value in dict(globals()).items() if name.startswith(("MAX_", "MIN_"))

@@ -22,9 +22,12 @@ from valveid.kinematics.cam import CamProfile
 from valveid.kinematics.default_cam import default_lift_table
 from valveid.kinematics.follower import FollowerGeometry
 from valveid.kinematics.table import KinematicsTable, compute_kinematics
+from valveid.limits import MIN_STEP_DEG
 from valveid.parameters import check_values
 
 DYNAMICS_GRID_DEG = 0.25
+#: The name of the cam of the built-in lift table (no file).
+BUILT_IN_CAM = "built-in cam"
 
 
 @contextmanager
@@ -95,6 +98,18 @@ class Valvetrain:
         """Read a valve-train file (``valveid init`` writes a commented template)."""
         return cls(read_config(path))
 
+    @property
+    def input_files(self) -> list[tuple[str, str]]:
+        """The files this valve train was read from, each with what it is: the valve-train
+        file and the cam lift table, where they are files (for
+        :func:`valveid.io.file_checks.check_outputs`)."""
+        files = []
+        if self.config.source != "default":
+            files.append((self.config.source, "valve-train file"))
+        if self.cam.name != BUILT_IN_CAM:
+            files.append((self.cam.name, "cam lift table"))
+        return files
+
     def with_cam(self, lift_table: str | Path) -> Valvetrain:
         """The same valve train on another cam lift table (CSV)."""
         return Valvetrain(self.config, self._cam_from_table(Path(lift_table)))
@@ -119,7 +134,7 @@ class Valvetrain:
         rc = config.get("cam", "base_circle_radius_mm")
         if table == "default":
             angle_deg, lift_mm = default_lift_table()
-            return CamProfile(np.radians(angle_deg), lift_mm * 1e-3, rc, name="built-in cam")
+            return CamProfile(np.radians(angle_deg), lift_mm * 1e-3, rc, name=BUILT_IN_CAM)
         path = Path(table)
         if not path.is_absolute() and config.base_dir is not None:
             path = config.base_dir / path
@@ -134,8 +149,13 @@ class Valvetrain:
 
     def kinematics_table(self, step_deg: float = 0.5) -> KinematicsTable:
         """Kinematics (SI) on a uniform grid from the lift table's first angle."""
-        if not 0.0 < step_deg <= 10.0 or not np.isclose(360.0 / step_deg, round(360.0 / step_deg)):
-            raise ParameterError(f"kinematics step must divide 360 deg, got {step_deg}")
+        if not MIN_STEP_DEG <= step_deg <= 10.0 or not np.isclose(
+            360.0 / step_deg, round(360.0 / step_deg)
+        ):
+            raise ParameterError(
+                f"kinematics step must divide 360 deg and be in [{MIN_STEP_DEG:g}, 10] deg, "
+                f"got {step_deg}"
+            )
         n = int(round(360.0 / step_deg))
         theta = self.cam.angle_rad[0] + np.radians(step_deg) * np.arange(n)
         with _named(self.config):
@@ -181,8 +201,10 @@ class Valvetrain:
     def output_angles_rad(self, angles_deg: Sequence[float] | None, step_deg: float) -> np.ndarray:
         """Requested output angles, or a uniform revolution from the lift table's first angle."""
         if angles_deg is None:
-            if not 0.0 < step_deg <= 10.0:
-                raise ParameterError(f"output step must be in (0, 10] deg, got {step_deg}")
+            if not MIN_STEP_DEG <= step_deg <= 10.0:
+                raise ParameterError(
+                    f"output step must be in [{MIN_STEP_DEG:g}, 10] deg, got {step_deg}"
+                )
             n = int(round(360.0 / step_deg))
             return self.cam.angle_rad[0] + np.radians(step_deg) * np.arange(n)
         angles = np.radians(np.asarray(angles_deg, dtype=float))

@@ -35,6 +35,7 @@ from typing import Any, TypeVar
 from valveid import defaults
 from valveid.errors import ConfigError, did_you_mean
 from valveid.io.toml_file import read_toml
+from valveid.limits import COUNTS
 
 _T = TypeVar("_T")
 
@@ -132,8 +133,13 @@ def _check_keys(source: str, section: str, table: Any, valid: tuple[str, ...] | 
 
 
 def _int(source: str, key: str, value: Any, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ConfigError(f"{source}: '{key}' must be an integer >= {minimum}, got {value!r}")
+    """An integer key of at least ``minimum`` and within its :data:`valveid.limits.COUNTS`."""
+    low, high = COUNTS.get(key.rpartition(".")[2], (minimum, None))
+    low = max(low, minimum)
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ConfigError(f"{source}: '{key}' must be an integer >= {low}, got {value!r}")
+    if high is not None and value > high:
+        raise ConfigError(f"{source}: '{key}' = {value} is above the limit {high}")
     return value
 
 

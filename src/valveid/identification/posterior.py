@@ -12,7 +12,6 @@ parameter sets for posterior-predictive simulation.
 
 from __future__ import annotations
 
-import json
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +24,8 @@ from valveid import seeding
 from valveid.errors import ConfigError, InputFileError
 from valveid.identification import checkpoint
 from valveid.identification import diagnostics as diag
+from valveid.io.json_file import loads
+from valveid.io.schema import Where
 
 if TYPE_CHECKING:
     from valveid.identification.problem import Problem
@@ -241,11 +242,23 @@ class Posterior:
         ConfigError
             If the file holds no fit result (a chain sampled from a bare target).
         """
+        from valveid.identification.fit_schema import check_fit_document
         from valveid.identification.results import FitResult
 
         if self.definition is None:
             raise ConfigError(f"{self.path}: holds no fit result to rebuild the problem from")
-        return FitResult.from_dict(json.loads(self.definition))
+        where = Where(str(self.path), "posterior", "valveid/definition")
+        document = loads(self.definition, f"{self.path}: valveid/definition", "fit result")
+        check_fit_document(where, document)
+        return FitResult.from_dict(document)
+
+    def input_files(self) -> list[tuple[Path, str]]:
+        """This file and the files its problem reads (records, valve train), each with what it
+        is (for :func:`valveid.io.file_checks.check_outputs`); the records are not read."""
+        files = [(Path(self.path), "posterior")]
+        if self.definition is not None:
+            files += self.fit_result().input_files(Path(self.path).resolve().parent)
+        return files
 
     def problem(self) -> Problem:
         """The fitted problem, its record paths resolved against this file's folder."""

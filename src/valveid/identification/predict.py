@@ -30,7 +30,7 @@ import pandas as pd
 from valveid import defaults, seeding
 from valveid.dynamics.simulate import SimulationResult
 from valveid.dynamics.sweep import bisect_no_follow, summarize
-from valveid.errors import ConfigError, SolverError
+from valveid.errors import ConfigError, ParameterError, SolverError
 from valveid.parameters import REGISTRY
 
 if TYPE_CHECKING:
@@ -68,7 +68,15 @@ def _quantile_names(level: float) -> tuple[str, str]:
 def physical_sets(
     names: Sequence[str], draws: np.ndarray, fixed: Mapping[str, float] | None = None
 ) -> list[dict[str, float]]:
-    """Parameter dicts for the forward model: registry names from the draws, plus fixed values."""
+    """Parameter dicts for the forward model: registry names from the draws, plus fixed values.
+
+    Raises
+    ------
+    ParameterError
+        If there is no draw (``draws = 0``): nothing to simulate.
+    """
+    if np.size(draws) == 0:
+        raise ParameterError("no posterior draws to simulate (draws = 0); give at least 1")
     keep = [i for i, n in enumerate(names) if n in REGISTRY]
     base = dict(fixed or {})
     return [{**base, **{names[i]: float(row[i]) for i in keep}} for row in np.atleast_2d(draws)]

@@ -29,9 +29,11 @@ import pandas as pd
 
 import valveid
 from valveid import defaults, seeding
+from valveid.errors import ParameterError
 from valveid.identification import checkpoint
 from valveid.identification.posterior import Posterior
 from valveid.identification.predict import Prediction, predict, predict_sweep
+from valveid.limits import COUNTS
 from valveid.parameters import REGISTRY
 
 
@@ -322,6 +324,10 @@ def build_report_data(
     progress : callable, optional
         ``progress(text)`` after each long step.
     """
+    low, high = COUNTS["draws"]
+    for key, value in (("n_draws", n_draws), ("sweep_draws", sweep_draws)):
+        if not low <= value <= high:
+            raise ParameterError(f"{key} = {value}: expected {low} to {high} posterior draws")
     path = Path(posterior_path)
     post = Posterior.load(path)
     fit = post.fit_result().to_dict()

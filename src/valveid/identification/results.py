@@ -229,6 +229,19 @@ class FitResult:
         check_fit_document(where, d)
         return dataclasses.replace(cls.from_dict(d), base_dir=str(path.resolve().parent))
 
+    def input_files(self, base_dir: str | os.PathLike[str] | None = None) -> list[tuple[Path, str]]:
+        """The files the fitted problem reads (records, valve-train file, lift table), each with
+        what it is, relative paths resolved as :meth:`problem` does; nothing is read."""
+        base = Path(base_dir if base_dir is not None else self.base_dir or ".")
+        d = self.problem_definition or {}
+        files = [(base / r["path"], "record") for r in d.get("records", []) if "path" in r]
+        vt = d.get("valvetrain", {})
+        if vt.get("file") not in (None, "default"):
+            files.append((base / vt["file"], "valve-train file"))
+        if vt.get("lift_table"):
+            files.append((base / vt["lift_table"], "cam lift table"))
+        return files
+
     def problem(self, base_dir: str | os.PathLike[str] | None = None) -> Problem:
         """Rebuild the fitted problem (with the noise used), e.g. to start MCMC from it.
 

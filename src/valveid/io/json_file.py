@@ -29,7 +29,6 @@ from valveid.limits import MAX_JSON_DEPTH
 __all__ = ["MAX_JSON_DEPTH", "dumps", "finite_or_none", "loads", "read_json"]
 
 
-
 def finite_or_none(value: Any) -> Any:
     """``value`` with every NaN or infinite float (also inside lists and dicts) as ``None``,
     numpy scalars and arrays as Python numbers and lists, tuples as lists."""

@@ -19,12 +19,14 @@ import numpy as np
 
 from valveid import defaults
 from valveid.errors import ConfigError
+from valveid.identification.checkpoint import snapshot_path
 from valveid.identification.fit_file import FitConfig, read_fit_config, resolve
 from valveid.identification.least_squares import minimize
 from valveid.identification.mcmc import run_mcmc
 from valveid.identification.posterior import Posterior
 from valveid.identification.problem import Problem
 from valveid.identification.results import FitResult, SamplingResult
+from valveid.io.file_checks import check_outputs, same_file
 from valveid.io.records import Record, read_record
 from valveid.valvetrain import Valvetrain
 
@@ -69,6 +71,7 @@ def build_problem(
     config = read_fit_config(config)
     if not records:
         raise ConfigError("give at least one record file")
+    _refuse_repeated(records)
     recs = [r if isinstance(r, Record) else read_record(r) for r in records]
     free = resolve(free, config.free, None)
     return Problem(
@@ -81,6 +84,22 @@ def build_problem(
         priors=config.priors or None,
         bounds=config.bounds or None,
     )
+
+
+def _refuse_repeated(records: Sequence[str | os.PathLike[str] | Record]) -> None:
+    """The same record file given twice (under two names, or a link) would count its data
+    twice: refuse it."""
+    paths = [Path(r) for r in records if not isinstance(r, Record)]
+    for k, path in enumerate(paths):
+        for other in paths[:k]:
+            if same_file(path, other):
+                raise ConfigError(
+                    f"record {path} is given twice (also as {other}); give each record once"
+                )
+
+
+def _config_file(config: Config) -> Path | None:
+    return None if config is None or isinstance(config, FitConfig) else Path(config)
 
 
 def fit(
@@ -129,9 +148,18 @@ def fit(
     ... # doctest: +SKIP
     >>> valveid.sample(result, "posterior.h5")  # doctest: +SKIP
     """
-    config = read_fit_config(config)
-    problem = build_problem(records, valvetrain, config, free=free, nuisance=nuisance, fixed=fixed)
     journal = None if output is None else Path(f"{output}.starts.jsonl")
+    vt = valvetrain if valvetrain is not None else Valvetrain.default()
+    check_outputs(
+        [(output, "fit result"), (journal, "start journal")],
+        [
+            *((r, "record") for r in records if not isinstance(r, Record)),
+            (_config_file(config), "identification config"),
+            *vt.input_files,
+        ],
+    )
+    config = read_fit_config(config)
+    problem = build_problem(records, vt, config, free=free, nuisance=nuisance, fixed=fixed)
     result = minimize(
         problem,
         starts=resolve(starts, config.starts, defaults.STARTS),
@@ -202,9 +230,18 @@ def sample(
     -------
     SamplingResult
     """
+    fit_file = None if isinstance(fit, FitResult) else Path(fit)
+    if fit_file is not None:
+        fit = FitResult.from_json(fit_file.resolve())
+    check_outputs(
+        [(path, "posterior"), (snapshot_path(Path(path)), "posterior's snapshot")],
+        [
+            (fit_file, "fit result"),
+            (_config_file(config), "identification config"),
+            *fit.input_files(),
+        ],
+    )
     settings = read_fit_config(config).sample
-    if not isinstance(fit, FitResult):
-        fit = FitResult.from_json(Path(fit).resolve())
     fitted = fit.problem(fit.base_dir)
     start, scale = start_and_scale(fit, fitted)
     problem = fitted.for_sampling(start)
@@ -257,8 +294,12 @@ def report(
         (:func:`valveid.reporting.report.write_report`).
     """
     from valveid.identification.report_data import build_report_data
-    from valveid.reporting.report import write_report
+    from valveid.reporting.report import MANIFEST, REPORT_FILES, write_report
 
+    check_outputs(
+        [(Path(out_dir) / name, name) for name in (*REPORT_FILES, MANIFEST)],
+        Posterior.load(posterior).input_files(),
+    )
     data = build_report_data(
         posterior,
         n_draws=draws,
@@ -301,6 +342,7 @@ def export_arviz(
     from valveid.io.arviz_export import from_posterior, write_netcdf
 
     post = posterior if isinstance(posterior, Posterior) else Posterior.load(posterior)
+    check_outputs([(output, "ArviZ file")], post.input_files())
     predictive, observed = replicate_walkers(post, predictive_draws, rng=rng)
     return write_netcdf(
         from_posterior(post, posterior_predictive=predictive, observed=observed), output

@@ -25,6 +25,7 @@ import numpy as np
 
 from valveid.identification.report_data import ReportData
 from valveid.io.atomic import atomic_write_bytes, atomic_write_text
+from valveid.io.json_file import dumps
 from valveid.reporting import figures, sections
 from valveid.reporting.document import Document
 from valveid.reporting.html import render_html
@@ -98,7 +99,7 @@ def _summary_json(data: ReportData) -> str:
         },
         "provenance": data.provenance,
     }
-    return json.dumps(summary, indent=2, default=float) + "\n"
+    return dumps(summary, indent=2) + "\n"
 
 
 def _sha256(data: bytes) -> str:

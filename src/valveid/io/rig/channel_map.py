@@ -39,6 +39,7 @@ from valveid.errors import ConfigError, did_you_mean
 from valveid.io.record_checks import CHANNELS
 from valveid.io.rig.rigfile import normalise_unit
 from valveid.io.toml_file import read_toml
+from valveid.limits import MIN_STEP_DEG
 
 __all__ = [
     "AngleSource",
@@ -291,9 +292,9 @@ def parse_channel_map(table: dict[str, Any], source: str = "<memory>") -> Channe
         )
     step = _number(table, "grid_step_deg", source, "", 0.5)
     count = 360.0 / step if step > 0 else 0.0
-    if not (step > 0 and abs(count - round(count)) < 1e-9 and count >= 8):
+    if not (step >= MIN_STEP_DEG and abs(count - round(count)) < 1e-9 and count >= 8):
         raise ConfigError(
-            f"{source}: grid_step_deg = {step!r}: expected a positive step "
+            f"{source}: grid_step_deg = {step!r}: expected a step of at least {MIN_STEP_DEG:g} "
             "that divides 360 into at least 8 steps, e.g. 0.5"
         )
     start = _number(table, "grid_start_deg", source, "", angle.angle_at_index_deg)
