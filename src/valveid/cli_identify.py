@@ -284,6 +284,7 @@ def _add_sample(parser: argparse.ArgumentParser) -> None:
 def _run_sample(args: argparse.Namespace) -> int:
     from valveid import pipeline
 
+    check_files([(args.output, "posterior")])
     res = pipeline.sample(
         args.fit,
         args.output,

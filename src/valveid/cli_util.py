@@ -382,11 +382,16 @@ def check_writable(path: Path, what: str) -> None:
     Raises
     ------
     OSError
-        The directory is missing or ``path`` is a directory; the error names ``path``.
+        The directory is missing, or ``path`` is a directory or another non-regular file (a
+        FIFO, a device); the error names ``path``.
     """
     directory = path.parent if str(path.parent) else Path(".")
     if path.is_dir():
         raise OSError(errno.EISDIR, f"cannot write the {what}: it is a directory", str(path))
+    if path.exists() and not path.is_file():  # a FIFO or a device (/dev/null) is not replaced
+        raise OSError(
+            errno.EINVAL, f"cannot write the {what}: it is not a regular file", str(path)
+        )
     if not directory.is_dir():
         raise OSError(
             errno.ENOENT,

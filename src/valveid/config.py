@@ -35,7 +35,7 @@ class Key:
 
 MM, UM = 1e-3, 1e-6
 _POS, _NONNEG, _ANY, _FRAC, _TEXT = "positive", "non-negative", "any", "fraction", "text"
-_INT = "integer in [1, MAX_SPRING_MASSES]"  # the only integer key: [spring] masses
+_INT = "spring masses"  # the only integer key: 1 to MAX_SPRING_MASSES
 
 SCHEMA: dict[str, dict[str, Key]] = {
     "cam": {

@@ -29,6 +29,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from valveid.errors import ParameterError, ValveidError
+from valveid.limits import MAX_SPRING_MASSES
 
 COUNTS: collections.Counter = collections.Counter()
 
@@ -402,7 +403,7 @@ _RULE_CHECKS = {
     "non-negative": lambda v: v >= 0,
     "fraction": lambda v: 0 <= v <= 1,
     "any": lambda v: True,
-    "integer >= 1": lambda v: v >= 1 and v == int(v),
+    "spring masses": lambda v: 1 <= v <= MAX_SPRING_MASSES and v == int(v),
 }
 
 

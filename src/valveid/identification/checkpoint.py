@@ -49,8 +49,10 @@ import h5py
 import numpy as np
 
 from valveid.errors import InputFileError, MissingFileError
+from valveid.identification.checkpoint_layout import check_layout, stored_names
 from valveid.identification.scales import Scales
 from valveid.io.atomic import atomic_path
+from valveid.io.file_checks import MAX_POSTERIOR_BYTES, check_input
 
 __all__ = [
     "ChainBackend",
@@ -214,6 +216,7 @@ def _header(f: h5py.File, path: Path, fallback: str | None) -> ChainHeader:
             f"not a valveid MCMC checkpoint (needs groups {CHAIN_GROUP!r} and "
             f"{META_GROUP!r}, found {sorted(f)})",
         )
+    check_layout(f, path, CHAIN_GROUP, META_GROUP)
     g = f[CHAIN_GROUP]
     meta = f[META_GROUP]
     it = int(g.attrs["iteration"])
@@ -229,9 +232,7 @@ def _header(f: h5py.File, path: Path, fallback: str | None) -> ChainHeader:
         n_state = sum(1 for key in g.attrs if key.startswith("random_state_"))
         if n_state != 5:
             raise InputFileError(str(path), "the random state of the last step is missing")
-    names = tuple(json.loads(meta.attrs["names"]))
-    if len(names) != ndim:
-        raise InputFileError(str(path), f"{len(names)} names for {ndim} parameters")
+    names = stored_names(path, meta.attrs, "names", ndim)
     scales = (
         Scales(tuple(json.loads(meta.attrs["scales"])))
         if "scales" in meta.attrs
@@ -265,12 +266,17 @@ def _header(f: h5py.File, path: Path, fallback: str | None) -> ChainHeader:
 def _stored(f: h5py.File, path: Path, fallback: str | None) -> StoredChain:
     header = _header(f, path, fallback)
     g, n = f[CHAIN_GROUP], header.iteration
-    return StoredChain(
-        header,
-        np.asarray(g["chain"][:n], dtype=float),
-        np.asarray(g["log_prob"][:n], dtype=float),
-        np.asarray(g["accepted"][...], dtype=float),
-    )
+    coords = np.asarray(g["chain"][:n], dtype=float)
+    log_prob = np.asarray(g["log_prob"][:n], dtype=float)
+    bad = ~np.isfinite(coords).all(axis=2) | np.isnan(log_prob)
+    if bad.any():
+        step, walker = (int(v) for v in np.argwhere(bad)[0])
+        raise InputFileError(
+            str(path),
+            f"the chain is not finite at step {step + 1}, walker {walker + 1} "
+            f"({int(bad.sum())} points in all); the file is damaged",
+        )
+    return StoredChain(header, coords, log_prob, np.asarray(g["accepted"][...], dtype=float))
 
 
 def _with_fallback(
@@ -284,6 +290,9 @@ def _with_fallback(
     snap = snapshot_path(path)
     if not path.exists() and not snap.exists():
         raise MissingFileError(str(path), "MCMC checkpoint")
+    for file in (path, snap):
+        if file.exists():  # a FIFO or device would hang the HDF5 open
+            check_input(file, "posterior (MCMC checkpoint)", MAX_POSTERIOR_BYTES)
     main_error: Exception | None = None
     for attempt in range(max(1, tries)):
         if attempt:
@@ -293,6 +302,12 @@ def _with_fallback(
                 return read_open(f, path, None)
         except (OSError, KeyError, ValueError) as exc:
             main_error = exc
+    if not snap.exists():
+        if isinstance(main_error, InputFileError):
+            raise main_error
+        raise InputFileError(
+            str(path), f"checkpoint is unreadable ({main_error}) and it has no snapshot"
+        ) from main_error
     try:
         with h5py.File(snap, "r", locking=False) as f:
             return read_open(f, snap, str(main_error))

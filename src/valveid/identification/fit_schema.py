@@ -61,6 +61,10 @@ def check_problem_definition(where: Where, problem: Any, parameters: Mapping[str
         entry = mapping(w, item)
         if "path" in entry:
             text(w.at("path"), entry["path"])
+            if "sha256" in entry:
+                digest = text(w.at("sha256"), entry["sha256"])
+                if len(digest) != 64 or any(c not in "0123456789abcdef" for c in digest):
+                    raise w.at("sha256").fail("expected 64 lower-case hex digits")
         elif "inline" in entry:
             inline = mapping(w.at("inline"), entry["inline"])
             number(w.at("inline").at("cam_rpm"), inline.get("cam_rpm"), positive=True)

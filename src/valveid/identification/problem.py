@@ -42,6 +42,7 @@ True
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import logging
 import math
 import os
@@ -63,6 +64,7 @@ from valveid.identification.fit_config import (
     check_box,
 )
 from valveid.identification.scales import Scales
+from valveid.io.file_checks import MAX_RECORD_BYTES, read_input_bytes
 from valveid.io.records import Record, make_record, read_record
 from valveid.parameters import REGISTRY, check_values, degenerate_pairs, spec
 from valveid.valvetrain import Valvetrain
@@ -683,7 +685,7 @@ class Problem:
         records = []
         for rec in self.records:
             if rec.path is not None:
-                records.append({"path": _rel(rec.path, base_dir)})
+                records.append({"path": _rel(rec.path, base_dir), "sha256": file_sha256(rec.path)})
             else:
                 records.append(
                     {
@@ -731,7 +733,9 @@ class Problem:
             records = []
             for item in d["records"]:
                 if "path" in item:
-                    records.append(read_record(_abs(item["path"], base)))
+                    path = _abs(item["path"], base)
+                    _check_unchanged(path, item.get("sha256"))
+                    records.append(read_record(path))
                 else:
                     r = item["inline"]
                     records.append(
@@ -770,6 +774,20 @@ class Problem:
             )
         except KeyError as exc:
             raise ConfigError(f"problem definition: missing key '{exc.args[0]}'") from None
+
+
+def file_sha256(path: str | os.PathLike[str]) -> str:
+    """Hex SHA-256 of a record file (within its size limit), stored with the problem."""
+    return hashlib.sha256(read_input_bytes(path, "record file", MAX_RECORD_BYTES)).hexdigest()
+
+
+def _check_unchanged(path: Path, digest: str | None) -> None:
+    """A record stored with its SHA-256 must still be the file the problem was fitted to."""
+    if digest is not None and file_sha256(path) != digest:
+        raise ConfigError(
+            f"record {path} is not the file that was fitted (its SHA-256 differs from the one "
+            "stored with the fit): restore it, or fit the records again"
+        )
 
 
 def rebase_paths(d: Mapping[str, Any], base_dir: str | os.PathLike[str]) -> dict[str, Any]:

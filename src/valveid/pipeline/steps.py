@@ -230,6 +230,7 @@ def sample(
     -------
     SamplingResult
     """
+    settings = read_fit_config(config).sample
     fit_file = None if isinstance(fit, FitResult) else Path(fit)
     if fit_file is not None:
         fit = FitResult.from_json(fit_file.resolve())
@@ -241,7 +242,6 @@ def sample(
             *fit.input_files(),
         ],
     )
-    settings = read_fit_config(config).sample
     fitted = fit.problem(fit.base_dir)
     start, scale = start_and_scale(fit, fitted)
     problem = fitted.for_sampling(start)

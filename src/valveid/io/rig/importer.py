@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from valveid.errors import InputFileError
+from valveid.io.file_checks import MAX_RIG_FILE_BYTES, check_input
 from valveid.io.records import Record, make_record, write_record
 from valveid.io.rig.angle import AngleBase
 from valveid.io.rig.channel_map import (
@@ -33,7 +34,7 @@ from valveid.io.rig.cycles import CycleTable, step_speed
 from valveid.io.rig.mdf import read_mdf
 from valveid.io.rig.plateaus import SpeedStep, find_steps
 from valveid.io.rig.provenance import angle_warnings, record_metadata, summary_lines
-from valveid.io.rig.rigfile import ChannelData, RigFile, check_exists, normalise_unit
+from valveid.io.rig.rigfile import ChannelData, RigFile, normalise_unit
 from valveid.io.rig.statistics import CycleStats, cycle_statistics, resample_cycles, sensor_noise
 from valveid.io.rig.tdms import read_tdms
 from valveid.io.rig.timeline import GapSplit, Timeline, build_timeline
@@ -176,7 +177,7 @@ class RigImport:
 
 def read_rig_file(path: str | os.PathLike[str], channel_map: ChannelMap) -> RigFile:
     """Read the channels ``channel_map`` needs, by suffix: MDF (.mf4 .mdf .mf3 .dat) or TDMS."""
-    file = check_exists(path, "rig file")
+    file = check_input(path, "rig file", MAX_RIG_FILE_BYTES)
     suffix = file.suffix.lower()
     names = channel_map.file_channels
     if suffix in MDF_SUFFIXES:
