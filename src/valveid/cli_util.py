@@ -389,9 +389,7 @@ def check_writable(path: Path, what: str) -> None:
     if path.is_dir():
         raise OSError(errno.EISDIR, f"cannot write the {what}: it is a directory", str(path))
     if path.exists() and not path.is_file():  # a FIFO or a device (/dev/null) is not replaced
-        raise OSError(
-            errno.EINVAL, f"cannot write the {what}: it is not a regular file", str(path)
-        )
+        raise OSError(errno.EINVAL, f"cannot write the {what}: it is not a regular file", str(path))
     if not directory.is_dir():
         raise OSError(
             errno.ENOENT,

@@ -6,6 +6,7 @@ predictions can be compared with an independent solve at the records' own angles
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 
@@ -217,7 +218,10 @@ def test_to_dict_from_dict_round_trip_with_files(default_vt, records, tmp_path):
         priors={"alpha": {"dist": "normal", "mu": 0.6, "sigma": 0.2}},
     )
     d = prob.to_dict(base_dir=tmp_path)
-    assert d["records"] == [{"path": "data/rec0.csv"}, {"path": "data/rec1.csv"}]
+    assert [r["path"] for r in d["records"]] == ["data/rec0.csv", "data/rec1.csv"]
+    assert [r["sha256"] for r in d["records"]] == [  # the files fitted, checked on reading
+        hashlib.sha256(p.read_bytes()).hexdigest() for p in paths
+    ]
     assert d["valvetrain"]["file"] == "default"
     text = json.dumps(d)  # JSON-able
     again = Problem.from_dict(json.loads(text), base_dir=tmp_path)

@@ -798,7 +798,9 @@ def rebase_paths(d: Mapping[str, Any], base_dir: str | os.PathLike[str]) -> dict
     """
     out = dict(d)
     out["records"] = [
-        {"path": _rel(r["path"], base_dir)} if "path" in r and Path(r["path"]).is_absolute() else r
+        {**r, "path": _rel(r["path"], base_dir)}
+        if "path" in r and Path(r["path"]).is_absolute()
+        else r
         for r in d["records"]
     ]
     vt = dict(d["valvetrain"])

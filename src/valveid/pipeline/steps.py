@@ -10,6 +10,7 @@ API resolve a setting the same way.
 from __future__ import annotations
 
 import json
+import logging
 import os
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -33,6 +34,8 @@ from valveid.valvetrain import Valvetrain
 __all__ = ["build_problem", "export_arviz", "fit", "report", "sample", "start_and_scale"]
 
 Config = FitConfig | str | os.PathLike[str] | None
+
+logger = logging.getLogger(__name__)
 
 
 def build_problem(
@@ -73,10 +76,12 @@ def build_problem(
         raise ConfigError("give at least one record file")
     _refuse_repeated(records)
     recs = [r if isinstance(r, Record) else read_record(r) for r in records]
+    vt = valvetrain if valvetrain is not None else Valvetrain.default()
+    _warn_other_valvetrain(recs, vt)
     free = resolve(free, config.free, None)
     return Problem(
         recs,
-        valvetrain if valvetrain is not None else Valvetrain.default(),
+        vt,
         free=None if free is None else list(free),
         fixed={**config.fixed, **(fixed or {})},
         noise=config.noise or None,
@@ -96,6 +101,24 @@ def _refuse_repeated(records: Sequence[str | os.PathLike[str] | Record]) -> None
                 raise ConfigError(
                     f"record {path} is given twice (also as {other}); give each record once"
                 )
+
+
+def _warn_other_valvetrain(records: Sequence[Record], valvetrain: Valvetrain) -> None:
+    """Warn, by name, of a record whose metadata names another valve train than the fit's."""
+    own = valvetrain.config.source
+    for rec in records:
+        named = rec.metadata.get("valvetrain")
+        if named is None or named == own or Path(named).name == Path(own).name:
+            continue
+        if "default" not in (named, own) and same_file(named, own):
+            continue
+        logger.warning(
+            "record %s names the valve train %r in its metadata, but the fit uses %r: check "
+            "that the record belongs to this valve train",
+            rec.path or "<memory>",
+            named,
+            own,
+        )
 
 
 def _config_file(config: Config) -> Path | None:
