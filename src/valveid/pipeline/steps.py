@@ -28,6 +28,7 @@ from valveid.identification.posterior import Posterior
 from valveid.identification.problem import Problem
 from valveid.identification.results import FitResult, SamplingResult
 from valveid.io.file_checks import check_outputs, same_file
+from valveid.io.file_lock import exclusive, lock_path
 from valveid.io.records import Record, read_record
 from valveid.valvetrain import Valvetrain
 
@@ -252,13 +253,24 @@ def sample(
     Returns
     -------
     SamplingResult
+
+    Raises
+    ------
+    OutputFileError
+        If ``path`` (or its snapshot or lock file) is the fit result, the config or a record.
+    InputFileError
+        If another process is sampling into ``path`` (:func:`valveid.io.file_lock.exclusive`).
     """
     settings = read_fit_config(config).sample
     fit_file = None if isinstance(fit, FitResult) else Path(fit)
     if fit_file is not None:
         fit = FitResult.from_json(fit_file.resolve())
     check_outputs(
-        [(path, "posterior"), (snapshot_path(Path(path)), "posterior's snapshot")],
+        [
+            (path, "posterior"),
+            (snapshot_path(Path(path)), "posterior's snapshot"),
+            (lock_path(path), "posterior's lock file"),
+        ],
         [
             (fit_file, "fit result"),
             (_config_file(config), "identification config"),
@@ -270,21 +282,22 @@ def sample(
     problem = fitted.for_sampling(start)
     definition: dict[str, Any] = fit.to_dict()
     definition["problem"] = problem.to_dict(Path(path).resolve().parent)
-    return run_mcmc(
-        problem,
-        None if resume else start,
-        None if resume else scale,
-        path=Path(path),
-        walkers=resolve(walkers, settings.walkers, None if resume else defaults.WALKERS),
-        max_steps=resolve(max_steps, settings.max_steps, defaults.MAX_STEPS),
-        check_every=resolve(check_every, settings.check_every, defaults.CHECK_EVERY),
-        moves=resolve(moves, settings.moves, None if resume else defaults.MOVES),
-        rng=resolve(rng, settings.seed, defaults.SEED),
-        resume=resume,
-        overwrite=overwrite,
-        definition=json.dumps(definition),
-        progress=progress,
-    )
+    with exclusive(path, "MCMC chain"):  # one sampler per chain; a kill leaves no lock
+        return run_mcmc(
+            problem,
+            None if resume else start,
+            None if resume else scale,
+            path=Path(path),
+            walkers=resolve(walkers, settings.walkers, None if resume else defaults.WALKERS),
+            max_steps=resolve(max_steps, settings.max_steps, defaults.MAX_STEPS),
+            check_every=resolve(check_every, settings.check_every, defaults.CHECK_EVERY),
+            moves=resolve(moves, settings.moves, None if resume else defaults.MOVES),
+            rng=resolve(rng, settings.seed, defaults.SEED),
+            resume=resume,
+            overwrite=overwrite,
+            definition=json.dumps(definition),
+            progress=progress,
+        )
 
 
 def report(

@@ -1,0 +1,310 @@
+"""Hostile situations that need real processes: FIFOs, endless devices, signals, two writers.
+
+Each test runs ``python -m valveid`` in a subprocess the way a user meets the situation: a
+named pipe (``mkfifo``) or ``/dev/zero`` given as an input (which used to hang or read until
+memory ran out: every call here has a timeout), Ctrl-C (a real SIGINT) and SIGTERM in the
+middle of ``fit``, ``sample`` and ``report``, two ``valveid sample`` runs on one posterior, and
+a sampler killed with SIGKILL whose chain is then resumed by another process.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from valveid.identification import checkpoint
+from valveid.io.file_lock import lock_path
+from valveid.reporting.report import MANIFEST, report_is_complete
+
+TIMEOUT_S = 120
+REC = "records/rec_1600.csv"
+
+
+def _env() -> dict[str, str]:
+    return {**os.environ, "VALVEID_NO_PROGRESS": "1", "PYTHONUNBUFFERED": "1"}
+
+
+def _start(cwd: Path, *args: str) -> subprocess.Popen:
+    """``valveid ARGS`` in ``cwd`` with Ctrl-C delivered as in a terminal (not ignored)."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "valveid", *args],
+        cwd=cwd,
+        env=_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+
+
+def _valveid(cwd: Path, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "valveid", *args],
+        cwd=cwd,
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=TIMEOUT_S,
+    )
+
+
+def _one_error_line(result: subprocess.CompletedProcess | tuple, *needles: str) -> str:
+    rc, err = (result.returncode, result.stderr) if hasattr(result, "stderr") else result
+    lines = err.strip().splitlines()
+    assert rc == 2 and len(lines) == 1 and lines[0].startswith("valveid: error:"), (rc, err)
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+    return lines[0]
+
+
+@pytest.fixture
+def fifo_ws(workspace: Path, tmp_path: Path) -> Path:
+    """The workspace's files, a FIFO ``pipe`` and a valve-train file whose cam is the FIFO."""
+    import shutil
+
+    ws = tmp_path / "ws"
+    shutil.copytree(workspace, ws)
+    os.mkfifo(ws / "pipe")
+    for name in ("pipe.csv", "pipe.json", "pipe.h5", "pipe.toml", "pipe.mf4"):
+        (ws / name).symlink_to(ws / "pipe")
+    text = (ws / "vt.toml").read_text().replace('lift_table = "lift.csv"', 'lift_table = "pipe"')
+    (ws / "vt_pipe.toml").write_text(text)
+    return ws
+
+
+FIFO_CASES = [
+    ("record", ["fit", "pipe.csv", "-o", "f.json"]),
+    ("cam", ["kinematics", "--cam", "pipe.csv", "-o", "k.csv"]),
+    ("valve-train file", ["kinematics", "--valvetrain", "pipe.toml", "-o", "k.csv"]),
+    ("valve train's lift table", ["kinematics", "--valvetrain", "vt_pipe.toml", "-o", "k.csv"]),
+    ("identification config", ["fit", REC, "--config", "pipe.toml", "-o", "f.json"]),
+    ("fit result", ["sample", "pipe.json", "-o", "p.h5"]),
+    ("posterior", ["summary", "pipe.h5"]),
+    ("rig file", ["import", "pipe.mf4", "--map", "map.toml", "-o", "out"]),
+    ("channel map", ["import", REC, "--map", "pipe.toml", "-o", "out"]),
+]
+
+
+@pytest.mark.parametrize("argv", [c[1] for c in FIFO_CASES], ids=[c[0] for c in FIFO_CASES])
+def test_a_fifo_as_input_is_refused_without_hanging(fifo_ws, argv):
+    _one_error_line(_valveid(fifo_ws, *argv), "FIFO")
+
+
+def test_a_fifo_as_record_sidecar_is_refused(fifo_ws):
+    os.mkfifo(fifo_ws / "records" / "rec_1600.csv.meta.toml")
+    _one_error_line(_valveid(fifo_ws, "fit", REC, "-o", "f.json"), "meta.toml", "FIFO")
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["fit", "/dev/zero", "-o", "f.json"],
+        ["kinematics", "--cam", "/dev/zero", "-o", "k.csv"],
+        ["export", "/dev/zero", "--json", "o.json"],
+        ["summary", "/dev/zero"],
+        ["fit", REC, "--config", "/dev/zero", "-o", "f.json"],
+    ],
+    ids=["record", "cam", "fit result", "posterior", "config"],
+)
+def test_an_endless_device_as_input_is_refused_unread(fifo_ws, argv):
+    _one_error_line(_valveid(fifo_ws, *argv), "/dev/zero", "character device")
+
+
+# --------------------------------------------------------------------------------------------
+# signals
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def quick_fit(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A fit of alpha and beta to one small synthetic record: a chain whose steps are quick."""
+    d = tmp_path_factory.mktemp("signals")
+    sim = _valveid(
+        d,
+        "simulate",
+        "--cam-rpm",
+        "1500",
+        "--record",
+        "rec.csv",
+        "--noise-mm",
+        "0.003",
+        "--seed",
+        "1",
+        "--step-deg",
+        "2",
+        "-o",
+        "sim.csv",
+    )
+    assert sim.returncode == 0, sim.stderr
+    fit = _valveid(
+        d,
+        "fit",
+        "rec.csv",
+        "--free",
+        "alpha,beta",
+        "--starts",
+        "2",
+        "--no-profile",
+        "-o",
+        "fit.json",
+    )
+    assert fit.returncode == 0, fit.stderr
+    return d / "fit.json"
+
+
+def _sample_args(fit: Path, out: Path, *extra: str) -> list[str]:
+    return [
+        "sample",
+        str(fit),
+        "-o",
+        str(out),
+        "--walkers",
+        "4",
+        "--max-steps",
+        "100000",
+        "--check-every",
+        "10",
+        "--seed",
+        "3",
+        *extra,
+    ]
+
+
+def _wait_for_steps(proc: subprocess.Popen, path: Path, steps: int) -> int:
+    deadline = time.monotonic() + TIMEOUT_S
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, proc.communicate()
+        try:
+            now = checkpoint.iteration(path)
+        except Exception:  # noqa: BLE001  (not written yet, or mid-step)
+            now = 0
+        if now >= steps:
+            return now
+        time.sleep(0.05)
+    raise AssertionError(f"{path} did not reach {steps} steps")
+
+
+@pytest.mark.parametrize(
+    ("signum", "status"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)], ids=["ctrl-c", "sigterm"]
+)
+def test_a_signal_during_sample_gives_one_line_and_the_chain_resumes(
+    quick_fit, tmp_path, signum, status
+):
+    out = tmp_path / "post.h5"
+    proc = _start(tmp_path, *_sample_args(quick_fit, out))
+    _wait_for_steps(proc, out, 15)
+    proc.send_signal(signum)
+    _, err = proc.communicate(timeout=TIMEOUT_S)
+    lines = err.strip().splitlines()
+    assert proc.returncode == status, err
+    assert len(lines) == 1 and lines[0].startswith("valveid: interrupted"), err
+    assert "--resume" in lines[0]
+    stopped = checkpoint.iteration(out)
+    assert stopped >= 15
+    resumed = _valveid(
+        tmp_path, *_sample_args(quick_fit, out, "--resume", "--max-steps", str(stopped + 10))
+    )
+    assert resumed.returncode == 0, resumed.stderr
+    assert checkpoint.iteration(out) == stopped + 10
+    assert not lock_path(out).exists()  # released, and its file removed
+
+
+def test_ctrl_c_during_fit_gives_one_line_and_keeps_the_finished_starts(quick_fit, tmp_path):
+    rec = quick_fit.parent / "rec.csv"
+    proc = _start(
+        tmp_path,
+        "fit",
+        str(rec),
+        "--free",
+        "alpha,beta,c_cam",
+        "--starts",
+        "40",
+        "--no-profile",
+        "-o",
+        "fit.json",
+    )
+    journal = tmp_path / "fit.json.starts.jsonl"
+    deadline = time.monotonic() + TIMEOUT_S
+    while not (journal.exists() and len(journal.read_text().splitlines()) >= 2):
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=TIMEOUT_S)
+    lines = err.strip().splitlines()
+    assert proc.returncode == 130 and len(lines) == 1, err
+    assert lines[0].startswith("valveid: interrupted") and "again" in lines[0]
+    assert journal.exists() and not (tmp_path / "fit.json").exists()
+
+
+@pytest.fixture(scope="module")
+def quick_posterior(quick_fit: Path) -> Path:
+    out = quick_fit.parent / "post.h5"
+    done = _valveid(quick_fit.parent, *_sample_args(quick_fit, out, "--max-steps", "40"))
+    assert done.returncode == 0, done.stderr
+    return out
+
+
+@pytest.mark.parametrize("fraction", [0.75, 0.95])
+def test_sigterm_during_report_leaves_no_temporary_and_no_mixed_set(
+    quick_posterior, tmp_path, fraction
+):
+    folder = tmp_path / "rep"
+    start = time.monotonic()
+    first = _valveid(tmp_path, "report", str(quick_posterior), "--draws", "2", "-o", str(folder))
+    full = time.monotonic() - start
+    assert first.returncode == 0, first.stderr
+    old = {p.name: p.read_bytes() for p in folder.iterdir()}
+    proc = _start(
+        tmp_path, "report", str(quick_posterior), "--draws", "2", "--seed", "9", "-o", str(folder)
+    )
+    time.sleep(full * fraction)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=TIMEOUT_S)
+    assert proc.returncode in (0, 143), err
+    if proc.returncode == 143:
+        assert len(err.strip().splitlines()) == 1 and "interrupted" in err
+    assert not [p.name for p in folder.iterdir() if p.name.endswith(".tmp")]
+    manifest = json.loads((folder / MANIFEST).read_text())
+    if manifest["complete"]:
+        assert report_is_complete(folder)
+    else:  # marked incomplete: the set on disk is not passed off as whole
+        assert not report_is_complete(folder)
+    assert old  # the first complete set existed
+
+
+# --------------------------------------------------------------------------------------------
+# two writers
+# --------------------------------------------------------------------------------------------
+
+
+def test_a_second_sampler_on_one_posterior_is_refused(quick_fit, tmp_path):
+    out = tmp_path / "post.h5"
+    first = _start(tmp_path, *_sample_args(quick_fit, out))
+    _wait_for_steps(first, out, 5)
+    second = _valveid(tmp_path, *_sample_args(quick_fit, out, "--resume"))
+    line = _one_error_line(second, "post.h5")
+    assert "another valveid process" in line and str(first.pid) in line
+    first.send_signal(signal.SIGINT)
+    first.communicate(timeout=TIMEOUT_S)
+    assert first.returncode == 130
+
+
+def test_a_killed_sampler_leaves_no_lock_behind(quick_fit, tmp_path):
+    out = tmp_path / "post.h5"
+    first = _start(tmp_path, *_sample_args(quick_fit, out))
+    _wait_for_steps(first, out, 12)
+    first.kill()  # SIGKILL: no handler, no cleanup
+    first.communicate(timeout=TIMEOUT_S)
+    stopped = checkpoint.iteration(out)
+    resumed = _valveid(
+        tmp_path, *_sample_args(quick_fit, out, "--resume", "--max-steps", str(stopped + 5))
+    )
+    assert resumed.returncode == 0, resumed.stderr
+    assert checkpoint.iteration(out) == stopped + 5
