@@ -24,6 +24,7 @@ import json
 import math
 import os
 import shutil
+import stat
 from collections.abc import Callable
 from pathlib import Path
 
@@ -323,7 +324,17 @@ def test_a_sidecar_that_is_a_directory_is_refused(ws, capsys):
     run_case(ws, capsys, ["fit", REC, "-o", "f.json"], "error", "meta.toml")
 
 
-@pytest.mark.parametrize("device", ["/dev/null"])
+def _device(ws: Path) -> Path:
+    """A character device like ``/dev/null`` inside the workspace (as root), else a FIFO: a
+    non-regular output whose replacement by a regular file could do no harm if it happened."""
+    path = ws / "devnull"
+    try:
+        os.mknod(path, 0o666 | stat.S_IFCHR, os.makedev(1, 3))
+    except (PermissionError, OSError):
+        os.mkfifo(path)
+    return path
+
+
 @pytest.mark.parametrize(
     "argv",
     [
@@ -334,11 +345,10 @@ def test_a_sidecar_that_is_a_directory_is_refused(ws, capsys):
     ],
     ids=["kinematics", "simulate", "export", "fit"],
 )
-def test_a_device_as_output_is_refused_not_replaced(ws, capsys, argv, device):
-    if os.geteuid() != 0 and not os.access(device, os.W_OK):
-        pytest.skip("needs a writable device")
+def test_a_device_as_output_is_refused_not_replaced(ws, capsys, argv):
+    device = _device(ws)
     before = os.stat(device)
-    run_case(ws, capsys, [*argv, device], "error", "not a regular file")
+    run_case(ws, capsys, [*argv, "devnull"], "error", "not a regular file")
     after = os.stat(device)
     assert (after.st_ino, after.st_mode) == (before.st_ino, before.st_mode)
 
@@ -822,21 +832,26 @@ def _stuck_walkers(f):
     chain[...] = chain[0][None, :, :]
 
 
-@pytest.mark.parametrize("command", ["summary", "export"])
+@pytest.mark.parametrize("command", ["summary", "export", "export fit"])
 def test_json_output_has_no_nan_or_infinity(ws, capsys, command):
     with h5py.File(ws / "posterior.h5", "a") as f:
         _stuck_walkers(f)
-    argv = (
-        ["summary", "posterior.h5", "--json"]
-        if command == "summary"
-        else ["export", "posterior.h5", "--json", "o.json"]
-    )
+    d = json.loads((ws / "fit.json").read_text())
+    d["parameters"]["c_cam"]["stderr"] = None  # a standard error that could not be computed
+    (ws / "fit.json").write_text(json.dumps(d))
+    argv = {
+        "summary": ["summary", "posterior.h5", "--json"],
+        "export": ["export", "posterior.h5", "--json", "o.json"],
+        "export fit": ["export", "fit.json", "--json", "o.json"],
+    }[command]
     out = run_case(ws, capsys, argv, "worked")
-    text = out if command == "summary" else (ws / "o.json").read_text()
-    doc = _strict_json(text)
-    values = [v for p in doc["parameters"].values() for v in p.values()]
+    doc = _strict_json(out if command == "summary" else (ws / "o.json").read_text())
+    values = [v for p in doc["parameters"].values() for v in p.values() if not isinstance(v, list)]
     assert None in values  # the missing statistics are there, as null
-    assert all(v is None or (isinstance(v, (int, float)) and math.isfinite(v)) for v in values)
+    assert all(
+        v is None or isinstance(v, str) or (isinstance(v, (int, float)) and math.isfinite(v))
+        for v in values
+    )
 
 
 # --------------------------------------------------------------------------------------------

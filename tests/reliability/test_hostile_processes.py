@@ -31,9 +31,23 @@ def _env() -> dict[str, str]:
     return {**os.environ, "VALVEID_NO_PROGRESS": "1", "PYTHONUNBUFFERED": "1"}
 
 
+_STARTED: list[subprocess.Popen] = []
+
+
+@pytest.fixture(autouse=True)
+def _no_process_left():
+    """Kill what a test started and left running (a failed assertion midway)."""
+    yield
+    while _STARTED:
+        proc = _STARTED.pop()
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+
+
 def _start(cwd: Path, *args: str) -> subprocess.Popen:
     """``valveid ARGS`` in ``cwd`` with Ctrl-C delivered as in a terminal (not ignored)."""
-    return subprocess.Popen(
+    proc = subprocess.Popen(
         [sys.executable, "-m", "valveid", *args],
         cwd=cwd,
         env=_env(),
@@ -42,6 +56,8 @@ def _start(cwd: Path, *args: str) -> subprocess.Popen:
         text=True,
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
+    _STARTED.append(proc)
+    return proc
 
 
 def _valveid(cwd: Path, *args: str) -> subprocess.CompletedProcess:

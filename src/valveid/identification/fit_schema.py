@@ -32,6 +32,20 @@ from valveid.io.schema import (
 __all__ = ["check_fit_document", "check_problem_definition"]
 
 _SETTINGS = tuple(f.name for f in dataclasses.fields(SolverSettings))
+#: The keys of a fit result that must be there (the others have defaults).
+_FIT_KEYS = (
+    "parameters",
+    "correlation",
+    "fisher_eigenvalues",
+    "condition_number",
+    "noise_sigma",
+    "aic",
+    "bic",
+    "record_rms",
+    "identifiability",
+    "success",
+    "message",
+)
 
 
 def _bounds(where: Where, value: Any) -> None:
@@ -39,6 +53,13 @@ def _bounds(where: Where, value: Any) -> None:
     lower, upper = (number(where.at(i), v, finite=False) for i, v in enumerate(pair))
     if not lower <= upper:
         raise where.fail(f"expected [lower, upper] with lower <= upper, got [{lower}, {upper}]")
+
+
+def _require(where: Where, d: Mapping[str, Any], keys: tuple[str, ...]) -> None:
+    """Every one of ``keys`` is present (its type is checked by the caller)."""
+    for key in keys:
+        if key not in d:
+            raise where.fail(f"missing key {key!r}")
 
 
 def _optional(d: Mapping[str, Any], key: str, check: Any, where: Where, **kw: Any) -> None:
@@ -53,6 +74,7 @@ def check_problem_definition(where: Where, problem: Any, parameters: Mapping[str
     d = mapping(where, problem)
     if not d:
         return
+    _require(where, d, ("records", "valvetrain", "free", "noise"))
     records = sequence(where.at("records"), d.get("records"))
     if not records:
         raise where.at("records").fail("expected at least one record, got an empty array")
@@ -74,6 +96,7 @@ def check_problem_definition(where: Where, problem: Any, parameters: Mapping[str
         else:
             raise w.fail("expected an object with 'path' (a record file) or 'inline'")
     vt = mapping(where.at("valvetrain"), d.get("valvetrain"))
+    _require(where.at("valvetrain"), vt, ("file",))
     text(where.at("valvetrain").at("file"), vt.get("file"))
     if vt.get("lift_table") is not None:
         text(where.at("valvetrain").at("lift_table"), vt["lift_table"])
@@ -94,6 +117,7 @@ def check_problem_definition(where: Where, problem: Any, parameters: Mapping[str
     for name, value in d.get("fixed", {}).items():
         number(where.at("fixed").at(name), value, finite=True)
     noise = mapping(where.at("noise"), d.get("noise"))
+    _require(where.at("noise"), noise, ("sigma",))
     for c, v in mapping(where.at("noise").at("sigma"), noise.get("sigma")).items():
         number(where.at("noise").at("sigma").at(c), v, positive=True)
     given = names(where.at("noise").at("given"), noise.get("given", []))
@@ -123,12 +147,14 @@ def check_fit_document(where: Where, d: Any) -> None:
         Naming the file and the key at fault.
     """
     doc = mapping(where, d)
+    _require(where, doc, _FIT_KEYS)
     params = mapping(where.at("parameters"), doc.get("parameters"))
     if not params:
         raise where.at("parameters").fail("expected at least one parameter, got none")
     for name, entry in params.items():
         w = where.at("parameters").at(name)
         e = mapping(w, entry)
+        _require(w, e, ("value", "stderr", "bounds"))
         number(w.at("value"), e.get("value"), finite=True)
         number(w.at("stderr"), e.get("stderr"), nullable=True)
         _bounds(w.at("bounds"), e.get("bounds"))
