@@ -192,8 +192,10 @@ def test_a_mutated_posterior_is_read_or_refused(small_posterior, tmp_path_factor
                     del group[key]
             elif action == "soft link":
                 target = data.draw(st.sampled_from(["/mcmc/chain", "/valveid/loop", "/nowhere"]))
-                group["loop" if target.endswith("loop") else "soft"] = h5py.SoftLink(target)
-            else:
+                name = "loop" if target.endswith("loop") else "soft"
+                if group.get(name, getlink=True) is None:  # `in` follows (dangling) links
+                    group[name] = h5py.SoftLink(target)
+            elif group.get("ext", getlink=True) is None:
                 group["ext"] = h5py.ExternalLink("/etc/hostname", "/x")
     COUNTS["posterior.h5: tried"] += 1
     try:

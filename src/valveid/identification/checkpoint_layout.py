@@ -11,13 +11,15 @@ object at fault, never a traceback or a wrong result:
   ``(walkers,)`` of floating-point numbers;
 * ``valveid`` attribute ``names``: a JSON array of distinct, non-empty names, one per
   parameter (statistics are reported by name); ``scales`` one of ``linear``/``log`` each;
-  ``check_every`` and ``seed`` integers; dataset ``bounds`` ``(ndim, 2)`` floats;
-  ``definition`` a scalar string.
+  ``check_every`` and ``seed`` integers; the run state (``n_evaluations``, ``n_failures``,
+  ``wall_s``, ``converged``, ``message``, ``moves``) of its types; dataset ``bounds``
+  ``(ndim, 2)`` floats; ``definition`` a scalar string.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -114,6 +116,29 @@ def stored_names(path: Path, attrs: Mapping[str, Any], key: str, ndim: int) -> t
     return tuple(value)
 
 
+def _run_state(path: Path, group: str, attrs: Mapping[str, Any]) -> None:
+    """The run state at the last check: counts, wall time, verdict, message, moves."""
+    big = 2**63 - 1
+    for key, low in (("n_evaluations", 0), ("n_failures", -1)):
+        if key in attrs:
+            _integer(path, f"{group} {key}", attrs[key], low, big)
+    if "wall_s" in attrs:
+        value = attrs["wall_s"]
+        if (
+            not isinstance(value, (float, int, np.floating, np.integer))
+            or isinstance(value, (bool, np.bool_))
+            or not (math.isfinite(float(value)) and float(value) >= 0)
+        ):
+            raise InputFileError(str(path), f"{group} wall_s is {value!r}; expected seconds >= 0")
+    if "converged" in attrs and not isinstance(attrs["converged"], (bool, np.bool_)):
+        raise InputFileError(
+            str(path), f"{group} converged is {attrs['converged']!r}; expected true or false"
+        )
+    for key in ("message", "moves"):
+        if key in attrs and not isinstance(_text_attr(attrs, key), str):
+            raise InputFileError(str(path), f"{group} {key} is {attrs[key]!r}; expected text")
+
+
 def check_layout(f: h5py.File, path: Path, chain_group: str, meta_group: str) -> None:
     """Everything a reader of the checkpoint uses, with its type and shape (module docstring).
 
@@ -164,6 +189,7 @@ def check_layout(f: h5py.File, path: Path, chain_group: str, meta_group: str) ->
     _integer(path, f"/{meta_group} check_every", meta.attrs["check_every"], 1, MAX_CHAIN_STEPS)
     if "seed" in meta.attrs:
         _integer(path, f"/{meta_group} seed", meta.attrs["seed"], 0, 2**64 - 1)
+    _run_state(path, meta.name, meta.attrs)
     _dataset(path, meta, "bounds", (ndim, 2))
     if "definition" in meta:
         d = meta["definition"]
