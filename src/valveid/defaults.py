@@ -18,13 +18,16 @@ SEED = 0
 #: Whether ``valveid fit`` and :func:`valveid.fit` compute profile likelihoods.
 PROFILE = True
 
-#: MCMC walkers of a new chain.
-WALKERS = 32
+#: MCMC walkers of each ensemble of a new chain; ``None``: ``2 k + 2`` for ``k`` free
+#: parameters (:func:`valveid.identification.mcmc.default_walkers`).
+WALKERS: int | None = None
+#: Independent MCMC ensembles of a new chain (R-hat compares them).
+ENSEMBLES = 4
 #: MCMC step limit of a chain (all sessions together); the chain stops earlier once converged.
 MAX_STEPS = 20_000
 #: Steps between two convergence checks (and snapshots of the checkpoint).
 CHECK_EVERY = 200
-#: Names of the MCMC proposal moves (:data:`valveid.identification.mcmc.MOVES`).
+#: Names of the MCMC proposal moves (:data:`valveid.identification.moves.MOVES`).
 MOVE_NAMES = ("de", "stretch")
 #: Proposal moves of a new chain.
 MOVES = "de"

@@ -239,7 +239,8 @@ def test_in_memory_records_are_stored_inline(problem):
     again = Problem.from_dict(json.loads(json.dumps(d)))
     theta = truth_theta(problem)[None, :]
     assert again.log_likelihood(theta)[0] == problem.log_likelihood(theta)[0]
-    assert again.noise.sigma == problem.noise.sigma
+    np.testing.assert_array_equal(again.noise.sigma, problem.noise.sigma)
+    np.testing.assert_array_equal(again.noise.given, problem.noise.given)
 
 
 def test_valve_velocity_channel_is_interpolated(default_vt):

@@ -17,7 +17,8 @@ Layout
   themselves except for log-scale parameters (:mod:`valveid.identification.scales`), and
   ``log_prob`` the log density of those coordinates;
 * group ``valveid``: the parameter names, bounds (of the values) and ``scales``, the walkers'
-  start positions (``initial_coords``), the seed, ``check_every``, the moves, the
+  start positions (``initial_coords``), the seed, ``check_every``, the moves, the number of
+  independent ``ensembles`` (consecutive blocks of walkers; 1 in files before them), the
   ``definition`` text (a scalar string dataset rather than an attribute, because the fit
   result JSON can exceed HDF5's 64 KiB attribute limit) and the run state at the last
   convergence check (:class:`RunState`: ``converged``, ``message``, cumulative
@@ -134,6 +135,9 @@ class ChainHeader:
     iteration : int
         Finished steps.
     walkers, ndim : int
+        Walkers in all (of every ensemble) and parameters.
+    ensembles : int
+        Independent ensembles, consecutive blocks of ``walkers // ensembles`` walkers.
     names : tuple of str
     bounds : numpy.ndarray
         Box of the values, ``(ndim, 2)``.
@@ -152,6 +156,7 @@ class ChainHeader:
     iteration: int
     walkers: int
     ndim: int
+    ensembles: int
     names: tuple[str, ...]
     bounds: np.ndarray = field(repr=False)
     scales: Scales
@@ -238,6 +243,8 @@ def _header(f: h5py.File, path: Path, fallback: str | None) -> ChainHeader:
         else Scales.linear(ndim)  # files before scales: every parameter linear
     )
     attrs = {key: _plain(v) for key, v in meta.attrs.items()}
+    if walkers % int(attrs.get("ensembles", 1)):
+        raise InputFileError(str(path), f"{walkers} walkers do not split into the ensembles")
     n_fail = int(attrs.get("n_failures", -1))
     return ChainHeader(
         path=path,
@@ -245,6 +252,7 @@ def _header(f: h5py.File, path: Path, fallback: str | None) -> ChainHeader:
         iteration=it,
         walkers=walkers,
         ndim=ndim,
+        ensembles=int(attrs.get("ensembles", 1)),  # files before ensembles: one
         names=names,
         bounds=np.asarray(meta["bounds"][...], dtype=float),
         scales=scales,
@@ -474,6 +482,7 @@ def write_header(
     seed: int | None,
     check_every: int,
     moves: str,
+    ensembles: int,
     definition: str | None,
     initial_coords: np.ndarray,
 ) -> None:
@@ -486,6 +495,7 @@ def write_header(
     meta.attrs["scales"] = json.dumps(list(scales.kinds))
     meta.attrs["check_every"] = int(check_every)
     meta.attrs["moves"] = moves
+    meta.attrs["ensembles"] = int(ensembles)
     if seed is not None:
         meta.attrs["seed"] = int(seed)
     meta.create_dataset("bounds", data=np.asarray(bounds, dtype=float))

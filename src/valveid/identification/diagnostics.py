@@ -1,42 +1,75 @@
-"""Convergence diagnostics for ensemble MCMC chains.
+"""Convergence diagnostics of ensemble MCMC chains, and the stopping rule.
 
 Pure functions of a stored chain, shared by the sampler (:mod:`valveid.identification.mcmc`)
 and the reader (:mod:`valveid.identification.posterior`), so both report the same numbers.
+A chain has shape ``(steps, walkers, k)``, the layout of emcee's ``get_chain()``; its walkers
+are ``ensembles`` independent emcee ensembles of equal size, in consecutive blocks
+(:func:`valveid.identification.mcmc.start_chain`).
 
-A chain has shape ``(steps, walkers, k)``, the layout of emcee's ``get_chain()``.
+What is computed, on the steps after burn-in (the first :data:`BURN_FRACTION` of the chain):
 
-The recipe follows the emcee documentation ("Autocorrelation analysis & convergence"):
+* ``tau``: emcee's integrated autocorrelation time per parameter, averaged over walkers
+  (:func:`emcee.autocorr.integrated_time`, ``tol=0``);
+* ``rhat``: the rank-normalised split R-hat of Vehtari, Gelman, Simpson, Carpenter and
+  Buerkner (2021, *Bayesian Analysis* 16(2)), the larger of its bulk and tail (folded) forms,
+  *across the independent ensembles*: each ensemble's draws (its walkers, step by step) are
+  one chain, split in half;
+* ``ess_bulk`` and ``ess_tail``: the same paper's bulk and tail (5 % and 95 % quantile)
+  effective sample sizes, each walker a chain (Geyer's initial monotone sequence on the
+  walker-averaged autocorrelation, which is how emcee estimates ``tau`` too);
+* ``mcse``: the Monte Carlo standard error of each reported quantile (:data:`QUANTILES`), from
+  the quantile's effective sample size and the beta distribution of its rank (the paper's
+  section 4.3).
 
-* the integrated autocorrelation time ``tau`` per parameter, averaged over walkers
-  (:func:`emcee.autocorr.integrated_time` with ``tol=0``, so a short chain gives an
-  estimate, not an error);
-* burn-in ``2 * max(tau)`` steps and thinning by ``max(1, int(min(tau) / 2))``;
-* effective sample size ``walkers * (steps - burn_in) / tau``;
-* the Gelman-Rubin potential scale reduction R-hat between groups of walkers.
+The formulas are those of ArviZ (``arviz.rhat(method="rank")``, ``arviz.ess(method="bulk" |
+"tail")``, ``arviz.mcse(method="quantile")``), implemented here on numpy arrays and tested
+value for value against ArviZ (``tests/identification/test_diagnostics.py``): ArviZ is an
+optional extra, and the sampler computes these at every check.
+
+The stopping rule (:func:`convergence`): every parameter has ``rhat`` below :data:`RHAT_MAX`,
+bulk and tail ESS of at least :data:`ESS_MIN`, and every reported quantile a Monte Carlo
+standard error of at most :data:`MCSE_SD` posterior standard deviations.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import emcee
 import numpy as np
+from scipy import stats
 
 __all__ = [
     "ChainDiagnostics",
+    "burn_in",
     "chain_diagnostics",
-    "effective_sample_size",
-    "gelman_rubin_rhat",
+    "convergence",
+    "ess_bulk",
+    "ess_quantile",
+    "ess_tail",
     "integrated_autocorr_time",
-    "is_converged",
+    "mcse_quantile",
+    "rank_rhat",
 ]
 
-#: The chain must be longer than this many autocorrelation times to count as converged.
-TAU_FACTOR = 50.0
-#: The largest relative change of ``tau`` between two checks for a converged chain.
-TAU_RTOL = 0.01
-#: Number of walker groups for R-hat.
-RHAT_GROUPS = 4
+#: Quantiles reported for every parameter (``valveid summary``), keyed by their name there.
+QUANTILES = {"q025": 0.025, "q05": 0.05, "median": 0.5, "q95": 0.95, "q975": 0.975}
+#: Fraction of the chain discarded as burn-in.
+BURN_FRACTION = 0.5
+#: Largest rank-normalised split R-hat of a converged chain (Vehtari et al. 2021).
+RHAT_MAX = 1.01
+#: Smallest bulk and tail effective sample size of a converged chain (Vehtari et al. 2021).
+ESS_MIN = 400.0
+#: Largest Monte Carlo standard error of a reported quantile, in posterior standard deviations.
+MCSE_SD = 0.15
+#: Smallest number of kept steps for any diagnostic.
+MIN_KEPT = 4
+
+
+# --------------------------------------------------------------------------------------------
+# emcee's autocorrelation time
+# --------------------------------------------------------------------------------------------
 
 
 def integrated_autocorr_time(chain: np.ndarray) -> np.ndarray:
@@ -74,167 +107,207 @@ def integrated_autocorr_time(chain: np.ndarray) -> np.ndarray:
     return np.asarray(tau, dtype=float)
 
 
-def effective_sample_size(walkers: int, steps: int, tau: np.ndarray) -> np.ndarray:
-    """Effective number of independent samples, ``walkers * steps / tau``.
+# --------------------------------------------------------------------------------------------
+# Vehtari et al. (2021), as ArviZ computes them; x has shape (chains, draws)
+# --------------------------------------------------------------------------------------------
+
+
+def _split(x: np.ndarray) -> np.ndarray:
+    """Each chain cut into its first and last half (the middle draw of an odd chain dropped)."""
+    half = x.shape[1] // 2
+    return np.concatenate([x[:, :half], x[:, -half:]], axis=0)
+
+
+def _z_scale(x: np.ndarray) -> np.ndarray:
+    """Rank-normalised values: normal quantiles of the pooled ranks (Blom's offset 3/8)."""
+    rank = stats.rankdata(x, method="average").reshape(x.shape)
+    return stats.norm.ppf((rank - 0.375) / (x.size + 0.25))
+
+
+def _rhat(x: np.ndarray) -> float:
+    """Gelman-Rubin R-hat of ``(chains, draws)``: ``sqrt(((n - 1) W + B) / (n W))``."""
+    n = x.shape[1]
+    between = n * np.var(np.mean(x, axis=1), ddof=1)
+    within = np.mean(np.var(x, axis=1, ddof=1))
+    return float(np.sqrt((between / within + n - 1) / n))
+
+
+def _autocov(x: np.ndarray) -> np.ndarray:
+    """Autocovariance of each chain at every lag (FFT, biased estimator)."""
+    n = x.shape[1]
+    m = 1 << (2 * n - 1).bit_length()
+    f = np.fft.rfft(x - x.mean(axis=1, keepdims=True), n=m, axis=1)
+    return np.fft.irfft(f * np.conjugate(f), n=m, axis=1)[:, :n] / n
+
+
+def _ess(x: np.ndarray) -> float:
+    """Effective sample size of ``(chains, draws)`` by Geyer's initial monotone sequence on the
+    chain-averaged autocorrelation (Vehtari et al. 2021, eq. 10; ArviZ's ``_ess``)."""
+    x = np.asarray(x, dtype=float)
+    if np.max(x) - np.min(x) < np.finfo(float).resolution:
+        return float(x.size)
+    m, n = x.shape
+    acov = _autocov(x)
+    mean_var = np.mean(acov[:, 0]) * n / (n - 1.0)
+    var_plus = mean_var * (n - 1.0) / n
+    if m > 1:
+        var_plus += np.var(x.mean(axis=1), ddof=1)
+    rho = np.zeros(n)
+    rho[0] = 1.0
+    even, odd = 1.0, 1.0 - (mean_var - np.mean(acov[:, 1])) / var_plus
+    rho[1] = odd
+    t = 1
+    while t < n - 3 and even + odd > 0.0:
+        even = 1.0 - (mean_var - np.mean(acov[:, t + 1])) / var_plus
+        odd = 1.0 - (mean_var - np.mean(acov[:, t + 2])) / var_plus
+        if even + odd >= 0:
+            rho[t + 1], rho[t + 2] = even, odd
+        t += 2
+    max_t = t - 2
+    if even > 0:
+        rho[max_t + 1] = even
+    t = 1
+    while t <= max_t - 2:  # monotone: pair sums may not increase
+        if rho[t + 1] + rho[t + 2] > rho[t - 1] + rho[t]:
+            rho[t + 1] = rho[t + 2] = (rho[t - 1] + rho[t]) / 2.0
+        t += 2
+    tau = -1.0 + 2.0 * np.sum(rho[: max_t + 1]) + np.sum(rho[max_t + 1 : max_t + 2])
+    tau = max(tau, 1.0 / math.log10(x.size))
+    return float(x.size / tau) if np.all(np.isfinite(rho)) else math.nan
+
+
+def _valid(x: np.ndarray, chains: int) -> bool:
+    return x.shape[0] >= chains and x.shape[1] >= MIN_KEPT and bool(np.all(np.isfinite(x)))
+
+
+def rank_rhat(x: np.ndarray) -> float:
+    """Rank-normalised split R-hat, the larger of its bulk and tail (folded) forms.
 
     Parameters
     ----------
-    walkers : int
-        Number of walkers.
-    steps : int
-        Steps per walker that are kept (after burn-in).
-    tau : numpy.ndarray
-        Integrated autocorrelation time per parameter, in steps.
+    x : numpy.ndarray
+        ``(chains, draws)``, at least 2 chains of 4 draws.
 
     Returns
     -------
-    numpy.ndarray
-        ESS per parameter; ``nan`` where ``tau`` is not finite and positive.
-
-    Examples
-    --------
-    >>> effective_sample_size(32, 1000, np.array([10.0, 40.0]))
-    array([3200.,  800.])
-    """
-    tau = np.asarray(tau, dtype=float)
-    good = np.isfinite(tau) & (tau > 0)
-    out = np.full(tau.shape, np.nan)
-    out[good] = walkers * max(int(steps), 0) / tau[good]
-    return out
-
-
-def gelman_rubin_rhat(groups: np.ndarray) -> np.ndarray:
-    """Gelman-Rubin potential scale reduction factor between groups of samples.
-
-    ``R-hat = sqrt(V / W)`` with ``W`` the mean within-group variance and
-    ``V = (n - 1) / n * W + B / n``, ``B / n`` the variance of the group means
-    (Gelman and Rubin, 1992, without the degrees-of-freedom correction).
-
-    Parameters
-    ----------
-    groups : numpy.ndarray
-        Samples of shape ``(m, n, k)`` (``m >= 2`` groups of ``n >= 2`` samples of ``k``
-        parameters) or ``(m, n)`` for a single parameter.
-
-    Returns
-    -------
-    numpy.ndarray
-        R-hat per parameter, shape ``(k,)`` (a 0-d array for ``(m, n)`` input); near 1 when the
-        groups sample the same distribution, above about 1.1 when they do not.
-
-    Raises
-    ------
-    ValueError
-        With fewer than two groups or fewer than two samples per group.
+    float
+        NaN for too few chains or draws.
 
     Examples
     --------
     >>> rng = np.random.default_rng(1)
-    >>> bool(gelman_rubin_rhat(rng.normal(size=(4, 1000))) < 1.01)
+    >>> bool(rank_rhat(rng.normal(size=(4, 1000))) < 1.01)
+    True
+    >>> bool(rank_rhat(rng.normal(size=(4, 1000)) + np.arange(4)[:, None]) > 1.1)
     True
     """
-    x = np.asarray(groups, dtype=float)
-    scalar = x.ndim == 2
-    if scalar:
-        x = x[..., np.newaxis]
-    if x.ndim != 3 or x.shape[0] < 2 or x.shape[1] < 2:
-        raise ValueError(
-            "groups must have shape (m, n, k) or (m, n) with m >= 2 groups of n >= 2 samples, "
-            f"got {np.shape(groups)}"
-        )
-    n = x.shape[1]
-    means = x.mean(axis=1)
-    within = x.var(axis=1, ddof=1).mean(axis=0)
-    between_over_n = means.var(axis=0, ddof=1)
-    var_hat = (n - 1) / n * within + between_over_n
-    with np.errstate(invalid="ignore", divide="ignore"):
-        rhat = np.sqrt(var_hat / within)
-    return rhat[0] if scalar else rhat
+    x = np.asarray(x, dtype=float)
+    if not _valid(x, 2):
+        return math.nan
+    s = _split(x)
+    folded = np.abs(s - np.median(s))
+    return max(_rhat(_z_scale(s)), _rhat(_z_scale(folded)))
 
 
-def is_converged(iteration: int, tau: np.ndarray, tau_previous: np.ndarray | None) -> bool:
-    """The emcee convergence rule: long enough and ``tau`` settled.
+def ess_bulk(x: np.ndarray) -> float:
+    """Bulk effective sample size: of the rank-normalised split chains ``(chains, draws)``."""
+    x = np.asarray(x, dtype=float)
+    return _ess(_z_scale(_split(x))) if _valid(x, 1) else math.nan
 
-    Converged when ``iteration > 50 * max(tau)`` and the largest relative change of ``tau``
-    since the previous check is below 1 %.
 
-    Parameters
-    ----------
-    iteration : int
-        Steps in the chain.
-    tau : numpy.ndarray
-        Autocorrelation times now.
-    tau_previous : numpy.ndarray or None
-        Autocorrelation times at the previous check; ``None`` before the first check.
+def ess_quantile(x: np.ndarray, prob: float) -> float:
+    """Effective sample size of the ``prob`` quantile: of the split chains' indicator
+    ``x <= quantile``."""
+    x = np.asarray(x, dtype=float)
+    if not _valid(x, 1):
+        return math.nan
+    return _ess(_split((x <= np.quantile(x, prob)).astype(float)))
 
-    Returns
-    -------
-    bool
-    """
-    if tau_previous is None:
-        return False
-    tau = np.asarray(tau, dtype=float)
-    tau_previous = np.asarray(tau_previous, dtype=float)
-    if not (np.all(np.isfinite(tau)) and np.all(np.isfinite(tau_previous)) and np.all(tau > 0)):
-        return False
-    long_enough = iteration > TAU_FACTOR * float(np.max(tau))
-    settled = float(np.max(np.abs(tau - tau_previous) / tau)) < TAU_RTOL
-    return bool(long_enough and settled)
+
+def ess_tail(x: np.ndarray) -> float:
+    """Tail effective sample size: the smaller of the 5 % and 95 % quantiles' ESS."""
+    return min(ess_quantile(x, 0.05), ess_quantile(x, 0.95))
+
+
+def mcse_quantile(x: np.ndarray, prob: float) -> float:
+    """Monte Carlo standard error of the ``prob`` quantile of ``(chains, draws)``: half the
+    distance between the draws whose ranks the beta distribution of the quantile's rank puts
+    one standard deviation either side (ArviZ's ``mcse(method="quantile")``)."""
+    x = np.asarray(x, dtype=float)
+    if not _valid(x, 1):
+        return math.nan
+    ess = ess_quantile(x, prob)
+    with np.errstate(invalid="ignore"):
+        ppf = stats.beta.ppf([0.1586553, 0.8413447], ess * prob + 1, ess * (1 - prob) + 1)
+    ordered = np.sort(x.ravel())
+    at = ppf * ordered.size - 1
+    lo = ordered[int(np.floor(np.nanmax((at[0], 0))))]
+    hi = ordered[int(np.ceil(np.nanmin((at[1], ordered.size - 1))))]
+    return float((hi - lo) / 2)
+
+
+# --------------------------------------------------------------------------------------------
+# A whole chain
+# --------------------------------------------------------------------------------------------
+
+
+def burn_in(steps: int) -> int:
+    """Steps discarded at the start of a chain of ``steps``: :data:`BURN_FRACTION` of it."""
+    return int(BURN_FRACTION * steps)
 
 
 @dataclass(frozen=True, eq=False)
 class ChainDiagnostics:
-    """Diagnostics of a whole chain.
+    """Diagnostics of a chain's kept steps.
 
     Attributes
     ----------
-    steps : int
-        Steps in the chain.
-    walkers : int
-        Number of walkers.
-    tau : numpy.ndarray
-        Integrated autocorrelation time per parameter, in steps.
+    steps, walkers, ensembles : int
+        Steps in the chain, walkers in all, independent ensembles.
     burn_in : int
-        Steps discarded at the start, ``int(2 * max(tau))``.
-    thin : int
-        Thinning of the kept steps, ``max(1, int(min(tau) / 2))``.
-    ess : numpy.ndarray
-        Effective sample size per parameter after burn-in.
+        Steps discarded.
+    tau : numpy.ndarray
+        emcee's integrated autocorrelation time per parameter, in steps (``(k,)``).
     rhat : numpy.ndarray
-        Gelman-Rubin R-hat per parameter between 4 groups of walkers after burn-in and
-        thinning; ``nan`` when too few samples remain.
+        Rank-normalised split R-hat across the ensembles (NaN with one ensemble).
+    ess_bulk, ess_tail : numpy.ndarray
+        Bulk and tail effective sample sizes.
+    sd : numpy.ndarray
+        Posterior standard deviation.
+    mcse : dict of str to numpy.ndarray
+        Monte Carlo standard error of each quantile of :data:`QUANTILES`, by its name.
     """
 
     steps: int
     walkers: int
-    tau: np.ndarray
+    ensembles: int
     burn_in: int
-    thin: int
-    ess: np.ndarray
+    tau: np.ndarray
     rhat: np.ndarray
+    ess_bulk: np.ndarray
+    ess_tail: np.ndarray
+    sd: np.ndarray
+    mcse: dict[str, np.ndarray]
+
+    @property
+    def ess(self) -> np.ndarray:
+        """The smaller of the bulk and tail effective sample sizes."""
+        return np.fmin(self.ess_bulk, self.ess_tail)
 
 
-def burn_in_and_thin(tau: np.ndarray, steps: int) -> tuple[int, int]:
-    """Burn-in and thinning from ``tau``: ``int(2 * max(tau))`` and ``max(1, int(min(tau)/2))``.
-
-    With a non-finite ``tau`` nothing is discarded or thinned; the burn-in never removes more
-    than half the chain, so a chain that is far too short still yields samples to look at.
-    """
-    tau = np.asarray(tau, dtype=float)
-    if tau.size == 0 or not np.all(np.isfinite(tau)) or np.any(tau <= 0):
-        return 0, 1
-    burn = min(int(2.0 * float(np.max(tau))), steps // 2)
-    thin = max(1, int(0.5 * float(np.min(tau))))
-    return burn, thin
-
-
-def chain_diagnostics(chain: np.ndarray) -> ChainDiagnostics:
-    """Autocorrelation time, burn-in, thinning, ESS and R-hat of a chain.
+def chain_diagnostics(
+    chain: np.ndarray, ensembles: int = 1, *, burn: int | None = None
+) -> ChainDiagnostics:
+    """Autocorrelation time, R-hat, effective sample sizes and quantile MCSE of a chain.
 
     Parameters
     ----------
     chain : numpy.ndarray
-        Samples of shape ``(steps, walkers, k)``.
+        Samples of shape ``(steps, walkers, k)``; ``walkers`` divisible by ``ensembles``.
+    ensembles : int
+        Independent ensembles, in consecutive blocks of walkers.
+    burn : int, optional
+        Steps to discard; default :func:`burn_in`.
 
     Returns
     -------
@@ -242,17 +315,68 @@ def chain_diagnostics(chain: np.ndarray) -> ChainDiagnostics:
     """
     chain = np.asarray(chain, dtype=float)
     steps, walkers, k = chain.shape
-    tau = integrated_autocorr_time(chain)
-    burn, thin = burn_in_and_thin(tau, steps)
-    ess = effective_sample_size(walkers, steps - burn, tau)
-    kept = chain[burn::thin]
-    rhat = np.full(k, np.nan)
-    if walkers >= RHAT_GROUPS:
-        parts = np.array_split(np.arange(walkers), RHAT_GROUPS)
-        size = min(len(p) for p in parts) * kept.shape[0]
-        if size >= 2:
-            groups = np.stack([kept[:, p, :].reshape(-1, k)[:size] for p in parts])
-            rhat = gelman_rubin_rhat(groups)
+    if walkers % ensembles:
+        raise ValueError(f"{walkers} walkers do not split into {ensembles} ensembles")
+    burn = burn_in(steps) if burn is None else int(burn)
+    kept = chain[burn:]
+    per_walker = np.moveaxis(kept, 1, 0)  # (walkers, draws, k)
+    size = walkers // ensembles
+    # each ensemble's draws in step order: (ensembles, draws * size, k)
+    per_ensemble = kept.reshape(kept.shape[0], ensembles, size, k).transpose(1, 0, 2, 3)
+    per_ensemble = per_ensemble.reshape(ensembles, -1, k)
+    nan = np.full(k, math.nan)
+    tau = integrated_autocorr_time(kept) if kept.shape[0] else nan.copy()
+    rhat, bulk, tail, sd = nan.copy(), nan.copy(), nan.copy(), nan.copy()
+    mcse = {name: nan.copy() for name in QUANTILES}
+    for j in range(k):
+        x = per_walker[:, :, j]
+        rhat[j] = rank_rhat(per_ensemble[:, :, j]) if ensembles > 1 else math.nan
+        bulk[j], tail[j] = ess_bulk(x), ess_tail(x)
+        sd[j] = float(np.std(x, ddof=1)) if x.size > 1 else math.nan
+        for name, p in QUANTILES.items():
+            mcse[name][j] = mcse_quantile(x, p)
     return ChainDiagnostics(
-        steps=steps, walkers=walkers, tau=tau, burn_in=burn, thin=thin, ess=ess, rhat=rhat
+        steps=steps,
+        walkers=walkers,
+        ensembles=ensembles,
+        burn_in=burn,
+        tau=tau,
+        rhat=rhat,
+        ess_bulk=bulk,
+        ess_tail=tail,
+        sd=sd,
+        mcse=mcse,
     )
+
+
+def convergence(d: ChainDiagnostics, names: list[str]) -> tuple[bool, str]:
+    """The stopping rule: R-hat, bulk and tail ESS and quantile MCSE of every parameter.
+
+    Returns
+    -------
+    converged : bool
+    facts : str
+        The worst parameter of each criterion with its value and the limit.
+    """
+    if d.ensembles < 2:
+        return False, "R-hat needs at least 2 independent ensembles"
+    mcse_rel = np.max(np.stack([m / d.sd for m in d.mcse.values()]), axis=0)
+    checks = [
+        ("R-hat", d.rhat, RHAT_MAX, True, "{:.4f}"),
+        ("bulk ESS", d.ess_bulk, ESS_MIN, False, "{:.0f}"),
+        ("tail ESS", d.ess_tail, ESS_MIN, False, "{:.0f}"),
+        ("quantile MCSE / sd", mcse_rel, MCSE_SD, True, "{:.3f}"),
+    ]
+    ok, facts = True, []
+    for label, values, limit, below, fmt in checks:
+        v = np.where(np.isfinite(values), values, np.inf if below else -np.inf)
+        j = int(np.argmax(v) if below else np.argmin(v))
+        good = bool(v[j] < limit if below else v[j] >= limit)
+        ok &= good
+        facts.append(
+            f"{label} {fmt.format(values[j])} ({names[j]}), need {'<' if below else '>='} {limit:g}"
+        )
+    tau_max = float(np.nanmax(d.tau)) if np.any(np.isfinite(d.tau)) else math.nan
+    kept = d.steps - d.burn_in
+    facts.append(f"{kept} kept steps = {kept / tau_max:.1f} x max tau ({tau_max:.1f})")
+    return ok, "; ".join(facts)

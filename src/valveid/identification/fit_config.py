@@ -10,11 +10,15 @@ Per free parameter, one of
 
 * ``{"dist": "uniform", "lower": a, "upper": b}``: flat on ``[a, b]``, which also becomes the
   parameter's search box (it must lie within the registry bounds);
+* ``{"dist": "loguniform", "lower": a, "upper": b}``: flat in ``log(value)`` on ``[a, b]``
+  (``0 < a``), which also becomes the box;
 * ``{"dist": "normal", "mu": m, "sigma": s}``: Gaussian in the value, truncated to the box;
 * ``{"dist": "lognormal", "mu": m, "sigma": s}``: Gaussian in ``log(value)`` (``mu`` and
   ``sigma`` are those of the log value), truncated to the box, which must be positive.
 
-The default is uniform on the box; the box defaults to the registry's ``fit_bounds``. Log
+The default is uniform on the box in the parameter's coordinate (:mod:`valveid.identification.
+scales`): uniform for a linear parameter, log-uniform for a log-scale one (the contact
+dampings, known only to a decade or two); the box defaults to the registry's ``fit_bounds``. Log
 densities are not renormalised for the truncation (a constant per parameter, irrelevant to
 optimisation and sampling).
 """
@@ -33,9 +37,12 @@ from valveid.io.records import CHANNELS
 
 PRIOR_KEYS = {
     "uniform": ("lower", "upper"),
+    "loguniform": ("lower", "upper"),
     "normal": ("mu", "sigma"),
     "lognormal": ("mu", "sigma"),
 }
+#: Priors that are flat on a box (in the value or its log), which they also set.
+BOX_PRIORS = ("uniform", "loguniform")
 NUISANCE_KEYS = ("phase", "offset", "phase_bound_deg", "offset_bound", "offset_channels", "shared")
 DISPLACEMENT_CHANNELS = ("valve_lift_mm", "tappet_disp_mm")
 #: Rough noise guess (channel units) used before the noise is estimated from residuals.
@@ -83,9 +90,11 @@ class Prior:
             raise ConfigError(f"prior for {name}: {', '.join(keys)} must be numbers") from None
         if not (math.isfinite(a) and math.isfinite(b)):
             raise ConfigError(f"prior for {name}: {', '.join(keys)} must be finite")
-        if dist == "uniform" and not a < b:
+        if dist in BOX_PRIORS and not a < b:
             raise ConfigError(f"prior for {name}: need lower < upper, got {a:g}, {b:g}")
-        if dist != "uniform" and not b > 0.0:
+        if dist == "loguniform" and not a > 0.0:
+            raise ConfigError(f"prior for {name}: a log-uniform prior needs lower > 0, got {a:g}")
+        if dist not in BOX_PRIORS and not b > 0.0:
             raise ConfigError(f"prior for {name}: sigma must be positive, got {b:g}")
         return cls(dist, a, b)
 
@@ -98,6 +107,9 @@ class Prior:
         """Unnormalised-for-truncation log density at values ``x`` (inside the box)."""
         if self.dist == "uniform":
             return np.full(np.shape(x), -math.log(self.b - self.a))
+        if self.dist == "loguniform":
+            with np.errstate(divide="ignore", invalid="ignore"):
+                return np.where(x > 0, -np.log(x) - math.log(math.log(self.b / self.a)), -np.inf)
         if self.dist == "normal":
             z = (x - self.a) / self.b
             return -0.5 * z * z - math.log(self.b * math.sqrt(2 * math.pi))

@@ -10,10 +10,9 @@ that eigenvalues and sensitivities of parameters with different units are compar
 * **Sensitivity** of parameter ``j``: the column norm ``||Js[:, j]||``, i.e. by how many noise
   standard deviations (root-sum-square) the records move when the parameter crosses its
   whole box, to first order.
-* **Profile likelihood** (optional, costs ``k * points`` small fits): the parameter is fixed
-  at each of ``points`` values spread over the box, the others are re-optimised for a few
-  iterations, walking outwards from the best fit (each grid point starts from its
-  neighbour's solution), and the increase of chi-square over the optimum is returned.
+* **Profile likelihood** (optional): :mod:`valveid.identification.profiles` walks each
+  physical parameter outwards from the optimum with adaptive steps, re-fitting the others to
+  convergence, and gives its 90 and 95 % profile intervals.
 
 Verdict rules (:func:`verdicts`)
 --------------------------------
@@ -21,18 +20,21 @@ With ``rse = stderr / max(|value|, 0.1 * width)`` (relative standard error; the 
 parameters whose value is near zero, e.g. offsets, from looking unidentified):
 
 * **"not identifiable"** if any of: the sensitivity is below ``1e-6`` of the largest one;
-  ``rse > 1`` (or the standard error is not finite); the profile was computed and its
-  delta chi-square stays below 3.84 (the 95 % point of chi-square with 1 degree of freedom)
-  on every side of the estimate that the box leaves room for.
+  ``rse > 1`` (or the standard error is not finite) for an estimate inside the box; the
+  profile was computed and its 95 % interval spans the whole box (the statistic stays below
+  its threshold, :func:`valveid.identification.profiles.threshold`, on both sides).
 * **"poorly identified"** if not the above and any of: ``rse > 0.25``; the estimate is at a
-  bound of the box; the profile stays below 3.84 on one side (only a one-sided bound).
+  bound of the box (it then has no Wald standard error); the 95 % profile interval reaches
+  one end of the box (only a one-sided bound).
+* **"undetermined"** when no finite-difference step of the parameter could be solved and no
+  profile was computed: a solver failure, which says nothing about the data.
 * **"identifiable"** otherwise.
 """
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
+import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -42,13 +44,9 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-CHI2_95_1DOF = 3.841458820694124
 SENSITIVITY_FLOOR = 1e-6
 RSE_NOT_IDENTIFIABLE = 1.0
 RSE_POOR = 0.25
-#: Profile delta chi-square beyond which the farther grid points of that side are not
-#: re-optimised (their value is then an upper bound of the profile).
-PROFILE_STOP = 100.0
 
 
 def fisher_summary(jac_scaled: np.ndarray, names: list[str]) -> dict[str, Any]:
@@ -113,97 +111,30 @@ def covariance_scaled(fisher: np.ndarray, sensitivity: np.ndarray) -> np.ndarray
     return cov
 
 
-def profile_likelihood(
-    problem: Problem,
-    theta: np.ndarray,
-    chi2_best: float,
-    refit: Callable[[np.ndarray, int], tuple[np.ndarray, float]],
-    *,
-    points: int = 7,
-    names: list[str] | None = None,
-) -> dict[str, dict[str, list[float]]]:
-    """Delta chi-square profiles, one per free parameter.
-
-    Parameters
-    ----------
-    problem : Problem
-    theta : numpy.ndarray
-        The best fit.
-    chi2_best : float
-        Its chi-square.
-    refit : callable
-        ``refit(x0, fixed_index) -> (x, chi2)``: re-optimise all parameters but
-        ``fixed_index`` from ``x0`` (a few iterations).
-    points : int
-        Grid values per parameter, evenly spread over the box (ends included).
-    names : list of str, optional
-        Parameters to profile; default all.
-
-    Returns
-    -------
-    dict
-        name -> ``{"grid": [...], "delta_chi_square": [...], "reoptimised": [...]}``
-        (``inf`` where the solve failed; points not re-optimised carry an upper bound).
-    """
-    out: dict[str, dict[str, list[float]]] = {}
-    for j, name in enumerate(problem.names):
-        if names is not None and name not in names:
-            continue
-        grid = np.linspace(problem.bounds[j, 0], problem.bounds[j, 1], points)
-        delta = np.full(points, np.inf)
-        # walk outwards from the optimum on each side, each point starting from its
-        # neighbour's re-optimised parameters (continuation: few iterations suffice)
-        below = [i for i in range(points - 1, -1, -1) if grid[i] <= theta[j]]
-        above = [i for i in range(points) if grid[i] > theta[j]]
-        refitted = np.zeros(points, dtype=bool)
-        for side in (below, above):
-            x_prev = np.array(theta, dtype=float)
-            for n_done, i in enumerate(side):
-                x0 = x_prev.copy()
-                x0[j] = grid[i]
-                x, chi2 = refit(x0, j)
-                delta[i] = chi2 - chi2_best
-                refitted[i] = True
-                if np.isfinite(chi2):
-                    x_prev = x
-                if delta[i] > PROFILE_STOP and n_done + 1 < len(side):
-                    # far beyond 3.84 already: the rest of this side only gets an upper
-                    # bound (the others held at this point's optimum), in one batch
-                    rest = side[n_done + 1 :]
-                    xs = np.repeat(x_prev[None, :], len(rest), axis=0)
-                    xs[:, j] = grid[rest]
-                    delta[rest] = problem.chi_square(xs) - chi2_best
-                    break
-        out[name] = {
-            "grid": [float(g) for g in grid],
-            "delta_chi_square": [float(d) for d in delta],
-            "reoptimised": [bool(r) for r in refitted],
-        }
-        logger.debug("profile %s: %s", name, np.round(delta, 2))
-    return out
-
-
-def _profile_sides(profile: dict[str, list[float]], value: float, width: float) -> tuple[int, int]:
-    """Number of box sides with room beyond the estimate, and how many of them are flat."""
-    grid = np.asarray(profile["grid"])
-    delta = np.asarray(profile["delta_chi_square"])
-    tol = 1e-6 * width
-    sides = flat = 0
-    for mask in (grid < value - tol, grid > value + tol):
-        if np.any(mask):
-            sides += 1
-            flat += int(np.nanmax(delta[mask]) < CHI2_95_1DOF)
-    return sides, flat
-
-
 def verdicts(
     problem: Problem,
     theta: np.ndarray,
     stderr: np.ndarray,
     sensitivity: dict[str, float],
-    profiles: dict[str, dict[str, list[float]]] | None = None,
+    profiles: dict[str, dict[str, Any]] | None = None,
+    *,
+    at_bound: np.ndarray | None = None,
 ) -> dict[str, dict[str, Any]]:
     """Verdict per parameter by the rules of the module docstring.
+
+    Parameters
+    ----------
+    problem : Problem
+    theta : numpy.ndarray
+        The estimate.
+    stderr : numpy.ndarray
+        Wald standard errors (NaN at a bound or without a derivative).
+    sensitivity : dict
+        name -> column norm of the box-scaled Jacobian (NaN without a derivative).
+    profiles : dict, optional
+        :func:`valveid.identification.profiles.profile` output.
+    at_bound : numpy.ndarray, optional
+        ``(k,)`` bool, estimates at a bound of their box.
 
     Returns
     -------
@@ -211,36 +142,49 @@ def verdicts(
         name -> ``{"verdict", "reasons", "sensitivity", "relative_sensitivity",
         "relative_stderr", "profile"}`` (``profile`` is None when not computed).
     """
-    sens = np.array([sensitivity[n] for n in problem.names])
-    smax = float(np.max(sens)) if sens.size else 0.0
+    sens = np.array([sensitivity[n] for n in problem.names], dtype=float)
+    smax = float(np.nanmax(sens)) if np.any(np.isfinite(sens)) else 0.0
+    at_bound = np.zeros(problem.k, dtype=bool) if at_bound is None else np.asarray(at_bound)
     out: dict[str, dict[str, Any]] = {}
     for j, name in enumerate(problem.names):
         width = float(problem.width[j])
-        rel_sens = float(sens[j] / smax) if smax > 0 else 0.0
+        rel_sens = float(sens[j] / smax) if smax > 0 and np.isfinite(sens[j]) else math.nan
         se = float(stderr[j])
-        rse = se / max(abs(float(theta[j])), 0.1 * width) if np.isfinite(se) else float("inf")
+        rse = se / max(abs(float(theta[j])), 0.1 * width) if np.isfinite(se) else math.inf
         bad: list[str] = []
         poor: list[str] = []
-        if rel_sens < SENSITIVITY_FLOOR:
-            bad.append(f"sensitivity {rel_sens:.1e} of the largest (< {SENSITIVITY_FLOOR:g})")
-        if rse > RSE_NOT_IDENTIFIABLE:
-            bad.append(f"relative standard error {rse:.3g} > {RSE_NOT_IDENTIFIABLE:g}")
-        elif rse > RSE_POOR:
-            poor.append(f"relative standard error {rse:.3g} > {RSE_POOR:g}")
-        lo, hi = problem.bounds[j]
-        if min(float(theta[j]) - lo, hi - float(theta[j])) <= 1e-6 * width:
-            poor.append("estimate at a bound of the box (the box, not the data, limits it)")
+        unknown: list[str] = []
         prof = profiles.get(name) if profiles else None
+        if not np.isfinite(sens[j]):
+            unknown.append(
+                "no derivative: every perturbed solve failed (a solver failure, not a property "
+                "of the data)"
+            )
+        elif rel_sens < SENSITIVITY_FLOOR:
+            bad.append(f"sensitivity {rel_sens:.1e} of the largest (< {SENSITIVITY_FLOOR:g})")
+        if at_bound[j]:
+            poor.append(
+                "estimate at a bound of the box (the box, not the data, limits it; no Wald "
+                "standard error)"
+            )
+        elif np.isfinite(sens[j]) and rse > RSE_NOT_IDENTIFIABLE:
+            bad.append(f"relative standard error {rse:.3g} > {RSE_NOT_IDENTIFIABLE:g}")
+        elif np.isfinite(sens[j]) and rse > RSE_POOR:
+            poor.append(f"relative standard error {rse:.3g} > {RSE_POOR:g}")
         if prof is not None:
-            sides, flat = _profile_sides(prof, float(theta[j]), width)
-            if sides and flat == sides:
-                bad.append("profile delta chi-square < 3.84 over the whole box")
-            elif flat:
-                poor.append("profile delta chi-square < 3.84 on one side (one-sided bound)")
-        verdict = "not identifiable" if bad else "poorly identified" if poor else "identifiable"
+            reach = prof["reaches"]["95"]
+            t = prof["threshold"]["95"]
+            if len(reach) == 2:
+                bad.append(f"95 % profile interval spans the whole box (statistic < {t:.3g})")
+            elif reach:
+                poor.append(f"95 % profile interval reaches the {reach[0]} bound (one-sided)")
+        if unknown and prof is None:
+            verdict = "undetermined"
+        else:
+            verdict = "not identifiable" if bad else "poorly identified" if poor else "identifiable"
         out[name] = {
             "verdict": verdict,
-            "reasons": bad + poor,
+            "reasons": unknown + bad + poor,
             "sensitivity": float(sens[j]),
             "relative_sensitivity": rel_sens,
             "relative_stderr": rse,

@@ -9,19 +9,26 @@ handled natively) from several starts:
 2. the Jacobian is supplied (:meth:`Problem.jacobian`): forward differences of 1 % of each box
    width, all perturbed sets solved in one parallel batch per speed. Much smaller steps (scipy's
    default) would differentiate the adaptive solver's step-sequence noise;
-3. if the noise of some channel was not given, the fit above uses a rough guess
-   (0.01 channel units); the noise is then estimated per channel from the residuals at the
-   best fit, ``sigma_c^2 = SS_c / (n_c - k n_c / n)`` (the ``k`` degrees of freedom shared in
-   proportion to the samples), and the fit is repeated with it, from the :data:`REFITS` end
-   points that are best under the new weights; the noise is estimated again at the new
-   optimum and the fit repeated from there until the estimate changes by at most
-   :data:`NOISE_RTOL` (at most :data:`NOISE_ROUNDS` fits), since the rough first weights can
-   hold the first optimum, and the noise estimated there, far from the weighted one;
+3. every record's channel has its own noise sigma (:mod:`valveid.identification.likelihood`).
+   Those not given start from a rough guess; after the starts, every sigma is estimated from
+   its group's residuals at the best fit (:meth:`NoiseModel.estimate
+   <valveid.identification.likelihood.NoiseModel.estimate>`, degrees of freedom shared in
+   proportion to the samples), and the fit is repeated under the new weights from the
+   :data:`REFITS` end points that are best under them; the sigmas are estimated again at the
+   new optimum and the fit repeated from there until no sigma changes by more than
+   :data:`NOISE_RTOL` (at most :data:`NOISE_ROUNDS` fits). For Student-t noise the same loop
+   updates the robust weights too (iteratively reweighted least squares), also when every
+   sigma is given;
 4. at the optimum the Jacobian is recomputed with central differences; the covariance of the
-   box-scaled parameters is ``inv(Js^T Js)`` (no rescaling by the reduced chi-square: the
-   residuals are already divided by the given or estimated noise), giving standard errors,
-   correlations and the identifiability diagnostics of
-   :mod:`valveid.identification.identifiability`.
+   box-scaled parameters is the inverse Fisher information ``inv(Js^T Js)`` (the residuals
+   are already divided by their sigmas; Student-t noise weights each sample by its expected
+   information ``(nu + 1) / ((nu + 3) sigma^2)``), giving standard errors, correlations and
+   the identifiability diagnostics of :mod:`valveid.identification.identifiability`. A
+   parameter at a bound of its box gets no standard error (the Wald approximation needs an
+   interior optimum): the others' covariance is that with it held at the bound, and its
+   uncertainty is what the profile (:mod:`valveid.identification.profiles`) says. A
+   parameter whose derivative no finite-difference step could give (every perturbed solve
+   failed, :meth:`Problem.jacobian`) gets none either, and the result's message names it.
 """
 
 from __future__ import annotations
@@ -40,8 +47,9 @@ from scipy.stats import qmc
 
 import valveid
 from valveid import defaults, seeding
-from valveid.errors import ConfigError
+from valveid.errors import ConfigError, SolverError
 from valveid.identification import identifiability as ident
+from valveid.identification import profiles
 from valveid.identification.problem import FAILED_RESIDUAL, Problem
 from valveid.identification.results import FitResult
 from valveid.identification.start_journal import StartJournal, fit_key
@@ -50,12 +58,17 @@ logger = logging.getLogger(__name__)
 
 METHODS = ("least_squares", "leastsq", "nelder", "powell")
 REL_STEP = 1e-2
-#: End points re-fitted after the noise estimate (best first, under the new weights).
-NOISE_ROUNDS = 3
+#: Fits after the first noise estimate, at most (each followed by a new estimate).
+NOISE_ROUNDS = 5
+#: Largest relative change of any sigma between two estimates of a settled noise model.
 NOISE_RTOL = 0.01
+#: End points re-fitted after the first noise estimate (best first, under the new weights).
 REFITS = 3
-#: Residual evaluations per re-fit of a profile point.
-PROFILE_NFEV = 15
+#: Residual evaluations per re-fit of a profile point, per parameter re-fitted.
+PROFILE_NFEV_PER_PARAMETER = 20
+#: Relative distance to a bound (of the box width, in the parameter's coordinate) within
+#: which an estimate is at the bound.
+AT_BOUND = 1e-6
 #: scipy ``least_squares`` tolerances (relative change of cost, step and gradient).
 TOLERANCES = {"ftol": 1e-7, "xtol": 1e-7, "gtol": 1e-8}
 
@@ -68,7 +81,6 @@ def minimize(
     method: str = "least_squares",
     progress: bool | Callable[[int, int], None] | None = None,
     profile: bool = False,
-    profile_points: int = 7,
     max_nfev: int | None = None,
     rel_step: float = REL_STEP,
     journal: str | os.PathLike[str] | None = None,
@@ -89,10 +101,10 @@ def minimize(
     progress : bool or callable, optional
         ``True`` shows a tqdm bar over the starts; a callable gets ``(done, total)``.
     profile : bool
-        Also compute profile likelihoods of the registry (physical) parameters
-        (``profile_points`` short re-fits each; nuisance terms are judged from the Fisher
-        information alone).
-    profile_points : int
+        Also compute the profile likelihoods of the registry (physical) parameters and their
+        90 and 95 % intervals (:mod:`valveid.identification.profiles`: adaptive steps, each
+        point re-fitted to convergence; nuisance terms are judged from the Fisher information
+        alone).
     max_nfev : int, optional
         Residual evaluations per start; default ``30 * (k + 1)``.
     rel_step : float
@@ -133,29 +145,37 @@ def minimize(
         report(i + 1)
     best = min(runs, key=lambda r: r["chi2"])
     final = problem
-    estimate = [c for c in problem.channels if c not in problem.noise.given]
-    if estimate and math.isfinite(best["chi2"]):
-        sigma = estimate_noise(problem, best["x"])
-        final = problem.with_noise(sigma)
+    iterate = bool(np.any(problem.noise.estimated)) or problem.noise.kind == "student_t"
+    if iterate and math.isfinite(best["chi2"]):
+        if "raw" not in best:  # a start read back from the journal
+            best = {**best, "raw": problem.raw_residuals_batch(best["x"][None, :])[0]}
+        final = problem.with_noise(problem.noise.estimate(best["raw"], k))
         # the new weights move the optimum: refit from the best few end points under them
         ends = final.chi_square(np.array([r["x"] for r in runs]))
         starts_x = [runs[i]["x"] for i in np.argsort(ends)[:REFITS] if np.isfinite(ends[i])]
-        for round_ in range(NOISE_ROUNDS):
-            logger.info("estimated noise %s; refitting from %d end points", sigma, len(starts_x))
+        for _ in range(NOISE_ROUNDS):
+            logger.info(
+                "noise %s; refitting from %d end points", final.noise.channel_sigma(), len(starts_x)
+            )
             refits = [
                 _minimize(final, x, method=method, max_nfev=nfev, rel_step=rel_step)
                 for x in starts_x
             ]
             best = min(refits, key=lambda r: r["chi2"]) if refits else best
-            # the first pass's weights can hold its optimum far from the noise-weighted one, and
-            # the noise estimated there with it: estimate again at the new optimum until stable
-            again = estimate_noise(problem, best["x"])
-            stable = all(abs(again[c] / sigma[c] - 1.0) <= NOISE_RTOL for c in sigma)
-            if stable or round_ == NOISE_ROUNDS - 1:
+            # the first weights can hold their optimum far from the noise-weighted one, and the
+            # sigmas estimated there with it: estimate again at the new optimum until settled
+            again = final.noise.estimate(best["raw"], k)
+            change = float(np.max(np.abs(again.sigma / final.noise.sigma - 1.0)))
+            final = problem.with_noise(again)
+            if change <= NOISE_RTOL:
                 break
-            sigma = again
-            final = problem.with_noise(sigma)
             starts_x = [best["x"]]
+        else:
+            logger.warning(
+                "the noise estimate did not settle within %d fits (last change %.1f %%)",
+                NOISE_ROUNDS,
+                100 * change,
+            )
     # chi-square of every start's end point under the final noise, in one batch
     chi2_ends = final.chi_square(np.array([r["x"] for r in runs]))
     result = _summarise(
@@ -166,7 +186,6 @@ def minimize(
         chi2_ends,
         rel_step=rel_step,
         profile=profile,
-        profile_points=profile_points,
         method=method,
         seed=seed,
     )
@@ -188,18 +207,6 @@ def start_points(problem: Problem, starts: int, rng: np.random.Generator) -> np.
             sampler = qmc.LatinHypercube(d=problem.k, seed=rng)
         points.extend(problem.scales.to_physical(lo + width * sampler.random(starts - 1)))
     return np.array(points)
-
-
-def estimate_noise(problem: Problem, theta: np.ndarray) -> dict[str, float]:
-    """Noise sigma per channel from residuals at ``theta`` with a degrees-of-freedom correction."""
-    raw = problem.raw_residuals(theta)
-    n_total = problem.ndata
-    out = {}
-    for c in problem.channels:
-        r = np.concatenate([rec[c] for rec in raw if c in rec])
-        dof = r.size - problem.k * r.size / n_total
-        out[c] = float(np.sqrt(np.sum(r * r) / max(dof, 1.0)))
-    return out
 
 
 def _minimize(
@@ -243,21 +250,43 @@ def _minimize(
         def jac(p: lmfit.Parameters) -> np.ndarray:
             x = vector(p)
             jx = problem.jacobian(x, rel_step=rel_step)[1]
+            failed = [problem.names[j] for j in vary if not np.all(np.isfinite(jx[:, j]))]
+            if failed:
+                raise SolverError(
+                    f"no finite-difference step of {', '.join(failed)} could be solved at "
+                    f"{problem.values(x)}",
+                    "failed",
+                )
             if scales.any_log:  # d r / d log x = x d r / d x
                 jx = jx * np.where(scales.log, x, 1.0)
             return jx[:, vary]
 
         kws = {"Dfun": jac, "x_scale": (box[:, 1] - box[:, 0])[vary], **TOLERANCES}
-    out = lmfit.minimize(
-        residual, params, method=method, max_nfev=max_nfev, calc_covar=False, **kws
-    )
+    try:
+        out = lmfit.minimize(
+            residual, params, method=method, max_nfev=max_nfev, calc_covar=False, **kws
+        )
+    except SolverError as exc:  # a Jacobian that could not be computed ends this start
+        x = vector(params)
+        logger.warning("a least-squares run stopped: %s", exc)
+        return {
+            "x": x,
+            "chi2": math.inf,
+            "raw": np.full(problem.ndata, np.nan),
+            "success": False,
+            "message": str(exc),
+            "nfev": 0,
+            "aborted": True,
+        }
     x = vector(out.params)
     chi2 = float(out.chisqr) if out.residual is not None else math.inf
-    if not math.isfinite(chi2) or np.all(out.residual == FAILED_RESIDUAL):
+    failed = out.residual is None or np.all(out.residual == FAILED_RESIDUAL)
+    if not math.isfinite(chi2) or failed:
         chi2 = math.inf
     return {
         "x": x,
         "chi2": chi2,
+        "raw": np.full(problem.ndata, np.nan) if failed else out.residual * problem.noise.scale(),
         "success": bool(out.success),
         "message": str(out.message),
         "nfev": int(out.nfev),
@@ -299,7 +328,6 @@ def _summarise(
     *,
     rel_step: float,
     profile: bool,
-    profile_points: int,
     method: str,
     seed: int | None,
 ) -> FitResult:
@@ -307,10 +335,22 @@ def _summarise(
     x = best["x"]
     res, jac = problem.jacobian(x, rel_step=rel_step, central=True)
     chi2 = float(np.sum(res * res))
-    jac_scaled = jac * problem.width
-    summary = ident.fisher_summary(jac_scaled, names)
-    sens = np.array([summary["sensitivity"][n] for n in names])
-    cov_s = ident.covariance_scaled(summary["fisher"], sens)
+    noise = problem.noise
+    # the Fisher information's Jacobian: raw residuals times the noise's information factor
+    jac_scaled = jac * (noise.scale() * noise.fisher_scale())[:, None] * problem.width
+    box, u = problem.scales.box(problem.bounds), problem.scales.to_internal(x)
+    at_bound = np.minimum(u - box[:, 0], box[:, 1] - u) <= AT_BOUND * (box[:, 1] - box[:, 0])
+    derivative = np.all(np.isfinite(jac), axis=0)
+    cols = np.flatnonzero(derivative)
+    summary = ident.fisher_summary(jac_scaled[:, cols], [names[j] for j in cols])
+    sensitivity = {n_: summary["sensitivity"].get(n_, math.nan) for n_ in names}
+    # Wald covariance of the interior parameters, those at a bound held there
+    inner = np.flatnonzero(derivative & ~at_bound)
+    cov_s = np.full((k, k), np.nan)
+    if inner.size:
+        block = jac_scaled[:, inner]
+        sens = np.array([sensitivity[names[j]] for j in inner])
+        cov_s[np.ix_(inner, inner)] = ident.covariance_scaled(block.T @ block, sens)
     var = np.diag(cov_s)
     stderr = np.sqrt(np.where(var >= 0, var, np.nan)) * problem.width
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -318,19 +358,18 @@ def _summarise(
         corr = cov_s / np.outer(sd, sd)
     corr[~np.isfinite(corr)] = np.nan
     np.fill_diagonal(corr, 1.0)
-    profiles = None
+    curves = None
     if profile:
+        nfev = PROFILE_NFEV_PER_PARAMETER * k
 
-        def refit(x0: np.ndarray, j: int) -> tuple[np.ndarray, float]:
+        def refit(x0: np.ndarray, j: int) -> tuple[np.ndarray, np.ndarray, bool]:
             r = _minimize(
-                problem, x0, method=method, max_nfev=PROFILE_NFEV, rel_step=rel_step, fixed_index=j
+                problem, x0, method=method, max_nfev=nfev, rel_step=rel_step, fixed_index=j
             )
-            return r["x"], r["chi2"]
+            return r["x"], r["raw"], bool(r["success"]) and math.isfinite(r["chi2"])
 
-        profiles = ident.profile_likelihood(
-            problem, x, chi2, refit, points=profile_points, names=problem.names_physical
-        )
-    verdicts = ident.verdicts(problem, x, stderr, summary["sensitivity"], profiles)
+        curves = profiles.profile(problem, x, stderr, refit, names=problem.names_physical)
+    verdicts = ident.verdicts(problem, x, stderr, sensitivity, curves, at_bound=at_bound)
     n = problem.ndata
     aic = n * math.log(chi2 / n) + 2 * k if chi2 > 0 else -math.inf
     bic = n * math.log(chi2 / n) + math.log(n) * k if chi2 > 0 else -math.inf
@@ -352,15 +391,16 @@ def _summarise(
         }
         for x0, r, c in zip(x0s, runs, chi2_ends, strict=True)
     ]
-    at_bound = [
-        n_
-        for n_, v, (lo, hi) in zip(names, x, problem.bounds, strict=True)
-        if min(v - lo, hi - v) <= 1e-6 * (hi - lo)
-    ]
     success = bool(best["success"]) and math.isfinite(chi2)
     message = best["message"]
-    if at_bound:
-        message += f"; at a bound of the box: {', '.join(at_bound)}"
+    if np.any(at_bound):
+        bound = [n_ for n_, b in zip(names, at_bound, strict=True) if b]
+        message += f"; at a bound of the box (no standard error): {', '.join(bound)}"
+    if not np.all(derivative):
+        failed = [n_ for n_, d in zip(names, derivative, strict=True) if not d]
+        message += (
+            f"; no derivative (every perturbed solve failed, a solver failure): {', '.join(failed)}"
+        )
     return FitResult(
         names=list(names),
         values=problem.values(x),
@@ -371,7 +411,7 @@ def _summarise(
         correlation=[[float(v) for v in row] for row in corr],
         fisher_eigenvalues=summary["eigenvalues"],
         condition_number=summary["condition_number"],
-        noise_sigma=dict(problem.noise.sigma),
+        noise=problem.noise.to_dict(),
         chi_square=chi2,
         ndata=n,
         aic=float(aic),

@@ -3,19 +3,22 @@
 The sampler knows nothing of files beyond :mod:`valveid.identification.checkpoint`, which
 writes every step as it is taken. A run has three parts, each a function:
 
-* :func:`start_chain` places the walkers of a new chain around a start point (the
-  least-squares estimate) where the log posterior is finite, seeds emcee's generator and
-  creates the checkpoint;
+* :func:`start_chain` places the walkers of a new chain: ``ensembles`` independent ensembles
+  (:mod:`valveid.identification.moves`), each drawn from a wide, overdispersed spread around
+  its own centre (distinct multistart end points, or the least-squares estimate) where the
+  log posterior is finite, seeds emcee's generator and creates the checkpoint;
 * :func:`reopen_chain` continues a chain from its checkpoint: its last finished step and the
   random state stored with it, so the resumed chain is bit for bit the chain an uninterrupted
   run would have made;
-* :func:`run_until_converged` takes steps until the chain has converged by the emcee recipe
-  (:func:`valveid.identification.diagnostics.is_converged`) or reaches ``max_steps``.
+* :func:`run_until_converged` takes steps until the chain has converged
+  (:func:`valveid.identification.diagnostics.convergence`: rank-normalised split R-hat across
+  the ensembles, bulk and tail effective sample sizes and the Monte Carlo standard error of
+  every reported quantile) or reaches ``max_steps``.
 
 :func:`run_mcmc` does the three in one call. The proposal moves are differential evolution by
-default (:data:`MOVES`). A target is anything with names, a box and a batched log posterior
-(:mod:`valveid.identification.target`, which also places the first walkers); walkers move in
-the coordinates of its :mod:`~valveid.identification.scales` (the log of a log-scale
+default (:data:`~valveid.identification.moves.MOVES`). A target is anything with names, a box
+and a batched log posterior (:mod:`valveid.identification.target`, which also places the
+first walkers); walkers move in the coordinates of its :mod:`~valveid.identification.scales` (the log of a log-scale
 parameter). The outcome is a :class:`~valveid.identification.results.SamplingResult`.
 
 Resuming and crash safety
@@ -24,9 +27,9 @@ The checkpoint is complete between steps and snapshotted at every convergence ch
 :mod:`valveid.identification.checkpoint`); :func:`reopen_chain` uses the snapshot when a kill
 in the middle of a write left the main file unreadable (losing at most ``check_every``
 steps, with a warning). Convergence is checked only when the iteration is a multiple of
-``check_every`` (counted from the start of the chain), and the autocorrelation time of the
-previous check is recomputed from the stored prefix, so a resumed run makes the same
-decisions at the same iterations as an uninterrupted one. The acceptance counts are recounted
+``check_every`` (counted from the start of the chain), and the verdict depends on the stored
+chain alone, so a resumed run makes the same decisions at the same iterations as an
+uninterrupted one. The acceptance counts are recounted
 from the chain first, so a step that a kill interrupted and the resume redid is not counted
 twice. Counters (evaluations, failures, wall time) are saved at each check, so a kill loses
 the counts since the last check, never steps.
@@ -35,7 +38,6 @@ the counts since the last check, never steps.
 from __future__ import annotations
 
 import logging
-import math
 import sys
 import time
 from dataclasses import dataclass, field, replace
@@ -50,6 +52,7 @@ from valveid import defaults, seeding
 from valveid.errors import ConfigError, InputFileError
 from valveid.identification import checkpoint
 from valveid.identification import diagnostics as diag
+from valveid.identification.moves import moves as ensemble_moves
 from valveid.identification.results import SamplingResult
 from valveid.identification.scales import Scales
 from valveid.identification.target import (
@@ -64,6 +67,7 @@ from valveid.identification.target import (
 
 __all__ = [
     "Chain",
+    "default_walkers",
     "reopen_chain",
     "run_mcmc",
     "run_until_converged",
@@ -73,28 +77,22 @@ __all__ = [
 logger = logging.getLogger(__name__)
 
 
-def _de_moves() -> list[tuple[emcee.moves.Move, float]]:
-    return [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
-
-
-def _stretch_moves() -> list[tuple[emcee.moves.Move, float]]:
-    return [(emcee.moves.StretchMove(), 1.0)]
-
-
-#: Proposal moves by name (:data:`valveid.defaults.MOVE_NAMES`). ``"de"``: emcee's
-#: differential-evolution move, with one step in five a snooker update (ter Braak and Vrugt
-#: 2008), which samples valveid posteriors (alpha and beta tightly correlated, dampings spread
-#: against the box) in fewer walker-steps than the stretch move (benchmarks/README.md).
-#: ``"stretch"``: emcee's affine-invariant stretch move (Goodman and Weare 2010), emcee's own
-#: default.
-MOVES = dict(zip(defaults.MOVE_NAMES, (_de_moves, _stretch_moves), strict=True))
-
-
-def _check_counts(k: int, walkers: int, check_every: int) -> None:
+def _check_counts(k: int, walkers: int, ensembles: int, check_every: int) -> None:
+    if isinstance(ensembles, bool) or not isinstance(ensembles, int | np.integer) or ensembles < 1:
+        raise ConfigError(f"ensembles must be an integer >= 1, got {ensembles!r}")
     if walkers < 2 * k or walkers % 2:
-        raise ConfigError(f"walkers must be even and at least 2k = {2 * k}, got {walkers}")
+        raise ConfigError(
+            f"walkers (of each ensemble) must be even and at least 2k = {2 * k}, got {walkers}"
+        )
     if check_every < 1:
         raise ConfigError(f"check_every must be >= 1, got {check_every}")
+
+
+def default_walkers(k: int) -> int:
+    """Walkers of each ensemble when none are given: ``2 k + 2``, the fewest for which the
+    differences of half an ensemble (the differential-evolution proposals) span all ``k``
+    directions."""
+    return 2 * int(k) + 2
 
 
 def _same_random_state(a: Any, b: Any) -> bool:
@@ -106,24 +104,16 @@ def _same_random_state(a: Any, b: Any) -> bool:
 
 
 def _verdict(
-    iteration: int, tau: np.ndarray, tau_previous: np.ndarray | None, max_steps: int
+    chain: np.ndarray, ensembles: int, names: list[str], max_steps: int
 ) -> tuple[bool, str]:
-    converged = diag.is_converged(iteration, tau, tau_previous)
-    tau_max = float(np.max(tau)) if np.all(np.isfinite(tau)) else math.nan
-    if tau_previous is not None and np.all(np.isfinite(tau)) and np.all(tau > 0):
-        change = float(np.max(np.abs(tau - tau_previous) / tau))
-    else:
-        change = math.nan
-    facts = (
-        f"{iteration} steps = {iteration / tau_max:.1f} x max tau ({tau_max:.1f}), need "
-        f"> {diag.TAU_FACTOR:g}; tau changed by {100 * change:.2f} % since the last check, "
-        f"need < {100 * diag.TAU_RTOL:g} %"
-    )
+    """The stopping rule on the chain so far, and the message saying why."""
+    d = diag.chain_diagnostics(chain, ensembles)
+    converged, facts = diag.convergence(d, names)
     if converged:
-        return True, f"converged after {iteration} steps: {facts}"
+        return True, f"converged after {d.steps} steps: {facts}"
     return False, (
-        f"did not converge within max_steps={max_steps}: {facts}; run again with "
-        "resume=True and a larger max_steps"
+        f"not converged after {d.steps} steps (max_steps={max_steps}): {facts}; run again "
+        "with resume=True and a larger max_steps"
     )
 
 
@@ -140,6 +130,8 @@ class Chain:
     names : list of str
     scales : Scales
         The coordinates the walkers move in.
+    ensembles : int
+        Independent ensembles (consecutive blocks of walkers).
     sampler : emcee.EnsembleSampler
         On a :class:`~valveid.identification.checkpoint.ChainBackend` of ``path``.
     state : emcee.State
@@ -155,6 +147,7 @@ class Chain:
     path: Path
     names: list[str]
     scales: Scales
+    ensembles: int
     sampler: emcee.EnsembleSampler = field(repr=False)
     state: emcee.State = field(repr=False)
     check_every: int
@@ -188,27 +181,21 @@ class Chain:
         )
 
 
-def _moves(name: str) -> list[tuple[emcee.moves.Move, float]]:
-    """Fresh emcee moves for a name of :data:`MOVES`."""
-    if name not in MOVES:
-        raise ConfigError(f"unknown moves {name!r}; valid: {', '.join(MOVES)}")
-    return MOVES[name]()
-
-
 def start_chain(
     target: SamplingTarget,
     *,
     path: str | Path,
     start: np.ndarray,
     scale: np.ndarray,
-    walkers: int = defaults.WALKERS,
+    walkers: int | None = defaults.WALKERS,
+    ensembles: int = defaults.ENSEMBLES,
     check_every: int = defaults.CHECK_EVERY,
     moves: str = defaults.MOVES,
     rng: int | np.random.Generator | None = None,
     overwrite: bool = False,
     definition: str | None = None,
 ) -> Chain:
-    """A new chain: walkers placed around ``start``, the checkpoint created at ``path``.
+    """A new chain: ``ensembles`` ensembles of walkers placed, the checkpoint created at ``path``.
 
     Parameters
     ----------
@@ -217,18 +204,23 @@ def start_chain(
     path : str or pathlib.Path
         The checkpoint to create.
     start : numpy.ndarray
-        Centre of the initial walkers, shape ``(k,)`` (the least-squares estimate), inside the
-        bounds.
+        Centre of the first walkers, inside the bounds: ``(k,)`` for every ensemble (the
+        least-squares estimate) or ``(ensembles, k)``, one per ensemble (distinct multistart
+        end points).
     scale : numpy.ndarray
-        Spread of the initial walkers, shape ``(k,)`` (e.g. the least-squares standard
-        errors): walkers start at ``start + scale * N(0, 1)`` (in the target's coordinates),
-        reflected into the box and redrawn where the log posterior is ``-inf``.
-    walkers : int
-        Even and at least ``2 k``.
+        Spread of the first walkers (of the values): ``(k,)`` standard deviations or a
+        ``(k, k)`` covariance. Walkers start at ``centre + N(0, spread)`` in the target's
+        coordinates (the spread mapped to them to first order), reflected into the box and
+        redrawn where the log posterior is ``-inf``. Make it wider than the posterior
+        (overdispersed), so that the ensembles' agreement means something.
+    walkers : int, optional
+        Walkers of each ensemble, even and at least ``2 k``; default :func:`default_walkers`.
+    ensembles : int
+        Independent ensembles; R-hat needs at least 2.
     check_every : int
         Steps between convergence checks (and snapshots).
     moves : str
-        Proposal moves, a key of :data:`MOVES`.
+        Proposal moves, a key of :data:`~valveid.identification.moves.MOVES`.
     rng : int, numpy.random.Generator or None
         Seeds the initial walkers and emcee's generator; the same seed gives the same chain.
         ``None`` draws a fresh seed, recorded with the chain.
@@ -260,20 +252,17 @@ def start_chain(
             "overwrite=True to replace it"
         )
     scales = target_scales(target, names, bounds)
-    walkers = int(walkers)
-    proposal = _moves(moves)
-    _check_counts(k, walkers, check_every)
-    start, scale = check_start(names, bounds, start, scale)
+    walkers = default_walkers(k) if walkers is None else int(walkers)
+    proposal = ensemble_moves(moves, ensembles)
+    _check_counts(k, walkers, ensembles, check_every)
+    centres, cov = check_start(names, bounds, start, scale, int(ensembles))
     generator, seed = seeding.generator(rng, record_fresh=True)
     fn = LogDensity(target, k, scales)
     failures0 = failures(target)
+    d = scales.spread(centres[0], np.ones(k))  # d coordinate / d value, to first order
+    chol = np.linalg.cholesky(d[:, None] * cov * d[None, :])
     coords, lp = initial_walkers(
-        fn,
-        scales.to_internal(start),
-        scales.spread(start, scale),
-        scales.box(bounds),
-        walkers,
-        generator,
+        fn, scales.to_internal(centres), chol, scales.box(bounds), walkers, generator
     )
     for p in (path, snap):  # now the chain can start
         p.unlink(missing_ok=True)
@@ -281,7 +270,9 @@ def start_chain(
         int(generator.integers(0, 2**32, dtype=np.uint64))
     ).get_state()
     backend = checkpoint.ChainBackend(path)
-    sampler = emcee.EnsembleSampler(walkers, k, fn, vectorize=True, backend=backend, moves=proposal)
+    sampler = emcee.EnsembleSampler(
+        walkers * ensembles, k, fn, vectorize=True, backend=backend, moves=proposal
+    )
     sampler.random_state = emcee_state  # emcee's setter swallows errors: verify
     if not _same_random_state(sampler.random_state, emcee_state):
         raise RuntimeError("could not seed emcee's random number generator")
@@ -294,6 +285,7 @@ def start_chain(
             seed=seed,
             check_every=check_every,
             moves=moves,
+            ensembles=int(ensembles),
             definition=definition,
             initial_coords=coords,
         )
@@ -302,6 +294,7 @@ def start_chain(
         path=path,
         names=names,
         scales=scales,
+        ensembles=int(ensembles),
         sampler=sampler,
         state=emcee.State(coords, log_prob=lp, random_state=emcee_state),
         check_every=int(check_every),
@@ -320,6 +313,7 @@ def reopen_chain(
     *,
     path: str | Path,
     walkers: int | None = None,
+    ensembles: int | None = None,
     moves: str | None = None,
     definition: str | None = None,
 ) -> Chain:
@@ -331,8 +325,8 @@ def reopen_chain(
         The target the chain was sampled from (same names and scales).
     path : str or pathlib.Path
         The checkpoint; if it is unreadable, its snapshot replaces it (with a warning).
-    walkers, moves : optional
-        If given, they must equal the stored ones.
+    walkers, ensembles, moves : optional
+        If given, they must equal the stored ones (walkers: of each ensemble).
     definition : str, optional
         Must match the stored text, if any; stored if the file has none.
 
@@ -368,11 +362,16 @@ def reopen_chain(
             f"{path} was sampled with scales {list(stored.scales.kinds)}, the target has "
             f"{list(scales.kinds)}"
         )
-    if walkers is not None and stored.walkers != walkers:
-        raise ConfigError(f"{path} was sampled with walkers={stored.walkers}, not {walkers}")
+    per_ensemble = stored.walkers // stored.ensembles
+    if walkers is not None and per_ensemble != walkers:
+        raise ConfigError(
+            f"{path} was sampled with walkers={per_ensemble} (per ensemble), not {walkers}"
+        )
+    if ensembles is not None and stored.ensembles != ensembles:
+        raise ConfigError(f"{path} was sampled with ensembles={stored.ensembles}, not {ensembles}")
     if moves is not None and moves != stored.moves:
         raise ConfigError(f"{path} was sampled with moves={stored.moves!r}, not {moves!r}")
-    _check_counts(k, stored.walkers, stored.check_every)
+    _check_counts(k, per_ensemble, stored.ensembles, stored.check_every)
     if stored.definition is not None and definition is not None:
         if stored.definition != definition:
             raise ConfigError(
@@ -389,7 +388,12 @@ def reopen_chain(
             checkpoint.write_definition(f, definition)
         checkpoint.recount_accepted(f, stored.iteration)
     sampler = emcee.EnsembleSampler(
-        stored.walkers, k, fn, vectorize=True, backend=backend, moves=_moves(stored.moves)
+        stored.walkers,
+        k,
+        fn,
+        vectorize=True,
+        backend=backend,
+        moves=ensemble_moves(stored.moves, stored.ensembles),
     )  # restores emcee's generator from the last stored step
     if sampler.iteration != stored.iteration:
         raise InputFileError(str(path), "the chain changed while it was being reopened")
@@ -402,6 +406,7 @@ def reopen_chain(
         path=path,
         names=names,
         scales=scales,
+        ensembles=stored.ensembles,
         sampler=sampler,
         state=state,
         check_every=stored.check_every,
@@ -440,22 +445,14 @@ def run_until_converged(
     if isinstance(max_steps, bool) or not isinstance(max_steps, int | np.integer) or max_steps < 1:
         raise ConfigError(f"max_steps must be >= 1, got {max_steps!r}")
     sampler, check_every, path = chain.sampler, chain.check_every, chain.path
+    names, ensembles = chain.names, chain.ensembles
     it = chain.iteration
-    tau: np.ndarray | None = None
-    tau_previous: np.ndarray | None = None
     converged = False
     message = ""
-    if it > 0:
-        stored = sampler.get_chain()
-        boundary = (it // check_every) * check_every
-        if boundary == it:
-            tau = diag.integrated_autocorr_time(stored)
-            before = it - check_every
-            tau_previous = diag.integrated_autocorr_time(stored[:before]) if before > 0 else None
-            converged, message = _verdict(it, tau, tau_previous, max_steps)
-            tau_previous = tau
-        elif boundary > 0:
-            tau_previous = diag.integrated_autocorr_time(stored[:boundary])
+    if it > 0 and it % check_every == 0:  # a chain stopped at a check: the same verdict
+        converged, message = _verdict(
+            chain.scales.to_physical(sampler.get_chain()), ensembles, names, max_steps
+        )
     checkpoint.write_snapshot(path)
 
     with tqdm(
@@ -476,17 +473,13 @@ def run_until_converged(
                 bar.update(1)
             chain.fresh = False
             it = sampler.iteration
-            # = sampler.get_autocorr_time(tol=0); the same function recomputes tau_previous
-            # from the stored prefix on resume, so both paths decide identically
-            tau = diag.integrated_autocorr_time(sampler.get_chain())
-            converged, message = _verdict(it, tau, tau_previous, max_steps)
-            if it % check_every == 0:
-                tau_previous = tau
-            else:
+            converged, message = _verdict(
+                chain.scales.to_physical(sampler.get_chain()), ensembles, names, max_steps
+            )
+            if it % check_every:
                 converged = False  # only checks at multiples of check_every decide
-                message = _verdict(it, tau, None, max_steps)[1]
-            bar.set_postfix_str(f"max tau {np.max(tau):.1f}")
-            logger.info("step %d: tau=%s; %s", it, np.round(tau, 2).tolist(), message)
+            bar.set_postfix_str(message.split(": ", 1)[-1][:60])
+            logger.info("step %d: %s", it, message)
             with chain.sampler.backend.open("a") as f:
                 checkpoint.write_run_state(
                     f, replace(chain.totals(), converged=converged, message=message)
@@ -494,28 +487,30 @@ def run_until_converged(
             checkpoint.write_snapshot(path)
 
     if not message:  # nothing left to sample (max_steps reached before this call)
-        tau = diag.integrated_autocorr_time(sampler.get_chain())
-        converged = False
-        message = _verdict(it, tau, None, max_steps)[1]
+        message = _verdict(
+            chain.scales.to_physical(sampler.get_chain()), ensembles, names, max_steps
+        )[1]
     checkpoint.snapshot_path(path).unlink(missing_ok=True)
     checkpoint.compact(path)
 
-    d = diag.chain_diagnostics(sampler.get_chain())
+    d = diag.chain_diagnostics(chain.scales.to_physical(sampler.get_chain()), ensembles)
     acc = np.asarray(sampler.acceptance_fraction, dtype=float)
     fail_now = failures(chain.target)
     return SamplingResult(
-        names=tuple(chain.names),
+        names=tuple(names),
         path=path,
         steps=int(it),
         converged=bool(converged),
         message=message,
         acceptance_fraction=float(np.mean(acc)),
         acceptance_per_walker=acc,
+        ensembles=ensembles,
         tau=d.tau,
-        ess=d.ess,
+        ess_bulk=d.ess_bulk,
+        ess_tail=d.ess_tail,
         rhat=d.rhat,
+        mcse={name: v.copy() for name, v in d.mcse.items()},
         burn_in=d.burn_in,
-        thin=d.thin,
         n_failures=(
             None if (fail_now is None or chain.failures0 is None) else fail_now - chain.failures0
         ),
@@ -533,6 +528,7 @@ def run_mcmc(
     *,
     path: str | Path,
     walkers: int | None = None,
+    ensembles: int | None = None,
     max_steps: int = defaults.MAX_STEPS,
     check_every: int = defaults.CHECK_EVERY,
     moves: str | None = None,
@@ -553,21 +549,25 @@ def run_mcmc(
         Object with ``names``, ``bounds`` ``(k, 2)`` and a batched ``log_posterior`` (see the
         module docstring).
     start, scale : numpy.ndarray, optional
-        Centre and spread of the initial walkers (:func:`start_chain`); needed for a new chain,
-        ignored when resuming.
+        Centres and spread of the initial walkers (:func:`start_chain`); needed for a new
+        chain, ignored when resuming.
     path : str or pathlib.Path
         HDF5 checkpoint file, written at every step.
     walkers : int, optional
-        Number of walkers; default :data:`valveid.defaults.WALKERS` for a new chain, the
-        stored number when resuming (a different number is an error).
+        Walkers of each ensemble; default :func:`default_walkers` for a new chain, the stored
+        number when resuming (a different number is an error).
+    ensembles : int, optional
+        Independent ensembles; default :data:`valveid.defaults.ENSEMBLES` for a new chain, the
+        stored number when resuming.
     max_steps : int
         Total steps of the chain (counting steps of earlier sessions when resuming).
     check_every : int
         Steps between convergence checks (and snapshots). When resuming, the stored value is
         used.
     moves : str, optional
-        Proposal moves, a key of :data:`MOVES`; default :data:`valveid.defaults.MOVES` for a
-        new chain, the stored moves when resuming (different moves are an error).
+        Proposal moves, a key of :data:`~valveid.identification.moves.MOVES`; default
+        :data:`valveid.defaults.MOVES` for a new chain, the stored moves when resuming
+        (different moves are an error).
     rng : int, numpy.random.Generator or None
         Seeds a new chain (:func:`start_chain`). Ignored when resuming: the stored generator
         state continues.
@@ -605,15 +605,22 @@ def run_mcmc(
     ...         return -0.5 * np.sum(theta**2, axis=1)
     >>> import tempfile
     >>> with tempfile.TemporaryDirectory() as d:
-    ...     res = run_mcmc(Normal(), np.zeros(2), np.ones(2), path=f"{d}/c.h5", walkers=8,
-    ...                    max_steps=100, check_every=50, rng=1)
-    >>> res.steps, res.converged
-    (100, False)
+    ...     res = run_mcmc(Normal(), np.zeros(2), 3 * np.ones(2), path=f"{d}/c.h5", walkers=8,
+    ...                    ensembles=4, max_steps=2000, check_every=100, rng=1)
+    >>> res.converged, bool(np.all(res.rhat < 1.01)), bool(np.all(res.ess_bulk >= 400))
+    (True, True, True)
     """
     if isinstance(max_steps, bool) or not isinstance(max_steps, int | np.integer) or max_steps < 1:
         raise ConfigError(f"max_steps must be >= 1, got {max_steps!r}")
     if resume:
-        chain = reopen_chain(target, path=path, walkers=walkers, moves=moves, definition=definition)
+        chain = reopen_chain(
+            target,
+            path=path,
+            walkers=walkers,
+            ensembles=ensembles,
+            moves=moves,
+            definition=definition,
+        )
     else:
         if start is None or scale is None:
             raise ConfigError("start and scale are needed to start a new chain")
@@ -622,7 +629,8 @@ def run_mcmc(
             path=path,
             start=start,
             scale=scale,
-            walkers=defaults.WALKERS if walkers is None else walkers,
+            walkers=walkers,
+            ensembles=defaults.ENSEMBLES if ensembles is None else ensembles,
             check_every=check_every,
             moves=defaults.MOVES if moves is None else moves,
             rng=rng,

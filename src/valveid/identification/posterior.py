@@ -3,11 +3,15 @@
 :meth:`Posterior.load` reads the checkpoint written by the sampler
 (:func:`valveid.identification.checkpoint.read`: safe while a sampler is still writing; the
 snapshot from the last check is used if the main file is mid-write or damaged), discards
-burn-in, thins, and gives the flat samples, their log posterior, the stored ``definition``
-text (the fit result JSON, from which the problem can be rebuilt) and the diagnostics.
-:meth:`Posterior.summary` gives a table of quantiles per parameter (:meth:`Posterior.to_dict`
-the same with the chain's facts, for JSON); :meth:`Posterior.draws` gives
-parameter sets for posterior-predictive simulation.
+burn-in (:func:`~valveid.identification.diagnostics.burn_in`), and gives the flat samples,
+their log posterior, the stored ``definition`` text (the fit result JSON, from which the
+problem can be rebuilt) and the diagnostics of
+:func:`~valveid.identification.diagnostics.chain_diagnostics` (R-hat across the ensembles,
+bulk and tail ESS, the Monte Carlo standard error of every quantile, emcee's ``tau``).
+:meth:`Posterior.summary` gives a table of quantiles per parameter, with the profile-likelihood
+intervals of the fit beside them and a flag where the box limits the posterior
+(:meth:`Posterior.to_dict` the same with the chain's facts, for JSON); :meth:`Posterior.draws`
+gives parameter sets for posterior-predictive simulation.
 """
 
 from __future__ import annotations
@@ -25,6 +29,8 @@ from valveid import seeding
 from valveid.errors import ConfigError, InputFileError
 from valveid.identification import checkpoint
 from valveid.identification import diagnostics as diag
+from valveid.identification.diagnostics import QUANTILES
+from valveid.identification.scales import Scales
 
 if TYPE_CHECKING:
     from valveid.identification.problem import Problem
@@ -34,8 +40,11 @@ __all__ = ["Posterior"]
 
 logger = logging.getLogger(__name__)
 
-#: Quantiles reported by :meth:`Posterior.summary`, keyed by their name there.
-QUANTILES = {"q025": 0.025, "q05": 0.05, "median": 0.5, "q95": 0.95, "q975": 0.975}
+#: A posterior quantile this close to a bound (a fraction of the box in the parameter's
+#: coordinate) means the box, not the data, limits the posterior there.
+NEAR_BOUND = 0.05
+#: The quantiles whose nearness to a bound is flagged (the ends of the 95 % interval).
+BOUND_QUANTILES = ("q025", "q975")
 
 
 @dataclass(frozen=True, eq=False)
@@ -57,12 +66,14 @@ class Posterior:
     steps : int
         Steps in the chain.
     walkers : int
-        Number of walkers.
+        Walkers of each ensemble.
+    ensembles : int
+        Independent ensembles.
     burn_in, thin : int
-        Steps discarded and the thinning applied.
-    tau, ess, rhat : numpy.ndarray
-        Per-parameter autocorrelation time, effective sample size and R-hat
-        (see :func:`valveid.identification.diagnostics.chain_diagnostics`).
+        Steps discarded and the thinning applied (1 unless asked for).
+    diagnostics : ChainDiagnostics
+        Of the kept steps: ``tau``, ``rhat``, ``ess_bulk``, ``ess_tail``, ``sd``, ``mcse``
+        (:func:`valveid.identification.diagnostics.chain_diagnostics`).
     acceptance_fraction : float
         Mean acceptance fraction over walkers.
     converged : bool
@@ -71,6 +82,8 @@ class Posterior:
         The sampler's last message.
     bounds : numpy.ndarray
         The sampling box, shape ``(k, 2)``.
+    scales : Scales
+        The coordinate of each parameter (bounds are flagged in it).
     seed : int or None
         The seed of the chain.
     run : dict
@@ -85,15 +98,15 @@ class Posterior:
     path: Path
     steps: int
     walkers: int
+    ensembles: int
     burn_in: int
     thin: int
-    tau: np.ndarray
-    ess: np.ndarray
-    rhat: np.ndarray
+    diagnostics: diag.ChainDiagnostics = field(repr=False)
     acceptance_fraction: float
     converged: bool
     message: str
     bounds: np.ndarray = field(repr=False)
+    scales: Scales = field(repr=False)
     seed: int | None = None
     run: dict[str, Any] = field(default_factory=dict, repr=False)
 
@@ -108,9 +121,12 @@ class Posterior:
         path : str or pathlib.Path
             The HDF5 checkpoint written by :func:`valveid.identification.mcmc.run_mcmc`.
         burn_in : int, optional
-            Steps to discard; by default ``int(2 * max(tau))`` (at most half the chain).
+            Steps to discard; by default :func:`~valveid.identification.diagnostics.burn_in`
+            (the first half), as the sampler's stopping rule does. The diagnostics are of the
+            steps kept.
         thin : int, optional
-            Keep every ``thin``-th step; by default ``max(1, int(min(tau) / 2))``.
+            Keep every ``thin``-th step of the samples; by default every step (the diagnostics
+            use every kept step).
 
         Returns
         -------
@@ -131,37 +147,32 @@ class Posterior:
             )
         if header.iteration == 0:
             raise InputFileError(str(header.path), "the chain holds no finished step yet")
-        d = diag.chain_diagnostics(stored.coords)
-        burn = d.burn_in if burn_in is None else int(burn_in)
-        step = d.thin if thin is None else int(thin)
+        burn = diag.burn_in(header.iteration) if burn_in is None else int(burn_in)
+        step = 1 if thin is None else int(thin)
         if not 0 <= burn < header.iteration or step < 1:
             raise ConfigError(
                 f"need 0 <= burn_in < {header.iteration} steps and thin >= 1, got "
                 f"burn_in={burn}, thin={step}"
             )
-        ess = (
-            d.ess
-            if burn_in is None
-            else diag.effective_sample_size(header.walkers, header.iteration - burn, d.tau)
-        )
+        values = stored.values
         run = header.run
         return cls(
             names=header.names,
-            samples=stored.values[burn::step].reshape(-1, header.ndim),
+            samples=values[burn::step].reshape(-1, header.ndim),
             log_prob=stored.log_posterior[burn::step].reshape(-1),
             definition=header.definition,
             path=header.path,
             steps=header.iteration,
-            walkers=header.walkers,
+            walkers=header.walkers // header.ensembles,
+            ensembles=header.ensembles,
             burn_in=burn,
             thin=step,
-            tau=d.tau,
-            ess=ess,
-            rhat=d.rhat,
+            diagnostics=diag.chain_diagnostics(values, header.ensembles, burn=burn),
             acceptance_fraction=float(np.mean(stored.accepted / header.iteration)),
             converged=run.converged,
             message=run.message,
             bounds=header.bounds,
+            scales=header.scales,
             seed=header.seed,
             run={
                 "n_evaluations": run.n_evaluations,
@@ -170,15 +181,61 @@ class Posterior:
             },
         )
 
+    @property
+    def tau(self) -> np.ndarray:
+        """emcee's integrated autocorrelation time per parameter, in steps."""
+        return self.diagnostics.tau
+
+    @property
+    def rhat(self) -> np.ndarray:
+        """Rank-normalised split R-hat across the ensembles, per parameter."""
+        return self.diagnostics.rhat
+
+    @property
+    def ess(self) -> np.ndarray:
+        """The smaller of the bulk and tail effective sample sizes, per parameter."""
+        return self.diagnostics.ess
+
+    def at_bound(self) -> list[str]:
+        """Per parameter, where the box limits the posterior: ``"lower"``, ``"upper"``,
+        ``"both"`` or ``""`` (the 2.5 or 97.5 % quantile within :data:`NEAR_BOUND` of the box,
+        in the parameter's coordinate)."""
+        box = self.scales.box(self.bounds)
+        q = self.scales.to_internal(np.quantile(self.samples, [0.025, 0.975], axis=0))
+        width = box[:, 1] - box[:, 0]
+        low = q[0] - box[:, 0] <= NEAR_BOUND * width
+        high = box[:, 1] - q[1] <= NEAR_BOUND * width
+        return [
+            "both" if a and b else "lower" if a else "upper" if b else ""
+            for a, b in zip(low, high, strict=True)
+        ]
+
+    def profile_intervals(self) -> dict[str, dict[str, list[float]]]:
+        """The fit's profile-likelihood intervals by parameter (``"90"``, ``"95"`` ->
+        ``[lower, upper]``), for the parameters it profiled; empty without a fit result."""
+        if self.definition is None:
+            return {}
+        fit = json.loads(self.definition)
+        out = {}
+        for name, item in fit.get("identifiability", {}).items():
+            prof = item.get("profile") if isinstance(item, dict) else None
+            if prof and "interval" in prof:
+                out[name] = prof["interval"]
+        return out
+
     def summary(self) -> pd.DataFrame:
         """Per-parameter quantiles and diagnostics, one row per parameter (like ``az.summary``).
 
         Returns
         -------
         pandas.DataFrame
-            Indexed by ``parameter``, columns ``q025``, ``q05``, ``median``, ``q95``, ``q975``
-            (:data:`QUANTILES`), ``mean``, ``std``, ``ess`` and ``rhat`` (NaN where they cannot
-            be computed).
+            Indexed by ``parameter``: the quantiles ``q025``, ``q05``, ``median``, ``q95``,
+            ``q975`` (:data:`~valveid.identification.diagnostics.QUANTILES`), ``mean``,
+            ``std``; the fit's profile-likelihood intervals beside them, ``profile_q05`` /
+            ``profile_q95`` (90 %) and ``profile_q025`` / ``profile_q975`` (95 %); ``bound``
+            (:meth:`at_bound`); ``ess_bulk``, ``ess_tail``, ``rhat``, ``tau`` and the Monte
+            Carlo standard error of each quantile, ``mcse_<quantile>``. NaN where a value
+            cannot be computed.
         """
         q = np.quantile(self.samples, list(QUANTILES.values()), axis=0)
         std = (
@@ -186,13 +243,27 @@ class Posterior:
             if len(self.samples) > 1
             else np.full(len(self.names), np.nan)
         )
+        prof = self.profile_intervals()
+
+        def end(level: str, i: int) -> list[float]:
+            return [prof[n][level][i] if n in prof else np.nan for n in self.names]
+
+        d = self.diagnostics
         table = pd.DataFrame(
             {
                 **{key: q[i] for i, key in enumerate(QUANTILES)},
                 "mean": self.samples.mean(axis=0),
                 "std": std,
-                "ess": np.asarray(self.ess, dtype=float),
-                "rhat": np.asarray(self.rhat, dtype=float),
+                "profile_q025": end("95", 0),
+                "profile_q05": end("90", 0),
+                "profile_q95": end("90", 1),
+                "profile_q975": end("95", 1),
+                "bound": self.at_bound(),
+                "ess_bulk": d.ess_bulk,
+                "ess_tail": d.ess_tail,
+                "rhat": d.rhat,
+                "tau": d.tau,
+                **{f"mcse_{key}": d.mcse[key] for key in QUANTILES},
             },
             index=pd.Index(list(self.names), name="parameter"),
         )
@@ -205,12 +276,15 @@ class Posterior:
         -------
         dict
             ``parameters`` maps each name to its row of :meth:`summary` (``None`` for NaN);
-            besides it ``converged``, ``message``, ``acceptance``, ``tau`` (by name),
-            ``steps``, ``walkers``, ``burn_in``, ``thin``, ``samples`` (how many) and the
-            cumulative ``n_evaluations``, ``n_failures`` and ``wall_s``.
+            besides it ``converged``, ``message``, ``acceptance``, ``steps``, ``walkers`` (of
+            each ensemble), ``ensembles``, ``burn_in``, ``thin``, ``samples`` (how many), the
+            stopping rule's ``criteria`` and the cumulative ``n_evaluations``, ``n_failures``
+            and ``wall_s``.
         """
         parameters = {
-            name: {key: _num(value) for key, value in row.items()}
+            name: {
+                key: value if isinstance(value, str) else _num(value) for key, value in row.items()
+            }
             for name, row in self.summary().to_dict(orient="index").items()
         }
         return {
@@ -218,12 +292,17 @@ class Posterior:
             "converged": self.converged,
             "message": self.message,
             "acceptance": self.acceptance_fraction,
-            "tau": {n: _num(t) for n, t in zip(self.names, self.tau, strict=True)},
             "steps": self.steps,
             "walkers": self.walkers,
+            "ensembles": self.ensembles,
             "burn_in": self.burn_in,
             "thin": self.thin,
             "samples": int(len(self.samples)),
+            "criteria": {
+                "rhat_max": diag.RHAT_MAX,
+                "ess_min": diag.ESS_MIN,
+                "mcse_sd_max": diag.MCSE_SD,
+            },
             **self.run,
         }
 

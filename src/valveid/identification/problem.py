@@ -56,12 +56,8 @@ from valveid.dynamics import model as m
 from valveid.dynamics.simulate import SolverSettings
 from valveid.dynamics.solvers.compiled import MAX_STEPS, NOT_SETTLED, OK, STEP_UNDERFLOW
 from valveid.errors import ConfigError, ParameterError, SolverError, ValveidError
-from valveid.identification.fit_config import (
-    NoiseSettings,
-    NuisanceSettings,
-    Prior,
-    check_box,
-)
+from valveid.identification.fit_config import BOX_PRIORS, NuisanceSettings, Prior, check_box
+from valveid.identification.likelihood import Likelihood, NoiseGroup, NoiseModel
 from valveid.identification.scales import Scales
 from valveid.io.records import Record, make_record, read_record
 from valveid.parameters import REGISTRY, check_values, degenerate_pairs, spec
@@ -90,6 +86,10 @@ FALLBACK_SETTINGS = SolverSettings()
 SAMPLE_SETTINGS = SolverSettings(max_steps=IDENTIFICATION_MAX_STEPS)
 #: Weighted residual given to every sample of a failed solve in :meth:`Problem.residuals`.
 FAILED_RESIDUAL = 1e3
+#: Retries of a finite-difference step whose solve failed, each :data:`JACOBIAN_SHRINK` times
+#: shorter, before the derivative is reported as unavailable (NaN).
+JACOBIAN_RETRIES = 2
+JACOBIAN_SHRINK = 0.25
 # channel -> (state column, is a velocity, factor to channel units); velocities follow the
 # displacements in the state, so the valve velocity is column n_state // 2.
 _CHANNEL = {
@@ -112,19 +112,23 @@ class Problem:
         Free registry parameters; default :data:`valveid.defaults.FREE`.
     fixed : dict, optional
         Registry overrides applied to every solve (SI); may not name a free parameter.
-    noise : dict or NoiseSettings, optional
-        Noise standard deviation per channel (channel units). Channels left out hold a rough
-        guess (:data:`~valveid.identification.fit_config.NOISE_GUESS`) that
-        :func:`~valveid.identification.least_squares.minimize` replaces by an estimate. A
-        :class:`~valveid.identification.fit_config.NoiseSettings` (given and estimated
-        sigmas) is used as it is.
+    noise : dict or NoiseModel, optional
+        The noise table (:meth:`NoiseModel.build
+        <valveid.identification.likelihood.NoiseModel.build>`): given sigma per channel
+        (channel units), and optionally ``kind`` (``"white"`` or ``"student_t"``) and ``nu``.
+        Every record's channel has its own sigma (:mod:`valveid.identification.likelihood`);
+        those of channels left out are estimated (least squares iterates them, MCMC
+        integrates them out). A :class:`~valveid.identification.likelihood.NoiseModel` of
+        these records is used as it is.
     nuisance : bool or dict
         ``True`` adds per record ``phase_r<i>`` (cam deg, +/-2) and ``offset_<channel>_r<i>``
         (+/-0.2 channel units) for its displacement channels; a dict sets
         ``phase``, ``offset``, ``phase_bound_deg``, ``offset_bound``, ``offset_channels``.
     priors : dict, optional
-        Per free name, ``{"dist": "uniform"|"normal"|"lognormal", ...}``
-        (:mod:`valveid.identification.fit_config`). A uniform prior sets the box.
+        Per free name, ``{"dist": "uniform"|"loguniform"|"normal"|"lognormal", ...}``
+        (:mod:`valveid.identification.fit_config`). A uniform or log-uniform prior sets the
+        box. Default: flat on the box in the parameter's coordinate (log-uniform for a
+        log-scale parameter).
     bounds : dict, optional
         Per free name, ``(lower, upper)``; default the registry's ``fit_bounds``.
     scales : dict, optional
@@ -150,7 +154,7 @@ class Problem:
         *,
         free: Sequence[str] | None = None,
         fixed: Mapping[str, float] | None = None,
-        noise: Mapping[str, float] | NoiseSettings | None = None,
+        noise: Mapping[str, Any] | NoiseModel | None = None,
         nuisance: bool | Mapping[str, Any] = False,
         priors: Mapping[str, Mapping[str, Any]] | None = None,
         bounds: Mapping[str, Sequence[float]] | None = None,
@@ -171,17 +175,18 @@ class Problem:
         self.channels = sorted(
             {c for r in self.records for c in r.channels}, key=list(_CHANNEL).index
         )
-        self.noise = (
-            noise
-            if isinstance(noise, NoiseSettings)
-            else NoiseSettings.from_arg(noise, self.channels)
-        )
         self.scales = self._scales(scales or {})
+        self._default_priors()
         self.failures = 0
         self.evaluations = 0
         self.retries = 0  # solves repeated with FALLBACK_SETTINGS
         self._starts: dict[float, np.ndarray] = {}  # camshaft rpm -> start state (for_sampling)
         self._setup_model()
+        self.noise = NoiseModel.build(self.noise_groups, noise)
+        #: What the MCMC log-likelihood is computed by: the noise model, or a term wrapping it
+        #: (:meth:`with_likelihood`).
+        self.likelihood: Likelihood = self.noise
+        self._scale = self.noise.scale()
 
     # ----------------------------------------------------------------- construction
     def _check_free(self, free: list[str]) -> list[str]:
@@ -234,6 +239,7 @@ class Problem:
     def _priors_and_bounds(
         self, priors: Mapping[str, Any], bounds: Mapping[str, Any]
     ) -> tuple[dict[str, Prior], np.ndarray]:
+        """The priors given and every free name's box (the others: :meth:`_default_priors`)."""
         for what, table in (("prior", priors), ("bounds", bounds)):
             bad = [n for n in table if n not in self.names]
             if bad:
@@ -257,7 +263,7 @@ class Problem:
             prior = Prior.from_dict(name, priors[name]) if name in priors else None
             if name in bounds:
                 lo, hi = check_box(name, tuple(bounds[name]), reg)
-            elif prior is not None and prior.dist == "uniform":
+            elif prior is not None and prior.dist in BOX_PRIORS:
                 lo, hi = check_box(name, (prior.a, prior.b), reg)
             else:
                 lo, hi = default
@@ -266,7 +272,8 @@ class Problem:
                 if lo <= 0.0:
                     raise ParameterError(f"lognormal prior for {name} needs a positive box")
             box[j] = lo, hi
-            out_priors[name] = prior if prior is not None else Prior("uniform", lo, hi)
+            if prior is not None:
+                out_priors[name] = prior
         return out_priors, box
 
     def _scales(self, scales: Mapping[str, str]) -> Scales:
@@ -282,6 +289,15 @@ class Problem:
         out.check_box(self.names, self.bounds)
         return out
 
+    def _default_priors(self) -> None:
+        """Flat on the box in each parameter's coordinate where no prior is given: uniform,
+        or log-uniform on a log scale."""
+        given = self.priors
+        self.priors = {}
+        for name, kind, (lo, hi) in zip(self.names, self.scales.kinds, self.bounds, strict=True):
+            dist = "loguniform" if kind == "log" else "uniform"
+            self.priors[name] = given.get(name, Prior(dist, float(lo), float(hi)))
+
     def _setup_model(self) -> None:
         fm = self.valvetrain.forward_model
         self._fm = fm
@@ -292,30 +308,27 @@ class Problem:
         self.speeds = sorted({float(r.cam_rpm) for r in self.records})
         self._rec_speed = [self.speeds.index(float(r.cam_rpm)) for r in self.records]
         self._slices: list[dict[str, slice]] = []
-        sig: list[np.ndarray] = []
+        groups: list[NoiseGroup] = []
         data: list[np.ndarray] = []
         start = 0
-        for rec in self.records:
+        for i, rec in enumerate(self.records):
             sl: dict[str, slice] = {}
             for c, values in rec.channels.items():
                 sl[c] = slice(start, start + values.size)
+                groups.append(NoiseGroup(i, c, start, start + values.size))
                 start += values.size
                 data.append(np.asarray(values, dtype=float))
-                sig.append(np.full(values.size, self.noise.sigma[c]))
             self._slices.append(sl)
         self.ndata = start
+        self.noise_groups: tuple[NoiseGroup, ...] = tuple(groups)
         self._data = np.concatenate(data)
-        self._sigma = np.concatenate(sig)
-        self._lognorm = float(
-            np.sum(np.log(self._sigma)) + 0.5 * self.ndata * math.log(2 * math.pi)
-        )
 
     def __repr__(self) -> str:
         speeds = ", ".join(f"{s:g}" for s in self.speeds)
         return (
             f"Problem({len(self.records)} records at {speeds} cam rpm, {self.ndata} samples, "
             f"free {self.names_physical}, {len(self.names_nuisance)} nuisance, "
-            f"noise {self.noise.sigma})"
+            f"{self.noise.kind} noise {self.noise.channel_sigma()})"
         )
 
     # ----------------------------------------------------------------- basic helpers
@@ -341,10 +354,11 @@ class Problem:
         }
 
     def _replace(
-        self, *, settings: SolverSettings | None = None, noise: NoiseSettings | None = None
+        self, *, settings: SolverSettings | None = None, noise: NoiseModel | None = None
     ) -> Problem:
-        """A copy of this problem with other solver settings or noise."""
-        return Problem(
+        """A copy of this problem with other solver settings or noise (a likelihood set by
+        :meth:`with_likelihood` is kept)."""
+        new = Problem(
             self.records,
             self.valvetrain,
             free=self.names_physical,
@@ -356,6 +370,21 @@ class Problem:
             scales=self._scale_dict(),
             settings=settings or self.settings,
         )
+        if self.likelihood is not self.noise:
+            new.likelihood = self.likelihood
+        return new
+
+    def with_likelihood(self, likelihood: Likelihood) -> Problem:
+        """A copy whose MCMC log-likelihood is ``likelihood.log_likelihood(raw)``.
+
+        ``likelihood`` gets the raw residuals ``(n_sets, ndata)`` of a batch
+        (:class:`~valveid.identification.likelihood.Likelihood`); it typically wraps
+        :attr:`noise` and adds a term that couples its groups. Least squares still weights by
+        :attr:`noise`.
+        """
+        new = self._replace()
+        new.likelihood = likelihood
+        return new
 
     def _scale_dict(self) -> dict[str, str]:
         return {
@@ -364,11 +393,9 @@ class Problem:
             if n in self.names_physical
         }
 
-    def with_noise(self, sigma: Mapping[str, float]) -> Problem:
-        """The same problem with the noise of the channels not given by the user replaced."""
-        given = {c: self.noise.sigma[c] for c in self.noise.given}
-        est = {c: float(v) for c, v in sigma.items() if c not in given}
-        return self._replace(noise=NoiseSettings.from_arg(given, self.channels, est))
+    def with_noise(self, noise: NoiseModel) -> Problem:
+        """The same problem with another noise model of its groups (new sigmas or weights)."""
+        return self._replace(noise=NoiseModel.build(self.noise_groups, noise))
 
     def for_sampling(self, theta: Sequence[float]) -> Problem:
         """The same problem set up for MCMC around ``theta`` (the least-squares estimate).
@@ -520,22 +547,29 @@ class Problem:
             out[c] = value
         return out
 
-    def _weighted(self, dense: list[np.ndarray], rows: np.ndarray, theta: np.ndarray) -> np.ndarray:
-        """Weighted residuals ``(model - data) / sigma``, ``(n, ndata)``."""
+    def _raw(self, dense: list[np.ndarray], rows: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        """Raw residuals ``model - data`` (channel units), ``(n, ndata)``."""
         out = np.empty((theta.shape[0], self.ndata))
         for i in range(len(self.records)):
             for c, value in self._model(dense, rows, theta, i).items():
                 sl = self._slices[i][c]
-                out[:, sl] = (value - self._data[sl]) / self._sigma[sl]
+                out[:, sl] = value - self._data[sl]
         return out
 
-    def residuals_batch(self, theta: np.ndarray) -> np.ndarray:
-        """Weighted residuals, ``(n, k) -> (n, ndata)``; NaN rows where a solve failed."""
+    def raw_residuals_batch(self, theta: np.ndarray) -> np.ndarray:
+        """Raw residuals ``model - data``, ``(n, k) -> (n, ndata)``; NaN rows where a solve
+        failed. The groups' index ranges are :attr:`noise_groups`."""
         theta = self._as_batch(theta)
         dense, ok = self._solve(theta[:, : len(self.names_physical)])
-        res = self._weighted(dense, np.arange(theta.shape[0]), theta)
+        res = self._raw(dense, np.arange(theta.shape[0]), theta)
         res[~ok] = np.nan
         return res
+
+    def residuals_batch(self, theta: np.ndarray) -> np.ndarray:
+        """Weighted residuals ``(model - data) / scale`` (:meth:`NoiseModel.scale
+        <valveid.identification.likelihood.NoiseModel.scale>`), ``(n, k) -> (n, ndata)``; NaN
+        rows where a solve failed."""
+        return self.raw_residuals_batch(theta) / self._scale
 
     def residuals(self, theta: Sequence[float]) -> np.ndarray:
         """Weighted residual vector ``(model - data) / sigma`` over all records and channels.
@@ -553,8 +587,15 @@ class Problem:
         return np.where(np.isfinite(chi2), chi2, np.inf)
 
     def log_likelihood(self, theta: np.ndarray) -> np.ndarray:
-        """Gaussian log-likelihood, ``(n, k) -> (n,)``; ``-inf`` where a solve failed."""
-        return -0.5 * self.chi_square(theta) - self._lognorm
+        """The log-likelihood of :attr:`likelihood` (the noise model: estimated sigmas
+        integrated out), ``(n, k) -> (n,)``; ``-inf`` where a solve failed."""
+        return self.likelihood.log_likelihood(self.raw_residuals_batch(theta))
+
+    def profile_log_likelihood(self, theta: np.ndarray) -> np.ndarray:
+        """The noise model's log-likelihood with every estimated sigma at its maximum,
+        ``(n, k) -> (n,)`` (:meth:`NoiseModel.profile_log_likelihood
+        <valveid.identification.likelihood.NoiseModel.profile_log_likelihood>`)."""
+        return self.noise.profile_log_likelihood(self.raw_residuals_batch(theta))
 
     def log_posterior(self, theta: np.ndarray) -> np.ndarray:
         """Log prior plus log-likelihood, ``(n, k) -> (n,)``; no solve outside the prior."""
@@ -617,56 +658,88 @@ class Problem:
         a log-scale parameter, :attr:`scales`; the compiled solver's adaptive step sequence
         makes derivatives from much smaller steps noisy); physical parameters are perturbed in
         one parallel batch per speed, nuisance terms reuse the base solution. The derivatives
-        are with respect to the values themselves.
+        are with respect to the values themselves. A step whose solve fails is retried
+        :data:`JACOBIAN_RETRIES` times, each :data:`JACOBIAN_SHRINK` times shorter (a central
+        difference falls back to the side that solves); a derivative that no step gives is a
+        column of NaN, logged as a warning, never a zero.
 
         Returns
         -------
         residuals : numpy.ndarray
             ``(ndata,)`` at theta (:data:`FAILED_RESIDUAL` if it failed).
         jac : numpy.ndarray
-            ``(ndata, k)`` derivatives in physical units; zero columns where no step could be
-            solved.
+            ``(ndata, k)`` derivatives in physical units; NaN columns where no step could be
+            solved (all NaN when theta itself fails).
         """
         x = np.asarray(theta, dtype=float)
         kp, k = len(self.names_physical), self.k
         u, box = self.scales.to_internal(x), self.scales.box(self.bounds)
         h = rel_step * (box[:, 1] - box[:, 0])
-        up = np.where(u + h <= box[:, 1], h, -h)  # step inwards at the upper bound
-        steps = [up] if not central else [h, -h]
-        rows = [x]
-        for st in steps:
-            for j in range(k):
+        sides = (1.0,) if not central else (1.0, -1.0)
+        diffs: dict[tuple[float, int], tuple[np.ndarray, float]] = {}
+        pending = [(side, j) for side in sides for j in range(k)]
+        res0 = None
+        for attempt in range(1 + JACOBIAN_RETRIES):
+            rows, keys = ([x], [None]) if attempt == 0 else ([], [])
+            for side, j in pending:
+                step = side * h[j] * JACOBIAN_SHRINK**attempt
+                if not central and not box[j, 0] <= u[j] + step <= box[j, 1]:
+                    step = -step  # a forward difference steps inwards at a bound
                 uj = u.copy()
-                uj[j] = np.clip(u[j] + st[j], box[j, 0], box[j, 1])
-                rows.append(self.scales.to_physical(uj))
-        thetas = np.array(rows)
-        sets = [0] + [1 + i * k + j for i in range(len(steps)) for j in range(kp)]
-        dense, ok_sets = self._solve(thetas[sets, :kp])
-        row_map = np.zeros(thetas.shape[0], dtype=np.int64)
-        row_map[sets] = np.arange(len(sets))
-        res = self._weighted(dense, row_map, thetas)
-        ok = ok_sets[row_map]
-        if not ok[0]:
-            return np.full(self.ndata, FAILED_RESIDUAL), np.zeros((self.ndata, k))
-        jac = np.zeros((self.ndata, k))
-        dx = thetas[1:] - x
+                uj[j] = np.clip(u[j] + step, box[j, 0], box[j, 1])
+                if uj[j] != u[j]:
+                    rows.append(self.scales.to_physical(uj))
+                    keys.append((side, j))
+            if not rows:
+                break
+            # nuisance steps reuse the base solution (row 0 of the first batch; a retry, of a
+            # physical step, solves every row)
+            solve = np.array([attempt > 0 or key is None or key[1] < kp for key in keys])
+            res = self._weighted_rows(np.array(rows), solve)
+            if attempt == 0:
+                res0 = res[0]
+                if not np.all(np.isfinite(res0)):
+                    return np.full(self.ndata, FAILED_RESIDUAL), np.full((self.ndata, k), np.nan)
+            for key, r, row in zip(keys, res, rows, strict=True):
+                if key is not None and np.all(np.isfinite(r)):
+                    diffs[key] = (r, float(row[key[1]] - x[key[1]]))
+            pending = [key for key in keys if key is not None and key not in diffs]
+            if not pending:
+                break
+        jac = np.full((self.ndata, k), np.nan)
         for j in range(k):
-            if central:
-                a, b = 1 + j, 1 + k + j
-                if ok[a] and ok[b] and dx[a - 1, j] != dx[b - 1, j]:
-                    jac[:, j] = (res[a] - res[b]) / (dx[a - 1, j] - dx[b - 1, j])
-                    continue
-                a = a if ok[a] else b
+            got = [diffs[(side, j)] for side in sides if (side, j) in diffs]
+            if len(got) == 2:
+                jac[:, j] = (got[0][0] - got[1][0]) / (got[0][1] - got[1][1])
+            elif got:
+                jac[:, j] = (got[0][0] - res0) / got[0][1]
             else:
-                a = 1 + j
-            if ok[a] and dx[a - 1, j] != 0.0:
-                jac[:, j] = (res[a] - res[0]) / dx[a - 1, j]
-        return res[0], jac
+                logger.warning(
+                    "the derivative of %s at %s could not be computed: every perturbed solve "
+                    "failed, also with %d shorter steps",
+                    self.names[j],
+                    self.values(x),
+                    JACOBIAN_RETRIES,
+                )
+        return res0, jac
+
+    def _weighted_rows(self, thetas: np.ndarray, solve: np.ndarray) -> np.ndarray:
+        """Weighted residuals of the rows of ``thetas``, NaN where a solve failed: rows with
+        ``solve`` are solved in one batch, the others (nuisance changes only) reuse the
+        solution of the first row."""
+        kp = len(self.names_physical)
+        sets = np.flatnonzero(solve)
+        dense, ok_sets = self._solve(thetas[sets, :kp])
+        rows = np.zeros(len(thetas), dtype=np.int64)
+        rows[sets] = np.arange(sets.size)
+        res = self._raw(dense, rows, thetas) / self._scale
+        res[~ok_sets[rows]] = np.nan
+        return res
 
     # ----------------------------------------------------------------- diagnostics
     def raw_residuals(self, theta: Sequence[float]) -> list[dict[str, np.ndarray]]:
         """Unweighted residuals ``model - data`` (channel units) per record and channel."""
-        res = self.residuals_batch(np.asarray(theta, dtype=float)[None, :])[0] * self._sigma
+        res = self.raw_residuals_batch(np.asarray(theta, dtype=float)[None, :])[0]
         return [{c: res[sl] for c, sl in sl_rec.items()} for sl_rec in self._slices]
 
     # ----------------------------------------------------------------- serialisation
@@ -709,7 +782,7 @@ class Problem:
                 for n, (lo, hi) in zip(self.names, self.bounds, strict=True)
             },
             "priors": {n: p.to_dict() for n, p in self.priors.items()},
-            "noise": {"sigma": dict(self.noise.sigma), "given": sorted(self.noise.given)},
+            "noise": self.noise.to_dict(),
             "nuisance": self.nuisance.to_dict(),
             "scales": self._scale_dict(),
             "fixed": dict(self.fixed),
@@ -747,24 +820,20 @@ class Problem:
             if vt_def.get("lift_table"):
                 vt = vt.with_cam(_abs(vt_def["lift_table"], base))
             noise_d = d["noise"]
-            noise = NoiseSettings.from_arg(
-                {c: noise_d["sigma"][c] for c in noise_d.get("given", [])},
-                sorted({c for r in records for c in r.channels}),
-                noise_d["sigma"],
-            )
             nuis = d.get("nuisance", {})
-            return cls(
+            problem = cls(
                 records,
                 vt,
                 free=d["free"],
                 fixed=d.get("fixed"),
-                noise=noise,
+                noise=NoiseModel.settings_of(noise_d),
                 nuisance=nuis if nuis.get("phase") or nuis.get("offset") else False,
                 priors=d.get("priors"),
                 bounds=d.get("bounds"),
                 scales=d.get("scales"),  # definitions before scales: the registry's
                 settings=SolverSettings(**d.get("settings", {})),
             )
+            return problem.with_noise(NoiseModel.from_dict(problem.noise_groups, noise_d))
         except KeyError as exc:
             raise ConfigError(f"problem definition: missing key '{exc.args[0]}'") from None
 

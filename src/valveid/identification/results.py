@@ -4,7 +4,7 @@
 returns. :class:`FitResult` is what :func:`valveid.identification.least_squares.minimize`
 returns. Its JSON form (:meth:`FitResult.to_json`) has the top-level keys ``parameters`` (name ->
 ``{"value", "stderr", "bounds"}``), ``correlation``, ``fisher_eigenvalues``,
-``condition_number``, ``noise_sigma``, ``aic``, ``bic``, ``record_rms``, ``identifiability``,
+``condition_number``, ``noise``, ``aic``, ``bic``, ``record_rms``, ``identifiability``,
 ``success``, ``message``, then ``chi_square``, ``ndata``, ``fisher_weakest_direction``,
 ``n_evaluations``, ``n_failures``, ``problem``, ``starts``, ``seed`` and ``version``.
 Non-finite numbers (a standard error that could not be computed) are written as ``null`` and
@@ -55,8 +55,11 @@ class FitResult:
     condition_number : float
     fisher_weakest_direction : dict of str to float
         Unit eigenvector of the smallest eigenvalue.
-    noise_sigma : dict of str to float
-        Noise standard deviation per channel used for the final fit (given or estimated).
+    noise : dict
+        The noise model of the final fit (:meth:`NoiseModel.to_dict
+        <valveid.identification.likelihood.NoiseModel.to_dict>`): ``kind``, ``nu``, the
+        ``given`` sigmas by channel and under ``groups`` one row per record and channel
+        (``record``, ``channel``, ``n``, ``sigma``, ``given``).
     chi_square : float
         Sum of squared weighted residuals at the optimum.
     ndata : int
@@ -93,7 +96,7 @@ class FitResult:
     correlation: list[list[float]]
     fisher_eigenvalues: list[float]
     condition_number: float
-    noise_sigma: dict[str, float]
+    noise: dict[str, Any]
     chi_square: float
     ndata: int
     aic: float
@@ -131,7 +134,7 @@ class FitResult:
             "correlation": self.correlation,
             "fisher_eigenvalues": self.fisher_eigenvalues,
             "condition_number": self.condition_number,
-            "noise_sigma": self.noise_sigma,
+            "noise": self.noise,
             "aic": self.aic,
             "bic": self.bic,
             "record_rms": self.record_rms,
@@ -164,7 +167,7 @@ class FitResult:
             correlation=[[_num(v) for v in row] for row in d["correlation"]],
             fisher_eigenvalues=[_num(v) for v in d["fisher_eigenvalues"]],
             condition_number=_num(d["condition_number"]),
-            noise_sigma={c: float(v) for c, v in d["noise_sigma"].items()},
+            noise=d["noise"] if "noise" in d else _old_noise(d["noise_sigma"]),
             chi_square=_num(d.get("chi_square")),
             ndata=int(d.get("ndata", 0)),
             aic=_num(d["aic"]),
@@ -262,6 +265,15 @@ class FitResult:
         return pd.DataFrame(rows).set_index("name")
 
 
+def _old_noise(sigma: dict[str, float]) -> dict[str, Any]:
+    """The noise of a result written before per-record noise: one sigma per channel."""
+    rows = [
+        {"record": None, "channel": c, "n": None, "sigma": float(v), "given": False}
+        for c, v in sigma.items()
+    ]
+    return {"kind": "white", "nu": None, "given": {}, "groups": rows}
+
+
 def _num(v: Any) -> float:
     return math.nan if v is None else float(v)
 
@@ -291,24 +303,26 @@ class SamplingResult:
     steps : int
         Steps in the chain (all sessions, when resumed).
     converged : bool
-        Whether the emcee convergence rule held at the last check.
+        Whether the stopping rule held at the last check
+        (:func:`~valveid.identification.diagnostics.convergence`).
     message : str
         What happened, with the numbers behind ``converged`` and what to do if it is false.
     acceptance_fraction : float
         Mean acceptance fraction over walkers (about 0.2-0.5 is healthy).
     acceptance_per_walker : numpy.ndarray
-        Acceptance fraction of each walker, shape ``(walkers,)``.
+        Acceptance fraction of each walker, shape ``(walkers,)`` (every ensemble's).
+    ensembles : int
+        Independent ensembles.
     tau : numpy.ndarray
-        Integrated autocorrelation time per parameter, in steps.
-    ess : numpy.ndarray
-        Effective sample size per parameter after burn-in, ``walkers * (steps - burn_in) / tau``.
+        emcee's integrated autocorrelation time per parameter after burn-in, in steps.
+    ess_bulk, ess_tail : numpy.ndarray
+        Bulk and tail effective sample sizes after burn-in (Vehtari et al. 2021).
     rhat : numpy.ndarray
-        Gelman-Rubin R-hat per parameter between 4 groups of walkers after burn-in and
-        thinning.
+        Rank-normalised split R-hat across the ensembles after burn-in.
+    mcse : dict of str to numpy.ndarray
+        Monte Carlo standard error of each reported quantile (``q025`` ... ``q975``).
     burn_in : int
-        Burn-in in steps, ``int(2 * max(tau))`` (at most half the chain).
-    thin : int
-        Thinning, ``max(1, int(min(tau) / 2))``.
+        Burn-in in steps (:func:`~valveid.identification.diagnostics.burn_in`).
     n_failures : int or None
         Failed forward solves during this call (from the target's ``failures`` counter);
         ``None`` when the target does not count them.
@@ -330,11 +344,13 @@ class SamplingResult:
     message: str
     acceptance_fraction: float
     acceptance_per_walker: np.ndarray = field(repr=False)
+    ensembles: int
     tau: np.ndarray
-    ess: np.ndarray
+    ess_bulk: np.ndarray
+    ess_tail: np.ndarray
     rhat: np.ndarray
+    mcse: dict[str, np.ndarray] = field(repr=False)
     burn_in: int
-    thin: int
     n_failures: int | None
     n_evaluations: int
     wall_s: float
@@ -348,8 +364,8 @@ class SamplingResult:
 
     @property
     def walkers(self) -> int:
-        """Number of walkers."""
-        return int(self.acceptance_per_walker.size)
+        """Walkers of each ensemble."""
+        return int(self.acceptance_per_walker.size) // self.ensembles
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dictionary of the result."""
@@ -358,14 +374,16 @@ class SamplingResult:
             "path": str(self.path),
             "steps": self.steps,
             "walkers": self.walkers,
+            "ensembles": self.ensembles,
             "converged": self.converged,
             "message": self.message,
             "acceptance_fraction": self.acceptance_fraction,
             "tau": _floats(self.tau),
-            "ess": _floats(self.ess),
+            "ess_bulk": _floats(self.ess_bulk),
+            "ess_tail": _floats(self.ess_tail),
             "rhat": _floats(self.rhat),
+            "mcse": {q: _floats(v) for q, v in self.mcse.items()},
             "burn_in": self.burn_in,
-            "thin": self.thin,
             "n_failures": self.n_failures,
             "n_evaluations": self.n_evaluations,
             "wall_s": self.wall_s,
@@ -374,11 +392,18 @@ class SamplingResult:
         }
 
     def to_pandas(self) -> pd.DataFrame:
-        """Per-parameter diagnostics: columns ``tau``, ``ess``, ``rhat``, indexed by name."""
+        """Per-parameter diagnostics: columns ``tau``, ``ess_bulk``, ``ess_tail``, ``rhat`` and
+        ``mcse_<quantile>``, indexed by name."""
         import pandas as pd
 
         return pd.DataFrame(
-            {"tau": self.tau, "ess": self.ess, "rhat": self.rhat},
+            {
+                "tau": self.tau,
+                "ess_bulk": self.ess_bulk,
+                "ess_tail": self.ess_tail,
+                "rhat": self.rhat,
+                **{f"mcse_{q}": v for q, v in self.mcse.items()},
+            },
             index=pd.Index(list(self.names), name="parameter"),
         )
 

@@ -32,7 +32,7 @@ def fit_key(definition: dict[str, Any], starts: np.ndarray, **options: Any) -> s
 
 
 def _encode(run: dict[str, Any]) -> dict[str, Any]:
-    out = dict(run)
+    out = {key: value for key, value in run.items() if key != "raw"}  # recomputed when needed
     out["x"] = [float(v) for v in run["x"]]
     out["chi2"] = run["chi2"] if math.isfinite(run["chi2"]) else None
     return out

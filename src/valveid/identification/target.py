@@ -98,27 +98,61 @@ def _into_box(x: np.ndarray, bounds: np.ndarray) -> np.ndarray:
 
 def initial_walkers(
     fn: LogDensity,
-    start: np.ndarray,
-    scale: np.ndarray,
+    centres: np.ndarray,
+    chol: np.ndarray,
     bounds: np.ndarray,
     walkers: int,
     rng: np.random.Generator,
 ) -> tuple[np.ndarray, np.ndarray]:
-    k = start.size
-    coords = _into_box(start + scale * rng.standard_normal((walkers, k)), bounds)
+    """The first walkers: ``walkers`` per ensemble drawn from ``N(centre, chol chol^T)`` in the
+    target's coordinates, reflected into the box and redrawn where the log density is ``-inf``.
+
+    Parameters
+    ----------
+    fn : LogDensity
+    centres : numpy.ndarray
+        ``(ensembles, k)`` centre of each ensemble.
+    chol : numpy.ndarray
+        ``(k, k)`` lower Cholesky factor of the spread.
+    bounds : numpy.ndarray
+        The box in coordinates, ``(k, 2)``.
+    walkers : int
+        Walkers per ensemble.
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    coords : numpy.ndarray
+        ``(ensembles * walkers, k)``, ensemble by ensemble.
+    log_prob : numpy.ndarray
+        Their log density.
+
+    Raises
+    ------
+    ConfigError
+        When some walkers cannot be placed after :data:`INIT_ROUNDS` redraws.
+    """
+    k = centres.shape[1]
+    centre = np.repeat(centres, walkers, axis=0)
+
+    def draw(rows: np.ndarray) -> np.ndarray:
+        return _into_box(rows + rng.standard_normal(rows.shape) @ chol.T, bounds)
+
+    coords = draw(centre)
     lp = fn(coords)
     for _ in range(INIT_ROUNDS):
         bad = ~np.isfinite(lp)
         if not np.any(bad):
             return coords, lp
-        coords[bad] = _into_box(start + scale * rng.standard_normal((int(bad.sum()), k)), bounds)
+        coords[bad] = draw(centre[bad])
         lp[bad] = fn(coords[bad])
     bad = ~np.isfinite(lp)
-    at_start = float(fn(start[np.newaxis])[0])
+    at_start = fn(centres.reshape(-1, k))
     raise ConfigError(
-        f"could not place {int(bad.sum())} of {walkers} walkers where the log posterior is "
-        f"finite after {INIT_ROUNDS} redraws (log posterior at start: {at_start}); start "
-        "from the least-squares estimate and shrink scale, or check the bounds and the prior"
+        f"could not place {int(bad.sum())} of {len(coords)} walkers where the log posterior is "
+        f"finite after {INIT_ROUNDS} redraws (log posterior at the centres: "
+        f"{at_start.tolist()}); start from the least-squares estimate and shrink scale, or "
+        "check the bounds and the prior"
     )
 
 
@@ -139,21 +173,55 @@ def check_target(target: Any) -> tuple[list[str], np.ndarray]:
 
 
 def check_start(
-    names: list[str], bounds: np.ndarray, start: Any, scale: Any
+    names: list[str], bounds: np.ndarray, start: Any, scale: Any, ensembles: int
 ) -> tuple[np.ndarray, np.ndarray]:
+    """Check the centres and spread of the first walkers.
+
+    Parameters
+    ----------
+    names : list of str
+    bounds : numpy.ndarray
+        Box of the values, ``(k, 2)``.
+    start : array_like
+        ``(k,)`` one centre for every ensemble, or ``(ensembles, k)`` one per ensemble.
+    scale : array_like
+        ``(k,)`` standard deviations, or ``(k, k)`` a covariance (of the values).
+    ensembles : int
+
+    Returns
+    -------
+    centres : numpy.ndarray
+        ``(ensembles, k)``.
+    cov : numpy.ndarray
+        ``(k, k)``.
+
+    Raises
+    ------
+    ConfigError
+        Wrong shapes, a spread that is not positive (definite), centres outside the box.
+    """
     k = len(names)
-    start = np.asarray(start, dtype=float).reshape(-1)
-    scale = np.asarray(scale, dtype=float).reshape(-1)
-    if start.shape != (k,) or scale.shape != (k,):
+    start = np.asarray(start, dtype=float)
+    scale = np.asarray(scale, dtype=float)
+    centres = np.tile(start.reshape(1, -1), (ensembles, 1)) if start.ndim <= 1 else start
+    if centres.shape != (ensembles, k) or scale.shape not in ((k,), (k, k)):
         raise ConfigError(
-            f"start and scale need {k} values for {names}, got {start.size} and {scale.size}"
+            f"start needs {k} values (or {ensembles} rows of {k}) and scale {k} values (or a "
+            f"{k} x {k} covariance) for {names}, got shapes {start.shape} and {scale.shape}"
         )
-    if not (np.all(np.isfinite(scale)) and np.all(scale > 0)):
-        raise ConfigError(f"scale must be positive and finite, got {scale.tolist()}")
-    outside = [n for n, x, (lo, hi) in zip(names, start, bounds, strict=True) if not lo <= x <= hi]
-    if outside or not np.all(np.isfinite(start)):
-        raise ConfigError(f"start is outside the bounds (or not finite) for {outside or names}")
-    return start, scale
+    if scale.ndim == 1:
+        if not (np.all(np.isfinite(scale)) and np.all(scale > 0)):
+            raise ConfigError(f"scale must be positive and finite, got {scale.tolist()}")
+        cov = np.diag(scale**2)
+    else:
+        cov = 0.5 * (scale + scale.T)
+        if not np.all(np.isfinite(cov)) or np.min(np.linalg.eigvalsh(cov)) <= 0:
+            raise ConfigError("scale must be a positive definite covariance")
+    inside = (centres >= bounds[:, 0]) & (centres <= bounds[:, 1]) & np.isfinite(centres)
+    outside = [n for n, ok in zip(names, np.all(inside, axis=0), strict=True) if not ok]
+    if outside:
+        raise ConfigError(f"start is outside the bounds (or not finite) for {outside}")
+    return centres, cov
 
 
 def target_scales(target: Any, names: list[str], bounds: np.ndarray) -> Scales:
