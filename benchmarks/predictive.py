@@ -72,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     problem = post.problem()
     noise = post.fit_result().noise_sigma
     k = len(post.names)
-    theta = post.samples.reshape(-1, post.walkers, k)[-(draws // post.walkers or 1) :]
+    theta = post.samples.reshape(-1, post.chains, k)[-(draws // post.chains or 1) :]
     theta = theta.reshape(-1, k)[:draws]
     replicate_records(problem, theta[:2], noise=noise, rng=0)  # compile / load the cache
 

@@ -99,23 +99,26 @@ post_path = WORK / "posterior.h5"
 sampled = valveid.sample(
     fit_path,
     post_path,
-    walkers=8 if QUICK else 24,
+    walkers=8 if QUICK else None,  # of each of 4 ensembles; default 2k + 2
     max_steps=60 if QUICK else 3000,
     check_every=30 if QUICK else 200,
     rng=1,
 )
 print(sampled.message)
 posterior = Posterior.load(post_path)
-print(posterior.summary()[["median", "q05", "q95", "ess", "rhat"]])
+print(
+    posterior.summary()[["median", "q05", "q95", "profile_q05", "profile_q95", "ess_bulk", "rhat"]]
+)
 
 # %% [markdown]
 # ## 4. Predictions at an unmeasured speed, and the report
 
 # %%
-from valveid.identification.predict import predict  # noqa: E402
+from valveid.identification.predict import predict, record_scatter  # noqa: E402
 
 draws = posterior.draws(min(8 if QUICK else 64, len(posterior.samples)), rng=2)
-pred = predict(vt, posterior.names, draws, 3200.0, noise=result.noise_sigma)
+scatter = record_scatter(posterior.problem(), draws, 3200.0, rng=2)  # noise, new mounting
+pred = predict(vt, posterior.names, draws, 3200.0, noise=scatter)
 print(pred.derived_summary())
 paths = valveid.report(
     post_path,

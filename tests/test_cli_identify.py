@@ -76,7 +76,7 @@ def test_fit_sample_summary(record, tmp_path, capsys):
         )
         == 0
     )
-    assert "did not converge" in capsys.readouterr().out
+    assert "not converged after 30 steps" in capsys.readouterr().out
     assert (
         main(["sample", str(fit_json), "-o", str(post), "--walkers", "6", "--max-steps", "30"]) == 2
     ), "an existing chain is not silently overwritten"
@@ -179,7 +179,8 @@ def test_config_sections_set_what_the_options_do_not(record, tmp_path, capsys):
     config = tmp_path / "fit.toml"
     config.write_text(
         '[fit]\nfree = ["alpha"]\nstarts = 3\nseed = 7\n'
-        '[sample]\nwalkers = 6\nmax_steps = 20\ncheck_every = 10\nseed = 3\nmoves = "stretch"\n'
+        "[sample]\nwalkers = 6\nensembles = 3\nmax_steps = 20\ncheck_every = 10\nseed = 3\n"
+        'moves = "stretch"\n'
     )
     fit_json = tmp_path / "fit.json"
     assert (
@@ -212,7 +213,8 @@ def test_config_sections_set_what_the_options_do_not(record, tmp_path, capsys):
     post = tmp_path / "post.h5"
     assert main(["sample", str(fit_json), "--config", str(config), "-o", str(post)]) == 0
     header = checkpoint.read_header(post)
-    assert (header.walkers, header.iteration, header.check_every) == (6, 20, 10)
+    assert (header.walkers, header.ensembles, header.iteration) == (18, 3, 20)
+    assert header.check_every == 10
     assert (header.seed, header.moves) == (3, "stretch")
     other = tmp_path / "other.h5"
     assert (
@@ -224,6 +226,8 @@ def test_config_sections_set_what_the_options_do_not(record, tmp_path, capsys):
                 str(config),
                 "--walkers",
                 "4",
+                "--ensembles",
+                "2",
                 "--max-steps",
                 "10",
                 "--seed",
@@ -237,9 +241,9 @@ def test_config_sections_set_what_the_options_do_not(record, tmp_path, capsys):
         == 0
     )
     header = checkpoint.read_header(other)
-    assert (header.walkers, header.iteration, header.seed, header.moves) == (4, 10, 5, "de")
+    assert (header.walkers, header.iteration, header.seed, header.moves) == (8, 10, 5, "de")
     with h5py.File(other, "r") as f:  # the checkpoint holds what was sampled, nothing more
-        assert f["mcmc"]["chain"].shape[:2] == (10, 4)
+        assert f["mcmc"]["chain"].shape[:2] == (10, 8)
     capsys.readouterr()
 
 

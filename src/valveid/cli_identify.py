@@ -224,14 +224,22 @@ def _add_sample(parser: argparse.ArgumentParser) -> None:
     )
     chain = parser.add_argument_group(
         "chain",
-        "Settings of a new chain; a resumed chain keeps its walkers, moves and check "
-        "interval. An option given here wins over [sample] of --config.",
+        "Settings of a new chain; a resumed chain keeps its walkers, ensembles, moves and "
+        "check interval. An option given here wins over [sample] of --config.",
     )
     add_number_option(
         chain,
         "--walkers",
         defaults.WALKERS,
-        "ensemble walkers, even and at least twice the free parameters",
+        "walkers of each ensemble, even and at least twice the free parameters k (default: 2k + 2)",
+        from_config=True,
+    )
+    add_number_option(
+        chain,
+        "--ensembles",
+        defaults.ENSEMBLES,
+        "independent ensembles, each started overdispersed from a least-squares end point; "
+        "R-hat compares them",
         from_config=True,
     )
     add_number_option(
@@ -283,6 +291,7 @@ def _run_sample(args: argparse.Namespace) -> int:
         args.output,
         config=args.config,
         walkers=given(args, "walkers"),
+        ensembles=given(args, "ensembles"),
         max_steps=given(args, "max_steps"),
         check_every=given(args, "check_every"),
         moves=given(args, "moves"),
@@ -315,15 +324,36 @@ def _run_summary(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary, indent=2, default=float))
         return 0
-    cols = ("median", "q05", "q95", "q025", "q975", "ess", "rhat")
+    cols = (
+        ("median", "median"),
+        ("q05", "q05"),
+        ("q95", "q95"),
+        ("profile_q05", "profile 90 % from"),
+        ("profile_q95", "to"),
+        ("q025", "q025"),
+        ("q975", "q975"),
+        ("mcse_q05", "mcse q05"),
+        ("ess_bulk", "ess bulk"),
+        ("ess_tail", "ess tail"),
+        ("rhat", "rhat"),
+        ("tau", "tau"),
+    )
+
+    def cell(value: object) -> str:
+        return "-" if value is None else f"{value:.5g}"
+
     rows = [
-        [name, *(f"{p[c]:.5g}" if p.get(c) is not None else "nan" for c in cols)]
+        [name, *(cell(p.get(key)) for key, _ in cols), p.get("bound") or ""]
         for name, p in summary["parameters"].items()
     ]
-    print(format_table(["parameter", *cols], rows))
+    print(format_table(["parameter", *(head for _, head in cols), "box limits"], rows))
+    crit = summary["criteria"]
     print(
-        f"converged: {summary.get('converged')}; steps {summary.get('steps')}; acceptance "
-        f"{summary.get('acceptance', float('nan')):.2f}"
+        f"converged: {summary.get('converged')} (R-hat < {crit['rhat_max']:g} across "
+        f"{summary['ensembles']} ensembles, bulk and tail ESS >= {crit['ess_min']:g}, quantile "
+        f"MCSE <= {crit['mcse_sd_max']:g} sd); {summary.get('steps')} steps, burn-in "
+        f"{summary['burn_in']}, {summary['ensembles']} x {summary['walkers']} walkers, "
+        f"acceptance {summary.get('acceptance', float('nan')):.2f}"
     )
     return 0
 
@@ -370,12 +400,11 @@ def _add_predict(parser: argparse.ArgumentParser) -> None:
 
 def _run_predict(args: argparse.Namespace) -> int:
     from valveid.identification.posterior import Posterior
-    from valveid.identification.predict import predict, predict_sweep
+    from valveid.identification.predict import predict, predict_sweep, record_scatter
     from valveid.valvetrain import camshaft_rpm
 
     check_writable(args.output, "prediction table")
     post = Posterior.load(args.posterior)
-    fit = post.fit_result()
     problem = post.problem()
     draws = post.draws(min(args.draws, len(post.samples)), rng=args.seed)
     if args.sweep:
@@ -398,15 +427,7 @@ def _run_predict(args: argparse.Namespace) -> int:
                 problem.valvetrain, post.names, draws, speeds, fixed=problem.fixed
             )
         write_csv(args.output, table, "prediction table")
-        finite = no_follow[np.isfinite(no_follow)]
-        text = (
-            f"no-follow camshaft speed: median {np.median(finite):.0f}, 90 % interval "
-            f"{np.quantile(finite, 0.05):.0f}-{np.quantile(finite, 0.95):.0f} rev/min "
-            f"({finite.size} of {no_follow.size} draws jump in the range)"
-            if finite.size
-            else "no draw jumps within the sweep range"
-        )
-        print(f"{text} -> {args.output}")
+        print(f"{no_follow.text()} -> {args.output}")
         return 0
     speed = camshaft_rpm(args.cam_rpm, args.engine_rpm)
     pred = predict(
@@ -415,7 +436,7 @@ def _run_predict(args: argparse.Namespace) -> int:
         draws,
         speed,
         fixed=problem.fixed,
-        noise=fit.noise_sigma,
+        noise=record_scatter(problem, draws, speed, rng=args.seed),
         step_deg=args.step_deg,
         rng=args.seed,
     )

@@ -32,12 +32,13 @@ MOVE_NAMES = ("de", "stretch")
 #: Proposal moves of a new chain.
 MOVES = "de"
 
-#: Posterior draws re-simulated by ``valveid predict`` and a posterior-predictive sweep.
-PREDICT_DRAWS = 100
+#: Posterior draws re-simulated by ``valveid predict`` and a posterior-predictive sweep (a 90 %
+#: interval from 200 draws covers 0.90 +/- 0.02 of the predictive distribution).
+PREDICT_DRAWS = 200
 #: Posterior draws re-simulated for the bands and derived quantities of a report.
-REPORT_DRAWS = 64
+REPORT_DRAWS = 200
 #: Of those, the draws whose no-follow speed a report's sweep finds (each needs a bisection).
-REPORT_SWEEP_DRAWS = 32
+REPORT_SWEEP_DRAWS = 200
 #: Posterior samples replicated for the posterior-predictive group of an ArviZ export.
 PREDICTIVE_DRAWS = 400
 

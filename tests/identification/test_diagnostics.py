@@ -1,18 +1,20 @@
-"""Tests of the convergence diagnostics against chains with known answers."""
+"""The convergence diagnostics against ArviZ (value for value) and chains with known answers.
+
+ArviZ is the reference implementation of Vehtari et al. (2021): the rank-normalised split R-hat,
+bulk and tail ESS and the quantile MCSE of :mod:`valveid.identification.diagnostics` must equal
+``arviz.rhat(method="rank")``, ``arviz.ess(method="bulk" | "tail")`` and
+``arviz.mcse(method="quantile")`` on the same draws. The stopping rule must hold on well-mixed
+ensembles and fail on ensembles that sample different places or too few draws.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from valveid.identification.diagnostics import (
-    burn_in_and_thin,
-    chain_diagnostics,
-    effective_sample_size,
-    gelman_rubin_rhat,
-    integrated_autocorr_time,
-    is_converged,
-)
+from valveid.identification import diagnostics as diag
+
+az = pytest.importorskip("arviz")
 
 
 def _ar1(phi: float, steps: int, walkers: int, k: int, seed: int) -> np.ndarray:
@@ -26,84 +28,76 @@ def _ar1(phi: float, steps: int, walkers: int, k: int, seed: int) -> np.ndarray:
     return x
 
 
-def test_tau_of_iid_samples_is_one():
-    tau = integrated_autocorr_time(np.random.default_rng(0).normal(size=(4000, 8, 2)))
+@pytest.mark.parametrize(
+    ("phi", "chains", "draws", "seed"),
+    [(0.0, 4, 500, 1), (0.7, 8, 301, 2), (0.95, 3, 1000, 3), (0.5, 16, 40, 4)],
+)
+def test_rhat_ess_and_mcse_equal_arviz(phi, chains, draws, seed):
+    x = _ar1(phi, draws, chains, 1, seed)[:, :, 0].T  # (chains, draws)
+    x = x + np.exp(0.5 * x)  # skewed, so bulk and tail differ
+    assert diag.rank_rhat(x) == pytest.approx(float(az.rhat(x, method="rank")), rel=1e-12)
+    assert diag.ess_bulk(x) == pytest.approx(float(az.ess(x, method="bulk")), rel=1e-10)
+    assert diag.ess_tail(x) == pytest.approx(float(az.ess(x, method="tail")), rel=1e-10)
+    for p in diag.QUANTILES.values():
+        expected = float(az.mcse(x, method="quantile", prob=p))
+        assert diag.mcse_quantile(x, p) == pytest.approx(expected, rel=1e-10), p
+
+
+def test_tau_of_iid_samples_is_one_and_of_ar1_matches_theory():
+    tau = diag.integrated_autocorr_time(np.random.default_rng(0).normal(size=(4000, 8, 2)))
     np.testing.assert_allclose(tau, 1.0, atol=0.15)
-
-
-@pytest.mark.parametrize("phi", [0.5, 0.9])
-def test_tau_of_ar1_matches_theory(phi):
-    tau = integrated_autocorr_time(_ar1(phi, 5000, 16, 2, seed=1))
-    np.testing.assert_allclose(tau, (1 + phi) / (1 - phi), rtol=0.15)
-
-
-def test_tau_rejects_wrong_shapes():
+    for phi in (0.5, 0.9):
+        tau = diag.integrated_autocorr_time(_ar1(phi, 5000, 16, 2, seed=1))
+        np.testing.assert_allclose(tau, (1 + phi) / (1 - phi), rtol=0.15)
     with pytest.raises(ValueError, match="steps, walkers, k"):
-        integrated_autocorr_time(np.zeros((10, 3)))
+        diag.integrated_autocorr_time(np.zeros((10, 3)))
     with pytest.raises(ValueError, match="steps > 0"):
-        integrated_autocorr_time(np.zeros((0, 3, 2)))
+        diag.integrated_autocorr_time(np.zeros((0, 3, 2)))
 
 
-def test_effective_sample_size():
-    np.testing.assert_allclose(
-        effective_sample_size(32, 1000, np.array([10.0, 40.0])), [3200.0, 800.0]
-    )
-    ess = effective_sample_size(8, 100, np.array([np.nan, 0.0, 2.0]))
-    assert np.isnan(ess[0]) and np.isnan(ess[1]) and ess[2] == 400.0
+def test_bulk_ess_of_ar1_matches_theory():
+    """n / tau for an AR(1) of known tau, within the estimator's scatter."""
+    phi = 0.8
+    chain = _ar1(phi, 4000, 8, 1, seed=5)
+    expected = 8 * 4000 * (1 - phi) / (1 + phi)
+    assert diag.ess_bulk(chain[:, :, 0].T) == pytest.approx(expected, rel=0.15)
 
 
-def test_rhat_near_one_for_iid_groups():
-    rng = np.random.default_rng(2)
-    rhat = gelman_rubin_rhat(rng.normal(size=(4, 2000, 3)))
-    assert rhat.shape == (3,) and np.all(np.abs(rhat - 1) < 0.01)
+def test_chain_diagnostics_splits_ensembles_and_walkers():
+    """R-hat compares the ensembles (each its walkers' draws, step by step), ESS the walkers."""
+    chain = _ar1(0.6, 600, 12, 2, seed=6)  # 3 ensembles of 4 walkers
+    d = diag.chain_diagnostics(chain, 3)
+    kept = chain[300:]
+    assert d.burn_in == 300 and d.ensembles == 3 and d.walkers == 12
+    per_ensemble = kept.reshape(300, 3, 4, 2).transpose(1, 0, 2, 3).reshape(3, 1200, 2)
+    assert d.rhat[1] == pytest.approx(diag.rank_rhat(per_ensemble[:, :, 1]), rel=1e-12)
+    # the draws of ensemble 1 in step order are its walkers 4..7, step by step
+    np.testing.assert_array_equal(per_ensemble[1, :4, 0], kept[0, 4:8, 0])
+    assert d.ess_bulk[0] == pytest.approx(diag.ess_bulk(kept[:, :, 0].T), rel=1e-12)
+    assert d.sd[0] == pytest.approx(np.std(kept[:, :, 0], ddof=1))
+    for name, p in diag.QUANTILES.items():
+        assert d.mcse[name][0] == pytest.approx(diag.mcse_quantile(kept[:, :, 0].T, p))
+    with pytest.raises(ValueError, match="ensembles"):
+        diag.chain_diagnostics(chain, 5)
 
 
-def test_rhat_above_threshold_for_groups_with_different_means():
-    rng = np.random.default_rng(3)
-    groups = rng.normal(size=(4, 2000, 2)) + np.array([0.0, 0.0, 0.0, 1.0])[:, None, None]
-    assert np.all(gelman_rubin_rhat(groups) > 1.1)
-    single = gelman_rubin_rhat(groups[..., 0])  # (m, n) input gives a scalar
-    assert single.shape == () and single > 1.1
-
-
-def test_rhat_matches_the_formula():
-    g = np.array([[0.0, 1.0, 2.0], [1.0, 2.0, 3.0]])  # means 1, 2; within variances 1, 1
-    n, w, b_over_n = 3, 1.0, 0.5
-    expected = np.sqrt(((n - 1) / n * w + b_over_n) / w)
-    assert gelman_rubin_rhat(g) == pytest.approx(expected)
-
-
-def test_rhat_rejects_too_few_groups_or_samples():
-    with pytest.raises(ValueError, match="m >= 2"):
-        gelman_rubin_rhat(np.zeros((1, 10, 2)))
-    with pytest.raises(ValueError, match="n >= 2"):
-        gelman_rubin_rhat(np.zeros((3, 1)))
-
-
-def test_convergence_rule():
-    tau = np.array([10.0, 20.0])
-    assert not is_converged(2000, tau, None)  # no previous check
-    assert is_converged(1001, tau, tau * 1.005)  # 1001 > 50 * 20, change 0.5 %
-    assert not is_converged(1000, tau, tau)  # not longer than 50 tau
-    assert not is_converged(5000, tau, tau * 1.02)  # tau still moving 2 %
-    assert not is_converged(5000, np.array([np.nan, 1.0]), tau)
-
-
-def test_burn_in_and_thin():
-    assert burn_in_and_thin(np.array([10.0, 30.5]), 1000) == (61, 5)
-    assert burn_in_and_thin(np.array([10.0, 30.5]), 100) == (50, 5)  # at most half the chain
-    assert burn_in_and_thin(np.array([np.nan, 3.0]), 100) == (0, 1)
-    assert burn_in_and_thin(np.array([0.5]), 100) == (1, 1)
-
-
-def test_chain_diagnostics_of_ar1_ensemble():
-    chain = _ar1(0.8, 3000, 16, 2, seed=4)
-    d = chain_diagnostics(chain)
-    np.testing.assert_allclose(d.tau, 9.0, rtol=0.15)
-    assert d.steps == 3000 and d.walkers == 16
-    assert d.burn_in == int(2 * d.tau.max()) and d.thin == int(d.tau.min() / 2)
-    np.testing.assert_allclose(d.ess, 16 * (3000 - d.burn_in) / d.tau)
-    assert np.all(np.abs(d.rhat - 1) < 0.02)
-    shifted = chain.copy()
-    shifted[:, 12:] += 2.0  # the last group of walkers samples elsewhere
-    assert np.all(chain_diagnostics(shifted).rhat > 1.1)
+def test_stopping_rule_holds_for_mixed_chains_and_fails_otherwise():
+    names = ["a", "b"]
+    good = diag.chain_diagnostics(_ar1(0.5, 1000, 16, 2, seed=7), 4)
+    ok, facts = diag.convergence(good, names)
+    assert ok, facts
+    assert "R-hat" in facts and "bulk ESS" in facts and "quantile MCSE" in facts
+    # one ensemble sampling elsewhere (a mode the others never visit): R-hat fails
+    stuck = _ar1(0.5, 1000, 16, 2, seed=7)
+    stuck[:, 12:, 1] += 1.0
+    d = diag.chain_diagnostics(stuck, 4)
+    assert d.rhat[1] > 1.1 and d.rhat[0] < 1.01
+    ok, facts = diag.convergence(d, names)
+    assert not ok and "R-hat" in facts and "(b)" in facts
+    # too few draws: ESS fails although R-hat is fine
+    short = diag.chain_diagnostics(_ar1(0.9, 120, 8, 2, seed=8), 4)
+    ok, facts = diag.convergence(short, names)
+    assert not ok and np.min(short.ess_bulk) < 400
+    # one ensemble: no R-hat, no verdict
+    ok, facts = diag.convergence(diag.chain_diagnostics(_ar1(0.5, 1000, 16, 2, seed=7), 1), names)
+    assert not ok and "2 independent ensembles" in facts

@@ -24,7 +24,7 @@ import pytest
 from scipy import stats
 
 from valveid.errors import ConfigError, InputFileError, MissingFileError
-from valveid.identification import checkpoint
+from valveid.identification import checkpoint, diagnostics
 from valveid.identification.mcmc import run_mcmc
 from valveid.identification.posterior import Posterior
 from valveid.identification.results import SamplingResult
@@ -72,7 +72,7 @@ class GaussianTarget:
 
 def _run(path: Path, **kw) -> SamplingResult:
     target = kw.pop("target", None) or GaussianTarget()
-    options = {"walkers": 16, "max_steps": 300, "check_every": 50, "rng": 11} | kw
+    options = {"walkers": 8, "ensembles": 2, "max_steps": 300, "check_every": 50, "rng": 11} | kw
     return run_mcmc(target, MEAN, 0.1 * SD, path=path, **options)
 
 
@@ -91,15 +91,17 @@ def _chain(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 @pytest.fixture(scope="module", params=["de", "stretch"])
 def gaussian(request, tmp_path_factory):
     """One converged run on the Gaussian target per kind of moves, shared by the accuracy
-    tests (the default differential-evolution moves and emcee's stretch move)."""
+    tests (the default differential-evolution moves and emcee's stretch move), its 4
+    ensembles started overdispersed (3 sd)."""
     path = tmp_path_factory.mktemp("gauss") / "chain.h5"
     target = GaussianTarget()
     result = run_mcmc(
         target,
         MEAN,
-        0.1 * SD,
+        3 * SD,
         path=path,
-        walkers=32,
+        walkers=8,
+        ensembles=4,
         max_steps=10000,
         check_every=100,
         moves=request.param,
@@ -113,40 +115,45 @@ def gaussian(request, tmp_path_factory):
 def test_gaussian_converges_with_sane_diagnostics(gaussian):
     _, res, post = gaussian
     print(
-        f"\nsteps={res.steps} tau={res.tau} ess={res.ess} rhat={res.rhat} "
-        f"acceptance={res.acceptance_fraction:.3f} wall={res.wall_s:.1f}s"
+        f"\nsteps={res.steps} tau={res.tau} ess_bulk={res.ess_bulk} ess_tail={res.ess_tail} "
+        f"rhat={res.rhat} acceptance={res.acceptance_fraction:.3f} wall={res.wall_s:.1f}s"
     )
     assert res.converged and res.success
     assert res.message.startswith("converged after")
     assert res.steps < 10000 and res.steps % 100 == 0
-    assert res.steps > 50 * res.tau.max()
-    assert np.all((res.tau > 5) & (res.tau < 100))
-    assert np.all(res.rhat < 1.02)
-    expected_ess = 32 * (res.steps - res.burn_in) / res.tau
-    np.testing.assert_allclose(res.ess, expected_ess)
-    assert np.all(res.ess > 1000)
-    assert 0.2 < res.acceptance_fraction < 0.8
+    # the stopping rule held on the second half of the chain
+    assert res.burn_in == res.steps // 2 and res.ensembles == 4 and res.walkers == 8
+    assert np.all(res.rhat < 1.01)
+    assert np.all(res.ess_bulk >= 400) and np.all(res.ess_tail >= 400)
+    sd = np.sqrt(np.diag(COV))
+    for q, mcse in res.mcse.items():
+        assert np.all(mcse <= 0.15 * 1.3 * sd), q  # the rule's 0.15 of the sample sd
+    assert np.all((res.tau > 2) & (res.tau < 100))
+    # and not long before: the rule is checked every 100 steps and failed at the last check
+    earlier = diagnostics.chain_diagnostics(checkpoint.read(res.path).values[: res.steps - 100], 4)
+    assert not diagnostics.convergence(earlier, list(res.names))[0]
+    assert 0.15 < res.acceptance_fraction < 0.8
     assert res.acceptance_per_walker.shape == (32,)
-    assert res.burn_in == int(2 * res.tau.max()) and res.thin == max(1, int(res.tau.min() / 2))
     assert res.n_failures == 0 and res.n_evaluations > 32 * res.steps * 0.99
     assert res.seed == 2024
     assert not Path(str(res.path) + ".snapshot").exists()
     # the reader computes the same diagnostics from the file
     np.testing.assert_allclose(post.tau, res.tau)
     np.testing.assert_allclose(post.rhat, res.rhat)
+    np.testing.assert_allclose(post.diagnostics.ess_bulk, res.ess_bulk)
     assert post.converged and post.steps == res.steps and post.definition == '{"kind": "test"}'
 
 
 def _independent(post: Posterior) -> np.ndarray:
-    """Post-burn-in samples thinned by the largest tau: close to independent draws."""
-    chain = _chain(post.path)[0][post.burn_in :: int(np.ceil(post.tau.max()))]
+    """Post-burn-in samples thinned by twice the largest tau: close to independent draws."""
+    chain = _chain(post.path)[0][post.burn_in :: 2 * int(np.ceil(post.tau.max()))]
     return chain.reshape(-1, 3)
 
 
 def test_marginals_pass_ks_and_negative_controls_fail(gaussian):
     _, _, post = gaussian
     x = _independent(post)
-    assert len(x) > 1000
+    assert len(x) > 300
     for j in range(3):
         p_true = stats.kstest(x[:, j], stats.norm(MEAN[j], SD[j]).cdf).pvalue
         p_shift = stats.kstest(x[:, j], stats.norm(MEAN[j] + 0.5 * SD[j], SD[j]).cdf).pvalue
@@ -161,27 +168,36 @@ def test_marginals_pass_ks_and_negative_controls_fail(gaussian):
 
 
 def test_summary_quantiles_match_the_analytic_normal(gaussian):
+    """Each reported quantile within 4 of its own Monte Carlo standard errors of the truth."""
     _, _, post = gaussian
     s = post.to_dict()
-    assert set(s) >= {"parameters", "converged", "acceptance", "tau", "steps", "message"}
+    assert set(s) >= {"parameters", "converged", "acceptance", "steps", "message", "criteria"}
+    assert s["ensembles"] == 4 and s["walkers"] == 8
     assert list(s["parameters"]) == ["a", "b", "c"]
     for j, name in enumerate(post.names):
         p = s["parameters"][name]
-        assert set(p) == {"median", "q025", "q05", "q95", "q975", "mean", "std", "ess", "rhat"}
+        assert {
+            "median",
+            "q025",
+            "q05",
+            "q95",
+            "q975",
+            "mean",
+            "std",
+            "ess_bulk",
+            "ess_tail",
+        } <= set(p)
+        assert {"rhat", "tau", "bound", "profile_q05", "mcse_q025", "mcse_median"} <= set(p)
         dist = stats.norm(MEAN[j], SD[j])
-        for key, q, tol in [
-            ("median", 0.5, 0.1),
-            ("q05", 0.05, 0.2),
-            ("q95", 0.95, 0.2),
-            ("q025", 0.025, 0.25),
-            ("q975", 0.975, 0.25),
-        ]:
-            assert abs(p[key] - dist.ppf(q)) < tol * SD[j], (name, key, p[key], dist.ppf(q))
-        assert abs(p["mean"] - MEAN[j]) < 0.1 * SD[j]
-        assert abs(p["std"] / SD[j] - 1) < 0.1
-        assert p["rhat"] < 1.02 and p["ess"] > 1000
+        for key, q in diagnostics.QUANTILES.items():
+            assert abs(p[key] - dist.ppf(q)) < 4 * p[f"mcse_{key}"], (name, key, p[key])
+            assert p[f"mcse_{key}"] <= 0.15 * p["std"] + 1e-12
+        assert abs(p["mean"] - MEAN[j]) < 4 * SD[j] / np.sqrt(p["ess_bulk"])
+        assert abs(p["std"] / SD[j] - 1) < 0.15
+        assert p["rhat"] < 1.01 and p["ess_bulk"] >= 400 and p["ess_tail"] >= 400
+        assert p["bound"] == "" and p["profile_q05"] is None  # no fit: no profile
     # the joint posterior too: the sample covariance matches
-    np.testing.assert_allclose(np.cov(post.samples.T), COV, atol=0.15 * SD.max() ** 2)
+    np.testing.assert_allclose(np.cov(post.samples.T), COV, atol=0.25 * SD.max() ** 2)
 
 
 def test_posterior_tables_and_draws(gaussian):
@@ -201,9 +217,10 @@ def test_posterior_tables_and_draws(gaussian):
     assert post.draws(len(post.samples) + 1, rng=0, replace=True).shape[0] == len(post.samples) + 1
     chain, log_prob = checkpoint.read_chain(post.path)
     assert chain.shape == (post.steps, 32, 3) and log_prob.shape == (post.steps, 32)
-    np.testing.assert_array_equal(chain[post.burn_in :: post.thin].reshape(-1, 3), post.samples)
-    fixed = Posterior.load(post.path, burn_in=10, thin=1)
-    assert fixed.samples.shape == ((post.steps - 10) * 32, 3)
+    assert post.thin == 1 and post.burn_in == post.steps // 2
+    np.testing.assert_array_equal(chain[post.burn_in :].reshape(-1, 3), post.samples)
+    fixed = Posterior.load(post.path, burn_in=10, thin=2)
+    assert fixed.samples.shape == ((post.steps - 10 + 1) // 2 * 32, 3)
     with pytest.raises(ConfigError, match="burn_in"):
         Posterior.load(post.path, burn_in=post.steps)
 
@@ -238,7 +255,7 @@ def test_existing_chain_is_not_overwritten_by_accident(tmp_path):
 def test_resume_in_process_equals_uninterrupted(tmp_path, stop):
     whole = _run(tmp_path / "whole.h5")
     assert whole.steps == 300 and not whole.converged
-    assert "did not converge within max_steps=300" in whole.message
+    assert "not converged after 300 steps (max_steps=300)" in whole.message
 
     path = tmp_path / "part.h5"
     first = _run(path, max_steps=stop)
@@ -261,7 +278,7 @@ def test_a_finished_chain_file_is_compact_and_still_resumes_exactly(tmp_path):
     rewrites its file to hold only the data."""
     path = tmp_path / "c.h5"
     _run(path, max_steps=300)
-    data_bytes = 300 * 16 * (3 + 1) * 8  # chain and log-probability
+    data_bytes = 300 * 16 * (3 + 1) * 8  # chain and log-probability of 2 ensembles of 8
     assert path.stat().st_size < 2 * data_bytes + 100_000, path.stat().st_size
     _run(path, max_steps=400, resume=True)
     _run(tmp_path / "whole.h5", max_steps=400)
@@ -303,8 +320,8 @@ sys.path.insert(0, {test_dir!r})
 import numpy as np
 from test_mcmc import MEAN, SD, GaussianTarget
 from valveid.identification.mcmc import run_mcmc
-run_mcmc(GaussianTarget(sleep=0.005), MEAN, 0.1 * SD, path=sys.argv[1], walkers=16,
-       max_steps=300, check_every=25, rng=77)
+run_mcmc(GaussianTarget(sleep=0.005), MEAN, 0.1 * SD, path=sys.argv[1], walkers=8,
+       ensembles=2, max_steps=300, check_every=25, rng=77)
 """
 
 
@@ -344,7 +361,7 @@ def test_resume_after_kill_9_loses_no_finished_step(tmp_path, caplog):
             MEAN,
             0.1 * SD,
             path=path,
-            walkers=16,
+            walkers=8,
             max_steps=300,
             check_every=25,
             resume=True,
@@ -358,7 +375,8 @@ def test_resume_after_kill_9_loses_no_finished_step(tmp_path, caplog):
         MEAN,
         0.1 * SD,
         path=tmp_path / "whole.h5",
-        walkers=16,
+        walkers=8,
+        ensembles=2,
         max_steps=300,
         check_every=25,
         rng=77,
@@ -405,11 +423,12 @@ def test_target_without_counters_reports_no_failure_count(tmp_path):
         np.ones(2),
         path=tmp_path / "p.h5",
         walkers=8,
+        ensembles=3,
         max_steps=40,
         check_every=20,
         rng=1,
     )
-    assert res.n_failures is None and res.n_evaluations == 8 + 40 * 8
+    assert res.n_failures is None and res.n_evaluations == 24 + 40 * 24
     assert Posterior.load(tmp_path / "p.h5").to_dict()["n_failures"] is None
 
 
@@ -417,7 +436,7 @@ def test_walkers_start_inside_the_box_where_the_posterior_is_finite(tmp_path):
     target = GaussianTarget(fail_fraction=0.2)
     start = target.bounds[:, 0] + 0.01 * SD  # at the lower edge: reflection keeps them in
     res = run_mcmc(
-        target, start, SD, path=tmp_path / "e.h5", walkers=16, max_steps=1, check_every=1, rng=3
+        target, start, SD, path=tmp_path / "e.h5", walkers=8, max_steps=1, check_every=1, rng=3
     )
     first = _chain(tmp_path / "e.h5")[0][0]
     assert res.steps == 1 and np.all(first >= target.bounds[:, 0])
@@ -437,6 +456,7 @@ def test_impossible_target_raises(tmp_path):
     [
         ({"walkers": 5}, "even"),
         ({"walkers": 4}, "at least"),
+        ({"ensembles": 0}, "ensembles must be an integer >= 1"),
         ({"max_steps": 0}, "max_steps"),
         ({"rng": -1}, "seed"),
         ({"moves": "walk"}, "unknown moves 'walk'; valid: de, stretch"),
@@ -487,6 +507,8 @@ def test_resume_checks_the_file(tmp_path):
         _run(path, target=Renamed(), resume=True)
     with pytest.raises(ConfigError, match="walkers"):
         _run(path, walkers=32, resume=True)
+    with pytest.raises(ConfigError, match="ensembles=2, not 4"):
+        _run(path, ensembles=4, resume=True)
     with pytest.raises(ConfigError, match="moves='de', not 'stretch'"):
         _run(path, moves="stretch", resume=True)
     assert _run(path, max_steps=30, resume=True).moves == "de"  # the stored moves continue
@@ -508,6 +530,8 @@ def test_progress_bar_goes_to_stderr(tmp_path, capsys):
 def test_result_exports(tmp_path):
     res = _run(tmp_path / "a.h5", max_steps=100)
     d = res.to_dict()
-    assert d["names"] == ["a", "b", "c"] and d["steps"] == 100 and d["walkers"] == 16
+    assert d["names"] == ["a", "b", "c"] and d["steps"] == 100 and d["walkers"] == 8
+    assert d["ensembles"] == 2 and set(d["mcse"]) == set(diagnostics.QUANTILES)
     frame = res.to_pandas()
-    assert list(frame.index) == ["a", "b", "c"] and list(frame.columns) == ["tau", "ess", "rhat"]
+    assert list(frame.index) == ["a", "b", "c"]
+    assert list(frame.columns)[:4] == ["tau", "ess_bulk", "ess_tail", "rhat"]

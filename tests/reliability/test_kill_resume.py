@@ -28,9 +28,12 @@ from valveid.identification import checkpoint
 
 MAX_STEPS = 100
 CHECK_EVERY = 10
-WALKERS = 4
+WALKERS = 4  # of each ensemble
+ENSEMBLES = 2
 SEED = 5
 KILL_SEED = 20261213
+#: The options of a new chain.
+NEW = ("--walkers", str(WALKERS), "--ensembles", str(ENSEMBLES))
 
 
 def _env() -> dict[str, str]:
@@ -114,7 +117,7 @@ def reference(fit_json: Path) -> tuple[np.ndarray, np.ndarray, float]:
     out = fit_json.parent / "reference.h5"
     t0 = time.perf_counter()
     proc = subprocess.run(
-        _sample_cmd(fit_json, out, "--walkers", str(WALKERS)),
+        _sample_cmd(fit_json, out, *NEW),
         env=_env(),
         capture_output=True,
         text=True,
@@ -123,7 +126,7 @@ def reference(fit_json: Path) -> tuple[np.ndarray, np.ndarray, float]:
     wall = time.perf_counter() - t0
     assert proc.returncode == 0, proc.stderr
     chain, log_prob = checkpoint.read_chain(out)
-    assert chain.shape == (MAX_STEPS, WALKERS, 2)
+    assert chain.shape == (MAX_STEPS, WALKERS * ENSEMBLES, 2)
     return chain, log_prob, wall
 
 
@@ -176,7 +179,7 @@ def test_killed_and_resumed_chain_equals_uninterrupted_run(fit_json, reference):
     seen, mid_run = 0, 0
     for kill in (None, *steps):
         resume = seen > 0
-        extra = ("--resume",) if resume else ("--walkers", str(WALKERS), "--overwrite")
+        extra = ("--resume",) if resume else (*NEW, "--overwrite")
         proc = subprocess.Popen(
             _sample_cmd(fit_json, out, *extra),
             env=_env(),
@@ -200,7 +203,7 @@ def test_killed_and_resumed_chain_equals_uninterrupted_run(fit_json, reference):
         when = f"{early:.2f} s" if kill is None else f"step {kill}"
         print(f"SIGKILL at {when}: {it} of {MAX_STEPS} steps kept")
         seen = it
-    resume = ("--resume",) if seen > 0 else ("--walkers", str(WALKERS), "--overwrite")
+    resume = ("--resume",) if seen > 0 else (*NEW, "--overwrite")
     done = subprocess.run(
         _sample_cmd(fit_json, out, *resume), env=_env(), capture_output=True, text=True, timeout=300
     )
@@ -219,7 +222,7 @@ def test_resume_from_snapshot_when_main_file_is_damaged(fit_json, reference, tmp
     ref_chain, ref_log_prob, _ = reference
     out = tmp_path / "damaged.h5"
     proc = subprocess.Popen(
-        _sample_cmd(fit_json, out, "--walkers", str(WALKERS)),
+        _sample_cmd(fit_json, out, *NEW),
         env=_env(),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,

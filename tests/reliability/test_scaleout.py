@@ -186,5 +186,6 @@ def test_chunked_sweep_equals_predict_sweep(records, tmp_path):
     )
     assert chunked.draws == 5
     assert chunked.table.equals(table) and chunked.to_pandas().equals(table)
-    assert np.array_equal(chunked.no_follow, no_follow, equal_nan=True)
+    assert np.array_equal(chunked.no_follow.lower, no_follow.lower)
+    assert np.array_equal(chunked.no_follow.upper, no_follow.upper)
     assert (tmp_path / "sweeps" / "post_sweep.csv").is_file()

@@ -173,13 +173,13 @@ def test_replicated_records_are_the_per_draw_solves_batched(demo):
 
     post = Posterior.load(demo["posterior"])
     problem, sigma = post.problem(), post.fit_result().noise_sigma
-    predictive, observed = replicate_walkers(post, 2 * post.walkers, rng=5)
-    chain = post.samples.reshape(-1, post.walkers, len(post.names))[-2:]
+    predictive, observed = replicate_walkers(post, 2 * post.chains, rng=5)
+    chain = post.samples.reshape(-1, post.chains, len(post.names))[-2:]
     rng = np.random.default_rng(5)
     for i, rec in enumerate(problem.records):
-        expected = {c: np.empty((2, post.walkers, v.size)) for c, v in rec.channels.items()}
+        expected = {c: np.empty((2, post.chains, v.size)) for c, v in rec.channels.items()}
         for s in range(2):
-            for w in range(post.walkers):
+            for w in range(post.chains):
                 model = problem.predict(chain[s, w], i)
                 for c in rec.channels:
                     expected[c][s, w] = model[c] + rng.normal(0.0, sigma[c], model[c].size)

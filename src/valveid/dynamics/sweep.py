@@ -122,14 +122,51 @@ def bisect_no_follow(
     >>> bisect_no_follow(lambda rpm: rpm >= 3210.0, 3000.0, 4000.0, 10.0)
     (3203.125, 3210.9375)
     """
-    lo, hi = follow, jump
-    while hi - lo > resolution_rpm:
+    lo, hi = bisect_brackets(
+        lambda speed, rows: np.array([jumps(speed)]),
+        np.array([follow]),
+        np.array([jump]),
+        resolution_rpm,
+    )
+    return float(lo[0]), float(hi[0])
+
+
+def bisect_brackets(
+    jumps: Callable[[float, np.ndarray], np.ndarray],
+    follow: np.ndarray,
+    jump: np.ndarray,
+    resolution_rpm: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Narrow many brackets of no-follow speeds at once (one per parameter set).
+
+    Each round halves every bracket wider than ``resolution_rpm``; the sets whose midpoints
+    coincide (brackets from the same grid interval) are asked together, so a batched solver
+    does one call per distinct speed.
+
+    Parameters
+    ----------
+    jumps : callable
+        ``jumps(cam_rpm, rows) -> bool array``: whether the sets ``rows`` jump at that speed.
+    follow, jump : numpy.ndarray
+        Per set, a speed known to follow and one known to jump, ``follow < jump``.
+    resolution_rpm : float
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        The narrowed ``(follow, jump)`` brackets.
+    """
+    lo, hi = np.array(follow, dtype=float), np.array(jump, dtype=float)
+    while True:
+        active = np.flatnonzero(hi - lo > resolution_rpm)
+        if active.size == 0:
+            return lo, hi
         mid = 0.5 * (lo + hi)
-        if jumps(mid):
-            hi = mid
-        else:
-            lo = mid
-    return lo, hi
+        for speed in np.unique(mid[active]):
+            rows = active[mid[active] == speed]
+            jumped = np.asarray(jumps(float(speed), rows), dtype=bool)
+            hi[rows[jumped]] = speed
+            lo[rows[~jumped]] = speed
 
 
 def sweep(

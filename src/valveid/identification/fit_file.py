@@ -6,9 +6,11 @@ Sections (all optional; unknown sections and keys are refused with the valid one
     [fixed]          c_seat = 600.0                      # registry values held fixed (SI)
     [bounds]         c_cam = [50.0, 800.0]               # search / prior box per free name
     [priors.alpha]   dist = "normal", mu = 0.6, sigma = 0.1
-    [noise]          valve_lift_mm = 0.003               # given sigma; others are estimated
+    [noise]          valve_lift_mm = 0.003, kind = "white"   # given sigmas; others estimated
+                     # kind = "student_t" (robust to outliers), nu = 4: its degrees of freedom
     [nuisance]       phase = true, offset = true, shared = true
-    [sample]         walkers = 32, max_steps = 20000, check_every = 200, seed = 1, moves = "de"
+    [sample]         walkers = 12, ensembles = 4, max_steps = 20000, check_every = 200,
+                     seed = 1, moves = "de"                  # walkers: of each ensemble
 
 ``[fit]`` is read by ``valveid fit`` (and :func:`valveid.fit`), ``[sample]`` by ``valveid
 sample --config`` (and :func:`valveid.sample`); the problem sections are applied by the fit
@@ -36,7 +38,7 @@ _KEYS: dict[str, tuple[str, ...] | None] = {
     "priors": None,
     "noise": None,
     "nuisance": None,
-    "sample": ("walkers", "max_steps", "check_every", "seed", "moves"),
+    "sample": ("walkers", "ensembles", "max_steps", "check_every", "seed", "moves"),
 }
 
 
@@ -58,6 +60,7 @@ class SampleConfig:
     """The ``[sample]`` section: MCMC settings (``None`` where the file does not set them)."""
 
     walkers: int | None = None
+    ensembles: int | None = None
     max_steps: int | None = None
     check_every: int | None = None
     seed: int | None = None
@@ -79,7 +82,7 @@ class FitConfig:
     fixed: dict[str, float] = field(default_factory=dict)
     bounds: dict[str, list[float]] = field(default_factory=dict)
     priors: dict[str, dict[str, Any]] = field(default_factory=dict)
-    noise: dict[str, float] = field(default_factory=dict)
+    noise: dict[str, Any] = field(default_factory=dict)
     nuisance: dict[str, Any] | bool = False
     sample: SampleConfig = field(default_factory=SampleConfig)
 

@@ -18,8 +18,9 @@ writes every step as it is taken. A run has three parts, each a function:
 :func:`run_mcmc` does the three in one call. The proposal moves are differential evolution by
 default (:data:`~valveid.identification.moves.MOVES`). A target is anything with names, a box
 and a batched log posterior (:mod:`valveid.identification.target`, which also places the
-first walkers); walkers move in the coordinates of its :mod:`~valveid.identification.scales` (the log of a log-scale
-parameter). The outcome is a :class:`~valveid.identification.results.SamplingResult`.
+first walkers); walkers move in the coordinates of its
+:mod:`~valveid.identification.scales` (the log of a log-scale parameter). The outcome is a
+:class:`~valveid.identification.results.SamplingResult`.
 
 Resuming and crash safety
 -------------------------

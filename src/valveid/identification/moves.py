@@ -62,8 +62,9 @@ def _stretch_moves() -> list[tuple[emcee.moves.RedBlueMove, float]]:
 
 #: Proposal moves by name (:data:`valveid.defaults.MOVE_NAMES`). ``"de"``: emcee's
 #: differential-evolution move, with one step in five a snooker update (ter Braak and Vrugt
-#: 2008, :class:`SnookerMove`), which samples valveid posteriors (alpha and beta tightly correlated, dampings spread
-#: against the box) in fewer walker-steps than the stretch move (benchmarks/README.md).
+#: 2008, :class:`SnookerMove`), which samples valveid posteriors (alpha and beta tightly
+#: correlated, dampings spread against the box) in fewer walker-steps than the stretch move
+#: (benchmarks/README.md).
 #: ``"stretch"``: emcee's affine-invariant stretch move (Goodman and Weare 2010), emcee's own
 #: default.
 MOVES = dict(zip(defaults.MOVE_NAMES, (_de_moves, _stretch_moves), strict=True))

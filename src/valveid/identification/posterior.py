@@ -182,6 +182,11 @@ class Posterior:
         )
 
     @property
+    def chains(self) -> int:
+        """Walkers of every ensemble together: the columns of the stored chain."""
+        return self.walkers * self.ensembles
+
+    @property
     def tau(self) -> np.ndarray:
         """emcee's integrated autocorrelation time per parameter, in steps."""
         return self.diagnostics.tau

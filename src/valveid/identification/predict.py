@@ -7,12 +7,16 @@ solve per camshaft speed (:meth:`ForwardModel.solve_results
 parallel over draws.
 
 * :func:`predict`: at any camshaft speed, measured or not, bands over cam angle (quantiles
-  across draws at each angle; "with noise" bands add the estimated measurement noise of the
-  channel, which is what a new record would scatter within) and the distribution of derived
-  quantities. Nuisance parameters of the fit (sensor offsets, phase) describe the old records,
-  not the valve train, and are left out.
+  across draws at each angle) and the distribution of derived quantities. The model bands
+  are the valve train's own motion: nuisance parameters of the fit (sensor offsets, phase)
+  describe the old records and are left out. Two bands of the measured channels add what a
+  record scatters by (:func:`record_scatter`, one draw of each per posterior draw):
+  ``noisy`` adds measurement noise whose sigma is itself drawn from its posterior given that
+  draw (so the band carries the sigma's uncertainty), ``record`` adds on top a new probe
+  mounting: an offset and a cam-angle phase drawn from zero-mean normals whose variances are
+  the mean squares of the fitted records' offsets and phases in that draw.
 * :func:`predict_sweep`: over a speed grid, the jump probability and margins, and each draw's
-  no-follow speed.
+  no-follow speed as a bracket (:class:`NoFollow`): censored, not forced into the sweep.
 * :func:`replicate_records` and :func:`replicate_walkers`: replicated records (model with the
   record's own nuisance terms, plus measurement noise) at the measured angles, the posterior
   predictive of the data that an ArviZ export carries.
@@ -20,16 +24,17 @@ parallel over draws.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
 
 from valveid import defaults, seeding
 from valveid.dynamics.simulate import SimulationResult
-from valveid.dynamics.sweep import bisect_no_follow, summarize
+from valveid.dynamics.sweep import bisect_brackets, summarize
 from valveid.errors import ConfigError, SolverError
 from valveid.parameters import REGISTRY
 
@@ -83,8 +88,9 @@ class Prediction:
     cam_rpm : float
     bands : pandas.DataFrame
         ``cam_angle_deg`` and, for each quantity, ``<quantity>_median`` and the quantiles of
-        each band level (``_q25``/``_q75`` for 50 %, ``_q05``/``_q95`` for 90 %); with-noise
-        quantiles of the measured channels as ``<quantity>_noisy_q05`` etc.
+        each band level (``_q25``/``_q75`` for 50 %, ``_q05``/``_q95`` for 90 %); for the
+        measured channels also ``<quantity>_noisy_q05`` etc. (with measurement noise) and
+        ``<quantity>_record_q05`` etc. (a new record: noise and a new probe mounting).
     derived : pandas.DataFrame
         One row per draw: peak valve lift, seating velocity, minimum cam force during the lift
         event and over the revolution, bounce count, maximum tappet travel, jump.
@@ -109,28 +115,162 @@ class Prediction:
         )
 
 
+@dataclass(frozen=True)
+class RecordScatter:
+    """What a record at one speed scatters by around the model, one draw per posterior draw.
+
+    Attributes
+    ----------
+    sigma : dict of str to numpy.ndarray
+        Channel -> ``(n,)`` noise sigma of each draw (drawn from its posterior given the draw's
+        theta: :meth:`NoiseModel.sample_sigma
+        <valveid.identification.likelihood.NoiseModel.sample_sigma>`).
+    kind : str
+        ``"white"`` or ``"student_t"``: the distribution of the errors.
+    nu : float
+        Student-t degrees of freedom.
+    offset : dict of str to numpy.ndarray
+        Channel -> ``(n,)`` offset of a new probe mounting (drawn; 0 where the fit had none).
+    phase_deg : numpy.ndarray
+        ``(n,)`` cam-angle phase of a new mounting, degrees (drawn; 0 where the fit had none).
+    """
+
+    sigma: dict[str, np.ndarray]
+    kind: str
+    nu: float
+    offset: dict[str, np.ndarray]
+    phase_deg: np.ndarray
+
+    def rows(self, keep: np.ndarray) -> RecordScatter:
+        """The draws ``keep`` only (those whose solve succeeded)."""
+        return RecordScatter(
+            {c: v[keep] for c, v in self.sigma.items()},
+            self.kind,
+            self.nu,
+            {c: v[keep] for c, v in self.offset.items()},
+            self.phase_deg[keep],
+        )
+
+    def errors(self, channel: str, size: int, rng: np.random.Generator) -> np.ndarray:
+        """Measurement errors of ``channel``, ``(n, size)``."""
+        scale = self.sigma[channel][:, None]
+        if self.kind == "white":
+            return scale * rng.standard_normal((scale.shape[0], size))
+        return scale * rng.standard_t(self.nu, size=(scale.shape[0], size))
+
+
+def record_scatter(
+    problem: Problem,
+    draws: np.ndarray,
+    cam_rpm: float,
+    *,
+    rng: int | np.random.Generator | None = None,
+) -> RecordScatter:
+    """Noise and new-mounting terms for posterior draws at a camshaft speed.
+
+    * **Noise**: for each draw, every record's channel sigma is drawn from its posterior given
+      that draw's theta (the raw residuals at the records, one batched solve per measured
+      speed). At a measured speed the band takes the sigma of the record there; at another
+      speed that of a record chosen at random per draw (a mixture over the measured records,
+      whose noise may differ from speed to speed).
+    * **New mounting**: a new record has its own probe offsets and encoder phase. Per draw
+      they are drawn from zero-mean normals whose variances are the mean squares, over the
+      fitted records, of that draw's offsets and phases: a new mounting is as far from zero
+      as the mountings seen (with shared nuisance terms, as far as the one seen). Without
+      nuisance terms in the fit the records were taken as zeroed, and so is a new one.
+
+    Parameters
+    ----------
+    problem : Problem
+        The fitted problem.
+    draws : numpy.ndarray
+        ``(n, k)`` posterior draws in ``problem.names`` order.
+    cam_rpm : float
+    rng : int, numpy.random.Generator or None
+
+    Returns
+    -------
+    RecordScatter
+    """
+    rng, _ = seeding.generator(rng)
+    draws = np.atleast_2d(np.asarray(draws, dtype=float))
+    n = draws.shape[0]
+    noise = problem.noise
+    raw = problem.raw_residuals_batch(draws)
+    plug_in = np.broadcast_to(noise.sigma, (n, len(noise.groups)))
+    sigma_all = noise.sample_sigma(np.nan_to_num(raw), rng)
+    sigma_all = np.where(np.all(np.isfinite(raw), axis=1)[:, None], sigma_all, plug_in)
+    sigma: dict[str, np.ndarray] = {}
+    for c in problem.channels:
+        groups = [i for i, g in enumerate(noise.groups) if g.channel == c]
+        here = [
+            i
+            for i in groups
+            if float(problem.records[noise.groups[i].record].cam_rpm) == float(cam_rpm)
+        ]
+        pick = rng.choice(np.array(here or groups), size=n)
+        sigma[c] = sigma_all[np.arange(n), pick]
+    columns: dict[str, set[int]] = {}
+    for i in range(len(problem.records)):
+        for key, col in problem.nuisance_columns(i).items():
+            columns.setdefault(key, set()).add(col)
+
+    def mounting(key: str) -> np.ndarray:
+        cols = sorted(columns.get(key, ()))
+        if not cols:
+            return np.zeros(n)
+        rms = np.sqrt(np.mean(draws[:, cols] ** 2, axis=1))
+        return rms * rng.standard_normal(n)
+
+    offset = {c: mounting(c) for c in problem.channels}
+    return RecordScatter(sigma, noise.kind, noise.nu, offset, mounting("phase"))
+
+
+def _shifted(angle_deg: np.ndarray, values: np.ndarray, phase_deg: np.ndarray) -> np.ndarray:
+    """Each row of ``values`` (one revolution at ``angle_deg``) at ``angle + phase``."""
+    return np.stack(
+        [
+            np.interp(angle_deg + p, angle_deg, v, period=360.0)
+            for v, p in zip(values, phase_deg, strict=True)
+        ]
+    )
+
+
 def _bands(
     frames: list[pd.DataFrame],
-    noise: Mapping[str, float],
+    scatter: RecordScatter | None,
     rng: np.random.Generator,
     levels: Sequence[float],
 ) -> pd.DataFrame:
-    out = {"cam_angle_deg": frames[0]["cam_angle_deg"].to_numpy()}
+    angle = frames[0]["cam_angle_deg"].to_numpy()
+    out = {"cam_angle_deg": angle}
     for q in BAND_QUANTITIES:
         values = np.stack([f[q].to_numpy() for f in frames])
         out[f"{q}_median"] = np.median(values, axis=0)
-        noisy = None
-        if q in NOISY_CHANNELS and noise.get(q):
-            noisy = values + rng.normal(0.0, noise[q], size=values.shape)
+        extra = {}
+        if scatter is not None and q in NOISY_CHANNELS and q in scatter.sigma:
+            extra["noisy"] = values + scatter.errors(q, values.shape[1], rng)
+            record = _shifted(angle, values, scatter.phase_deg) + scatter.offset[q][:, None]
+            extra["record"] = record + scatter.errors(q, values.shape[1], rng)
         for level in levels:
             lo_name, hi_name = _quantile_names(level)
             lo, hi = (1 - level) / 2, 1 - (1 - level) / 2
             out[f"{q}_{lo_name}"] = np.quantile(values, lo, axis=0)
             out[f"{q}_{hi_name}"] = np.quantile(values, hi, axis=0)
-            if noisy is not None:
-                out[f"{q}_noisy_{lo_name}"] = np.quantile(noisy, lo, axis=0)
-                out[f"{q}_noisy_{hi_name}"] = np.quantile(noisy, hi, axis=0)
+            for tag, v in extra.items():
+                out[f"{q}_{tag}_{lo_name}"] = np.quantile(v, lo, axis=0)
+                out[f"{q}_{tag}_{hi_name}"] = np.quantile(v, hi, axis=0)
     return pd.DataFrame(out)
+
+
+def _scatter_of(noise: Mapping[str, float] | RecordScatter | None, n: int) -> RecordScatter | None:
+    """A plug-in noise table (channel -> sigma) as a scatter without mounting terms."""
+    if noise is None or isinstance(noise, RecordScatter):
+        return noise
+    sigma = {c: np.full(n, float(v)) for c, v in noise.items() if v}
+    if not sigma:
+        return None
+    return RecordScatter(sigma, "white", math.inf, {c: np.zeros(n) for c in sigma}, np.zeros(n))
 
 
 def predict(
@@ -140,7 +280,7 @@ def predict(
     cam_rpm: float,
     *,
     fixed: Mapping[str, float] | None = None,
-    noise: Mapping[str, float] | None = None,
+    noise: RecordScatter | Mapping[str, float] | None = None,
     step_deg: float = 0.5,
     levels: Sequence[float] = LEVELS,
     rng: int | np.random.Generator | None = None,
@@ -158,25 +298,27 @@ def predict(
         Camshaft speed, rev/min.
     fixed : mapping, optional
         Registry values held fixed in the fit.
-    noise : mapping, optional
-        Measurement noise per channel (``valve_lift_mm`` ...) for the with-noise bands.
+    noise : RecordScatter or mapping, optional
+        What a record scatters by, per draw (:func:`record_scatter`), for the ``noisy`` and
+        ``record`` bands of the measured channels; a mapping channel -> sigma is a plug-in
+        noise without mounting terms. ``None``: model bands only.
     rng : int or numpy.random.Generator, optional
-        Seed for the noise added to the with-noise bands.
+        Seed of the errors added to the ``noisy`` and ``record`` bands.
     """
     rng, _ = seeding.generator(rng)
     results = simulate_draws(valvetrain, names, draws, cam_rpm, fixed=fixed, step_deg=step_deg)
-    good = [r for r in results if r.status in (0, 1)]
+    keep = np.array([r.status in (0, 1) for r in results], dtype=bool)
+    good = [r for r, ok in zip(results, keep, strict=True) if ok]
     if not good:
         raise SolverError(
             f"every posterior draw failed to solve at {cam_rpm} camshaft rpm", "failed"
         )
+    scatter = _scatter_of(noise, len(results))
     derived = pd.DataFrame([{k: summarize(r)[k] for k in DERIVED} for r in good])
-    return Prediction(
-        float(cam_rpm),
-        _bands([r.frame for r in good], noise or {}, rng, levels),
-        derived,
-        len(results) - len(good),
+    bands = _bands(
+        [r.frame for r in good], None if scatter is None else scatter.rows(keep), rng, levels
     )
+    return Prediction(float(cam_rpm), bands, derived, len(results) - len(good))
 
 
 def simulate_draws(
@@ -236,6 +378,123 @@ def first_jumps(per_speed: Sequence[Sequence[Mapping[str, float]]]) -> np.ndarra
     return first
 
 
+@dataclass(frozen=True)
+class NoFollow:
+    """The no-follow camshaft speed of each posterior draw, as a bracket, censored by the sweep.
+
+    Draw ``i`` follows the cam at ``lower[i]`` and jumps at ``upper[i]``, so its no-follow
+    speed is in ``(lower[i], upper[i]]``: a bisection bracket no wider than
+    :attr:`resolution_rpm`, or a grid interval. A draw that jumps already at the sweep's first
+    speed is left-censored (``lower = -inf``: below the sweep); one that follows over the whole
+    sweep is right-censored (``upper = +inf``: above the sweep). No draw is moved to a sweep
+    end.
+
+    Quantiles (:meth:`quantile`) are brackets too: since every speed lies in its bracket, the
+    ``p`` quantile of the draws' speeds lies between the ``p`` quantile of the lower ends and
+    that of the upper ends; a censored end is reported as such, never as a number.
+
+    Attributes
+    ----------
+    lower, upper : numpy.ndarray
+        ``(n_draws,)``.
+    sweep_cam_rpm : tuple of float
+        The first and last speeds of the sweep.
+    resolution_rpm : float
+        The bisection's resolution.
+    """
+
+    lower: np.ndarray
+    upper: np.ndarray
+    sweep_cam_rpm: tuple[float, float]
+    resolution_rpm: float
+
+    @classmethod
+    def concat(cls, parts: Sequence[NoFollow]) -> NoFollow:
+        """The draws of several parts (chunks of one posterior's draws), in order."""
+        return cls(
+            np.concatenate([p.lower for p in parts]),
+            np.concatenate([p.upper for p in parts]),
+            parts[0].sweep_cam_rpm,
+            parts[0].resolution_rpm,
+        )
+
+    @property
+    def above(self) -> int:
+        """Draws that follow over the whole sweep (right-censored)."""
+        return int(np.count_nonzero(np.isinf(self.upper)))
+
+    @property
+    def below(self) -> int:
+        """Draws that jump already at the sweep's first speed (left-censored)."""
+        return int(np.count_nonzero(np.isinf(self.lower)))
+
+    @property
+    def speed(self) -> np.ndarray:
+        """Each draw's no-follow speed, the middle of its bracket; ``+inf`` above the sweep,
+        ``-inf`` below it."""
+        with np.errstate(invalid="ignore"):
+            mid = 0.5 * (self.lower + self.upper)
+        return np.where(np.isinf(self.upper), np.inf, np.where(np.isinf(self.lower), -np.inf, mid))
+
+    def quantile(self, p: float) -> tuple[float, float]:
+        """The bracket ``(from, to)`` of the ``p`` quantile of the draws' no-follow speeds
+        (``-inf`` / ``+inf`` where it lies below / above the sweep)."""
+        return (
+            float(np.quantile(self.lower, p, method="inverted_cdf")),
+            float(np.quantile(self.upper, p, method="inverted_cdf")),
+        )
+
+    def summary(self, level: float = 0.9) -> dict[str, Any]:
+        """Median and ``level`` interval, each end widened to its whole bracket.
+
+        Returns
+        -------
+        dict
+            ``median`` (the middle of its bracket, ``None`` when censored) and
+            ``median_halfwidth``; ``lower`` and ``upper`` of the interval (the lower end of
+            the lower quantile's bracket, the upper end of the upper one's; ``None`` when
+            below / above the sweep, then ``lower_censored`` / ``upper_censored`` say so);
+            ``draws``, ``above``, ``below``, ``sweep_cam_rpm``, ``resolution_rpm``, ``level``.
+        """
+        tail = (1.0 - level) / 2.0
+        m_lo, m_hi = self.quantile(0.5)
+        lo, hi = self.quantile(tail)[0], self.quantile(1.0 - tail)[1]
+        finite = np.isfinite(m_lo) and np.isfinite(m_hi)
+        return {
+            "median": 0.5 * (m_lo + m_hi) if finite else None,
+            "median_halfwidth": 0.5 * (m_hi - m_lo) if finite else None,
+            "lower": lo if np.isfinite(lo) else None,
+            "upper": hi if np.isfinite(hi) else None,
+            "lower_censored": not np.isfinite(lo),
+            "upper_censored": not np.isfinite(hi),
+            "level": level,
+            "draws": int(self.lower.size),
+            "above": self.above,
+            "below": self.below,
+            "sweep_cam_rpm": list(self.sweep_cam_rpm),
+            "resolution_rpm": self.resolution_rpm,
+        }
+
+    def text(self, level: float = 0.9) -> str:
+        """One line: the median and interval in camshaft rev/min, what is censored, the
+        resolution."""
+        d = self.summary(level)
+        first, last = self.sweep_cam_rpm
+        below, above = f"below the sweep (< {first:.0f})", f"above the sweep (> {last:.0f})"
+        if d["median"] is not None:
+            median = f"median {d['median']:.0f} (+/- {d['median_halfwidth']:.0f})"
+        else:
+            median = f"median {below if self.quantile(0.5)[1] <= first else above}"
+        lo = below if d["lower_censored"] else f"{d['lower']:.0f}"
+        hi = above if d["upper_censored"] else f"{d['upper']:.0f}"
+        return (
+            f"no-follow camshaft speed: {median}, {100 * level:.0f} % interval {lo} to {hi} "
+            f"rev/min ({d['draws']} draws: {d['above']} follow over the whole sweep, "
+            f"{d['below']} jump at its first speed; bisection resolution "
+            f"{self.resolution_rpm:g} rev/min, included in the interval)"
+        )
+
+
 def predict_sweep(
     valvetrain,
     names: Sequence[str],
@@ -245,7 +504,7 @@ def predict_sweep(
     fixed: Mapping[str, float] | None = None,
     resolution_rpm: float = defaults.RESOLUTION_RPM,
     progress=None,
-) -> tuple[pd.DataFrame, np.ndarray]:
+) -> tuple[pd.DataFrame, NoFollow]:
     """Speed sweep over posterior draws and the no-follow speed of each draw.
 
     Returns
@@ -254,9 +513,9 @@ def predict_sweep(
         Per speed: probability of jump, quantiles (5/50/95 %) of the minimum cam force during
         the lift event (the no-follow margin), seating
         velocity and peak lift, and the mean bounce count.
-    no_follow : numpy.ndarray
-        No-follow camshaft speed of each draw (NaN where it follows the cam over the whole
-        range), refined by bisection to ``resolution_rpm``.
+    no_follow : NoFollow
+        No-follow camshaft speed of each draw, bisected to ``resolution_rpm`` and censored by
+        the sweep's range.
     """
     speeds = np.asarray(speeds_cam_rpm, dtype=float)
     sets = physical_sets(names, draws, fixed)
@@ -277,26 +536,30 @@ def no_follow_by_bisection(
     speeds: np.ndarray,
     first_jump: np.ndarray,
     resolution_rpm: float,
-) -> np.ndarray:
+) -> NoFollow:
     """No-follow camshaft speed of each parameter set, from the grid index of its first jump.
 
     ``first_jump[i]`` is the index into ``speeds`` of the first speed where set ``i`` jumps,
-    or -1 if it never does (NaN then); between that speed and the one below, the speed is
-    bisected to ``resolution_rpm``. A set that jumps already at ``speeds[0]`` gets that speed.
+    or -1 if it never does (right-censored); a set that jumps at ``speeds[0]`` is
+    left-censored. Between the first jumping speed and the one below, every set is bisected
+    to ``resolution_rpm`` (:func:`~valveid.dynamics.sweep.bisect_brackets`: the sets of one
+    grid interval are solved together, one batched solve per speed).
     """
-    no_follow = np.full(len(sets), np.nan)
-    for i, k in enumerate(first_jump):
-        if k <= 0:
-            no_follow[i] = speeds[0] if k == 0 else np.nan
-            continue
-        params = sets[i]
-        no_follow[i] = bisect_no_follow(
-            lambda s, p=params: bool(valvetrain.simulate(s, params=p, step_deg=0.25).events.jump),
-            speeds[k - 1],
-            speeds[k],
-            resolution_rpm,
-        )[1]
-    return no_follow
+    speeds = np.asarray(speeds, dtype=float)
+    k = np.asarray(first_jump, dtype=np.int64)
+    lower = np.where(k > 0, speeds[np.maximum(k - 1, 0)], np.where(k == 0, -np.inf, speeds[-1]))
+    upper = np.where(k >= 0, speeds[np.maximum(k, 0)], np.inf)
+    inner = np.flatnonzero(k > 0)
+
+    def jumps(speed: float, rows: np.ndarray) -> np.ndarray:
+        summaries = summarize_draws(valvetrain, [sets[inner[r]] for r in rows], speed)
+        return np.array([bool(x["jump"]) for x in summaries])
+
+    if inner.size:
+        lower[inner], upper[inner] = bisect_brackets(
+            jumps, lower[inner], upper[inner], resolution_rpm
+        )
+    return NoFollow(lower, upper, (float(speeds[0]), float(speeds[-1])), float(resolution_rpm))
 
 
 def replicate_records(
@@ -382,7 +645,7 @@ def replicate_walkers(
         return None, None
     fit = posterior.fit_result()
     problem = posterior.problem()
-    walkers, k = posterior.walkers, len(posterior.names)
+    walkers, k = posterior.chains, len(posterior.names)
     chain = posterior.samples.reshape(-1, walkers, k)
     steps = max(1, min(chain.shape[0], draws // walkers))
     theta = chain[-steps:].reshape(-1, k)  # step-major: row s * walkers + w

@@ -24,7 +24,13 @@ import valveid
 from valveid import defaults, seeding
 from valveid.identification import checkpoint
 from valveid.identification.posterior import Posterior
-from valveid.identification.predict import Prediction, predict, predict_sweep
+from valveid.identification.predict import (
+    NoFollow,
+    Prediction,
+    predict,
+    predict_sweep,
+    record_scatter,
+)
 from valveid.parameters import REGISTRY
 
 
@@ -55,7 +61,7 @@ class ReportData:
     kinematics: pd.DataFrame
     predictions: dict[float, Prediction]
     sweep: pd.DataFrame
-    no_follow: np.ndarray
+    no_follow: NoFollow
     parameter_table: pd.DataFrame
     diagnostics_table: pd.DataFrame
     provenance: dict = field(default_factory=dict)
@@ -127,7 +133,7 @@ def build_report_data(
         Speed grid of the no-follow sweep; default from half the lowest measured speed to 1.4
         times the highest, in 250 rpm steps.
     sweep_draws : int
-        Draws used for the sweep (each needs a bisection).
+        Draws used for the sweep and the no-follow speed (each needs a bisection).
     rng : int, numpy.random.Generator or None
         Seed of the draw selection and of the with-noise bands (an int is recorded in the
         provenance).
@@ -144,11 +150,11 @@ def build_report_data(
     median = np.median(post.samples, axis=0)
     vt = problem.valvetrain
     fixed = dict(problem.fixed)
-    noise = fit.get("noise_sigma", {})
     speeds = sorted({float(r.cam_rpm) for r in problem.records})
     predictions = {}
     for speed in speeds:
-        predictions[speed] = predict(vt, names, draws, speed, fixed=fixed, noise=noise, rng=rng)
+        scatter = record_scatter(problem, draws, speed, rng=rng)
+        predictions[speed] = predict(vt, names, draws, speed, fixed=fixed, noise=scatter, rng=rng)
         if progress:
             progress(f"bands at {speed:.0f} camshaft rpm")
     resid = problem.raw_residuals(median)
@@ -210,6 +216,7 @@ def build_report_data(
         "solver_settings": fit["problem"].get("settings"),
         "mcmc": {
             "walkers": post.walkers,
+            "ensembles": post.ensembles,
             "steps": post.steps,
             "burn_in": post.burn_in,
             "thin": post.thin,

@@ -186,15 +186,17 @@ def from_posterior(
     Parameters
     ----------
     posterior : valveid.identification.posterior.Posterior
-        Or any object with ``names``, ``walkers``, ``samples`` (flat ``(steps * walkers, k)``
-        in emcee's step-major order) and ``log_prob`` (``(steps * walkers,)``); ``path``,
-        ``burn_in``, ``thin``, ``converged`` and ``seed`` are copied into the attributes
-        when present. (Duck-typed so that :mod:`valveid.io` does not import identification.)
+        Or any object with ``names``, ``walkers`` (of each ensemble), ``samples`` (flat
+        ``(steps * walkers * ensembles, k)`` in emcee's step-major order) and ``log_prob``
+        (``(steps * walkers * ensembles,)``), optionally ``ensembles`` (default 1); every
+        walker becomes an ArviZ chain. ``path``, ``burn_in``, ``thin``, ``converged``,
+        ``seed`` and ``ensembles`` are copied into the attributes when present.
+        (Duck-typed so that :mod:`valveid.io` does not import identification.)
     posterior_predictive, observed, coords, attrs
         As :func:`to_inference_data`.
     """
     names = list(posterior.names)
-    walkers = int(posterior.walkers)
+    walkers = int(posterior.walkers) * int(getattr(posterior, "ensembles", 1))
     samples = np.asarray(posterior.samples, dtype=float)
     if samples.ndim != 2 or samples.shape[1] != len(names) or samples.shape[0] % walkers:
         raise ConfigError(
@@ -204,7 +206,7 @@ def from_posterior(
     chain = samples.reshape(-1, walkers, len(names))
     log_prob = np.asarray(posterior.log_prob, dtype=float).reshape(chain.shape[0], walkers)
     facts = {}
-    for key in ("path", "burn_in", "thin", "converged", "seed"):
+    for key in ("path", "burn_in", "thin", "converged", "seed", "ensembles"):
         value = getattr(posterior, key, None)
         if value is not None:
             facts[f"valveid_{key}"] = int(value) if isinstance(value, bool) else value

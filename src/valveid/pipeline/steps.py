@@ -31,6 +31,10 @@ from valveid.valvetrain import Valvetrain
 __all__ = ["build_problem", "export_arviz", "fit", "report", "sample", "start_and_scale"]
 
 Config = FitConfig | str | os.PathLike[str] | None
+#: Factor by which the first walkers' spread exceeds the Wald standard errors.
+OVERDISPERSION = 3.0
+#: End points of the multistart within this chi-square of the best may centre an ensemble.
+START_DELTA_CHI2 = 25.0
 
 
 def build_problem(
@@ -146,16 +150,57 @@ def fit(
     return result
 
 
-def start_and_scale(fit: FitResult, problem: Problem) -> tuple[np.ndarray, np.ndarray]:
-    """MCMC start (the least-squares optimum) and initial spread (its standard errors, capped
-    at 5 % of the box; 0.1 % of the box where a standard error is unavailable)."""
+def start_and_scale(
+    fit: FitResult, problem: Problem, ensembles: int = defaults.ENSEMBLES
+) -> tuple[np.ndarray, np.ndarray]:
+    """Centres and spread of the first walkers of a chain: overdispersed, from the fit.
+
+    Centres: the distinct end points of the multistart least squares whose chi-square is within
+    :data:`START_DELTA_CHI2` of the best (best first; distinct: apart by more than 0.1 % of a
+    box in some parameter), one per ensemble, the best again where there are fewer. Spread:
+    the Wald covariance inflated :data:`OVERDISPERSION` times in standard deviation; a
+    parameter without a standard error (at a bound, or none computed) or with one wider than
+    its box spreads over its whole box, uncorrelated.
+
+    Returns
+    -------
+    centres : numpy.ndarray
+        ``(ensembles, k)``.
+    cov : numpy.ndarray
+        ``(k, k)`` covariance of the values.
+    """
     names = problem.names
-    start = np.array([fit.values[n] for n in names], dtype=float)
-    width = problem.bounds[:, 1] - problem.bounds[:, 0]
+    k = problem.k
+    best = np.array([fit.values[n] for n in names], dtype=float)
+    box = problem.scales.box(problem.bounds)
+    width_u = box[:, 1] - box[:, 0]
+    ends = sorted(
+        (s for s in fit.starts if s["chi_square"] is not None and np.isfinite(s["chi_square"])),
+        key=lambda s: s["chi_square"],
+    )
+    limit = min(s["chi_square"] for s in ends) + START_DELTA_CHI2 if ends else np.inf
+    centres = [best]
+    for s in ends:
+        x = np.array([s["value"][n] for n in names], dtype=float)
+        inside = np.all((x >= problem.bounds[:, 0]) & (x <= problem.bounds[:, 1]))
+        u = problem.scales.to_internal(x)
+        apart = all(
+            np.any(np.abs(u - problem.scales.to_internal(c)) > 1e-3 * width_u) for c in centres
+        )
+        if s["chi_square"] <= limit and inside and apart and len(centres) < ensembles:
+            centres.append(x)
+    centres += [best] * (ensembles - len(centres))
     se = np.array([fit.stderr.get(n, np.nan) for n in names], dtype=float)
-    good = np.isfinite(se) & (se > 0)
-    scale = np.where(good, np.minimum(np.where(good, se, 0.0), 0.05 * width), 1e-3 * width)
-    return start, scale
+    corr = np.array(fit.correlation, dtype=float) if fit.correlation else np.eye(k)
+    d = problem.scales.spread(best, np.ones(k))  # d coordinate / d value
+    sd_u = OVERDISPERSION * se * d
+    wald = np.isfinite(sd_u) & (sd_u > 0) & (sd_u < width_u)
+    sd_u = np.where(wald, sd_u, width_u)
+    corr = np.where(np.outer(wald, wald) & np.isfinite(corr), corr, np.eye(k))
+    cov_u = corr * np.outer(sd_u, sd_u)
+    eig, vec = np.linalg.eigh(0.5 * (cov_u + cov_u.T))  # a valid covariance, whatever corr is
+    cov_u = (vec * np.maximum(eig, 1e-12 * np.max(eig))) @ vec.T
+    return np.array(centres), cov_u / np.outer(d, d)
 
 
 def sample(
@@ -164,6 +209,7 @@ def sample(
     *,
     config: Config = None,
     walkers: int | None = None,
+    ensembles: int | None = None,
     max_steps: int | None = None,
     check_every: int | None = None,
     moves: str | None = None,
@@ -175,7 +221,8 @@ def sample(
     """MCMC from a fit result into an HDF5 checkpoint (resumable), like ``valveid sample``.
 
     The chain samples :meth:`Problem.for_sampling` of the fitted problem (warm starts at the
-    optimum) from the least-squares estimate (:func:`start_and_scale`). The fit result is
+    optimum), its ensembles started overdispersed around the least-squares end points
+    (:func:`start_and_scale`). The fit result is
     stored with the chain, its record paths relative to the chain's folder, so the posterior
     file (with the records beside it, as they were) is enough to rebuild the problem for
     predictions and reports, also after the folder moves.
@@ -188,10 +235,11 @@ def sample(
         The checkpoint (:mod:`valveid.identification.checkpoint`).
     config : FitConfig or path, optional
         Its ``[sample]`` section gives the settings not given here.
-    walkers, max_steps, check_every, moves : optional
+    walkers, ensembles, max_steps, check_every, moves : optional
         As :func:`valveid.identification.mcmc.run_mcmc`; default the config's ``[sample]``
-        values, else :mod:`valveid.defaults`. A resumed chain keeps its stored walkers, moves
-        and check interval (a different number of walkers or moves is an error).
+        values, else :mod:`valveid.defaults` (walkers: ``2 k + 2`` per ensemble). A resumed
+        chain keeps its stored walkers, ensembles, moves and check interval (a different
+        number of walkers or ensembles, or other moves, is an error).
     rng : int, numpy.random.Generator or None
         Seed of a new chain; default the config's ``[sample] seed``, else
         :data:`valveid.defaults.SEED`.
@@ -206,8 +254,9 @@ def sample(
     if not isinstance(fit, FitResult):
         fit = FitResult.from_json(Path(fit).resolve())
     fitted = fit.problem(fit.base_dir)
-    start, scale = start_and_scale(fit, fitted)
-    problem = fitted.for_sampling(start)
+    n_ens = resolve(ensembles, settings.ensembles, defaults.ENSEMBLES)
+    start, scale = start_and_scale(fit, fitted, n_ens)
+    problem = fitted.for_sampling(start[0])
     definition: dict[str, Any] = fit.to_dict()
     definition["problem"] = problem.to_dict(Path(path).resolve().parent)
     return run_mcmc(
@@ -216,6 +265,7 @@ def sample(
         None if resume else scale,
         path=Path(path),
         walkers=resolve(walkers, settings.walkers, None if resume else defaults.WALKERS),
+        ensembles=resolve(ensembles, settings.ensembles, None if resume else defaults.ENSEMBLES),
         max_steps=resolve(max_steps, settings.max_steps, defaults.MAX_STEPS),
         check_every=resolve(check_every, settings.check_every, defaults.CHECK_EVERY),
         moves=resolve(moves, settings.moves, None if resume else defaults.MOVES),

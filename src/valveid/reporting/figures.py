@@ -252,7 +252,7 @@ def derived(derived_by_speed: Mapping[float, pd.DataFrame], *, ax: AxesArg = Non
 
 def sweep_margin(table: pd.DataFrame, no_follow: np.ndarray, *, ax: AxesArg = None) -> Figure:
     """No-follow margin over speed (min cam force during lift) and the no-follow speed
-    (2 panels)."""
+    (2 panels). ``no_follow``: each draw's speed, ``+inf`` above the sweep, ``-inf`` below."""
     fig, axes, new = _axes(ax, 2, nrows=2, ncols=1, figsize=(8, 6.5))
     x = table["cam_rpm"]
     ax = axes[0]
@@ -278,7 +278,11 @@ def sweep_margin(table: pd.DataFrame, no_follow: np.ndarray, *, ax: AxesArg = No
         axes[1].hist(finite, bins=20, color="C3", alpha=0.7)
     axes[1].set_xlabel("no-follow (jump) camshaft speed [rpm]")
     axes[1].set_ylabel("draws")
-    axes[1].set_title(f"{finite.size} of {no_follow.size} draws jump within the sweep range")
+    above, below = int(np.sum(no_follow == np.inf)), int(np.sum(no_follow == -np.inf))
+    axes[1].set_title(
+        f"{finite.size} of {no_follow.size} draws jump within the sweep range "
+        f"({above} above it, {below} at or below its first speed)"
+    )
     if new:
         fig.tight_layout()
     return fig

@@ -35,20 +35,17 @@ SECTION_IDS = (
 )
 
 
+def _finite(v: float) -> float | None:
+    return float(v) if np.isfinite(v) else None
+
+
 def _summary(data: ReportData) -> Section:
     fit, post = data.fit, data.summary
     verdict = data.parameter_table["identifiability"]
     weak = data.parameter_table.loc[
         verdict.isin(["not identifiable", "poorly identified"]), "parameter"
     ].tolist()
-    finite = data.no_follow[np.isfinite(data.no_follow)]
-    nf = (
-        f"no-follow (jump) camshaft speed: median {np.median(finite):.0f} rpm, 90 % interval "
-        f"{np.quantile(finite, 0.05):.0f}–{np.quantile(finite, 0.95):.0f} rpm "
-        f"(engine {2 * np.median(finite):.0f} rpm)"
-        if finite.size
-        else "the follower stays on the cam over the whole sweep for every draw"
-    )
+    nf = data.no_follow.text()
     paras = [
         f"{len(data.records)} records at camshaft speeds "
         f"{', '.join(f'{r.cam_rpm:.0f}' for r in data.records)} rpm were fitted jointly; free "
@@ -106,16 +103,17 @@ def render_document(data: ReportData) -> Document:
     if not rms.empty:
         res.tables.append(("residual RMS per record (least squares)", rms))
     sections += [rec, res]
-    noise = pd.DataFrame(
-        [{"channel": k, "sigma": v} for k, v in fit.get("noise_sigma", {}).items()]
-    )
+    noise = pd.DataFrame(fit.get("noise", {}).get("groups", []))
     par = Section(
         "parameters",
         "Parameters",
         [
             "Least-squares value and standard error, posterior median and 90 % credible "
-            "interval, prior, and the identifiability verdict (Fisher information and "
-            "profile likelihood)."
+            "interval beside the 90 % profile-likelihood interval, where the box limits the "
+            "posterior, prior, and the identifiability verdict (Fisher information and "
+            "profile likelihood). Noise: one sigma per record and channel "
+            f"({fit.get('noise', {}).get('kind', 'white')} noise; least-squares estimates; "
+            "MCMC integrates each estimated sigma out)."
         ],
         tables=[("parameter table", data.parameter_table), ("noise sigma", noise)],
     )
@@ -204,7 +202,11 @@ def render_document(data: ReportData) -> Document:
             ],
             tables=[("sweep", data.sweep)],
             figures=[
-                ("fig-sweep", "no-follow margin", figures.sweep_margin(data.sweep, data.no_follow))
+                (
+                    "fig-sweep",
+                    "no-follow margin",
+                    figures.sweep_margin(data.sweep, data.no_follow.speed),
+                )
             ],
         )
     )
@@ -243,7 +245,11 @@ def write_report(data: ReportData, out_dir: str | Path) -> dict[str, Path]:
         atomic_write_bytes(paths["pdf"], render_pdf(doc))
         summary = {
             "posterior": data.summary,
-            "no_follow_cam_rpm": [None if not np.isfinite(v) else float(v) for v in data.no_follow],
+            "no_follow": data.no_follow.summary(),
+            "no_follow_cam_rpm": [
+                {"from": _finite(lo), "to": _finite(hi)}
+                for lo, hi in zip(data.no_follow.lower, data.no_follow.upper, strict=True)
+            ],
             "provenance": data.provenance,
         }
         atomic_write_text(paths["summary"], json.dumps(summary, indent=2, default=float) + "\n")

@@ -23,7 +23,7 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
@@ -32,6 +32,9 @@ from valveid import defaults, seeding
 from valveid.errors import ConfigError, ValveidError
 from valveid.scaleout.executor import Executor, make_executor
 from valveid.scaleout.grouping import safe_name
+
+if TYPE_CHECKING:
+    from valveid.identification.predict import NoFollow
 
 __all__ = ["GroupFit", "SweepPrediction", "fit_many", "job_seed", "predict_sweep_many"]
 
@@ -331,8 +334,9 @@ class SweepPrediction:
     table : pandas.DataFrame
         As :func:`valveid.identification.predict.predict_sweep`: per speed the jump
         probability, quantiles of the no-follow margin, seating velocity and peak lift.
-    no_follow : numpy.ndarray
-        No-follow camshaft speed of each draw (NaN where it follows over the whole range).
+    no_follow : NoFollow
+        No-follow camshaft speed of each draw, censored by the sweep
+        (:class:`valveid.identification.predict.NoFollow`).
     seed : int
     draws : int
         Draws used (at most the posterior's samples).
@@ -340,7 +344,7 @@ class SweepPrediction:
 
     posterior: Path
     table: pd.DataFrame
-    no_follow: np.ndarray
+    no_follow: NoFollow
     seed: int
     draws: int
 
@@ -357,7 +361,7 @@ def _sweep_chunk(
     resolution_rpm: float,
     chunk: int,
     n_chunks: int,
-) -> tuple[list[list[dict[str, Any]]], np.ndarray, int]:
+) -> tuple[list[list[dict[str, Any]]], NoFollow, int]:
     """Per-speed summaries and no-follow speeds of one chunk of a posterior's draws."""
     from valveid.identification.posterior import Posterior
     from valveid.identification.predict import (
@@ -482,7 +486,9 @@ def predict_sweep_many(
     out = []
     for p, chunk_results in zip(paths, parts, strict=True):
         per_speed = [[s for rows, _, _ in chunk_results for s in rows[k]] for k in range(grid.size)]
-        no_follow = np.concatenate([nf for _, nf, _ in chunk_results])
+        from valveid.identification.predict import NoFollow
+
+        no_follow = NoFollow.concat([nf for _, nf, _ in chunk_results])
         out.append(
             SweepPrediction(
                 Path(p), _sweep_table(grid, per_speed), no_follow, int(seed), chunk_results[0][2]
