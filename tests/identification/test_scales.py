@@ -87,12 +87,16 @@ def test_problem_takes_the_registry_scales_and_checks_overrides(default_vt):
     assert set(prob.scales.kinds[3:]) == {"linear"}  # nuisance terms
     linear = Problem([rec], default_vt, free=["k_valve"], scales={"k_valve": "linear"})
     assert linear.scales.kinds == ("linear",)
+    # the contact dampings are log by default, in a box from 10 N s/m (a positive lower bound)
+    assert Problem([rec], default_vt, free=["c_cam"]).scales.kinds == ("log",)
     with pytest.raises(ParameterError, match="positive box"):
-        Problem([rec], default_vt, free=["c_cam"], scales={"c_cam": "log"})
-    damped = Problem(
-        [rec], default_vt, free=["c_cam"], scales={"c_cam": "log"}, bounds={"c_cam": (10, 900)}
+        Problem([rec], default_vt, free=["c_cam"], bounds={"c_cam": (0, 900)})
+    flat = Problem(
+        [rec], default_vt, free=["c_cam"], scales={"c_cam": "linear"}, bounds={"c_cam": (0, 900)}
     )
-    assert damped.scales.kinds == ("log",)
+    assert flat.scales.kinds == ("linear",) and flat.priors["c_cam"].dist == "uniform"
+    damped = Problem([rec], default_vt, free=["c_cam"], bounds={"c_cam": (10, 900)})
+    assert damped.scales.kinds == ("log",) and damped.priors["c_cam"].dist == "loguniform"
     with pytest.raises(ParameterError, match="non-free"):
         Problem([rec], default_vt, free=["alpha"], scales={"beta": "log"})
     again = Problem.from_dict(damped.to_dict())

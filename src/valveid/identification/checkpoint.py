@@ -13,12 +13,14 @@ Layout
   call of :meth:`ChainBackend.save_step`, *including the state of the random number
   generator after that step*, opening and closing the file each time, so the file on disk is
   complete and closed between steps and every finished step carries what is needed to
-  continue exactly from it. The chain holds the walkers' coordinates, which are the values
-  themselves except for log-scale parameters (:mod:`valveid.identification.scales`), and
+  continue exactly from it. The chain holds the walkers' coordinates
+  (:class:`~valveid.identification.scales.Coordinates`: the values themselves, or their log
+  for log-scale parameters, mapped from the box onto the real line when ``unbounded``), and
   ``log_prob`` the log density of those coordinates;
 * group ``valveid``: the parameter names, bounds (of the values) and ``scales``, the walkers'
   start positions (``initial_coords``), the seed, ``check_every``, the moves, the number of
-  independent ``ensembles`` (consecutive blocks of walkers; 1 in files before them), the
+  independent ``ensembles`` (consecutive blocks of walkers; 1 in files before them),
+  ``unbounded`` (false in files before it), the
   ``definition`` text (a scalar string dataset rather than an attribute, because the fit
   result JSON can exceed HDF5's 64 KiB attribute limit) and the run state at the last
   convergence check (:class:`RunState`: ``converged``, ``message``, cumulative
@@ -50,7 +52,7 @@ import h5py
 import numpy as np
 
 from valveid.errors import InputFileError, MissingFileError
-from valveid.identification.scales import Scales
+from valveid.identification.scales import Coordinates, Scales
 from valveid.io.atomic import atomic_path
 
 __all__ = [
@@ -142,7 +144,9 @@ class ChainHeader:
     bounds : numpy.ndarray
         Box of the values, ``(ndim, 2)``.
     scales : Scales
-        Scale of each parameter; the chain holds coordinates on these scales.
+        Scale of each parameter.
+    unbounded : bool
+        Whether the boxes are mapped onto the real line (:attr:`coordinates`).
     seed : int or None
     check_every : int
     moves : str
@@ -160,11 +164,17 @@ class ChainHeader:
     names: tuple[str, ...]
     bounds: np.ndarray = field(repr=False)
     scales: Scales
+    unbounded: bool
     seed: int | None
     check_every: int
     moves: str
     definition: str | None = field(repr=False)
     run: RunState
+
+    @property
+    def coordinates(self) -> Coordinates:
+        """The coordinates the chain holds."""
+        return Coordinates(self.scales, self.scales.box(self.bounds), self.unbounded)
 
 
 @dataclass(frozen=True)
@@ -190,17 +200,17 @@ class StoredChain:
     @property
     def values(self) -> np.ndarray:
         """The chain in parameter values, ``(iteration, walkers, ndim)``."""
-        return self.header.scales.to_physical(self.coords)
+        return self.header.coordinates.to_physical(self.coords)
 
     @property
     def log_posterior(self) -> np.ndarray:
         """The target's log posterior of each stored point (the coordinates' log density less
         the log-scale Jacobian), ``(iteration, walkers)``."""
-        scales = self.header.scales
-        if not scales.any_log:
+        coordinates = self.header.coordinates
+        if coordinates.identity:
             return self.log_prob
         flat = self.coords.reshape(-1, self.coords.shape[-1])
-        return self.log_prob - scales.log_jacobian(flat).reshape(self.log_prob.shape)
+        return self.log_prob - coordinates.log_jacobian(flat).reshape(self.log_prob.shape)
 
 
 def _plain(v: Any) -> Any:
@@ -256,6 +266,7 @@ def _header(f: h5py.File, path: Path, fallback: str | None) -> ChainHeader:
         names=names,
         bounds=np.asarray(meta["bounds"][...], dtype=float),
         scales=scales,
+        unbounded=bool(attrs.get("unbounded", False)),  # files before it: the box itself
         seed=int(meta.attrs["seed"]) if "seed" in meta.attrs else None,
         check_every=int(meta.attrs["check_every"]),
         moves=str(attrs.get("moves", "stretch")),  # files before moves: stretch
@@ -483,6 +494,7 @@ def write_header(
     check_every: int,
     moves: str,
     ensembles: int,
+    unbounded: bool,
     definition: str | None,
     initial_coords: np.ndarray,
 ) -> None:
@@ -496,6 +508,7 @@ def write_header(
     meta.attrs["check_every"] = int(check_every)
     meta.attrs["moves"] = moves
     meta.attrs["ensembles"] = int(ensembles)
+    meta.attrs["unbounded"] = bool(unbounded)
     if seed is not None:
         meta.attrs["seed"] = int(seed)
     meta.create_dataset("bounds", data=np.asarray(bounds, dtype=float))

@@ -55,7 +55,7 @@ from valveid.identification import checkpoint
 from valveid.identification import diagnostics as diag
 from valveid.identification.moves import moves as ensemble_moves
 from valveid.identification.results import SamplingResult
-from valveid.identification.scales import Scales
+from valveid.identification.scales import Coordinates
 from valveid.identification.target import (
     LogDensity,
     SamplingTarget,
@@ -129,7 +129,7 @@ class Chain:
     path : pathlib.Path
         The checkpoint.
     names : list of str
-    scales : Scales
+    coordinates : Coordinates
         The coordinates the walkers move in.
     ensembles : int
         Independent ensembles (consecutive blocks of walkers).
@@ -147,7 +147,7 @@ class Chain:
     target: Any = field(repr=False)
     path: Path
     names: list[str]
-    scales: Scales
+    coordinates: Coordinates
     ensembles: int
     sampler: emcee.EnsembleSampler = field(repr=False)
     state: emcee.State = field(repr=False)
@@ -192,6 +192,7 @@ def start_chain(
     ensembles: int = defaults.ENSEMBLES,
     check_every: int = defaults.CHECK_EVERY,
     moves: str = defaults.MOVES,
+    unbounded: bool = False,
     rng: int | np.random.Generator | None = None,
     overwrite: bool = False,
     definition: str | None = None,
@@ -222,6 +223,10 @@ def start_chain(
         Steps between convergence checks (and snapshots).
     moves : str
         Proposal moves, a key of :data:`~valveid.identification.moves.MOVES`.
+    unbounded : bool
+        Walkers move on each parameter's box mapped onto the real line
+        (:class:`~valveid.identification.scales.Coordinates`); ``False``: on the box itself,
+        proposals outside it rejected.
     rng : int, numpy.random.Generator or None
         Seeds the initial walkers and emcee's generator; the same seed gives the same chain.
         ``None`` draws a fresh seed, recorded with the chain.
@@ -258,13 +263,10 @@ def start_chain(
     _check_counts(k, walkers, ensembles, check_every)
     centres, cov = check_start(names, bounds, start, scale, int(ensembles))
     generator, seed = seeding.generator(rng, record_fresh=True)
-    fn = LogDensity(target, k, scales)
+    coordinates = Coordinates(scales, scales.box(bounds), bool(unbounded))
+    fn = LogDensity(target, k, coordinates)
     failures0 = failures(target)
-    d = scales.spread(centres[0], np.ones(k))  # d coordinate / d value, to first order
-    chol = np.linalg.cholesky(d[:, None] * cov * d[None, :])
-    coords, lp = initial_walkers(
-        fn, scales.to_internal(centres), chol, scales.box(bounds), walkers, generator
-    )
+    coords, lp = initial_walkers(fn, centres, cov, walkers, generator)
     for p in (path, snap):  # now the chain can start
         p.unlink(missing_ok=True)
     emcee_state = np.random.RandomState(
@@ -287,6 +289,7 @@ def start_chain(
             check_every=check_every,
             moves=moves,
             ensembles=int(ensembles),
+            unbounded=coordinates.unbounded,
             definition=definition,
             initial_coords=coords,
         )
@@ -294,7 +297,7 @@ def start_chain(
         target=target,
         path=path,
         names=names,
-        scales=scales,
+        coordinates=coordinates,
         ensembles=int(ensembles),
         sampler=sampler,
         state=emcee.State(coords, log_prob=lp, random_state=emcee_state),
@@ -381,7 +384,7 @@ def reopen_chain(
             )
     if stored.iteration == 0:
         raise ConfigError(f"{path} holds no finished step; start again without resume")
-    fn = LogDensity(target, k, scales)
+    fn = LogDensity(target, k, stored.coordinates)
     failures0 = failures(target)
     backend = checkpoint.ChainBackend(path)
     with backend.open("a") as f:
@@ -406,7 +409,7 @@ def reopen_chain(
         target=target,
         path=path,
         names=names,
-        scales=scales,
+        coordinates=stored.coordinates,
         ensembles=stored.ensembles,
         sampler=sampler,
         state=state,
@@ -452,7 +455,7 @@ def run_until_converged(
     message = ""
     if it > 0 and it % check_every == 0:  # a chain stopped at a check: the same verdict
         converged, message = _verdict(
-            chain.scales.to_physical(sampler.get_chain()), ensembles, names, max_steps
+            chain.coordinates.to_physical(sampler.get_chain()), ensembles, names, max_steps
         )
     checkpoint.write_snapshot(path)
 
@@ -475,7 +478,7 @@ def run_until_converged(
             chain.fresh = False
             it = sampler.iteration
             converged, message = _verdict(
-                chain.scales.to_physical(sampler.get_chain()), ensembles, names, max_steps
+                chain.coordinates.to_physical(sampler.get_chain()), ensembles, names, max_steps
             )
             if it % check_every:
                 converged = False  # only checks at multiples of check_every decide
@@ -489,12 +492,12 @@ def run_until_converged(
 
     if not message:  # nothing left to sample (max_steps reached before this call)
         message = _verdict(
-            chain.scales.to_physical(sampler.get_chain()), ensembles, names, max_steps
+            chain.coordinates.to_physical(sampler.get_chain()), ensembles, names, max_steps
         )[1]
     checkpoint.snapshot_path(path).unlink(missing_ok=True)
     checkpoint.compact(path)
 
-    d = diag.chain_diagnostics(chain.scales.to_physical(sampler.get_chain()), ensembles)
+    d = diag.chain_diagnostics(chain.coordinates.to_physical(sampler.get_chain()), ensembles)
     acc = np.asarray(sampler.acceptance_fraction, dtype=float)
     fail_now = failures(chain.target)
     return SamplingResult(

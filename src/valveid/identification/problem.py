@@ -354,12 +354,16 @@ class Problem:
         }
 
     def _replace(
-        self, *, settings: SolverSettings | None = None, noise: NoiseModel | None = None
+        self,
+        *,
+        records: Sequence[Record] | None = None,
+        settings: SolverSettings | None = None,
+        noise: NoiseModel | Mapping[str, Any] | None = None,
     ) -> Problem:
-        """A copy of this problem with other solver settings or noise (a likelihood set by
-        :meth:`with_likelihood` is kept)."""
+        """A copy of this problem with other records, solver settings or noise (a likelihood
+        set by :meth:`with_likelihood` is kept)."""
         new = Problem(
-            self.records,
+            self.records if records is None else records,
             self.valvetrain,
             free=self.names_physical,
             fixed=self.fixed,
@@ -372,6 +376,14 @@ class Problem:
         )
         if self.likelihood is not self.noise:
             new.likelihood = self.likelihood
+        return new
+
+    def with_records(self, records: Sequence[Record]) -> Problem:
+        """The same problem (free names, priors, box, nuisance terms, noise settings) of other
+        records; their sigmas start again from the noise settings."""
+        new = self._replace(records=records, noise=NoiseModel.settings_of(self.noise.to_dict()))
+        if new.names != self.names:
+            raise ConfigError("the records have other nuisance terms than this problem's")
         return new
 
     def with_likelihood(self, likelihood: Likelihood) -> Problem:

@@ -10,10 +10,12 @@ unless told otherwise; nuisance terms are linear.
   Latin-hypercube starts uniformly in these coordinates (log-uniformly for a log parameter)
   and lets lmfit vary the log of a log parameter.
 * MCMC (:func:`valveid.identification.mcmc.run_mcmc`) moves the walkers in these coordinates
-  ``u`` and samples the density of ``u``, ``p(x(u)) |dx/du|``: for a log parameter
+  ``u``, each mapped from its box onto the real line (:class:`Coordinates`), and samples the
+  density of the walkers' coordinates ``z``, ``p(x(z)) |dx/dz|``: for a log parameter
   ``log |dx/du| = u``. The posterior of the values ``x`` is therefore unchanged; only the
-  moves differ. The checkpoint stores the walkers' coordinates and their scales, and every
-  reader (:func:`valveid.identification.checkpoint.read`) gives back values ``x``.
+  moves differ. The checkpoint stores the walkers' coordinates, their scales and whether the
+  boxes were mapped, and every reader (:func:`valveid.identification.checkpoint.read`) gives
+  back values ``x``.
 
 A log scale needs a box with a positive lower bound.
 """
@@ -27,7 +29,7 @@ import numpy as np
 
 from valveid.errors import ParameterError
 
-__all__ = ["SCALES", "Scales"]
+__all__ = ["SCALES", "Coordinates", "Scales"]
 
 #: The scales a parameter can have.
 SCALES = ("linear", "log")
@@ -124,4 +126,72 @@ class Scales:
             return dx
         out = dx.copy()
         out[self.log] = dx[self.log] / np.asarray(x, dtype=float)[self.log]
+        return out
+
+
+@dataclass(frozen=True, eq=False)
+class Coordinates:
+    """Where a chain's walkers move: each parameter's scale coordinate ``u`` (:class:`Scales`),
+    optionally mapped from its box onto the whole real line.
+
+    With ``unbounded``, ``z = logit((u - lower) / (upper - lower))`` (Stan's transform of a
+    bounded parameter): a proposal can never leave the box, and a posterior that piles
+    against a bound or spreads over the whole box (a barely identified damping) becomes a
+    smooth density with exponential tails instead of a wall that rejects every other
+    proposal. The sampler's density of ``z`` is ``p(x(z)) |dx/dz|``, so the posterior of the
+    values is unchanged (:meth:`log_jacobian`).
+
+    Parameters
+    ----------
+    scales : Scales
+    box : numpy.ndarray
+        ``(k, 2)`` box in the scale coordinates (:meth:`Scales.box`).
+    unbounded : bool
+        Map the box onto the real line.
+    """
+
+    scales: Scales
+    box: np.ndarray
+    unbounded: bool
+
+    @property
+    def identity(self) -> bool:
+        """Whether the coordinates are the values themselves."""
+        return not (self.unbounded or self.scales.any_log)
+
+    @property
+    def _width(self) -> np.ndarray:
+        return self.box[:, 1] - self.box[:, 0]
+
+    def from_scale(self, u: np.ndarray) -> np.ndarray:
+        """Sampler coordinates of scale coordinates ``u`` (``(..., k)``)."""
+        u = np.asarray(u, dtype=float)
+        if not self.unbounded:
+            return u
+        t = (u - self.box[:, 0]) / self._width
+        with np.errstate(divide="ignore"):
+            return np.log(t) - np.log1p(-t)
+
+    def to_scale(self, z: np.ndarray) -> np.ndarray:
+        """Scale coordinates of sampler coordinates ``z``."""
+        z = np.asarray(z, dtype=float)
+        if not self.unbounded:
+            return z
+        return self.box[:, 0] + self._width * np.exp(-np.logaddexp(0.0, -z))
+
+    def to_internal(self, x: np.ndarray) -> np.ndarray:
+        """Sampler coordinates of values ``x``."""
+        return self.from_scale(self.scales.to_internal(x))
+
+    def to_physical(self, z: np.ndarray) -> np.ndarray:
+        """Values of sampler coordinates ``z``."""
+        return self.scales.to_physical(self.to_scale(z))
+
+    def log_jacobian(self, z: np.ndarray) -> np.ndarray:
+        """``log |dx/dz|`` per row of ``z``, ``(n, k) -> (n,)``."""
+        z = np.atleast_2d(np.asarray(z, dtype=float))
+        out = self.scales.log_jacobian(self.to_scale(z))
+        if self.unbounded:  # du/dz = width s (1 - s), s = 1 / (1 + exp(-z))
+            dz = np.log(self._width) - np.logaddexp(0.0, -z) - np.logaddexp(0.0, z)
+            out = out + dz.sum(axis=1)
         return out

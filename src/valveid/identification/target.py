@@ -23,7 +23,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from valveid.errors import ConfigError
-from valveid.identification.scales import Scales
+from valveid.identification.scales import Coordinates, Scales
 
 __all__ = [
     "INIT_ROUNDS",
@@ -54,17 +54,18 @@ class SamplingTarget(Protocol):
 
 class LogDensity:
     """The log density of the walkers' coordinates: ``target.log_posterior`` of their values
-    plus the log-scale Jacobian; counts points, checks the shape, refuses ``nan``."""
+    plus the Jacobian of the coordinates (:class:`~valveid.identification.scales.Coordinates`);
+    counts points, checks the shape, refuses ``nan``."""
 
-    def __init__(self, target: Any, k: int, scales: Scales) -> None:
+    def __init__(self, target: Any, k: int, coordinates: Coordinates) -> None:
         self.target = target
         self.k = k
-        self.scales = scales
+        self.coordinates = coordinates
         self.evaluations = 0
 
     def __call__(self, coords: np.ndarray) -> np.ndarray:
         coords = np.atleast_2d(np.asarray(coords, dtype=float))
-        theta = self.scales.to_physical(coords)
+        theta = self.coordinates.to_physical(coords)
         lp = np.asarray(self.target.log_posterior(theta), dtype=float)
         self.evaluations += theta.shape[0]
         if lp.shape != (theta.shape[0],):
@@ -78,8 +79,8 @@ class LogDensity:
                 f"log_posterior returned {lp[bad][0]} at theta={theta[bad][0].tolist()}; "
                 "return -inf for failed solves and points outside the prior"
             )
-        if self.scales.any_log:
-            lp = lp + self.scales.log_jacobian(coords)
+        if not self.coordinates.identity:
+            lp = lp + self.coordinates.log_jacobian(coords)
         return lp
 
 
@@ -99,23 +100,21 @@ def _into_box(x: np.ndarray, bounds: np.ndarray) -> np.ndarray:
 def initial_walkers(
     fn: LogDensity,
     centres: np.ndarray,
-    chol: np.ndarray,
-    bounds: np.ndarray,
+    cov: np.ndarray,
     walkers: int,
     rng: np.random.Generator,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The first walkers: ``walkers`` per ensemble drawn from ``N(centre, chol chol^T)`` in the
-    target's coordinates, reflected into the box and redrawn where the log density is ``-inf``.
+    """The first walkers: ``walkers`` per ensemble drawn from ``N(centre, cov)`` in the scale
+    coordinates (the covariance of the values mapped to them to first order), reflected into
+    the box, redrawn where the log density is ``-inf``, and given in the sampler's coordinates.
 
     Parameters
     ----------
     fn : LogDensity
     centres : numpy.ndarray
-        ``(ensembles, k)`` centre of each ensemble.
-    chol : numpy.ndarray
-        ``(k, k)`` lower Cholesky factor of the spread.
-    bounds : numpy.ndarray
-        The box in coordinates, ``(k, 2)``.
+        ``(ensembles, k)`` centre of each ensemble (values).
+    cov : numpy.ndarray
+        ``(k, k)`` covariance of the spread (values).
     walkers : int
         Walkers per ensemble.
     rng : numpy.random.Generator
@@ -123,7 +122,7 @@ def initial_walkers(
     Returns
     -------
     coords : numpy.ndarray
-        ``(ensembles * walkers, k)``, ensemble by ensemble.
+        ``(ensembles * walkers, k)`` sampler coordinates, ensemble by ensemble.
     log_prob : numpy.ndarray
         Their log density.
 
@@ -133,10 +132,15 @@ def initial_walkers(
         When some walkers cannot be placed after :data:`INIT_ROUNDS` redraws.
     """
     k = centres.shape[1]
-    centre = np.repeat(centres, walkers, axis=0)
+    coordinates = fn.coordinates
+    scales, box = coordinates.scales, coordinates.box
+    d = scales.spread(centres[0], np.ones(k))  # d scale coordinate / d value, to first order
+    chol = np.linalg.cholesky(d[:, None] * cov * d[None, :])
+    centre = np.repeat(scales.to_internal(centres), walkers, axis=0)
 
     def draw(rows: np.ndarray) -> np.ndarray:
-        return _into_box(rows + rng.standard_normal(rows.shape) @ chol.T, bounds)
+        u = _into_box(rows + rng.standard_normal(rows.shape) @ chol.T, box)
+        return coordinates.from_scale(u)
 
     coords = draw(centre)
     lp = fn(coords)
@@ -147,7 +151,7 @@ def initial_walkers(
         coords[bad] = draw(centre[bad])
         lp[bad] = fn(coords[bad])
     bad = ~np.isfinite(lp)
-    at_start = fn(centres.reshape(-1, k))
+    at_start = fn(coordinates.to_internal(centres))
     raise ConfigError(
         f"could not place {int(bad.sum())} of {len(coords)} walkers where the log posterior is "
         f"finite after {INIT_ROUNDS} redraws (log posterior at the centres: "

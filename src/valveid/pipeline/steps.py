@@ -28,7 +28,15 @@ from valveid.identification.results import FitResult, SamplingResult
 from valveid.io.records import Record, read_record
 from valveid.valvetrain import Valvetrain
 
-__all__ = ["build_problem", "export_arviz", "fit", "report", "sample", "start_and_scale"]
+__all__ = [
+    "build_problem",
+    "export_arviz",
+    "fit",
+    "report",
+    "sample",
+    "sampling_start",
+    "start_and_scale",
+]
 
 Config = FitConfig | str | os.PathLike[str] | None
 #: Factor by which the first walkers' spread exceeds the Wald standard errors.
@@ -203,6 +211,15 @@ def start_and_scale(
     return np.array(centres), cov_u / np.outer(d, d)
 
 
+def sampling_start(
+    fit: FitResult, fitted: Problem, ensembles: int = defaults.ENSEMBLES
+) -> tuple[Problem, np.ndarray, np.ndarray]:
+    """What a chain of a fit samples and where its walkers start: :meth:`Problem.for_sampling`
+    of the fitted problem at the best estimate (warm starts), and :func:`start_and_scale`."""
+    start, scale = start_and_scale(fit, fitted, ensembles)
+    return fitted.for_sampling(start[0]), start, scale
+
+
 def sample(
     fit: FitResult | str | os.PathLike[str],
     path: str | os.PathLike[str],
@@ -255,8 +272,7 @@ def sample(
         fit = FitResult.from_json(Path(fit).resolve())
     fitted = fit.problem(fit.base_dir)
     n_ens = resolve(ensembles, settings.ensembles, defaults.ENSEMBLES)
-    start, scale = start_and_scale(fit, fitted, n_ens)
-    problem = fitted.for_sampling(start[0])
+    problem, start, scale = sampling_start(fit, fitted, n_ens)
     definition: dict[str, Any] = fit.to_dict()
     definition["problem"] = problem.to_dict(Path(path).resolve().parent)
     return run_mcmc(

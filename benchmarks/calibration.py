@@ -1,0 +1,123 @@
+"""Simulation-based calibration of the estimator on the real valve train (Talts et al. 2018).
+
+Run from the repository root (long: each replicate is a least-squares fit and an MCMC run to
+convergence; run it with ``nice``)::
+
+    python benchmarks/calibration.py [--replicates 100] [--workers 2] [--out FILE.json]
+
+Data from the fitted model: the default valve train (``Valvetrain.default()``), one record at
+3000 camshaft rpm (valve lift and tappet displacement every 2 cam degrees), free alpha and
+beta (uniform priors on [0.55, 0.75] and [0.35, 0.55]), the other parameters at their
+defaults (a replicate costs minutes of a shared 2-core machine; the weakly identified
+dampings and the nuisance terms are calibrated on the surrogate train of the tests). Each
+replicate draws the truth from these priors and a noise sigma per channel log-uniformly on
+[1, 4] um, makes the record, and runs ``minimize`` (2 starts) and the MCMC of ``valveid sample`` (4 ensembles, its
+stopping rule, checked every 50 steps) with both sigmas estimated
+(:func:`valveid.pipeline.calibration.replicate`).
+
+Prints per parameter and pooled: the rank-uniformity p-value (10 bins of the rank among 99
+posterior draws) and the hits of the 50 and 90 % central intervals against the binomial band a
+calibrated method stays within with probability 0.99, with the band's power against 85 % and
+95 % true coverage; writes every replicate and the table as JSON atomically. Nothing is
+asserted (``tests/identification/test_calibration.py`` holds the tests).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+from common import ROOT, add_out_option, write_results
+
+FREE = ["alpha", "beta"]
+BOX = {"alpha": (0.55, 0.75), "beta": (0.35, 0.55)}
+SPEED = 3000.0
+STEP_DEG = 2.0
+SIGMA_RANGE = (0.001, 0.004)
+SEED = 20261215
+
+
+def _template():
+    sys.path.insert(0, str(ROOT / "src"))
+    from valveid import Valvetrain
+    from valveid.identification.problem import Problem
+    from valveid.io.records import make_record
+
+    angles = np.arange(-180.0, 180.0, STEP_DEG)
+    zeros = {c: np.zeros(angles.size) for c in ("valve_lift_mm", "tappet_disp_mm")}
+    record = make_record(angles, SPEED, zeros)
+    return Problem([record], Valvetrain.default(), free=FREE, bounds=BOX)
+
+
+def _one(index: int) -> dict:
+    from valveid.pipeline.calibration import replicate
+
+    t0 = time.perf_counter()
+    rep = replicate(
+        _template(),
+        np.random.default_rng([SEED, index]),
+        sigma_range=SIGMA_RANGE,
+        starts=2,
+        sample_options={"check_every": 50},
+    )
+    return {"replicate": rep, "index": index, "wall_s": time.perf_counter() - t0}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--replicates", type=int, default=100)
+    parser.add_argument("--workers", type=int, default=2)
+    add_out_option(parser, "calibration")
+    args = parser.parse_args()
+    t0 = time.perf_counter()
+    from valveid.pipeline.calibration import format_table, table
+
+    reps, rows, walls = [], {}, []
+    with ProcessPoolExecutor(args.workers) as pool:
+        for out in pool.map(_one, range(args.replicates)):
+            rep = out["replicate"]
+            reps.append(rep)
+            walls.append(out["wall_s"])
+            print(
+                f"replicate {out['index']:3d}: converged {rep.converged}, {rep.steps} steps, "
+                f"ranks {rep.rank.tolist()}, {out['wall_s']:.0f} s",
+                flush=True,
+            )
+            rows = table(reps)
+            _write(args, reps, rows, walls, time.perf_counter() - t0)  # partial results
+    print()
+    print(format_table(rows))
+    converged = sum(r.converged for r in reps)
+    wall = time.perf_counter() - t0
+    print(f"{converged} of {len(reps)} chains converged; {wall:.0f} s, {args.workers} workers")
+
+
+def _write(args, reps, rows, walls, wall) -> None:
+    write_results(
+        args.out,
+        {
+            "design": {
+                "free": FREE,
+                "box": BOX,
+                "speed_cam_rpm": SPEED,
+                "step_deg": STEP_DEG,
+                "sigma_range_mm": SIGMA_RANGE,
+                "seed": SEED,
+                "replicates_planned": args.replicates,
+                "workers": args.workers,
+            },
+            "replicates_done": len(reps),
+            "converged": int(sum(r.converged for r in reps)),
+            "table": rows,
+            "wall_s": wall,
+            "replicate_wall_s": walls,
+            "replicates": [r.to_dict() for r in reps],
+        },
+    )
+
+
+if __name__ == "__main__":
+    main()
