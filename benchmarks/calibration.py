@@ -11,8 +11,8 @@ beta (uniform priors on [0.55, 0.75] and [0.35, 0.55]), the other parameters at 
 defaults (a replicate costs minutes of a shared 2-core machine; the weakly identified
 dampings and the nuisance terms are calibrated on the surrogate train of the tests). Each
 replicate draws the truth from these priors and a noise sigma per channel log-uniformly on
-[1, 4] um, makes the record, and runs ``minimize`` (2 starts) and the MCMC of ``valveid sample`` (4 ensembles, its
-stopping rule, checked every 50 steps) with both sigmas estimated
+[1, 4] um, makes the record, and runs ``minimize`` (2 starts) and the MCMC of ``valveid
+sample`` (4 ensembles, its stopping rule, checked every 50 steps) with both sigmas estimated
 (:func:`valveid.pipeline.calibration.replicate`).
 
 Prints per parameter and pooled: the rank-uniformity p-value (10 bins of the rank among 99

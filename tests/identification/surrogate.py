@@ -7,11 +7,12 @@ terms, the noise model, least squares, the ensembles, the stopping rule, the pos
 runs as on the real train; only the periodic solution is an explicit, smooth function of
 alpha, beta and c_cam instead of the integrated dynamics:
 
-    valve (mm)  = 8 (1 + 0.3 (alpha - 0.6)) B(phi / w) + 5e-4 log(c / 100) cos 3 phi
+    valve (mm)  = 8 (1 + 0.3 (alpha - 0.6)) B(phi / w)
+                  + 5e-4 log(c / 100) cos 3 phi
     tappet (mm) = 0.05 alpha sin(phi) + 0.03 beta cos(2 phi) + 2e-4 log(c / 100) sin(5 phi)
 
-with ``B(x) = exp(-x^2)`` and the lift's width ``w = 0.8 (1 + 0.5 (beta - 0.4))`` rad. The state's velocities are the derivatives in time, so
-the Hermite interpolation of Problem is exact to O(h^4) as on the real train. c_cam (log scale,
+with ``B(x) = exp(-x^2)`` and the lift's width ``w = 0.8 (1 + 0.5 (beta - 0.4))`` rad. The
+state's velocities are the derivatives in time, so the Hermite interpolation of Problem is exact to O(h^4) as on the real train. c_cam (log scale,
 log-uniform prior on 10..1000 N s/m) is weakly identified at micrometre noise, alpha and beta
 well: the two regimes of the real problem.
 """
@@ -51,7 +52,9 @@ class SurrogateModel:
     n_state = 4
 
     def resolve(self, overrides):
-        values = {n: spec.lower if math.isfinite(spec.lower) else 0.0 for n, spec in REGISTRY.items()}
+        values = {
+            n: spec.lower if math.isfinite(spec.lower) else 0.0 for n, spec in REGISTRY.items()
+        }
         values.update({"alpha": 0.6, "beta": 0.4, "c_cam": 100.0})
         values.update(overrides or {})
         return values

@@ -16,6 +16,9 @@ the real valve train is ``benchmarks/calibration.py``.
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 from surrogate import surrogate_valvetrain
@@ -29,8 +32,10 @@ from valveid.pipeline.calibration import (
     coverage_band,
     rank_uniformity,
     replicate,
+    table,
 )
 
+ROOT = Path(__file__).resolve().parents[2]
 FREE = ["alpha", "beta", "c_cam"]
 BOX = {"alpha": (0.45, 0.75), "beta": (0.25, 0.55)}
 SIGMA_RANGE = (0.001, 0.004)  # mm
@@ -133,10 +138,11 @@ def test_negative_control_correlated_errors_fail_the_same_test():
 
 
 def test_coverage_band_and_its_power_are_binomial():
-    lo, hi = coverage_band(600, 0.9, 0.01)
-    assert (lo, hi) == (520, 558)
-    assert band_power(600, (lo, hi), 0.9) <= 0.01 + 1e-12
-    assert band_power(600, (lo, hi), 0.85) > 0.9 and band_power(600, (lo, hi), 0.95) > 0.9
+    lo, hi = coverage_band(700, 0.9, 0.01)
+    assert (lo, hi) == (609, 650)
+    assert band_power(700, (lo, hi), 0.9) <= 0.01 + 1e-12
+    assert band_power(700, (lo, hi), 0.85) > 0.9 and band_power(700, (lo, hi), 0.95) > 0.9
+    assert band_power(600, coverage_band(600, 0.9), 0.85) < 0.9  # 600 would not do
     # the old study's band: 90 pooled intervals, [73, 87], detected 85 or 95 % rarely
     assert band_power(90, (73, 87), 0.85) < 0.25 and band_power(90, (73, 87), 0.95) < 0.35
     rng = np.random.default_rng(0)
@@ -144,14 +150,24 @@ def test_coverage_band_and_its_power_are_binomial():
     assert rank_uniformity(np.minimum(rng.integers(0, 140, 500), RANK_DRAWS)) < 1e-6
 
 
+def write_results(path: Path, results: dict) -> None:
+    path.write_text(json.dumps(results, indent=2, default=float) + "\n")
+
+
 @pytest.mark.slow
 def test_calibration_study_has_power():
-    """About 600 intervals per level over the three code paths: a band that 85 % or 95 % true
-    coverage leaves with probability above 0.9."""
-    reps = _study({"sigma estimated": 80, "nuisance per record": 30, "shared nuisance": 30}, 29)
+    """720 intervals per level (sigmas estimated; with shared nuisance terms): a band that
+    85 % or 95 % true coverage leaves with probability above 0.9. Writes its table to
+    benchmarks/results/calibration_surrogate.json."""
+    reps = _study({"sigma estimated": 160, "shared nuisance": 40}, 29)
     ok, text = _verdict(reps)
     _, _, n = _pooled(reps)
     band = coverage_band(n, 0.9)
     print("\n" + text)
+    rows = {path: table([rep for p, rep in reps if p == path]) for path in dict(reps)}
+    write_results(
+        ROOT / "benchmarks" / "results" / "calibration_surrogate.json",
+        {"pooled": text, "tables": rows, "replicates": [(p, r.to_dict()) for p, r in reps]},
+    )
     assert band_power(n, band, 0.85) > 0.9 and band_power(n, band, 0.95) > 0.9
     assert ok, text

@@ -11,6 +11,7 @@ import json
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from valveid.errors import ConfigError
 from valveid.identification.least_squares import minimize, start_points
@@ -69,8 +70,11 @@ def test_recovers_the_truth_within_three_standard_errors(fitted):
 
 def test_noise_is_estimated_within_15_percent(fitted):
     _, result = fitted
-    for channel, sigma in SIGMA.items():
-        assert result.noise_sigma[channel] == pytest.approx(sigma, rel=0.15)
+    rows = result.noise["groups"]
+    assert len(rows) == 2 * len(SPEEDS)  # one sigma per record and channel
+    for row in rows:
+        assert row["sigma"] == pytest.approx(SIGMA[row["channel"]], rel=0.15), row
+        assert not row["given"] and row["n"] == 360
     # at the optimum the weighted residuals are unit-variance
     assert result.chi_square / result.ndata == pytest.approx(1.0, abs=0.05)
     for row in result.record_rms:
@@ -113,7 +117,7 @@ def test_json_round_trip_and_layout(fitted, tmp_path):
         "correlation",
         "fisher_eigenvalues",
         "condition_number",
-        "noise_sigma",
+        "noise",
         "aic",
         "bic",
         "record_rms",
@@ -126,12 +130,12 @@ def test_json_round_trip_and_layout(fitted, tmp_path):
     again = FitResult.from_json(path)
     assert again.values == result.values
     assert again.stderr == result.stderr
-    assert again.noise_sigma == result.noise_sigma
+    assert again.noise == result.noise
     assert again.verdicts == result.verdicts
     assert again.seed == 5
     rebuilt = again.problem()
     theta = np.array([[result.values[n] for n in result.names]])
-    assert rebuilt.noise.sigma == result.noise_sigma
+    np.testing.assert_array_equal(rebuilt.noise.sigma, [r["sigma"] for r in result.noise["groups"]])
     assert rebuilt.chi_square(theta)[0] == pytest.approx(result.chi_square, rel=1e-9)
 
 
@@ -141,16 +145,102 @@ def test_parameter_without_effect_is_not_identifiable(default_vt):
     fixed = {k: v for k, v in TRUTH.items() if k not in ("alpha", "c_tappet")}
     problem = Problem(records, default_vt, free=["alpha", "c_tappet"], fixed=fixed, noise=SIGMA)
     # check the premise numerically: the whole box changes chi-square by far less than 1
-    chi2 = problem.chi_square(np.array([[0.6, 0.0], [0.6, 1000.0]]))
+    chi2 = problem.chi_square(np.array([[0.6, 10.0], [0.6, 1000.0]]))
     assert abs(chi2[0] - chi2[1]) < 0.5
-    result = minimize(problem, starts=1, rng=0, profile=True, profile_points=5)
+    result = minimize(problem, starts=1, rng=0, profile=True)
     assert result.verdicts["alpha"] == "identifiable"
     assert result.verdicts["c_tappet"] == "not identifiable"
     profile = result.identifiability["c_tappet"]["profile"]
-    assert len(profile["grid"]) == 5
-    assert max(profile["delta_chi_square"]) < 3.84
-    assert max(result.identifiability["alpha"]["profile"]["delta_chi_square"]) > 100.0
+    assert profile["reaches"]["95"] == ["lower", "upper"]
+    assert profile["interval"]["95"] == pytest.approx([10.0, 1000.0])
+    assert max(profile["statistic"]) < profile["threshold"]["95"]
+    assert all(profile["converged"])
     assert abs(result.fisher_weakest_direction["c_tappet"]) > 0.99
+    # sigma given: the threshold is the chi-square point, 3.84
+    assert profile["threshold"]["95"] == pytest.approx(3.841458820694124)
+    # alpha, well determined and nearly linear: its profile interval is the Wald interval
+    lo, hi = result.identifiability["alpha"]["profile"]["interval"]["95"]
+    value, se = result.values["alpha"], result.stderr["alpha"]
+    assert lo == pytest.approx(value - 1.96 * se, abs=0.1 * se)
+    assert hi == pytest.approx(value + 1.96 * se, abs=0.1 * se)
+
+
+def test_profiles_converge_to_their_threshold_with_sigma_estimated(default_vt):
+    """Sigmas estimated: the threshold is the F-calibrated one (above 3.84); the profile walks
+    in adaptive steps, every re-fit converges, and the statistic at the interval's ends is the
+    threshold (the crossing refined by a re-fit)."""
+    records = noisy_records(default_vt, (1500.0, 3000.0), 4.0, seed=8)
+    fixed = {k: v for k, v in TRUTH.items() if k not in ("alpha", "beta")}
+    problem = Problem(records, default_vt, free=["alpha", "beta"], fixed=fixed)
+    result = minimize(problem, starts=1, rng=0, profile=True)
+    for name in ("alpha", "beta"):
+        prof = result.identifiability[name]["profile"]
+        t = prof["threshold"]["95"]
+        n, k = result.ndata, 2 + 4
+        assert t == pytest.approx(n * np.log1p(stats.f.ppf(0.95, 1, n - k) / (n - k)))
+        assert t > 3.8415
+        assert all(prof["converged"]) and prof["reaches"]["95"] == []
+        grid, d = np.array(prof["grid"]), np.array(prof["statistic"])
+        lo, hi = prof["interval"]["95"]
+        for end in (lo, hi):  # a re-fitted point sits at each end, its statistic there
+            nearest = np.argmin(np.abs(grid - end))
+            assert abs(grid[nearest] - end) < 0.02 * (hi - lo)
+            assert d[nearest] == pytest.approx(t, abs=0.3)
+        assert len(grid) < 30  # adaptive steps, not a dense grid
+        assert prof["interval"]["90"][0] > lo and prof["interval"]["90"][1] < hi
+
+
+def test_no_wald_error_at_a_bound_and_the_profile_says_why(default_vt):
+    """An estimate pinned at the box's end gets no standard error; the message names it."""
+    records = noisy_records(default_vt, (1500.0,), 4.0, seed=9)
+    fixed = {k: v for k, v in TRUTH.items() if k != "alpha"}
+    problem = Problem(
+        records, default_vt, free=["alpha"], fixed=fixed, noise=SIGMA, bounds={"alpha": (0.62, 0.9)}
+    )
+    result = minimize(problem, starts=1, rng=0, profile=True)
+    assert result.values["alpha"] == pytest.approx(0.62)  # the truth (0.6) is outside the box
+    assert np.isnan(result.stderr["alpha"])
+    assert "at a bound of the box (no standard error): alpha" in result.message
+    verdict = result.identifiability["alpha"]
+    assert verdict["verdict"] == "poorly identified"
+    assert any("no Wald standard error" in r for r in verdict["reasons"])
+    assert verdict["profile"]["interval"]["95"][0] == pytest.approx(0.62)
+    assert verdict["profile"]["reaches"]["95"] == ["lower"]
+
+
+def test_a_failed_perturbed_solve_is_retried_then_reported(default_vt, monkeypatch, caplog):
+    """Finite differences of alpha whose first step fails: retried with a shorter step; when
+    every step fails, the column is NaN and named, never a zero."""
+    import logging
+
+    from valveid.identification import problem as problem_module
+
+    records = noisy_records(default_vt, (1500.0,), 6.0, seed=4)
+    fixed = {k: v for k, v in TRUTH.items() if k not in ("alpha", "beta")}
+    problem = Problem(records, default_vt, free=["alpha", "beta"], fixed=fixed, noise=SIGMA)
+    theta = np.array([0.6, 0.4])
+    res0, reference = problem.jacobian(theta)
+    real = problem_module.Problem._solve
+    limit = {"alpha": np.inf}
+
+    def failing(self, phys):
+        dense, ok = real(self, phys)
+        return dense, ok & (np.abs(phys[:, 0] - 0.6) < limit["alpha"])
+
+    monkeypatch.setattr(problem_module.Problem, "_solve", failing)
+    width = 0.95  # alpha's box, 0.05 to 1
+    limit["alpha"] = 0.5 * 1e-2 * width  # the full step fails, a quarter step solves
+    _, jac = problem.jacobian(theta)
+    assert np.all(np.isfinite(jac))
+    np.testing.assert_allclose(
+        jac[:, 0], reference[:, 0], rtol=0.05, atol=1e-3 * np.abs(reference[:, 0]).max()
+    )
+    limit["alpha"] = 1e-9  # every step of alpha fails
+    with caplog.at_level(logging.WARNING):
+        _, jac = problem.jacobian(theta)
+    assert np.all(np.isnan(jac[:, 0])) and np.all(np.isfinite(jac[:, 1]))
+    assert "derivative of alpha" in caplog.text
+    np.testing.assert_array_equal(problem.jacobian(theta)[0], res0)
 
 
 def test_start_points_are_seeded_and_inside_the_box(default_vt):
@@ -225,9 +315,10 @@ def test_phase_and_offset_nuisance_are_recovered(default_vt):
     for name, value in truth.items():
         assert abs(result.values[name] - value) < 3 * result.stderr[name], name
         assert result.verdicts[name] == "identifiable", name
-    assert result.noise_sigma["valve_lift_mm"] == 0.002  # given: kept
-    assert result.noise_sigma["tappet_disp_mm"] == pytest.approx(0.0005, rel=0.15)
-    assert result.problem_definition["noise"]["given"] == ["valve_lift_mm"]
+    rows = {r["channel"]: r for r in result.noise["groups"]}
+    assert rows["valve_lift_mm"]["sigma"] == 0.002 and rows["valve_lift_mm"]["given"]
+    assert rows["tappet_disp_mm"]["sigma"] == pytest.approx(0.0005, rel=0.15)
+    assert result.problem_definition["noise"]["given"] == {"valve_lift_mm": 0.002}
 
 
 def test_interrupted_multistart_continues_from_its_journal(default_vt, tmp_path, monkeypatch):
@@ -280,3 +371,33 @@ def test_python_api_mirrors_the_cli(default_vt, tmp_path):
     posterior = valveid.Posterior.load(sampled.path)
     assert isinstance(posterior, valveid.Posterior)
     assert list(posterior.names) == ["alpha", "beta"] and posterior.steps == 40
+
+
+def test_student_t_noise_shrugs_off_outliers(default_vt):
+    """5 % of the samples spiked by 25 sigma (probe glitches): white noise inflates its sigma
+    several times; Student-t noise (reweighted least squares) keeps it and the truth."""
+    rng = np.random.default_rng(12)
+    angles = np.arange(-180.0, 180.0, 2.0)
+    frame = default_vt.simulate(1500.0, params=TRUTH, angles_deg=angles).frame
+    lift = frame["valve_lift_mm"].to_numpy() + rng.normal(0.0, 0.002, angles.size)
+    spikes = rng.random(angles.size) < 0.05
+    lift[spikes] += rng.choice([-0.05, 0.05], spikes.sum())
+    record = make_record(angles, 1500.0, {"valve_lift_mm": lift})
+    fixed = {k: v for k, v in TRUTH.items() if k not in ("alpha", "beta")}
+    fits = {
+        kind: minimize(
+            Problem(
+                [record], default_vt, free=["alpha", "beta"], fixed=fixed, noise={"kind": kind}
+            ),
+            starts=1,
+            rng=0,
+        )
+        for kind in ("white", "student_t")
+    }
+    white, robust = fits["white"].noise["groups"][0], fits["student_t"].noise["groups"][0]
+    assert white["sigma"] > 3 * 0.002
+    assert robust["sigma"] == pytest.approx(0.002, rel=0.3)
+    for name in ("alpha", "beta"):
+        t = fits["student_t"]
+        assert abs(t.values[name] - TRUTH[name]) < 3 * t.stderr[name], name
+        assert t.stderr[name] < 0.5 * fits["white"].stderr[name], name
