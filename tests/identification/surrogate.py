@@ -12,9 +12,10 @@ alpha, beta and c_cam instead of the integrated dynamics:
     tappet (mm) = 0.05 alpha sin(phi) + 0.03 beta cos(2 phi) + 2e-4 log(c / 100) sin(5 phi)
 
 with ``B(x) = exp(-x^2)`` and the lift's width ``w = 0.8 (1 + 0.5 (beta - 0.4))`` rad. The
-state's velocities are the derivatives in time, so the Hermite interpolation of Problem is exact to O(h^4) as on the real train. c_cam (log scale,
-log-uniform prior on 10..1000 N s/m) is weakly identified at micrometre noise, alpha and beta
-well: the two regimes of the real problem.
+state's velocities are the derivatives in time, so the Hermite interpolation of Problem is
+exact to O(h^4) as on the real train. c_cam (log scale, log-uniform prior on 10..1000 N s/m)
+is weakly identified at micrometre noise, alpha and beta well: the two regimes of the real
+problem.
 """
 
 from __future__ import annotations
