@@ -2,18 +2,21 @@
 
 Run from the repository root::
 
-    python benchmarks/identify.py [--quick] [--out benchmarks/results/identify.json]
+    python benchmarks/identify.py [--quick] [--dataset model_synthetic_B] [--nuisance]
+                                  [--out benchmarks/results/identify.json]
 
-On the bundled ``datasets/model_synthetic_B`` records at 1600, 2400 and 3000 camshaft rpm with
-5 free parameters (alpha, beta, c_cam, c_tappet, c_valve), in one run:
+On the bundled records at 1600, 2400 and 3000 camshaft rpm (``datasets/model_synthetic_B`` by
+default; ``--dataset rig_synthetic_A --nuisance`` is the demo's problem, with a shared phase
+and offsets) with 5 free parameters (alpha, beta, c_cam, c_tappet, c_valve), in one run:
 
 1. forward solves per second inside the likelihood (batches of 32 parameter sets, as emcee's
    walkers are evaluated): for least squares (static-equilibrium starts, the fit tolerances)
    and for MCMC (``Problem.for_sampling``: warm starts at the estimate, the simulator's
    tolerances);
 2. wall time of the multistart least-squares fit (``valveid fit``'s path);
-3. wall time of MCMC to convergence (``valveid sample``'s path; > 50 autocorrelation times and
-   tau settled, or the step limit);
+3. wall time of MCMC to convergence (``valveid sample``'s path: 4 independent ensembles of
+   ``2k + 2`` walkers, the stopping rule of :mod:`valveid.identification.diagnostics`, or the
+   step limit);
 4. the same likelihood through scipy's LSODA on the pure-Python right-hand side (the plain
    lmfit + emcee + scipy path a user would write) and through the Radau reference, per
    parameter set, and the time-to-posterior those paths would need for the same number of
@@ -41,16 +44,21 @@ SPEEDS = ("1600", "2400", "3000")
 FREE = ["alpha", "beta", "c_cam", "c_tappet", "c_valve"]
 
 
-def _problem() -> Problem:
-    folder = ROOT / "datasets" / "model_synthetic_B"
+NUISANCE = {"phase": True, "offset": True, "shared": True}
+
+
+def _problem(dataset: str, nuisance: bool) -> Problem:
+    folder = ROOT / "datasets" / dataset
     records = [valveid.read_record(folder / f"rec_{s}.csv") for s in SPEEDS]
-    return Problem(records, valveid.Valvetrain.default(), free=FREE)
+    return Problem(
+        records, valveid.Valvetrain.default(), free=FREE, nuisance=NUISANCE if nuisance else False
+    )
 
 
 def _plain_likelihood_s(problem: Problem, theta: np.ndarray, solver: str) -> float:
     """Wall time of one likelihood evaluation by per-record simulate calls."""
     vt = problem.valvetrain
-    values = dict(zip(problem.names, theta, strict=True))
+    values = dict(zip(FREE, theta, strict=True))
     start = time.perf_counter()
     for rec in problem.records:
         vt.simulate(rec.cam_rpm, params=values, solver=solver, angles_deg=rec.cam_angle_deg)
@@ -81,12 +89,17 @@ def main() -> None:
     parser.add_argument(
         "--walkers",
         type=int,
-        default=12,
-        help="MCMC walkers (default 12, a little above 2 x 5 free parameters)",
+        default=None,
+        help="MCMC walkers of each ensemble (default 2k + 2)",
+    )
+    parser.add_argument("--ensembles", type=int, default=4, help="MCMC ensembles (default 4)")
+    parser.add_argument("--dataset", default="model_synthetic_B", help="bundled dataset")
+    parser.add_argument(
+        "--nuisance", action="store_true", help="a shared phase and offsets (the demo's problem)"
     )
     parser.add_argument("--moves", default="de", help="MCMC moves: de (default) or stretch")
     args = parser.parse_args()
-    problem = _problem()
+    problem = _problem(args.dataset, args.nuisance)
     rng = np.random.default_rng(0)
     lo, hi = problem.bounds[:, 0], problem.bounds[:, 1]
     batch = problem.default_theta() + 0.05 * (hi - lo) * rng.uniform(-1, 1, (32, problem.k))
@@ -107,16 +120,17 @@ def main() -> None:
         work / "fit.json",
         work / "post.h5",
         walkers=args.walkers,
+        ensembles=args.ensembles,
         max_steps=200 if args.quick else args.max_steps,
-        check_every=100 if args.quick else 200,
+        check_every=100 if args.quick else None,
         moves=args.moves,
         rng=1,
     )
     sample_s = time.perf_counter() - start
     n_eval = sampled.n_evaluations
 
-    python_s = _plain_likelihood_s(problem, theta, "python")
-    reference_s = _plain_likelihood_s(problem, theta, "reference")
+    python_s = _plain_likelihood_s(problem, theta[: len(FREE)], "python")
+    reference_s = _plain_likelihood_s(problem, theta[: len(FREE)], "reference")
     compiled_per_set = like_s / 32
     rows = {
         "likelihood_batch32_s": like_s,
@@ -131,11 +145,14 @@ def main() -> None:
         "sample_message": sampled.message,
         "sample_evaluations": n_eval,
         "sample_walkers": sampled.walkers,
+        "sample_ensembles": sampled.ensembles,
         "sample_moves": sampled.moves,
         "acceptance_fraction": sampled.acceptance_fraction,
         "tau": [float(t) for t in sampled.tau],
-        "ess": [float(v) for v in sampled.ess],
+        "ess_bulk": [float(v) for v in sampled.ess_bulk],
+        "ess_tail": [float(v) for v in sampled.ess_tail],
         "rhat": [float(v) for v in sampled.rhat],
+        "sample_evaluations_per_s": n_eval / sample_s,
         "likelihood_per_set_compiled_s": compiled_per_set,
         "likelihood_per_set_python_lsoda_s": python_s,
         "likelihood_per_set_reference_s": reference_s,
@@ -149,7 +166,7 @@ def main() -> None:
     rows["ratio_reference_vs_compiled"] = (
         rows["time_to_posterior_reference_est_s"] / rows["time_to_posterior_compiled_s"]
     )
-    targets = {"fit_wall_s": 60.0, "sample_wall_s": 600.0}  # sample: to convergence
+    targets = {"fit_wall_s": 60.0, "sample_wall_s": 180.0}  # sample: to convergence
     for key, value in rows.items():
         mark = ""
         if key in targets:
@@ -167,8 +184,8 @@ def main() -> None:
             "results": rows,
             "targets_s": targets,
             "quick": args.quick,
-            "records": [f"datasets/model_synthetic_B/rec_{s}.csv" for s in SPEEDS],
-            "free": FREE,
+            "records": [f"datasets/{args.dataset}/rec_{s}.csv" for s in SPEEDS],
+            "free": list(problem.names),
         },
     )
 

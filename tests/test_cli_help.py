@@ -62,6 +62,7 @@ def test_shown_defaults_are_the_library_defaults():
         ("fit", "starts"): defaults.STARTS,
         ("fit", "seed"): defaults.SEED,
         ("sample", "walkers"): defaults.WALKERS,
+        ("sample", "ensembles"): defaults.ENSEMBLES,
         ("sample", "max_steps"): defaults.MAX_STEPS,
         ("sample", "check_every"): defaults.CHECK_EVERY,
         ("sample", "moves"): defaults.MOVES,

@@ -14,6 +14,15 @@ def test_api_reference_builds_without_warnings(tmp_path):
     argv = ["-W", "--keep-going", "-q", "-E", "-b", "html", str(ROOT / "docs" / "api"), str(out)]
     assert build.build_main([*argv, "-d", str(tmp_path / "doctrees")]) == 0
     page = (out / "identification.html").read_text(encoding="utf-8")
-    for name in ("run_until_converged", "replicate_records", "Posterior.summary", "Scales"):
+    for name in (
+        "run_until_converged",
+        "replicate_records",
+        "Posterior.summary",
+        "Scales",
+        "NoiseModel.log_likelihood",
+        "WithinEnsembles",
+        "NoFollow",
+    ):
         assert name in page, name
+    assert "coverage_band" in (out / "pipeline.html").read_text(encoding="utf-8")
     assert "valveid.fit" in (out / "index.html").read_text(encoding="utf-8")

@@ -26,7 +26,7 @@ ENSEMBLES = 4
 #: MCMC step limit of a chain (all sessions together); the chain stops earlier once converged.
 MAX_STEPS = 20_000
 #: Steps between two convergence checks (and snapshots of the checkpoint).
-CHECK_EVERY = 200
+CHECK_EVERY = 50
 #: Names of the MCMC proposal moves (:data:`valveid.identification.moves.MOVES`).
 MOVE_NAMES = ("de", "stretch")
 #: Proposal moves of a new chain.

@@ -101,9 +101,10 @@ def test_summary_and_fit_outputs(demo):
 def test_cli_summary_and_predict(demo, tmp_path, capsys):
     assert main(["summary", str(demo["posterior"]), "--json"]) == 0
     parsed = json.loads(capsys.readouterr().out)
-    assert {"median", "q025", "q05", "q95", "q975", "ess", "rhat"} <= set(
+    assert {"median", "q025", "q05", "q95", "q975", "ess_bulk", "ess_tail", "rhat"} <= set(
         parsed["parameters"]["alpha"]
     )
+    assert {"profile_q05", "profile_q95", "bound", "mcse_q05"} <= set(parsed["parameters"]["alpha"])
     bands = tmp_path / "bands.csv"
     assert (
         main(
@@ -132,7 +133,9 @@ def test_cli_summary_and_predict(demo, tmp_path, capsys):
         assert (frame[f"{q}_median"] <= frame[f"{q}_q95"] + 1e-12).all()
     noisy = (frame["valve_lift_mm_noisy_q95"] - frame["valve_lift_mm_noisy_q05"]).mean()
     clean = (frame["valve_lift_mm_q95"] - frame["valve_lift_mm_q05"]).mean()
+    record = (frame["valve_lift_mm_record_q95"] - frame["valve_lift_mm_record_q05"]).mean()
     assert noisy > clean, "measurement noise must widen the predictive band"
+    assert record > noisy, "a new mounting's offset and phase widen it further"
 
 
 def test_cli_export_arviz_with_posterior_predictive(demo, tmp_path):
@@ -167,22 +170,29 @@ def test_cli_export_arviz_with_posterior_predictive(demo, tmp_path):
 def test_replicated_records_are_the_per_draw_solves_batched(demo):
     """The ArviZ export's posterior predictive (one batched solve per speed for all draws) is,
     value for value, what one solve per record and draw gives with the noise drawn in the same
-    order (record, step, walker, channel)."""
+    order (the sigmas given each draw's residuals, then record, step, walker, channel)."""
     from valveid.identification.posterior import Posterior
     from valveid.identification.predict import replicate_walkers
 
     post = Posterior.load(demo["posterior"])
-    problem, sigma = post.problem(), post.fit_result().noise_sigma
+    problem = post.problem()
     predictive, observed = replicate_walkers(post, 2 * post.chains, rng=5)
     chain = post.samples.reshape(-1, post.chains, len(post.names))[-2:]
+    rows = chain.reshape(-1, len(post.names))
     rng = np.random.default_rng(5)
+    raw = np.vstack([problem.raw_residuals_batch(theta[None, :]) for theta in rows])
+    ss = np.add.reduceat(raw * raw, [g.start for g in problem.noise_groups], axis=1)
+    n = np.array([g.n for g in problem.noise_groups])
+    sigma = np.sqrt(ss / rng.chisquare(n, size=ss.shape))  # sigma^2 | theta ~ SS / chi2_n
+    group = {(g.record, g.channel): j for j, g in enumerate(problem.noise_groups)}
     for i, rec in enumerate(problem.records):
         expected = {c: np.empty((2, post.chains, v.size)) for c, v in rec.channels.items()}
         for s in range(2):
             for w in range(post.chains):
                 model = problem.predict(chain[s, w], i)
                 for c in rec.channels:
-                    expected[c][s, w] = model[c] + rng.normal(0.0, sigma[c], model[c].size)
+                    scale = sigma[s * post.chains + w, group[(i, c)]]
+                    expected[c][s, w] = model[c] + scale * rng.standard_normal(model[c].size)
         for c, values in expected.items():
             assert np.array_equal(predictive[f"{c}_r{i}"], values), (i, c)
             assert np.array_equal(observed[f"{c}_r{i}"], rec.channels[c])

@@ -13,7 +13,7 @@ Two kinds of noise (``kind``):
     Independent Student-t errors with scale ``sigma_g`` and ``nu`` degrees of freedom
     (:data:`DEFAULT_NU` unless set; ``nu`` is fixed, not estimated), for rig records with
     outliers (a probe spike, an encoder glitch): a sample ten sigma away costs
-    ``(nu + 1) log(10)`` instead of 50 in the log-likelihood.
+    ``(nu + 1) / 2 log(1 + 100 / nu)`` (8 for ``nu = 4``) instead of 50 in the log-likelihood.
 
 Each sigma is either *given* (fixed by the user, per channel) or *estimated*. What the two
 estimators do with an estimated sigma (docs/statistics.md derives every formula):

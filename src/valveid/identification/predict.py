@@ -566,7 +566,7 @@ def replicate_records(
     problem: Problem,
     theta: np.ndarray,
     *,
-    noise: Mapping[str, float] | None = None,
+    sigma: np.ndarray | None = None,
     rng: int | np.random.Generator | None = None,
 ) -> list[dict[str, np.ndarray]]:
     """Replicated records: the model at every record's angles plus measurement noise.
@@ -574,15 +574,19 @@ def replicate_records(
     Parameters
     ----------
     problem : Problem
-        The fitted problem (its records give the angles and nuisance terms).
+        The fitted problem (its records give the angles and nuisance terms, its noise model
+        the kind of errors).
     theta : numpy.ndarray
         ``(n, k)`` parameter vectors in ``problem.names`` order (nuisance terms included).
-    noise : mapping, optional
-        Noise standard deviation per channel (the fit's ``noise_sigma``); channels left out
-        get none.
+    sigma : numpy.ndarray, optional
+        ``(n, n_groups)`` noise scale of each row and record's channel
+        (``problem.noise_groups``). Default: drawn from its posterior given each row
+        (:meth:`NoiseModel.sample_sigma
+        <valveid.identification.likelihood.NoiseModel.sample_sigma>`), so the replicated
+        records carry the sigmas' uncertainty.
     rng : int, numpy.random.Generator or None
-        Seed of the noise. It is drawn record by record, then row by row, then channel by
-        channel, ``m`` values at a time.
+        Seed of the sigmas (drawn first) and the errors, drawn record by record, then row by
+        row, then channel by channel, ``m`` values at a time.
 
     Returns
     -------
@@ -595,14 +599,27 @@ def replicate_records(
         If the solve of any row fails.
     """
     rng, _ = seeding.generator(rng)
-    sigma = dict(noise or {})
     models = problem.predict_batch(theta)
+    groups = problem.noise_groups
+    if sigma is None:
+        raw = np.concatenate(
+            [
+                models[g.record][g.channel] - problem.records[g.record].channels[g.channel]
+                for g in groups
+            ],
+            axis=1,
+        )
+        sigma = problem.noise.sample_sigma(raw, rng)
+    index = {(g.record, g.channel): j for j, g in enumerate(groups)}
     out = []
-    for model in models:
+    for i, model in enumerate(models):
         replicated = {c: v.copy() for c, v in model.items()}
         for row in range(np.shape(theta)[0]):
             for c, values in replicated.items():
-                values[row] += rng.normal(0.0, sigma.get(c, 0.0), values.shape[1])
+                scale = sigma[row, index[(i, c)]]
+                values[row] += problem.noise.sample_errors(np.array([scale]), values.shape[1], rng)[
+                    0
+                ]
         out.append(replicated)
     return out
 
@@ -613,8 +630,8 @@ def replicate_walkers(
     """Replicated records for the last steps of every walker, in ArviZ's layout.
 
     The last ``max(1, draws // walkers)`` kept steps of every walker are re-simulated at the
-    records' angles with the fit's nuisance terms, and the fit's noise is added
-    (:func:`replicate_records`).
+    records' angles with the fit's nuisance terms, and noise of sigmas drawn from their
+    posterior is added (:func:`replicate_records`).
 
     Parameters
     ----------
@@ -643,13 +660,12 @@ def replicate_walkers(
         raise ConfigError(f"draws must be >= 0, got {draws}")
     if draws == 0:
         return None, None
-    fit = posterior.fit_result()
     problem = posterior.problem()
     walkers, k = posterior.chains, len(posterior.names)
     chain = posterior.samples.reshape(-1, walkers, k)
     steps = max(1, min(chain.shape[0], draws // walkers))
     theta = chain[-steps:].reshape(-1, k)  # step-major: row s * walkers + w
-    replicated = replicate_records(problem, theta, noise=fit.noise_sigma, rng=rng)
+    replicated = replicate_records(problem, theta, rng=rng)
     predictive, observed = {}, {}
     for i, (rec, channels) in enumerate(zip(problem.records, replicated, strict=True)):
         for c, values in rec.channels.items():

@@ -97,9 +97,9 @@ def run_demo(
     res = sample(
         fit_path,
         post_path,
-        walkers=2 * problem.k + 2,
+        walkers=None,  # 2k + 2 in each of the default ensembles
         max_steps=120 if quick else DEMO_MAX_STEPS,
-        check_every=40 if quick else 100,
+        check_every=40 if quick else None,
         rng=1,
         overwrite=True,
         progress=progress,
