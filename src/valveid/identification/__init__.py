@@ -4,7 +4,8 @@
 :mod:`.least_squares`) and MCMC (:func:`run_mcmc`, :mod:`.mcmc`, storing its chain through
 :mod:`.checkpoint`); :class:`FitResult` (:mod:`.results`) is the typed, JSON-serialisable
 outcome of a fit and :class:`Posterior` (:mod:`.posterior`) the chain read back;
-:mod:`.predict` re-simulates posterior draws. Names are imported on first use so that
+:mod:`.predict` re-simulates posterior draws; :class:`NoiseModel` (:mod:`.likelihood`) is the
+noise of every record and channel. Names are imported on first use so that
 ``import valveid.identification`` stays cheap. The workflow from record files to a report is
 :mod:`valveid.pipeline`.
 """
@@ -17,7 +18,7 @@ from typing import Any
 _LAZY = {
     "Problem": "valveid.identification.problem",
     "minimize": "valveid.identification.least_squares",
-    "estimate_noise": "valveid.identification.least_squares",
+    "NoiseModel": "valveid.identification.likelihood",
     "FitResult": "valveid.identification.results",
     "run_mcmc": "valveid.identification.mcmc",
     "Posterior": "valveid.identification.posterior",

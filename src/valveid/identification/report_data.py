@@ -23,6 +23,7 @@ import pandas as pd
 import valveid
 from valveid import defaults, seeding
 from valveid.identification import checkpoint
+from valveid.identification import diagnostics as diag
 from valveid.identification.posterior import Posterior
 from valveid.identification.predict import (
     NoFollow,
@@ -84,6 +85,10 @@ def _prior_text(prior: dict | None, bounds) -> str:
     return f"{prior['dist']}({args}) in [{bounds[0]:.4g}, {bounds[1]:.4g}]"
 
 
+def _nan(v: float | None) -> float:
+    return np.nan if v is None else float(v)
+
+
 def _parameter_table(fit: dict, summary: dict, problem_dict: dict) -> pd.DataFrame:
     rows = []
     verdicts = fit.get("identifiability", {})
@@ -101,12 +106,15 @@ def _parameter_table(fit: dict, summary: dict, problem_dict: dict) -> pd.DataFra
                 "posterior_median": post["median"],
                 "q05": post["q05"],
                 "q95": post["q95"],
+                "profile_q05": _nan(post.get("profile_q05")),
+                "profile_q95": _nan(post.get("profile_q95")),
+                "box_limits": post.get("bound") or "",
                 "prior": _prior_text(
                     problem_dict.get("priors", {}).get(name), problem_dict["bounds"][name]
                 ),
                 "identifiability": verdict or "n/a",
-                "ess": post.get("ess", np.nan),
-                "rhat": post.get("rhat", np.nan),
+                "ess_bulk": _nan(post.get("ess_bulk")),
+                "rhat": _nan(post.get("rhat")),
             }
         )
     return pd.DataFrame(rows)
@@ -187,12 +195,15 @@ def build_report_data(
     if progress:
         progress("speed sweep")
     summary = post.to_dict()
+    d = post.diagnostics
     diagnostics = pd.DataFrame(
         {
             "parameter": names,
-            "tau": post.tau,
-            "ess": post.ess,
-            "rhat": post.rhat,
+            "rhat": d.rhat,
+            "ess_bulk": d.ess_bulk,
+            "ess_tail": d.ess_tail,
+            "mcse_q05": d.mcse["q05"],
+            "tau": d.tau,
         }
     )
     here = path.resolve().parent
@@ -222,6 +233,12 @@ def build_report_data(
             "thin": post.thin,
             "converged": post.converged,
             "message": post.message,
+            "stopping_rule": {
+                "rhat_max": diag.RHAT_MAX,
+                "ess_bulk_and_tail_min": diag.ESS_MIN,
+                "quantile_mcse_max_sd": diag.MCSE_SD,
+                "burn_in_fraction": diag.BURN_FRACTION,
+            },
         },
         "draws": {"bands": int(len(draws)), "sweep": int(min(sweep_draws, len(draws)))},
     }

@@ -142,11 +142,22 @@ def render_document(data: ReportData) -> Document:
             "convergence",
             "Convergence diagnostics",
             [
-                f"Chain: {data.provenance['mcmc']['walkers']} walkers, "
-                f"{data.provenance['mcmc']['steps']}"
-                f" steps, burn-in {data.burn_in}, thinning {data.provenance['mcmc']['thin']}."
+                f"Chain: {data.provenance['mcmc']['ensembles']} independent ensembles of "
+                f"{data.provenance['mcmc']['walkers']} walkers, "
+                f"{data.provenance['mcmc']['steps']} steps, burn-in {data.burn_in} (the first "
+                "half). Stopping rule: rank-normalised split R-hat across the ensembles "
+                f"< {data.summary['criteria']['rhat_max']:g}, bulk and tail effective sample "
+                f"sizes >= {data.summary['criteria']['ess_min']:g}, Monte Carlo standard error "
+                f"of every reported quantile <= {data.summary['criteria']['mcse_sd_max']:g} "
+                "posterior sd (docs/statistics.md)."
             ],
-            tables=[("autocorrelation time, effective sample size, R-hat", data.diagnostics_table)],
+            tables=[
+                (
+                    "R-hat, bulk and tail effective sample size, Monte Carlo standard error of "
+                    "the 5 % quantile, emcee's autocorrelation time",
+                    data.diagnostics_table,
+                )
+            ],
             figures=[
                 (
                     "fig-traces",
@@ -210,12 +221,13 @@ def render_document(data: ReportData) -> Document:
             ],
         )
     )
-    prov = pd.DataFrame(
-        [
-            {"item": k, "value": json.dumps(v) if isinstance(v, (dict, list)) else str(v)}
-            for k, v in data.provenance.items()
-        ]
-    )
+    rows = []  # one row per entry of a nested table, so that no line is a page wide
+    for k, v in data.provenance.items():
+        items = v.items() if isinstance(v, dict) and k != "inputs_sha256" else [(None, v)]
+        for sub, value in items:
+            text = json.dumps(value) if isinstance(value, (dict, list)) else str(value)
+            rows.append({"item": k if sub is None else f"{k}.{sub}", "value": text})
+    prov = pd.DataFrame(rows)
     sections.append(Section("provenance", "Provenance", tables=[("provenance", prov)]))
     subtitle = "SYNTHETIC DATA — " if data.synthetic else ""
     return Document(
