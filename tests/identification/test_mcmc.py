@@ -535,3 +535,53 @@ def test_result_exports(tmp_path):
     frame = res.to_pandas()
     assert list(frame.index) == ["a", "b", "c"]
     assert list(frame.columns)[:4] == ["tau", "ess_bulk", "ess_tail", "rhat"]
+
+
+class _HalfNormal:
+    """A standard normal cut at 0 and 3: the posterior piles against the lower bound."""
+
+    names = ["x", "y"]
+    bounds = np.array([[0.0, 3.0], [-6.0, 6.0]])
+
+    def log_posterior(self, theta):
+        inside = np.all((theta >= self.bounds[:, 0]) & (theta <= self.bounds[:, 1]), axis=1)
+        return np.where(inside, -0.5 * np.sum(theta**2, axis=1), -np.inf)
+
+
+@pytest.mark.parametrize("unbounded", [False, True])
+def test_mass_against_a_bound_is_sampled_and_flagged(tmp_path, unbounded):
+    """On the box itself or on the box mapped onto the real line (the logit's Jacobian in the
+    density): the truncated normal either way, and the summary says the box limits x."""
+    path = tmp_path / "h.h5"
+    run_mcmc(
+        _HalfNormal(),
+        np.array([0.5, 0.0]),
+        np.array([1.0, 1.0]),
+        path=path,
+        walkers=6,
+        ensembles=4,
+        max_steps=6000,
+        check_every=6000,
+        unbounded=unbounded,
+        rng=4,
+    )
+    assert checkpoint.read_header(path).unbounded is unbounded
+    post = Posterior.load(path)
+    x = post.samples.reshape(-1, 24, 2)[:: 2 * int(np.ceil(post.tau.max()))].reshape(-1, 2)
+    truth = stats.truncnorm(0.0, 3.0)
+    assert stats.kstest(x[:, 0], truth.cdf).pvalue > 0.001
+    assert stats.kstest(x[:, 0], stats.truncnorm(0.0, 3.0, scale=1.2).cdf).pvalue < 0.001
+    assert post.at_bound() == ["lower", ""]
+    assert post.summary().loc["x", "bound"] == "lower"
+
+
+def test_unbounded_chain_resumes_exactly(tmp_path):
+    options = {"walkers": 6, "ensembles": 2, "check_every": 25, "unbounded": True, "rng": 8}
+    start, scale = np.array([0.5, 0.0]), np.array([1.0, 1.0])
+    run_mcmc(_HalfNormal(), start, scale, path=tmp_path / "w.h5", max_steps=100, **options)
+    run_mcmc(_HalfNormal(), start, scale, path=tmp_path / "p.h5", max_steps=60, **options)
+    run_mcmc(_HalfNormal(), path=tmp_path / "p.h5", max_steps=100, resume=True)
+    for a, b in zip(_chain(tmp_path / "w.h5"), _chain(tmp_path / "p.h5"), strict=True):
+        assert np.array_equal(a, b)
+    values = checkpoint.read(tmp_path / "p.h5").values
+    assert np.all((values[..., 0] > 0.0) & (values[..., 0] < 3.0))

@@ -536,6 +536,7 @@ def run_mcmc(
     max_steps: int = defaults.MAX_STEPS,
     check_every: int = defaults.CHECK_EVERY,
     moves: str | None = None,
+    unbounded: bool = False,
     rng: int | np.random.Generator | None = None,
     resume: bool = False,
     overwrite: bool = False,
@@ -572,6 +573,9 @@ def run_mcmc(
         Proposal moves, a key of :data:`~valveid.identification.moves.MOVES`; default
         :data:`valveid.defaults.MOVES` for a new chain, the stored moves when resuming
         (different moves are an error).
+    unbounded : bool
+        Walkers of a new chain move on the boxes mapped onto the real line
+        (:func:`start_chain`); a resumed chain keeps its stored coordinates.
     rng : int, numpy.random.Generator or None
         Seeds a new chain (:func:`start_chain`). Ignored when resuming: the stored generator
         state continues.
@@ -637,6 +641,7 @@ def run_mcmc(
             ensembles=defaults.ENSEMBLES if ensembles is None else ensembles,
             check_every=check_every,
             moves=defaults.MOVES if moves is None else moves,
+            unbounded=unbounded,
             rng=rng,
             overwrite=overwrite,
             definition=definition,
