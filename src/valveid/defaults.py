@@ -18,24 +18,27 @@ SEED = 0
 #: Whether ``valveid fit`` and :func:`valveid.fit` compute profile likelihoods.
 PROFILE = True
 
-#: MCMC walkers of a new chain.
-WALKERS = 32
+#: MCMC walkers of each ensemble of a new chain; ``None``: ``2 k + 2`` for ``k`` free
+#: parameters (:func:`valveid.identification.mcmc.default_walkers`).
+WALKERS: int | None = None
+#: Independent MCMC ensembles of a new chain (R-hat compares them).
+ENSEMBLES = 4
 #: MCMC step limit of a chain (all sessions together); the chain stops earlier once converged.
 MAX_STEPS = 20_000
 #: Steps between two convergence checks (and snapshots of the checkpoint).
-CHECK_EVERY = 200
-#: Names of the MCMC proposal moves (:data:`valveid.identification.mcmc.MOVES`).
+CHECK_EVERY = 50
+#: Names of the MCMC proposal moves (:data:`valveid.identification.moves.MOVES`).
 MOVE_NAMES = ("de", "stretch")
 #: Proposal moves of a new chain.
 MOVES = "de"
 
-#: Posterior draws re-simulated by ``valveid predict`` and a posterior-predictive sweep.
-PREDICT_DRAWS = 100
+#: Posterior draws re-simulated by ``valveid predict`` and a posterior-predictive sweep (a 90 %
+#: interval from 200 draws covers 0.90 +/- 0.02 of the predictive distribution).
+PREDICT_DRAWS = 200
 #: Folder that ``valveid demo`` writes into, relative to the current directory.
 DEMO_OUTPUT = "valveid-demo"
 
-#: Posterior draws re-simulated for the bands and derived quantities of a report (enough for
-#: the 5 % and 95 % quantiles of their distributions to rest on ten draws each).
+#: Posterior draws re-simulated for the bands and derived quantities of a report.
 REPORT_DRAWS = 200
 #: Of those, the draws whose no-follow speed a report's sweep finds (each needs a bisection).
 REPORT_SWEEP_DRAWS = 200

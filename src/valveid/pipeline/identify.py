@@ -163,7 +163,7 @@ def fit_candidates(
         build = _problem_builder(vt, config, free, nuisance)
         problem = build(records)
         fit = minimize(problem, starts=starts, rng=rng)
-        final = build(records, fit.noise_sigma)
+        final = build(records, fit.channel_sigma())
         theta = [fit.values[n] for n in final.names]
         crit = criteria.criteria(final, theta)
         held = holdout.leave_one_speed_out(build, records, fit, rng=rng) if several_speeds else []
@@ -212,8 +212,10 @@ def held_out_from_posterior(
     """
     sample_theta = posterior.draws(min(draws, len(posterior.samples)), rng=rng)
     idx = [posterior.names.index(n) for n in problem.names]
+    fitted = posterior.fit_result().channel_sigma()  # the noise the fit expects on a new record
+    sigma = np.array([[fitted[g.channel] for g in problem.noise_groups]])
     reps = replicate_records(
-        problem, sample_theta[:, idx], noise=posterior.fit_result().noise_sigma, rng=rng
+        problem, sample_theta[:, idx], sigma=sigma.repeat(len(sample_theta), axis=0), rng=rng
     )
     lo_q, hi_q = 0.5 - 0.5 * level, 0.5 + 0.5 * level
     out: dict[str, Any] = {"level": level, "draws": int(sample_theta.shape[0]), "records": []}
@@ -324,9 +326,11 @@ def identify(
     result = sample(
         fit_path,
         post_path,
-        walkers=resolve(None, settings.walkers, 2 * len(fit.names) + 2),
+        walkers=settings.walkers,
+        ensembles=settings.ensembles,
         max_steps=resolve(None, settings.max_steps, 200 if quick else defaults.MAX_STEPS),
-        check_every=resolve(None, settings.check_every, 50 if quick else 100),
+        check_every=settings.check_every,
+        moves=settings.moves,
         rng=resolve(None, settings.seed, rng),
         overwrite=True,
         progress=progress,
@@ -335,7 +339,7 @@ def identify(
     posterior = Posterior.load(post_path)
     if held:
         build = _problem_builder(base.variant(chosen.changes), config, free, nuisance)
-        held_problem = build(held, fit.noise_sigma)
+        held_problem = build(held, fit.channel_sigma())
         coverage = held_out_from_posterior(posterior, held_problem, rng=rng)
         say(
             f"held-out {', '.join(f'{s:g}' for s in held_speeds)} camshaft rpm: "

@@ -137,26 +137,25 @@ def adequacy(data: ReportData) -> Section:
 def parameters(data: ReportData) -> Section:
     fit = data.fit
     frame = parameter_frame(data.parameter_table, full=True)
-    noise = pd.DataFrame(
-        {
-            "channel": list(fit.get("noise_sigma", {})),
-            "sigma [µm]": [1e3 * v for v in fit.get("noise_sigma", {}).values()],
-        }
-    )
+    noise_model = fit.get("noise", {})
+    noise = pd.DataFrame(noise_model.get("groups", []))
     eig = fit.get("fisher_eigenvalues", [])
     sec = Section(
         "parameters",
         "Parameters",
         [
             "Least-squares value and standard error, posterior median and 90 % credible "
-            "interval, prior, and the identifiability verdict (Fisher information and "
-            "profile likelihood).",
+            "interval beside the 90 % profile-likelihood interval, where the box limits the "
+            "posterior, prior, and the identifiability verdict (Fisher information and "
+            "profile likelihood). Noise: one sigma per record and channel "
+            f"({noise_model.get('kind', 'white')} noise; least-squares estimates; MCMC "
+            "integrates each estimated sigma out).",
             f"Fisher information eigenvalues: {', '.join(f'{e:.3g}' for e in eig)};"
             f" condition number {fit.get('condition_number', float('nan')):.3g}.",
         ],
         tables=[
             Table("table-parameters", "parameter table", frame),
-            Table("table-noise", "noise sigma per channel (least squares)", noise),
+            Table("table-noise", "noise sigma per record and channel (least squares)", noise),
         ],
     )
     if data.model_selection is not None:
@@ -220,16 +219,34 @@ def correlation(data: ReportData) -> Section:
 def convergence(data: ReportData) -> Section:
     mcmc = data.provenance["mcmc"]
     table = data.diagnostics_table.rename(
-        columns={"tau": "autocorrelation time τ", "ess": "ESS", "rhat": "R-hat"}
+        columns={
+            "rhat": "R-hat",
+            "ess_bulk": "bulk ESS",
+            "ess_tail": "tail ESS",
+            "mcse_q05": "MCSE of the 5 % quantile",
+            "tau": "autocorrelation time τ",
+        }
     )
+    rule = data.summary["criteria"]
     return Section(
         "convergence",
         "Convergence diagnostics",
         [
-            f"Chain: {mcmc['walkers']} walkers, {mcmc['steps']} steps, burn-in {data.burn_in}, "
-            f"thinning {mcmc['thin']}."
+            f"Chain: {mcmc['ensembles']} independent ensembles of {mcmc['walkers']} walkers, "
+            f"{mcmc['steps']} steps, burn-in {data.burn_in} (the first half), thinning "
+            f"{mcmc['thin']}. Stopping rule: rank-normalised split R-hat across the ensembles "
+            f"< {rule['rhat_max']:g}, bulk and tail effective sample sizes >= "
+            f"{rule['ess_min']:g}, Monte Carlo standard error of every reported quantile <= "
+            f"{rule['mcse_sd_max']:g} posterior sd (docs/statistics.md)."
         ],
-        tables=[Table("table-diagnostics", "autocorrelation time, ESS and R-hat", table)],
+        tables=[
+            Table(
+                "table-diagnostics",
+                "R-hat, bulk and tail effective sample size, Monte Carlo standard error of the "
+                "5 % quantile, emcee's autocorrelation time",
+                table,
+            )
+        ],
         figures=[
             Figure(
                 "fig-traces",
