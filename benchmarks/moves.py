@@ -26,7 +26,8 @@ import numpy as np
 
 import valveid
 from valveid.identification.least_squares import minimize
-from valveid.identification.mcmc import MOVES, run_mcmc
+from valveid.identification.mcmc import run_mcmc
+from valveid.identification.moves import MOVES
 from valveid.identification.problem import Problem
 from valveid.io.atomic import atomic_write_text
 
@@ -60,7 +61,11 @@ def _stand_in() -> tuple[TruncatedGaussian, np.ndarray]:
     result = minimize(problem, starts=8, rng=1, profile=False)
     mean = np.array([result.values[n] for n in FREE])
     se = np.array([result.stderr[n] for n in FREE])
-    cov = np.asarray(result.correlation, dtype=float) * np.outer(se, se)
+    known = np.isfinite(se)  # none at a bound of the box: spread over the box there
+    se = np.where(known, se, problem.width)
+    corr = np.asarray(result.correlation, dtype=float)
+    corr = np.where(np.outer(known, known) & np.isfinite(corr), corr, np.eye(len(FREE)))
+    cov = corr * np.outer(se, se)
     return TruncatedGaussian(FREE, mean, cov, problem.bounds), se
 
 
@@ -70,7 +75,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/moves.json")
     args = parser.parse_args()
     target, se = _stand_in()
-    walker_counts = (12,) if args.quick else (12, 32)
+    walker_counts = (12,) if args.quick else (12, 32)  # of each of 4 ensembles
     seeds = range(1) if args.quick else range(4)
     work = Path(tempfile.mkdtemp(prefix="valveid-moves-"))
     runs = []
@@ -81,11 +86,11 @@ def main() -> None:
                 res = run_mcmc(
                     target,
                     target.mean,
-                    0.1 * se,
+                    3.0 * se,
                     path=work / f"{moves}{seed}.h5",
                     walkers=walkers,
                     max_steps=30000,
-                    check_every=200,
+                    check_every=50,
                     moves=moves,
                     rng=seed,
                     overwrite=True,
@@ -97,7 +102,7 @@ def main() -> None:
                         "seed": seed,
                         "converged": res.converged,
                         "steps": res.steps,
-                        "walker_evaluations": res.steps * walkers,
+                        "walker_evaluations": res.steps * walkers * res.ensembles,
                         "max_tau": float(np.max(res.tau)),
                         "acceptance": res.acceptance_fraction,
                         "wall_s": time.perf_counter() - start,
