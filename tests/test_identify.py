@@ -23,6 +23,7 @@ def identified(tmp_path_factory):
     config = folder / "fit.toml"
     config.write_text(
         '[fit]\nfree = ["alpha", "beta"]\n[models]\nspring_masses = [2, 4]\nselect = "bic"\n'
+        'discrepancy = "gp"\n'
     )
     out = folder / "out"
     rc = main(
@@ -52,6 +53,29 @@ def test_identify_writes_every_file_with_the_comparison(identified):
         entry = summary["parameters"][name]
         assert {"median", "std", "q025", "q05", "q95", "q975"} <= set(entry)
         assert entry["q025"] <= entry["median"] <= entry["q975"] and entry["std"] > 0
+
+
+def test_the_chosen_discrepancy_is_what_the_chain_sampled(identified):
+    """[models] discrepancy = "gp": fit.json's problem carries one discrepancy per record and
+    channel, the posterior's problem samples with it, and every candidate's criteria count its
+    hyperparameters (two per group where lam > 0) beside the free parameters, the nuisance
+    terms and one noise scale per group."""
+    from valveid.identification.discrepancy import DiscrepancyLikelihood
+    from valveid.identification.posterior import Posterior
+
+    fit = json.loads((identified / "fit.json").read_text())
+    rows = fit["problem"]["discrepancy"]["groups"]
+    assert {(r["record"], r["channel"]) for r in rows} == {
+        (i, c) for i in (0, 1) for c in ("valve_lift_mm", "tappet_disp_mm")
+    }
+    problem = Posterior.load(identified / "posterior.h5").problem()
+    assert isinstance(problem.likelihood, DiscrepancyLikelihood)
+    lam = {(r["record"], r["channel"]): r["lam"] for r in rows}
+    assert [d.lam for d in problem.likelihood.discrepancies] == [
+        lam[(g.record, g.channel)] for g in problem.noise_groups
+    ]
+    for cand in fit["assessment"]["model_selection"]["candidates"]:
+        assert cand["k"] == len(problem.names) + 4 + 2 * cand["discrepancy_groups"]
 
 
 def test_a_held_out_speed_is_left_out_and_predicted(tmp_path):

@@ -87,6 +87,6 @@ def surrogate_valvetrain() -> SimpleNamespace:
     return SimpleNamespace(
         forward_model=SurrogateModel(),
         output_angles_rad=output_angles_rad,
-        config=SimpleNamespace(source="surrogate"),
+        config=SimpleNamespace(source="surrogate", changes={}),
         cam_replaced=False,
     )

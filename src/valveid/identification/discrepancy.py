@@ -22,17 +22,28 @@ innovation variances).
 The hyperparameters ``lam`` and ``ell`` of each record and channel are estimated by maximising
 that marginal likelihood (type-II maximum likelihood, :func:`fit_hyperparameters`) at the
 least-squares optimum and then held fixed, as Kennedy and O'Hagan do; docs/statistics.md says
-why this discrepancy and not another.
+why this discrepancy and not another. :class:`DiscrepancyLikelihood` is the MCMC
+log-likelihood of a problem with a discrepancy in every record and channel
+(:meth:`Problem.with_likelihood <valveid.identification.problem.Problem.with_likelihood>`);
+a problem definition carries it (``"discrepancy"``), so a chain sampled from a fit file uses it.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numba import njit
 from scipy.optimize import minimize as scipy_minimize
+
+from valveid.errors import ConfigError
+from valveid.identification.likelihood import NoiseGroup
+
+if TYPE_CHECKING:
+    from valveid.identification.problem import Problem
 
 #: The box of the hyperparameters searched by :func:`fit_hyperparameters`: the discrepancy's
 #: variance relative to the noise, and its correlation length in cam degrees.
@@ -198,3 +209,156 @@ def fit_hyperparameters(residuals: np.ndarray, angle_deg: np.ndarray) -> Hyperpa
         return HyperparameterFit(Discrepancy(), 0.0, math.sqrt(float(r @ r) / n))
     d = Discrepancy(math.exp(best.x[0]), math.exp(best.x[1]))
     return HyperparameterFit(d, gain, d.profile_sigma(r, x))
+
+
+@dataclass(frozen=True, eq=False)
+class DiscrepancyLikelihood:
+    """The MCMC log-likelihood with a discrepancy in every record and channel.
+
+    The :class:`~valveid.identification.likelihood.Likelihood` of
+    :meth:`Problem.with_likelihood <valveid.identification.problem.Problem.with_likelihood>`:
+    each noise group's residuals are ``d + e`` with the group's :class:`Discrepancy`, its
+    hyperparameters held at their type-II maximum-likelihood values. An estimated sigma is
+    integrated out under the Jeffreys prior, exactly as the white noise model does, so that
+    ``lam = 0`` gives the white model's log-likelihood; a given sigma is used as it is.
+
+    Attributes
+    ----------
+    groups : tuple of NoiseGroup
+        The problem's noise groups (index ranges of the residual vector).
+    angles_deg : tuple of numpy.ndarray
+        Each group's cam angles, increasing.
+    discrepancies : tuple of Discrepancy
+        Each group's discrepancy.
+    given_sigma : tuple of float or None
+        Each group's given sigma; None where it is estimated.
+    """
+
+    groups: tuple[NoiseGroup, ...]
+    angles_deg: tuple[np.ndarray, ...]
+    discrepancies: tuple[Discrepancy, ...]
+    given_sigma: tuple[float | None, ...]
+
+    def log_likelihood(self, raw: np.ndarray) -> np.ndarray:
+        """``(n_sets, ndata)`` raw residuals -> ``(n_sets,)``; ``-inf`` where a row failed."""
+        raw = np.atleast_2d(np.asarray(raw, dtype=float))
+        total = np.zeros(raw.shape[0])
+        for g, x, d, s in zip(
+            self.groups, self.angles_deg, self.discrepancies, self.given_sigma, strict=True
+        ):
+            r, n = raw[:, g.start : g.stop], g.n
+            if s is None:
+                jeffreys = math.lgamma(0.5 * n) - math.log(2.0) - 0.5 * n * math.log(math.pi)
+                total += jeffreys + d.log_marginal(r, x)
+            else:
+                _, q, log_s = d.terms(r / s, x)
+                total += -0.5 * q - 0.5 * log_s - n * math.log(s) - 0.5 * n * math.log(2 * math.pi)
+        return np.where(np.isfinite(total), total, -np.inf)
+
+    def by_group(self) -> dict[tuple[int, str], Discrepancy]:
+        """``(record index, channel) -> Discrepancy``."""
+        return {
+            (g.record, g.channel): d for g, d in zip(self.groups, self.discrepancies, strict=True)
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON form, stored in a problem definition (``"discrepancy"``)."""
+        return discrepancy_definition(self.by_group())
+
+    @classmethod
+    def of(
+        cls, problem: Problem, discrepancies: Mapping[tuple[int, str], Discrepancy]
+    ) -> DiscrepancyLikelihood:
+        """The term of ``problem``'s noise groups (a group left out gets none: white noise).
+
+        Raises
+        ------
+        ConfigError
+            If the noise is not white, or a record's angles do not increase.
+        """
+        noise = problem.noise
+        if noise.kind != "white":
+            raise ConfigError(
+                f'a discrepancy needs white noise ([noise] kind = "white"), not {noise.kind}'
+            )
+        angles, groups = [], problem.noise_groups
+        for g in groups:
+            x = np.asarray(problem.records[g.record].cam_angle_deg, dtype=float)
+            if not np.all(np.diff(x) > 0.0):
+                raise ConfigError(f"record {g.record}: a discrepancy needs increasing cam angles")
+            angles.append(x)
+        return cls(
+            tuple(groups),
+            tuple(angles),
+            tuple(
+                discrepancies.get((g.record, g.channel), Discrepancy())
+                for g in problem.noise_groups
+            ),
+            tuple(
+                float(s) if given else None
+                for s, given in zip(noise.sigma, noise.given, strict=True)
+            ),
+        )
+
+    @classmethod
+    def from_dict(cls, problem: Problem, d: Mapping[str, Any]) -> DiscrepancyLikelihood:
+        """Rebuild from :meth:`to_dict` on the problem it was made for.
+
+        Raises
+        ------
+        ConfigError
+            An unknown kind or a malformed row.
+        """
+        return cls.of(problem, discrepancy_table(d))
+
+
+def discrepancy_definition(table: Mapping[tuple[int, str], Discrepancy]) -> dict[str, Any]:
+    """The ``"discrepancy"`` entry of a problem definition:
+    ``(record index, channel) -> Discrepancy`` as JSON (:meth:`DiscrepancyLikelihood.from_dict`
+    reads it)."""
+    rows = [{"record": i, "channel": c, **d.to_dict()} for (i, c), d in table.items()]
+    return {"kind": "gp", "groups": rows}
+
+
+def discrepancy_table(d: Mapping[str, Any]) -> dict[tuple[int, str], Discrepancy]:
+    """``(record index, channel) -> Discrepancy`` from a problem definition's
+    ``"discrepancy"`` entry (:func:`discrepancy_definition`).
+
+    Raises
+    ------
+    ConfigError
+        An unknown kind or a malformed row.
+    """
+    if d.get("kind") != "gp":
+        raise ConfigError(f"problem definition: unknown discrepancy kind {d.get('kind')!r}")
+    try:
+        return {
+            (int(row["record"]), str(row["channel"])): Discrepancy(
+                float(row["lam"]), float(row["ell_deg"])
+            )
+            for row in d["groups"]
+        }
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ConfigError(f"problem definition: malformed discrepancy row ({exc})") from None
+
+
+def variance_by_channel(table: Mapping[tuple[int, str], Discrepancy]) -> dict[str, float]:
+    """Per channel, the discrepancies' mean variance relative to the noise (``lam``)."""
+    lams: dict[str, list[float]] = {}
+    for (_, channel), d in table.items():
+        lams.setdefault(channel, []).append(d.lam)
+    return {c: float(np.mean(v)) for c, v in lams.items()}
+
+
+def fit_discrepancies(
+    problem: Problem, theta: Sequence[float]
+) -> dict[tuple[int, str], HyperparameterFit]:
+    """Type-II maximum likelihood of every record and channel's discrepancy at ``theta`` (the
+    least-squares optimum): ``(record index, channel) -> HyperparameterFit``."""
+    raw = problem.raw_residuals_batch(np.asarray(theta, dtype=float)[None, :])[0]
+    return {
+        (g.record, g.channel): fit_hyperparameters(
+            raw[g.start : g.stop], problem.records[g.record].cam_angle_deg
+        )
+        for g in problem.noise_groups
+    }

@@ -56,6 +56,7 @@ from valveid.dynamics import model as m
 from valveid.dynamics.simulate import SolverSettings
 from valveid.dynamics.solvers.compiled import MAX_STEPS, NOT_SETTLED, OK, STEP_UNDERFLOW
 from valveid.errors import ConfigError, ParameterError, SolverError, ValveidError
+from valveid.identification.discrepancy import DiscrepancyLikelihood
 from valveid.identification.fit_config import BOX_PRIORS, NuisanceSettings, Prior, check_box
 from valveid.identification.likelihood import Likelihood, NoiseGroup, NoiseModel
 from valveid.identification.scales import Scales
@@ -800,6 +801,11 @@ class Problem:
             "scales": self._scale_dict(),
             "fixed": dict(self.fixed),
             "settings": dataclasses.asdict(self.settings),
+            **(
+                {"discrepancy": self.likelihood.to_dict()}
+                if isinstance(self.likelihood, DiscrepancyLikelihood)
+                else {}
+            ),
         }
 
     @classmethod
@@ -848,7 +854,11 @@ class Problem:
                 scales=d.get("scales"),  # definitions before scales: the registry's
                 settings=SolverSettings(**d.get("settings", {})),
             )
-            return problem.with_noise(NoiseModel.from_dict(problem.noise_groups, noise_d))
+            problem = problem.with_noise(NoiseModel.from_dict(problem.noise_groups, noise_d))
+            if "discrepancy" in d:
+                term = DiscrepancyLikelihood.from_dict(problem, d["discrepancy"])
+                problem = problem.with_likelihood(term)
+            return problem
         except KeyError as exc:
             raise ConfigError(f"problem definition: missing key '{exc.args[0]}'") from None
 

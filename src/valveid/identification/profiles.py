@@ -67,7 +67,7 @@ def threshold(level: float, n: int, k: int, sigma_estimated: bool) -> float:
     >>> round(threshold(0.95, 1000, 5, False), 4)
     3.8415
     >>> round(threshold(0.95, 20, 3, True), 3)  # few samples, sigma estimated: wider
-    4.998
+    4.651
     """
     if not sigma_estimated:
         return float(stats.chi2.ppf(level, 1))

@@ -29,6 +29,13 @@ import numpy as np
 from valveid import defaults
 from valveid.errors import ConfigError
 from valveid.identification import adequacy, criteria, holdout
+from valveid.identification.discrepancy import (
+    Discrepancy,
+    discrepancy_definition,
+    discrepancy_table,
+    fit_discrepancies,
+    variance_by_channel,
+)
 from valveid.identification.fit_file import FitConfig, read_fit_config, resolve
 from valveid.identification.least_squares import minimize
 from valveid.identification.posterior import Posterior
@@ -63,6 +70,8 @@ class Candidate:
     criteria : valveid.identification.criteria.Criteria
     held_out : list of valveid.identification.holdout.HeldOut
     adequacy : valveid.identification.adequacy.Adequacy
+    discrepancies : dict
+        ``(record index, channel) -> Discrepancy`` at the fit's optimum; empty without one.
     """
 
     name: str
@@ -71,6 +80,11 @@ class Candidate:
     criteria: criteria.Criteria
     held_out: list[holdout.HeldOut] = field(default_factory=list)
     adequacy: adequacy.Adequacy | None = None
+    discrepancies: dict[tuple[int, str], Discrepancy] = field(default_factory=dict)
+
+    def discrepancy_variance(self) -> dict[str, float]:
+        """Per channel, the discrepancy's mean variance relative to the noise (empty: none)."""
+        return variance_by_channel(self.discrepancies)
 
     @property
     def held_out_score(self) -> float:
@@ -89,6 +103,8 @@ class Candidate:
             "held_out_coverage": [h.coverage for h in self.held_out],
             "adequate": None if self.adequacy is None else self.adequacy.adequate,
             "adequacy": None if self.adequacy is None else self.adequacy.verdict,
+            "discrepancy_variance": self.discrepancy_variance(),
+            "discrepancy_groups": sum(d.lam > 0.0 for d in self.discrepancies.values()),
             "alpha": self.fit.values.get("alpha"),
             "beta": self.fit.values.get("beta"),
         }
@@ -158,6 +174,7 @@ def fit_candidates(
     """Fit and assess every candidate of the config on the records."""
     out = []
     several_speeds = len(holdout.speed_groups(records)) > 1
+    gp = resolve(None, config.models.discrepancy, defaults.IDENTIFY_DISCREPANCY) == "gp"
     for changes in candidate_changes(config, base):
         vt = base.variant(changes)
         build = _problem_builder(vt, config, free, nuisance)
@@ -165,10 +182,14 @@ def fit_candidates(
         fit = minimize(problem, starts=starts, rng=rng)
         final = build(records, fit.channel_sigma())
         theta = [fit.values[n] for n in final.names]
-        crit = criteria.criteria(final, theta)
-        held = holdout.leave_one_speed_out(build, records, fit, rng=rng) if several_speeds else []
+        table = {k: h.discrepancy for k, h in fit_discrepancies(final, theta).items()} if gp else {}
+        crit = criteria.criteria(final, theta, table)
         name = ", ".join(f"{k}={v}" for k, v in changes.items())
-        cand = Candidate(name, changes, fit, crit, held, adequacy.assess(final, theta))
+        cand = Candidate(name, changes, fit, crit, [], adequacy.assess(final, theta), table)
+        if several_speeds:
+            cand.held_out = holdout.leave_one_speed_out(
+                build, records, fit, discrepancy_variance=cand.discrepancy_variance(), rng=rng
+            )
         say(
             f"candidate {name}: log likelihood {crit.log_likelihood:.1f}, BIC {crit.bic:.1f}, "
             f"held-out score {cand.held_out_score:.4f}; {cand.adequacy.verdict}"
@@ -212,8 +233,13 @@ def held_out_from_posterior(
     """
     sample_theta = posterior.draws(min(draws, len(posterior.samples)), rng=rng)
     idx = [posterior.names.index(n) for n in problem.names]
-    fitted = posterior.fit_result().channel_sigma()  # the noise the fit expects on a new record
-    sigma = np.array([[fitted[g.channel] for g in problem.noise_groups]])
+    fit = posterior.fit_result()
+    fitted = fit.channel_sigma()  # the noise the fit expects on a new record, and its
+    definition = fit.problem_definition.get("discrepancy")  # discrepancy's variance
+    lam = variance_by_channel(discrepancy_table(definition)) if definition else {}
+    sigma = np.array(
+        [[fitted[g.channel] * np.sqrt(1.0 + lam.get(g.channel, 0.0)) for g in problem.noise_groups]]
+    )
     reps = replicate_records(
         problem, sample_theta[:, idx], sigma=sigma.repeat(len(sample_theta), axis=0), rng=rng
     )
@@ -319,7 +345,10 @@ def identify(
         "held_out": [h.to_dict() for h in chosen.held_out],
     }
     fit_path = out / "fit.json"
-    fit = replace(chosen.fit, assessment=assessment)
+    definition = chosen.fit.problem_definition
+    if chosen.discrepancies:  # the chain samples the likelihood with the discrepancy
+        definition = {**definition, "discrepancy": discrepancy_definition(chosen.discrepancies)}
+    fit = replace(chosen.fit, assessment=assessment, problem_definition=definition)
     fit.to_json(fit_path)
     post_path = out / "posterior.h5"
     settings = config.sample
