@@ -23,13 +23,15 @@ from valveid.parameters import REGISTRY, check_values, unknown_parameter_message
 
 @dataclass(frozen=True)
 class Key:
-    """One key of the valve-train file."""
+    """One key of the valve-train file; an ``optional`` key (one added after files were
+    written without it) takes its default when a file leaves it out."""
 
     default: float | str
     to_si: float
     rule: str
     comment: str
     choices: tuple[str, ...] = ()
+    optional: bool = False
 
 
 MM, UM = 1e-3, 1e-6
@@ -82,6 +84,15 @@ SCHEMA: dict[str, dict[str, Key]] = {
         ),
     },
     "tappet": {
+        "hla": Key(
+            "paper",
+            1.0,
+            _TEXT,
+            '"paper": the paper\'s blend of its two limits (alpha, beta below); "hydraulic": '
+            "a chamber with a pressure state, leak-down, check valve and aeration ([hydraulic])",
+            choices=("paper", "hydraulic"),
+            optional=True,
+        ),
         "plunger_radius_mm": Key(4.5, MM, _POS, "plunger radius Rp"),
         "chamber_length_mm": Key(5.0, MM, _POS, "length of the compressed oil chamber He"),
         "leak_length_mm": Key(8.0, MM, _POS, "plunger length along the leak gap L"),
@@ -96,6 +107,40 @@ SCHEMA: dict[str, dict[str, Key]] = {
         ),
         "alpha": Key(0.8, 1.0, _FRAC, "blend coefficient on Ke (Eq. 6), to be identified"),
         "beta": Key(0.3, 1.0, _FRAC, "blend coefficient on Ct (Eq. 6), to be identified"),
+    },
+    "hydraulic": {
+        "plunger_stroke_mm": Key(
+            1.0, MM, _POS, "plunger extension beyond its working position to its retaining ring"
+        ),
+        "clearance_um": Key(8.0, UM, _POS, "radial plunger-body clearance h (the real fit)"),
+        "eccentricity": Key(0.5, 1.0, _FRAC, "plunger eccentricity over the clearance, e"),
+        "oil_temperature_C": Key(90.0, 1.0, _ANY, "oil temperature at the lash adjuster"),
+        "oil_viscosity_40C_mm2_per_s": Key(
+            60.0, 1.0, _POS, "kinematic viscosity at 40 C (oil datasheet; default SAE 5W-30)"
+        ),
+        "oil_viscosity_100C_mm2_per_s": Key(
+            10.0, 1.0, _POS, "kinematic viscosity at 100 C (oil datasheet; default SAE 5W-30)"
+        ),
+        "oil_density_kg_per_m3": Key(830.0, 1.0, _POS, "oil density at the oil temperature"),
+        "oil_bulk_modulus_Pa": Key(1.6e9, 1.0, _POS, "bulk modulus of the air-free oil E_l"),
+        "air_fraction": Key(
+            0.01, 1.0, _FRAC, "free-air volume fraction of the oil at atmospheric pressure"
+        ),
+        "polytropic_index": Key(
+            1.0, 1.0, _POS, "free air's polytropic exponent (1 isothermal, 1.4 adiabatic)"
+        ),
+        "check_open_pressure_Pa": Key(
+            1e4, 1.0, _NONNEG, "check valve's opening pressure (supply over chamber)"
+        ),
+        "check_full_open_Pa": Key(
+            5e4, 1.0, _POS, "pressure beyond the opening pressure that lifts the ball fully"
+        ),
+        "check_flow_area_mm2": Key(
+            0.6, MM * MM, _POS, "check valve's discharge coefficient times area, fully lifted"
+        ),
+        "check_delay_ms": Key(
+            0.2, 1e-3, _POS, "check valve's lag (closing delay: 95 % shut after 3 of them)"
+        ),
     },
     "contacts": {
         "values": Key(
@@ -201,14 +246,19 @@ class ValvetrainConfig:
         return self.sections[section][key]
 
 
+#: Sections added after files were written without them: a file may leave one out whole (its
+#: keys take their defaults), but a section that is there must have every key.
+OPTIONAL_SECTIONS = ("hydraulic",)
+
+
+def _si_default(key: Key) -> float | str:
+    return key.default if key.rule == _TEXT else key.default * key.to_si
+
+
 def default_config() -> ValvetrainConfig:
     """The paper's valve train."""
     sections = {
-        sec: {
-            k: (key.default if key.rule == _TEXT else key.default * key.to_si)
-            for k, key in keys.items()
-        }
-        for sec, keys in SCHEMA.items()
+        sec: {k: _si_default(key) for k, key in keys.items()} for sec, keys in SCHEMA.items()
     }
     return ValvetrainConfig(sections, {}, None, "default")
 
@@ -263,7 +313,7 @@ def parse_config(data: dict[str, Any], source: str, base_dir: Path | None) -> Va
             raise _unknown("section", sec, valid_sections, source)
     sections: dict[str, dict[str, Any]] = {}
     for sec, keys in SCHEMA.items():
-        table = data.get(sec)
+        table = data.get(sec, {} if sec in OPTIONAL_SECTIONS else None)
         if not isinstance(table, dict):
             raise ConfigError(f"{source}: missing section [{sec}]")
         for name in table:
@@ -271,6 +321,9 @@ def parse_config(data: dict[str, Any], source: str, base_dir: Path | None) -> Va
                 raise _unknown("key", f"{sec}.{name}", [f"{sec}.{k}" for k in keys], source)
         sections[sec] = {}
         for name, key in keys.items():
+            if name not in table and (key.optional or not table):
+                sections[sec][name] = _si_default(key)
+                continue
             if name not in table:
                 raise ConfigError(f"{source}: missing key '{sec}.{name}' ({key.comment})")
             sections[sec][name] = _check_value(source, f"{sec}.{name}", key, table[name])

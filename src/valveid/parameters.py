@@ -279,16 +279,185 @@ REGISTRY: dict[str, ParameterSpec] = {
             "3 bar, 5 N)",
             derived="supply pressure times plunger area plus plunger-spring preload",
         ),
+        # The hydraulic lash adjuster (hla = "hydraulic", valveid.dynamics.hla).
+        _P(
+            "hla_plunger_radius",
+            "m",
+            1e-3,
+            2e-2,
+            "hydraulic HLA: plunger radius Rp (pressed area Ae = pi Rp^2)",
+            "choice (paper Table 1 lost): [tappet] plunger_radius_mm, as for Ke",
+        ),
+        _P(
+            "hla_chamber_length",
+            "m",
+            1e-4,
+            5e-2,
+            "hydraulic HLA: high-pressure chamber's volume at rest over the plunger area, He",
+            "choice (paper Table 1 lost): [tappet] chamber_length_mm, as for Ke",
+        ),
+        _P(
+            "hla_leak_length",
+            "m",
+            1e-3,
+            5e-2,
+            "hydraulic HLA: length of the plunger-body leak gap L",
+            "choice (paper Table 1 lost): [tappet] leak_length_mm, as for Ct",
+        ),
+        _P(
+            "hla_plunger_stroke",
+            "m",
+            1e-4,
+            1e-2,
+            "hydraulic HLA: plunger extension beyond its working position to its retaining ring",
+            "choice: 1 mm",
+        ),
+        _P(
+            "hla_clearance",
+            "m",
+            1e-6,
+            5e-5,
+            "hydraulic HLA: radial plunger-body clearance h (the real fit)",
+            "choice: 8 um, a typical lash-adjuster plunger fit (5 to 15 um)",
+            scale="log",
+            fit_lower=4e-6,
+            fit_upper=2e-5,
+        ),
+        _P(
+            "hla_eccentricity",
+            "1",
+            0.0,
+            1.0,
+            "hydraulic HLA: plunger eccentricity in its bore over the clearance, e (the leak "
+            "grows as 1 + 1.5 e^2)",
+            "choice: 0.5, halfway between concentric and touching",
+        ),
+        _P(
+            "hla_oil_viscosity",
+            "Pa s",
+            1e-4,
+            1.0,
+            "hydraulic HLA: oil dynamic viscosity at the oil temperature",
+            "Walther's law (ASTM D341) through the oil's datasheet viscosities at 40 and "
+            "100 C, at the oil temperature, times its density (default: 10.4 mPa s at 90 C)",
+            scale="log",
+            derived="[hydraulic] oil temperature, viscosities at 40 and 100 C, density",
+        ),
+        _P(
+            "hla_oil_density",
+            "kg/m^3",
+            600.0,
+            1100.0,
+            "hydraulic HLA: oil density at the oil temperature (check-valve orifice)",
+            "choice: engine oil near 90 C",
+        ),
+        _P(
+            "hla_oil_bulk_modulus",
+            "Pa",
+            5e8,
+            3e9,
+            "hydraulic HLA: bulk modulus of the air-free oil E_l",
+            "choice: 1.6 GPa, mineral engine oil (1.5 to 1.8 GPa)",
+            scale="log",
+        ),
+        _P(
+            "hla_air_fraction",
+            "1",
+            0.0,
+            0.2,
+            "hydraulic HLA: free-air volume fraction of the oil at atmospheric pressure",
+            "choice: 1 %, entrained air of running engine oil (0 to 5 %)",
+            fit_upper=0.05,
+        ),
+        _P(
+            "hla_polytropic_index",
+            "1",
+            1.0,
+            1.4,
+            "hydraulic HLA: polytropic exponent of the free air (1 isothermal, 1.4 adiabatic)",
+            "choice: 1, small bubbles exchange their heat within an event (Gholizadeh et al. 2012)",
+        ),
+        _P(
+            "hla_supply_pressure",
+            "Pa",
+            0.0,
+            1e6,
+            "hydraulic HLA: oil gallery gauge pressure behind the check valve",
+            "choice: 3 bar, [tappet] supply_pressure_Pa (also the paper's tappet_preload)",
+        ),
+        _P(
+            "hla_check_open_pressure",
+            "Pa",
+            0.0,
+            2e5,
+            "hydraulic HLA: check valve's opening pressure (supply over chamber)",
+            "choice: 0.1 bar, a lightly sprung ball",
+            fit_upper=1e5,
+        ),
+        _P(
+            "hla_check_full_open",
+            "Pa",
+            1e2,
+            1e6,
+            "hydraulic HLA: pressure difference beyond the opening pressure that lifts the ball "
+            "to its stop",
+            "choice: 0.5 bar",
+            scale="log",
+        ),
+        _P(
+            "hla_check_flow_area",
+            "m^2",
+            1e-9,
+            1e-5,
+            "hydraulic HLA: check valve's discharge coefficient times flow area, fully lifted",
+            "choice: 0.6 mm^2 (Cd 0.6 on 1 mm^2)",
+            scale="log",
+        ),
+        _P(
+            "hla_check_delay",
+            "s",
+            1e-5,
+            1e-2,
+            "hydraulic HLA: check valve's lag time constant (closing delay: 95 % shut 3 of them "
+            "after the pressure difference falls below the opening pressure)",
+            "choice: 0.2 ms, a ball of a few milligrams on a light spring",
+            scale="log",
+        ),
     )
 }
+
+#: The registry parameters only one lash-adjuster variant uses (``[tappet] hla``); every other
+#: parameter enters both. ``tappet_spring_rate`` and ``tappet_spring_preload`` (the plunger
+#: spring) are shared.
+HLA_PARAMETERS: dict[str, tuple[str, ...]] = {
+    "paper": ("tappet_ke", "tappet_ct", "alpha", "beta", "tappet_refill_ratio", "tappet_preload"),
+    "hydraulic": tuple(name for name in REGISTRY if name.startswith("hla_")),
+}
+
+
+def unused_parameters(hla_variant: str) -> tuple[str, ...]:
+    """Registry parameters that do not enter the model with the lash adjuster ``hla_variant``."""
+    return tuple(
+        name
+        for variant, names in HLA_PARAMETERS.items()
+        if variant != hla_variant
+        for name in names
+    )
 
 
 #: Parameters that enter the model only through their product: freeing both of a pair in an
 #: identification is exactly degenerate (any change of one is undone by the other), so the
 #: estimator refuses it. Name, name, and what the product is.
+_LEAK = ("hla_clearance", "hla_eccentricity", "hla_oil_viscosity", "hla_leak_length")
 EXACT_PRODUCTS: tuple[tuple[str, str, str], ...] = (
     ("alpha", "tappet_ke", "the oil chamber's blended stiffness alpha Ke"),
     ("beta", "tappet_ct", "the leakage damping beta Ct"),
+    *(
+        (a, b, "the plunger clearance's leak conductance h^3 (1 + 1.5 e^2) / (mu L)")
+        for i, a in enumerate(_LEAK)
+        for b in _LEAK[i + 1 :]
+    ),
+    ("hla_check_flow_area", "hla_oil_density", "the check valve's flow law Cd A sqrt(2 / rho)"),
 )
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from functools import cached_property
@@ -10,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from valveid.config import ValvetrainConfig, default_config, read_config
+from valveid.config import SCHEMA, ValvetrainConfig, default_config, read_config
 from valveid.dynamics.derive import derive_parameters
 from valveid.dynamics.events import EventThresholds
 from valveid.dynamics.model import BasePose
@@ -96,6 +97,36 @@ class Valvetrain:
         """The same valve train on another cam lift table (CSV)."""
         return Valvetrain(self.config, self._cam_from_table(Path(lift_table)))
 
+    @property
+    def hla(self) -> str:
+        """The lash-adjuster variant, ``[tappet] hla``: ``"paper"`` or ``"hydraulic"``."""
+        return str(self.config.get("tappet", "hla"))
+
+    def with_hla(self, variant: str) -> Valvetrain:
+        """The same valve train (and cam) with another lash-adjuster variant.
+
+        Parameters
+        ----------
+        variant : {"paper", "hydraulic"}
+            The paper's blend of its two limits (``alpha``, ``beta``, ``tappet_ke``,
+            ``tappet_ct``) or the chamber with a pressure state (the ``hla_*`` parameters,
+            :data:`valveid.parameters.HLA_PARAMETERS`).
+
+        Raises
+        ------
+        ConfigError
+            If the variant is not one of those.
+        """
+        choices = SCHEMA["tappet"]["hla"].choices
+        if variant not in choices:
+            raise ConfigError(
+                f"unknown lash-adjuster variant '{variant}'; valid: {', '.join(choices)}"
+            )
+        sections = {sec: dict(values) for sec, values in self.config.sections.items()}
+        sections["tappet"]["hla"] = variant
+        config = dataclasses.replace(self.config, sections=sections)
+        return Valvetrain(config, self.cam)
+
     def _cam_from_table(self, path: Path) -> CamProfile:
         angle_deg, lift_mm = read_lift_table(path)
         return CamProfile(
@@ -162,6 +193,7 @@ class Valvetrain:
                 params,
                 start,
                 spring_masses=int(self.config.get("spring", "masses")),
+                hla_variant=self.hla,
                 thresholds=thresholds,
             )
 

@@ -15,7 +15,9 @@ This is where every registry default that is *computed* comes from:
 * the tappet's oil-chamber stiffness ``Ke = E Ae / He`` (Eq. 4), leakage damping
   ``Ct = 6 pi mu L Rp^3 / h^3`` (Poiseuille flow through the annular clearance, the textbook
   form of the lost Eq. 5), and its static force, supply pressure times plunger area plus the
-  plunger spring's preload.
+  plunger spring's preload;
+* the hydraulic lash adjuster's values (``hla_*``) from the ``[tappet]`` dimensions and the
+  ``[hydraulic]`` section, its oil viscosity by Walther's law (:func:`walther_viscosity`).
 """
 
 from __future__ import annotations
@@ -109,6 +111,52 @@ def _hertz_contacts(config: ValvetrainConfig, cam: CamProfile, pose: BasePose) -
     }
 
 
+def walther_viscosity(temperature_c: float, nu40: float, nu100: float) -> float:
+    """Kinematic viscosity (mm^2/s) at ``temperature_c`` by Walther's law through the oil's
+    datasheet viscosities at 40 and 100 C (mm^2/s).
+
+    ASTM D341: ``log10 log10(nu + 0.7) = A - B log10 T`` with ``T`` in kelvin, the standard
+    viscosity-temperature chart of petroleum oils, valid above about 2 mm^2/s.
+    """
+
+    def z(nu: float) -> float:
+        return float(np.log10(np.log10(nu + 0.7)))
+
+    t40, t100 = np.log10(313.15), np.log10(373.15)
+    slope = (z(nu40) - z(nu100)) / (t100 - t40)
+    zt = z(nu100) - slope * (np.log10(temperature_c + 273.15) - t100)
+    return float(10.0 ** (10.0**zt) - 0.7)
+
+
+def _hydraulic(config: ValvetrainConfig) -> dict[str, float]:
+    """The hydraulic lash adjuster's registry values."""
+    g = config.get
+    nu = walther_viscosity(
+        g("hydraulic", "oil_temperature_C"),
+        g("hydraulic", "oil_viscosity_40C_mm2_per_s"),
+        g("hydraulic", "oil_viscosity_100C_mm2_per_s"),
+    )
+    density = g("hydraulic", "oil_density_kg_per_m3")
+    return {
+        "hla_plunger_radius": g("tappet", "plunger_radius_mm"),
+        "hla_chamber_length": g("tappet", "chamber_length_mm"),
+        "hla_leak_length": g("tappet", "leak_length_mm"),
+        "hla_plunger_stroke": g("hydraulic", "plunger_stroke_mm"),
+        "hla_clearance": g("hydraulic", "clearance_um"),
+        "hla_eccentricity": g("hydraulic", "eccentricity"),
+        "hla_oil_viscosity": nu * 1e-6 * density,
+        "hla_oil_density": density,
+        "hla_oil_bulk_modulus": g("hydraulic", "oil_bulk_modulus_Pa"),
+        "hla_air_fraction": g("hydraulic", "air_fraction"),
+        "hla_polytropic_index": g("hydraulic", "polytropic_index"),
+        "hla_supply_pressure": g("tappet", "supply_pressure_Pa"),
+        "hla_check_open_pressure": g("hydraulic", "check_open_pressure_Pa"),
+        "hla_check_full_open": g("hydraulic", "check_full_open_Pa"),
+        "hla_check_flow_area": g("hydraulic", "check_flow_area_mm2"),
+        "hla_check_delay": g("hydraulic", "check_delay_ms"),
+    }
+
+
 def derive_parameters(
     config: ValvetrainConfig, cam: CamProfile, pose: BasePose
 ) -> dict[str, float]:
@@ -156,4 +204,5 @@ def derive_parameters(
         "tappet_spring_preload": g("tappet", "plunger_spring_preload_N"),
         "tappet_preload": g("tappet", "supply_pressure_Pa") * area
         + g("tappet", "plunger_spring_preload_N"),
+        **_hydraulic(config),
     }

@@ -7,6 +7,11 @@ follower at its ball socket (the pivot), ``phi`` the follower's rotation about t
 its base pose (its real angle, not a small-angle variable), ``Ys1 ... Ysn`` valve-spring masses
 (``n = 2``, the paper's 6 DOF, unless a richer spring is asked for). Displacements are measured
 from the static equilibrium on the base circle and are positive in the valve-opening direction.
+With the hydraulic lash adjuster (:mod:`valveid.dynamics.hla`) the state has two more entries,
+the chamber pressure above the supply pressure (Pa) closing the first half and the check valve's
+opening closing the second: ``[Yv, ..., Ysn, dP, dYv/dt, ..., dYsn/dt, c]``. Either way the
+state has two halves of equal length and each mechanical coordinate's rate sits half the state's
+length after it.
 
 The follower is a rigid body held horizontally by the lash adjuster's ball (a socket on a ball:
 the ball's horizontal reaction does no work) and pushed by three compression-only contacts:
@@ -45,8 +50,9 @@ from dataclasses import dataclass
 import numpy as np
 from numba.extending import register_jitable
 
+from valveid.dynamics import hla
 from valveid.dynamics.spring import SpringChain, TwoMassSpring
-from valveid.errors import GeometryError
+from valveid.errors import GeometryError, ParameterError
 from valveid.kinematics.cam import CamProfile
 from valveid.kinematics.follower import FollowerGeometry
 from valveid.kinematics.table import KinematicsTable
@@ -95,16 +101,22 @@ from valveid.kinematics.table import KinematicsTable
     INV_MT,
     INV_DGRID,
     IP,
-) = range(43)
+    HLA,
+) = range(44)
 # PX, PY: pivot at the base pose; RC*, RE*, RG*: pad centre, valve-end centre and mass centre
 # relative to it at the base pose; RBASE, RPAD: cam base-circle and pad radii. INV_* and IP (the
-# follower's inertia about the pivot, If + Mf |G - P|^2) are derived by set_reciprocals. The
-# valve-spring chain follows the fixed part of p: n masses, n + 1 stiffnesses, n + 1 dampers,
-# then the n masses' reciprocals.
-SPRING = 43
+# follower's inertia about the pivot, If + Mf |G - P|^2) are derived by set_reciprocals. HLA is
+# the lash adjuster's variant (its index in HLA_VARIANTS); the hydraulic variant's block of
+# hla.N_HYD entries starts at HYD. The valve-spring chain follows the fixed part of p: n masses,
+# n + 1 stiffnesses, n + 1 dampers, then the n masses' reciprocals.
+HYD = 44
+SPRING = HYD + hla.N_HYD
+#: The lash-adjuster variants: the paper's blend of its two limits, and the chamber with a
+#: pressure state (:mod:`valveid.dynamics.hla`).
+HLA_VARIANTS = ("paper", "hydraulic")
 # Aliases for the paper's two-mass spring (n = 2).
 M1, M2, K1, K2, K3, C1, C2, C3 = range(SPRING, SPRING + 8)
-NSTATE = 12  # state size with the two-mass spring; in general 2 * (4 + n)
+NSTATE = 12  # state size with the two-mass spring; in general 2 * (4 + n), + 2 if hydraulic
 # Columns of the force vector written by rhs_into. Contacts in the order cam, tappet, valve,
 # seat: ON_* their indicators (see _contact_indicator: positive exactly while the contact
 # carries force, continuous, so their zero crossings are where contacts close and open), EL_*
@@ -118,8 +130,11 @@ NSTATE = 12  # state size with the two-mass spring; in general 2 * (4 + n)
 (EL_CAM, EL_TAPPET, EL_VALVE, EL_SEAT) = range(14, 18)
 (DEL_CAM, DEL_TAPPET, DEL_VALVE, DEL_SEAT) = range(18, 22)
 N_CONTACTS = 4
-F_SPRING1 = 22
-NFORCE = 25  # force-vector size with the two-mass spring; in general F_SPRING1 + n + 1
+# The hydraulic lash adjuster's chamber gauge pressure (Pa), leak flow out of the chamber and
+# check-valve flow into it (m^3/s), and the check valve's opening (0 to 1); zero for "paper".
+(F_HLA_PRESSURE, F_HLA_LEAK, F_HLA_VALVE, F_HLA_OPEN) = range(22, 26)
+F_SPRING1 = 26
+NFORCE = 29  # force-vector size with the two-mass spring; in general F_SPRING1 + n + 1
 # Table columns, row i for the grid angle i: the kinematic follower angle, its cosine and sine;
 # the kinematic normal tilt, its change to row i + 1, its cosine and sine; the coefficients of
 # the cubic piece of the cam's support function h = Rc + S on the interval from psi = the grid
@@ -134,9 +149,9 @@ def n_par(n_spring: int) -> int:
     return SPRING + 4 * n_spring + 2
 
 
-def n_state(n_spring: int) -> int:
-    """State size with an ``n_spring``-mass valve spring."""
-    return 2 * (4 + n_spring)
+def n_state(n_spring: int, hla_variant: str = "paper") -> int:
+    """State size with an ``n_spring``-mass valve spring and a lash-adjuster variant."""
+    return 2 * (4 + n_spring) + (2 if hla_variant == "hydraulic" else 0)
 
 
 @register_jitable
@@ -177,6 +192,8 @@ def rhs_into(t, y, p, tab, f, dydt, full=True):
     a = tab[i0]
     w = p[OMEGA]
     nq = y.size // 2
+    ns = int(p[NSPRING])
+    nm = 4 + ns  # mechanical coordinates (nq - 1 with the hydraulic lash adjuster)
     yv, yt, yp, phi = y[0], y[1], y[2], y[3]
     vv, vt, vp, vphi = y[nq], y[nq + 1], y[nq + 2], y[nq + 3]
     # The follower turned by phi about the pivot, which is raised by yp.
@@ -266,11 +283,17 @@ def rhs_into(t, y, p, tab, f, dydt, full=True):
     ft = _compression_force(on_t, el_t, d_t)
     fv = _compression_force(on_v, el_v, d_v)
     fs = _compression_force(on_s, el_s, d_s)
-    # The oil chamber pushes the plunger out with the supply pressure's force plus the blended
-    # stiffness and leakage terms; it cannot pull (the check valve opens and the oil cavitates),
-    # hence >= 0. The soft plunger spring pushes in parallel, whatever the oil does.
-    leak = p[CH_DOWN] if vt > 0.0 else p[CH_UP]
-    fh = max(0.0, p[FH] + p[KH] * yt + leak * vt) + p[FSP] + p[KSP] * yt
+    # The soft plunger spring pushes the plunger out, whatever the oil does. The "paper" oil
+    # chamber adds the supply pressure's force and the blended stiffness and leakage terms; it
+    # cannot pull (the check valve opens and the oil cavitates), hence >= 0. The hydraulic one
+    # pushes with its pressure, a state of its own.
+    pg = rate_p = rate_c = q_leak = q_valve = 0.0
+    if p[HLA] == 0.0:
+        leak = p[CH_DOWN] if vt > 0.0 else p[CH_UP]
+        fh = max(0.0, p[FH] + p[KH] * yt + leak * vt) + p[FSP] + p[KSP] * yt
+    else:
+        pg, push, rate_p, rate_c, q_leak, q_valve = hla.chamber(p, HYD, yt, vt, y[nq - 1], y[-1])
+        fh = push + p[FSP] + p[KSP] * yt
     # Follower: Lagrange's equations in (yp, phi). Generalised forces are each contact force
     # times the gradient of its compression; the mass matrix is [[Mf, Mf gx], [Mf gx, Ip]].
     q_y = fc * ny - ft - fv + p[MF] * vphi * vphi * gy
@@ -301,17 +324,26 @@ def rhs_into(t, y, p, tab, f, dydt, full=True):
         f[CAM_VN] = slope
         f[NORMAL_ARM] = normal_arm
         f[VALVE_ARM] = rex
+        if p[HLA] == 0.0:
+            f[F_HLA_PRESSURE] = f[F_HLA_LEAK] = f[F_HLA_VALVE] = f[F_HLA_OPEN] = 0.0
+        else:
+            f[F_HLA_PRESSURE] = pg
+            f[F_HLA_LEAK] = q_leak
+            f[F_HLA_VALVE] = q_valve
+            f[F_HLA_OPEN] = min(max(y[-1], 0.0), 1.0)
     # Spring chain: element j joins node j (0 = valve, j = spring mass j) to node j + 1
     # (n + 1 = the cylinder head); its force is positive in compression beyond the preload.
-    ns = int(p[NSPRING])
     for j in range(ns + 1):
         xa = yv if j == 0 else y[3 + j]
         va = vv if j == 0 else y[nq + 3 + j]
         xb = y[4 + j] if j < ns else 0.0
         vb = y[nq + 4 + j] if j < ns else 0.0
         f[F_SPRING1 + j] = p[SPRING + ns + j] * (xa - xb) + p[SPRING + 2 * ns + 1 + j] * (va - vb)
-    for i in range(nq):
+    for i in range(nm):
         dydt[i] = y[nq + i]
+    if p[HLA] != 0.0:
+        dydt[nq - 1] = rate_p
+        dydt[-1] = rate_c
     dydt[nq] = (fv + fs - p[F0] - f[F_SPRING1]) * p[INV_MV]
     dydt[nq + 1] = (ft - fh) * p[INV_MT]
     dydt[nq + 2] = acc_p
@@ -413,11 +445,16 @@ def build_table(kin: KinematicsTable, cam: CamProfile) -> tuple[np.ndarray, floa
     return tab, float(theta[0]), dgrid
 
 
-def static_preloads(params: Mapping[str, float], pose: BasePose) -> dict[str, float]:
+def static_preloads(
+    params: Mapping[str, float], pose: BasePose, hla_variant: str = "paper"
+) -> dict[str, float]:
     """Contact forces at rest on the base circle (N): tappet, valve, cam, seat, and the ball's
     horizontal reaction.
 
-    The lash adjuster's static force presses the follower against cam and valve. Moments about
+    The lash adjuster's static force presses the follower against cam and valve: the registry's
+    ``tappet_preload`` for the paper's variant, the supply pressure on the plunger plus the
+    plunger spring's preload for the hydraulic one (:func:`valveid.dynamics.hla.static_force`).
+    Moments about
     the pivot (the tappet force passes through it) give ``Fc d_c = Fv l_v``; vertical balance
     ``Fc n_y = Ft + Fv``; the ball takes the normal force's horizontal part. The valve spring's
     installed force, less the follower's push, rests on the seat.
@@ -427,7 +464,7 @@ def static_preloads(params: Mapping[str, float], pose: BasePose) -> dict[str, fl
     GeometryError
         If there is no equilibrium with every contact in compression.
     """
-    ft = params["tappet_preload"]
+    ft = params["tappet_preload"] if hla_variant == "paper" else hla.static_force(params)
     lever = pose.normal_y - pose.normal_arm_m / pose.valve_arm_m
     fc = ft / lever if lever > 0.0 else -1.0
     fv = fc * pose.normal_arm_m / pose.valve_arm_m
@@ -452,6 +489,7 @@ def build_vector(
     dgrid: float,
     ngrid: int,
     spring_masses: int = 2,
+    hla_variant: str = "paper",
 ) -> np.ndarray:
     """The solver's parameter vector from registry values (SI).
 
@@ -475,6 +513,9 @@ def build_vector(
         2 for the paper's two-mass spring; more for a uniform chain of that many masses with
         the same static rate, first natural frequency and damping (a richer spring, used to
         make data with model-form error).
+    hla_variant : {"paper", "hydraulic"}
+        The lash adjuster: the paper's blend (``alpha``, ``beta``) or the chamber with a
+        pressure state (the ``hla_*`` parameters).
     """
     rate, f0, zeta = params["spring_rate"], params["spring_f0"], params["spring_zeta"]
     spring = (
@@ -482,7 +523,11 @@ def build_vector(
         if spring_masses == 2
         else SpringChain.uniform(rate, f0, zeta, spring_masses)
     )
-    pre = static_preloads(params, pose)
+    if hla_variant not in HLA_VARIANTS:
+        raise ParameterError(
+            f"unknown lash-adjuster variant '{hla_variant}'; valid: {', '.join(HLA_VARIANTS)}"
+        )
+    pre = static_preloads(params, pose, hla_variant)
     ct = params["beta"] * params["tappet_ct"]
     p = np.empty(n_par(spring.n))
     p[[MV, MT, MF, IF]] = (
@@ -517,6 +562,10 @@ def build_vector(
     p[[REX, REY]] = g.valve_end_x_m - g.pivot_x_m, g.valve_end_y_m - g.pivot_y_m
     p[[RGX, RGY]] = g.mass_center_x_m - g.pivot_x_m, g.mass_center_y_m - g.pivot_y_m
     p[[RBASE, RPAD]] = base_circle_radius_m, g.pad_radius_m
+    p[HLA] = HLA_VARIANTS.index(hla_variant)
+    p[HYD : HYD + hla.N_HYD] = 0.0
+    if hla_variant == "hydraulic":
+        hla.fill_block(params, p[HYD : HYD + hla.N_HYD])
     p[NSPRING] = spring.n
     ns = spring.n
     p[SPRING : SPRING + 3 * ns + 2] = np.concatenate(

@@ -13,10 +13,12 @@ from __future__ import annotations
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 import pandas as pd
 
+from valveid.dynamics import hla
 from valveid.dynamics import model as m
 from valveid.dynamics.events import Events, EventThresholds, find_events
 from valveid.dynamics.solvers import compiled
@@ -43,6 +45,17 @@ _FRAME_COLUMNS = pd.Index(
         "force_ball_horizontal_N",
     ]
 )
+#: Columns the hydraulic lash adjuster adds: chamber gauge pressure, leak flow out of the
+#: chamber, check-valve flow into it, check-valve opening (0 shut, 1 fully lifted).
+HYDRAULIC_COLUMNS = (
+    "hla_pressure_bar",
+    "hla_leak_flow_mm3_s",
+    "hla_check_flow_mm3_s",
+    "hla_check_opening",
+)
+#: Check-valve opening that counts as one metre in the settling criterion and the tolerances
+#: (a full opening weighs as 0.1 mm of plunger travel).
+CHECK_OPENING_M = 1e-4
 
 
 @dataclass(frozen=True)
@@ -168,6 +181,8 @@ class ForwardModel:
         Cam angle where every solve starts (on the base circle), rad.
     spring_masses : int
         Valve-spring masses: 2, the paper's model, or a richer uniform chain.
+    hla_variant : {"paper", "hydraulic"}
+        The lash adjuster (:data:`valveid.dynamics.model.HLA_VARIANTS`).
     thresholds : EventThresholds, optional
         What counts as a bounce and a separation.
     """
@@ -181,13 +196,19 @@ class ForwardModel:
         theta_start: float,
         *,
         spring_masses: int = 2,
+        hla_variant: str = "paper",
         thresholds: EventThresholds | None = None,
     ) -> None:
+        if hla_variant not in m.HLA_VARIANTS:
+            raise ParameterError(
+                f"unknown lash-adjuster variant '{hla_variant}'; valid: {', '.join(m.HLA_VARIANTS)}"
+            )
         self.kinematics = kinematics
         self.cam = cam
         self.geometry = geometry
         self.spring_masses = int(spring_masses)
-        self.n_state = m.n_state(self.spring_masses)
+        self.hla_variant = hla_variant
+        self.n_state = m.n_state(self.spring_masses, hla_variant)
         self.params = dict(params)
         self.theta_start = float(theta_start)
         self.thresholds = thresholds or EventThresholds()
@@ -221,6 +242,7 @@ class ForwardModel:
             dgrid=self.dgrid,
             ngrid=self.tab.shape[0],
             spring_masses=self.spring_masses,
+            hla_variant=self.hla_variant,
         )
 
     def output_times(self, angle_rad: np.ndarray, cam_rpm: float) -> tuple[np.ndarray, np.ndarray]:
@@ -234,13 +256,38 @@ class ForwardModel:
         """Weights turning a state change into metres.
 
         Angles count at a 20 mm lever; velocities are multiplied by ``1 / (2 pi 500 Hz)``,
-        the displacement amplitude of a spring-surge vibration of that velocity.
+        the displacement amplitude of a spring-surge vibration of that velocity. The hydraulic
+        lash adjuster's chamber pressure counts as the plunger travel that compresses the
+        chamber's oil by that much (at the supply pressure and the base values), its check
+        valve's opening at :data:`CHECK_OPENING_M` per unit.
         """
         nq = self.n_state // 2
         w = np.ones(self.n_state)
         w[3] = 0.02
         w[nq:] = w[:nq] / (2 * np.pi * 500.0)
+        if self.hla_variant == "hydraulic":
+            w[nq - 1], w[-1] = self._chamber_m_per_pa, CHECK_OPENING_M
         return w
+
+    @cached_property
+    def _chamber_m_per_pa(self) -> float:
+        """Plunger travel per unit of chamber pressure at rest, ``He / E(P_s)`` (m/Pa)."""
+        block = np.zeros(hla.N_HYD)
+        hla.fill_block(self.params, block)
+        return float(
+            self.params["hla_chamber_length"]
+            * hla.inverse_bulk_modulus(self.params["hla_supply_pressure"], block, 0)
+        )
+
+    def atol(self, settings: SolverSettings) -> np.ndarray:
+        """Per-component absolute tolerance: ``settings.atol`` with the hydraulic lash
+        adjuster's entries scaled as in :meth:`settle_weights`."""
+        a = settings.atol(self.n_state)
+        if self.hla_variant == "hydraulic":
+            w = self.settle_weights()
+            a[self.n_state // 2 - 1] = settings.atol_m / w[self.n_state // 2 - 1]
+            a[-1] = settings.atol_m / w[-1]
+        return a
 
     def _compiled_options(
         self, max_step: float, settle_w: np.ndarray, settings: SolverSettings
@@ -248,7 +295,7 @@ class ForwardModel:
         """The accuracy and limit arguments the compiled solvers take, in their order."""
         return (
             settings.rtol,
-            settings.atol(self.n_state),
+            self.atol(settings),
             max_step,
             settings.max_steps,
             settings.max_revs,
@@ -305,7 +352,7 @@ class ForwardModel:
                 period,
                 sorted_t,
                 rtol=settings.rtol,
-                atol=settings.atol(self.n_state),
+                atol=self.atol(settings),
                 max_step=max_step,
                 max_revs=settings.max_revs,
                 settle_tol=settings.settle_tol_m,
@@ -491,8 +538,17 @@ class ForwardModel:
             p[m.F0] + forces[:, m.F_SPRING1],
             forces[:, m.F_BALL_X],
         )
+        names = _FRAME_COLUMNS
+        if self.hla_variant == "hydraulic":
+            columns += (
+                forces[:, m.F_HLA_PRESSURE] * 1e-5,
+                forces[:, m.F_HLA_LEAK] * 1e9,
+                forces[:, m.F_HLA_VALVE] * 1e9,
+                forces[:, m.F_HLA_OPEN],
+            )
+            names = names.append(pd.Index(HYDRAULIC_COLUMNS))
         # one float block from one array: a dict of columns is much slower in pandas
-        frame = pd.DataFrame(np.column_stack(columns), columns=_FRAME_COLUMNS, copy=False)
+        frame = pd.DataFrame(np.column_stack(columns), columns=names, copy=False)
         events = find_events(
             *event_log,
             (p[m.KC], p[m.KT], p[m.KV], p[m.KS]),

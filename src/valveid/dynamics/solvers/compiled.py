@@ -45,6 +45,7 @@ from valveid.dynamics.model import (
 OK, NOT_SETTLED, MAX_STEPS, STEP_UNDERFLOW, NONFINITE = 0, 1, 2, 3, 4
 SWITCH_TOL_S = 1e-10  # a step ends at most this long after a contact switch within it
 ANDERSON_DEPTH = 2  # residual differences in the settling extrapolation (_anderson: 1 or 2)
+ANDERSON_TRUST = 10.0  # largest extrapolation step, in units of the last revolution's change
 # The event log of a revolution: per contact (cam, tappet, valve, seat) up to MAX_EVENTS
 # intervals where it carried no force, each a row of EV_* columns: when it opened and closed
 # (s into the revolution), its smallest elastic force (N; negative: the surfaces were apart by
@@ -63,16 +64,21 @@ STATUS_TEXT = {
 }
 
 
+#: The modules whose ``register_jitable`` functions are compiled into this one.
+INLINED = ("model.py", "hla.py")
+
+
 def _drop_stale_cache() -> None:
     """Delete this module's numba cache when the model source it inlines has changed.
 
     numba keys a cached function on its own file only; the right-hand side compiled into these
-    functions lives in ``valveid/dynamics/model.py``, so an edit there must invalidate them.
+    functions lives in ``valveid/dynamics/`` (:data:`INLINED`), so an edit there must
+    invalidate them.
     """
     cache = Path(__file__).with_name("__pycache__")
-    model_src = Path(__file__).parents[1] / "model.py"
+    sources = [Path(__file__).parents[1] / name for name in INLINED]
     try:
-        digest = hashlib.sha256(model_src.read_bytes()).hexdigest()
+        digest = hashlib.sha256(b"".join(src.read_bytes() for src in sources)).hexdigest()
         stamp = cache / "model.sha256"
         if stamp.is_file() and stamp.read_text() == digest:
             return
@@ -365,12 +371,17 @@ def _anderson(starts, ends, kept, w, y):
     "Anderson acceleration for fixed-point iterations", SIAM J. Numer. Anal. 49, eq. 1.1, in
     difference form). The one or two normal equations are summed and solved in closed form,
     without ``np.linalg`` or ``np.dot``, which make the first compile much slower for a 2 x 2
-    system.
+    system. The step beyond ``ends[-1]`` is cut back to at most :data:`ANDERSON_TRUST` times
+    the last residual (weighted, largest component): a geometric series with a contraction of
+    0.9 per revolution needs 9 times, and a drift that is not geometric (a lash adjuster pumping
+    up towards a saturation) is not thrown far past where it saturates.
     """
     m = kept - 1
     a11 = a12 = a22 = b1 = b2 = 0.0  # the normal equations
+    residual = 0.0
     for i in range(y.size):
         r = (ends[m, i] - starts[m, i]) * w[i]
+        residual = max(residual, abs(r))
         d1 = ((ends[1, i] - starts[1, i]) - (ends[0, i] - starts[0, i])) * w[i]
         d2 = r - (ends[1, i] - starts[1, i]) * w[i] if m == 2 else 0.0
         a11 += d1 * d1
@@ -385,10 +396,16 @@ def _anderson(starts, ends, kept, w, y):
     else:
         det = a11 * a22 - a12 * a12
         g1, g2 = (b1 * a22 - b2 * a12) / det, (a11 * b2 - a12 * b1) / det
+    step = 0.0
     for i in range(y.size):
         y[i] = ends[m, i] - g1 * (ends[1, i] - ends[0, i])
         if m == 2:
             y[i] -= g2 * (ends[2, i] - ends[1, i])
+        step = max(step, abs(y[i] - ends[m, i]) * w[i])
+    reach = ANDERSON_TRUST * residual
+    if step > reach:  # a trust region: a drift that is not linear is not extrapolated far
+        for i in range(y.size):
+            y[i] = ends[m, i] + (y[i] - ends[m, i]) * (reach / step)
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
@@ -417,8 +434,14 @@ def solve_periodic(
     removes it in fewer revolutions (docs/model.md, section 6). A revolution whose change grew
     starts the extrapolation afresh. Settling is judged, as without it, on a whole revolution
     integrated from its start state, and the last revolution is never followed by an
-    extrapolation, so ``y_end`` is always an integrated state. ``evlog`` and ``evn`` receive
-    the event log of the last revolution (:data:`EV_OPEN_T` ...).
+    extrapolation, so ``y_end`` is always an integrated state. A revolution that changed the
+    state by at most ``settle_tol`` settles only if the extrapolation from it moves the state
+    by at most ``settle_tol`` too: a slow mode (the hydraulic lash adjuster leaking away a
+    pump-up through its clearance) changes the state little per revolution while still far
+    from the periodic state, and the extrapolation's step is the estimate of that distance
+    (for a contraction ``q`` per revolution, ``q / (1 - q)`` times the change; it binds only
+    where ``q > 1/2``). ``evlog`` and ``evn`` receive the event log of the last revolution
+    (:data:`EV_OPEN_T` ...).
 
     Returns
     -------
@@ -436,6 +459,7 @@ def solve_periodic(
     h = max_step * 0.1
     starts = np.empty((ANDERSON_DEPTH + 1, n))  # the latest revolutions' start states
     ends = np.empty((ANDERSON_DEPTH + 1, n))  # and their end states
+    ahead = np.empty(n)  # the extrapolated periodic state
     kept = 0
     last_change = np.inf
     for rev in range(max_revs):
@@ -470,8 +494,6 @@ def solve_periodic(
         for i in range(n):
             ends[kept, i] = y[i]
             change = max(change, abs(y[i] - starts[kept, i]) * settle_w[i])
-        if change <= settle_tol:
-            return 0, rev + 1, counts, y
         if change > last_change:  # not contracting here: restart from plain revolutions
             for i in range(n):
                 starts[0, i] = starts[kept, i]
@@ -479,8 +501,22 @@ def solve_periodic(
             kept = 0
         last_change = change
         kept += 1
-        if kept > 1 and rev + 1 < max_revs:
-            _anderson(starts, ends, kept, settle_w, y)
+        if kept == 1:
+            if change <= settle_tol:
+                return 0, rev + 1, counts, y
+            continue
+        _anderson(starts, ends, kept, settle_w, ahead)
+        if change <= settle_tol:
+            # a slow mode changes little per revolution while still far from the periodic
+            # state: settled only if the extrapolation's estimate of that distance is small too
+            dist = 0.0
+            for i in range(n):
+                dist = max(dist, abs(ahead[i] - y[i]) * settle_w[i])
+            if dist <= settle_tol:
+                return 0, rev + 1, counts, y
+        if rev + 1 < max_revs:
+            for i in range(n):
+                y[i] = ahead[i]
     return 1, max_revs, counts, y
 
 
