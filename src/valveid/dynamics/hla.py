@@ -147,8 +147,13 @@ def _orifice(dp):
 def _orifice_inverse(x):
     """The pressure difference at which :func:`_orifice` equals ``x`` (its closed form: the
     root of ``d^4 - x^4 d^2 - x^4 P_LAMINAR^2 = 0``)."""
-    x4 = x * x * x * x
-    d = math.sqrt(0.5 * (x4 + math.sqrt(x4 * x4 + 4.0 * x4 * P_LAMINAR * P_LAMINAR)))
+    x2 = x * x
+    if x2 >= P_LAMINAR:  # the same root, written so that it cannot overflow
+        r = P_LAMINAR / x2
+        d = x2 * math.sqrt(0.5 * (1.0 + math.sqrt(1.0 + 4.0 * r * r)))
+    else:
+        x4 = x2 * x2
+        d = math.sqrt(0.5 * (x4 + math.sqrt(x4 * x4 + 4.0 * x4 * P_LAMINAR * P_LAMINAR)))
     return d if x >= 0.0 else -d
 
 
@@ -182,12 +187,12 @@ def chamber(h, i, yt, vt, dp, cv):
     k = h[i + H_VALVE_K] * min(max(cv, 0.0), 1.0)
     q_valve = k * _orifice(-dp)
     rate = stiff * (q_valve - q_out)
-    if k > 0.0:
+    if abs(q_out) < k * 1e60:  # else the valve is all but shut: no quasi-steady pressure
         dq = -_orifice_inverse(q_out / k)  # the quasi-steady chamber pressure, less P_s
         if h[i + H_PS] + dq + P_ATM > P_VAPOUR:  # else the valve is saturated: cavitation
             # the physical relaxation towards dq and RELAX_TIME_S in series
             gap = abs(dq - dp)
-            if 0.0 < gap < math.inf:  # inf: the valve is (all but) shut
+            if gap > 0.0:
                 rate *= gap / (gap + RELAX_TIME_S * abs(rate))
                 q_valve = q_out + rate / stiff
     x = min(max((-dp - h[i + H_OPEN]) * h[i + H_INV_BAND], 0.0), 1.0)

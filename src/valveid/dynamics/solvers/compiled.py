@@ -434,14 +434,10 @@ def solve_periodic(
     removes it in fewer revolutions (docs/model.md, section 6). A revolution whose change grew
     starts the extrapolation afresh. Settling is judged, as without it, on a whole revolution
     integrated from its start state, and the last revolution is never followed by an
-    extrapolation, so ``y_end`` is always an integrated state. A revolution that changed the
-    state by at most ``settle_tol`` settles only if the extrapolation from it moves the state
-    by at most ``settle_tol`` too: a slow mode (the hydraulic lash adjuster leaking away a
-    pump-up through its clearance) changes the state little per revolution while still far
-    from the periodic state, and the extrapolation's step is the estimate of that distance
-    (for a contraction ``q`` per revolution, ``q / (1 - q)`` times the change; it binds only
-    where ``q > 1/2``). ``evlog`` and ``evn`` receive the event log of the last revolution
-    (:data:`EV_OPEN_T` ...).
+    extrapolation, so ``y_end`` is always an integrated state. The hydraulic lash adjuster's
+    slow modes (a pump-up leaking away through the clearance, a drift towards pump-up) are
+    handled by the same extrapolation, bounded by its trust region (docs/model.md, section 6).
+    ``evlog`` and ``evn`` receive the event log of the last revolution (:data:`EV_OPEN_T` ...).
 
     Returns
     -------
@@ -459,7 +455,6 @@ def solve_periodic(
     h = max_step * 0.1
     starts = np.empty((ANDERSON_DEPTH + 1, n))  # the latest revolutions' start states
     ends = np.empty((ANDERSON_DEPTH + 1, n))  # and their end states
-    ahead = np.empty(n)  # the extrapolated periodic state
     kept = 0
     last_change = np.inf
     for rev in range(max_revs):
@@ -494,6 +489,8 @@ def solve_periodic(
         for i in range(n):
             ends[kept, i] = y[i]
             change = max(change, abs(y[i] - starts[kept, i]) * settle_w[i])
+        if change <= settle_tol:
+            return 0, rev + 1, counts, y
         if change > last_change:  # not contracting here: restart from plain revolutions
             for i in range(n):
                 starts[0, i] = starts[kept, i]
@@ -501,22 +498,8 @@ def solve_periodic(
             kept = 0
         last_change = change
         kept += 1
-        if kept == 1:
-            if change <= settle_tol:
-                return 0, rev + 1, counts, y
-            continue
-        _anderson(starts, ends, kept, settle_w, ahead)
-        if change <= settle_tol:
-            # a slow mode changes little per revolution while still far from the periodic
-            # state: settled only if the extrapolation's estimate of that distance is small too
-            dist = 0.0
-            for i in range(n):
-                dist = max(dist, abs(ahead[i] - y[i]) * settle_w[i])
-            if dist <= settle_tol:
-                return 0, rev + 1, counts, y
-        if rev + 1 < max_revs:
-            for i in range(n):
-                y[i] = ahead[i]
+        if kept > 1 and rev + 1 < max_revs:
+            _anderson(starts, ends, kept, settle_w, y)
     return 1, max_revs, counts, y
 
 
