@@ -13,3 +13,11 @@ def default_vt() -> Valvetrain:
     vt = Valvetrain.default()
     vt.forward_model  # noqa: B018  (build the cached kinematics and parameters once)
     return vt
+
+
+@pytest.fixture(scope="session")
+def hydraulic_vt() -> Valvetrain:
+    """The default valve train with the hydraulic lash adjuster (``hla = "hydraulic"``)."""
+    vt = Valvetrain.default().with_hla("hydraulic")
+    vt.forward_model  # noqa: B018
+    return vt

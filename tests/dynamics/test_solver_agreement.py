@@ -45,14 +45,16 @@ def _case(speed: float, what: str):
 
 
 @pytest.fixture(scope="module")
-def run(default_vt):
-    """``run(speed, solver, tight=False)``: one simulation per case, shared by the tests."""
+def run(default_vt, hydraulic_vt):
+    """``run(speed, solver, tight=False, hla="paper")``: one simulation per case, shared by the
+    tests."""
     memo = {}
+    trains = {"paper": default_vt, "hydraulic": hydraulic_vt}
 
-    def get(speed: float, solver: str, tight: bool = False):
-        key = (speed, solver, tight)
+    def get(speed: float, solver: str, tight: bool = False, hla: str = "paper"):
+        key = (speed, solver, tight, hla)
         if key not in memo:
-            memo[key] = default_vt.simulate(
+            memo[key] = trains[hla].simulate(
                 speed, step_deg=STEP_DEG, solver=solver, settings=TIGHT if tight else None
             )
         return memo[key]
@@ -83,8 +85,11 @@ def assert_agree(a, b, what: str) -> None:
         assert diff < LIFT_TOL_MM, f"valve lift differs by {diff * 1e3:.4f} um"
     elif what == "events":
         assert_events_agree(a, b)
+    elif what == "plunger":
+        diff = (fa["tappet_disp_mm"] - fb["tappet_disp_mm"]).abs().max()
+        assert diff < LIFT_TOL_MM, f"plunger travel differs by {diff * 1e3:.4f} um"
     else:
-        col = FORCES[what]
+        col = {**FORCES, "chamber pressure": "hla_pressure_bar"}[what]
         diff = (fa[col] - fb[col]).abs().max()
         peak = fb[col].abs().max()
         assert diff < FORCE_TOL * peak, f"{what} force differs by {diff / peak:.3%} of its peak"
@@ -97,6 +102,25 @@ CASES = [_case(s, w) for s in SPEEDS for w in ("lift", *FORCES, "events")]
 @pytest.mark.parametrize(("speed", "what"), CASES)
 def test_compiled_matches_reference(run, speed, what):
     assert_agree(run(speed, "compiled"), run(speed, "reference"), what)
+
+
+HYDRAULIC_SPEEDS = (800.0, 2000.0, 3000.0)
+HYDRAULIC_CASES = [
+    _case(s, w)
+    for s in HYDRAULIC_SPEEDS
+    for w in ("lift", "plunger", *FORCES, "chamber pressure", "events")
+]
+
+
+@pytest.mark.parametrize(("speed", "what"), HYDRAULIC_CASES)
+def test_compiled_matches_reference_with_the_hydraulic_lash_adjuster(run, speed, what):
+    """The same criteria with ``hla = "hydraulic"`` (issue 15), plus the plunger's travel within
+    the valve lift's 0.1 um and the chamber pressure within 0.5 % of its peak, at speeds where
+    its check valve refills every revolution (at 3000 rpm around the seat impact too)."""
+    a, b = run(speed, "compiled", hla="hydraulic"), run(speed, "reference", hla="hydraulic")
+    assert a.success and b.success
+    assert b.frame["hla_check_flow_mm3_s"].max() > 0.0
+    assert_agree(a, b, what)
 
 
 def test_both_settle_and_4000_rpm_covers_separation(run):
