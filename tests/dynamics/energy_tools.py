@@ -3,15 +3,24 @@
 Nothing here uses the model's own compressions or contact geometry: the pad centre, valve end
 and mass centre come from :meth:`FollowerGeometry.rotate` and the states, and the cam contact
 (its common normal and the cam surface's velocity there) from a brute-force nearest point on
-the cam profile of Eq. 7. Only the contact and element forces are the model's.
+the cam profile of Eq. 7. Only the contact and element forces are the model's. The hydraulic
+lash adjuster's chamber stores the work of compressing its oil and air, computed here from the
+mixture's volume law (:func:`chamber_work`), not from the model's bulk modulus.
 """
 
 from __future__ import annotations
 
-import numpy as np
+from collections.abc import Mapping
 
+import numpy as np
+from scipy.integrate import cumulative_trapezoid
+from scipy.optimize import brentq
+
+from valveid.dynamics import hla
 from valveid.dynamics import model as m
 from valveid.dynamics.solvers import compiled
+
+P_ATM = 101325.0
 
 
 def nearest_normal(cam, theta: np.ndarray, cx: np.ndarray, cy: np.ndarray):
@@ -138,3 +147,42 @@ def switch_aware_nodes(
         nodes.append((mid[:, None] + half[:, None] * x[None, :]).ravel())
         weights.append((half[:, None] * wts[None, :]).ravel())
     return np.concatenate(nodes), np.concatenate(weights)
+
+
+def mixture_volume(p: np.ndarray, params: Mapping[str, float], v0: float) -> np.ndarray:
+    """Volume of the chamber's oil and free air at gauge pressure ``p``, for the content that
+    fills ``v0`` at the supply pressure: oil of constant bulk modulus, air compressed
+    polytropically from its volume at atmospheric pressure, ``(alpha + nucleus) / (1 - alpha)``
+    of the oil's (the model's gas nucleus added to the air fraction)."""
+    alpha, e_l = params["hla_air_fraction"], params["hla_oil_bulk_modulus"]
+    n, ps = params["hla_polytropic_index"], params["hla_supply_pressure"]
+    gas = (alpha + hla.GAS_NUCLEUS) / (1.0 - alpha)
+
+    def content(q):
+        return np.exp(-q / e_l) + gas * (P_ATM / (q + P_ATM)) ** (1.0 / n)
+
+    return v0 * content(np.asarray(p, dtype=float)) / content(ps)
+
+
+def chamber_work(params, yt: np.ndarray, yt0: float = 0.0) -> np.ndarray:
+    """Work done on a sealed chamber's content (which fills it at the supply pressure with the
+    plunger at ``yt0``) pushing the plunger to each travel ``yt`` (J): the integral of pressure
+    times area over the travel, the pressure where the content fills the chamber's volume by
+    :func:`mixture_volume`."""
+    ae = np.pi * params["hla_plunger_radius"] ** 2
+    he = params["hla_chamber_length"]
+    yt = np.asarray(yt, dtype=float)
+    grid = np.linspace(min(yt.min(), yt0), max(yt.max(), yt0), 4001)
+    pressure = np.array(
+        [
+            brentq(
+                lambda q, g=g: mixture_volume(q, params, ae * (he - yt0)) - ae * (he - g),
+                -P_ATM + 1.0,
+                1e9,
+                xtol=1e-9,
+            )
+            for g in grid
+        ]
+    )
+    work = cumulative_trapezoid(pressure * ae, grid, initial=0.0)
+    return np.interp(yt, grid, work) - np.interp(yt0, grid, work)

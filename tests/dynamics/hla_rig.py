@@ -14,12 +14,11 @@ import math
 from collections.abc import Callable, Mapping
 
 import numpy as np
+from energy_tools import P_ATM, mixture_volume  # noqa: F401  (the tests use them from here)
 from scipy.integrate import solve_ivp
 
 from valveid import Valvetrain
 from valveid.dynamics import hla
-
-P_ATM = 101325.0
 
 
 def hla_params(**overrides: float) -> dict[str, float]:
@@ -46,21 +45,6 @@ def poiseuille_conductance(params: Mapping[str, float]) -> float:
     d = 2.0 * params["hla_plunger_radius"]
     mu, length = params["hla_oil_viscosity"], params["hla_leak_length"]
     return math.pi * d * h**3 * (1.0 + 1.5 * e**2) / (12.0 * mu * length)
-
-
-def mixture_volume(p: np.ndarray, params: Mapping[str, float], v0: float) -> np.ndarray:
-    """Volume of the chamber's oil and free air at gauge pressure ``p``, for the content that
-    fills ``v0`` at the supply pressure: oil of constant bulk modulus, air compressed
-    polytropically from its volume at atmospheric pressure, ``(alpha + nucleus) / (1 - alpha)``
-    of the oil's (the model's gas nucleus added to the air fraction)."""
-    alpha, e_l = params["hla_air_fraction"], params["hla_oil_bulk_modulus"]
-    n, ps = params["hla_polytropic_index"], params["hla_supply_pressure"]
-    gas = (alpha + hla.GAS_NUCLEUS) / (1.0 - alpha)
-
-    def content(q):
-        return np.exp(-q / e_l) + gas * (P_ATM / (q + P_ATM)) ** (1.0 / n)
-
-    return v0 * content(np.asarray(p, dtype=float)) / content(ps)
 
 
 def run(

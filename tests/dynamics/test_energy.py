@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from energy_tools import kinetic_energy, power_balance, switch_aware_nodes
+from energy_tools import chamber_work, kinetic_energy, power_balance, switch_aware_nodes
 
 from valveid.dynamics import model as m
 from valveid.dynamics.simulate import SolverSettings
@@ -29,6 +29,12 @@ UNDAMPED = dict(c_cam=0.0, c_tappet=0.0, c_valve=0.0, c_seat=0.0, spring_zeta=0.
 @pytest.fixture(scope="module")
 def fm(default_vt):
     return default_vt.forward_model
+
+
+@pytest.fixture(scope="module")
+def trains(default_vt, hydraulic_vt):
+    """The default train with either lash adjuster, by variant."""
+    return {"paper": default_vt, "hydraulic": hydraulic_vt}
 
 
 def random_states(fm, rng, n: int, t_max: float) -> tuple[np.ndarray, np.ndarray]:
@@ -56,6 +62,9 @@ def random_states(fm, rng, n: int, t_max: float) -> tuple[np.ndarray, np.ndarray
     y[:, 4:nq] = rng.normal(0.0, 1e-5, (n, nq - 4))
     y[:, nq:] = rng.normal(0.0, 0.5, (n, nq))
     y[:, nq + 3] = rng.normal(0.0, 30.0, n)
+    if fm.hla_variant == "hydraulic":  # chamber pressure above supply, check-valve opening
+        y[:, nq - 1] = rng.uniform(-2e5, 3e6, n)
+        y[:, -1] = rng.uniform(0.0, 1.0, n)
     return t, y
 
 
@@ -92,8 +101,9 @@ def balance_residual(vt, fm, p_model, p_true, t, y) -> np.ndarray:
     return resid / np.max(np.abs(pw["cam_input"]))
 
 
+@pytest.mark.parametrize("hla", ["paper", "hydraulic"])
 @pytest.mark.parametrize("cam_rpm", [1000.0, 3000.0])
-def test_power_balance_holds_at_every_state(default_vt, fm, cam_rpm):
+def test_power_balance_holds_at_every_state(trains, cam_rpm, hla):
     """At 2000 random states around the kinematic motion (contacts closed and open, the seat
     too) the cam's input power equals the absorbed power plus dT/dt within 1e-7 of the input
     power's scale: the equations of motion are Lagrange's for the follower's kinematics.
@@ -101,13 +111,17 @@ def test_power_balance_holds_at_every_state(default_vt, fm, cam_rpm):
     Tolerance: the model finds the cam contact by one Newton step from the kinematic one, whose
     error grows with the square of the state's distance from the kinematic motion; the
     brute-force contact here is exact, so the residual is largest where these random states
-    squeeze the cam contact hardest. The controls below miss the tolerance by far."""
+    squeeze the cam contact hardest. The controls below miss the tolerance by far. With the
+    hydraulic lash adjuster (random chamber pressures and check-valve openings too) the
+    balance is the same: its pressure state enters the mechanics only through its force."""
+    vt = trains[hla]
+    fm = vt.forward_model
     p = fm.vector(fm.resolve({}), cam_rpm)
     t, y = random_states(fm, np.random.default_rng(11), 2000, 2 * np.pi / p[m.OMEGA])
     f = compiled.along(t, y, p, fm.tab)[0]
     assert (f[:, m.F_CAM] == 0).sum() > 100 and (f[:, m.F_CAM] > 0).sum() > 100
     assert (f[:, m.F_SEAT] == 0).sum() > 100 and (f[:, m.F_SEAT] > 0).sum() > 100
-    assert np.max(np.abs(balance_residual(default_vt, fm, p, p, t, y))) < 1e-7
+    assert np.max(np.abs(balance_residual(vt, fm, p, p, t, y))) < 1e-7
 
 
 @pytest.mark.parametrize(
@@ -148,7 +162,7 @@ def free_vibration(fm, overrides):
         0.02,
         t,
         settings.rtol,
-        settings.atol(fm.n_state),
+        fm.atol(settings),
         1e-5,
         10_000_000,
         1,
@@ -161,7 +175,7 @@ def free_vibration(fm, overrides):
     return t, out, p
 
 
-def potential_energy(vt, fm, p, y: np.ndarray) -> np.ndarray:
+def potential_energy(vt, fm, p, y: np.ndarray, params=None) -> np.ndarray:
     """Elastic energy (J) relative to the equilibrium, each element's force law integrated
     over its own deformation computed from the geometry."""
     from energy_tools import nearest_normal
@@ -185,7 +199,10 @@ def potential_energy(vt, fm, p, y: np.ndarray) -> np.ndarray:
     for name, (f0, k, d) in compression.items():
         assert np.all(f0 + k * d > f0 / 3.0), f"{name} contact nearly opened"
     u = sum(f0 * d + 0.5 * k * d**2 for f0, k, d in compression.values())
-    u = u + (p[m.FH] + p[m.FSP]) * yt + 0.5 * (p[m.KH] + p[m.KSP]) * yt**2
+    if fm.hla_variant == "paper":
+        u = u + (p[m.FH] + p[m.FSP]) * yt + 0.5 * (p[m.KH] + p[m.KSP]) * yt**2
+    else:  # the sealed chamber (its plunger starts at rest at the supply pressure)
+        u = u + p[m.FSP] * yt + 0.5 * p[m.KSP] * yt**2 + chamber_work(params, yt)
     nodes = [yv] + [y[:, 4 + j] for j in range(int(p[m.NSPRING]))] + [0.0 * yv]
     ns = int(p[m.NSPRING])
     u = (
@@ -196,12 +213,24 @@ def potential_energy(vt, fm, p, y: np.ndarray) -> np.ndarray:
     return u
 
 
-def test_undamped_free_vibration_conserves_energy(default_vt, fm):
+#: The hydraulic lash adjuster sealed: its leak 1e-6 of the default's (the viscosity's and
+#: clearance's bounds) and its check valve kept shut by the largest opening pressure.
+SEALED = dict(hla_clearance=1e-6, hla_oil_viscosity=1.0, hla_check_open_pressure=2e5)
+
+
+@pytest.mark.parametrize("hla", ["paper", "hydraulic"])
+def test_undamped_free_vibration_conserves_energy(trains, hla):
     """With the cam at rest and every damper off, kinetic plus elastic energy (written here
     from the geometry and the force laws) stays within 1e-6 of its value over 0.02 s, hundreds
-    of periods of every mode; the integrator's drift at rtol 1e-12 is below that."""
-    t, y, p = free_vibration(fm, UNDAMPED)
-    energy = kinetic_energy(default_vt, p, y) + potential_energy(default_vt, fm, p, y)
+    of periods of every mode; the integrator's drift at rtol 1e-12 is below that. The sealed
+    hydraulic chamber's stored energy comes from the oil-and-air mixture's volume law, not
+    from the model's bulk modulus."""
+    vt = trains[hla]
+    fm = vt.forward_model
+    overrides = dict(UNDAMPED, **(SEALED if hla == "hydraulic" else {}))
+    t, y, p = free_vibration(fm, overrides)
+    params = fm.resolve(overrides)
+    energy = kinetic_energy(vt, p, y) + potential_energy(vt, fm, p, y, params)
     assert energy[0] > 1e-6
     assert np.ptp(y[:, 1]) > 1e-8 and np.ptp(y[:, 3]) > 1e-6  # the tappet and rotation move
     assert np.max(np.abs(energy - energy[0])) / energy[0] < 1e-6
@@ -216,13 +245,20 @@ def test_damping_dissipates_energy(default_vt, fm):
     assert np.all(np.diff(energy) < 1e-3 * energy[0])
 
 
-@pytest.mark.parametrize("cam_rpm", [1000.0, 3000.0, 4000.0])
-def test_cam_input_work_equals_dissipation_over_a_settled_revolution(default_vt, fm, cam_rpm):
+@pytest.mark.parametrize(
+    ("hla", "cam_rpm"),
+    [("paper", 1000.0), ("paper", 3000.0), ("paper", 4000.0)]
+    + [("hydraulic", 1000.0), ("hydraulic", 3000.0)],
+)
+def test_cam_input_work_equals_dissipation_over_a_settled_revolution(trains, hla, cam_rpm):
     """Over one settled revolution (1000 and 3000 rpm, and 4000 rpm, beyond the no-follow
     speed, where the follower jumps and the valve bounces) the cam's input work equals the
     work absorbed by every element plus the kinetic energy's change within 1e-4 of the input
     work. Gauss-Legendre quadrature between the solver's located contact switches, at
-    rtol 1e-10; the elements that dissipate most absorb positive work (checked)."""
+    rtol 1e-10; the elements that dissipate most absorb positive work (checked). With the
+    hydraulic lash adjuster too, whose absorbed work is its leak's and check valve's."""
+    default_vt = trains[hla]
+    fm = default_vt.forward_model
     settings = SolverSettings(rtol=1e-10, atol_m=1e-13)
     p = fm.vector(fm.resolve({}), cam_rpm)
     period, max_step, w = fm._limits(cam_rpm, settings)

@@ -13,7 +13,7 @@ import math
 import hla_rig as rig
 import numpy as np
 import pytest
-from scipy.integrate import cumulative_trapezoid
+from energy_tools import chamber_work
 from scipy.optimize import brentq
 
 from valveid.dynamics import hla
@@ -174,27 +174,6 @@ def test_sealed_degassed_limit_is_the_papers_spring():
     assert 8.0 < ke / slopes[0.01] < 14.0
 
 
-def potential_energy_of_the_chamber(params, y: np.ndarray, y0: float) -> np.ndarray:
-    """Work done on the sealed chamber's content (which fills it at the supply pressure when
-    the plunger is at ``y0``) pushing the plunger to each travel ``y``: the integral of
-    pressure times area over the travel, the pressure from the mixture's volume law."""
-    ae, he = rig.area(params), params["hla_chamber_length"]
-    grid = np.linspace(min(y.min(), y0), max(y.max(), y0), 4001)
-    pressure = np.array(
-        [
-            brentq(
-                lambda q, g=g: rig.mixture_volume(q, params, ae * (he - y0)) - ae * (he - g),
-                -rig.P_ATM + 1.0,
-                1e9,
-                xtol=1e-9,
-            )
-            for g in grid
-        ]
-    )
-    work = cumulative_trapezoid(pressure * ae, grid, initial=0.0)
-    return np.interp(y, grid, work) - np.interp(y0, grid, work)
-
-
 def test_sealed_chamber_conserves_energy():
     """A plunger on the sealed, 1 % aerated chamber, pressed by a spring and released 10 um
     off its equilibrium, oscillates with its kinetic energy plus the chamber's stored work
@@ -223,7 +202,7 @@ def test_sealed_chamber_conserves_energy():
     y, v = sol.y[0], sol.y[1]
     energy = (
         0.5 * mass * v**2
-        + potential_energy_of_the_chamber(params, y, y0)
+        + chamber_work(params, y, y0)
         + f_sp * y
         + 0.5 * k_sp * y**2
         - f0 * y
