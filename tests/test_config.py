@@ -158,6 +158,26 @@ BAD = {
         ConfigError,
         ["[parameters]", "k_cam", "not a number"],
     ),
+    "unknown lash-adjuster variant": (
+        lambda t: set_line(t, "hla", '"hydro"'),
+        ConfigError,
+        ["tappet.hla", "hydro", "paper", "hydraulic"],
+    ),
+    "hydraulic section without a key": (
+        lambda t: drop_line(t, "plunger_clearance_um"),
+        ConfigError,
+        ["missing key", "hydraulic.plunger_clearance_um"],
+    ),
+    "air fraction above 1": (
+        lambda t: set_line(t, "air_fraction", "1.5"),
+        ConfigError,
+        ["hydraulic.air_fraction", "[0, 1]"],
+    ),
+    "hydraulic parameter out of bounds": (
+        lambda t: t + "hla_air_fraction = 0.5\n",
+        ConfigError,
+        ["[parameters]", "hla_air_fraction", "outside its bounds"],
+    ),
     "invalid TOML": (
         lambda t: set_line(t, "pad_arm_mm", "= 3"),
         InputFileError,
@@ -198,3 +218,50 @@ def test_non_integer_spring_masses_is_refused(tmp_path):
     path = write(tmp_path, set_line(template(), "masses", "2.5"))
     with pytest.raises(ConfigError, match="spring.masses"):
         read_config(path)
+
+
+def test_a_file_from_before_the_hydraulic_lash_adjuster_reads_as_the_paper_variant(
+    tmp_path, default_vt
+):
+    """A file without ``[tappet] hla`` and without the ``[hydraulic]`` section (every file
+    written before them) reads as the paper's variant with the default hydraulic values; with
+    ``hla = "hydraulic"`` the valve train has the chamber's two states."""
+    old = re.sub(r"(?ms)^\[hydraulic\].*?(?=^\[)", "", drop_line(template(), "hla"))
+    assert "[hydraulic]" not in old and "hla =" not in old
+    vt = Valvetrain.from_toml(write(tmp_path, old))
+    assert vt.hla == "paper"
+    assert vt.parameters == default_vt.parameters
+    assert vt.forward_model.n_state == 12
+    hydraulic = Valvetrain.from_toml(write(tmp_path, set_line(template(), "hla", '"hydraulic"')))
+    assert hydraulic.hla == "hydraulic" and hydraulic.forward_model.n_state == 14
+
+
+def test_hydraulic_section_reaches_the_parameters(tmp_path):
+    """The [hydraulic] keys in their file units reach the hla_* registry values in SI, and the
+    oil temperature sets the viscosity through Walther's law: at 40 and 100 C it returns the
+    datasheet viscosities (times the density) to 1e-12, and the oil thins when it warms."""
+    text = set_line(template(), "plunger_clearance_um", "12.0")
+    text = set_line(text, "check_delay_ms", "0.5")
+    p = Valvetrain.from_toml(write(tmp_path, text)).parameters
+    assert p["hla_clearance"] == pytest.approx(12e-6, rel=1e-12)
+    assert p["hla_check_delay"] == pytest.approx(5e-4, rel=1e-12)
+    viscosity = {}
+    for temperature in (40.0, 90.0, 100.0):
+        t = set_line(template(), "oil_temperature_C", str(temperature))
+        viscosity[temperature] = Valvetrain.from_toml(write(tmp_path, t)).parameters[
+            "hla_oil_viscosity"
+        ]
+    assert viscosity[40.0] == pytest.approx(60e-6 * 830.0, rel=1e-12)
+    assert viscosity[100.0] == pytest.approx(10e-6 * 830.0, rel=1e-12)
+    assert viscosity[40.0] > viscosity[90.0] > viscosity[100.0]
+
+
+def test_with_hla_switches_the_variant_and_refuses_an_unknown_one(default_vt):
+    """``Valvetrain.with_hla`` keeps the cam and every other value, and names the valid
+    variants when given another."""
+    hydraulic = default_vt.with_hla("hydraulic")
+    assert hydraulic.hla == "hydraulic" and hydraulic.cam is default_vt.cam
+    assert hydraulic.parameters == default_vt.parameters
+    assert default_vt.hla == "paper"
+    with pytest.raises(ConfigError, match="valid: paper, hydraulic"):
+        default_vt.with_hla("hydro")

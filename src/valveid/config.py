@@ -112,7 +112,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "plunger_stroke_mm": Key(
             1.0, MM, _POS, "plunger extension beyond its working position to its retaining ring"
         ),
-        "clearance_um": Key(8.0, UM, _POS, "radial plunger-body clearance h (the real fit)"),
+        "plunger_clearance_um": Key(
+            8.0, UM, _POS, "radial plunger-body clearance h (the real fit, not [tappet]'s)"
+        ),
         "eccentricity": Key(0.5, 1.0, _FRAC, "plunger eccentricity over the clearance, e"),
         "oil_temperature_C": Key(90.0, 1.0, _ANY, "oil temperature at the lash adjuster"),
         "oil_viscosity_40C_mm2_per_s": Key(
@@ -122,7 +124,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
             10.0, 1.0, _POS, "kinematic viscosity at 100 C (oil datasheet; default SAE 5W-30)"
         ),
         "oil_density_kg_per_m3": Key(830.0, 1.0, _POS, "oil density at the oil temperature"),
-        "oil_bulk_modulus_Pa": Key(1.6e9, 1.0, _POS, "bulk modulus of the air-free oil E_l"),
+        "air_free_bulk_modulus_Pa": Key(1.6e9, 1.0, _POS, "bulk modulus of the air-free oil E_l"),
         "air_fraction": Key(
             0.01, 1.0, _FRAC, "free-air volume fraction of the oil at atmospheric pressure"
         ),
