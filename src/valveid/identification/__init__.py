@@ -14,6 +14,7 @@ from typing import Any
 _LAZY = {
     "Problem": "valveid.identification.problem",
     "DEFAULT_FREE": "valveid.identification.problem",
+    "DEFAULT_FREE_HYDRAULIC": "valveid.identification.problem",
     "fit": "valveid.identification.least_squares",
     "estimate_noise": "valveid.identification.least_squares",
     "FitResult": "valveid.identification.results",

@@ -63,12 +63,22 @@ from valveid.identification.fit_config import (
     check_box,
 )
 from valveid.io.records import Record, make_record, read_record
-from valveid.parameters import REGISTRY, check_values, degenerate_pairs, spec
+from valveid.parameters import (
+    HLA_PARAMETERS,
+    REGISTRY,
+    check_values,
+    degenerate_pairs,
+    spec,
+    unused_parameters,
+)
 from valveid.valvetrain import Valvetrain
 
 logger = logging.getLogger(__name__)
 
 DEFAULT_FREE = ("alpha", "beta", "c_cam", "c_tappet", "c_valve")
+#: The default free parameters with the hydraulic lash adjuster (``[tappet] hla``), whose own
+#: physical parameters replace the paper's blend coefficients.
+DEFAULT_FREE_HYDRAULIC = ("hla_air_fraction", "hla_clearance", "c_cam", "c_tappet", "c_valve")
 DENSE_STEP_DEG = 0.25
 #: Solver accuracy for identification. At rtol 1e-8 (the simulator's default) the adaptive
 #: step sequence leaves a chi-square "roughness" of about 0.1 between nearby parameter sets
@@ -108,7 +118,10 @@ class Problem:
     valvetrain : Valvetrain
         The model (its parameters are the defaults of everything not free).
     free : list of str, optional
-        Free registry parameters; default :data:`DEFAULT_FREE`.
+        Free registry parameters; default :data:`DEFAULT_FREE`, or
+        :data:`DEFAULT_FREE_HYDRAULIC` for a valve train with the hydraulic lash adjuster.
+        Parameters of the other lash-adjuster variant
+        (:data:`valveid.parameters.HLA_PARAMETERS`) are refused.
     fixed : dict, optional
         Registry overrides applied to every solve (SI); may not name a free parameter.
     noise : dict, optional
@@ -156,7 +169,8 @@ class Problem:
         self.valvetrain = valvetrain
         self.settings = settings or FIT_SETTINGS
         self.fixed = check_values(dict(fixed or {}), context="fixed")
-        self.names_physical = self._check_free(list(DEFAULT_FREE if free is None else free))
+        default = DEFAULT_FREE if valvetrain.hla == "paper" else DEFAULT_FREE_HYDRAULIC
+        self.names_physical = self._check_free(list(default if free is None else free))
         self.nuisance = NuisanceSettings.from_arg(nuisance)
         self.names_nuisance, self._nuis_index = self._nuisance_names()
         self.names: list[str] = [*self.names_physical, *self.names_nuisance]
@@ -178,6 +192,13 @@ class Problem:
                 raise ParameterError(
                     f"unknown free parameter '{name}'; valid: {', '.join(REGISTRY)}"
                 )
+        unused = [n for n in free if n in unused_parameters(self.valvetrain.hla)]
+        if unused:
+            raise ParameterError(
+                f"free parameter(s) {', '.join(unused)} do not enter the model with the "
+                f"'{self.valvetrain.hla}' lash adjuster ([tappet] hla); its own: "
+                f"{', '.join(HLA_PARAMETERS[self.valvetrain.hla])}"
+            )
         dup = sorted({n for n in free if free.count(n) > 1})
         if dup:
             raise ParameterError(f"free parameter(s) listed twice: {', '.join(dup)}")
@@ -388,7 +409,7 @@ class Problem:
         return values
 
     def _solve(self, phys: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
-        """Dense solutions per speed ``(n, n_grid, 12)`` and a success flag per set."""
+        """Dense solutions per speed ``(n, n_grid, n_state)`` and a success flag per set."""
         n = phys.shape[0]
         ok = np.ones(n, dtype=bool)
         speed0 = self.speeds[0]
@@ -647,6 +668,7 @@ class Problem:
             "valvetrain": {
                 "file": source if source == "default" else _rel(source, base_dir),
                 "lift_table": lift_table,
+                "hla": vt.hla,
             },
             "free": list(self.names_physical),
             "names": list(self.names),
@@ -691,6 +713,8 @@ class Problem:
             )
             if vt_def.get("lift_table"):
                 vt = vt.with_cam(_abs(vt_def["lift_table"], base))
+            if vt_def.get("hla", vt.hla) != vt.hla:  # a variant chosen in code, not in the file
+                vt = vt.with_hla(vt_def["hla"])
             noise_d = d["noise"]
             noise = NoiseSettings.from_arg(
                 {c: noise_d["sigma"][c] for c in noise_d.get("given", [])},
