@@ -220,9 +220,10 @@ REGISTRY: dict[str, ParameterSpec] = {
             "tappet_ct",
             "N s/m",
             0.0,
-            1e5,
+            1e7,
             "leakage damping Ct = 6 pi mu L Rp^3 / h^3 (Eq. 5)",
-            "Poiseuille flow through the plunger clearance (textbook form of Eq. 5)",
+            "Poiseuille flow through the plunger clearance (textbook form of Eq. 5); the bound "
+            "admits a real plunger fit (4 um in viscous oil)",
             derived="oil viscosity, leak length, plunger radius, clearance",
         ),
         _P(
