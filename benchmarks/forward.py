@@ -16,7 +16,10 @@ Everything is measured in one run on one machine, at 3000 camshaft rev/min with
 6. accuracy of the compiled and LSODA paths against the reference (valve lift);
 7. revolutions needed to settle at several speeds;
 8. start-up: ``import valveid``, first result with a warm numba cache, first result with an
-   empty numba cache (the first compile), each in a fresh subprocess.
+   empty numba cache (the first compile), each in a fresh subprocess;
+9. the hydraulic lash adjuster (``hla = "hydraulic"``) against the paper's at the bundled
+   speeds: settled solves of the two alternated, the ratio of their ms per revolution paired
+   solve by solve (issue 15's target: at most 2).
 
 A "settled solve" integrates revolution after revolution from the static equilibrium until the
 state is periodic; ms per revolution is its wall time divided by the revolutions it integrated.
@@ -59,11 +62,13 @@ BATCH_PARAMS = ("alpha", "beta", "c_cam", "c_valve", "c_tappet")
 PYTHON_CAP_S = 120.0
 LONG_SETTLE_REVS = 64
 DRIFT_WARN = 0.2
+HLA_SPEEDS = (800.0, 1600.0, 2400.0, 3000.0)
 TARGETS = {
     "compiled_ms_per_rev": 2.0,
     "speedup_python_over_compiled": 150.0,
     "batch_ms_per_set_rev": 1.0,
     "import_s": 1.0,
+    "hydraulic_over_paper_per_rev": 2.0,
 }
 REPEATS = {
     # (full, quick)
@@ -76,6 +81,7 @@ REPEATS = {
     "first_result_cold": (1, 1),
     "settle": (20, 3),
     "clock_block": (20, 5),
+    "hydraulic": (40, 4),
 }
 
 
@@ -435,6 +441,40 @@ def bench_settling(vt, quick: bool) -> list[dict]:
     return rows
 
 
+def bench_hydraulic(vt, quick: bool) -> list[dict]:
+    """The hydraulic lash adjuster against the paper's: settled solves alternated at each
+    speed, ms per revolution of each and their ratio paired solve by solve."""
+    hydraulic = vt.with_hla("hydraulic")
+    rows = []
+    for rpm in HLA_SPEEDS:
+        vt.simulate(rpm)
+        hydraulic.simulate(rpm)
+        samples: dict[str, list[tuple[float, float, int, int]]] = {"paper": [], "hydraulic": []}
+        for _ in range(repeats("hydraulic", quick)):
+            for name, train in (("paper", vt), ("hydraulic", hydraulic)):
+                start = time.perf_counter()
+                r = train.simulate(rpm)
+                wall = time.perf_counter() - start
+                samples[name].append(
+                    (wall / r.revolutions, r.wall_s / r.revolutions, r.revolutions, r.nsteps)
+                )
+        pairs = list(zip(samples["paper"], samples["hydraulic"], strict=True))
+        row = {"cam_rpm": rpm}
+        for name, rec in samples.items():
+            a = np.asarray(rec, dtype=float)
+            row[name] = {
+                "ms_per_rev": float(np.median(a[:, 0]) * 1e3),
+                "integrate_ms_per_rev": float(np.median(a[:, 1]) * 1e3),
+                "revolutions": int(rec[-1][2]),
+                "steps_per_rev": rec[-1][3] / rec[-1][2],
+            }
+        row["ratio_per_rev"] = summary([h[0] / p[0] for p, h in pairs])
+        row["ratio_per_rev_integrate"] = summary([h[1] / p[1] for p, h in pairs])
+        row["ratio_per_solve"] = summary([h[0] * h[2] / (p[0] * p[2]) for p, h in pairs])
+        rows.append(row)
+    return rows
+
+
 def lift_error_um(a, b) -> float:
     """Largest valve-lift difference of two results on the same angles, micrometres."""
     return float(
@@ -685,6 +725,17 @@ def print_table(res: dict) -> None:
             )
         return text
 
+    print("\nhydraulic lash adjuster / paper's (compiled, settled solves alternated):")
+    for row in res["hydraulic_lash_adjuster"]:
+        r = row["ratio_per_rev"]["median"]
+        print(
+            f"  {row['cam_rpm']:g} rpm: {row['hydraulic']['ms_per_rev']:.3f} / "
+            f"{row['paper']['ms_per_rev']:.3f} ms/rev = {r:.2f}x per revolution "
+            f"(integration {row['ratio_per_rev_integrate']['median']:.2f}x, per solve "
+            f"{row['ratio_per_solve']['median']:.2f}x; {row['hydraulic']['revolutions']} vs "
+            f"{row['paper']['revolutions']} revs)  <= {t['hydraulic_over_paper_per_rev']:g}: "
+            f"{verdict(r, t['hydraulic_over_paper_per_rev'])}"
+        )
     print("\nsettling (compiled, default max_revs=8):")
     for row in res["settling"]:
         print("  " + settle_text(row))
@@ -742,6 +793,7 @@ def main(argv: list[str] | None = None) -> int:
     python, r_py = bench_python(vt, args.quick, clock)
     batch = bench_batch(vt, args.quick, clock)
     settling = bench_settling(vt, args.quick)
+    hydraulic = bench_hydraulic(vt, args.quick)
     clock.measure()
     compiled = whole_run_compiled(main_block, clock, t_start)
     startup = bench_startup(args.quick)
@@ -823,6 +875,14 @@ def main(argv: list[str] | None = None) -> int:
             "value": startup["import_valveid"]["inner_s"]["median"],
             "pass": startup["import_valveid"]["inner_s"]["median"] < TARGETS["import_s"],
         },
+        "hydraulic_over_paper_per_rev": {
+            "target": f"<= {TARGETS['hydraulic_over_paper_per_rev']} at every speed",
+            "value": max(row["ratio_per_rev"]["median"] for row in hydraulic),
+            "pass": all(
+                row["ratio_per_rev"]["median"] <= TARGETS["hydraulic_over_paper_per_rev"]
+                for row in hydraulic
+            ),
+        },
     }
     res = {
         "benchmark": "valveid forward model",
@@ -840,6 +900,8 @@ def main(argv: list[str] | None = None) -> int:
             "integrate_ms_per_rev": "median SimulationResult.wall_s / revolutions integrated",
             "batch_ms_per_set": "median simulate_batch call / sets",
             "batch_ms_per_set_rev": "median simulate_batch call / sum of revolutions over sets",
+            "hydraulic ratio_per_rev": "median over alternated pairs of (hydraulic simulate() "
+            "call / its revolutions) / (paper's call / its revolutions)",
         },
         "reference": reference,
         "python_lsoda": python,
@@ -848,6 +910,7 @@ def main(argv: list[str] | None = None) -> int:
         "speedups": speedups,
         "accuracy": accuracy,
         "settling": settling,
+        "hydraulic_lash_adjuster": hydraulic,
         "startup": startup,
         "targets": targets,
     }

@@ -81,3 +81,16 @@ def test_spring_preload_below_follower_push_is_refused(default_vt):
 def test_bad_speed_is_refused(default_vt, speed):
     with pytest.raises(ParameterError):
         default_vt.simulate(speed)
+
+
+def test_numba_cache_guard_covers_every_inlined_module():
+    """Every dynamics module whose functions the compiled solver inlines (numba's
+    ``register_jitable``) is in the cache guard's list, so an edit there drops the stale
+    compiled cache."""
+    from pathlib import Path
+
+    from valveid.dynamics.solvers import compiled
+
+    dynamics = Path(compiled.__file__).parents[1]
+    inlined = {p.name for p in dynamics.glob("*.py") if "register_jitable" in p.read_text()}
+    assert inlined and inlined <= set(compiled.INLINED)
