@@ -6,14 +6,19 @@ Run from the repository root::
     python docs/model_numbers.py --check    # exit 1 if any block is out of date
 
 Each block sits between ``<!-- numbers:NAME -->`` and ``<!-- /numbers:NAME -->`` in the
-document and is produced by the function ``block_NAME`` below from ``Valvetrain.default()``.
-The solver-agreement block runs scipy's Radau reference at five speeds and takes a minute or
-two; the rest a few seconds.
+document and is produced by the function ``block_NAME`` below from ``Valvetrain.default()``
+(the ``hla_*`` blocks from it with the hydraulic lash adjuster, ``hla = "hydraulic"``). The
+solver-agreement blocks run scipy's Radau reference and take a minute or two; the rest a few
+seconds. Three blocks render the JSON that the studies in ``benchmarks/`` write
+(``hla_bridge.py``, ``hla_identifiability.py``, ``forward.py``): rerun those first when the
+model changes.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import re
 import sys
 from pathlib import Path
@@ -24,11 +29,20 @@ import valveid
 from valveid.config import default_config
 from valveid.dynamics import model as m
 from valveid.dynamics.derive import PAPER_TABLE2
+from valveid.dynamics.simulate import SolverSettings
 from valveid.dynamics.solvers import compiled
+from valveid.parameters import HLA_PARAMETERS, REGISTRY
 
 DOC = Path(__file__).with_name("model.md")
+RESULTS = Path(__file__).parents[1] / "benchmarks" / "results"
 SPEEDS = (500.0, 1000.0, 2000.0, 3000.0)
 AGREEMENT_SPEEDS = (500.0, 1000.0, 2000.0, 3000.0, 4000.0)
+HLA_SPEEDS = (800.0, 1600.0, 2400.0, 3000.0)  # the bundled datasets' camshaft speeds
+HLA_AGREEMENT_SPEEDS = (800.0, 2000.0, 3000.0)
+PUMP_UP_RPM = 3300.0
+#: A lash adjuster whose check valve stays shut through most revolutions and whose chamber
+#: leaks little (tests/dynamics/test_hla_valvetrain.py), for the settling table.
+SLOW_HLA = {"hla_clearance": 4e-6, "hla_air_fraction": 0.05, "hla_check_open_pressure": 1e5}
 
 
 def _table(header: list[str], rows: list[list[str]]) -> str:
@@ -226,10 +240,10 @@ def block_contacts(vt) -> str:
     return _table(["parameter", "Table 2 (default)", '"derived"', "difference"], rows)
 
 
-def block_agreement(vt) -> str:
+def block_agreement(vt, speeds=AGREEMENT_SPEEDS) -> str:
     """Compiled solver at its defaults against the Radau reference, 0.25 deg output."""
     rows = []
-    for speed in AGREEMENT_SPEEDS:
+    for speed in speeds:
         a = vt.simulate(speed, step_deg=0.25)
         b = vt.simulate(speed, step_deg=0.25, solver="reference")
         fa, fb = a.frame, b.frame
@@ -284,6 +298,235 @@ def block_settling(vt) -> str:
         r = vt.simulate(s, step_deg=1.0)
         cells.append(f"{r.revolutions}" + ("" if r.status == compiled.OK else ", not settled"))
     return _table(["camshaft rpm", *[f"{s:.0f}" for s in speeds]], [["revolutions", *cells]])
+
+
+def _number(value: float, unit: str) -> str:
+    """A registry value in readable units."""
+    scale = {"m": (1e6, "um"), "m^2": (1e6, "mm^2"), "s": (1e3, "ms"), "Pa s": (1e3, "mPa s")}
+    factor, shown = scale.get(unit, (1.0, unit))
+    if unit == "Pa":
+        factor, shown = (1e-9, "GPa") if value >= 1e8 else (1e-5, "bar")
+    return f"{value * factor:.4g} {'' if shown == '1' else shown}".rstrip()
+
+
+def block_hla_parameters(vt) -> str:
+    """The hydraulic lash adjuster's registry parameters: default, bounds, source."""
+    values = vt.parameters
+    rows = []
+    for name in HLA_PARAMETERS["hydraulic"]:
+        spec = REGISTRY[name]
+        lo, hi = spec.fit_bounds
+        rows.append(
+            [
+                name,
+                _number(values[name], spec.unit),
+                spec.unit,
+                f"{spec.lower:g} to {spec.upper:g}",
+                "" if (lo, hi) == (spec.lower, spec.upper) else f"{lo:g} to {hi:g}",
+                spec.source,
+            ]
+        )
+    return _table(["name", "default", "unit", "bounds", "identification box", "source"], rows)
+
+
+def _revolution_integral(frame, values, cam_rpm: float) -> float:
+    t = np.append(frame["time_s"].to_numpy(), 60.0 / cam_rpm)
+    return float(np.trapezoid(np.append(values, values[0]), t))
+
+
+def block_hla_behaviour(vt) -> str:
+    """The hydraulic lash adjuster's settled revolution at the bundled speeds."""
+    hydraulic = vt.with_hla("hydraulic")
+    rows = []
+    for speed in (*HLA_SPEEDS, PUMP_UP_RPM):
+        settings = SolverSettings(max_revs=64) if speed == PUMP_UP_RPM else None
+        res = hydraulic.simulate(speed, step_deg=0.05, settings=settings)
+        f = res.frame
+        leak = _revolution_integral(f, f["hla_leak_flow_mm3_s"].to_numpy(), speed)
+        rows.append(
+            [
+                f"{speed:.0f}",
+                f"{f['tappet_disp_mm'].min() * 1e3:.1f} to {f['tappet_disp_mm'].max() * 1e3:.1f}",
+                f"{f['hla_pressure_bar'].min():.2f} to {f['hla_pressure_bar'].max():.1f}",
+                f"{leak:.3f}",
+                f"{leak / 1e3 / (math.pi * vt.parameters['hla_plunger_radius'] ** 2) * 1e3:.1f}",
+                f"{f['hla_check_opening'].max():.2f}",
+                f"{f['valve_lift_mm'].min() * 1e3:.1f}",
+                f"{res.revolutions}" + ("" if res.success else ", not settled"),
+            ]
+        )
+    return _table(
+        [
+            "camshaft rpm",
+            "plunger travel (um)",
+            "chamber pressure (bar)",
+            "leak per revolution (mm^3)",
+            "as plunger travel (um)",
+            "largest check-valve opening",
+            "least valve lift (um)",
+            "revolutions",
+        ],
+        rows,
+    )
+
+
+def _plain_contraction(fm, params, cam_rpm: float) -> float:
+    """Median ratio of successive state changes over plain revolutions 3 to 8 from the
+    static state (the revolution map's contraction per revolution)."""
+    p = fm.vector(fm.resolve(params), cam_rpm)
+    w = fm.settle_weights()
+    y = np.zeros(fm.n_state)
+    changes = []
+    for _ in range(9):
+        _, y_next = fm.revolution(p, cam_rpm, y)
+        changes.append(np.max(np.abs(y_next - y) * w))
+        y = y_next
+    c = np.array(changes)
+    return float(np.median(c[3:9] / c[2:8]))
+
+
+def block_hla_settling(vt) -> str:
+    """Revolutions to the periodic state with either lash adjuster, and the hydraulic one's
+    contraction per plain revolution."""
+    hydraulic = vt.with_hla("hydraulic")
+    cases = [("paper", vt, {}, s) for s in HLA_SPEEDS]
+    cases += [("hydraulic", hydraulic, {}, s) for s in (*HLA_SPEEDS, PUMP_UP_RPM)]
+    cases += [("hydraulic, slow (below)", hydraulic, SLOW_HLA, s) for s in (500.0, 800.0)]
+    rows = []
+    for name, train, params, speed in cases:
+        cells = [name, f"{speed:.0f}"]
+        for max_revs in (8, 64):
+            r = train.simulate(
+                speed, params=params, step_deg=1.0, settings=SolverSettings(max_revs=max_revs)
+            )
+            cells.append(f"{r.revolutions}" + ("" if r.success else ", not settled"))
+        fm = train.forward_model
+        cells.append(f"{_plain_contraction(fm, params, speed):.2f}")
+        rows.append(cells)
+    return _table(
+        [
+            "lash adjuster",
+            "camshaft rpm",
+            "revolutions (max_revs 8)",
+            "revolutions (max_revs 64)",
+            "contraction per plain revolution",
+        ],
+        rows,
+    )
+
+
+def block_hla_agreement(vt) -> str:
+    """The agreement table with the hydraulic lash adjuster."""
+    return block_agreement(vt.with_hla("hydraulic"), HLA_AGREEMENT_SPEEDS)
+
+
+def _results(name: str) -> dict:
+    path = RESULTS / name
+    if not path.is_file():
+        raise SystemExit(f"{path} is missing: run the study in benchmarks/ first")
+    return json.loads(path.read_text())
+
+
+def block_hla_bridge(vt) -> str:
+    """alpha and beta of the paper's blend fitted to the hydraulic model's tappet record
+    (benchmarks/hla_bridge.py)."""
+    data = _results("hla_bridge.json")
+    speeds = sorted({r["cam_rpm"] for r in data["rows"]})
+    cases = sorted({(r["air_fraction"], r["clearance_m"]) for r in data["rows"]})
+    rows = []
+    for air, clearance in cases:
+        cells = [f"{air * 100:g}", f"{clearance * 1e6:g}"]
+        for speed in speeds:
+            r = next(
+                x
+                for x in data["rows"]
+                if (x["air_fraction"], x["clearance_m"], x["cam_rpm"]) == (air, clearance, speed)
+            )
+            cells += [
+                f"{r['alpha']:.3f}",
+                f"{r['beta']:.4f}",
+                f"{r['residual_rms_um']:.2f} / {r['tappet_peak_to_peak_um']:.0f}",
+            ]
+        rows.append(cells)
+    header = ["air (%)", "clearance (um)"]
+    for speed in speeds:
+        header += [f"alpha, {speed:.0f} rpm", "beta", "tappet rms / p-p (um)"]
+    ke = data["rows"][0]["tappet_ke_N_per_m"]
+    ct = {r["clearance_m"]: r["tappet_ct_N_s_per_m"] for r in data["rows"]}
+    head = (
+        f"`{data['command']}` ({data['date'][:10]}, SYNTHETIC records). Ke = {ke:.4g} N/m "
+        "(Eq. 4, air-free oil); Ct from Eq. 5 with each clearance: "
+        + ", ".join(f"{c * 1e6:g} um {v:.3g} N s/m" for c, v in sorted(ct.items()))
+        + ".\n\n"
+    )
+    return head + _table(header, rows)
+
+
+def block_hla_identifiability(vt) -> str:
+    """Fisher standard errors, local profiles and verdicts (benchmarks/hla_identifiability.py)."""
+    data = _results("hla_identifiability.json")
+    rows = []
+    for study in data["studies"]:
+        for name, r in study["rows"].items():
+            lo, hi = r["local_profile_95"]
+            far = r["box_profile_least_delta_beyond_3_se"]
+            rows.append(
+                [
+                    study["label"],
+                    name,
+                    f"{r['truth']:.4g}",
+                    f"{r['relative_stderr']:.2%}",
+                    f"{'-' if lo is None else f'{lo:.4g}'} to {'-' if hi is None else f'{hi:.4g}'}",
+                    "-" if far is None else f"{far:.3g}",
+                    max(r["correlation"].items(), key=lambda kv: abs(kv[1]))[0]
+                    + f" {max(r['correlation'].values(), key=abs):+.2f}",
+                    r["verdict"],
+                ]
+            )
+    head = f"`{data['command']}` ({data['date'][:10]}, SYNTHETIC records: {data['records']}).\n\n"
+    return head + _table(
+        [
+            "records",
+            "parameter",
+            "truth",
+            "Fisher standard error",
+            "profile 95 % (local)",
+            "least delta chi2 over the box beyond 3 se",
+            "strongest correlation",
+            "verdict",
+        ],
+        rows,
+    )
+
+
+def block_hla_speed(vt) -> str:
+    """ms per revolution with either lash adjuster (benchmarks/forward.py)."""
+    data = _results("forward.json")
+    rows = [
+        [
+            f"{r['cam_rpm']:.0f}",
+            f"{r['paper']['ms_per_rev']:.3f}",
+            f"{r['hydraulic']['ms_per_rev']:.3f}",
+            f"{r['ratio_per_rev']['median']:.2f}",
+            f"{r['ratio_per_rev']['p10']:.2f} to {r['ratio_per_rev']['p90']:.2f}",
+            f"{r['paper']['revolutions']} / {r['hydraulic']['revolutions']}",
+            f"{r['paper']['steps_per_rev']:.0f} / {r['hydraulic']['steps_per_rev']:.0f}",
+        ]
+        for r in data["hydraulic_lash_adjuster"]
+    ]
+    head = f"`{data['command']}` ({data['date'][:10]}, {data['machine']['cpu_count']} CPUs).\n\n"
+    return head + _table(
+        [
+            "camshaft rpm",
+            "paper (ms/rev)",
+            "hydraulic (ms/rev)",
+            "ratio per revolution (median)",
+            "p10 to p90",
+            "revolutions",
+            "steps per revolution",
+        ],
+        rows,
+    )
 
 
 BLOCKS = {name[len("block_") :]: fn for name, fn in globals().items() if name.startswith("block_")}

@@ -74,7 +74,7 @@ def power_balance(vt, fm, p, t: np.ndarray, y: np.ndarray) -> dict[str, np.ndarr
     """
     g = vt.geometry
     nq = y.shape[1] // 2
-    forces = compiled.along(t, y, p, fm.tab)[0]
+    forces = compiled.along(t, y, p, fm.tab, m.hydraulic_block(p))[0]
     w = p[m.OMEGA]
     theta = p[m.THETA0] + w * t
     yp, phi = y[:, 2], y[:, 3]

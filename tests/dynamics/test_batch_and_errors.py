@@ -94,3 +94,31 @@ def test_numba_cache_guard_covers_every_inlined_module():
     dynamics = Path(compiled.__file__).parents[1]
     inlined = {p.name for p in dynamics.glob("*.py") if "register_jitable" in p.read_text()}
     assert inlined and inlined <= set(compiled.INLINED)
+
+
+def test_a_hydraulic_vector_without_its_block_is_refused(default_vt, hydraulic_vt):
+    """The compiled solver is specialised on the hydraulic block's presence: handing it a
+    hydraulic lash adjuster's vector without the block (which would integrate the paper's
+    lash adjuster with it) is refused, and a batch may not mix the variants."""
+    from valveid.dynamics import model as m
+    from valveid.dynamics.simulate import SolverSettings
+
+    fm = hydraulic_vt.forward_model
+    p = fm.vector(fm.resolve(None), 1000.0)
+    period, max_step, w = fm._limits(1000.0, SolverSettings())
+    with pytest.raises(ValueError, match="needs its block"):
+        compiled.solve_periodic(
+            np.zeros(fm.n_state),
+            p,
+            fm.tab,
+            period,
+            np.empty(0),
+            *fm._compiled_options(max_step, w, SolverSettings()),
+            np.empty((0, fm.n_state)),
+            *fm._event_arrays(()),
+        )
+    paper = default_vt.forward_model.vector(default_vt.forward_model.resolve(None), 1000.0)
+    assert m.hydraulic_block(paper) is None
+    assert m.hydraulic_block(p).shape == (m.hla.N_HYD,)
+    with pytest.raises(ParameterError, match="mixes the lash-adjuster variants"):
+        m.hydraulic_block(np.array([p, paper]))

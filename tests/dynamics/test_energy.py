@@ -94,7 +94,7 @@ def kinetic_energy_rate(vt, p, y: np.ndarray, dydt: np.ndarray) -> np.ndarray:
 def balance_residual(vt, fm, p_model, p_true, t, y) -> np.ndarray:
     """Input power - absorbed power - dT/dt, over the input power's scale, at each state;
     ``p_model`` integrates, ``p_true`` is the train the energy is written for."""
-    dydt = compiled.along(t, y, p_model, fm.tab)[1]
+    dydt = compiled.along(t, y, p_model, fm.tab, m.hydraulic_block(p_model))[1]
     pw = power_balance(vt, fm, p_model, t, y)
     absorbed = sum(v for k, v in pw.items() if k != "cam_input")
     resid = pw["cam_input"] - absorbed - kinetic_energy_rate(vt, p_true, y, dydt)
@@ -118,7 +118,7 @@ def test_power_balance_holds_at_every_state(trains, cam_rpm, hla):
     fm = vt.forward_model
     p = fm.vector(fm.resolve({}), cam_rpm)
     t, y = random_states(fm, np.random.default_rng(11), 2000, 2 * np.pi / p[m.OMEGA])
-    f = compiled.along(t, y, p, fm.tab)[0]
+    f = compiled.along(t, y, p, fm.tab, m.hydraulic_block(p))[0]
     assert (f[:, m.F_CAM] == 0).sum() > 100 and (f[:, m.F_CAM] > 0).sum() > 100
     assert (f[:, m.F_SEAT] == 0).sum() > 100 and (f[:, m.F_SEAT] > 0).sum() > 100
     assert np.max(np.abs(balance_residual(vt, fm, p, p, t, y))) < 1e-7
@@ -170,6 +170,7 @@ def free_vibration(fm, overrides):
         fm.settle_weights(),
         out,
         *fm._event_arrays(()),
+        m.hydraulic_block(p),
     )
     assert status == compiled.OK
     return t, out, p
@@ -263,12 +264,13 @@ def test_cam_input_work_equals_dissipation_over_a_settled_revolution(trains, hla
     p = fm.vector(fm.resolve({}), cam_rpm)
     period, max_step, w = fm._limits(cam_rpm, settings)
     options = fm._compiled_options(max_step, w, settings)
+    hyd = m.hydraulic_block(p)
 
     def settled(t):
         out = np.empty((t.size, fm.n_state))
         evlog, evn = fm._event_arrays(())
         status, _, _, _ = compiled.solve_periodic(
-            np.zeros(fm.n_state), p, fm.tab, period, t, *options, out, evlog, evn
+            np.zeros(fm.n_state), p, fm.tab, period, t, *options, out, evlog, evn, hyd
         )
         assert status == compiled.OK
         return out, evlog, evn

@@ -88,24 +88,13 @@ def pump_up(hydraulic_vt):
     each revolution's end, and the last state."""
     fm = hydraulic_vt.forward_model
     p = fm.vector(fm.resolve(None), PUMP_UP_RPM)
-    one = SolverSettings(max_revs=1)
-    period, max_step, w = fm._limits(PUMP_UP_RPM, one)
     y = np.zeros(fm.n_state)
     travel = []
     for _ in range(150):
-        status, _, _, y = compiled.solve_periodic(
-            y,
-            p,
-            fm.tab,
-            period,
-            np.empty(0),
-            *fm._compiled_options(max_step, w, one),
-            np.empty((0, fm.n_state)),
-            *fm._event_arrays(()),
-        )
+        status, y = fm.revolution(p, PUMP_UP_RPM, y)
         assert status in (compiled.OK, compiled.NOT_SETTLED)
         travel.append(y[1])
-    return np.array(travel), y, w
+    return np.array(travel), y, fm.settle_weights()
 
 
 def test_pump_up_drifts_over_many_revolutions_and_the_periodic_solve_settles_on_it(
@@ -176,21 +165,11 @@ def test_slow_mode_settles_to_the_periodic_state(hydraulic_vt):
     fm = hydraulic_vt.forward_model
     rpm = 500.0
     p = fm.vector(fm.resolve(SLOW), rpm)
-    one = SolverSettings(max_revs=1)
-    period, max_step, w = fm._limits(rpm, one)
+    w = fm.settle_weights()
     y = np.zeros(fm.n_state)
     changes = []
     for _ in range(300):
-        _, _, _, y_next = compiled.solve_periodic(
-            y,
-            p,
-            fm.tab,
-            period,
-            np.empty(0),
-            *fm._compiled_options(max_step, w, one),
-            np.empty((0, fm.n_state)),
-            *fm._event_arrays(()),
-        )
+        _, y_next = fm.revolution(p, rpm, y)
         changes.append(np.max(np.abs(y_next - y) * w))
         y = y_next
     changes = np.array(changes)

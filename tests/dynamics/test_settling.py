@@ -18,20 +18,10 @@ from valveid.dynamics.solvers import compiled
 def plain_revolutions(fm, p: np.ndarray, cam_rpm: float, tol: float) -> tuple[int, np.ndarray]:
     """Revolutions of the plain iteration until one changes the state by at most ``tol``
     (weighted as the solver weighs it), and the state after it."""
-    one = SolverSettings(max_revs=1)
-    period, max_step, w = fm._limits(cam_rpm, one)
+    w = fm.settle_weights()
     y = np.zeros(fm.n_state)
     for rev in range(1, 41):
-        status, _, _, y_end = compiled.solve_periodic(
-            y,
-            p,
-            fm.tab,
-            period,
-            np.empty(0),
-            *fm._compiled_options(max_step, w, one),
-            np.empty((0, fm.n_state)),
-            *fm._event_arrays(()),
-        )
+        status, y_end = fm.revolution(p, cam_rpm, y)
         assert status in (compiled.OK, compiled.NOT_SETTLED)
         change = np.max(np.abs(y_end - y) * w)
         y = y_end

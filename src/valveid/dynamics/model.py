@@ -176,11 +176,13 @@ def _compression_force(indicator, elastic, damping):
 
 
 @register_jitable
-def rhs_into(t, y, p, tab, f, dydt, full=True):
+def rhs_into(t, y, p, tab, f, dydt, full=True, hyd=None):
     """Right-hand side ``dy/dt`` of the equations of motion, written into ``dydt``; the model's
     internal forces (``NFORCE`` columns) are written into ``f``: with ``full`` false only the
     contacts' indicators, elastic forces and their rates and the spring elements, which is what
-    an integrator needs."""
+    an integrator needs. ``hyd`` is the hydraulic lash adjuster's block of ``p``
+    (:func:`hydraulic_block`), or None for the paper's variant: compiled code is specialised on
+    it, so the paper's never carries the chamber's code."""
     theta = p[THETA0] + p[OMEGA] * t
     n = int(p[NGRID])
     u = (theta - p[GRID0]) * p[INV_DGRID]
@@ -287,13 +289,19 @@ def rhs_into(t, y, p, tab, f, dydt, full=True):
     # chamber adds the supply pressure's force and the blended stiffness and leakage terms; it
     # cannot pull (the check valve opens and the oil cavitates), hence >= 0. The hydraulic one
     # pushes with its pressure, a state of its own.
-    pg = rate_p = rate_c = q_leak = q_valve = 0.0
-    if p[HLA] == 0.0:
+    if hyd is None:
         leak = p[CH_DOWN] if vt > 0.0 else p[CH_UP]
         fh = max(0.0, p[FH] + p[KH] * yt + leak * vt) + p[FSP] + p[KSP] * yt
     else:
-        pg, push, rate_p, rate_c, q_leak, q_valve = hla.chamber(p, HYD, yt, vt, y[nq - 1], y[-1])
+        pg, push, rate_p, rate_c, q_leak, q_valve = hla.chamber(hyd, 0, yt, vt, y[nq - 1], y[-1])
         fh = push + p[FSP] + p[KSP] * yt
+        dydt[nq - 1] = rate_p
+        dydt[-1] = rate_c
+        if full:
+            f[F_HLA_PRESSURE] = pg
+            f[F_HLA_LEAK] = q_leak
+            f[F_HLA_VALVE] = q_valve
+            f[F_HLA_OPEN] = min(max(y[-1], 0.0), 1.0)
     # Follower: Lagrange's equations in (yp, phi). Generalised forces are each contact force
     # times the gradient of its compression; the mass matrix is [[Mf, Mf gx], [Mf gx, Ip]].
     q_y = fc * ny - ft - fv + p[MF] * vphi * vphi * gy
@@ -324,13 +332,8 @@ def rhs_into(t, y, p, tab, f, dydt, full=True):
         f[CAM_VN] = slope
         f[NORMAL_ARM] = normal_arm
         f[VALVE_ARM] = rex
-        if p[HLA] == 0.0:
+        if hyd is None:
             f[F_HLA_PRESSURE] = f[F_HLA_LEAK] = f[F_HLA_VALVE] = f[F_HLA_OPEN] = 0.0
-        else:
-            f[F_HLA_PRESSURE] = pg
-            f[F_HLA_LEAK] = q_leak
-            f[F_HLA_VALVE] = q_valve
-            f[F_HLA_OPEN] = min(max(y[-1], 0.0), 1.0)
     # Spring chain: element j joins node j (0 = valve, j = spring mass j) to node j + 1
     # (n + 1 = the cylinder head); its force is positive in compression beyond the preload.
     for j in range(ns + 1):
@@ -341,9 +344,6 @@ def rhs_into(t, y, p, tab, f, dydt, full=True):
         f[F_SPRING1 + j] = p[SPRING + ns + j] * (xa - xb) + p[SPRING + 2 * ns + 1 + j] * (va - vb)
     for i in range(nm):
         dydt[i] = y[nq + i]
-    if p[HLA] != 0.0:
-        dydt[nq - 1] = rate_p
-        dydt[-1] = rate_c
     dydt[nq] = (fv + fs - p[F0] - f[F_SPRING1]) * p[INV_MV]
     dydt[nq + 1] = (ft - fh) * p[INV_MT]
     dydt[nq + 2] = acc_p
@@ -353,12 +353,23 @@ def rhs_into(t, y, p, tab, f, dydt, full=True):
 
 
 @register_jitable
-def rhs(t, y, p, tab):
+def rhs(t, y, p, tab, hyd=None):
     """Allocating form of :func:`rhs_into`, ``f(t, y)`` for scipy's solvers."""
     dydt = np.empty(y.size)
     f = np.empty(n_force(p))
-    rhs_into(t, y, p, tab, f, dydt)
+    rhs_into(t, y, p, tab, f, dydt, True, hyd)
     return dydt
+
+
+def hydraulic_block(p: np.ndarray) -> np.ndarray | None:
+    """The hydraulic lash adjuster's parameters in a solver vector (``p`` of one set, or
+    ``(n_sets, n_par)``), the solvers' ``hyd`` argument; None for the paper's variant."""
+    hydraulic = p[..., HLA] != 0.0
+    if not np.any(hydraulic):
+        return None
+    if not np.all(hydraulic):
+        raise ParameterError("a batch of solver vectors mixes the lash-adjuster variants")
+    return np.ascontiguousarray(p[..., HYD : HYD + hla.N_HYD])
 
 
 @dataclass(frozen=True)

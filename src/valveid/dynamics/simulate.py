@@ -10,6 +10,7 @@ periodic steady state), and reports that last revolution.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -342,6 +343,7 @@ class ForwardModel:
                 out,
                 evlog,
                 evn,
+                m.hydraulic_block(p),
             )
             nsteps = int(counts[0])
         else:
@@ -379,6 +381,31 @@ class ForwardModel:
             nsteps=nsteps,
             wall_s=wall,
         )
+
+    def revolution(
+        self,
+        p: np.ndarray,
+        cam_rpm: float,
+        y: np.ndarray,
+        settings: SolverSettings | None = None,
+    ) -> tuple[int, np.ndarray]:
+        """One revolution integrated from the start state ``y`` (the map whose fixed point
+        the periodic solve finds): its status and end state. Plain revolutions, one after
+        another, are the periodic solve without its extrapolation."""
+        one = dataclasses.replace(settings or SolverSettings(), max_revs=1)
+        period, max_step, w = self._limits(cam_rpm, one)
+        status, _, _, y_end = compiled.solve_periodic(
+            np.ascontiguousarray(y, dtype=float),
+            p,
+            self.tab,
+            period,
+            np.empty(0),
+            *self._compiled_options(max_step, w, one),
+            np.empty((0, self.n_state)),
+            *self._event_arrays(()),
+            m.hydraulic_block(p),
+        )
+        return int(status), y_end
 
     def solve_batch(
         self,
@@ -485,6 +512,7 @@ class ForwardModel:
             y_end,
             evlog,
             evn,
+            m.hydraulic_block(pvecs),
         )
         states = np.empty_like(out)
         states[:, order] = out
@@ -518,7 +546,7 @@ class ForwardModel:
     ) -> SimulationResult:
         """Tabulate states and forces, find events, wrap it all in a result."""
         nq = self.n_state // 2
-        forces, dydt = compiled.along(t_out, states, p, self.tab)
+        forces, dydt = compiled.along(t_out, states, p, self.tab, m.hydraulic_block(p))
         kin_lift = np.interp(
             np.mod(angle_rad - self.grid0, 2 * np.pi) + self.grid0, *self._kinematic_lift
         )

@@ -34,6 +34,7 @@ from numba import njit, prange
 from valveid.dynamics.model import (
     DEL_CAM,
     EL_CAM,
+    HLA,
     N_CONTACTS,
     ON_CAM,
     ON_SEAT,
@@ -142,7 +143,7 @@ def _dense(y, k, h, x, out, w):
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
-def _switch(y, k, t, h, p, tab, on0, f, ytmp, scratch, w, counts):
+def _switch(y, k, t, h, p, tab, on0, f, ytmp, scratch, w, counts, hyd):
     """Earliest contact switch within a step, as a fraction of the step.
 
     A contact switches where its indicator (``f[ON_CAM:ON_SEAT + 1]``, see
@@ -166,7 +167,7 @@ def _switch(y, k, t, h, p, tab, on0, f, ytmp, scratch, w, counts):
             x = (a * fb - b * fa) / (fb - fa)
             x = min(max(x, a + 0.01 * (b - a)), b - 0.01 * (b - a))  # stay inside the bracket
             _dense(y, k, h, x, ytmp, w)
-            rhs_into(t + x * h, ytmp, p, tab, scratch, k[7], False)
+            rhs_into(t + x * h, ytmp, p, tab, scratch, k[7], False, hyd)
             counts[1] += 1
             fx = scratch[c]
             if (fx > 0.0) == closed:
@@ -235,7 +236,7 @@ def _log_close(evlog, evn, c, t, valve_v, flags):
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
 def _revolution(
-    y, t0, t1, p, tab, out_t, out, rtol, atol, h, max_step, max_steps, counts, evlog, evn
+    y, t0, t1, p, tab, out_t, out, rtol, atol, h, max_step, max_steps, counts, evlog, evn, hyd
 ):
     """Integrate one revolution from ``t0`` to ``t1`` in place; return (status, last step).
 
@@ -258,7 +259,7 @@ def _revolution(
     on0 = np.empty(N_CONTACTS)  # contact indicators at the step's start
     el0 = np.empty(N_CONTACTS)  # elastic forces at the step's start
     del0 = np.empty(N_CONTACTS)  # and their rates
-    rhs_into(t0, y, p, tab, f, k[0], False)
+    rhs_into(t0, y, p, tab, f, k[0], False, hyd)
     for c in range(N_CONTACTS):
         on0[c] = f[ON_CAM + c]
         el0[c] = f[EL_CAM + c]
@@ -285,13 +286,13 @@ def _revolution(
                 for m in range(s):
                     acc += _A[s, m] * k[m, i]
                 ytmp[i] = y[i] + h * acc
-            rhs_into(t + _C[s] * h, ytmp, p, tab, f, k[s], False)
+            rhs_into(t + _C[s] * h, ytmp, p, tab, f, k[s], False, hyd)
         for i in range(n):
             acc = 0.0
             for m in range(6):
                 acc += _B[m] * k[m, i]
             ynew[i] = y[i] + h * acc
-        rhs_into(t + h, ynew, p, tab, f, k[6], False)
+        rhs_into(t + h, ynew, p, tab, f, k[6], False, hyd)
         counts[1] += 6
         err = 0.0
         for i in range(n):
@@ -308,7 +309,7 @@ def _revolution(
         x_switch = 2.0
         for c in range(N_CONTACTS):  # the search only when a sign changed: calls cost
             if (f[ON_CAM + c] > 0.0) != (on0[c] > 0.0):
-                x_switch = _switch(y, k, t, h, p, tab, on0, f, ytmp, scratch, w, counts)
+                x_switch = _switch(y, k, t, h, p, tab, on0, f, ytmp, scratch, w, counts, hyd)
                 break
         if x_switch < 1.0 and (1.0 - x_switch) * h > SWITCH_TOL_S:
             if h_resume == 0.0:
@@ -330,7 +331,7 @@ def _revolution(
                         # the cubic's inner minimum, taken on the step's interpolant: a step
                         # that does not resolve the force's turn makes the cubic overshoot
                         _dense(y, k, h, x, ytmp, w)
-                        rhs_into(t + x * h, ytmp, p, tab, scratch, k[7], False)
+                        rhs_into(t + x * h, ytmp, p, tab, scratch, k[7], False, hyd)
                         counts[1] += 1
                         low = scratch[EL_CAM + c]
                     if low < row[EV_PEAK_EL]:
@@ -432,6 +433,7 @@ def solve_periodic(
     out,
     evlog,
     evn,
+    hyd=None,
 ):
     """Integrate revolutions until periodic; fill ``out`` and the event log for the last one.
 
@@ -445,6 +447,8 @@ def solve_periodic(
     slow modes (a pump-up leaking away through the clearance, a drift towards pump-up) are
     handled by the same extrapolation, bounded by its trust region (docs/model.md, section 6).
     ``evlog`` and ``evn`` receive the event log of the last revolution (:data:`EV_OPEN_T` ...).
+    ``hyd`` is the hydraulic lash adjuster's block of ``p`` (``model.hydraulic_block``), None
+    for the paper's variant; a hydraulic vector without it is refused.
 
     Returns
     -------
@@ -456,6 +460,8 @@ def solve_periodic(
     y_end : numpy.ndarray
         State at the end of the last revolution.
     """
+    if hyd is None and p[HLA] != 0.0:
+        raise ValueError("a hydraulic lash adjuster's vector needs its block (hyd)")
     n = y0.size
     y = y0.copy()
     counts = np.zeros(2, dtype=np.int64)
@@ -489,6 +495,7 @@ def solve_periodic(
             counts,
             evlog,
             evn,
+            hyd,
         )
         if status != 0:
             return status, rev + 1, counts, y
@@ -511,15 +518,15 @@ def solve_periodic(
 
 
 @njit(cache=True, error_model="numpy")
-def rhs_compiled(t, y, p, tab):
+def rhs_compiled(t, y, p, tab, hyd=None):
     """Compiled :func:`valveid.dynamics.model.rhs`, for scipy's integrators."""
-    return rhs(t, y, p, tab)
+    return rhs(t, y, p, tab, hyd)
 
 
 @njit(cache=True, error_model="numpy")
-def along(t, y, p, tab):
+def along(t, y, p, tab, hyd=None):
     """Internal forces (columns as ``model.rhs_into`` writes them) and state derivatives at
-    each time ``t[j]`` and state ``y[j]``.
+    each time ``t[j]`` and state ``y[j]`` (``hyd`` as for :func:`solve_periodic`).
 
     Returns
     -------
@@ -531,7 +538,7 @@ def along(t, y, p, tab):
     forces = np.empty((t.size, n_force(p)))
     dydt = np.empty((t.size, y.shape[1]))
     for j in range(t.size):
-        rhs_into(t[j], y[j], p, tab, forces[j], dydt[j])
+        rhs_into(t[j], y[j], p, tab, forces[j], dydt[j], True, hyd)
     return forces, dydt
 
 
@@ -553,36 +560,37 @@ def solve_periodic_batch(
     y_end,
     evlog,
     evn,
+    hyds=None,
 ):
     """:func:`solve_periodic` for each row of ``pvecs`` from the start state ``y0s[s]``, in
     parallel; ``out``, ``evlog`` and ``evn`` have a leading set axis and ``y_end`` receives
-    each set's final state."""
+    each set's final state. ``hyds``: the sets' hydraulic blocks, or None (paper variant)."""
     n_sets = pvecs.shape[0]
     status = np.empty(n_sets, dtype=np.int64)
     revs = np.empty(n_sets, dtype=np.int64)
     counts = np.empty((n_sets, 2), dtype=np.int64)
-    for s in prange(n_sets):
-        st, rv, ct, ye = solve_periodic(
-            y0s[s],
-            pvecs[s],
-            tab,
-            period,
-            out_t,
-            rtol,
-            atol,
-            max_step,
-            max_steps,
-            max_revs,
-            settle_tol,
-            settle_w,
-            out[s],
-            evlog[s],
-            evn[s],
-        )
-        status[s] = st
-        revs[s] = rv
-        counts[s, 0] = ct[0]
-        counts[s, 1] = ct[1]
-        for i in range(ye.size):
-            y_end[s, i] = ye[i]
+    settings = (period, out_t, rtol, atol, max_step, max_steps, max_revs, settle_tol, settle_w)
+    if hyds is None:
+        for s in prange(n_sets):
+            st, rv, ct, ye = solve_periodic(
+                y0s[s], pvecs[s], tab, *settings, out[s], evlog[s], evn[s]
+            )
+            _store(s, st, rv, ct, ye, status, revs, counts, y_end)
+    else:
+        for s in prange(n_sets):
+            st, rv, ct, ye = solve_periodic(
+                y0s[s], pvecs[s], tab, *settings, out[s], evlog[s], evn[s], hyds[s]
+            )
+            _store(s, st, rv, ct, ye, status, revs, counts, y_end)
     return status, revs, counts
+
+
+@njit(cache=True)
+def _store(s, st, rv, ct, ye, status, revs, counts, y_end):
+    """One set's results into the batch's arrays."""
+    status[s] = st
+    revs[s] = rv
+    counts[s, 0] = ct[0]
+    counts[s, 1] = ct[1]
+    for i in range(ye.size):
+        y_end[s, i] = ye[i]

@@ -35,6 +35,7 @@ class _Forces:
 
     def __init__(self, p: np.ndarray, tab: np.ndarray, python: bool) -> None:
         self.p, self.tab, self.python = p, tab, python
+        self.hyd = m.hydraulic_block(p)
         self.key: tuple | None = None
         self.value = np.empty(m.n_force(p))
 
@@ -42,9 +43,9 @@ class _Forces:
         key = (t, y.tobytes())
         if key != self.key:
             if self.python:
-                m.rhs_into(t, y, self.p, self.tab, self.value, np.empty(y.size))
+                m.rhs_into(t, y, self.p, self.tab, self.value, np.empty(y.size), True, self.hyd)
             else:
-                self.value = along(np.array([t]), y[None, :], self.p, self.tab)[0][0]
+                self.value = along(np.array([t]), y[None, :], self.p, self.tab, self.hyd)[0][0]
             self.key = key
         return self.value
 
@@ -122,10 +123,11 @@ def solve_periodic_reference(
     method : str
         scipy ``solve_ivp`` method; ``"Radau"`` is the reference.
     rhs : callable, optional
-        ``rhs(t, y, p, tab)``; default the compiled model right-hand side. Passing
+        ``rhs(t, y, p, tab, hyd)``; default the compiled model right-hand side. Passing
         :func:`valveid.dynamics.model.rhs` gives the pure-Python path.
     """
     fun = rhs_compiled if rhs is None else rhs
+    hyd = m.hydraulic_block(p)
     forces = _Forces(p, tab, python=rhs is not None)
     events = _event_functions(forces)
     y = np.array(y0, dtype=float)
@@ -136,7 +138,7 @@ def solve_periodic_reference(
     evn = np.zeros(m.N_CONTACTS, dtype=np.int64)
     for rev in range(max_revs):  # each revolution over [0, period]: the model is periodic
         sol = solve_ivp(
-            lambda t, s: fun(t, s, p, tab),
+            lambda t, s: fun(t, s, p, tab, hyd),
             (0.0, period),
             y,
             method=method,
