@@ -68,6 +68,7 @@ P_LAMINAR = 1e3  # the check valve's orifice law is linear below this pressure d
 RELAX_TIME_S = 1e-5  # fastest relaxation of the chamber through the open check valve
 P_VAPOUR = 2e3  # absolute pressure below which the valve cannot pull the chamber (cavitation)
 STOP_STIFFNESS = 5e7  # the plunger's retaining ring, N/m (of the order of the steel contacts)
+SHUT = 1e-9  # check-valve opening below which it passes nothing (a millionth of the leak's flow)
 (
     H_AREA,
     H_LENGTH,
@@ -127,13 +128,15 @@ def fill_block(params: Mapping[str, float], out: np.ndarray) -> None:
 
 
 @register_jitable
-def inverse_bulk_modulus(pg, h, i):
-    """``1 / E`` of the aerated oil at gauge pressure ``pg`` (Pa), parameters ``h[i + H_*]``."""
-    pabs = max(pg + P_ATM, 1.0)
+def bulk_modulus(pg, h, i, volume=1.0):
+    """The aerated oil's effective bulk modulus ``E`` at gauge pressure ``pg`` (Pa), per
+    ``volume`` (``E / V``, the chamber's pressure rise per volume squeezed in), parameters
+    ``h[i + H_*]``."""
+    u = 1.0 / max(pg + P_ATM, 1.0)
     inv_n = h[i + H_INV_N]
-    ratio = P_ATM / pabs if inv_n == 1.0 else (P_ATM / pabs) ** inv_n
+    ratio = P_ATM * u if inv_n == 1.0 else (P_ATM * u) ** inv_n
     ratio *= h[i + H_GAS] * math.exp(pg * h[i + H_INV_EL])
-    return (h[i + H_INV_EL] + ratio * inv_n / pabs) / (1.0 + ratio)
+    return (1.0 + ratio) / ((h[i + H_INV_EL] + ratio * inv_n * u) * volume)
 
 
 @register_jitable
@@ -181,13 +184,15 @@ def chamber(h, i, yt, vt, dp, cv):
     """
     area = h[i + H_AREA]
     pg = h[i + H_PS] + dp
-    stiff = 1.0 / (inverse_bulk_modulus(pg, h, i) * area * (h[i + H_LENGTH] - yt))  # E / V
+    stiff = bulk_modulus(pg, h, i, area * (h[i + H_LENGTH] - yt))  # E / V
     q_leak = h[i + H_COND] * dp
     q_out = q_leak - area * vt  # what the chamber loses other than through the valve
-    k = h[i + H_VALVE_K] * min(max(cv, 0.0), 1.0)
-    q_valve = k * _orifice(-dp)
-    rate = stiff * (q_valve - q_out)
-    if abs(q_out) < k * 1e60:  # else the valve is all but shut: no quasi-steady pressure
+    q_valve = 0.0
+    rate = -stiff * q_out
+    if cv > SHUT:
+        k = h[i + H_VALVE_K] * min(cv, 1.0)
+        q_valve = k * _orifice(-dp)
+        rate = stiff * (q_valve - q_out)
         dq = -_orifice_inverse(q_out / k)  # the quasi-steady chamber pressure, less P_s
         if h[i + H_PS] + dq + P_ATM > P_VAPOUR:  # else the valve is saturated: cavitation
             # the physical relaxation towards dq and RELAX_TIME_S in series

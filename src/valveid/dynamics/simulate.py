@@ -277,7 +277,7 @@ class ForwardModel:
         hla.fill_block(self.params, block)
         return float(
             self.params["hla_chamber_length"]
-            * hla.inverse_bulk_modulus(self.params["hla_supply_pressure"], block, 0)
+            / hla.bulk_modulus(self.params["hla_supply_pressure"], block, 0)
         )
 
     def atol(self, settings: SolverSettings) -> np.ndarray:
