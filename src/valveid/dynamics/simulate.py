@@ -117,7 +117,9 @@ class SimulationResult:
         ``kinematic_valve_lift_mm``, ``force_cam_N`` (the normal contact force),
         ``force_valve_N``, ``force_tappet_N``, ``force_seat_N``, ``force_spring_N``,
         ``force_ball_horizontal_N`` (the lash-adjuster ball's horizontal reaction on the
-        follower).
+        follower); with the hydraulic lash adjuster also :data:`HYDRAULIC_COLUMNS`
+        (``hla_pressure_bar`` gauge, the leak and check-valve flows in mm^3/s, the valve's
+        opening).
     events : Events
         Separation, seating, bounce.
     params : dict
