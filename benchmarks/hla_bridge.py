@@ -21,20 +21,18 @@ at all. docs/model.md shows the table (``python docs/model_numbers.py --only hla
 from __future__ import annotations
 
 import argparse
-import datetime as dt
-import json
 import math
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+from study_json import write_study
 
 import valveid
 from valveid.dynamics import hla
 from valveid.identification.least_squares import fit
 from valveid.identification.problem import Problem
-from valveid.io.atomic import atomic_write_text
 from valveid.io.records import make_record
 
 AIR = (0.0, 0.01, 0.02, 0.05)
@@ -119,19 +117,12 @@ def main(argv: list[str] | None = None) -> int:
             f"{row['beta']:6.4f}  {row['tappet_offset_um']:9.2f}  {row['residual_rms_um']:6.2f}"
             f"  {row['tappet_peak_to_peak_um']:13.1f}"
         )
-    out = {
-        "study": "alpha, beta of the paper's blend fitted to the hydraulic model's tappet record",
-        "command": " ".join([Path(sys.executable).name, *sys.argv]),
-        "date": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-        "valveid_version": valveid.__version__,
-        "synthetic": True,
-        "step_deg": STEP_DEG,
-        "tappet_noise_mm": TAPPET_NOISE_MM,
-        "rows": rows,
-        "wall_s": time.perf_counter() - start,
-    }
-    atomic_write_text(args.out, json.dumps(out, indent=2, allow_nan=True) + "\n")
-    print(f"wrote {args.out} ({out['wall_s']:.0f} s)")
+    write_study(
+        args.out,
+        "alpha, beta of the paper's blend fitted to the hydraulic model's tappet record",
+        {"step_deg": STEP_DEG, "tappet_noise_mm": TAPPET_NOISE_MM, "rows": rows},
+        start,
+    )
     return 0 if all(math.isfinite(r["alpha"]) for r in rows) else 1
 
 

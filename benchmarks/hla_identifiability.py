@@ -25,19 +25,17 @@ output is ``benchmarks/results/hla_identifiability.json``; docs/model.md shows t
 from __future__ import annotations
 
 import argparse
-import datetime as dt
-import json
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+from study_json import write_study
 
 import valveid
 from valveid.identification.identifiability import CHI2_95_1DOF
 from valveid.identification.least_squares import fit
 from valveid.identification.problem import Problem
-from valveid.io.atomic import atomic_write_text
 from valveid.io.records import make_record, read_record
 
 DATA = Path("datasets/rig_synthetic_A")
@@ -168,20 +166,17 @@ def main(argv: list[str] | None = None) -> int:
                 f"profile 95 % [{span}]  box: least delta chi2 beyond 3 se "
                 f"{'-' if far is None else f'{far:.3g}'}  {row['verdict']}"
             )
-    out = {
-        "study": "identifiability of the hydraulic lash adjuster from valve and tappet records",
-        "command": " ".join([Path(sys.executable).name, *sys.argv]),
-        "date": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-        "valveid_version": valveid.__version__,
-        "synthetic": True,
-        "records": f"noise-free hydraulic model at the angles and speeds of {DATA}",
-        "noise": NOISE,
-        "profile_points": PROFILE_POINTS,
-        "studies": studies,
-        "wall_s": time.perf_counter() - start,
-    }
-    atomic_write_text(args.out, json.dumps(out, indent=2, allow_nan=True) + "\n")
-    print(f"wrote {args.out} ({out['wall_s']:.0f} s)")
+    write_study(
+        args.out,
+        "identifiability of the hydraulic lash adjuster from valve and tappet records",
+        {
+            "records": f"noise-free hydraulic model at the angles and speeds of {DATA}",
+            "noise": NOISE,
+            "profile_points": PROFILE_POINTS,
+            "studies": studies,
+        },
+        start,
+    )
     return 0
 
 

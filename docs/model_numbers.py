@@ -373,15 +373,8 @@ def block_hla_behaviour(vt) -> str:
 def _plain_contraction(fm, params, cam_rpm: float) -> float:
     """Median ratio of successive state changes over plain revolutions 3 to 8 from the
     static state (the revolution map's contraction per revolution)."""
-    p = fm.vector(fm.resolve(params), cam_rpm)
-    w = fm.settle_weights()
-    y = np.zeros(fm.n_state)
-    changes = []
-    for _ in range(9):
-        _, y_next = fm.revolution(p, cam_rpm, y)
-        changes.append(np.max(np.abs(y_next - y) * w))
-        y = y_next
-    c = np.array(changes)
+    states = fm.plain_revolutions(fm.vector(fm.resolve(params), cam_rpm), cam_rpm, 9)
+    c = np.max(np.abs(np.diff(states, axis=0)) * fm.settle_weights(), axis=1)
     return float(np.median(c[3:9] / c[2:8]))
 
 

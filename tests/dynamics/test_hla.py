@@ -323,6 +323,23 @@ def cycle_means(sol, period: float, n: int):
     )
 
 
+K_LOAD, DIP, PERIOD = 1e6, 4.0, 0.02  # the follower-like spring and its load cycle
+
+
+def periodic_load(params, cycles: int, samples: int):
+    """The plunger under a spring of K_LOAD whose force dips DIP below the static one on
+    average, +-6 N at 1 / PERIOD: the rig's solution sampled ``samples`` times a cycle."""
+    f0 = params["hla_supply_pressure"] * rig.area(params) + params["tappet_spring_preload"]
+    t = np.linspace(0.0, cycles * PERIOD, cycles * samples + 1)
+    return rig.run(
+        params,
+        lambda t, y, v: f0 - DIP + 6.0 * math.sin(2 * math.pi * t / PERIOD) - K_LOAD * y,
+        t[-1],
+        dashpot=DASHPOT,
+        t_eval=t,
+    )
+
+
 def test_pump_up_through_the_clearance_settles_where_the_mean_pressure_is_the_supplys():
     """Pump-up, averaged: the plunger under a follower-like spring (1 MN/m) whose force dips
     4 N below the static one on average (50 Hz, +-6 N), check valve held shut by its opening
@@ -336,23 +353,15 @@ def test_pump_up_through_the_clearance_settles_where_the_mean_pressure_is_the_su
     params = rig.hla_params(hla_check_open_pressure=2e5)
     ae, g = rig.area(params), rig.poiseuille_conductance(params)
     ps, ks = params["hla_supply_pressure"], params["tappet_spring_rate"]
-    f0 = ps * ae + params["tappet_spring_preload"]
-    k_load, dip, period, cycles = 1e6, 4.0, 0.02, 80
-    t = np.linspace(0.0, cycles * period, cycles * 200 + 1)
-    sol = rig.run(
-        params,
-        lambda t, y, v: f0 - dip + 6.0 * math.sin(2 * math.pi * t / period) - k_load * y,
-        t[-1],
-        dashpot=DASHPOT,
-        t_eval=t,
-    )
+    period, cycles = PERIOD, 80
+    sol = periodic_load(params, cycles, 200)
     assert np.all(sol.y[3] == 0.0)  # the check valve never opened
     travel, _ = cycle_means(sol, period, cycles)
     x = -travel
     q = (x[-1] - x[-2]) / (x[-2] - x[-3])
     settled = x[-1] + (x[-1] - x[-2]) * q / (1.0 - q)
-    k = k_load + ks
-    assert settled == pytest.approx(dip / k, rel=1e-3)
+    k = K_LOAD + ks
+    assert settled == pytest.approx(DIP / k, rel=1e-3)
     assert x[1] < 0.5 * settled  # it drifts there over many cycles, not at once
     # the chamber's compliance V / E, averaged over the last cycle (E from the volume law)
     last = sol.t >= (cycles - 1) * period
@@ -373,17 +382,10 @@ def test_pump_up_by_the_check_valve_balances_refill_against_leak():
     plunger where that pressure says within 1e-3."""
     params = rig.hla_params()
     ae, g = rig.area(params), rig.poiseuille_conductance(params)
-    ps, ks = params["hla_supply_pressure"], params["tappet_spring_rate"]
-    f0 = ps * ae + params["tappet_spring_preload"]
-    k_load, dip, period, cycles = 1e6, 4.0, 0.02, 12
-    t = np.linspace(0.0, cycles * period, cycles * 2000 + 1)
-    sol = rig.run(
-        params,
-        lambda t, y, v: f0 - dip + 6.0 * math.sin(2 * math.pi * t / period) - k_load * y,
-        t[-1],
-        dashpot=DASHPOT,
-        t_eval=t,
-    )
+    ks = params["tappet_spring_rate"]
+    period, cycles = PERIOD, 12
+    sol = periodic_load(params, cycles, 2000)
+    t = sol.t
     last = t >= (cycles - 1) * period
     h = rig.block(params)
     flows = np.array([hla.chamber(h, 0, *sol.y[:, j])[5] for j in np.flatnonzero(last)])
@@ -391,5 +393,5 @@ def test_pump_up_by_the_check_valve_balances_refill_against_leak():
     assert refill > 0.0
     travel, pressure = cycle_means(sol, period, cycles)
     assert pressure[-1] == pytest.approx(refill / (g * period), rel=1e-3)
-    expected = (dip + pressure[-1] * ae) / (k_load + ks)
+    expected = (DIP + pressure[-1] * ae) / (K_LOAD + ks)
     assert -travel[-1] == pytest.approx(expected, rel=1e-3)

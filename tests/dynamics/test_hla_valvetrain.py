@@ -87,14 +87,8 @@ def pump_up(hydraulic_vt):
     """Plain revolutions from the static state at the pump-up speed: the plunger's travel at
     each revolution's end, and the last state."""
     fm = hydraulic_vt.forward_model
-    p = fm.vector(fm.resolve(None), PUMP_UP_RPM)
-    y = np.zeros(fm.n_state)
-    travel = []
-    for _ in range(150):
-        status, y = fm.revolution(p, PUMP_UP_RPM, y)
-        assert status in (compiled.OK, compiled.NOT_SETTLED)
-        travel.append(y[1])
-    return np.array(travel), y, fm.settle_weights()
+    states = fm.plain_revolutions(fm.vector(fm.resolve(None), PUMP_UP_RPM), PUMP_UP_RPM, 150)
+    return states[1:, 1], states[-1], fm.settle_weights()
 
 
 def test_pump_up_drifts_over_many_revolutions_and_the_periodic_solve_settles_on_it(
@@ -166,13 +160,9 @@ def test_slow_mode_settles_to_the_periodic_state(hydraulic_vt):
     rpm = 500.0
     p = fm.vector(fm.resolve(SLOW), rpm)
     w = fm.settle_weights()
-    y = np.zeros(fm.n_state)
-    changes = []
-    for _ in range(300):
-        _, y_next = fm.revolution(p, rpm, y)
-        changes.append(np.max(np.abs(y_next - y) * w))
-        y = y_next
-    changes = np.array(changes)
+    states = fm.plain_revolutions(p, rpm, 300)
+    changes = np.max(np.abs(np.diff(states, axis=0)) * w, axis=1)
+    y = states[-1]
     settings = SolverSettings()
     ratios = changes[2:8] / changes[1:7]
     assert np.all(ratios > 0.9), ratios

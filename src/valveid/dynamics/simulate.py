@@ -24,7 +24,7 @@ from valveid.dynamics import model as m
 from valveid.dynamics.events import Events, EventThresholds, find_events
 from valveid.dynamics.solvers import compiled
 from valveid.dynamics.solvers.reference import solve_periodic_reference
-from valveid.errors import ParameterError
+from valveid.errors import ParameterError, SolverError
 from valveid.parameters import check_values
 
 SOLVERS = ("compiled", "reference", "python")
@@ -408,6 +408,28 @@ class ForwardModel:
             m.hydraulic_block(p),
         )
         return int(status), y_end
+
+    def plain_revolutions(
+        self, p: np.ndarray, cam_rpm: float, revolutions: int, y0: np.ndarray | None = None
+    ) -> np.ndarray:
+        """:meth:`revolution` one after another from ``y0`` (default the static state): the
+        start state and every revolution's end, ``(revolutions + 1, n_state)``.
+
+        Raises
+        ------
+        SolverError
+            If a revolution fails (any status but OK or NOT_SETTLED).
+        """
+        states = np.empty((revolutions + 1, self.n_state))
+        states[0] = np.zeros(self.n_state) if y0 is None else y0
+        for k in range(revolutions):
+            status, states[k + 1] = self.revolution(p, cam_rpm, states[k])
+            if status not in (compiled.OK, compiled.NOT_SETTLED):
+                raise SolverError(
+                    f"revolution {k + 1} at {cam_rpm:g} rpm: {compiled.STATUS_TEXT[status]}",
+                    "failed",
+                )
+        return states
 
     def solve_batch(
         self,
