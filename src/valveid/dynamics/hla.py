@@ -10,8 +10,9 @@ pressure-dependent effective bulk modulus ``E(P)`` gives
 
 * **Aerated oil.** Free air of volume fraction ``alpha0`` at atmospheric pressure, compressed
   polytropically (``p V^n`` constant, ``n = 1`` isothermal), in oil of constant bulk modulus
-  ``E_l``. With ``r = V_air / V_oil = alpha0 / (1 - alpha0) (p_atm / p)^(1/n) exp(P / E_l)``
-  at absolute pressure ``p = P + p_atm``, the mixture's effective bulk modulus is
+  ``E_l``. With ``r = V_air / V_oil = (alpha0 + nu) / (1 - alpha0) (p_atm / p)^(1/n)
+  exp(P / E_l)`` at absolute pressure ``p = P + p_atm`` (``nu`` the gas nucleus below), the
+  mixture's effective bulk modulus is
 
       1 / E = (1 / E_l + r / (n p)) / (1 + r)
 
@@ -32,10 +33,10 @@ pressure-dependent effective bulk modulus ``E(P)`` gives
   position before its retaining ring stops it (a compression-only spring of
   :data:`STOP_STIFFNESS`); only a lash adjuster pumping up far reaches it.
 * **Check valve**: a ball whose opening ``c`` (0 shut, 1 fully lifted) follows its quasi-static
-  lift, smooth in ``x = (P_s - P - dp_open) / dp_band`` (``3 x^2 - 2 x^3`` on [0, 1]), with
-  a first-order lag ``tau``
-  (the closing delay: after the pressure difference falls below the opening pressure it is
-  95 % shut after ``3 tau``, and reverse flow passes while it closes). Its flow is an orifice,
+  lift, smooth in ``x = (P_s - P - dp_open) / dp_band`` (``3 x^2 - 2 x^3`` on [0, 1]), with a
+  first-order lag ``tau`` (the closing delay: after the pressure difference falls below the
+  opening pressure it is 95 % shut after ``3 tau``, and reverse flow passes while it closes;
+  below an opening of :data:`SHUT` it passes nothing). Its flow is an orifice,
   ``Q_valve = c Cd A sqrt(2 / rho) d / (d^2 + P_LAMINAR^2)^(1/4)`` with ``d = P_s - P``:
   the turbulent ``sqrt(2 |d| / rho)`` above :data:`P_LAMINAR`, laminar (linear) below.
 
@@ -50,8 +51,10 @@ exact and only transients faster than that lag. The reported valve flow is the o
 conserves the chamber's mass. Where the valve cannot pass the flow even against a vacuum (it is
 saturated: the chamber cavitates) the physical rate applies.
 
-The parameter block (``H_*`` offsets from ``model.HYD``) is filled by :func:`fill_block` from
-the registry's ``hla_*`` values.
+The parameter block (``H_*`` offsets, at ``model.HYD`` in a solver vector) is filled by
+:func:`fill_block` from the registry's ``hla_*`` values; the solvers take it as their ``hyd``
+argument (``model.hydraulic_block``), so that the paper variant's compiled code never carries
+this module's.
 """
 
 from __future__ import annotations
