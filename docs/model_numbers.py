@@ -302,8 +302,10 @@ def block_settling(vt) -> str:
 
 def _number(value: float, unit: str) -> str:
     """A registry value in readable units."""
-    scale = {"m": (1e6, "um"), "m^2": (1e6, "mm^2"), "s": (1e3, "ms"), "Pa s": (1e3, "mPa s")}
+    scale = {"m": (1e3, "mm"), "m^2": (1e6, "mm^2"), "s": (1e3, "ms"), "Pa s": (1e3, "mPa s")}
     factor, shown = scale.get(unit, (1.0, unit))
+    if unit == "m" and value < 1e-4:
+        factor, shown = 1e6, "um"
     if unit == "Pa":
         factor, shown = (1e-9, "GPa") if value >= 1e8 else (1e-5, "bar")
     return f"{value * factor:.4g} {'' if shown == '1' else shown}".rstrip()
@@ -349,7 +351,7 @@ def block_hla_behaviour(vt) -> str:
                 f"{f['tappet_disp_mm'].min() * 1e3:.1f} to {f['tappet_disp_mm'].max() * 1e3:.1f}",
                 f"{f['hla_pressure_bar'].min():.2f} to {f['hla_pressure_bar'].max():.1f}",
                 f"{leak:.3f}",
-                f"{leak / 1e3 / (math.pi * vt.parameters['hla_plunger_radius'] ** 2) * 1e3:.1f}",
+                f"{leak * 1e-3 / (math.pi * vt.parameters['hla_plunger_radius'] ** 2):.1f}",
                 f"{f['hla_check_opening'].max():.2f}",
                 f"{f['valve_lift_mm'].min() * 1e3:.1f}",
                 f"{res.revolutions}" + ("" if res.success else ", not settled"),
@@ -363,19 +365,26 @@ def block_hla_behaviour(vt) -> str:
             "leak per revolution (mm^3)",
             "as plunger travel (um)",
             "largest check-valve opening",
-            "least valve lift (um)",
+            "least valve lift, base circle (um)",
             "revolutions",
         ],
         rows,
     )
 
 
-def _plain_contraction(fm, params, cam_rpm: float) -> float:
-    """Median ratio of successive state changes over plain revolutions 3 to 8 from the
-    static state (the revolution map's contraction per revolution)."""
-    states = fm.plain_revolutions(fm.vector(fm.resolve(params), cam_rpm), cam_rpm, 9)
+NOISE_FLOOR_M = 1e-9  # a plain revolution's change below this is the integrator's noise
+
+
+def _plain_contraction(fm, params, cam_rpm: float) -> str:
+    """The revolution map's contraction per revolution: the median ratio of successive state
+    changes over the plain revolutions from the static state after the first, while the
+    changes stay above the integrator's noise (``NOISE_FLOOR_M``)."""
+    states = fm.plain_revolutions(fm.vector(fm.resolve(params), cam_rpm), cam_rpm, 12)
     c = np.max(np.abs(np.diff(states, axis=0)) * fm.settle_weights(), axis=1)
-    return float(np.median(c[3:9] / c[2:8]))
+    above = np.flatnonzero(c > NOISE_FLOOR_M)
+    above = above[above == np.arange(above.size)]  # the leading run above the noise
+    ratios = c[above[2:]] / c[above[1:-1]] if above.size > 2 else []
+    return f"{np.median(ratios):.2f}" if len(ratios) else "-"
 
 
 def block_hla_settling(vt) -> str:
@@ -394,7 +403,7 @@ def block_hla_settling(vt) -> str:
             )
             cells.append(f"{r.revolutions}" + ("" if r.success else ", not settled"))
         fm = train.forward_model
-        cells.append(f"{_plain_contraction(fm, params, speed):.2f}")
+        cells.append(_plain_contraction(fm, params, speed))
         rows.append(cells)
     return _table(
         [
