@@ -135,11 +135,12 @@ def bulk_modulus(pg, h, i, volume=1.0):
     """The aerated oil's effective bulk modulus ``E`` at gauge pressure ``pg`` (Pa), per
     ``volume`` (``E / V``, the chamber's pressure rise per volume squeezed in), parameters
     ``h[i + H_*]``."""
-    u = 1.0 / max(pg + P_ATM, 1.0)
+    pabs = max(pg + P_ATM, 1.0)
     inv_n = h[i + H_INV_N]
-    ratio = P_ATM * u if inv_n == 1.0 else (P_ATM * u) ** inv_n
-    ratio *= h[i + H_GAS] * math.exp(pg * h[i + H_INV_EL])
-    return (1.0 + ratio) / ((h[i + H_INV_EL] + ratio * inv_n * u) * volume)
+    # the air's volume over the oil's, times the absolute pressure (r p, one division less)
+    rp = P_ATM if inv_n == 1.0 else pabs * (P_ATM / pabs) ** inv_n
+    rp *= h[i + H_GAS] * math.exp(pg * h[i + H_INV_EL])
+    return pabs * (pabs + rp) / ((h[i + H_INV_EL] * pabs * pabs + rp * inv_n) * volume)
 
 
 @register_jitable
