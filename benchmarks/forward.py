@@ -469,6 +469,8 @@ def bench_hydraulic(vt, quick: bool) -> list[dict]:
                 "steps_per_rev": rec[-1][3] / rec[-1][2],
             }
         row["ratio_per_rev"] = summary([h[0] / p[0] for p, h in pairs])
+        # the least-disturbed solves of each (the minima): robust to other work on the machine
+        row["ratio_per_rev_of_minima"] = min(h[0] for _, h in pairs) / min(p[0] for p, _ in pairs)
         row["ratio_per_rev_integrate"] = summary([h[1] / p[1] for p, h in pairs])
         row["ratio_per_solve"] = summary([h[0] * h[2] / (p[0] * p[2]) for p, h in pairs])
         rows.append(row)
@@ -731,7 +733,8 @@ def print_table(res: dict) -> None:
         print(
             f"  {row['cam_rpm']:g} rpm: {row['hydraulic']['ms_per_rev']:.3f} / "
             f"{row['paper']['ms_per_rev']:.3f} ms/rev = {r:.2f}x per revolution "
-            f"(integration {row['ratio_per_rev_integrate']['median']:.2f}x, per solve "
+            f"(of the fastest solves {row['ratio_per_rev_of_minima']:.2f}x, integration "
+            f"{row['ratio_per_rev_integrate']['median']:.2f}x, per solve "
             f"{row['ratio_per_solve']['median']:.2f}x; {row['hydraulic']['revolutions']} vs "
             f"{row['paper']['revolutions']} revs)  <= {t['hydraulic_over_paper_per_rev']:g}: "
             f"{verdict(r, t['hydraulic_over_paper_per_rev'])}"

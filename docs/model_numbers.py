@@ -511,12 +511,17 @@ def block_hla_speed(vt) -> str:
             f"{r['hydraulic']['ms_per_rev']:.3f}",
             f"{r['ratio_per_rev']['median']:.2f}",
             f"{r['ratio_per_rev']['p10']:.2f} to {r['ratio_per_rev']['p90']:.2f}",
+            f"{r['ratio_per_rev_of_minima']:.2f}",
             f"{r['paper']['revolutions']} / {r['hydraulic']['revolutions']}",
             f"{r['paper']['steps_per_rev']:.0f} / {r['hydraulic']['steps_per_rev']:.0f}",
         ]
         for r in data["hydraulic_lash_adjuster"]
     ]
-    head = f"`{data['command']}` ({data['date'][:10]}, {data['machine']['cpu_count']} CPUs).\n\n"
+    drift = data["compiled"]["drift"]["max_over_min"]
+    head = (
+        f"`{data['command']}` ({data['date'][:10]}, {data['machine']['cpu_count']} CPUs; the "
+        f"machine's speed drifted {drift:.2f}-fold over the run).\n\n"
+    )
     return head + _table(
         [
             "camshaft rpm",
@@ -524,6 +529,7 @@ def block_hla_speed(vt) -> str:
             "hydraulic (ms/rev)",
             "ratio per revolution (median)",
             "p10 to p90",
+            "ratio of the fastest solves",
             "revolutions",
             "steps per revolution",
         ],
