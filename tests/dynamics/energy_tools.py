@@ -151,15 +151,16 @@ def switch_aware_nodes(
 
 def mixture_volume(p: np.ndarray, params: Mapping[str, float], v0: float) -> np.ndarray:
     """Volume of the chamber's oil and free air at gauge pressure ``p``, for the content that
-    fills ``v0`` at the supply pressure: oil of constant bulk modulus, air compressed
-    polytropically from its volume at atmospheric pressure, ``(alpha + nucleus) / (1 - alpha)``
-    of the oil's (the model's gas nucleus added to the air fraction)."""
+    fills ``v0`` at the supply pressure: oil of constant compressibility (its volume
+    ``1 - q / E_l`` of its atmospheric one), air compressed polytropically from its volume at
+    atmospheric pressure, ``(alpha + nucleus) / (1 - alpha)`` of the oil's (the model's gas
+    nucleus added to the air fraction)."""
     alpha, e_l = params["hla_air_fraction"], params["hla_oil_bulk_modulus"]
     n, ps = params["hla_polytropic_index"], params["hla_supply_pressure"]
     gas = (alpha + hla.GAS_NUCLEUS) / (1.0 - alpha)
 
     def content(q):
-        return np.exp(-q / e_l) + gas * (P_ATM / (q + P_ATM)) ** (1.0 / n)
+        return 1.0 - q / e_l + gas * (P_ATM / (q + P_ATM)) ** (1.0 / n)
 
     return v0 * content(np.asarray(p, dtype=float)) / content(ps)
 

@@ -21,6 +21,7 @@ from energy_tools import nearest_point
 from scipy.interpolate import CubicSpline
 
 from valveid.dynamics import model as m
+from valveid.dynamics.simulate import SolverSettings
 from valveid.dynamics.solvers import compiled
 
 
@@ -94,3 +95,29 @@ def test_contacts_push_only(default_vt):
     assert apart_cam.sum() > 100 and apart_seat.sum() > 100
     assert np.all(f[apart_cam, m.F_CAM] == 0.0)
     assert np.all(f[apart_seat, m.F_SEAT] == 0.0)
+
+
+@pytest.mark.parametrize("hla", ["paper", "hydraulic"])
+def test_elastic_force_rates_are_the_elastic_forces_time_derivatives(default_vt, hydraulic_vt, hla):
+    """Along a settled revolution at 3000 rpm (dense output every 0.01 deg over the lift),
+    each contact's elastic-force rate that the model reports (``DEL_*``, on which the event
+    log's deepest gaps and the reference solver's turning points rest) is the time derivative
+    of its elastic force (``EL_*``) by central differences, within 2 % of the rate's largest
+    value (the dense output's positions and velocities agree to about 0.3 % of it), with
+    either lash adjuster (the hydraulic one once overwrote the cam's rate with its check
+    valve's: an error of the rate's own size)."""
+    vt = default_vt if hla == "paper" else hydraulic_vt
+    fm = vt.forward_model
+    p = fm.vector(fm.resolve({}), 3000.0)
+    angles = np.radians(np.arange(-90.0, 90.0, 0.01))
+    states, status, _ = fm.solve_vectors(
+        3000.0, p[None, :], angle_rad=angles, settings=SolverSettings()
+    )
+    assert status[0] == compiled.OK
+    t, _ = fm.output_times(angles, 3000.0)
+    forces = compiled.along(t, states[0], p, fm.tab, m.hydraulic_block(p))[0]
+    dt = t[1] - t[0]
+    for c in range(m.N_CONTACTS):
+        el, rate = forces[:, m.EL_CAM + c], forces[:, m.DEL_CAM + c]
+        central = (el[2:] - el[:-2]) / (2.0 * dt)
+        assert np.max(np.abs(central - rate[1:-1])) < 2e-2 * np.max(np.abs(rate)), c

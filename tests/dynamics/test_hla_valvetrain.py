@@ -100,7 +100,9 @@ def test_pump_up_drifts_over_many_revolutions_and_the_periodic_solve_settles_on_
     stop (1 mm) holding the valve off its seat. The periodic solve (the extrapolation bounded
     by its trust region; without it the extrapolated drift threw the plunger 13 mm out and the
     solve failed) settles within 40 revolutions on the state the 150 revolutions reached,
-    within 1e-7 m (weighted), and the plunger's travel within 0.1 um."""
+    within 1e-6 m (weighted; the pumped-up plain revolutions themselves keep changing the state
+    by a few 1e-7 m each, so this is as close as they define it), the plunger's travel within
+    0.1 um."""
     travel, y_plain, w = pump_up
     assert travel[15] < -0.3e-3
     assert np.all(np.diff(travel[:15]) < 0.0)
@@ -115,7 +117,7 @@ def test_pump_up_drifts_over_many_revolutions_and_the_periodic_solve_settles_on_
         return_end=True,
     )
     assert status[0] == compiled.OK and revs[0] <= 40
-    assert np.max(np.abs(y_end[0] - y_plain) * w) < 1e-7
+    assert np.max(np.abs(y_end[0] - y_plain) * w) < 1e-6
     assert abs(y_end[0][1] - y_plain[1]) < 1e-7
     res = hydraulic_vt.simulate(PUMP_UP_RPM, settings=SolverSettings(max_revs=64), step_deg=1.0)
     assert res.frame["valve_lift_mm"].min() > 0.1
@@ -125,8 +127,10 @@ def test_pumped_up_state_balances_refill_and_leak(hydraulic_vt):
     """In the settled pumped-up state the oil the check valve lets in each revolution leaks
     back out through the clearance: their mass-weighted integrals over the revolution (the
     leak from Poiseuille's law and the chamber pressure, the mixture's density from its volume
-    law, both computed here) agree within 5e-4. By volume they differ by 1 %: the refill enters
-    at low pressure, where the aerated oil is lighter."""
+    law, both computed here) agree within 2.5e-3: the settled revolution repeats its start
+    within the settle tolerance, 1e-8 m of plunger travel, which is 1.2e-3 of the oil leaked
+    per revolution. By volume they differ by 1 %: the refill enters at low pressure, where the
+    aerated oil is lighter."""
     params = hydraulic_vt.parameters
     res = hydraulic_vt.simulate(PUMP_UP_RPM, settings=SolverSettings(max_revs=64), step_deg=0.02)
     assert res.success
@@ -137,11 +141,11 @@ def test_pumped_up_state_balances_refill_and_leak(hydraulic_vt):
     refill = revolution_integral(frame, "hla_check_flow_mm3_s", PUMP_UP_RPM, density)
     leak = revolution_integral(frame, "leak", PUMP_UP_RPM, density)
     assert refill > 0.0
-    assert refill == pytest.approx(leak, rel=5e-4)
+    assert refill == pytest.approx(leak, rel=2.5e-3)
     by_volume = revolution_integral(frame, "hla_check_flow_mm3_s", PUMP_UP_RPM) / (
         revolution_integral(frame, "leak", PUMP_UP_RPM)
     )
-    assert by_volume > 1.002
+    assert by_volume > 1.005
 
 
 #: A lash adjuster whose check valve stays shut through most revolutions (its opening pressure

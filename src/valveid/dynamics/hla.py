@@ -9,12 +9,13 @@ pressure-dependent effective bulk modulus ``E(P)`` gives
     dP/dt = E(P) / V * (Ae dYt/dt - Q_leak + Q_valve)
 
 * **Aerated oil.** Free air of volume fraction ``alpha0`` at atmospheric pressure, compressed
-  polytropically (``p V^n`` constant, ``n = 1`` isothermal), in oil of constant bulk modulus
-  ``E_l``. With ``r = V_air / V_oil = (alpha0 + nu) / (1 - alpha0) (p_atm / p)^(1/n)
-  exp(P / E_l)`` at absolute pressure ``p = P + p_atm`` (``nu`` the gas nucleus below), the
-  mixture's effective bulk modulus is
+  polytropically (``p V^n`` constant, ``n = 1`` isothermal), in oil of constant
+  compressibility ``1 / E_l`` (its volume ``V_oil,0 (1 - P / E_l)``). With
+  ``r0 = (alpha0 + nu) / (1 - alpha0)`` the air's volume over the oil's at atmospheric
+  pressure (``nu`` the gas nucleus below) and ``pi = (p_atm / p)^(1/n)`` at absolute pressure
+  ``p = P + p_atm``, the mixture's effective bulk modulus ``-V dP/dV`` is
 
-      1 / E = (1 / E_l + r / (n p)) / (1 + r)
+      E = (1 - P / E_l + r0 pi) / (1 / E_l + r0 pi / (n p))
 
   the free-air model that Gholizadeh, Burton and Schoenau ("Fluid bulk modulus: comparison of
   low pressure models", International Journal of Fluid Power 13(1), 2012) compare as the
@@ -137,10 +138,11 @@ def bulk_modulus(pg, h, i, volume=1.0):
     ``h[i + H_*]``."""
     pabs = max(pg + P_ATM, 1.0)
     inv_n = h[i + H_INV_N]
-    # the air's volume over the oil's, times the absolute pressure (r p, one division less)
+    # the air's volume over the oil's at atmospheric pressure, per the oil's, times p: r0 pi p
     rp = P_ATM if inv_n == 1.0 else pabs * (P_ATM / pabs) ** inv_n
-    rp *= h[i + H_GAS] * math.exp(pg * h[i + H_INV_EL])
-    return pabs * (pabs + rp) / ((h[i + H_INV_EL] * pabs * pabs + rp * inv_n) * volume)
+    rp *= h[i + H_GAS]
+    oil = 1.0 - pg * h[i + H_INV_EL]  # the oil's volume over its volume at atmospheric
+    return pabs * (oil * pabs + rp) / ((h[i + H_INV_EL] * pabs * pabs + rp * inv_n) * volume)
 
 
 @register_jitable

@@ -293,10 +293,12 @@ def rhs_into(t, y, p, tab, f, dydt, full=True, hyd=None):
         leak = p[CH_DOWN] if vt > 0.0 else p[CH_UP]
         fh = max(0.0, p[FH] + p[KH] * yt + leak * vt) + p[FSP] + p[KSP] * yt
     else:
-        pg, push, rate_p, rate_c, q_leak, q_valve = hla.chamber(hyd, 0, yt, vt, y[nq - 1], y[-1])
+        pg, push, pressure_rate, opening_rate, q_leak, q_valve = hla.chamber(
+            hyd, 0, yt, vt, y[nq - 1], y[-1]
+        )
         fh = push + p[FSP] + p[KSP] * yt
-        dydt[nq - 1] = rate_p
-        dydt[-1] = rate_c
+        dydt[nq - 1] = pressure_rate
+        dydt[-1] = opening_rate
         if full:
             f[F_HLA_PRESSURE] = pg
             f[F_HLA_LEAK] = q_leak

@@ -245,8 +245,8 @@ def _revolution(
     error estimate cannot be trusted; the step after the switch resumes at the size the
     controller had before it. The switches are the revolution's events: each contact's open
     intervals are written to ``evlog`` (``evn`` counts them), with the smallest elastic force
-    of each, located on the cubic through each step's end values and rates and evaluated on the
-    step's interpolant, so that events do not depend on any output grid.
+    of each, found on the cubic through each step's end values and rates, so that events do not
+    depend on any output grid.
     """
     n = y.size
     nq = n // 2
@@ -327,13 +327,6 @@ def _revolution(
                 if on0[c] <= 0.0 and evn[c] < MAX_EVENTS:  # open over the step: its deepest gap
                     low, x = _hermite_min(el0[c], h * del0[c], f[EL_CAM + c], h * f[DEL_CAM + c])
                     row = evlog[c, evn[c]]
-                    if low < row[EV_PEAK_EL] and 0.0 < x < 1.0:
-                        # the cubic's inner minimum, taken on the step's interpolant: a step
-                        # that does not resolve the force's turn makes the cubic overshoot
-                        _dense(y, k, h, x, ytmp, w)
-                        rhs_into(t + x * h, ytmp, p, tab, scratch, k[7], False, hyd)
-                        counts[1] += 1
-                        low = scratch[EL_CAM + c]
                     if low < row[EV_PEAK_EL]:
                         row[EV_PEAK_EL] = low
                         row[EV_PEAK_T] = t + x * h
