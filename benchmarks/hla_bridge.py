@@ -8,7 +8,7 @@ Run from the repository root::
 For each air content and plunger clearance, the hydraulic model (``hla = "hydraulic"``, every
 other value the default train's) makes the tappet record of one settled revolution at each
 speed (SYNTHETIC, noise-free, every 0.5 cam degrees). The paper's model is then fitted to it by
-the identification's least squares (:func:`valveid.identification.least_squares.fit`: alpha
+the identification's least squares (:func:`valveid.identification.least_squares.minimize`: alpha
 and beta free, a tappet-probe offset as nuisance, as a rig fit would have, 1 um tappet noise,
 3 starts), with the paper's two limits taken from the same oil and clearance: Ke = E Ae / He
 of the air-free oil (Eq. 4) and Ct = Ae^2 / G with G the clearance's Poiseuille conductance
@@ -31,7 +31,7 @@ from study_json import write_study
 
 import valveid
 from valveid.dynamics import hla
-from valveid.identification.least_squares import fit
+from valveid.identification.least_squares import minimize
 from valveid.identification.problem import Problem
 from valveid.io.records import make_record
 
@@ -75,7 +75,7 @@ def bridge_row(paper, hydraulic, air: float, clearance: float, rpm: float) -> di
         nuisance={"phase": False, "offset": True},
         bounds={"alpha": (0.0, 1.0)},
     )
-    result = fit(problem, starts=3, seed=1)
+    result = minimize(problem, starts=3, rng=1)
     offset = next(v for n, v in result.values.items() if n.startswith("offset_"))
     rms_um = result.record_rms[0]["tappet_disp_mm"] * 1e3
     return {

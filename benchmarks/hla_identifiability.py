@@ -6,18 +6,19 @@ Run from the repository root::
 
 Records: SYNTHETIC, noise-free valve-lift and tappet records of the hydraulic model
 (``hla = "hydraulic"``, its default values the truth) at the sample angles and camshaft speeds
-of ``datasets/rig_synthetic_A`` (800, 1600, 2400 and 3000 rpm), weighted with that dataset's
+of the bundled ``rig_synthetic_A`` (800, 1600, 2400 and 3000 rpm), weighted with that dataset's
 noise (3 um valve, 1 um tappet). Noise-free records at the truth make the least-squares
 optimum the truth itself, so the Fisher information there and the profiles are the expected
 ones of a rig with that noise (an asymptotic identifiability analysis). For each speed alone
 and for all four together the air fraction, the plunger clearance and the check valve's
 opening pressure are freed (then also with the three contact dampings, which a rig fit frees
 too), and the identification's least squares reports (:func:`valveid.identification.
-least_squares.fit` with ``profile=True``): standard errors from the Fisher information,
-correlations, and its verdict (:mod:`valveid.identification.identifiability`) with the profile
-likelihood over the whole identification box (a second minimum or a flat side would show
-there); then the profile again on +-3 standard errors, where its 95 % interval (delta
-chi-square 3.84) shows whether the Fisher information's quadratic picture holds. The default
+least_squares.minimize` with ``profile=True``): standard errors from the Fisher information,
+correlations, its verdict (:mod:`valveid.identification.identifiability`) and the adaptive
+profile likelihood's 95 % interval (:mod:`valveid.identification.profiles`), which shows
+whether the Fisher information's quadratic picture holds; then a profile on a grid over the
+whole identification box (each point a least-squares re-fit of the others with the parameter
+held), where a second minimum or a flat side would show. The default
 output is ``benchmarks/results/hla_identifiability.json``; docs/model.md shows the table
 (``python docs/model_numbers.py --only hla_identifiability``).
 """
@@ -33,12 +34,12 @@ import numpy as np
 from study_json import write_study
 
 import valveid
-from valveid.identification.identifiability import CHI2_95_1DOF
-from valveid.identification.least_squares import fit
+from valveid import datasets
+from valveid.identification.least_squares import minimize
 from valveid.identification.problem import Problem
 from valveid.io.records import make_record, read_record
 
-DATA = Path("datasets/rig_synthetic_A")
+DATA = "rig_synthetic_A"
 NOISE = {"valve_lift_mm": 0.003, "tappet_disp_mm": 0.001}
 HYDRAULIC_FREE = ("hla_air_fraction", "hla_clearance", "hla_check_open_pressure")
 DAMPINGS = ("c_cam", "c_tappet", "c_valve")
@@ -48,7 +49,7 @@ PROFILE_POINTS = 9
 def synthetic_records(hydraulic) -> list:
     """The hydraulic model's noise-free records at the dataset's angles and speeds."""
     records = []
-    for path in sorted(DATA.glob("rec_*.csv")):
+    for path in datasets.records(DATA):
         rig = read_record(path)
         frame = hydraulic.simulate(rig.cam_rpm, angles_deg=rig.cam_angle_deg).frame
         records.append(
@@ -62,68 +63,54 @@ def synthetic_records(hydraulic) -> list:
     return records
 
 
-def interval(profile: dict, value: float) -> tuple[float | None, float | None]:
-    """Where the profile's delta chi-square crosses 3.84 on each side of the estimate
-    (linear between grid points); None where it stays below up to the grid's end."""
-    grid = np.asarray(profile["grid"])
-    delta = np.asarray(profile["delta_chi_square"])
-    out: list[float | None] = []
-    for outwards in (np.flatnonzero(grid < value)[::-1], np.flatnonzero(grid > value)):
-        crossing, inner_g, inner_d = None, value, 0.0
-        for i in outwards:
-            if delta[i] >= CHI2_95_1DOF:
-                frac = (CHI2_95_1DOF - inner_d) / (delta[i] - inner_d)
-                crossing = float(inner_g + frac * (grid[i] - inner_g))
-                break
-            inner_g, inner_d = grid[i], delta[i]
-        out.append(crossing)
-    return out[0], out[1]
+def box_profile(records, hydraulic, free, name: str, result) -> dict:
+    """The profile over the whole box on :data:`PROFILE_POINTS` values: delta chi-square of a
+    least-squares re-fit of the other parameters with ``name`` held at each."""
+    others = [n for n in free if n != name]
+    lo, hi = result.bounds[name]
+    grid = np.linspace(lo, hi, PROFILE_POINTS)
+    delta = []
+    for value in grid:
+        held = Problem(records, hydraulic, free=others, fixed={name: value}, noise=NOISE)
+        refit = minimize(held, starts=1, rng=1, start=[result.values[n] for n in others])
+        delta.append(refit.chi_square - result.chi_square)
+    return {"grid": grid.tolist(), "delta_chi_square": delta}
 
 
 def study(records, hydraulic, free, label: str) -> dict:
-    """Fisher information, the box-wide and the local profiles, and verdicts."""
+    """Fisher information, the adaptive and the box-wide profiles, and verdicts."""
     start = time.perf_counter()
     problem = Problem(records, hydraulic, free=list(free), noise=NOISE)
-    result = fit(problem, starts=1, seed=1, profile=True, profile_points=PROFILE_POINTS)
-    box = {n: tuple(b) for n, b in result.bounds.items()}
-    local_bounds = {
-        n: (
-            max(box[n][0], result.values[n] - 3.0 * result.stderr[n]),
-            min(box[n][1], result.values[n] + 3.0 * result.stderr[n]),
-        )
-        for n in result.names
-    }
-    local = fit(
-        Problem(records, hydraulic, free=list(free), noise=NOISE, bounds=local_bounds),
-        starts=1,
-        seed=1,
-        profile=True,
-        profile_points=7,
-    )
+    result = minimize(problem, starts=1, rng=1, profile=True)
     rows = {}
     for j, name in enumerate(result.names):
         info = result.identifiability[name]
         value, se = result.values[name], result.stderr[name]
         profile = info["profile"]
+        reaches = profile["reaches"]["95"]
+        interval = [
+            None if side in reaches else end
+            for side, end in zip(("lower", "upper"), profile["interval"]["95"], strict=True)
+        ]
+        box = box_profile(records, hydraulic, free, name, result)
         far = [
             d
-            for g, d in zip(profile["grid"], profile["delta_chi_square"], strict=True)
-            if abs(g - value) > 3.0 * se
+            for g, d in zip(box["grid"], box["delta_chi_square"], strict=True)
+            if se is not None and abs(g - value) > 3.0 * se
         ]
-        local_profile = local.identifiability[name]["profile"]
         rows[name] = {
             "truth": hydraulic.parameters[name],
             "value": value,
             "stderr": se,
-            "relative_stderr": se / abs(value) if value else float("inf"),
-            "box": list(box[name]),
+            "relative_stderr": se / abs(value) if se is not None and value else float("inf"),
+            "box": list(result.bounds[name]),
             "verdict": info["verdict"],
             "reasons": info["reasons"],
             "relative_sensitivity": info["relative_sensitivity"],
-            "box_profile": profile,
+            "box_profile": box,
             "box_profile_least_delta_beyond_3_se": min(far) if far else None,
-            "local_profile": local_profile,
-            "local_profile_95": list(interval(local_profile, value)),
+            "local_profile": profile,
+            "local_profile_95": interval,
             "correlation": {
                 other: result.correlation[j][k]
                 for k, other in enumerate(result.names)

@@ -4,7 +4,7 @@ Run from the repository root::
 
     python benchmarks/moves.py [--quick] [--out benchmarks/results/moves.json]
 
-The stand-in is the Gaussian of the least-squares fit of ``datasets/model_synthetic_B`` (the
+The stand-in is the Gaussian of the least-squares fit of the bundled ``model_synthetic_B`` (the
 records and 5 free parameters of ``identify.py``), its covariance from the standard errors and
 correlations, truncated to the fit's box. It has the shape that makes the real posterior slow
 to sample (alpha and beta tight and correlated, the dampings spread across the box and cut by
@@ -25,8 +25,10 @@ from pathlib import Path
 import numpy as np
 
 import valveid
-from valveid.identification.least_squares import fit
-from valveid.identification.mcmc import MOVES, sample
+from valveid import datasets
+from valveid.identification.least_squares import minimize
+from valveid.identification.mcmc import run_mcmc
+from valveid.identification.moves import MOVES
 from valveid.identification.problem import Problem
 from valveid.io.atomic import atomic_write_text
 
@@ -54,13 +56,17 @@ class TruncatedGaussian:
 
 
 def _stand_in() -> tuple[TruncatedGaussian, np.ndarray]:
-    folder = ROOT / "datasets" / "model_synthetic_B"
+    folder = datasets.path("model_synthetic_B")
     records = [valveid.read_record(folder / f"rec_{s}.csv") for s in SPEEDS]
     problem = Problem(records, valveid.Valvetrain.default(), free=FREE)
-    result = fit(problem, starts=8, seed=1, profile=False)
+    result = minimize(problem, starts=8, rng=1, profile=False)
     mean = np.array([result.values[n] for n in FREE])
     se = np.array([result.stderr[n] for n in FREE])
-    cov = np.asarray(result.correlation, dtype=float) * np.outer(se, se)
+    known = np.isfinite(se)  # none at a bound of the box: spread over the box there
+    se = np.where(known, se, problem.width)
+    corr = np.asarray(result.correlation, dtype=float)
+    corr = np.where(np.outer(known, known) & np.isfinite(corr), corr, np.eye(len(FREE)))
+    cov = corr * np.outer(se, se)
     return TruncatedGaussian(FREE, mean, cov, problem.bounds), se
 
 
@@ -70,7 +76,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/moves.json")
     args = parser.parse_args()
     target, se = _stand_in()
-    walker_counts = (12,) if args.quick else (12, 32)
+    walker_counts = (12,) if args.quick else (12, 32)  # of each of 4 ensembles
     seeds = range(1) if args.quick else range(4)
     work = Path(tempfile.mkdtemp(prefix="valveid-moves-"))
     runs = []
@@ -78,16 +84,16 @@ def main() -> None:
         for moves in MOVES:
             for seed in seeds:
                 start = time.perf_counter()
-                res = sample(
+                res = run_mcmc(
                     target,
                     target.mean,
-                    0.1 * se,
+                    3.0 * se,
                     path=work / f"{moves}{seed}.h5",
                     walkers=walkers,
                     max_steps=30000,
-                    check_every=200,
+                    check_every=50,
                     moves=moves,
-                    seed=seed,
+                    rng=seed,
                     overwrite=True,
                 )
                 runs.append(
@@ -97,7 +103,7 @@ def main() -> None:
                         "seed": seed,
                         "converged": res.converged,
                         "steps": res.steps,
-                        "walker_evaluations": res.steps * walkers,
+                        "walker_evaluations": res.steps * walkers * res.ensembles,
                         "max_tau": float(np.max(res.tau)),
                         "acceptance": res.acceptance_fraction,
                         "wall_s": time.perf_counter() - start,

@@ -3,7 +3,7 @@ sees them.
 
 Run from the repository root::
 
-    python benchmarks/refit_datasets.py --data datasets/rig_synthetic_A [--out FILE.json]
+    python benchmarks/refit_datasets.py --data src/valveid/datasets/rig_synthetic_A [--out F.json]
 
 The fit is the demo's first step (records at 1600, 2400 and 3000 camshaft rpm; alpha, beta,
 c_cam, c_tappet and c_valve free; a phase and an offset per channel shared by the records;
@@ -20,8 +20,15 @@ import json
 from pathlib import Path
 
 import valveid
-from valveid.identification.least_squares import fit
-from valveid.identification.workflow import DEMO_FREE, build_problem
+
+try:  # the layout since the pipeline layer
+    from valveid.identification.least_squares import minimize as fit
+    from valveid.pipeline.demo import DEMO_FREE
+    from valveid.pipeline.steps import build_problem
+except ImportError:  # older checkouts
+    from valveid.identification.workflow import DEMO_FREE, build_problem
+
+    from valveid.identification.least_squares import fit
 
 
 def main() -> None:
@@ -36,7 +43,10 @@ def main() -> None:
         free=DEMO_FREE,
         nuisance={"phase": True, "offset": True, "shared": True},
     )
-    result = fit(problem, starts=4, seed=1)
+    try:
+        result = fit(problem, starts=4, rng=1)
+    except TypeError:  # older checkouts name the seed seed
+        result = fit(problem, starts=4, seed=1)
     truth_file = args.data.parent / "truth.json"
     truth = json.loads(truth_file.read_text())["parameters"] if truth_file.exists() else {}
     rows = {
@@ -52,11 +62,11 @@ def main() -> None:
         t = row["truth"]
         dist = f"{(row['value'] - t) / row['stderr']:+.1f} se" if t is not None else ""
         print(f"  {name:28s} {row['value']:12.6g} +- {row['stderr']:.3g}  truth {t}  {dist}")
-    print(f"  noise {result.noise_sigma}")
+    print(f"  noise {result.channel_sigma()}")
     if args.out:
         args.out.write_text(
             json.dumps(
-                {"data": str(args.data), "rows": rows, "noise": result.noise_sigma}, indent=2
+                {"data": str(args.data), "rows": rows, "noise": result.channel_sigma()}, indent=2
             )
             + "\n"
         )

@@ -6,7 +6,7 @@
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
-#       jupytext_version: 1.19.7
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3
 #     language: python
@@ -19,7 +19,8 @@
 # This notebook walks through a valve-train engineer's day with valveid: the cam and the
 # rocker kinematics, the dynamics at a few speeds, least squares and MCMC on rig records, a
 # report, and finally importing a raw MDF4 rig file. All records used here are **synthetic**
-# (made by `datasets/make_datasets.py` with known truth). It is kept as a jupytext-paired
+# (bundled with the package in `valveid.datasets`, made by `datasets/make_datasets.py` with
+# known truth). It is kept as a jupytext-paired
 # script: edit this `.py` file; `jupytext --sync notebooks/tutorial.py` refreshes the notebook.
 # The test suite runs it with small budgets (`VALVEID_TUTORIAL_QUICK=1`).
 
@@ -35,21 +36,21 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import valveid
-from valveid.identification.least_squares import fit
+from valveid import datasets
+from valveid.identification.least_squares import minimize
 from valveid.identification.problem import Problem
 
 QUICK = os.environ.get("VALVEID_TUTORIAL_QUICK") == "1"
-ROOT = Path.cwd() if (Path.cwd() / "datasets").is_dir() else Path.cwd().parent
 WORK = Path(tempfile.mkdtemp(prefix="valveid-tutorial-"))
 
 # %% [markdown]
 # ## 1. Cam and kinematics
 # A lift table is a CSV of `cam_angle_deg` and flat-follower lift `cam_lift_mm`. The bundled
-# `datasets/default_cam.csv` is the built-in cam; a valve train of your own is one TOML file
+# `datasets.default_cam_table()` is the built-in cam; a valve train of your own is one TOML file
 # (`valveid init -o my_train.toml`).
 
 # %%
-vt = valveid.Valvetrain.default().with_cam(ROOT / "datasets" / "default_cam.csv")
+vt = valveid.Valvetrain.default().with_cam(datasets.default_cam_table())
 kin = vt.kinematics()
 ratio = kin["rocker_ratio"]
 print(f"rocker ratio: {ratio.iloc[0]:.3f} on the base circle, {ratio.min():.3f}-{ratio.max():.3f}")
@@ -80,53 +81,50 @@ print(f"no-follow speed: {sweep.no_follow_cam_rpm:.0f} camshaft rpm")
 # multistart least squares first, then MCMC started at the optimum.
 
 # %%
-records = [
-    valveid.read_record(p)
-    for p in sorted((ROOT / "datasets" / "model_synthetic_B").glob("rec_*.csv"))
-]
+records = [valveid.read_record(p) for p in datasets.records("model_synthetic_B")]
 if QUICK:
     records = records[1:3]
 problem = Problem(records, vt, free=["alpha", "beta", "c_cam"])
-result = fit(problem, starts=2 if QUICK else 6, seed=1, profile=not QUICK)
+result = minimize(problem, starts=2 if QUICK else 6, rng=1, profile=not QUICK)
 print(result.to_pandas())
 fit_path = WORK / "fit.json"
 result.to_json(fit_path)
 
 # %%
 from valveid.identification.posterior import Posterior  # noqa: E402
-from valveid.identification.workflow import sample_fit  # noqa: E402
 
 post_path = WORK / "posterior.h5"
-sampled = sample_fit(
+sampled = valveid.sample(
     fit_path,
     post_path,
-    walkers=8 if QUICK else 24,
+    walkers=8 if QUICK else None,  # of each of 4 ensembles; default 2k + 2
     max_steps=60 if QUICK else 3000,
     check_every=30 if QUICK else 200,
-    seed=1,
+    rng=1,
 )
 print(sampled.message)
 posterior = Posterior.load(post_path)
-print(posterior.summary_frame()[["median", "q05", "q95", "ess", "rhat"]])
+print(
+    posterior.summary()[["median", "q05", "q95", "profile_q05", "profile_q95", "ess_bulk", "rhat"]]
+)
 
 # %% [markdown]
 # ## 4. Predictions at an unmeasured speed, and the report
 
 # %%
-from valveid.identification.predict import predict  # noqa: E402
-from valveid.identification.report_data import build_report_data  # noqa: E402
-from valveid.reporting.report import write_report  # noqa: E402
+from valveid.identification.predict import predict, record_scatter  # noqa: E402
 
-draws = posterior.draws(min(8 if QUICK else 64, len(posterior.samples)), seed=2)
-pred = predict(vt, posterior.names, draws, 3200.0, noise=result.noise_sigma)
+draws = posterior.draws(min(8 if QUICK else 64, len(posterior.samples)), rng=2)
+scatter = record_scatter(posterior.problem(), draws, 3200.0, rng=2)  # noise, new mounting
+pred = predict(vt, posterior.names, draws, 3200.0, noise=scatter)
 print(pred.derived_summary())
-data = build_report_data(
+paths = valveid.report(
     post_path,
-    n_draws=6 if QUICK else 48,
+    WORK / "report",
+    draws=6 if QUICK else 48,
     sweep_draws=3 if QUICK else 16,
     sweep_speeds_cam_rpm=np.array([3000.0, 3600.0]) if QUICK else None,
 )
-paths = write_report(data, WORK / "report")
 print("report:", paths["html"])
 
 # %% [markdown]

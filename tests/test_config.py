@@ -260,7 +260,9 @@ def test_with_hla_switches_the_variant_and_refuses_an_unknown_one(default_vt):
     """``Valvetrain.with_hla`` keeps the cam and every other value, and names the valid
     variants when given another."""
     hydraulic = default_vt.with_hla("hydraulic")
-    assert hydraulic.hla == "hydraulic" and hydraulic.cam is default_vt.cam
+    assert hydraulic.hla == "hydraulic"
+    assert np.array_equal(hydraulic.cam.lift_m, default_vt.cam.lift_m)
+    assert np.array_equal(hydraulic.cam.angle_rad, default_vt.cam.angle_rad)
     assert hydraulic.parameters == default_vt.parameters
     assert default_vt.hla == "paper"
     with pytest.raises(ConfigError, match="valid: paper, hydraulic"):

@@ -2,16 +2,16 @@
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from functools import cached_property
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from valveid.config import SCHEMA, ValvetrainConfig, default_config, read_config
+from valveid.config import ValvetrainConfig, default_config, read_config
 from valveid.dynamics.derive import derive_parameters
 from valveid.dynamics.events import EventThresholds
 from valveid.dynamics.model import BasePose
@@ -80,6 +80,8 @@ class Valvetrain:
 
     def __init__(self, config: ValvetrainConfig, cam: CamProfile | None = None) -> None:
         self.config = config
+        #: Whether the cam replaces the definition's own lift table (:meth:`with_cam`).
+        self.cam_replaced = cam is not None
         with _named(config):
             self.cam = cam if cam is not None else self._load_cam(config)
 
@@ -117,15 +119,12 @@ class Valvetrain:
         ConfigError
             If the variant is not one of those.
         """
-        choices = SCHEMA["tappet"]["hla"].choices
-        if variant not in choices:
-            raise ConfigError(
-                f"unknown lash-adjuster variant '{variant}'; valid: {', '.join(choices)}"
-            )
-        sections = {sec: dict(values) for sec, values in self.config.sections.items()}
-        sections["tappet"]["hla"] = variant
-        config = dataclasses.replace(self.config, sections=sections)
-        return Valvetrain(config, self.cam)
+        return self.variant({"tappet.hla": variant})
+
+    def variant(self, changes: Mapping[str, Any]) -> Valvetrain:
+        """The same valve train (its cam too) with some file keys set anew, in the file's units,
+        e.g. ``{"spring.masses": 8}``: a candidate model. ``config.changes`` keeps them."""
+        return Valvetrain(self.config.changed(changes), self.cam if self.cam_replaced else None)
 
     def _cam_from_table(self, path: Path) -> CamProfile:
         angle_deg, lift_mm = read_lift_table(path)

@@ -8,9 +8,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from valveid.defaults import FREE_HYDRAULIC
 from valveid.errors import ParameterError
-from valveid.identification.least_squares import fit
-from valveid.identification.problem import DEFAULT_FREE_HYDRAULIC, Problem
+from valveid.identification.least_squares import minimize
+from valveid.identification.problem import Problem
 from valveid.io.records import make_record
 
 TRUTH = {"hla_air_fraction": 0.02, "hla_clearance": 10e-6, "hla_check_open_pressure": 3e4}
@@ -34,7 +35,7 @@ def test_hydraulic_problem_frees_its_own_parameters_and_predicts_the_records(hyd
     """The default free parameters are the hydraulic ones; at the truth the problem's
     predictions (dense solve, interpolated) match the records within 0.05 um."""
     prob = Problem(records, hydraulic_vt, noise=NOISE)
-    assert prob.names == list(DEFAULT_FREE_HYDRAULIC)
+    assert prob.names == list(FREE_HYDRAULIC)
     prob = Problem(records, hydraulic_vt, free=list(TRUTH), noise=NOISE)
     theta = np.array([TRUTH[n] for n in prob.names])
     for i, rec in enumerate(records):
@@ -76,6 +77,6 @@ def test_least_squares_recovers_air_and_clearance(hydraulic_vt, records):
         fixed={"hla_check_open_pressure": TRUTH["hla_check_open_pressure"]},
         noise=NOISE,
     )
-    result = fit(prob, starts=2, seed=3)
+    result = minimize(prob, starts=2, rng=3)
     for name in ("hla_air_fraction", "hla_clearance"):
         assert result.values[name] == pytest.approx(TRUTH[name], rel=2e-2), name

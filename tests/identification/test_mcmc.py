@@ -19,12 +19,15 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+import pandas as pd
 import pytest
 from scipy import stats
 
 from valveid.errors import ConfigError, InputFileError, MissingFileError
-from valveid.identification.mcmc import SamplingResult, checkpoint_iteration, sample
-from valveid.identification.posterior import Posterior, read_chain
+from valveid.identification import checkpoint, diagnostics
+from valveid.identification.mcmc import run_mcmc
+from valveid.identification.posterior import Posterior
+from valveid.identification.results import SamplingResult
 
 MEAN = np.array([1.0, -2.0, 0.5])
 SD = np.array([1.0, 0.5, 2.0])
@@ -69,8 +72,8 @@ class GaussianTarget:
 
 def _run(path: Path, **kw) -> SamplingResult:
     target = kw.pop("target", None) or GaussianTarget()
-    options = {"walkers": 16, "max_steps": 300, "check_every": 50, "seed": 11} | kw
-    return sample(target, MEAN, 0.1 * SD, path=path, **options)
+    options = {"walkers": 8, "ensembles": 2, "max_steps": 300, "check_every": 50, "rng": 11} | kw
+    return run_mcmc(target, MEAN, 0.1 * SD, path=path, **options)
 
 
 def _chain(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -88,19 +91,21 @@ def _chain(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 @pytest.fixture(scope="module", params=["de", "stretch"])
 def gaussian(request, tmp_path_factory):
     """One converged run on the Gaussian target per kind of moves, shared by the accuracy
-    tests (the default differential-evolution moves and emcee's stretch move)."""
+    tests (the default differential-evolution moves and emcee's stretch move), its 4
+    ensembles started overdispersed (3 sd)."""
     path = tmp_path_factory.mktemp("gauss") / "chain.h5"
     target = GaussianTarget()
-    result = sample(
+    result = run_mcmc(
         target,
         MEAN,
-        0.1 * SD,
+        3 * SD,
         path=path,
-        walkers=32,
+        walkers=8,
+        ensembles=4,
         max_steps=10000,
         check_every=100,
         moves=request.param,
-        seed=2024,
+        rng=2024,
         definition='{"kind": "test"}',
     )
     assert result.moves == request.param
@@ -110,40 +115,45 @@ def gaussian(request, tmp_path_factory):
 def test_gaussian_converges_with_sane_diagnostics(gaussian):
     _, res, post = gaussian
     print(
-        f"\nsteps={res.steps} tau={res.tau} ess={res.ess} rhat={res.rhat} "
-        f"acceptance={res.acceptance_fraction:.3f} wall={res.wall_s:.1f}s"
+        f"\nsteps={res.steps} tau={res.tau} ess_bulk={res.ess_bulk} ess_tail={res.ess_tail} "
+        f"rhat={res.rhat} acceptance={res.acceptance_fraction:.3f} wall={res.wall_s:.1f}s"
     )
     assert res.converged and res.success
     assert res.message.startswith("converged after")
     assert res.steps < 10000 and res.steps % 100 == 0
-    assert res.steps > 50 * res.tau.max()
-    assert np.all((res.tau > 5) & (res.tau < 100))
-    assert np.all(res.rhat < 1.02)
-    expected_ess = 32 * (res.steps - res.burn_in) / res.tau
-    np.testing.assert_allclose(res.ess, expected_ess)
-    assert np.all(res.ess > 1000)
-    assert 0.2 < res.acceptance_fraction < 0.8
+    # the stopping rule held on the second half of the chain
+    assert res.burn_in == res.steps // 2 and res.ensembles == 4 and res.walkers == 8
+    assert np.all(res.rhat < 1.01)
+    assert np.all(res.ess_bulk >= 400) and np.all(res.ess_tail >= 400)
+    sd = np.sqrt(np.diag(COV))
+    for q, mcse in res.mcse.items():
+        assert np.all(mcse <= 0.15 * 1.3 * sd), q  # the rule's 0.15 of the sample sd
+    assert np.all((res.tau > 2) & (res.tau < 100))
+    # and not long before: the rule is checked every 100 steps and failed at the last check
+    earlier = diagnostics.chain_diagnostics(checkpoint.read(res.path).values[: res.steps - 100], 4)
+    assert not diagnostics.convergence(earlier, list(res.names))[0]
+    assert 0.15 < res.acceptance_fraction < 0.8
     assert res.acceptance_per_walker.shape == (32,)
-    assert res.burn_in == int(2 * res.tau.max()) and res.thin == max(1, int(res.tau.min() / 2))
     assert res.n_failures == 0 and res.n_evaluations > 32 * res.steps * 0.99
     assert res.seed == 2024
     assert not Path(str(res.path) + ".snapshot").exists()
     # the reader computes the same diagnostics from the file
     np.testing.assert_allclose(post.tau, res.tau)
     np.testing.assert_allclose(post.rhat, res.rhat)
+    np.testing.assert_allclose(post.diagnostics.ess_bulk, res.ess_bulk)
     assert post.converged and post.steps == res.steps and post.definition == '{"kind": "test"}'
 
 
 def _independent(post: Posterior) -> np.ndarray:
-    """Post-burn-in samples thinned by the largest tau: close to independent draws."""
-    chain = _chain(post.path)[0][post.burn_in :: int(np.ceil(post.tau.max()))]
+    """Post-burn-in samples thinned by twice the largest tau: close to independent draws."""
+    chain = _chain(post.path)[0][post.burn_in :: 2 * int(np.ceil(post.tau.max()))]
     return chain.reshape(-1, 3)
 
 
 def test_marginals_pass_ks_and_negative_controls_fail(gaussian):
     _, _, post = gaussian
     x = _independent(post)
-    assert len(x) > 1000
+    assert len(x) > 300
     for j in range(3):
         p_true = stats.kstest(x[:, j], stats.norm(MEAN[j], SD[j]).cdf).pvalue
         p_shift = stats.kstest(x[:, j], stats.norm(MEAN[j] + 0.5 * SD[j], SD[j]).cdf).pvalue
@@ -158,47 +168,59 @@ def test_marginals_pass_ks_and_negative_controls_fail(gaussian):
 
 
 def test_summary_quantiles_match_the_analytic_normal(gaussian):
+    """Each reported quantile within 4 of its own Monte Carlo standard errors of the truth."""
     _, _, post = gaussian
-    s = post.summary()
-    assert set(s) >= {"parameters", "converged", "acceptance", "tau", "steps", "message"}
+    s = post.to_dict()
+    assert set(s) >= {"parameters", "converged", "acceptance", "steps", "message", "criteria"}
+    assert s["ensembles"] == 4 and s["walkers"] == 8
     assert list(s["parameters"]) == ["a", "b", "c"]
     for j, name in enumerate(post.names):
         p = s["parameters"][name]
-        assert set(p) == {"median", "q025", "q05", "q95", "q975", "mean", "std", "ess", "rhat"}
+        assert {
+            "median",
+            "q025",
+            "q05",
+            "q95",
+            "q975",
+            "mean",
+            "std",
+            "ess_bulk",
+            "ess_tail",
+        } <= set(p)
+        assert {"rhat", "tau", "bound", "profile_q05", "mcse_q025", "mcse_median"} <= set(p)
         dist = stats.norm(MEAN[j], SD[j])
-        for key, q, tol in [
-            ("median", 0.5, 0.1),
-            ("q05", 0.05, 0.2),
-            ("q95", 0.95, 0.2),
-            ("q025", 0.025, 0.25),
-            ("q975", 0.975, 0.25),
-        ]:
-            assert abs(p[key] - dist.ppf(q)) < tol * SD[j], (name, key, p[key], dist.ppf(q))
-        assert abs(p["mean"] - MEAN[j]) < 0.1 * SD[j]
-        assert abs(p["std"] / SD[j] - 1) < 0.1
-        assert p["rhat"] < 1.02 and p["ess"] > 1000
+        for key, q in diagnostics.QUANTILES.items():
+            assert abs(p[key] - dist.ppf(q)) < 4 * p[f"mcse_{key}"], (name, key, p[key])
+            assert p[f"mcse_{key}"] <= 0.15 * p["std"] + 1e-12
+        assert abs(p["mean"] - MEAN[j]) < 4 * SD[j] / np.sqrt(p["ess_bulk"])
+        assert abs(p["std"] / SD[j] - 1) < 0.15
+        assert p["rhat"] < 1.01 and p["ess_bulk"] >= 400 and p["ess_tail"] >= 400
+        assert p["bound"] == "" and p["profile_q05"] is None  # no fit: no profile
     # the joint posterior too: the sample covariance matches
-    np.testing.assert_allclose(np.cov(post.samples.T), COV, atol=0.15 * SD.max() ** 2)
+    np.testing.assert_allclose(np.cov(post.samples.T), COV, atol=0.25 * SD.max() ** 2)
 
 
 def test_posterior_tables_and_draws(gaussian):
     _, _, post = gaussian
     frame = post.to_pandas()
     assert list(frame.columns) == ["a", "b", "c", "log_prob"] and len(frame) == len(post.samples)
-    table = post.summary_frame()
+    table = post.summary()
     assert list(table.index) == ["a", "b", "c"] and "q975" in table.columns
-    d1, d2 = post.draws(50, seed=3), post.draws(50, seed=3)
+    assert table.index.name == "parameter" and isinstance(table, pd.DataFrame)
+    assert table.loc["b", "q05"] == post.to_dict()["parameters"]["b"]["q05"]
+    d1, d2 = post.draws(50, rng=3), post.draws(50, rng=3)
     assert d1.shape == (50, 3) and np.array_equal(d1, d2)
-    assert not np.array_equal(d1, post.draws(50, seed=4))
+    assert not np.array_equal(d1, post.draws(50, rng=4))
     assert all(any(np.array_equal(row, s) for s in post.samples[:, :]) for row in d1[:3])
     with pytest.raises(ConfigError, match="replace=True"):
         post.draws(len(post.samples) + 1)
-    assert post.draws(len(post.samples) + 1, seed=0, replace=True).shape[0] == len(post.samples) + 1
-    chain, log_prob = read_chain(post.path)
+    assert post.draws(len(post.samples) + 1, rng=0, replace=True).shape[0] == len(post.samples) + 1
+    chain, log_prob = checkpoint.read_chain(post.path)
     assert chain.shape == (post.steps, 32, 3) and log_prob.shape == (post.steps, 32)
-    np.testing.assert_array_equal(chain[post.burn_in :: post.thin].reshape(-1, 3), post.samples)
-    fixed = Posterior.load(post.path, burn_in=10, thin=1)
-    assert fixed.samples.shape == ((post.steps - 10) * 32, 3)
+    assert post.thin == 1 and post.burn_in == post.steps // 2
+    np.testing.assert_array_equal(chain[post.burn_in :].reshape(-1, 3), post.samples)
+    fixed = Posterior.load(post.path, burn_in=10, thin=2)
+    assert fixed.samples.shape == ((post.steps - 10 + 1) // 2 * 32, 3)
     with pytest.raises(ConfigError, match="burn_in"):
         Posterior.load(post.path, burn_in=post.steps)
 
@@ -209,16 +231,16 @@ def test_posterior_tables_and_draws(gaussian):
 
 
 def test_same_seed_same_chain_different_seed_different(tmp_path):
-    _run(tmp_path / "a.h5", seed=5, max_steps=150)
-    _run(tmp_path / "b.h5", seed=5, max_steps=150)
-    _run(tmp_path / "c.h5", seed=6, max_steps=150)
-    res = _run(tmp_path / "d.h5", seed=np.random.default_rng(5), max_steps=150)
+    _run(tmp_path / "a.h5", rng=5, max_steps=150)
+    _run(tmp_path / "b.h5", rng=5, max_steps=150)
+    _run(tmp_path / "c.h5", rng=6, max_steps=150)
+    res = _run(tmp_path / "d.h5", rng=np.random.default_rng(5), max_steps=150)
     assert res.seed is None  # a Generator cannot be recorded as a seed
     a, b, c, d = (_chain(tmp_path / f"{n}.h5") for n in "abcd")
     for x, y in zip(a, b, strict=True):
         assert np.array_equal(x, y)
     assert not np.array_equal(a[0][0], c[0][0]) and not np.array_equal(a[0][-1], c[0][-1])
-    assert np.array_equal(a[0], d[0])  # default_rng(5) is the stream of seed=5
+    assert np.array_equal(a[0], d[0])  # default_rng(5) is the stream of rng=5
 
 
 def test_existing_chain_is_not_overwritten_by_accident(tmp_path):
@@ -233,13 +255,13 @@ def test_existing_chain_is_not_overwritten_by_accident(tmp_path):
 def test_resume_in_process_equals_uninterrupted(tmp_path, stop):
     whole = _run(tmp_path / "whole.h5")
     assert whole.steps == 300 and not whole.converged
-    assert "did not converge within max_steps=300" in whole.message
+    assert "not converged after 300 steps (max_steps=300)" in whole.message
 
     path = tmp_path / "part.h5"
     first = _run(path, max_steps=stop)
-    assert first.steps == stop and checkpoint_iteration(path) == stop
+    assert first.steps == stop and checkpoint.iteration(path) == stop
     assert Posterior.load(path).steps == stop  # readable between sessions
-    again = _run(path, max_steps=300, resume=True, seed=999)  # stored state wins over seed
+    again = _run(path, max_steps=300, resume=True, rng=999)  # stored state wins over seed
     assert again.steps == 300 and again.seed == 11
     for x, y in zip(_chain(tmp_path / "whole.h5"), _chain(path), strict=True):
         assert np.array_equal(x, y)
@@ -252,11 +274,11 @@ def test_resume_in_process_equals_uninterrupted(tmp_path, stop):
 
 
 def test_a_finished_chain_file_is_compact_and_still_resumes_exactly(tmp_path):
-    """Each step rewrites the random state; HDF5 keeps the old space, about 4 kB a step. A
-    finished run rewrites its file to hold only the data."""
+    """Each step rewrites the random state, and HDF5 keeps the old space; a finished run
+    rewrites its file to hold only the data."""
     path = tmp_path / "c.h5"
     _run(path, max_steps=300)
-    data_bytes = 300 * 16 * (3 + 1) * 8  # chain and log-probability
+    data_bytes = 300 * 16 * (3 + 1) * 8  # chain and log-probability of 2 ensembles of 8
     assert path.stat().st_size < 2 * data_bytes + 100_000, path.stat().st_size
     _run(path, max_steps=400, resume=True)
     _run(tmp_path / "whole.h5", max_steps=400)
@@ -285,7 +307,7 @@ def test_resume_recovers_from_the_snapshot_when_the_file_is_damaged(tmp_path, ca
     shutil.copyfile(path, str(path) + ".snapshot")  # what a run leaves at its last check
     with open(path, "r+b") as fh:  # damage the main file as a crash mid-flush might
         fh.truncate(os.path.getsize(path) // 2)
-    assert checkpoint_iteration(path) == 100
+    assert checkpoint.iteration(path) == 100
     with caplog.at_level(logging.WARNING, logger="valveid.identification.mcmc"):
         res = _run(path, max_steps=200, resume=True)
     assert "snapshot" in caplog.text and res.steps == 200
@@ -297,9 +319,9 @@ import sys
 sys.path.insert(0, {test_dir!r})
 import numpy as np
 from test_mcmc import MEAN, SD, GaussianTarget
-from valveid.identification.mcmc import sample
-sample(GaussianTarget(sleep=0.005), MEAN, 0.1 * SD, path=sys.argv[1], walkers=16,
-       max_steps=300, check_every=25, seed=77)
+from valveid.identification.mcmc import run_mcmc
+run_mcmc(GaussianTarget(sleep=0.005), MEAN, 0.1 * SD, path=sys.argv[1], walkers=8,
+       ensembles=2, max_steps=300, check_every=25, rng=77)
 """
 
 
@@ -316,7 +338,7 @@ def test_resume_after_kill_9_loses_no_finished_step(tmp_path, caplog):
         while time.monotonic() < deadline and proc.poll() is None:
             if path.exists():
                 try:
-                    n = checkpoint_iteration(path)
+                    n = checkpoint.iteration(path)
                 except InputFileError:
                     n = 0
             if n >= 40:
@@ -329,17 +351,17 @@ def test_resume_after_kill_9_loses_no_finished_step(tmp_path, caplog):
         proc.wait()
     assert proc.returncode == -signal.SIGKILL
 
-    after_kill = checkpoint_iteration(path)  # the file (or its snapshot) reads back
+    after_kill = checkpoint.iteration(path)  # the file (or its snapshot) reads back
     assert 40 <= after_kill < 300
     chain_at_kill = _chain(path)[0] if Posterior.load(path).path == path else None
 
     with caplog.at_level(logging.INFO, logger="valveid.identification.mcmc"):
-        resumed = sample(
+        resumed = run_mcmc(
             GaussianTarget(),
             MEAN,
             0.1 * SD,
             path=path,
-            walkers=16,
+            walkers=8,
             max_steps=300,
             check_every=25,
             resume=True,
@@ -348,15 +370,16 @@ def test_resume_after_kill_9_loses_no_finished_step(tmp_path, caplog):
     assert start and start[0] >= after_kill
     assert resumed.steps == 300
 
-    whole = sample(
+    whole = run_mcmc(
         GaussianTarget(),
         MEAN,
         0.1 * SD,
         path=tmp_path / "whole.h5",
-        walkers=16,
+        walkers=8,
+        ensembles=2,
         max_steps=300,
         check_every=25,
-        seed=77,
+        rng=77,
     )
     assert whole.steps == 300
     final, reference = _chain(path), _chain(tmp_path / "whole.h5")
@@ -383,7 +406,7 @@ def test_failed_solves_are_survived_and_counted(tmp_path):
     chain, log_prob, _ = _chain(tmp_path / "f.h5")
     assert np.all(np.isfinite(log_prob)) and np.all(np.isfinite(chain))
     assert 0.1 < res.acceptance_fraction < 0.8
-    assert Posterior.load(tmp_path / "f.h5").summary()["n_failures"] == res.n_failures
+    assert Posterior.load(tmp_path / "f.h5").to_dict()["n_failures"] == res.n_failures
 
 
 def test_target_without_counters_reports_no_failure_count(tmp_path):
@@ -394,25 +417,26 @@ def test_target_without_counters_reports_no_failure_count(tmp_path):
         def log_posterior(self, theta):
             return -0.5 * np.sum(theta**2, axis=1)
 
-    res = sample(
+    res = run_mcmc(
         Plain(),
         np.zeros(2),
         np.ones(2),
         path=tmp_path / "p.h5",
         walkers=8,
+        ensembles=3,
         max_steps=40,
         check_every=20,
-        seed=1,
+        rng=1,
     )
-    assert res.n_failures is None and res.n_evaluations == 8 + 40 * 8
-    assert Posterior.load(tmp_path / "p.h5").summary()["n_failures"] is None
+    assert res.n_failures is None and res.n_evaluations == 24 + 40 * 24
+    assert Posterior.load(tmp_path / "p.h5").to_dict()["n_failures"] is None
 
 
 def test_walkers_start_inside_the_box_where_the_posterior_is_finite(tmp_path):
     target = GaussianTarget(fail_fraction=0.2)
     start = target.bounds[:, 0] + 0.01 * SD  # at the lower edge: reflection keeps them in
-    res = sample(
-        target, start, SD, path=tmp_path / "e.h5", walkers=16, max_steps=1, check_every=1, seed=3
+    res = run_mcmc(
+        target, start, SD, path=tmp_path / "e.h5", walkers=8, max_steps=1, check_every=1, rng=3
     )
     first = _chain(tmp_path / "e.h5")[0][0]
     assert res.steps == 1 and np.all(first >= target.bounds[:, 0])
@@ -432,8 +456,9 @@ def test_impossible_target_raises(tmp_path):
     [
         ({"walkers": 5}, "even"),
         ({"walkers": 4}, "at least"),
+        ({"ensembles": 0}, "ensembles must be an integer >= 1"),
         ({"max_steps": 0}, "max_steps"),
-        ({"seed": -1}, "seed"),
+        ({"rng": -1}, "seed"),
         ({"moves": "walk"}, "unknown moves 'walk'; valid: de, stretch"),
     ],
 )
@@ -445,13 +470,13 @@ def test_bad_options_are_rejected(tmp_path, options, match):
 def test_bad_start_and_scale_are_rejected(tmp_path):
     t = GaussianTarget()
     with pytest.raises(ConfigError, match="outside the bounds"):
-        sample(t, MEAN + 100 * SD, SD, path=tmp_path / "x.h5")
+        run_mcmc(t, MEAN + 100 * SD, SD, path=tmp_path / "x.h5")
     with pytest.raises(ConfigError, match="3 values"):
-        sample(t, MEAN[:2], SD[:2], path=tmp_path / "x.h5")
+        run_mcmc(t, MEAN[:2], SD[:2], path=tmp_path / "x.h5")
     with pytest.raises(ConfigError, match="positive"):
-        sample(t, MEAN, 0 * SD, path=tmp_path / "x.h5")
+        run_mcmc(t, MEAN, 0 * SD, path=tmp_path / "x.h5")
     with pytest.raises(ConfigError, match="log_posterior"):
-        sample(object(), MEAN, SD, path=tmp_path / "x.h5")
+        run_mcmc(object(), MEAN, SD, path=tmp_path / "x.h5")
 
 
 def test_bad_log_posterior_output_is_an_error(tmp_path):
@@ -482,6 +507,8 @@ def test_resume_checks_the_file(tmp_path):
         _run(path, target=Renamed(), resume=True)
     with pytest.raises(ConfigError, match="walkers"):
         _run(path, walkers=32, resume=True)
+    with pytest.raises(ConfigError, match="ensembles=2, not 4"):
+        _run(path, ensembles=4, resume=True)
     with pytest.raises(ConfigError, match="moves='de', not 'stretch'"):
         _run(path, moves="stretch", resume=True)
     assert _run(path, max_steps=30, resume=True).moves == "de"  # the stored moves continue
@@ -503,6 +530,58 @@ def test_progress_bar_goes_to_stderr(tmp_path, capsys):
 def test_result_exports(tmp_path):
     res = _run(tmp_path / "a.h5", max_steps=100)
     d = res.to_dict()
-    assert d["names"] == ["a", "b", "c"] and d["steps"] == 100 and d["walkers"] == 16
+    assert d["names"] == ["a", "b", "c"] and d["steps"] == 100 and d["walkers"] == 8
+    assert d["ensembles"] == 2 and set(d["mcse"]) == set(diagnostics.QUANTILES)
     frame = res.to_pandas()
-    assert list(frame.index) == ["a", "b", "c"] and list(frame.columns) == ["tau", "ess", "rhat"]
+    assert list(frame.index) == ["a", "b", "c"]
+    assert list(frame.columns)[:4] == ["tau", "ess_bulk", "ess_tail", "rhat"]
+
+
+class _HalfNormal:
+    """A standard normal cut at 0 and 3: the posterior piles against the lower bound."""
+
+    names = ["x", "y"]
+    bounds = np.array([[0.0, 3.0], [-6.0, 6.0]])
+
+    def log_posterior(self, theta):
+        inside = np.all((theta >= self.bounds[:, 0]) & (theta <= self.bounds[:, 1]), axis=1)
+        return np.where(inside, -0.5 * np.sum(theta**2, axis=1), -np.inf)
+
+
+@pytest.mark.parametrize("unbounded", [False, True])
+def test_mass_against_a_bound_is_sampled_and_flagged(tmp_path, unbounded):
+    """On the box itself or on the box mapped onto the real line (the logit's Jacobian in the
+    density): the truncated normal either way, and the summary says the box limits x."""
+    path = tmp_path / "h.h5"
+    run_mcmc(
+        _HalfNormal(),
+        np.array([0.5, 0.0]),
+        np.array([1.0, 1.0]),
+        path=path,
+        walkers=6,
+        ensembles=4,
+        max_steps=6000,
+        check_every=6000,
+        unbounded=unbounded,
+        rng=4,
+    )
+    assert checkpoint.read_header(path).unbounded is unbounded
+    post = Posterior.load(path)
+    x = post.samples.reshape(-1, 24, 2)[:: 2 * int(np.ceil(post.tau.max()))].reshape(-1, 2)
+    truth = stats.truncnorm(0.0, 3.0)
+    assert stats.kstest(x[:, 0], truth.cdf).pvalue > 0.001
+    assert stats.kstest(x[:, 0], stats.truncnorm(0.0, 3.0, scale=1.2).cdf).pvalue < 0.001
+    assert post.at_bound() == ["lower", ""]
+    assert post.summary().loc["x", "bound"] == "lower"
+
+
+def test_unbounded_chain_resumes_exactly(tmp_path):
+    options = {"walkers": 6, "ensembles": 2, "check_every": 25, "unbounded": True, "rng": 8}
+    start, scale = np.array([0.5, 0.0]), np.array([1.0, 1.0])
+    run_mcmc(_HalfNormal(), start, scale, path=tmp_path / "w.h5", max_steps=100, **options)
+    run_mcmc(_HalfNormal(), start, scale, path=tmp_path / "p.h5", max_steps=60, **options)
+    run_mcmc(_HalfNormal(), path=tmp_path / "p.h5", max_steps=100, resume=True)
+    for a, b in zip(_chain(tmp_path / "w.h5"), _chain(tmp_path / "p.h5"), strict=True):
+        assert np.array_equal(a, b)
+    values = checkpoint.read(tmp_path / "p.h5").values
+    assert np.all((values[..., 0] > 0.0) & (values[..., 0] < 3.0))

@@ -24,14 +24,16 @@ import numpy as np
 import pytest
 
 from valveid.errors import InputFileError
-from valveid.identification.mcmc import checkpoint_iteration
-from valveid.identification.posterior import read_chain
+from valveid.identification import checkpoint
 
 MAX_STEPS = 100
 CHECK_EVERY = 10
-WALKERS = 4
+WALKERS = 4  # of each ensemble
+ENSEMBLES = 2
 SEED = 5
 KILL_SEED = 20261213
+#: The options of a new chain.
+NEW = ("--walkers", str(WALKERS), "--ensembles", str(ENSEMBLES))
 
 
 def _env() -> dict[str, str]:
@@ -86,11 +88,9 @@ def fit_json(tmp_path_factory: pytest.TempPathFactory) -> Path:
     except AttributeError:  # cli_identify._run_fit reads args.set (dest is "overrides")
         rc = None
     if rc is None:  # the same calls `valveid fit` makes, until that is fixed
-        from valveid import Valvetrain
-        from valveid.identification.workflow import build_problem, run_fit
+        from valveid import pipeline
 
-        problem = build_problem([rec], Valvetrain.default(), free=["alpha", "beta"])
-        run_fit(problem, fit, starts=2, seed=0, profile=False)
+        pipeline.fit([rec], free=["alpha", "beta"], starts=2, rng=0, profile=False, output=fit)
     assert fit.is_file()
     return fit
 
@@ -117,7 +117,7 @@ def reference(fit_json: Path) -> tuple[np.ndarray, np.ndarray, float]:
     out = fit_json.parent / "reference.h5"
     t0 = time.perf_counter()
     proc = subprocess.run(
-        _sample_cmd(fit_json, out, "--walkers", str(WALKERS)),
+        _sample_cmd(fit_json, out, *NEW),
         env=_env(),
         capture_output=True,
         text=True,
@@ -125,8 +125,8 @@ def reference(fit_json: Path) -> tuple[np.ndarray, np.ndarray, float]:
     )
     wall = time.perf_counter() - t0
     assert proc.returncode == 0, proc.stderr
-    chain, log_prob = read_chain(out)
-    assert chain.shape == (MAX_STEPS, WALKERS, 2)
+    chain, log_prob = checkpoint.read_chain(out)
+    assert chain.shape == (MAX_STEPS, WALKERS * ENSEMBLES, 2)
     return chain, log_prob, wall
 
 
@@ -140,12 +140,12 @@ def _iteration_after_kill(path: Path) -> int:
     if not path.exists() and not snap.exists():
         return 0
     try:
-        it = checkpoint_iteration(path)
+        it = checkpoint.iteration(path)
     except InputFileError:
         assert not snap.exists(), "the main file and its snapshot are both unreadable"
         return 0
     if it > 0:
-        chain, log_prob = read_chain(path)  # the steps themselves read back, not just the count
+        chain, log_prob = checkpoint.read_chain(path)  # the steps read back, not just the count
         assert chain.shape[0] == it and np.all(np.isfinite(chain))
         assert np.all(np.isfinite(log_prob))
     return it
@@ -157,7 +157,7 @@ def _kill_at_step(proc: subprocess.Popen, path: Path, step: int, timeout: float)
     try:
         while time.monotonic() < deadline and proc.poll() is None:
             try:
-                if checkpoint_iteration(path) >= step:
+                if checkpoint.iteration(path) >= step:
                     break
             except (InputFileError, OSError):
                 pass
@@ -179,7 +179,7 @@ def test_killed_and_resumed_chain_equals_uninterrupted_run(fit_json, reference):
     seen, mid_run = 0, 0
     for kill in (None, *steps):
         resume = seen > 0
-        extra = ("--resume",) if resume else ("--walkers", str(WALKERS), "--overwrite")
+        extra = ("--resume",) if resume else (*NEW, "--overwrite")
         proc = subprocess.Popen(
             _sample_cmd(fit_json, out, *extra),
             env=_env(),
@@ -203,14 +203,14 @@ def test_killed_and_resumed_chain_equals_uninterrupted_run(fit_json, reference):
         when = f"{early:.2f} s" if kill is None else f"step {kill}"
         print(f"SIGKILL at {when}: {it} of {MAX_STEPS} steps kept")
         seen = it
-    resume = ("--resume",) if seen > 0 else ("--walkers", str(WALKERS), "--overwrite")
+    resume = ("--resume",) if seen > 0 else (*NEW, "--overwrite")
     done = subprocess.run(
         _sample_cmd(fit_json, out, *resume), env=_env(), capture_output=True, text=True, timeout=300
     )
     assert done.returncode == 0, done.stderr
     assert mid_run >= 1, "no kill landed while the chain was being sampled"
-    chain, log_prob = read_chain(out)
-    assert checkpoint_iteration(out) == MAX_STEPS >= seen
+    chain, log_prob = checkpoint.read_chain(out)
+    assert checkpoint.iteration(out) == MAX_STEPS >= seen
     assert np.array_equal(chain, ref_chain)
     assert np.array_equal(log_prob, ref_log_prob)
     assert not out.with_name(out.name + ".snapshot").exists()
@@ -222,7 +222,7 @@ def test_resume_from_snapshot_when_main_file_is_damaged(fit_json, reference, tmp
     ref_chain, ref_log_prob, _ = reference
     out = tmp_path / "damaged.h5"
     proc = subprocess.Popen(
-        _sample_cmd(fit_json, out, "--walkers", str(WALKERS)),
+        _sample_cmd(fit_json, out, *NEW),
         env=_env(),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
@@ -233,7 +233,7 @@ def test_resume_from_snapshot_when_main_file_is_damaged(fit_json, reference, tmp
     size = out.stat().st_size
     with open(out, "r+b") as fh:  # what a crash in the middle of an HDF5 flush can leave
         fh.truncate(size // 3)
-    it_snap = checkpoint_iteration(out)  # falls back to the snapshot
+    it_snap = checkpoint.iteration(out)  # falls back to the snapshot
     assert it_snap >= CHECK_EVERY and it_snap % CHECK_EVERY == 0
     done = subprocess.run(
         _sample_cmd(fit_json, out, "--resume"),
@@ -243,7 +243,7 @@ def test_resume_from_snapshot_when_main_file_is_damaged(fit_json, reference, tmp
         timeout=300,
     )
     assert done.returncode == 0, done.stderr
-    chain, log_prob = read_chain(out)
+    chain, log_prob = checkpoint.read_chain(out)
     assert np.array_equal(chain, ref_chain)
     assert np.array_equal(log_prob, ref_log_prob)
 

@@ -6,22 +6,39 @@ Sections (all optional; unknown sections and keys are refused with the valid one
     [fixed]          c_seat = 600.0                      # registry values held fixed (SI)
     [bounds]         c_cam = [50.0, 800.0]               # search / prior box per free name
     [priors.alpha]   dist = "normal", mu = 0.6, sigma = 0.1
-    [noise]          valve_lift_mm = 0.003               # given sigma; others are estimated
+    [noise]          valve_lift_mm = 0.003, kind = "white"   # given sigmas; others estimated
+                     # kind = "student_t" (robust to outliers), nu = 4: its degrees of freedom
     [nuisance]       phase = true, offset = true, shared = true
-    [sample]         walkers = 32, max_steps = 20000, check_every = 200, seed = 1
+    [sample]         walkers = 12, ensembles = 4, max_steps = 20000, check_every = 200,
+                     seed = 1, moves = "de"                  # walkers: of each ensemble
+    [models]         spring_masses = [2, 4, 8], discrepancy = "gp", select = "loso"
+    [known]          spring_rate = 0.02                  # a measured input: relative sd
+    [holdout]        speeds = [3000.0]                   # or auto = true: each speed in turn
 
-Command-line options given explicitly win over the file.
+``[models]``, ``[known]`` and ``[holdout]`` are read by ``valveid identify``
+(:mod:`valveid.pipeline.identify`): the candidate models compared (every combination of the
+listed valve-train settings), the discrepancy of the likelihood, the rule that selects a
+candidate, measured inputs freed with a normal prior of the stated relative standard deviation,
+and the speeds held out to check predictions.
+
+``[fit]`` is read by ``valveid fit`` (and :func:`valveid.fit`), ``[sample]`` by ``valveid
+sample --config`` (and :func:`valveid.sample`); the problem sections are applied by the fit
+and stored in its result, so a chain sampled from that result uses them. An option given
+explicitly (on the command line or as a keyword) wins over the file, which wins over the
+default of :mod:`valveid.defaults` (:func:`resolve`).
 """
 
 from __future__ import annotations
 
-import difflib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
-from valveid.errors import ConfigError
+from valveid import defaults
+from valveid.errors import ConfigError, did_you_mean
 from valveid.io.toml_file import read_toml
+
+_T = TypeVar("_T")
 
 _KEYS: dict[str, tuple[str, ...] | None] = {
     "fit": ("free", "starts", "seed", "profile"),
@@ -30,13 +47,64 @@ _KEYS: dict[str, tuple[str, ...] | None] = {
     "priors": None,
     "noise": None,
     "nuisance": None,
-    "sample": ("walkers", "max_steps", "check_every", "seed"),
+    "sample": ("walkers", "ensembles", "max_steps", "check_every", "seed", "moves"),
+    "models": ("spring_masses", "discrepancy", "select"),
+    "known": None,
+    "holdout": ("speeds", "auto"),
 }
+DISCREPANCIES = ("gp", "none")
+SELECTIONS = ("loso", "bic")
+
+
+def resolve(given: _T | None, configured: _T | None, default: _T) -> _T:
+    """The setting to use: the explicit value if given, else the config file's, else the default.
+
+    Examples
+    --------
+    >>> resolve(None, 4, 8), resolve(2, 4, 8), resolve(None, None, 8)
+    (4, 2, 8)
+    """
+    if given is not None:
+        return given
+    return configured if configured is not None else default
+
+
+@dataclass(frozen=True)
+class SampleConfig:
+    """The ``[sample]`` section: MCMC settings (``None`` where the file does not set them)."""
+
+    walkers: int | None = None
+    ensembles: int | None = None
+    max_steps: int | None = None
+    check_every: int | None = None
+    seed: int | None = None
+    moves: str | None = None
+
+
+@dataclass(frozen=True)
+class ModelsConfig:
+    """The ``[models]`` section (``None`` where the file does not set a key)."""
+
+    spring_masses: tuple[int, ...] | None = None
+    discrepancy: str | None = None
+    select: str | None = None
+
+
+@dataclass(frozen=True)
+class HoldoutConfig:
+    """The ``[holdout]`` section: camshaft speeds held out, or each speed in turn (``auto``)."""
+
+    speeds: tuple[float, ...] = ()
+    auto: bool | None = None
 
 
 @dataclass(frozen=True)
 class FitConfig:
-    """Parsed identification config (values unchecked beyond structure; the problem checks)."""
+    """Parsed identification config (values unchecked beyond structure; the problem checks).
+
+    ``free``, ``starts``, ``seed`` and ``profile`` are the ``[fit]`` section (``None`` where
+    the file does not set them), ``sample`` the ``[sample]`` section.
+    """
 
     free: list[str] | None = None
     starts: int | None = None
@@ -45,9 +113,12 @@ class FitConfig:
     fixed: dict[str, float] = field(default_factory=dict)
     bounds: dict[str, list[float]] = field(default_factory=dict)
     priors: dict[str, dict[str, Any]] = field(default_factory=dict)
-    noise: dict[str, float] = field(default_factory=dict)
+    noise: dict[str, Any] = field(default_factory=dict)
     nuisance: dict[str, Any] | bool = False
-    sample: dict[str, int] = field(default_factory=dict)
+    sample: SampleConfig = field(default_factory=SampleConfig)
+    models: ModelsConfig = field(default_factory=ModelsConfig)
+    known: dict[str, float] = field(default_factory=dict)
+    holdout: HoldoutConfig = field(default_factory=HoldoutConfig)
 
 
 def _check_keys(source: str, section: str, table: Any, valid: tuple[str, ...] | None) -> dict:
@@ -56,8 +127,7 @@ def _check_keys(source: str, section: str, table: Any, valid: tuple[str, ...] | 
     if valid is not None:
         for key in table:
             if key not in valid:
-                close = difflib.get_close_matches(key, valid, n=1)
-                hint = f" (did you mean {close[0]}?)" if close else ""
+                hint = did_you_mean(key, valid)
                 raise ConfigError(
                     f"{source}: unknown key '{section}.{key}'{hint}; valid: {', '.join(valid)}"
                 )
@@ -74,8 +144,7 @@ def parse_fit_config(data: dict[str, Any], source: str = "<config>") -> FitConfi
     """Check the structure of a parsed identification config."""
     for section in data:
         if section not in _KEYS:
-            close = difflib.get_close_matches(section, _KEYS, n=1)
-            hint = f" (did you mean [{close[0]}]?)" if close else ""
+            hint = did_you_mean(section, _KEYS, template="[{}]")
             raise ConfigError(
                 f"{source}: unknown section [{section}]{hint}; valid: {', '.join(_KEYS)}"
             )
@@ -94,6 +163,35 @@ def parse_fit_config(data: dict[str, Any], source: str = "<config>") -> FitConfi
         ):
             raise ConfigError(f"{source}: 'bounds.{name}' must be [lower, upper]")
     nuisance = tables["nuisance"] if tables["nuisance"] else False
+    moves = sample.get("moves")
+    if moves is not None and moves not in defaults.MOVE_NAMES:
+        raise ConfigError(
+            f"{source}: 'sample.moves' = {moves!r}; valid: {', '.join(defaults.MOVE_NAMES)}"
+        )
+    models, holdout = tables["models"], tables["holdout"]
+    masses = models.get("spring_masses")
+    if masses is not None:
+        if not isinstance(masses, list) or not masses:
+            raise ConfigError(f"{source}: 'models.spring_masses' must be a list of integers")
+        masses = tuple(_int(source, "models.spring_masses", m, 1) for m in masses)
+    for key, valid in (("discrepancy", DISCREPANCIES), ("select", SELECTIONS)):
+        if key in models and models[key] not in valid:
+            raise ConfigError(
+                f"{source}: 'models.{key}' = {models[key]!r}; valid: {', '.join(valid)}"
+            )
+    known = {}
+    for name, rel in tables["known"].items():
+        if isinstance(rel, bool) or not isinstance(rel, (int, float)) or not 0 < rel < 1:
+            raise ConfigError(
+                f"{source}: 'known.{name}' must be a relative standard deviation in (0, 1), "
+                f"got {rel!r}"
+            )
+        known[name] = float(rel)
+    speeds = holdout.get("speeds", [])
+    if not isinstance(speeds, list) or not all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 for v in speeds
+    ):
+        raise ConfigError(f"{source}: 'holdout.speeds' must be a list of camshaft rpm")
     return FitConfig(
         free=free,
         starts=_int(source, "fit.starts", fit["starts"], 1) if "starts" in fit else None,
@@ -104,18 +202,43 @@ def parse_fit_config(data: dict[str, Any], source: str = "<config>") -> FitConfi
         priors={k: dict(v) for k, v in tables["priors"].items()},
         noise=dict(tables["noise"]),
         nuisance=nuisance,
-        sample={
-            k: _int(source, f"sample.{k}", v, 0 if k == "seed" else 1) for k, v in sample.items()
-        },
+        sample=SampleConfig(
+            moves=moves,
+            **{
+                k: _int(source, f"sample.{k}", v, 0 if k == "seed" else 1)
+                for k, v in sample.items()
+                if k != "moves"
+            },
+        ),
+        models=ModelsConfig(masses, models.get("discrepancy"), models.get("select")),
+        known=known,
+        holdout=HoldoutConfig(
+            tuple(float(v) for v in speeds),
+            bool(holdout["auto"]) if "auto" in holdout else None,
+        ),
     )
 
 
-def read_fit_config(path: str | Path) -> FitConfig:
+def read_fit_config(path: str | Path | FitConfig | None) -> FitConfig:
     """Read and check an identification config file.
+
+    Parameters
+    ----------
+    path : str, pathlib.Path, FitConfig or None
+        The file; a ``FitConfig`` is returned as it is, ``None`` gives the empty config.
+
+    Returns
+    -------
+    FitConfig
 
     Raises
     ------
     MissingFileError, InputFileError, ConfigError
+        If the file is missing, not TOML, or has unknown or malformed sections and keys.
     """
+    if path is None:
+        return FitConfig()
+    if isinstance(path, FitConfig):
+        return path
     data = read_toml(path, "identification config")
     return parse_fit_config(data, str(path))

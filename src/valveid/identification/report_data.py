@@ -5,6 +5,13 @@ rebuilds the problem from the fit stored with the chain, re-simulates posterior 
 measured speed (bands, derived quantities) and over a speed sweep (no-follow margin), and
 collects provenance. Records are shown corrected by the posterior-median sensor offset and
 phase, so that they sit on the valve train's own model.
+
+The report opens with a verdict: the identified parameters with their intervals and
+identifiability (:attr:`ReportData.parameter_table`), the model's adequacy
+(:attr:`ReportData.adequacy`), the coverage of held-out records (:attr:`ReportData.held_out`)
+and the no-follow speed with its margin to a stated speed (:class:`NoFollowMargin`). The fields that
+the identification does not compute yet are optional: ``None`` means "not assessed", and the
+report says so.
 """
 
 from __future__ import annotations
@@ -12,6 +19,7 @@ from __future__ import annotations
 import hashlib
 import os
 import platform
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -20,8 +28,17 @@ import numpy as np
 import pandas as pd
 
 import valveid
-from valveid.identification.posterior import Posterior, read_chain
-from valveid.identification.predict import Prediction, predict, predict_sweep
+from valveid import defaults, seeding
+from valveid.identification import checkpoint
+from valveid.identification import diagnostics as diag
+from valveid.identification.posterior import Posterior
+from valveid.identification.predict import (
+    NoFollow,
+    Prediction,
+    predict,
+    predict_sweep,
+    record_scatter,
+)
 from valveid.parameters import REGISTRY
 
 
@@ -38,8 +55,195 @@ class RecordView:
 
 
 @dataclass(frozen=True)
+class NoFollowMargin:
+    """The no-follow (jump) camshaft speed over the posterior draws of the report's sweep, and
+    its margin to a stated speed.
+
+    Each draw's speed is a bisection bracket censored by the sweep
+    (:class:`~valveid.identification.predict.NoFollow`): a draw that follows over the whole
+    sweep is above it, one that jumps at its first speed below it; no draw is moved to a sweep
+    end. The median is the middle of its bracket; the 90 % interval runs from the lower end of
+    the 5 % quantile's bracket to the upper end of the 95 % one, and an end outside the sweep
+    is None (censored), never a number.
+
+    Attributes
+    ----------
+    speeds : NoFollow
+        Each draw's bracket.
+    reference_cam_rpm : float
+        The stated camshaft speed that the margin is taken to.
+    reference : str
+        What that speed is, e.g. "the highest measured speed".
+    """
+
+    speeds: NoFollow
+    reference_cam_rpm: float
+    reference: str
+
+    method = (
+        "median: the middle of its bisection bracket; 90 % interval: from the lower end of the "
+        "5 % quantile's bracket to the upper end of the 95 % one, draws outside the sweep "
+        "counted as censored"
+    )
+
+    @property
+    def _summary(self) -> dict:
+        return self.speeds.summary(0.9)
+
+    @property
+    def draws(self) -> np.ndarray:
+        """Each draw's speed, rev/min: the middle of its bracket, ``+inf`` above the sweep,
+        ``-inf`` below it."""
+        return self.speeds.speed
+
+    @property
+    def sweep_cam_rpm(self) -> tuple[float, float]:
+        """Lowest and highest camshaft speed of the sweep."""
+        return self.speeds.sweep_cam_rpm
+
+    @property
+    def resolution_rpm(self) -> float:
+        """The bisection's resolution (included in the interval)."""
+        return self.speeds.resolution_rpm
+
+    @property
+    def n_draws(self) -> int:
+        """Draws in the sweep."""
+        return int(self.speeds.lower.size)
+
+    @property
+    def n_above_sweep(self) -> int:
+        """Draws that follow the cam up to the highest sweep speed."""
+        return self.speeds.above
+
+    @property
+    def n_at_lowest_speed(self) -> int:
+        """Draws that jump already at the lowest sweep speed."""
+        return self.speeds.below
+
+    @property
+    def median(self) -> float | None:
+        """Median no-follow speed; None where it lies outside the sweep."""
+        return self._summary["median"]
+
+    @property
+    def q05(self) -> float | None:
+        """Lower end of the 90 % interval; None where it lies below the sweep."""
+        return self._summary["lower"]
+
+    @property
+    def q95(self) -> float | None:
+        """Upper end of the 90 % interval; None where it lies above the sweep."""
+        return self._summary["upper"]
+
+    @property
+    def median_above_sweep(self) -> bool:
+        """Whether more than half of the draws follow over the whole sweep."""
+        return self.median is None and bool(np.isinf(self.speeds.quantile(0.5)[1]))
+
+    @property
+    def margin(self) -> tuple[float | None, float | None, float | None]:
+        """Median and 90 % interval of the no-follow speed minus the reference speed, rev/min;
+        None for an end outside the sweep."""
+        ref = self.reference_cam_rpm
+        return tuple(None if v is None else v - ref for v in (self.median, self.q05, self.q95))
+
+    def to_dict(self) -> dict:
+        """The summary as ``summary.json`` holds it."""
+        margin = self.margin
+        return {
+            **self._summary,
+            "q05": self.q05,
+            "q95": self.q95,
+            "method": self.method,
+            "above_sweep": self.n_above_sweep,
+            "below_sweep": self.n_at_lowest_speed,
+            "reference_cam_rpm": self.reference_cam_rpm,
+            "reference": self.reference,
+            "margin_rpm": dict(zip(("median", "q05", "q95"), margin, strict=True)),
+        }
+
+
+@dataclass(frozen=True)
+class ChannelAdequacy:
+    """Whether the model fits one channel of one record: residuals against the noise.
+
+    Attributes
+    ----------
+    record : str
+        The record's label (its file name).
+    cam_rpm : float
+        Its camshaft speed, rev/min.
+    channel : str
+        The channel, e.g. ``"tappet_disp_mm"``.
+    residual_rms : float
+        RMS of the residuals, in the channel's unit.
+    noise : float or None
+        An independent estimate of the channel's noise in the same unit (None: none).
+    noise_source : str
+        Where that estimate comes from, e.g. "base circle" or "cycle-to-cycle spread".
+    adequate : bool
+        The diagnostics' verdict.
+    misfit : str
+        Where the model misfits (cam-angle range, what the residuals show); empty when adequate.
+    """
+
+    record: str
+    cam_rpm: float
+    channel: str
+    residual_rms: float
+    noise: float | None
+    noise_source: str
+    adequate: bool
+    misfit: str = ""
+
+
+@dataclass(frozen=True)
+class HeldOutCoverage:
+    """How well a record left out of the fit falls inside the predictive band.
+
+    Attributes
+    ----------
+    record : str
+        The held-out record's label (its file name).
+    cam_rpm : float
+        Its camshaft speed, rev/min.
+    level : float
+        Nominal level of the band, e.g. 0.9.
+    coverage : float
+        Fraction of the record's points inside the band.
+    channel : str or None
+        The channel; None: all channels together.
+    """
+
+    record: str
+    cam_rpm: float
+    level: float
+    coverage: float
+    channel: str | None = None
+
+
+@dataclass(frozen=True)
 class ReportData:
-    """Computed content of an identification report."""
+    """Computed content of an identification report.
+
+    ``adequacy``, ``held_out`` and ``model_selection`` are optional: ``None`` means the
+    identification did not assess them, and the report says "not assessed".
+
+    Attributes
+    ----------
+    parameter_table : pandas.DataFrame
+        Per free parameter: least-squares value and standard error, posterior median and 90 %
+        interval (``q05``, ``q95``), prior, identifiability verdict, ESS and R-hat.
+    no_follow : NoFollowMargin
+        The no-follow speed over the sweep's draws, with its margin to a stated speed.
+    adequacy : tuple of ChannelAdequacy, optional
+        Per record and channel; None: not assessed.
+    held_out : tuple of HeldOutCoverage, optional
+        Per held-out record (and channel); None: no record was held out.
+    model_selection : pandas.DataFrame, optional
+        One row per candidate model (name, criteria, whether chosen); None: one model fitted.
+    """
 
     title: str
     fit: dict
@@ -52,11 +256,14 @@ class ReportData:
     kinematics: pd.DataFrame
     predictions: dict[float, Prediction]
     sweep: pd.DataFrame
-    no_follow: np.ndarray
+    no_follow: NoFollowMargin
     parameter_table: pd.DataFrame
     diagnostics_table: pd.DataFrame
     provenance: dict = field(default_factory=dict)
     synthetic: bool = True
+    adequacy: tuple[ChannelAdequacy, ...] | None = None
+    held_out: tuple[HeldOutCoverage, ...] | None = None
+    model_selection: pd.DataFrame | None = None
 
 
 def _relative(path: str | Path, base: Path) -> str:
@@ -75,6 +282,20 @@ def _prior_text(prior: dict | None, bounds) -> str:
     return f"{prior['dist']}({args}) in [{bounds[0]:.4g}, {bounds[1]:.4g}]"
 
 
+def _nuisance_unit(name: str) -> str:
+    """Unit of a nuisance term: phases in cam degrees, offsets in their channel's unit."""
+    if name.startswith("phase"):
+        return "deg"
+    for suffix, unit in (("_mm", "mm"), ("_m_s", "m/s")):
+        if suffix + "_" in name or name.endswith(suffix):
+            return unit
+    return "1"
+
+
+def _nan(v: float | None) -> float:
+    return np.nan if v is None else float(v)
+
+
 def _parameter_table(fit: dict, summary: dict, problem_dict: dict) -> pd.DataFrame:
     rows = []
     verdicts = fit.get("identifiability", {})
@@ -86,7 +307,8 @@ def _parameter_table(fit: dict, summary: dict, problem_dict: dict) -> pd.DataFra
         rows.append(
             {
                 "parameter": name,
-                "unit": REGISTRY[name].unit if name in REGISTRY else "nuisance",
+                "unit": REGISTRY[name].unit if name in REGISTRY else _nuisance_unit(name),
+                "nuisance": name not in REGISTRY,
                 "least_squares": ls.get("value", np.nan),
                 "stderr": ls.get("stderr", np.nan),
                 "posterior_median": post["median"],
@@ -96,8 +318,11 @@ def _parameter_table(fit: dict, summary: dict, problem_dict: dict) -> pd.DataFra
                     problem_dict.get("priors", {}).get(name), problem_dict["bounds"][name]
                 ),
                 "identifiability": verdict or "n/a",
-                "ess": post.get("ess", np.nan),
-                "rhat": post.get("rhat", np.nan),
+                "profile_q05": _nan(post.get("profile_q05")),
+                "profile_q95": _nan(post.get("profile_q95")),
+                "box_limits": post.get("bound") or "",
+                "ess_bulk": _nan(post.get("ess_bulk")),
+                "rhat": _nan(post.get("rhat")),
             }
         )
     return pd.DataFrame(rows)
@@ -106,11 +331,12 @@ def _parameter_table(fit: dict, summary: dict, problem_dict: dict) -> pd.DataFra
 def build_report_data(
     posterior_path: str | Path,
     *,
-    n_draws: int = 64,
+    n_draws: int = defaults.REPORT_DRAWS,
     sweep_speeds_cam_rpm: np.ndarray | None = None,
-    sweep_draws: int = 32,
-    seed: int = 0,
-    progress=None,
+    sweep_draws: int = defaults.REPORT_SWEEP_DRAWS,
+    reference_cam_rpm: float | None = None,
+    rng: int | np.random.Generator | None = defaults.SEED,
+    progress: Callable[[str], None] | None = None,
 ) -> ReportData:
     """Compute the content of the report for a posterior file.
 
@@ -124,9 +350,13 @@ def build_report_data(
         Speed grid of the no-follow sweep; default from half the lowest measured speed to 1.4
         times the highest, in 250 rpm steps.
     sweep_draws : int
-        Draws used for the sweep (each needs a bisection).
-    seed : int
-        Seed of the draw selection and of the with-noise bands.
+        Draws used for the sweep and the no-follow speed (each needs a bisection).
+    reference_cam_rpm : float, optional
+        The camshaft speed the no-follow margin is taken to (e.g. the rated speed); default the
+        highest measured speed.
+    rng : int, numpy.random.Generator or None
+        Seed of the draw selection and of the with-noise bands (an int is recorded in the
+        provenance).
     progress : callable, optional
         ``progress(text)`` after each long step.
     """
@@ -135,16 +365,16 @@ def build_report_data(
     fit = post.fit_result().to_dict()
     problem = post.problem()
     names = list(post.names)
-    rng = np.random.default_rng(seed)
-    draws = post.draws(min(n_draws, len(post.samples)), rng)
+    rng, seed = seeding.generator(rng)
+    draws = post.draws(min(n_draws, len(post.samples)), rng=rng)
     median = np.median(post.samples, axis=0)
     vt = problem.valvetrain
     fixed = dict(problem.fixed)
-    noise = fit.get("noise_sigma", {})
     speeds = sorted({float(r.cam_rpm) for r in problem.records})
     predictions = {}
     for speed in speeds:
-        predictions[speed] = predict(vt, names, draws, speed, fixed=fixed, noise=noise, rng=rng)
+        scatter = record_scatter(problem, draws, speed, rng=rng)
+        predictions[speed] = predict(vt, names, draws, speed, fixed=fixed, noise=scatter, rng=rng)
         if progress:
             progress(f"bands at {speed:.0f} camshaft rpm")
     resid = problem.raw_residuals(median)
@@ -171,18 +401,27 @@ def build_report_data(
         sweep_speeds_cam_rpm = np.arange(
             250.0 * np.floor(speeds[0] / 500.0), 1.4 * speeds[-1] + 1.0, 250.0
         )[1:]
-    sweep, no_follow = predict_sweep(
-        vt, names, draws[:sweep_draws], sweep_speeds_cam_rpm, fixed=fixed
+    resolution = defaults.RESOLUTION_RPM
+    sweep, speeds_no_follow = predict_sweep(
+        vt, names, draws[:sweep_draws], sweep_speeds_cam_rpm, fixed=fixed, resolution_rpm=resolution
     )
     if progress:
         progress("speed sweep")
-    summary = post.summary()
+    no_follow = NoFollowMargin(
+        speeds_no_follow,
+        speeds[-1] if reference_cam_rpm is None else reference_cam_rpm,
+        "the highest measured speed" if reference_cam_rpm is None else "the stated speed",
+    )
+    summary = post.to_dict()
+    d = post.diagnostics
     diagnostics = pd.DataFrame(
         {
             "parameter": names,
-            "tau": post.tau,
-            "ess": post.ess,
-            "rhat": post.rhat,
+            "rhat": d.rhat,
+            "ess_bulk": d.ess_bulk,
+            "ess_tail": d.ess_tail,
+            "mcse_q05": d.mcse["q05"],
+            "tau": d.tau,
         }
     )
     here = path.resolve().parent
@@ -206,11 +445,18 @@ def build_report_data(
         "solver_settings": fit["problem"].get("settings"),
         "mcmc": {
             "walkers": post.walkers,
+            "ensembles": post.ensembles,
             "steps": post.steps,
             "burn_in": post.burn_in,
             "thin": post.thin,
             "converged": post.converged,
             "message": post.message,
+            "stopping_rule": {
+                "rhat_max": diag.RHAT_MAX,
+                "ess_bulk_and_tail_min": diag.ESS_MIN,
+                "quantile_mcse_max_sd": diag.MCSE_SD,
+                "burn_in_fraction": diag.BURN_FRACTION,
+            },
         },
         "draws": {"bands": int(len(draws)), "sweep": int(min(sweep_draws, len(draws)))},
     }
@@ -223,7 +469,7 @@ def build_report_data(
         summary=summary,
         names=names,
         samples=post.samples,
-        chain=read_chain(path)[0],
+        chain=checkpoint.read_chain(path)[0],
         burn_in=post.burn_in,
         records=views,
         kinematics=vt.kinematics(),

@@ -1,11 +1,13 @@
-"""Typed, serialisable results of an identification.
+"""Typed, serialisable results of an identification: least squares and MCMC.
 
-:class:`FitResult` is what :func:`valveid.identification.least_squares.fit` returns. Its JSON
-form (:meth:`FitResult.to_json`) has the top-level keys ``parameters`` (name ->
+:class:`SamplingResult` is what :func:`valveid.identification.mcmc.run_until_converged`
+returns. :class:`FitResult` is what :func:`valveid.identification.least_squares.minimize`
+returns. Its JSON form (:meth:`FitResult.to_json`) has the top-level keys ``parameters`` (name ->
 ``{"value", "stderr", "bounds"}``), ``correlation``, ``fisher_eigenvalues``,
-``condition_number``, ``noise_sigma``, ``aic``, ``bic``, ``record_rms``, ``identifiability``,
+``condition_number``, ``noise``, ``aic``, ``bic``, ``record_rms``, ``identifiability``,
 ``success``, ``message``, then ``chi_square``, ``ndata``, ``fisher_weakest_direction``,
-``n_evaluations``, ``n_failures``, ``problem``, ``starts``, ``seed`` and ``version``.
+``n_evaluations``, ``n_failures``, ``problem``, ``starts``, ``seed``, ``version`` and
+``assessment``.
 Non-finite numbers (a standard error that could not be computed) are written as ``null`` and
 read back as NaN, so the file is strict JSON.
 """
@@ -20,13 +22,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
+from valveid import defaults
 from valveid.errors import InputFileError, MissingFileError
 from valveid.io.atomic import atomic_write_text
 
 if TYPE_CHECKING:
     import pandas as pd
 
-    from valveid.identification.posterior import Posterior
     from valveid.identification.problem import Problem
 
 FORMAT = "valveid-fit/1"
@@ -52,13 +56,18 @@ class FitResult:
     condition_number : float
     fisher_weakest_direction : dict of str to float
         Unit eigenvector of the smallest eigenvalue.
-    noise_sigma : dict of str to float
-        Noise standard deviation per channel used for the final fit (given or estimated).
+    noise : dict
+        The noise model of the final fit (:meth:`NoiseModel.to_dict
+        <valveid.identification.likelihood.NoiseModel.to_dict>`): ``kind``, ``nu``, the
+        ``given`` sigmas by channel and under ``groups`` one row per record and channel
+        (``record``, ``channel``, ``n``, ``sigma``, ``given``).
     chi_square : float
         Sum of squared weighted residuals at the optimum.
     ndata : int
     aic, bic : float
-        lmfit's definitions: ``n log(chi2 / n) + 2 k`` and ``n log(chi2 / n) + log(n) k``.
+        Akaike's and Schwarz's criteria from the records' log likelihood with each record and
+        channel's noise at its maximum-likelihood value, comparable across models fitted to
+        the same records (:mod:`valveid.identification.criteria`).
     record_rms : list of dict
         Per record: ``record`` (index), ``path`` (file name), ``cam_rpm`` and the residual RMS per
         channel (channel units).
@@ -74,6 +83,12 @@ class FitResult:
         Parameter sets solved through all speeds, and those whose solve failed.
     seed : int or None
         The integer seed, when one was given.
+    assessment : dict
+        How well the model does, where assessed: ``criteria`` (log likelihood, ``k``, ``n``,
+        AIC, AICc, BIC), and from ``valveid identify`` ``model_selection`` (every candidate's
+        criteria, held-out score and the rule that chose), ``adequacy``
+        (:mod:`valveid.identification.adequacy`) and ``held_out``
+        (:mod:`valveid.identification.holdout`).
     problem_definition : dict
         :meth:`Problem.to_dict` of the final problem (with the noise used).
     version : str
@@ -90,7 +105,7 @@ class FitResult:
     correlation: list[list[float]]
     fisher_eigenvalues: list[float]
     condition_number: float
-    noise_sigma: dict[str, float]
+    noise: dict[str, Any]
     chi_square: float
     ndata: int
     aic: float
@@ -106,12 +121,24 @@ class FitResult:
     problem_definition: dict[str, Any]
     version: str
     fisher_weakest_direction: dict[str, float] = field(default_factory=dict)
+    assessment: dict[str, Any] = field(default_factory=dict)
     base_dir: str | None = field(default=None, compare=False)
 
     @property
     def verdicts(self) -> dict[str, str]:
         """name -> ``"identifiable"`` / ``"poorly identified"`` / ``"not identifiable"``."""
         return {n: d["verdict"] for n, d in self.identifiability.items()}
+
+    def channel_sigma(self) -> dict[str, float]:
+        """Per channel, the fitted sigma pooled over the records,
+        ``sqrt(sum n_g sigma_g^2 / sum n_g)``: the noise to expect on a new record."""
+        sums: dict[str, list[float]] = {}
+        for g in self.noise["groups"]:
+            n = float(g["n"]) if g.get("n") else 1.0
+            acc = sums.setdefault(g["channel"], [0.0, 0.0])
+            acc[0] += n * float(g["sigma"]) ** 2
+            acc[1] += n
+        return {c: math.sqrt(ss / n) for c, (ss, n) in sums.items()}
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able dict in the documented layout (non-finite numbers kept as floats)."""
@@ -128,7 +155,7 @@ class FitResult:
             "correlation": self.correlation,
             "fisher_eigenvalues": self.fisher_eigenvalues,
             "condition_number": self.condition_number,
-            "noise_sigma": self.noise_sigma,
+            "noise": self.noise,
             "aic": self.aic,
             "bic": self.bic,
             "record_rms": self.record_rms,
@@ -144,6 +171,7 @@ class FitResult:
             "starts": self.starts,
             "seed": self.seed,
             "version": self.version,
+            "assessment": self.assessment,
         }
 
     @classmethod
@@ -161,7 +189,7 @@ class FitResult:
             correlation=[[_num(v) for v in row] for row in d["correlation"]],
             fisher_eigenvalues=[_num(v) for v in d["fisher_eigenvalues"]],
             condition_number=_num(d["condition_number"]),
-            noise_sigma={c: float(v) for c, v in d["noise_sigma"].items()},
+            noise=d["noise"] if "noise" in d else _old_noise(d["noise_sigma"]),
             chi_square=_num(d.get("chi_square")),
             ndata=int(d.get("ndata", 0)),
             aic=_num(d["aic"]),
@@ -177,6 +205,7 @@ class FitResult:
             problem_definition=d.get("problem", {}),
             version=str(d.get("version", "")),
             fisher_weakest_direction=d.get("fisher_weakest_direction", {}),
+            assessment=d.get("assessment", {}),
         )
 
     def to_json(self, path: str | os.PathLike[str]) -> None:
@@ -216,18 +245,6 @@ class FitResult:
             return dataclasses.replace(cls.from_dict(d), base_dir=str(path.resolve().parent))
         except (KeyError, TypeError, ValueError) as exc:
             raise InputFileError(str(path), f"malformed fit result ({exc!r})") from None
-
-    def sample(self, path: str | os.PathLike[str], **options: Any) -> Posterior:
-        """MCMC started at this optimum, checkpointed to ``path``; returns the posterior.
-
-        Options are those of :func:`valveid.identification.workflow.sample_from_fit`
-        (``walkers``, ``max_steps``, ``check_every``, ``seed``, ``resume``, ...).
-        """
-        from valveid.identification.posterior import Posterior
-        from valveid.identification.workflow import sample_from_fit
-
-        sample_from_fit(self, path, **options)
-        return Posterior.load(path)
 
     def problem(self, base_dir: str | os.PathLike[str] | None = None) -> Problem:
         """Rebuild the fitted problem (with the noise used), e.g. to start MCMC from it.
@@ -271,6 +288,15 @@ class FitResult:
         return pd.DataFrame(rows).set_index("name")
 
 
+def _old_noise(sigma: dict[str, float]) -> dict[str, Any]:
+    """The noise of a result written before per-record noise: one sigma per channel."""
+    rows = [
+        {"record": None, "channel": c, "n": None, "sigma": float(v), "given": False}
+        for c, v in sigma.items()
+    ]
+    return {"kind": "white", "nu": None, "given": {}, "groups": rows}
+
+
 def _num(v: Any) -> float:
     return math.nan if v is None else float(v)
 
@@ -284,3 +310,126 @@ def _finite(obj: Any) -> Any:
     if isinstance(obj, (list, tuple)):
         return [_finite(v) for v in obj]
     return obj
+
+
+@dataclass(frozen=True, eq=False)
+class SamplingResult:
+    """Outcome of :func:`run_until_converged` (and :func:`run_mcmc`).
+
+    Attributes
+    ----------
+    names : tuple of str
+        Parameter names, in chain column order.
+    path : pathlib.Path
+        The HDF5 checkpoint holding the chain (:mod:`valveid.identification.checkpoint`; read
+        it with :meth:`valveid.identification.posterior.Posterior.load`).
+    steps : int
+        Steps in the chain (all sessions, when resumed).
+    converged : bool
+        Whether the stopping rule held at the last check
+        (:func:`~valveid.identification.diagnostics.convergence`).
+    message : str
+        What happened, with the numbers behind ``converged`` and what to do if it is false.
+    acceptance_fraction : float
+        Mean acceptance fraction over walkers (about 0.2-0.5 is healthy).
+    acceptance_per_walker : numpy.ndarray
+        Acceptance fraction of each walker, shape ``(walkers,)`` (every ensemble's).
+    ensembles : int
+        Independent ensembles.
+    tau : numpy.ndarray
+        emcee's integrated autocorrelation time per parameter after burn-in, in steps.
+    ess_bulk, ess_tail : numpy.ndarray
+        Bulk and tail effective sample sizes after burn-in (Vehtari et al. 2021).
+    rhat : numpy.ndarray
+        Rank-normalised split R-hat across the ensembles after burn-in.
+    mcse : dict of str to numpy.ndarray
+        Monte Carlo standard error of each reported quantile (``q025`` ... ``q975``).
+    burn_in : int
+        Burn-in in steps (:func:`~valveid.identification.diagnostics.burn_in`).
+    n_failures : int or None
+        Failed forward solves during this call (from the target's ``failures`` counter);
+        ``None`` when the target does not count them.
+    n_evaluations : int
+        Points at which this call evaluated the log posterior.
+    wall_s : float
+        Wall time of this call, in seconds.
+    seed : int or None
+        The seed that reproduces the chain when passed back as ``rng`` (``None`` when a
+        :class:`numpy.random.Generator` was given).
+    moves : str
+        The proposal moves, a key of :data:`MOVES`.
+    """
+
+    names: tuple[str, ...]
+    path: Path
+    steps: int
+    converged: bool
+    message: str
+    acceptance_fraction: float
+    acceptance_per_walker: np.ndarray = field(repr=False)
+    ensembles: int
+    tau: np.ndarray
+    ess_bulk: np.ndarray
+    ess_tail: np.ndarray
+    rhat: np.ndarray
+    mcse: dict[str, np.ndarray] = field(repr=False)
+    burn_in: int
+    n_failures: int | None
+    n_evaluations: int
+    wall_s: float
+    seed: int | None
+    moves: str = defaults.MOVES
+
+    @property
+    def success(self) -> bool:
+        """Same as :attr:`converged`."""
+        return self.converged
+
+    @property
+    def walkers(self) -> int:
+        """Walkers of each ensemble."""
+        return int(self.acceptance_per_walker.size) // self.ensembles
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dictionary of the result."""
+        return {
+            "names": list(self.names),
+            "path": str(self.path),
+            "steps": self.steps,
+            "walkers": self.walkers,
+            "ensembles": self.ensembles,
+            "converged": self.converged,
+            "message": self.message,
+            "acceptance_fraction": self.acceptance_fraction,
+            "tau": _floats(self.tau),
+            "ess_bulk": _floats(self.ess_bulk),
+            "ess_tail": _floats(self.ess_tail),
+            "rhat": _floats(self.rhat),
+            "mcse": {q: _floats(v) for q, v in self.mcse.items()},
+            "burn_in": self.burn_in,
+            "n_failures": self.n_failures,
+            "n_evaluations": self.n_evaluations,
+            "wall_s": self.wall_s,
+            "seed": self.seed,
+            "moves": self.moves,
+        }
+
+    def to_pandas(self) -> pd.DataFrame:
+        """Per-parameter diagnostics: columns ``tau``, ``ess_bulk``, ``ess_tail``, ``rhat`` and
+        ``mcse_<quantile>``, indexed by name."""
+        import pandas as pd
+
+        return pd.DataFrame(
+            {
+                "tau": self.tau,
+                "ess_bulk": self.ess_bulk,
+                "ess_tail": self.ess_tail,
+                "rhat": self.rhat,
+                **{f"mcse_{q}": v for q, v in self.mcse.items()},
+            },
+            index=pd.Index(list(self.names), name="parameter"),
+        )
+
+
+def _floats(a: np.ndarray) -> list[float | None]:
+    return [float(v) if np.isfinite(v) else None for v in np.asarray(a, dtype=float)]

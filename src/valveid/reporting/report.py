@@ -1,253 +1,159 @@
-"""Identification report: HTML and PDF with the same sections, written atomically.
+"""Identification report: the verdict, then the sections, as HTML and as a typeset PDF.
 
 :func:`render_document` turns computed :class:`~valveid.identification.report_data.ReportData`
-into sections of text, tables and figures; :func:`write_report` writes ``report.html`` (figures
-embedded) and ``report.pdf`` into a folder, each to a temporary name first and renamed.
+into the verdict (:mod:`~valveid.reporting.verdict`) and the sections
+(:mod:`~valveid.reporting.sections`) of text, tables and figures;
+:func:`write_report` writes ``report.html`` (figures embedded), ``report.pdf`` and
+``summary.json`` into a folder as one set.
+
+The set is written under a manifest, ``report.manifest.json``: first marked incomplete, then
+each file (to a temporary name, renamed), then the manifest again, complete, with each file's
+SHA-256. A run killed half-way leaves a manifest that says so, never a mixed set that looks
+whole; :func:`report_is_complete` checks a folder.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+from datetime import UTC, datetime
 from pathlib import Path
 
+import matplotlib
 import matplotlib.pyplot as plt
 import numpy as np
-import pandas as pd
 
 from valveid.identification.report_data import ReportData
 from valveid.io.atomic import atomic_write_bytes, atomic_write_text
-from valveid.reporting import figures
-from valveid.reporting.document import Document, Section
+from valveid.reporting import figures, sections
+from valveid.reporting.document import Document
 from valveid.reporting.html import render_html
 from valveid.reporting.pdf import render_pdf
+from valveid.reporting.sections import SECTION_IDS
+from valveid.reporting.verdict import build_verdict
 
-SECTION_IDS = (
-    "summary",
-    "records",
-    "residuals",
-    "parameters",
-    "correlation",
-    "convergence",
-    "kinematics",
-    "derived",
-    "sweep",
-    "provenance",
-)
+__all__ = [
+    "MANIFEST",
+    "REPORT_FILES",
+    "SECTION_IDS",
+    "render_document",
+    "report_is_complete",
+    "write_report",
+]
 
-
-def _summary(data: ReportData) -> Section:
-    fit, post = data.fit, data.summary
-    verdict = data.parameter_table["identifiability"]
-    weak = data.parameter_table.loc[
-        verdict.isin(["not identifiable", "poorly identified"]), "parameter"
-    ].tolist()
-    finite = data.no_follow[np.isfinite(data.no_follow)]
-    nf = (
-        f"no-follow (jump) camshaft speed: median {np.median(finite):.0f} rpm, 90 % interval "
-        f"{np.quantile(finite, 0.05):.0f}–{np.quantile(finite, 0.95):.0f} rpm "
-        f"(engine {2 * np.median(finite):.0f} rpm)"
-        if finite.size
-        else "the follower stays on the cam over the whole sweep for every draw"
-    )
-    paras = [
-        f"{len(data.records)} records at camshaft speeds "
-        f"{', '.join(f'{r.cam_rpm:.0f}' for r in data.records)} rpm were fitted jointly; free "
-        f"parameters: {', '.join(data.names)}.",
-        f"Least squares: {fit.get('message', '')} (success: {fit.get('success')}); "
-        f"chi-square {fit.get('chi_square', float('nan')):.4g} for {fit.get('ndata')} points, "
-        f"AIC {fit.get('aic', float('nan')):.4g}, BIC {fit.get('bic', float('nan')):.4g}.",
-        f"MCMC: {post.get('steps')} steps, converged: {post.get('converged')} "
-        f"({data.provenance['mcmc']['message']}); mean acceptance "
-        f"{post.get('acceptance', float('nan')):.2f}.",
-        nf + ".",
-        ("Parameters the data do not pin down: " + ", ".join(weak) + ".")
-        if weak
-        else (
-            "No free parameter was flagged as poorly identified."
-            if (verdict != "n/a").any()
-            else "Identifiability was not assessed."
-        ),
-    ]
-    if data.synthetic:
-        paras.insert(0, "SYNTHETIC DATA: every record in this report is synthetic, not measured.")
-    return Section("summary", "Summary", paras)
+#: The manifest of a report folder (see the module docstring).
+MANIFEST = "report.manifest.json"
+#: The files of a report, in the order they are written.
+REPORT_FILES = ("report.html", "report.pdf", "summary.json")
 
 
 def render_document(data: ReportData) -> Document:
-    """Sections, tables and figures of the report."""
-    fit = data.fit
-    sections = [_summary(data)]
-    rec = Section(
-        "records",
-        "Records and fitted model",
-        [
-            "Records (corrected by the posterior-median probe offset and phase) with the "
-            "posterior-predictive model: median, 50 % and 90 % bands."
-        ],
-    )
-    res = Section(
-        "residuals",
-        "Residuals over cam angle",
-        ["Record minus the model at the posterior median (offsets and phase included)."],
-    )
-    for i, view in enumerate(data.records):
-        title = f"{view.label}: {view.cam_rpm:.0f} camshaft rpm ({2 * view.cam_rpm:.0f} engine rpm)"
-        rec.figures.append(
-            (
-                f"fig-record-{i}",
-                title,
-                figures.record_fit(view.angle_deg, view.measured, view.bands, title),
-            )
-        )
-        res.figures.append(
-            (f"fig-residual-{i}", title, figures.residuals(view.angle_deg, view.residuals, title))
-        )
-    rms = pd.DataFrame(fit.get("record_rms", []))
-    if not rms.empty:
-        res.tables.append(("residual RMS per record (least squares)", rms))
-    sections += [rec, res]
-    noise = pd.DataFrame(
-        [{"channel": k, "sigma": v} for k, v in fit.get("noise_sigma", {}).items()]
-    )
-    par = Section(
-        "parameters",
-        "Parameters",
-        [
-            "Least-squares value and standard error, posterior median and 90 % credible "
-            "interval, prior, and the identifiability verdict (Fisher information and "
-            "profile likelihood)."
-        ],
-        tables=[("parameter table", data.parameter_table), ("noise sigma", noise)],
-    )
-    eig = fit.get("fisher_eigenvalues", [])
-    par.paragraphs.append(
-        f"Fisher information eigenvalues: {', '.join(f'{e:.3g}' for e in eig)};"
-        f" condition number {fit.get('condition_number', float('nan')):.3g}."
-    )
-    sections.append(par)
-    ls_names = list(fit["parameters"])
-    cor = Section(
-        "correlation",
-        "Correlation and posterior",
-        figures=[
-            (
-                "fig-correlation",
-                "correlation matrix (least squares)",
-                figures.correlation(ls_names, fit["correlation"]),
-            ),
-            ("fig-corner", "posterior corner plot", figures.corner_plot(data.samples, data.names)),
-        ],
-    )
-    sections.append(cor)
-    sections.append(
-        Section(
-            "convergence",
-            "Convergence diagnostics",
-            [
-                f"Chain: {data.provenance['mcmc']['walkers']} walkers, "
-                f"{data.provenance['mcmc']['steps']}"
-                f" steps, burn-in {data.burn_in}, thinning {data.provenance['mcmc']['thin']}."
-            ],
-            tables=[("autocorrelation time, effective sample size, R-hat", data.diagnostics_table)],
-            figures=[
-                (
-                    "fig-traces",
-                    "walker traces",
-                    figures.traces(data.chain, data.names, data.burn_in),
-                )
-            ],
-        )
-    )
-    top = max(data.predictions)
-    sections.append(
-        Section(
-            "kinematics",
-            "Kinematics and contact forces",
-            figures=[
-                (
-                    "fig-kinematics",
-                    "rocker ratio, lift and contact point",
-                    figures.kinematics(data.kinematics),
-                ),
-                (
-                    "fig-forces",
-                    f"contact forces at {top:.0f} camshaft rpm",
-                    figures.forces(data.predictions[top].bands, top),
-                ),
-            ],
-        )
-    )
-    derived = {s: p.derived for s, p in data.predictions.items()}
-    table = pd.concat({f"{s:.0f} rpm": p.derived_summary() for s, p in data.predictions.items()})
-    sections.append(
-        Section(
-            "derived",
-            "Derived quantities with uncertainty",
-            tables=[
-                (
-                    "median and 90 % interval per camshaft speed",
-                    table.reset_index(names=["speed", "quantity"]),
-                )
-            ],
-            figures=[
-                ("fig-derived", "posterior-predictive distributions", figures.derived(derived))
-            ],
-        )
-    )
-    sections.append(
-        Section(
-            "sweep",
-            "Speed sweep: no-follow margin",
-            [
-                "Minimum cam contact force during the lift event (the margin against jump) over "
-                "camshaft speed, and the distribution of the no-follow speed over posterior draws."
-            ],
-            tables=[("sweep", data.sweep)],
-            figures=[
-                ("fig-sweep", "no-follow margin", figures.sweep_margin(data.sweep, data.no_follow))
-            ],
-        )
-    )
-    prov = pd.DataFrame(
-        [
-            {"item": k, "value": json.dumps(v) if isinstance(v, (dict, list)) else str(v)}
-            for k, v in data.provenance.items()
+    """The verdict, sections, tables and figures of the report (figures drawn in
+    :data:`~valveid.reporting.figures.REPORT_STYLE`)."""
+    with matplotlib.rc_context(figures.REPORT_STYLE):
+        records, residuals = sections.records_and_residuals(data)
+        parts = [
+            sections.summary(data),
+            records,
+            residuals,
+            sections.adequacy(data),
+            sections.parameters(data),
+            sections.correlation(data),
+            sections.convergence(data),
+            sections.kinematics(data),
+            sections.derived(data),
+            sections.sweep(data),
+            sections.provenance(data),
         ]
-    )
-    sections.append(Section("provenance", "Provenance", tables=[("provenance", prov)]))
     subtitle = "SYNTHETIC DATA — " if data.synthetic else ""
     return Document(
         data.title,
         subtitle + f"valveid {data.provenance['valveid_version']}, "
         f"{data.provenance['created_utc']}",
-        sections,
+        build_verdict(data),
+        parts,
+        synthetic=data.synthetic,
     )
 
 
-def write_report(data: ReportData, out_dir: str | Path) -> dict[str, Path]:
-    """Write ``report.html``, ``report.pdf`` and ``summary.json`` into ``out_dir``.
+def _summary_json(data: ReportData) -> str:
+    nf = data.no_follow
+    summary = {  # valveid summary --json's layout, and what the report derives
+        **data.summary,
+        "no_follow_cam_rpm": [
+            {"from": None if np.isinf(lo) else float(lo), "to": None if np.isinf(hi) else float(hi)}
+            for lo, hi in zip(nf.speeds.lower, nf.speeds.upper, strict=True)
+        ],
+        "no_follow": nf.to_dict(),
+        "provenance": data.provenance,
+    }
+    return json.dumps(summary, indent=2, default=float) + "\n"
 
-    Each file is written to a temporary name in ``out_dir`` and renamed, so an interrupted run
-    never leaves a half-written report.
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def write_report(data: ReportData, out_dir: str | Path) -> dict[str, Path]:
+    """Write ``report.html``, ``report.pdf`` and ``summary.json`` into ``out_dir`` as one set.
+
+    Everything is rendered first; then the manifest is marked incomplete, each file is written
+    atomically, and the manifest is completed with the files' SHA-256 (see the module
+    docstring).
+
+    Returns
+    -------
+    dict of str to pathlib.Path
+        ``html``, ``pdf``, ``summary`` and ``manifest``.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     doc = render_document(data)
     try:
-        paths = {
-            "html": out / "report.html",
-            "pdf": out / "report.pdf",
-            "summary": out / "summary.json",
+        contents = {
+            "report.html": render_html(doc).encode("utf-8"),
+            "report.pdf": render_pdf(doc),
+            "summary.json": _summary_json(data).encode("utf-8"),
         }
-        atomic_write_text(paths["html"], render_html(doc))
-        atomic_write_bytes(paths["pdf"], render_pdf(doc))
-        summary = {
-            "posterior": data.summary,
-            "no_follow_cam_rpm": [None if not np.isfinite(v) else float(v) for v in data.no_follow],
-            "provenance": data.provenance,
-        }
-        atomic_write_text(paths["summary"], json.dumps(summary, indent=2, default=float) + "\n")
     finally:
-        for _, _, fig in (f for s in doc.sections for f in s.figures):
-            plt.close(fig)
-    return paths
+        for f in doc.figures:
+            plt.close(f.figure)
+    manifest = out / MANIFEST
+    started = datetime.now(UTC).isoformat(timespec="seconds")
+    atomic_write_text(
+        manifest, json.dumps({"complete": False, "started_utc": started, "files": {}}) + "\n"
+    )
+    for name in REPORT_FILES:
+        atomic_write_bytes(out / name, contents[name])
+    done = {
+        "complete": True,
+        "started_utc": started,
+        "files": {name: _sha256(contents[name]) for name in REPORT_FILES},
+    }
+    atomic_write_text(manifest, json.dumps(done, indent=2) + "\n")
+    return {
+        "html": out / "report.html",
+        "pdf": out / "report.pdf",
+        "summary": out / "summary.json",
+        "manifest": manifest,
+    }
+
+
+def report_is_complete(out_dir: str | Path) -> bool:
+    """Whether ``out_dir`` holds a complete report: its manifest says so, and every file it
+    lists is there with the SHA-256 it lists."""
+    manifest = Path(out_dir) / MANIFEST
+    try:
+        entry = json.loads(manifest.read_text(encoding="utf-8"))
+        files = entry["files"] if entry.get("complete") is True else None
+    except (OSError, ValueError, KeyError):
+        return False
+    if not files:
+        return False
+    for name, digest in files.items():
+        try:
+            if _sha256((Path(out_dir) / name).read_bytes()) != digest:
+                return False
+        except OSError:
+            return False
+    return True
