@@ -80,3 +80,59 @@ def test_least_squares_recovers_air_and_clearance(hydraulic_vt, records):
     result = minimize(prob, starts=2, rng=3)
     for name in ("hla_air_fraction", "hla_clearance"):
         assert result.values[name] == pytest.approx(TRUTH[name], rel=2e-2), name
+
+
+def test_candidates_of_both_variants_free_their_own_parameters(default_vt):
+    """Each lash-adjuster variant listed in [models] is a candidate with every spring model;
+    the paper's alpha and beta become the chamber's parameters on the hydraulic one, the
+    dampings stay; an unknown variant is refused by name."""
+    from valveid.errors import ConfigError
+    from valveid.identification.fit_file import parse_fit_config
+    from valveid.pipeline.identify import candidate_changes, candidate_free
+
+    config = parse_fit_config(
+        {"models": {"spring_masses": [2, 8], "lash_adjuster": ["paper", "hydraulic"]}}
+    )
+    assert candidate_changes(config, default_vt) == [
+        {"spring.masses": m, "tappet.hla": v} for v in ("paper", "hydraulic") for m in (2, 8)
+    ]
+    hydraulic = default_vt.variant({"tappet.hla": "hydraulic"})
+    free = ["alpha", "beta", "c_cam"]
+    assert candidate_free(free, default_vt) == free
+    assert candidate_free(free, hydraulic) == ["hla_air_fraction", "hla_clearance", "c_cam"]
+    with pytest.raises(ConfigError, match="models.lash_adjuster"):
+        parse_fit_config({"models": {"lash_adjuster": ["paper", "hydro"]}})
+
+
+@pytest.mark.slow
+def test_the_hydraulic_candidate_wins_on_records_it_made(default_vt, records):
+    """[models] lash_adjuster = ["paper", "hydraulic"]: both variants are fitted as candidates
+    of one identification (the hydraulic one with its chamber parameters in place of alpha and
+    beta), and on records the hydraulic model made (1 um noise added) it has the higher log
+    likelihood and the lower BIC."""
+    from valveid.identification.fit_file import parse_fit_config
+    from valveid.pipeline.identify import fit_candidates, select
+
+    rng = np.random.default_rng(4)
+    noisy = [
+        make_record(
+            r.cam_angle_deg,
+            r.cam_rpm,
+            {c: v + rng.normal(0.0, 0.001, v.size) for c, v in r.channels.items()},
+            r.metadata,
+        )
+        for r in records
+    ]
+    config = parse_fit_config(
+        {"models": {"spring_masses": [2], "lash_adjuster": ["paper", "hydraulic"]}}
+    )
+    cands = fit_candidates(
+        noisy, default_vt, config, free=["alpha", "beta"], nuisance=False, starts=1, rng=1
+    )
+    by_variant = {c.changes["tappet.hla"]: c for c in cands}
+    assert set(by_variant) == {"paper", "hydraulic"}
+    assert by_variant["paper"].fit.names == ["alpha", "beta"]
+    assert by_variant["hydraulic"].fit.names == ["hla_air_fraction", "hla_clearance"]
+    paper, hydraulic = by_variant["paper"].criteria, by_variant["hydraulic"].criteria
+    assert hydraulic.log_likelihood > paper.log_likelihood and hydraulic.bic < paper.bic
+    assert select(cands, "bic") is by_variant["hydraulic"]

@@ -12,6 +12,7 @@ Sections (all optional; unknown sections and keys are refused with the valid one
     [sample]         walkers = 12, ensembles = 4, max_steps = 20000, check_every = 200,
                      seed = 1, moves = "de"                  # walkers: of each ensemble
     [models]         spring_masses = [2, 4, 8], discrepancy = "gp", select = "loso"
+                     lash_adjuster = ["paper", "hydraulic"]   # [tappet] hla of the candidates
     [known]          spring_rate = 0.02                  # a measured input: relative sd
     [holdout]        speeds = [3000.0]                   # or auto = true: each speed in turn
 
@@ -37,6 +38,7 @@ from typing import Any, TypeVar
 from valveid import defaults
 from valveid.errors import ConfigError, did_you_mean
 from valveid.io.toml_file import read_toml
+from valveid.parameters import HLA_PARAMETERS
 
 _T = TypeVar("_T")
 
@@ -48,7 +50,7 @@ _KEYS: dict[str, tuple[str, ...] | None] = {
     "noise": None,
     "nuisance": None,
     "sample": ("walkers", "ensembles", "max_steps", "check_every", "seed", "moves"),
-    "models": ("spring_masses", "discrepancy", "select"),
+    "models": ("spring_masses", "lash_adjuster", "discrepancy", "select"),
     "known": None,
     "holdout": ("speeds", "auto"),
 }
@@ -88,6 +90,7 @@ class ModelsConfig:
     spring_masses: tuple[int, ...] | None = None
     discrepancy: str | None = None
     select: str | None = None
+    lash_adjuster: tuple[str, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -174,6 +177,18 @@ def parse_fit_config(data: dict[str, Any], source: str = "<config>") -> FitConfi
         if not isinstance(masses, list) or not masses:
             raise ConfigError(f"{source}: 'models.spring_masses' must be a list of integers")
         masses = tuple(_int(source, "models.spring_masses", m, 1) for m in masses)
+    variants = models.get("lash_adjuster")
+    if variants is not None:
+        if (
+            not isinstance(variants, list)
+            or not variants
+            or any(v not in HLA_PARAMETERS for v in variants)
+        ):
+            raise ConfigError(
+                f"{source}: 'models.lash_adjuster' must be a list of lash-adjuster variants "
+                f"({', '.join(HLA_PARAMETERS)}), got {variants!r}"
+            )
+        variants = tuple(dict.fromkeys(variants))
     for key, valid in (("discrepancy", DISCREPANCIES), ("select", SELECTIONS)):
         if key in models and models[key] not in valid:
             raise ConfigError(
@@ -210,7 +225,9 @@ def parse_fit_config(data: dict[str, Any], source: str = "<config>") -> FitConfi
                 if k != "moves"
             },
         ),
-        models=ModelsConfig(masses, models.get("discrepancy"), models.get("select")),
+        models=ModelsConfig(
+            masses, models.get("discrepancy"), models.get("select"), lash_adjuster=variants
+        ),
         known=known,
         holdout=HoldoutConfig(
             tuple(float(v) for v in speeds),

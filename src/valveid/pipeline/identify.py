@@ -2,8 +2,10 @@
 
 1. **Candidate models.** Every combination of the valve-train settings listed in the
    identification config's ``[models]`` (by default the valve spring as 2, 4 and 8 lumped
-   masses, :data:`valveid.defaults.IDENTIFY_SPRING_MASSES`) is fitted by least squares, with the
-   measured inputs of ``[known]`` freed under normal priors of their stated uncertainty.
+   masses, :data:`valveid.defaults.IDENTIFY_SPRING_MASSES`; ``lash_adjuster = ["paper",
+   "hydraulic"]`` adds the hydraulic lash adjuster, whose chamber parameters replace alpha and
+   beta) is fitted by least squares, with the measured inputs of ``[known]`` freed under
+   normal priors of their stated uncertainty.
 2. **Comparison.** For each candidate: comparable criteria (log likelihood of the records,
    AIC, AICc, BIC; :mod:`valveid.identification.criteria`), the leave-one-speed-out predictive
    score and coverage (:mod:`valveid.identification.holdout`), and the residual diagnostics
@@ -43,7 +45,7 @@ from valveid.identification.predict import replicate_records
 from valveid.identification.problem import Problem
 from valveid.identification.results import FitResult
 from valveid.io.records import Record, read_record
-from valveid.parameters import REGISTRY
+from valveid.parameters import HLA_PARAMETERS, REGISTRY, unused_parameters
 from valveid.pipeline.steps import build_problem, report, sample
 from valveid.valvetrain import Valvetrain
 
@@ -111,9 +113,26 @@ class Candidate:
 
 
 def candidate_changes(config: FitConfig, base: Valvetrain) -> list[dict[str, Any]]:
-    """The valve-train settings of every candidate."""
+    """The valve-train settings of every candidate: each spring model, with each lash-adjuster
+    variant where ``[models] lash_adjuster`` lists them."""
     masses = resolve(None, config.models.spring_masses, defaults.IDENTIFY_SPRING_MASSES)
-    return [{"spring.masses": int(m)} for m in masses]
+    variants = config.models.lash_adjuster
+    if variants is None:
+        return [{"spring.masses": int(m)} for m in masses]
+    return [{"spring.masses": int(m), "tappet.hla": v} for v in variants for m in masses]
+
+
+def candidate_free(free: Sequence[str], valvetrain: Valvetrain) -> list[str]:
+    """The free names for a candidate: those of the other lash-adjuster variant (the paper's
+    alpha and beta, or the hydraulic chamber's parameters) replaced by the default free
+    parameters of this one (:data:`valveid.defaults.FREE_HYDRAULIC`, :data:`~valveid.defaults.
+    FREE`)."""
+    unused = set(unused_parameters(valvetrain.hla))
+    if not unused & set(free):
+        return list(free)
+    own = defaults.FREE if valvetrain.hla == "paper" else defaults.FREE_HYDRAULIC
+    kept = [n for n in free if n not in unused]
+    return list(dict.fromkeys([*[n for n in own if n in HLA_PARAMETERS[valvetrain.hla]], *kept]))
 
 
 def known_inputs(
@@ -177,7 +196,7 @@ def fit_candidates(
     gp = resolve(None, config.models.discrepancy, defaults.IDENTIFY_DISCREPANCY) == "gp"
     for changes in candidate_changes(config, base):
         vt = base.variant(changes)
-        build = _problem_builder(vt, config, free, nuisance)
+        build = _problem_builder(vt, config, candidate_free(free, vt), nuisance)
         problem = build(records)
         fit = minimize(problem, starts=starts, rng=rng)
         final = build(records, fit.channel_sigma())
@@ -367,7 +386,8 @@ def identify(
     say(f"MCMC: {result.message}")
     posterior = Posterior.load(post_path)
     if held:
-        build = _problem_builder(base.variant(chosen.changes), config, free, nuisance)
+        vt = base.variant(chosen.changes)
+        build = _problem_builder(vt, config, candidate_free(free, vt), nuisance)
         held_problem = build(held, fit.channel_sigma())
         coverage = held_out_from_posterior(posterior, held_problem, rng=rng)
         say(
