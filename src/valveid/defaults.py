@@ -61,5 +61,5 @@ IDENTIFY_NUISANCE = {"phase": True, "offset": True, "shared": True}
 IDENTIFY_SELECT = "loso"
 #: The likelihood's model discrepancy in ``valveid identify`` (``[models] discrepancy``):
 #: ``"none"`` (white noise) or ``"gp"`` (a Matern-3/2 process per record and channel).
-IDENTIFY_DISCREPANCY = "none"
+IDENTIFY_DISCREPANCY = "gp"
 IDENTIFY_STARTS = 2

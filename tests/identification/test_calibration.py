@@ -66,7 +66,7 @@ def _template(nuisance) -> Problem:
     return Problem(records, surrogate_valvetrain(), free=FREE, nuisance=nuisance, bounds=BOX)
 
 
-def _study(replicates: dict[str, int], seed: int, *, ar1: float = 0.0):
+def _study(replicates: dict[str, int], seed: int, *, ar1: float = 0.0, discrepancy: bool = False):
     out = []
     for i, (path, n) in enumerate(replicates.items()):
         template = _template(PATHS[path])
@@ -76,6 +76,7 @@ def _study(replicates: dict[str, int], seed: int, *, ar1: float = 0.0):
                 np.random.default_rng([seed, i, r]),
                 sigma_range=SIGMA_RANGE,
                 ar1=ar1,
+                discrepancy=discrepancy,
                 sample_options=SAMPLE,
             )
             out.append((path, rep))
@@ -135,6 +136,30 @@ def test_negative_control_correlated_errors_fail_the_same_test():
     assert not ok, text
     _, hits, n = _pooled(control)
     assert hits[0.9] < coverage_band(n, 0.9)[0]  # fails by covering too rarely
+
+
+@pytest.mark.slow
+def test_with_the_discrepancy_the_correlated_errors_are_covered():
+    """The negative control's AR(1) errors (correlation 0.9, a smooth misfit the white model
+    cannot see), sampled with the discrepancy of ``[models] discrepancy = "gp"``: the same
+    verdict passes."""
+    control = _study({"sigma estimated": 8}, 23, ar1=0.9, discrepancy=True)
+    ok, text = _verdict(control)
+    print("\n" + text)
+    assert ok, text
+
+
+@pytest.mark.slow
+def test_on_white_errors_the_discrepancy_keeps_the_intervals_narrow():
+    """Records without any misfit (white errors), the same replicates sampled without and with
+    the discrepancy: every 90 % interval with it is at most 1.5 times as wide, and they cover."""
+    plain = _study({"sigma estimated": 8}, 29)
+    with_gp = _study({"sigma estimated": 8}, 29, discrepancy=True)
+    ratios = np.array([b.width / a.width for (_, a), (_, b) in zip(plain, with_gp, strict=True)])
+    print(f"\nwidth ratios: median {np.median(ratios):.3f}, max {ratios.max():.3f}")
+    assert ratios.max() <= 1.5
+    ok, text = _verdict(with_gp)
+    assert ok, text
 
 
 def test_coverage_band_and_its_power_are_binomial():

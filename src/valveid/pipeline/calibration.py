@@ -34,6 +34,7 @@ from scipy import stats
 from valveid import seeding
 from valveid.defaults import ENSEMBLES
 from valveid.errors import ConfigError
+from valveid.identification.discrepancy import DiscrepancyLikelihood, fit_discrepancies
 from valveid.identification.least_squares import minimize
 from valveid.identification.likelihood import NoiseModel
 from valveid.identification.mcmc import run_mcmc
@@ -129,6 +130,8 @@ class Replicate:
     steps : int
     sigma_truth, sigma_fit : numpy.ndarray
         Noise sigmas per group: drawn, and estimated by least squares.
+    width : numpy.ndarray
+        Per parameter, the width of the 90 % credible interval.
     """
 
     names: list[str]
@@ -139,6 +142,7 @@ class Replicate:
     steps: int
     sigma_truth: np.ndarray
     sigma_fit: np.ndarray
+    width: np.ndarray
 
     def to_dict(self) -> dict[str, Any]:
         """JSON form."""
@@ -151,6 +155,7 @@ class Replicate:
             "steps": self.steps,
             "sigma_truth": self.sigma_truth.tolist(),
             "sigma_fit": self.sigma_fit.tolist(),
+            "width_90": self.width.tolist(),
         }
 
 
@@ -160,6 +165,7 @@ def replicate(
     *,
     sigma_range: tuple[float, float],
     ar1: float = 0.0,
+    discrepancy: bool = False,
     starts: int = 2,
     sample_options: Mapping[str, Any] | None = None,
     workdir: str | Path | None = None,
@@ -176,6 +182,11 @@ def replicate(
         Noise sigmas are drawn log-uniformly on it (channel units), per record and channel.
     ar1 : float
         Lag-one correlation of the errors (0: white, what the fit assumes).
+    discrepancy : bool
+        Sample with a discrepancy in every record and channel
+        (:class:`~valveid.identification.discrepancy.DiscrepancyLikelihood`, its
+        hyperparameters fitted at the least-squares optimum), as ``valveid identify`` does
+        with ``[models] discrepancy = "gp"``.
     starts : int
         Least-squares starts.
     sample_options : mapping, optional
@@ -194,6 +205,10 @@ def replicate(
     problem = template.with_records(records)
     fit = minimize(problem, starts=starts, rng=rng, profile=False)
     fitted = problem.with_noise(NoiseModel.from_dict(problem.noise_groups, fit.noise))
+    if discrepancy:
+        theta = [fit.values[n] for n in fitted.names]
+        table = {k: h.discrepancy for k, h in fit_discrepancies(fitted, theta).items()}
+        fitted = fitted.with_likelihood(DiscrepancyLikelihood.of(fitted, table))
     options = dict(sample_options or {})
     target, start, scale = sampling_start(fit, fitted, options.get("ensembles", ENSEMBLES))
     own = workdir is None
@@ -216,7 +231,8 @@ def replicate(
     for level in LEVELS:
         q = np.quantile(post.samples, [(1 - level) / 2, (1 + level) / 2], axis=0)
         covered[level] = (q[0] <= truth) & (truth <= q[1])
-    fitted = np.array([g["sigma"] for g in fit.noise["groups"]])
+    fitted_sigma = np.array([g["sigma"] for g in fit.noise["groups"]])
+    width = np.diff(np.quantile(post.samples, [0.05, 0.95], axis=0), axis=0)[0]
     return Replicate(
         list(problem.names),
         truth,
@@ -225,7 +241,8 @@ def replicate(
         bool(result.converged),
         result.steps,
         sigma,
-        fitted,
+        fitted_sigma,
+        width,
     )
 
 
