@@ -124,16 +124,17 @@ def run_case(case: str, workdir: Path) -> dict:
             "z": (p["median"] - truth[name]) / p["std"],
             "inside_90": p["q05"] <= truth[name] <= p["q95"],
         }
-    draws = np.array([np.inf if v is None else v for v in summary["no_follow_cam_rpm"]], float)
-    lo, med, hi = np.quantile(draws, [0.05, 0.5, 0.95])
+    nf = summary["no_follow"]  # bracket quantiles; an end outside the sweep is None
+    lo = -np.inf if nf["q05"] is None else nf["q05"]
+    hi = np.inf if nf["q95"] is None else nf["q95"]
     true_nf = truth_no_follow(case)
     row["no_follow"] = {
         "truth": true_nf,
-        "median": float(med),
-        "q05": float(lo),
-        "q95": float(hi),
-        "draws": int(draws.size),
-        "inside_90": bool(true_nf is not None and lo - 10.0 <= true_nf <= hi + 10.0),
+        "median": nf["median"],
+        "q05": nf["q05"],
+        "q95": nf["q95"],
+        "draws": nf["draws"],
+        "inside_90": bool(true_nf is not None and lo <= true_nf <= hi),
     }
     row["held_out_loso"] = [
         {"cam_rpm": h["cam_rpm"], "coverage": h["coverage"]} for h in fit["assessment"]["held_out"]
@@ -143,6 +144,10 @@ def run_case(case: str, workdir: Path) -> dict:
     row["adequacy"] = fit["assessment"]["adequacy"]["verdict"]
     row["converged"] = summary.get("converged")
     return row
+
+
+def _rpm(value: float | None) -> str:
+    return "censored" if value is None else f"{value:.0f}"
 
 
 def main() -> None:
@@ -160,7 +165,7 @@ def main() -> None:
             f"{case:14s} {row['selected']:16s} alpha {a['median']:.4f}+-{a['std']:.4f} "
             f"(z {a['z']:+.1f}, in90 {a['inside_90']})  beta {b['median']:.4f}+-{b['std']:.4f} "
             f"(z {b['z']:+.1f}, in90 {b['inside_90']})  no-follow truth {nf['truth']} "
-            f"pred {nf['q05']:.0f}-{nf['q95']:.0f} (in90 {nf['inside_90']})  held-out "
+            f"pred {_rpm(nf['q05'])}-{_rpm(nf['q95'])} (in90 {nf['inside_90']})  held-out "
             f"{[round(h['coverage'], 3) for h in row['held_out_loso']]} "
             f"{row.get('held_out_posterior', '')}  {row['wall_s']:.0f} s",
             flush=True,
