@@ -112,7 +112,7 @@ def test_likelihood_ratio_rejects_a_wrong_fixed_value_and_keeps_a_right_one(defa
         for free in (["alpha"], ["alpha", "beta"]):
             problem = Problem([rec], default_vt, free=free)
             fit = minimize(problem, starts=1, rng=0)
-            final = problem.with_noise(fit.noise_sigma)
+            final = problem.with_noise(fit.channel_sigma())
             crit[len(free)] = criteria(final, [fit.values[n] for n in final.names])
         p_values[beta] = likelihood_ratio(crit[1], crit[2])[2]
     assert p_values[0.45] < 1e-6

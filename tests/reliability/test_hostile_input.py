@@ -590,7 +590,7 @@ FIT_EDITS: list[tuple[str, Callable[[dict], None], str]] = [
     ("format missing", _drop("format"), "format"),
     ("format other", _set("format", "valveid-fit/99"), "format"),
     ("correlation missing", _drop("correlation"), "correlation"),
-    ("noise_sigma missing", _drop("noise_sigma"), "noise_sigma"),
+    ("noise_sigma missing", _drop("noise_sigma"), "noise"),
     ("record sha256 malformed", _set("problem", "records", 0, "sha256", "zz"), "sha256"),
 ]
 
@@ -774,6 +774,10 @@ POSTERIOR_EDITS: list[tuple[str, Callable, str]] = [
     ("iteration a string", _attr("mcmc", "iteration", "many"), "iteration"),
     ("nwalkers wrong", _attr("mcmc", "nwalkers", 7), "shape"),
     ("ndim 0", _attr("mcmc", "ndim", 0), "ndim"),
+    ("ensembles 0", _attr("valveid", "ensembles", 0), "ensembles"),
+    ("random state key cut", _attr("mcmc", "random_state_1", np.zeros(3, "u4")), "random state"),
+    ("random state a string", _attr("mcmc", "random_state_2", "x"), "random state"),
+    ("random state missing", _del_attr("mcmc", "random_state_4"), "random state"),
     ("check_every 0", _attr("valveid", "check_every", 0), "check_every"),
     ("scales unknown", _attr("valveid", "scales", '["warp"]'), "scales"),
     ("bounds wrong shape", _replace_dataset("valveid", "bounds", np.zeros(3)), "bounds"),

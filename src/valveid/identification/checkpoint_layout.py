@@ -6,7 +6,8 @@ object at fault, never a traceback or a wrong result:
 
 * no soft or external links in the root and the two groups (an external link would make the
   reader open another file, a soft link can loop): HDF5 links are never followed;
-* ``mcmc`` attributes ``iteration``, ``nwalkers``, ``ndim`` integers in range; datasets
+* ``mcmc`` attributes ``iteration``, ``nwalkers``, ``ndim`` integers in range, and the random
+  state of the last step (``random_state_0..4``) one that numpy accepts; datasets
   ``chain`` ``(steps, walkers, ndim)``, ``log_prob`` ``(steps, walkers)`` and ``accepted``
   ``(walkers,)`` of floating-point numbers;
 * ``valveid`` attribute ``names``: a JSON array of distinct, non-empty names, one per
@@ -139,6 +140,42 @@ def _run_state(path: Path, group: str, attrs: Mapping[str, Any]) -> None:
             raise InputFileError(str(path), f"{group} {key} is {attrs[key]!r}; expected text")
 
 
+def _random_state(path: Path, group: str, attrs: Mapping[str, Any]) -> None:
+    """The generator state stored with the last step (emcee's ``random_state_0..4``): a state
+    ``numpy.random.RandomState.set_state`` accepts, so a resumed chain continues exactly."""
+    keys = [f"random_state_{i}" for i in range(5)]
+    missing = [k for k in keys if k not in attrs]
+    if missing:
+        raise InputFileError(
+            str(path), f"{group}: the random state of the last step is missing ({missing[0]})"
+        )
+    state = tuple(_text_attr(attrs, k) for k in keys)
+    name, key, pos, has_gauss, gauss = state
+    ok = (
+        name == "MT19937"
+        and isinstance(key, np.ndarray)
+        and key.shape == (624,)
+        and key.dtype.kind in "ui"
+        and isinstance(pos, (int, np.integer))
+        and 0 <= int(pos) <= 624
+        and isinstance(has_gauss, (int, np.integer))
+        and int(has_gauss) in (0, 1)
+        and isinstance(gauss, (float, np.floating, int, np.integer))
+        and math.isfinite(float(gauss))
+    )
+    if ok:
+        try:
+            np.random.RandomState().set_state(
+                (name, key.astype(np.uint32), int(pos), int(has_gauss), float(gauss))
+            )
+        except (TypeError, ValueError):
+            ok = False
+    if not ok:
+        raise InputFileError(
+            str(path), f"{group}: the random state stored with the last step is damaged"
+        )
+
+
 def check_layout(f: h5py.File, path: Path, chain_group: str, meta_group: str) -> None:
     """Everything a reader of the checkpoint uses, with its type and shape (module docstring).
 
@@ -165,6 +202,12 @@ def check_layout(f: h5py.File, path: Path, chain_group: str, meta_group: str) ->
             raise InputFileError(
                 str(path), f"/{chain_group}/{key} has {g[key].shape[0]} rows for {it} steps"
             )
+    if it > 0:
+        _random_state(path, f"/{chain_group}", g.attrs)
+    if "ensembles" in meta.attrs:
+        _integer(path, f"/{meta_group} ensembles", meta.attrs["ensembles"], 1, walkers)
+    if "unbounded" in meta.attrs and not isinstance(meta.attrs["unbounded"], (bool, np.bool_)):
+        raise InputFileError(str(path), f"/{meta_group} unbounded: expected true or false")
     if "names" not in meta.attrs:
         raise InputFileError(str(path), f"/{meta_group} has no attribute 'names'")
     stored_names(path, meta.attrs, "names", ndim)

@@ -6,10 +6,13 @@ Sections (all optional; unknown sections and keys are refused with the valid one
     [fixed]          c_seat = 600.0                      # registry values held fixed (SI)
     [bounds]         c_cam = [50.0, 800.0]               # search / prior box per free name
     [priors.alpha]   dist = "normal", mu = 0.6, sigma = 0.1
-    [noise]          valve_lift_mm = 0.003               # given sigma; others are estimated
+    [noise]          valve_lift_mm = 0.003, kind = "white"   # given sigmas; others estimated
+                     # kind = "student_t" (robust to outliers), nu = 4: its degrees of freedom
     [nuisance]       phase = true, offset = true, shared = true
-    [sample]         walkers = 32, max_steps = 20000, check_every = 200, seed = 1, moves = "de"
+    [sample]         walkers = 12, ensembles = 4, max_steps = 20000, check_every = 200,
+                     seed = 1, moves = "de"                  # walkers: of each ensemble
     [models]         spring_masses = [2, 4, 8], discrepancy = "gp", select = "loso"
+                     lash_adjuster = ["paper", "hydraulic"]   # [tappet] hla of the candidates
     [known]          spring_rate = 0.02                  # a measured input: relative sd
     [holdout]        speeds = [3000.0]                   # or auto = true: each speed in turn
 
@@ -36,6 +39,7 @@ from valveid import defaults
 from valveid.errors import ConfigError, did_you_mean
 from valveid.io.toml_file import read_toml
 from valveid.limits import COUNTS
+from valveid.parameters import HLA_PARAMETERS
 
 _T = TypeVar("_T")
 
@@ -46,8 +50,8 @@ _KEYS: dict[str, tuple[str, ...] | None] = {
     "priors": None,
     "noise": None,
     "nuisance": None,
-    "sample": ("walkers", "max_steps", "check_every", "seed", "moves"),
-    "models": ("spring_masses", "discrepancy", "select"),
+    "sample": ("walkers", "ensembles", "max_steps", "check_every", "seed", "moves"),
+    "models": ("spring_masses", "lash_adjuster", "discrepancy", "select"),
     "known": None,
     "holdout": ("speeds", "auto"),
 }
@@ -73,6 +77,7 @@ class SampleConfig:
     """The ``[sample]`` section: MCMC settings (``None`` where the file does not set them)."""
 
     walkers: int | None = None
+    ensembles: int | None = None
     max_steps: int | None = None
     check_every: int | None = None
     seed: int | None = None
@@ -86,6 +91,7 @@ class ModelsConfig:
     spring_masses: tuple[int, ...] | None = None
     discrepancy: str | None = None
     select: str | None = None
+    lash_adjuster: tuple[str, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -111,7 +117,7 @@ class FitConfig:
     fixed: dict[str, float] = field(default_factory=dict)
     bounds: dict[str, list[float]] = field(default_factory=dict)
     priors: dict[str, dict[str, Any]] = field(default_factory=dict)
-    noise: dict[str, float] = field(default_factory=dict)
+    noise: dict[str, Any] = field(default_factory=dict)
     nuisance: dict[str, Any] | bool = False
     sample: SampleConfig = field(default_factory=SampleConfig)
     models: ModelsConfig = field(default_factory=ModelsConfig)
@@ -177,6 +183,18 @@ def parse_fit_config(data: dict[str, Any], source: str = "<config>") -> FitConfi
         if not isinstance(masses, list) or not masses:
             raise ConfigError(f"{source}: 'models.spring_masses' must be a list of integers")
         masses = tuple(_int(source, "models.spring_masses", m, 1) for m in masses)
+    variants = models.get("lash_adjuster")
+    if variants is not None:
+        if (
+            not isinstance(variants, list)
+            or not variants
+            or any(v not in HLA_PARAMETERS for v in variants)
+        ):
+            raise ConfigError(
+                f"{source}: 'models.lash_adjuster' must be a list of lash-adjuster variants "
+                f"({', '.join(HLA_PARAMETERS)}), got {variants!r}"
+            )
+        variants = tuple(dict.fromkeys(variants))
     for key, valid in (("discrepancy", DISCREPANCIES), ("select", SELECTIONS)):
         if key in models and models[key] not in valid:
             raise ConfigError(
@@ -213,7 +231,9 @@ def parse_fit_config(data: dict[str, Any], source: str = "<config>") -> FitConfi
                 if k != "moves"
             },
         ),
-        models=ModelsConfig(masses, models.get("discrepancy"), models.get("select")),
+        models=ModelsConfig(
+            masses, models.get("discrepancy"), models.get("select"), lash_adjuster=variants
+        ),
         known=known,
         holdout=HoldoutConfig(
             tuple(float(v) for v in speeds),

@@ -38,7 +38,6 @@ _FIT_KEYS = (
     "correlation",
     "fisher_eigenvalues",
     "condition_number",
-    "noise_sigma",
     "aic",
     "bic",
     "record_rms",
@@ -65,6 +64,38 @@ def _require(where: Where, d: Mapping[str, Any], keys: tuple[str, ...]) -> None:
 def _optional(d: Mapping[str, Any], key: str, check: Any, where: Where, **kw: Any) -> None:
     if key in d:
         check(where.at(key), d[key], **kw)
+
+
+def _sigmas(where: Where, value: Any) -> None:
+    for c, v in mapping(where, value).items():
+        number(where.at(c), v, positive=True)
+
+
+def check_noise(where: Where, value: Any) -> None:
+    """A noise model (:meth:`NoiseModel.to_dict
+    <valveid.identification.likelihood.NoiseModel.to_dict>`: ``kind``, ``nu``, ``given``
+    sigmas by channel, one row per record and channel in ``groups``), or the layout before
+    per-record noise (``sigma`` by channel, ``given`` channels)."""
+    noise = mapping(where, value)
+    if "groups" not in noise:  # one sigma per channel
+        _require(where, noise, ("sigma",))
+        _sigmas(where.at("sigma"), noise["sigma"])
+        for c in names(where.at("given"), noise.get("given", [])):
+            if c not in noise["sigma"]:
+                raise where.at("given").fail(f"{c!r} has no sigma entry")
+        return
+    _optional(noise, "kind", text, where)
+    _optional(noise, "nu", number, where, nullable=True)
+    _sigmas(where.at("given"), noise.get("given", {}))
+    for i, row in enumerate(sequence(where.at("groups"), noise["groups"])):
+        w = where.at("groups").at(i)
+        r = mapping(w, row)
+        _require(w, r, ("record", "channel", "sigma"))
+        integer(w.at("record"), r["record"], nullable=True)
+        text(w.at("channel"), r["channel"])
+        number(w.at("sigma"), r["sigma"], positive=True)
+        _optional(r, "n", integer, w, nullable=True)
+        _optional(r, "given", boolean, w)
 
 
 def check_problem_definition(where: Where, problem: Any, parameters: Mapping[str, Any]) -> None:
@@ -116,14 +147,8 @@ def check_problem_definition(where: Where, problem: Any, parameters: Mapping[str
         _bounds(where.at("bounds").at(name), pair)
     for name, value in d.get("fixed", {}).items():
         number(where.at("fixed").at(name), value, finite=True)
-    noise = mapping(where.at("noise"), d.get("noise"))
-    _require(where.at("noise"), noise, ("sigma",))
-    for c, v in mapping(where.at("noise").at("sigma"), noise.get("sigma")).items():
-        number(where.at("noise").at("sigma").at(c), v, positive=True)
-    given = names(where.at("noise").at("given"), noise.get("given", []))
-    for c in given:
-        if c not in noise["sigma"]:
-            raise where.at("noise").at("given").fail(f"{c!r} has no noise.sigma entry")
+    check_noise(where.at("noise"), d.get("noise"))
+    _optional(d, "discrepancy", mapping, where)
     settings = mapping(where.at("settings"), d.get("settings", {}))
     for key, value in settings.items():
         if key not in _SETTINGS:
@@ -167,9 +192,12 @@ def check_fit_document(where: Where, d: Any) -> None:
     for key in ("condition_number", "aic", "bic"):
         number(where.at(key), doc.get(key), nullable=True)
     _optional(doc, "chi_square", number, where, nullable=True)
-    sigma = mapping(where.at("noise_sigma"), doc.get("noise_sigma"))
-    for c, v in sigma.items():
-        number(where.at("noise_sigma").at(c), v, positive=True)
+    if "noise" in doc:
+        check_noise(where.at("noise"), doc["noise"])
+    elif "noise_sigma" in doc:  # results before per-record noise: one sigma per channel
+        _sigmas(where.at("noise_sigma"), doc["noise_sigma"])
+    else:
+        raise where.fail("missing key 'noise'")
     for i, item in enumerate(sequence(where.at("record_rms"), doc.get("record_rms"))):
         mapping(where.at("record_rms").at(i), item)
     for name, entry in mapping(where.at("identifiability"), doc.get("identifiability")).items():

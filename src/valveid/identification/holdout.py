@@ -131,7 +131,7 @@ def hold_out(
         )
     start = [full.values[n] for n in problem.names]
     refit = minimize(problem, starts=1, rng=rng, start=start)
-    test = build([records[i] for i in held], noise=refit.noise_sigma)
+    test = build([records[i] for i in held], noise=refit.channel_sigma())
     theta = np.array([refit.values[n] for n in test.names])
     cov = _covariance(refit, test.names)
     _, jac = test.jacobian(theta, central=True)
@@ -140,20 +140,16 @@ def hold_out(
     inside: dict[str, list[np.ndarray]] = {}
     errors: dict[str, list[np.ndarray]] = {}
     log_density = []
-    row = 0
-    for rec, pred in zip(test.records, preds, strict=True):
-        for c, model in pred.items():
-            m = rec.cam_angle_deg.size
-            sigma = float(test.noise.sigma[c])
-            j = jac[row : row + m] * sigma  # the Jacobian of weighted residuals, in raw units
-            var = np.einsum("ij,jk,ik->i", j, cov, j) + sigma**2 * (
-                1.0 + float((discrepancy_variance or {}).get(c, 0.0))
-            )
-            err = model[0] - rec.channels[c]
-            inside.setdefault(c, []).append(np.abs(err) <= z * np.sqrt(var))
-            errors.setdefault(c, []).append(err)
-            log_density.append(-0.5 * (np.log(2.0 * math.pi * var) + err * err / var))
-            row += m
+    for group, sigma in zip(test.noise_groups, test.noise.sigma, strict=True):
+        c = group.channel
+        j = jac[group.start : group.stop] * sigma  # the weighted residuals' Jacobian, raw units
+        var = np.einsum("ij,jk,ik->i", j, cov, j) + sigma**2 * (
+            1.0 + float((discrepancy_variance or {}).get(c, 0.0))
+        )
+        err = preds[group.record][c][0] - test.records[group.record].channels[c]
+        inside.setdefault(c, []).append(np.abs(err) <= z * np.sqrt(var))
+        errors.setdefault(c, []).append(err)
+        log_density.append(-0.5 * (np.log(2.0 * math.pi * var) + err * err / var))
     flags = np.concatenate([np.concatenate(v) for v in inside.values()])
     return HeldOut(
         cam_rpm=float(records[held[0]].cam_rpm),

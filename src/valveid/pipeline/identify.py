@@ -2,8 +2,10 @@
 
 1. **Candidate models.** Every combination of the valve-train settings listed in the
    identification config's ``[models]`` (by default the valve spring as 2, 4 and 8 lumped
-   masses, :data:`valveid.defaults.IDENTIFY_SPRING_MASSES`) is fitted by least squares, with the
-   measured inputs of ``[known]`` freed under normal priors of their stated uncertainty.
+   masses, :data:`valveid.defaults.IDENTIFY_SPRING_MASSES`; ``lash_adjuster = ["paper",
+   "hydraulic"]`` adds the hydraulic lash adjuster, whose chamber parameters replace alpha and
+   beta) is fitted by least squares, with the measured inputs of ``[known]`` freed under
+   normal priors of their stated uncertainty.
 2. **Comparison.** For each candidate: comparable criteria (log likelihood of the records,
    AIC, AICc, BIC; :mod:`valveid.identification.criteria`), the leave-one-speed-out predictive
    score and coverage (:mod:`valveid.identification.holdout`), and the residual diagnostics
@@ -29,6 +31,13 @@ import numpy as np
 from valveid import defaults
 from valveid.errors import ConfigError
 from valveid.identification import adequacy, criteria, holdout
+from valveid.identification.discrepancy import (
+    Discrepancy,
+    discrepancy_definition,
+    discrepancy_table,
+    fit_discrepancies,
+    variance_by_channel,
+)
 from valveid.identification.fit_file import FitConfig, read_fit_config, resolve
 from valveid.identification.least_squares import minimize
 from valveid.identification.posterior import Posterior
@@ -36,7 +45,7 @@ from valveid.identification.predict import replicate_records
 from valveid.identification.problem import Problem
 from valveid.identification.results import FitResult
 from valveid.io.records import Record, read_record
-from valveid.parameters import REGISTRY
+from valveid.parameters import HLA_PARAMETERS, REGISTRY, unused_parameters
 from valveid.pipeline.steps import build_problem, report, sample
 from valveid.valvetrain import Valvetrain
 
@@ -63,6 +72,8 @@ class Candidate:
     criteria : valveid.identification.criteria.Criteria
     held_out : list of valveid.identification.holdout.HeldOut
     adequacy : valveid.identification.adequacy.Adequacy
+    discrepancies : dict
+        ``(record index, channel) -> Discrepancy`` at the fit's optimum; empty without one.
     """
 
     name: str
@@ -71,6 +82,11 @@ class Candidate:
     criteria: criteria.Criteria
     held_out: list[holdout.HeldOut] = field(default_factory=list)
     adequacy: adequacy.Adequacy | None = None
+    discrepancies: dict[tuple[int, str], Discrepancy] = field(default_factory=dict)
+
+    def discrepancy_variance(self) -> dict[str, float]:
+        """Per channel, the discrepancy's mean variance relative to the noise (empty: none)."""
+        return variance_by_channel(self.discrepancies)
 
     @property
     def held_out_score(self) -> float:
@@ -89,15 +105,34 @@ class Candidate:
             "held_out_coverage": [h.coverage for h in self.held_out],
             "adequate": None if self.adequacy is None else self.adequacy.adequate,
             "adequacy": None if self.adequacy is None else self.adequacy.verdict,
+            "discrepancy_variance": self.discrepancy_variance(),
+            "discrepancy_groups": sum(d.lam > 0.0 for d in self.discrepancies.values()),
             "alpha": self.fit.values.get("alpha"),
             "beta": self.fit.values.get("beta"),
         }
 
 
 def candidate_changes(config: FitConfig, base: Valvetrain) -> list[dict[str, Any]]:
-    """The valve-train settings of every candidate."""
+    """The valve-train settings of every candidate: each spring model, with each lash-adjuster
+    variant where ``[models] lash_adjuster`` lists them."""
     masses = resolve(None, config.models.spring_masses, defaults.IDENTIFY_SPRING_MASSES)
-    return [{"spring.masses": int(m)} for m in masses]
+    variants = config.models.lash_adjuster
+    if variants is None:
+        return [{"spring.masses": int(m)} for m in masses]
+    return [{"spring.masses": int(m), "tappet.hla": v} for v in variants for m in masses]
+
+
+def candidate_free(free: Sequence[str], valvetrain: Valvetrain) -> list[str]:
+    """The free names for a candidate: those of the other lash-adjuster variant (the paper's
+    alpha and beta, or the hydraulic chamber's parameters) replaced by the default free
+    parameters of this one (:data:`valveid.defaults.FREE_HYDRAULIC`, :data:`~valveid.defaults.
+    FREE`)."""
+    unused = set(unused_parameters(valvetrain.hla))
+    if not unused & set(free):
+        return list(free)
+    own = defaults.FREE if valvetrain.hla == "paper" else defaults.FREE_HYDRAULIC
+    kept = [n for n in free if n not in unused]
+    return list(dict.fromkeys([*[n for n in own if n in HLA_PARAMETERS[valvetrain.hla]], *kept]))
 
 
 def known_inputs(
@@ -158,17 +193,22 @@ def fit_candidates(
     """Fit and assess every candidate of the config on the records."""
     out = []
     several_speeds = len(holdout.speed_groups(records)) > 1
+    gp = resolve(None, config.models.discrepancy, defaults.IDENTIFY_DISCREPANCY) == "gp"
     for changes in candidate_changes(config, base):
         vt = base.variant(changes)
-        build = _problem_builder(vt, config, free, nuisance)
+        build = _problem_builder(vt, config, candidate_free(free, vt), nuisance)
         problem = build(records)
         fit = minimize(problem, starts=starts, rng=rng)
-        final = build(records, fit.noise_sigma)
+        final = build(records, fit.channel_sigma())
         theta = [fit.values[n] for n in final.names]
-        crit = criteria.criteria(final, theta)
-        held = holdout.leave_one_speed_out(build, records, fit, rng=rng) if several_speeds else []
+        table = {k: h.discrepancy for k, h in fit_discrepancies(final, theta).items()} if gp else {}
+        crit = criteria.criteria(final, theta, table)
         name = ", ".join(f"{k}={v}" for k, v in changes.items())
-        cand = Candidate(name, changes, fit, crit, held, adequacy.assess(final, theta))
+        cand = Candidate(name, changes, fit, crit, [], adequacy.assess(final, theta), table)
+        if several_speeds:
+            cand.held_out = holdout.leave_one_speed_out(
+                build, records, fit, discrepancy_variance=cand.discrepancy_variance(), rng=rng
+            )
         say(
             f"candidate {name}: log likelihood {crit.log_likelihood:.1f}, BIC {crit.bic:.1f}, "
             f"held-out score {cand.held_out_score:.4f}; {cand.adequacy.verdict}"
@@ -212,8 +252,15 @@ def held_out_from_posterior(
     """
     sample_theta = posterior.draws(min(draws, len(posterior.samples)), rng=rng)
     idx = [posterior.names.index(n) for n in problem.names]
+    fit = posterior.fit_result()
+    fitted = fit.channel_sigma()  # the noise the fit expects on a new record, and its
+    definition = fit.problem_definition.get("discrepancy")  # discrepancy's variance
+    lam = variance_by_channel(discrepancy_table(definition)) if definition else {}
+    sigma = np.array(
+        [[fitted[g.channel] * np.sqrt(1.0 + lam.get(g.channel, 0.0)) for g in problem.noise_groups]]
+    )
     reps = replicate_records(
-        problem, sample_theta[:, idx], noise=posterior.fit_result().noise_sigma, rng=rng
+        problem, sample_theta[:, idx], sigma=sigma.repeat(len(sample_theta), axis=0), rng=rng
     )
     lo_q, hi_q = 0.5 - 0.5 * level, 0.5 + 0.5 * level
     out: dict[str, Any] = {"level": level, "draws": int(sample_theta.shape[0]), "records": []}
@@ -317,16 +364,21 @@ def identify(
         "held_out": [h.to_dict() for h in chosen.held_out],
     }
     fit_path = out / "fit.json"
-    fit = replace(chosen.fit, assessment=assessment)
+    definition = chosen.fit.problem_definition
+    if chosen.discrepancies:  # the chain samples the likelihood with the discrepancy
+        definition = {**definition, "discrepancy": discrepancy_definition(chosen.discrepancies)}
+    fit = replace(chosen.fit, assessment=assessment, problem_definition=definition)
     fit.to_json(fit_path)
     post_path = out / "posterior.h5"
     settings = config.sample
     result = sample(
         fit_path,
         post_path,
-        walkers=resolve(None, settings.walkers, 2 * len(fit.names) + 2),
+        walkers=settings.walkers,
+        ensembles=settings.ensembles,
         max_steps=resolve(None, settings.max_steps, 200 if quick else defaults.MAX_STEPS),
-        check_every=resolve(None, settings.check_every, 50 if quick else 100),
+        check_every=settings.check_every,
+        moves=settings.moves,
         rng=resolve(None, settings.seed, rng),
         overwrite=True,
         progress=progress,
@@ -334,8 +386,9 @@ def identify(
     say(f"MCMC: {result.message}")
     posterior = Posterior.load(post_path)
     if held:
-        build = _problem_builder(base.variant(chosen.changes), config, free, nuisance)
-        held_problem = build(held, fit.noise_sigma)
+        vt = base.variant(chosen.changes)
+        build = _problem_builder(vt, config, candidate_free(free, vt), nuisance)
+        held_problem = build(held, fit.channel_sigma())
         coverage = held_out_from_posterior(posterior, held_problem, rng=rng)
         say(
             f"held-out {', '.join(f'{s:g}' for s in held_speeds)} camshaft rpm: "

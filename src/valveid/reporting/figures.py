@@ -348,6 +348,7 @@ def sweep_margin(
     """No-follow margin over speed (min cam force during lift) and the no-follow speed
     (2 panels).
 
+    ``no_follow``: each draw's speed, ``+inf`` above the sweep, ``-inf`` below.
     ``resolution_rpm``: the bisection's resolution, the histogram's bin width (default 20 bins).
     ``reference_cam_rpm``: a stated speed, drawn as a dashed line in both panels and named
     ``reference_label`` in the legend.
@@ -384,7 +385,11 @@ def sweep_margin(
     ax.legend(loc="center left")
     axes[1].set_xlabel("no-follow (jump) camshaft speed [rpm]")
     axes[1].set_ylabel("draws")
-    axes[1].set_title(f"{finite.size} of {no_follow.size} draws jump within the sweep range")
+    above, below = int(np.sum(no_follow == np.inf)), int(np.sum(no_follow == -np.inf))
+    axes[1].set_title(
+        f"{finite.size} of {no_follow.size} draws jump within the sweep range "
+        f"({above} above it, {below} at or below its first speed)"
+    )
     if new:
         fig.tight_layout()
     return fig

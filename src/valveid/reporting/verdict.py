@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import pandas as pd
 
-from valveid.identification.report_data import NoFollow, ReportData
+from valveid.identification.report_data import NoFollowMargin, ReportData
 from valveid.reporting.document import Finding, Table, Verdict
 from valveid.reporting.tables import grouped
 
@@ -62,8 +62,9 @@ def _sampling(data: ReportData) -> Finding:
     table = data.diagnostics_table
     text = (
         f"{'converged' if mcmc['converged'] else 'NOT converged'} after {mcmc['steps']} steps of "
-        f"{mcmc['walkers']} walkers (R-hat at most {table['rhat'].max():.4g}, effective sample "
-        f"size at least {table['ess'].min():.0f})"
+        f"{mcmc['ensembles']} ensembles of {mcmc['walkers']} walkers (R-hat at most "
+        f"{table['rhat'].max():.4g}, bulk and tail effective sample size at least "
+        f"{min(table['ess_bulk'].min(), table['ess_tail'].min()):.0f})"
     )
     text += "." if mcmc["converged"] else f": {mcmc['message']}."
     return Finding("Sampling", text, "good" if mcmc["converged"] else "warning")
@@ -114,27 +115,30 @@ def _held_out(data: ReportData) -> Finding:
     return Finding("Held-out records", "; ".join(parts) + ".", "warning" if low else "good")
 
 
-def no_follow_text(nf: NoFollow) -> str:
+def no_follow_text(nf: NoFollowMargin) -> str:
     """The no-follow speed, its interval and its margin to the stated speed, in one sentence
     or two; also the draws, the bisection's resolution and the draws outside the sweep."""
     ref = nf.reference_cam_rpm
-    top = nf.sweep_cam_rpm[1]
+    first, top = nf.sweep_cam_rpm
     where = f"{ref:.0f} camshaft rpm ({nf.reference})"
     if nf.median is None:
+        side = f"above {top:.0f}" if nf.median_above_sweep else f"below {first:.0f}"
         return (
-            f"above {top:.0f} camshaft rpm ({2 * top:.0f} engine rpm): none of "
-            f"{nf.n_draws} draws jumps within the sweep; margin to {where} more than "
-            f"{top - ref:+.0f} rpm."
+            f"{side} camshaft rpm for most draws: {nf.n_above_sweep} of {nf.n_draws} draws "
+            f"follow the cam over the whole sweep, {nf.n_at_lowest_speed} jump already at its "
+            f"lowest speed ({first:.0f} rpm); margin to {where} "
+            + (f"more than {top - ref:+.0f} rpm." if nf.median_above_sweep else "negative.")
         )
     margin, m05, m95 = nf.margin
-    interval = f"90 % interval {nf.q05:.0f}–{nf.q95:.0f} rpm"
-    if nf.q95 - nf.q05 < nf.resolution_rpm:
-        interval += f" (narrower than the bisection's resolution, {nf.resolution_rpm:.0f} rpm)"
+    lo = f"{nf.q05:.0f}" if nf.q05 is not None else f"below {first:.0f}"
+    hi = f"{nf.q95:.0f}" if nf.q95 is not None else f"above {top:.0f}"
+    m_lo = f"{m05:+.0f}" if m05 is not None else f"less than {first - ref:+.0f}"
+    m_hi = f"{m95:+.0f}" if m95 is not None else f"more than {top - ref:+.0f}"
     text = (
-        f"{nf.median:.0f} camshaft rpm ({2 * round(nf.median)} engine rpm), {interval}; "
-        f"margin to {where}: {margin:+.0f} rpm ({100 * margin / ref:+.0f} %), 90 % interval "
-        f"{m05:+.0f} to {m95:+.0f} rpm. From {nf.n_draws} posterior draws, each bisected to "
-        f"{nf.resolution_rpm:.0f} rpm"
+        f"{nf.median:.0f} camshaft rpm ({2 * round(nf.median)} engine rpm), 90 % interval "
+        f"{lo} to {hi} rpm; margin to {where}: {margin:+.0f} rpm ({100 * margin / ref:+.0f} %), "
+        f"90 % interval {m_lo} to {m_hi} rpm. From {nf.n_draws} posterior draws, each bisected "
+        f"to {nf.resolution_rpm:.0f} rpm (included in the interval)"
     )
     notes = []
     if nf.n_above_sweep:
@@ -143,24 +147,25 @@ def no_follow_text(nf: NoFollow) -> str:
             f"sweep ({top:.0f} rpm)"
         )
     if nf.n_at_lowest_speed:
-        notes.append(
-            f"{nf.n_at_lowest_speed} jump already at its lowest speed "
-            f"({nf.sweep_cam_rpm[0]:.0f} rpm)"
-        )
+        notes.append(f"{nf.n_at_lowest_speed} jump already at its lowest speed ({first:.0f} rpm)")
     if notes:
-        text += f"; {' and '.join(notes)}: the interval is of {nf.method}"
+        text += f"; {' and '.join(notes)}, counted as censored"
     return text + "."
 
 
-def _no_follow(nf: NoFollow) -> Finding:
-    status = "good" if nf.margin is None or nf.margin[1] > 0 else "warning"
-    return Finding("No-follow (jump) speed", no_follow_text(nf), status)
+def _no_follow(nf: NoFollowMargin) -> Finding:
+    lowest = nf.speeds.quantile(0.05)[0]  # the 90 % interval's lower end; -inf below the sweep
+    return Finding(
+        "No-follow (jump) speed",
+        no_follow_text(nf),
+        "good" if lowest > nf.reference_cam_rpm else "warning",
+    )
 
 
 def parameter_frame(table: pd.DataFrame, *, full: bool = False) -> pd.DataFrame:
     """The parameter table as shown: name, unit, posterior median and 90 % interval,
-    identifiability; ``full`` adds the least-squares value and standard error, ESS, R-hat and
-    the prior."""
+    identifiability; ``full`` adds the least-squares value and standard error, where the box
+    limits the posterior, bulk ESS, R-hat, the 90 % profile-likelihood interval and the prior."""
     shown = {("", "parameter"): "parameter", ("", "unit"): "unit"}
     if full:
         shown[("least squares", "value")] = "least_squares"
@@ -169,7 +174,10 @@ def parameter_frame(table: pd.DataFrame, *, full: bool = False) -> pd.DataFrame:
     shown[("posterior", "5 %")] = "q05"
     shown[("posterior", "95 %")] = "q95"
     if full:
-        shown.update({("posterior", "ESS"): "ess", ("posterior", "R-hat"): "rhat"})
+        shown[("posterior", "box limits")] = "box_limits"
+        shown.update({("posterior", "bulk ESS"): "ess_bulk", ("posterior", "R-hat"): "rhat"})
+        shown[("profile likelihood", "5 %")] = "profile_q05"
+        shown[("profile likelihood", "95 %")] = "profile_q95"
         shown[("", "prior")] = "prior"
     shown[("", "identifiability")] = "identifiability"
     return grouped({key: table[column] for key, column in shown.items()})
