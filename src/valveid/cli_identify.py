@@ -236,6 +236,7 @@ def _add_sample(parser: argparse.ArgumentParser) -> None:
         defaults.WALKERS,
         "walkers of each ensemble, even and at least twice the free parameters k (default: 2k + 2)",
         from_config=True,
+        count="walkers",
     )
     add_number_option(
         chain,
@@ -244,7 +245,7 @@ def _add_sample(parser: argparse.ArgumentParser) -> None:
         "independent ensembles, each started overdispersed from a least-squares end point; "
         "R-hat compares them",
         from_config=True,
-        count="walkers",
+        count="ensembles",
     )
     add_number_option(
         chain,

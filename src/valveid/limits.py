@@ -41,7 +41,7 @@ MAX_SWEEP_SPEEDS = 2000
 MAX_DRAWS = 100_000
 #: Least-squares starts of one fit (``--starts``).
 MAX_STARTS = 10_000
-#: MCMC walkers of a chain (``--walkers``).
+#: MCMC walkers of a chain (``--walkers``), and its ensembles (``--ensembles``).
 MAX_WALKERS = 10_000
 #: MCMC steps of a chain, all sessions together (``--max-steps``).
 MAX_CHAIN_STEPS = 10_000_000
@@ -54,6 +54,7 @@ MAX_WORKERS = 1024
 COUNTS: dict[str, tuple[int, int]] = {
     "starts": (1, MAX_STARTS),
     "walkers": (2, MAX_WALKERS),
+    "ensembles": (1, MAX_WALKERS),
     "max_steps": (1, MAX_CHAIN_STEPS),
     "check_every": (1, MAX_CHAIN_STEPS),
     "draws": (1, MAX_DRAWS),
