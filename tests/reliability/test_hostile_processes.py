@@ -324,3 +324,85 @@ def test_a_killed_sampler_leaves_no_lock_behind(quick_fit, tmp_path):
     )
     assert resumed.returncode == 0, resumed.stderr
     assert checkpoint.iteration(out) == stopped + 5
+
+
+# --------------------------------------------------------------------------------------------
+# a full disk
+# --------------------------------------------------------------------------------------------
+
+FULL_DISK_KB = 1024
+LEFT_FREE_KB = 96
+
+
+@pytest.fixture(scope="module")
+def full_disk(tmp_path_factory: pytest.TempPathFactory):
+    """A folder on a file system with little room left: a small tmpfs, filled, where the tests
+    run as root and may mount one; else None (the tests then limit the file size instead)."""
+    folder = tmp_path_factory.mktemp("full_disk")
+    mounted = (
+        os.geteuid() == 0
+        and subprocess.run(
+            ["mount", "-t", "tmpfs", "-o", f"size={FULL_DISK_KB}k", "tmpfs", str(folder)],
+            capture_output=True,
+        ).returncode
+        == 0
+    )
+    if mounted:
+        with open(folder / "filler", "wb") as f:
+            f.write(b"\0" * ((FULL_DISK_KB - LEFT_FREE_KB) * 1024))
+    try:
+        yield folder if mounted else None
+    finally:
+        if mounted:
+            subprocess.run(["umount", str(folder)], check=False)
+
+
+def _run_limited(cwd: Path, limit_bytes: int, *args: str) -> subprocess.CompletedProcess:
+    """``valveid ARGS`` whose files may not grow beyond ``limit_bytes`` (RLIMIT_FSIZE; the
+    write then fails with EFBIG, as on a full disk)."""
+    import resource
+
+    def limit() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
+
+    return subprocess.run(
+        [sys.executable, "-m", "valveid", *args],
+        cwd=cwd,
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=TIMEOUT_S,
+        preexec_fn=limit,
+    )
+
+
+FULL_DISK_CASES = [
+    ("export --arviz", ["export", "posterior.h5", "--predictive-draws", "0", "--arviz"], "a.nc"),
+    ("export --json", ["export", "posterior.h5", "--json"], "a.json"),
+    ("kinematics", ["kinematics", "--step-deg", "0.05", "-o"], "k.csv"),
+    ("simulate", ["simulate", "--cam-rpm", "1000", "--step-deg", "0.05", "-o"], "s.csv"),
+]
+
+
+@pytest.mark.parametrize(
+    ("argv", "name"), [c[1:] for c in FULL_DISK_CASES], ids=[c[0] for c in FULL_DISK_CASES]
+)
+def test_a_full_disk_gives_one_line_and_leaves_no_temporary(workspace, full_disk, argv, name):
+    if full_disk is not None:
+        folder = full_disk
+        out = folder / name
+        out.write_bytes(b"old")  # an earlier output: kept as it was
+        result = _valveid(workspace, *argv, str(out))
+    else:
+        folder = workspace.parent / "limited"
+        folder.mkdir(exist_ok=True)
+        out = folder / name
+        out.write_bytes(b"old")
+        if name.endswith(".nc"):
+            pytest.skip("HDF5 under RLIMIT_FSIZE: needs a real full disk (a tmpfs, as root)")
+        result = _run_limited(workspace, 64 * 1024, *argv, str(out))
+    line = _one_error_line(result, str(out))
+    assert "No space" in line or "too large" in line or "needs about" in line, line
+    assert out.read_bytes() == b"old"
+    assert not [p.name for p in folder.iterdir() if p.name.endswith(".tmp")]

@@ -26,6 +26,7 @@ import numpy as np
 
 from valveid.errors import ConfigError, ValveidError
 from valveid.io.atomic import atomic_path
+from valveid.io.file_checks import check_free_space
 
 __all__ = [
     "ArvizDependencyError",
@@ -247,15 +248,27 @@ def write_netcdf(obj: Any, path: str | os.PathLike[str]) -> Path:
     pathlib.Path
     """
     target = Path(path)
-    with atomic_path(target) as temp:
-        try:
-            obj.to_netcdf(temp, engine="h5netcdf")
-        except (ValueError, ImportError) as exc:
-            if "h5netcdf" not in str(exc):
-                raise
-            obj.to_netcdf(temp)  # another engine (netCDF4, scipy) where h5netcdf is missing
+    check_free_space(target, _data_bytes(obj), "ArviZ file")  # HDF5 crashes on a full disk
+    try:
+        with atomic_path(target) as temp:
+            try:
+                obj.to_netcdf(temp, engine="h5netcdf")
+            except (ValueError, ImportError) as exc:
+                if "h5netcdf" not in str(exc):
+                    raise
+                obj.to_netcdf(temp)  # another engine (netCDF4, scipy) where h5netcdf is missing
+    except OSError as exc:  # name the file asked for, not the temporary one
+        reason = exc.strerror or str(exc).split("(")[0].strip() or type(exc).__name__
+        raise OSError(exc.errno, f"cannot write the ArviZ file: {reason}", str(target)) from exc
     logger.info("wrote %s", target)
     return target
+
+
+def _data_bytes(obj: Any) -> int:
+    """The bytes of data in an ``InferenceData`` or ``DataTree`` (the netCDF file's size, about)."""
+    if hasattr(obj, "groups") and callable(obj.groups) and not hasattr(obj, "subtree"):
+        return int(sum(getattr(obj, g).nbytes for g in obj.groups()))
+    return int(sum(node.dataset.nbytes for node in obj.subtree))
 
 
 def read_netcdf(path: str | os.PathLike[str]) -> Any:

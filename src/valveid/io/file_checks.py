@@ -48,6 +48,7 @@ __all__ = [
     "MAX_RECORD_BYTES",
     "MAX_RIG_FILE_BYTES",
     "MAX_TOML_BYTES",
+    "check_free_space",
     "check_input",
     "check_outputs",
     "format_bytes",
@@ -174,6 +175,55 @@ def read_input_bytes(path: str | os.PathLike[str], what: str, max_bytes: int) ->
             str(path), f"is more than the {format_bytes(max_bytes)} a {what} may have"
         )
     return data
+
+
+def check_free_space(
+    path: str | os.PathLike[str], needed_bytes: int, what: str, *, margin: float = 0.1
+) -> None:
+    """Refuse to start writing ``path`` when its file system has less room than it needs.
+
+    Some writers (HDF5 under netCDF) crash the process rather than raise when the disk fills
+    mid-write; checking first turns that into an error that names the file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The output file (its folder is checked).
+    needed_bytes : int
+        The size the output will have, estimated.
+    what : str
+        What it is, for the message.
+    margin : float
+        Room asked for beyond the estimate, as a fraction of it (plus 1 MiB).
+
+    Raises
+    ------
+    OSError
+        ``ENOSPC`` naming ``path``, the room needed and the room free.
+    """
+    import errno
+    import shutil
+
+    folder = Path(path).parent if str(Path(path).parent) else Path(".")
+    try:
+        free = shutil.disk_usage(folder).free
+    except OSError:
+        return  # no answer: the writer's own error will tell
+    needed = int(needed_bytes * (1.0 + margin)) + MiB
+    if free < needed:
+        raise OSError(
+            errno.ENOSPC,
+            f"cannot write the {what}: it needs about {_round_bytes(needed)} and {folder} has "
+            f"{_round_bytes(free)} free",
+            str(path),
+        )
+
+
+def _round_bytes(size: int) -> str:
+    for unit, name in ((GiB, "GiB"), (MiB, "MiB")):
+        if size >= unit:
+            return f"{size / unit:.1f} {name}"
+    return f"{size} bytes"
 
 
 def same_file(a: str | os.PathLike[str], b: str | os.PathLike[str]) -> bool:
