@@ -60,7 +60,7 @@ def _start(cwd: Path, *args: str) -> subprocess.Popen:
     return proc
 
 
-def _valveid(cwd: Path, *args: str) -> subprocess.CompletedProcess:
+def _valveid(cwd: Path, *args: str, preexec_fn=None) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", "valveid", *args],
         cwd=cwd,
@@ -68,6 +68,7 @@ def _valveid(cwd: Path, *args: str) -> subprocess.CompletedProcess:
         capture_output=True,
         text=True,
         timeout=TIMEOUT_S,
+        preexec_fn=preexec_fn,
     )
 
 
@@ -366,15 +367,7 @@ def _run_limited(cwd: Path, limit_bytes: int, *args: str) -> subprocess.Complete
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
 
-    return subprocess.run(
-        [sys.executable, "-m", "valveid", *args],
-        cwd=cwd,
-        env=_env(),
-        capture_output=True,
-        text=True,
-        timeout=TIMEOUT_S,
-        preexec_fn=limit,
-    )
+    return _valveid(cwd, *args, preexec_fn=limit)
 
 
 FULL_DISK_CASES = [

@@ -221,6 +221,9 @@ class Posterior:
         ``[lower, upper]``), for the parameters it profiled; empty without a fit result."""
         if self.definition is None:
             return {}
+        document = loads(self.definition, f"{self.path}: valveid/definition", "fit result")
+        if not isinstance(document, dict) or "parameters" not in document:
+            return {}  # a chain of a bare target: its definition is not a fit result
         out = {}
         for name, item in self.fit_result().identifiability.items():
             prof = item.get("profile") if isinstance(item, dict) else None
