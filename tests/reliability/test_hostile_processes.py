@@ -372,7 +372,21 @@ def _run_limited(cwd: Path, limit_bytes: int, *args: str) -> subprocess.Complete
 
 FULL_DISK_CASES = [
     ("export --arviz", ["export", "posterior.h5", "--predictive-draws", "0", "--arviz"], "a.nc"),
-    ("export --json", ["export", "posterior.h5", "--json"], "a.json"),
+    (
+        "predict",
+        [
+            "predict",
+            "posterior.h5",
+            "--cam-rpm",
+            "2000",
+            "--draws",
+            "2",
+            "--step-deg",
+            "0.05",
+            "-o",
+        ],
+        "p.csv",
+    ),
     ("kinematics", ["kinematics", "--step-deg", "0.05", "-o"], "k.csv"),
     ("simulate", ["simulate", "--cam-rpm", "1000", "--step-deg", "0.05", "-o"], "s.csv"),
 ]

@@ -221,7 +221,9 @@ class Posterior:
         ``[lower, upper]``), for the parameters it profiled; empty without a fit result."""
         if self.definition is None:
             return {}
-        document = loads(self.definition, f"{self.path}: valveid/definition", "fit result")
+        document = loads(
+            self.definition, f"{self.path}: valveid/definition", "fit result", constants=True
+        )
         if not isinstance(document, dict) or "parameters" not in document:
             return {}  # a chain of a bare target: its definition is not a fit result
         out = {}
@@ -334,7 +336,9 @@ class Posterior:
         if self.definition is None:
             raise ConfigError(f"{self.path}: holds no fit result to rebuild the problem from")
         where = Where(str(self.path), "posterior", "valveid/definition")
-        document = loads(self.definition, f"{self.path}: valveid/definition", "fit result")
+        document = loads(
+            self.definition, f"{self.path}: valveid/definition", "fit result", constants=True
+        )
         check_fit_document(where, document)
         return FitResult.from_dict(document)
 

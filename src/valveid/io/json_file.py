@@ -82,8 +82,9 @@ def _constant(name: str) -> float:
     raise ValueError(f"{name} is not a JSON number")
 
 
-def loads(text: str, where: str, what: str) -> Any:
-    """Parse JSON text of an input, refusing ``NaN``/``Infinity`` and deep nesting.
+def loads(text: str, where: str, what: str, *, constants: bool = False) -> Any:
+    """Parse JSON text of an input, refusing deep nesting and (unless ``constants``, for text
+    that older versions wrote with them) ``NaN``/``Infinity``.
 
     Parameters
     ----------
@@ -105,7 +106,7 @@ def loads(text: str, where: str, what: str) -> Any:
             where, f"nested deeper than {MAX_JSON_DEPTH} levels; expected a {what} (JSON)"
         )
     try:
-        return json.loads(text, parse_constant=_constant)
+        return json.loads(text) if constants else json.loads(text, parse_constant=_constant)
     except json.JSONDecodeError as exc:
         raise InputFileError(
             where,
