@@ -24,9 +24,9 @@ import argparse
 import math
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
+from common import add_out_option
 from study_json import write_study
 
 import valveid
@@ -99,7 +99,7 @@ def bridge_row(paper, hydraulic, air: float, clearance: float, rpm: float) -> di
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="two cases only (smoke test)")
-    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/hla_bridge.json"))
+    add_out_option(ap, "hla_bridge")
     args = ap.parse_args(argv)
     start = time.perf_counter()
     paper = valveid.Valvetrain.default()

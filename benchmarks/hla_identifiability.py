@@ -28,9 +28,9 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
+from common import add_out_option
 from study_json import write_study
 
 import valveid
@@ -132,7 +132,7 @@ def study(records, hydraulic, free, label: str) -> dict:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="the joint study only (smoke test)")
-    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/hla_identifiability.json"))
+    add_out_option(ap, "hla_identifiability")
     args = ap.parse_args(argv)
     start = time.perf_counter()
     hydraulic = valveid.Valvetrain.default().with_hla("hydraulic")
