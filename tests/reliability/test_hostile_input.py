@@ -548,14 +548,33 @@ def _set(*path_value):
     return edit
 
 
+def _noise(value=None, *, drop: bool = False):
+    """Edit the fit's noise in whichever layout it has: per record (``noise.groups``) or one
+    sigma per channel (``noise_sigma``, results before per-record noise)."""
+
+    def edit(d):
+        key = "noise" if "noise" in d else "noise_sigma"
+        if drop:
+            d.pop("noise", None)
+            d.pop("noise_sigma", None)
+        elif value == "whole":
+            d[key] = []
+        elif key == "noise":
+            d["noise"]["groups"][0]["sigma"] = value
+        else:
+            d["noise_sigma"]["valve_lift_mm"] = value
+
+    return edit
+
+
 def _rename_parameter(d):
     d["parameters"]["alpha_renamed"] = d["parameters"].pop("alpha")
 
 
 FIT_EDITS: list[tuple[str, Callable[[dict], None], str]] = [
-    ("noise_sigma []", _set("noise_sigma", []), "noise_sigma"),
-    ("noise_sigma string sigma", _set("noise_sigma", "valve_lift_mm", "x"), "noise_sigma"),
-    ("noise_sigma negative", _set("noise_sigma", "valve_lift_mm", -1.0), "noise_sigma"),
+    ("noise []", _noise("whole"), "noise"),
+    ("noise: a string sigma", _noise("x"), "sigma"),
+    ("noise: a negative sigma", _noise(-1.0), "sigma"),
     ("parameter renamed, still free", _rename_parameter, "alpha"),
     ("records a string", _set("problem", "records", "rec.csv"), "problem.records"),
     ("records empty", _set("problem", "records", []), "problem.records"),
@@ -590,7 +609,7 @@ FIT_EDITS: list[tuple[str, Callable[[dict], None], str]] = [
     ("format missing", _drop("format"), "format"),
     ("format other", _set("format", "valveid-fit/99"), "format"),
     ("correlation missing", _drop("correlation"), "correlation"),
-    ("noise_sigma missing", _drop("noise_sigma"), "noise"),
+    ("noise missing", _noise(drop=True), "noise"),
     ("record sha256 malformed", _set("problem", "records", 0, "sha256", "zz"), "sha256"),
 ]
 
@@ -787,7 +806,7 @@ POSTERIOR_EDITS: list[tuple[str, Callable, str]] = [
     ("definition a number", _replace_dataset("valveid", "definition", 5.0), "definition"),
     ("definition not JSON", _definition("{not json"), "definition"),
     ("definition nested deep", _definition("[" * 100_000 + "]" * 100_000), "nested deeper"),
-    ("definition noise_sigma []", _fit_definition(_set("noise_sigma", [])), "noise_sigma"),
+    ("definition noise []", _fit_definition(_noise("whole")), "noise"),
     ("definition free renamed", _fit_definition(_rename_parameter), "alpha"),
 ]
 
@@ -797,7 +816,7 @@ POSTERIOR_EDITS: list[tuple[str, Callable, str]] = [
 )
 @pytest.mark.parametrize("command", ["summary --json", "predict", "export"])
 def test_a_crafted_posterior_is_refused(ws, capsys, edit, needle, command):
-    needs_fit = "definition" in needle or needle in ("noise_sigma", "alpha")
+    needs_fit = "definition" in needle or needle in ("noise", "alpha")
     if command == "summary --json" and needs_fit:
         command = "predict"  # summary of a chain without a valid fit result still refuses it
     with h5py.File(ws / "posterior.h5", "a") as f:
