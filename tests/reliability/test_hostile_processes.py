@@ -284,9 +284,11 @@ def test_sigterm_during_report_leaves_no_temporary_and_no_mixed_set(
     time.sleep(full * fraction)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=TIMEOUT_S)
-    assert proc.returncode in (0, 143), err
-    if proc.returncode == 143:
+    assert proc.returncode in (0, 143, -signal.SIGTERM), err
+    if proc.returncode == 143:  # stopped while working: one line
         assert len(err.strip().splitlines()) == 1 and "interrupted" in err
+    if proc.returncode == -signal.SIGTERM:  # before the handler is in place or after it is
+        assert report_is_complete(folder)  # gone (start-up, exit): no work was cut short
     assert not [p.name for p in folder.iterdir() if p.name.endswith(".tmp")]
     manifest = json.loads((folder / MANIFEST).read_text())
     if manifest["complete"]:
