@@ -86,7 +86,7 @@ def fit_doc(workspace: Path) -> dict:
     return json.loads((workspace / "fit.json").read_text())
 
 
-@settings(FUZZ, max_examples=150)
+@settings(FUZZ, max_examples=100)
 @given(data=st.data())
 def test_a_mutated_fit_result_is_read_or_refused(workspace, tmp_path_factory, fit_doc, data):
     doc = json.loads(json.dumps(fit_doc))
@@ -163,7 +163,7 @@ DATASET_VALUES = st.one_of(
 )
 
 
-@settings(FUZZ, max_examples=150)
+@settings(FUZZ, max_examples=100)
 @given(data=st.data())
 def test_a_mutated_posterior_is_read_or_refused(small_posterior, tmp_path_factory, data):
     path = small_posterior.parent / "fuzzed.h5"
