@@ -45,11 +45,13 @@ def on_b():
 
 
 def test_the_richer_spring_wins_on_data_it_made(on_a):
-    """On A (8-mass truth) the 8-mass candidate has the higher log likelihood by far (same k),
-    the lower AIC and BIC, the better held-out score at every speed, and selection by either
-    rule picks it; its estimate of beta is closer to the truth 0.45."""
+    """On A (8-mass truth) the 8-mass candidate has the higher log likelihood by far (the same
+    parameters; the discrepancies' hyperparameters, two per record channel where one is
+    found, apart), the lower AIC and BIC, the better held-out score at every speed, and
+    selection by either rule picks it; its estimate of beta is closer to the truth 0.45."""
     two, eight = on_a[2], on_a[8]
-    assert two.criteria.k == eight.criteria.k
+    hyper = {m: 2 * sum(d.lam > 0 for d in c.discrepancies.values()) for m, c in on_a.items()}
+    assert two.criteria.k - hyper[2] == eight.criteria.k - hyper[8]
     assert eight.criteria.log_likelihood > two.criteria.log_likelihood + 20
     assert eight.criteria.bic < two.criteria.bic and eight.criteria.aic < two.criteria.aic
     assert all(e.log_score > t.log_score for e, t in zip(eight.held_out, two.held_out, strict=True))

@@ -145,12 +145,15 @@ def test_every_figure_is_whole_with_a_white_margin(demo):
 def test_verdict_first_in_both_with_not_assessed_where_absent(demo, pdf):
     summary = json.loads(demo["summary"].read_text())
     brackets = summary["no_follow_cam_rpm"]  # each draw's (follows, jumps] speeds
-    lower = np.array([np.inf if b["from"] is None else b["from"] for b in brackets])
+    lower = np.array([-np.inf if b["from"] is None else b["from"] for b in brackets])
     upper = np.array([np.inf if b["to"] is None else b["to"] for b in brackets])
-    assert np.all(upper - lower <= 10.0)  # bisected to the resolution
+    inside = np.isfinite(upper) & np.isfinite(lower)  # the others are censored by the sweep
+    assert inside.any() and np.all(upper[inside] - lower[inside] <= 10.0)  # bisected
     # the median's bracket: from the middle draw's lower end to its upper end
     ends = [np.quantile(e, 0.5, method="inverted_cdf") for e in (lower, upper)]
-    median = f"{np.mean(ends):.0f} camshaft rpm"
+    top = summary["no_follow"]["sweep_cam_rpm"][1]
+    censored = not np.all(np.isfinite(ends))  # most draws follow over the whole sweep
+    median = f"above {top:.0f} camshaft rpm" if censored else f"{np.mean(ends):.0f} camshaft rpm"
     html = demo["html"].read_text(encoding="utf-8")
     verdict = html[html.index('id="verdict"') : html.index('id="summary"')]
     first = _page_text(pdf[0])
@@ -158,7 +161,7 @@ def test_verdict_first_in_both_with_not_assessed_where_absent(demo, pdf):
         assert "Verdict" in text
         assert median in text
         assert "margin to 2400 camshaft rpm (the highest measured speed)" in " ".join(text.split())
-        assert "bisected to 10 rpm" in text
+        assert censored or "bisected to 10 rpm" in text
         for label in ("Model adequacy", "Held-out records"):
             after = text[text.index(label) :]
             assert "not assessed" in after[:200], label

@@ -49,6 +49,10 @@ if TYPE_CHECKING:
 #: variance relative to the noise, and its correlation length in cam degrees.
 LAM_BOUNDS = (1e-6, 1e3)
 ELL_BOUNDS_DEG = (0.2, 90.0)
+#: The shortest correlation length searched, in sample spacings of the record: a discrepancy is
+#: smooth over several samples; a shorter one would be white noise again and trade its
+#: variance with the noise's without changing the likelihood.
+ELL_MIN_SPACINGS = 2.0
 
 
 @njit(cache=True)
@@ -185,13 +189,14 @@ def fit_hyperparameters(residuals: np.ndarray, angle_deg: np.ndarray) -> Hyperpa
     """Type-II maximum likelihood of one record-channel's discrepancy, ``sigma`` profiled.
 
     The profiled log likelihood ``-(n/2) log(Q/n) - (1/2) sum log S`` is maximised over
-    ``log lam`` and ``log ell`` within :data:`LAM_BOUNDS` and :data:`ELL_BOUNDS_DEG`, from a
-    coarse grid's best point; where no discrepancy improves on white noise (the data look
-    white), ``lam`` is 0.
+    ``log lam`` and ``log ell`` within :data:`LAM_BOUNDS` and :data:`ELL_BOUNDS_DEG` (``ell``
+    at least :data:`ELL_MIN_SPACINGS` median sample spacings), from a coarse grid's best point;
+    where no discrepancy improves on white noise (the data look white), ``lam`` is 0.
     """
     r = np.asarray(residuals, dtype=float)
     x = np.asarray(angle_deg, dtype=float)
     n = r.size
+    ell_lo = max(ELL_BOUNDS_DEG[0], ELL_MIN_SPACINGS * float(np.median(np.diff(x))))
     white = -0.5 * n * math.log(float(r @ r) / n)
 
     def negative(p: np.ndarray) -> float:
@@ -200,9 +205,9 @@ def fit_hyperparameters(residuals: np.ndarray, angle_deg: np.ndarray) -> Hyperpa
         return 0.5 * n * math.log(q[0] / n) + 0.5 * log_s[0]
 
     lam_grid = np.log(np.geomspace(1e-3, 10.0, 9))
-    ell_grid = np.log(np.geomspace(0.5, 40.0, 8))
+    ell_grid = np.log(np.geomspace(max(0.5, ell_lo), 40.0, 8))
     start = min(((a, b) for a in lam_grid for b in ell_grid), key=lambda p: negative(np.array(p)))
-    bounds = [tuple(np.log(LAM_BOUNDS)), tuple(np.log(ELL_BOUNDS_DEG))]
+    bounds = [tuple(np.log(LAM_BOUNDS)), (math.log(ell_lo), math.log(ELL_BOUNDS_DEG[1]))]
     best = scipy_minimize(negative, np.array(start), method="L-BFGS-B", bounds=bounds)
     gain = -float(best.fun) - white
     if not gain > 0.0:

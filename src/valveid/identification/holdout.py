@@ -7,10 +7,10 @@ camshaft speed, the problem is refitted on the other records (least squares, war
 the fit on all of them), and the held-out records are predicted with the refit's parameters and
 shared nuisance terms. The predictive band at each held-out sample is Gaussian: the refit's
 parameter covariance carried through the prediction's Jacobian (a Laplace approximation), plus
-the noise of the channel (and the variance of a discrepancy, when the likelihood has one, as the
-refit found it for that channel). The report is the fraction of held-out samples inside the
-band at its level (:data:`LEVEL`, 90 %) and the mean log predictive density per sample, which
-compares candidate models (:mod:`valveid.pipeline.identify`).
+the noise of the channel as the refit's residuals give it (which holds any discrepancy's
+variance too: the residuals are misfit plus noise). The report is the fraction of held-out
+samples inside the band at its level (:data:`LEVEL`, 90 %) and the mean log predictive density
+per sample, which compares candidate models (:mod:`valveid.pipeline.identify`).
 
 The nuisance terms must be shared by the records (one rig, one probe mounting): a record's own
 phase and offsets cannot be known before it is measured.
@@ -19,7 +19,7 @@ phase and offsets cannot be known before it is measured.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -89,7 +89,6 @@ def hold_out(
     held: Sequence[int],
     full: FitResult,
     *,
-    discrepancy_variance: Mapping[str, float] | None = None,
     level: float = LEVEL,
     rng: int | np.random.Generator | None = 0,
 ) -> HeldOut:
@@ -107,9 +106,6 @@ def hold_out(
         The held-out records.
     full : FitResult
         The fit on all records: the refit starts from it.
-    discrepancy_variance : mapping, optional
-        Channel -> variance of the likelihood's discrepancy relative to the noise, added to
-        the band.
     level : float
         Nominal coverage of the band.
     rng : int or Generator, optional
@@ -143,9 +139,7 @@ def hold_out(
     for group, sigma in zip(test.noise_groups, test.noise.sigma, strict=True):
         c = group.channel
         j = jac[group.start : group.stop] * sigma  # the weighted residuals' Jacobian, raw units
-        var = np.einsum("ij,jk,ik->i", j, cov, j) + sigma**2 * (
-            1.0 + float((discrepancy_variance or {}).get(c, 0.0))
-        )
+        var = np.einsum("ij,jk,ik->i", j, cov, j) + sigma**2
         err = preds[group.record][c][0] - test.records[group.record].channels[c]
         inside.setdefault(c, []).append(np.abs(err) <= z * np.sqrt(var))
         errors.setdefault(c, []).append(err)
@@ -179,7 +173,6 @@ def leave_one_speed_out(
     full: FitResult,
     *,
     speeds: Sequence[float] | None = None,
-    discrepancy_variance: Mapping[str, float] | None = None,
     level: float = LEVEL,
     rng: int | np.random.Generator | None = 0,
 ) -> list[HeldOut]:
@@ -206,7 +199,6 @@ def leave_one_speed_out(
             records,
             groups[s],
             full,
-            discrepancy_variance=discrepancy_variance,
             level=level,
             rng=rng,
         )

@@ -34,7 +34,6 @@ from valveid.identification import adequacy, criteria, holdout
 from valveid.identification.discrepancy import (
     Discrepancy,
     discrepancy_definition,
-    discrepancy_table,
     fit_discrepancies,
     variance_by_channel,
 )
@@ -206,9 +205,7 @@ def fit_candidates(
         name = ", ".join(f"{k}={v}" for k, v in changes.items())
         cand = Candidate(name, changes, fit, crit, [], adequacy.assess(final, theta), table)
         if several_speeds:
-            cand.held_out = holdout.leave_one_speed_out(
-                build, records, fit, discrepancy_variance=cand.discrepancy_variance(), rng=rng
-            )
+            cand.held_out = holdout.leave_one_speed_out(build, records, fit, rng=rng)
         say(
             f"candidate {name}: log likelihood {crit.log_likelihood:.1f}, BIC {crit.bic:.1f}, "
             f"held-out score {cand.held_out_score:.4f}; {cand.adequacy.verdict}"
@@ -252,13 +249,9 @@ def held_out_from_posterior(
     """
     sample_theta = posterior.draws(min(draws, len(posterior.samples)), rng=rng)
     idx = [posterior.names.index(n) for n in problem.names]
-    fit = posterior.fit_result()
-    fitted = fit.channel_sigma()  # the noise the fit expects on a new record, and its
-    definition = fit.problem_definition.get("discrepancy")  # discrepancy's variance
-    lam = variance_by_channel(discrepancy_table(definition)) if definition else {}
-    sigma = np.array(
-        [[fitted[g.channel] * np.sqrt(1.0 + lam.get(g.channel, 0.0)) for g in problem.noise_groups]]
-    )
+    # the scatter the fit's residuals had (noise and any misfit) is what a new record shows
+    fitted = posterior.fit_result().channel_sigma()
+    sigma = np.array([[fitted[g.channel] for g in problem.noise_groups]])
     reps = replicate_records(
         problem, sample_theta[:, idx], sigma=sigma.repeat(len(sample_theta), axis=0), rng=rng
     )
