@@ -137,7 +137,8 @@ def test_uniform_chain_mass_tends_to_the_continuous_spring():
 
     The chain lumps it at its n interior nodes, so it misses the two half elements at the
     clamped ends: its total mass falls short by 1 / (n + 1) to leading order (the discrete
-    dispersion adds a term in 1 / n^2). Checked to 2 % of that shortfall from n = 64 on, approaching 1 from above.
+    dispersion adds a term in 1 / n^2). The shortfall times (n + 1) approaches 1 from above,
+    within 2 % from n = 64 on.
     """
     limit = RATE / (4.0 * F0**2)
     shortfall = []
