@@ -19,8 +19,11 @@ from valveid.io.records import (
     write_record,
 )
 
-pa = pytest.importorskip("pyarrow")
-pq = pytest.importorskip("pyarrow.parquet")
+
+def _pyarrow():
+    """pyarrow and pyarrow.parquet, or skip the test that needs them (the Parquet ones)."""
+    return pytest.importorskip("pyarrow"), pytest.importorskip("pyarrow.parquet")
+
 
 ANGLES = np.arange(0.0, 360.0, 10.0)  # 36 rows, 0 .. 350 deg
 HEADER = "cam_angle_deg,valve_lift_mm"
@@ -61,6 +64,8 @@ def _record(**metadata: object) -> Record:
 
 @pytest.mark.parametrize("suffix", [".csv", ".parquet"])
 def test_round_trip_is_exact_and_keeps_metadata(tmp_path: Path, suffix: str) -> None:
+    if suffix == ".parquet":
+        _pyarrow()
     original = _record(source="rig 3: cylinder 2", synthetic=True, noise_mm=0.0125, seed=7)
     path = tmp_path / f"rec{suffix}"
     write_record(path, original)
@@ -133,6 +138,7 @@ def test_sidecar_supplies_and_adds_metadata(tmp_path: Path) -> None:
 
 
 def test_parquet_metadata_and_sidecar_are_merged(tmp_path: Path) -> None:
+    pa, pq = _pyarrow()
     path = tmp_path / "rec.parquet"
     table = pa.table({"cam_angle_deg": ANGLES, "tappet_disp_mm": np.zeros(ANGLES.size)})
     pq.write_table(table.replace_schema_metadata({b"engine_rpm": b"2000"}), path)
@@ -389,6 +395,7 @@ def test_bad_sidecar_is_named(tmp_path: Path, text: str, fragment: str) -> None:
 
 
 def _parquet(tmp_path: Path, columns: dict, metadata: dict | None = None) -> Path:
+    pa, pq = _pyarrow()
     path = tmp_path / "rec.parquet"
     meta = {b"cam_rpm": b"1500"} if metadata is None else metadata
     pq.write_table(pa.table(columns).replace_schema_metadata(meta), path)
@@ -445,6 +452,7 @@ def test_parquet_repeated_angle_names_data_row(tmp_path: Path) -> None:
 
 
 def test_file_that_is_not_parquet(tmp_path: Path) -> None:
+    _pyarrow()
     path = _write(tmp_path, _csv(), name="rec.parquet")
     with pytest.raises(InputFileError, match="not a readable Parquet file") as info:
         read_record(path)

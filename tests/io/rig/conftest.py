@@ -20,13 +20,11 @@ def rig_dir(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def mdf_file(rig, rig_dir) -> Path:
-    pytest.importorskip("asammdf")
     return write_mdf(rig_dir / "run01.mf4", rig)
 
 
 @pytest.fixture(scope="session")
 def tdms_file(rig, rig_dir) -> Path:
-    pytest.importorskip("nptdms")
     return write_tdms(rig_dir / "run01.tdms", rig)
 
 

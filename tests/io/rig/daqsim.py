@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 ORIGIN = np.datetime64("2024-05-13T09:30:00", "ns")
 """Wall-clock time of the simulation's t = 0."""
@@ -394,6 +395,7 @@ def write_mdf(path: Path, run: DaqRun, *, master_offsets: bool = False) -> Path:
     ``master_offsets``: each group's master holds time from its own start and a linear
     conversion adds the start (as some DAQs write it); otherwise the master holds true time.
     """
+    pytest.importorskip("asammdf")
     from asammdf import MDF, Signal
     from asammdf.blocks import v4_blocks, v4_constants
 
@@ -436,6 +438,7 @@ def write_tdms(path: Path, run: DaqRun, *, offsets: str = "start_time") -> Path:
     do), ``"start_offset"`` in ``wf_start_offset`` with one ``wf_start_time`` for all. A group
     with a gap gets a ``Time`` channel of time stamps instead of waveform properties.
     """
+    pytest.importorskip("nptdms")
     from nptdms import ChannelObject, GroupObject, RootObject, TdmsWriter
 
     objects = [RootObject({"synthetic": True, "description": "simulated DAQ run"})]

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 ANGLE_AT_INDEX = 37.0
 LIFT_MM, LIFT_CENTER, LIFT_HALF_WIDTH = 9.0, 140.0, 60.0
@@ -160,6 +161,7 @@ def simulate_rig(
 def write_mdf(
     path: Path, rig: Rig, *, lift_unit: str = "um", synthetic: bool = True, index: bool = True
 ) -> Path:
+    pytest.importorskip("asammdf")
     from asammdf import MDF, Signal
 
     mdf = MDF(version="4.10")
@@ -189,6 +191,7 @@ def write_mdf(
 
 
 def write_tdms(path: Path, rig: Rig) -> Path:
+    pytest.importorskip("nptdms")
     from nptdms import ChannelObject, GroupObject, RootObject, TdmsWriter
 
     def wf(fs: float) -> dict:

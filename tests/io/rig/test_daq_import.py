@@ -24,9 +24,6 @@ from valveid.io.rig import analyse_rig_file, write_records
 from valveid.io.rig.channel_map import parse_channel_map
 from valveid.io.rig.importer import read_rig_file
 
-pytest.importorskip("asammdf")
-pytest.importorskip("nptdms")
-
 OFFSETS = {"digital": 0.0, "counter": 0.0013, "analog": 0.0025, "slow": 0.004}
 GAP_AT, GAP_S = 4.5, 0.02  # in the middle of the 1600 rpm step of 30 revolutions
 STEPS = (800.0, 1600.0, 2400.0)

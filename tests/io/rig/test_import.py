@@ -14,12 +14,9 @@ from valveid.errors import ConfigError, InputFileError
 from valveid.io.records import read_record
 from valveid.io.rig import RigDependencyError, analyse_rig_file, import_rig_file
 from valveid.io.rig.channel_map import read_channel_map
-from valveid.io.rig.importer import read_rig_file
+from valveid.io.rig.importer import read_rig_file, write_records
 from valveid.io.rig.mdf import read_mdf
 from valveid.io.rig.timeline import angle_base
-
-pytest.importorskip("asammdf")
-pytest.importorskip("nptdms")
 
 STEPS = (1000.0, 2000.0, 3000.0)
 TRUTH = {
@@ -30,8 +27,11 @@ FS_ENC = 199_993.0
 
 
 @pytest.fixture(params=["mdf", "tdms"], scope="module")
-def case(request, mdf_file, mdf_map, tdms_file, tdms_map):
-    return (mdf_file, mdf_map) if request.param == "mdf" else (tdms_file, tdms_map)
+def case(request):
+    """The rig file and its map; only the format's own library is needed (or the case skips)."""
+    return request.getfixturevalue(f"{request.param}_file"), request.getfixturevalue(
+        f"{request.param}_map"
+    )
 
 
 @pytest.fixture(scope="module")
@@ -67,23 +67,39 @@ def test_ramp_cycles_are_transitions_and_glitch_dropped(result, rig):
     assert len(result.cycles) == 3 * rig.cycles_per_step + 2 * rig.ramp_cycles
 
 
-def test_mean_record_matches_the_truth(result):
-    """Within 4 noise / sqrt(cycles), plus the slope times the encoder's half-sample bound.
+def _assert_matches_truth(record, kept: int) -> None:
+    """Every channel of ``record`` against the truth at the record's own angles.
 
-    Where the encoder's sample clock is commensurate with a step's speed, each edge's
-    quantisation error (at most half a sample) repeats every cycle and does not average out;
-    the second term bounds that bias.
+    Within 4 noise / sqrt(cycles), plus the slope times the encoder's half-sample bound: where
+    the encoder's sample clock is commensurate with a step's speed, each edge's quantisation
+    error (at most half a sample) repeats every cycle and does not average out; the second
+    term bounds that bias.
     """
-    grid = result.grid_deg
-    assert grid[0] == ANGLE_AT_INDEX and grid.size == 720
+    angles = record.cam_angle_deg
+    assert angles[0] == ANGLE_AT_INDEX and angles.size == 720
+    quantum_deg = 6.0 * record.cam_rpm * 0.5 / FS_ENC
+    for channel, (truth, noise) in TRUTH.items():
+        slope = np.abs(truth(angles + 0.01) - truth(angles - 0.01)) / 0.02
+        tolerance = 4.0 * noise / np.sqrt(kept) + slope * quantum_deg
+        error = record.channels[channel] - truth(angles)
+        assert np.all(np.abs(error) <= tolerance), (channel, record.cam_rpm)
+
+
+def test_mean_record_matches_the_truth(result):
     for step in (s for s in result.steps if s.record is not None):
-        quantum_deg = 6.0 * step.cam_rpm * 0.5 / FS_ENC
-        for channel, (truth, noise) in TRUTH.items():
-            exact = truth(grid)
-            slope = np.abs(truth(grid + 0.01) - truth(grid - 0.01)) / 0.02
-            tolerance = 4.0 * noise / np.sqrt(step.kept.size) + slope * quantum_deg
-            error = step.record.channels[channel] - exact
-            assert np.all(np.abs(error) <= tolerance), (channel, step.cam_rpm)
+        _assert_matches_truth(step.record, step.kept.size)
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".parquet"])
+def test_written_records_match_the_truth(result, suffix, tmp_path):
+    """The same after a write/read round trip: the file's own angle column, not the grid."""
+    if suffix == ".parquet":
+        pytest.importorskip("pyarrow")
+    paths = write_records(result, tmp_path, suffix=suffix)
+    kept = [s for s in result.steps if s.record is not None]
+    assert len(paths) == len(kept) == 3
+    for path, step in zip(paths, kept, strict=True):
+        _assert_matches_truth(read_record(path), step.kept.size)
 
 
 def test_noise_estimates(result):
@@ -142,7 +158,7 @@ def test_trigger_only_at_constant_speed(tmp_path):
     (step,) = result.steps
     assert step.kept.size == 12 and step.cam_rpm == pytest.approx(1500.0, rel=1e-3)
     assert np.isnan(step.speed_variation)
-    error = step.record.channels["valve_lift_mm"] - rigsim.lift_mm(result.grid_deg)
+    error = step.record.channels["valve_lift_mm"] - rigsim.lift_mm(step.record.cam_angle_deg)
     assert np.max(np.abs(error)) < 4 * NOISE_MM / np.sqrt(12) + 0.3 * 9000 * 0.5 / FS_ENC
     assert step.record.metadata["synthetic"] == "false"
     assert "speed_variation_within_rev" not in step.record.metadata

@@ -9,27 +9,30 @@ from valveid.errors import InputFileError
 from valveid.io.rig.mdf import read_mdf
 from valveid.io.rig.tdms import read_tdms
 
-nptdms = pytest.importorskip("nptdms")
-asammdf = pytest.importorskip("asammdf")
-
 T0 = np.datetime64("2024-05-13T09:30:00", "ns")
 WF = {"wf_increment": 1e-4, "wf_start_offset": 0.0}
 
 
+def _nptdms():
+    """npTDMS, or skip the test that needs it."""
+    return pytest.importorskip("nptdms")
+
+
 def tdms(path, objects):
+    nptdms = _nptdms()
     with nptdms.TdmsWriter(str(path)) as writer:
         writer.write_segment([nptdms.RootObject({}), *objects])
     return path
 
 
 def channel(group, name, props, n=50):
-    return nptdms.ChannelObject(group, name, np.arange(n, dtype=np.float64), props)
+    return _nptdms().ChannelObject(group, name, np.arange(n, dtype=np.float64), props)
 
 
 def stamp(extra_s: float):
     """T0 + ``extra_s`` as a TDMS time stamp (2^-64 s resolution)."""
     seconds = int((T0 - np.datetime64("1904-01-01", "ns")) // np.timedelta64(1, "s"))
-    return nptdms.timestamp.TdmsTimestamp(seconds, int(round(extra_s * 2.0**64)))
+    return _nptdms().timestamp.TdmsTimestamp(seconds, int(round(extra_s * 2.0**64)))
 
 
 def test_tdms_start_times_at_full_resolution(tmp_path):
@@ -53,7 +56,7 @@ def test_tdms_waveform_properties_on_the_group(tmp_path):
     path = tdms(
         tmp_path / "g.tdms",
         [
-            nptdms.GroupObject("g", {**WF, "wf_start_time": T0 + np.timedelta64(1, "ms")}),
+            _nptdms().GroupObject("g", {**WF, "wf_start_time": T0 + np.timedelta64(1, "ms")}),
             channel("g", "A", {}),
             channel("h", "B", {**WF, "wf_start_time": T0}),
         ],
@@ -86,10 +89,10 @@ def test_tdms_time_channels(tmp_path):
         tmp_path / "t.tdms",
         [
             channel("a", "A", {**WF, "wf_start_time": T0}),
-            nptdms.GroupObject("b", {"wf_start_time": T0 + np.timedelta64(1, "ms")}),
-            nptdms.ChannelObject("b", "Time", np.arange(50) * 2e-4, {"unit_string": "s"}),
+            _nptdms().GroupObject("b", {"wf_start_time": T0 + np.timedelta64(1, "ms")}),
+            _nptdms().ChannelObject("b", "Time", np.arange(50) * 2e-4, {"unit_string": "s"}),
             channel("b", "B", {}),
-            nptdms.ChannelObject("c", "Time", stamps),
+            _nptdms().ChannelObject("c", "Time", stamps),
             channel("c", "C", {}),
         ],
     )
@@ -99,6 +102,7 @@ def test_tdms_time_channels(tmp_path):
 
 
 def mdf_with_master(path, *, sync_type=None, unit=None):
+    pytest.importorskip("asammdf")
     from asammdf import MDF, Signal
 
     mdf = MDF(version="4.10")
