@@ -25,9 +25,6 @@ the periodic steady state and is the one written to the output. Status codes: :d
 
 from __future__ import annotations
 
-import hashlib
-from pathlib import Path
-
 import numpy as np
 from numba import njit, prange
 
@@ -41,6 +38,7 @@ from valveid.dynamics.model import (
     rhs,
     rhs_into,
 )
+from valveid.dynamics.numba_cache import drop_stale_cache
 
 OK, NOT_SETTLED, MAX_STEPS, STEP_UNDERFLOW, NONFINITE = 0, 1, 2, 3, 4
 SWITCH_TOL_S = 1e-10  # a step ends at most this long after a contact switch within it
@@ -62,29 +60,6 @@ STATUS_TEXT = {
     NONFINITE: "the state became non-finite: the parameters are unphysical",
 }
 
-
-def _drop_stale_cache() -> None:
-    """Delete this module's numba cache when the model source it inlines has changed.
-
-    numba keys a cached function on its own file only; the right-hand side compiled into these
-    functions lives in ``valveid/dynamics/model.py``, so an edit there must invalidate them.
-    """
-    cache = Path(__file__).with_name("__pycache__")
-    model_src = Path(__file__).parents[1] / "model.py"
-    try:
-        digest = hashlib.sha256(model_src.read_bytes()).hexdigest()
-        stamp = cache / "model.sha256"
-        if stamp.is_file() and stamp.read_text() == digest:
-            return
-        cache.mkdir(exist_ok=True)
-        for stale in (*cache.glob("compiled.*.nbi"), *cache.glob("compiled.*.nbc")):
-            stale.unlink()
-        stamp.write_text(digest)
-    except OSError:
-        return  # read-only install: numba falls back to its own cache directory
-
-
-_drop_stale_cache()
 
 # LLVM's fast-math flags for the integrator's hot loop (reciprocals, fused multiply-adds,
 # reassociated sums, approximate ``pow``); they change only rounding, far inside the tolerances.
@@ -560,3 +535,7 @@ def solve_periodic_batch(
         for i in range(ye.size):
             y_end[s, i] = ye[i]
     return status, revs, counts
+
+
+# numba watches only this file; the model it inlines must renew the cache too
+drop_stale_cache(globals())
