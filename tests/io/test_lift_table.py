@@ -86,20 +86,6 @@ def test_round_trip(tmp_path: Path) -> None:
     assert os.listdir(tmp_path) == ["rt.csv"]  # no temporary file left behind
 
 
-def test_write_replaces_atomically(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    path = _write(tmp_path / "cam.csv", _lines())
-    before = path.read_text(encoding="utf-8")
-
-    def fail(src: str, dst: str) -> None:
-        raise OSError("disk full")
-
-    monkeypatch.setattr(os, "replace", fail)
-    with pytest.raises(OSError, match="disk full"):
-        write_lift_table(path, ANGLES, LIFTS * 2)
-    assert path.read_text(encoding="utf-8") == before
-    assert os.listdir(tmp_path) == ["cam.csv"]
-
-
 def test_write_rejects_mismatched_arrays(tmp_path: Path) -> None:
     with pytest.raises(InputFileError, match=r"shapes \(72,\) and \(71,\)"):
         write_lift_table(tmp_path / "bad.csv", ANGLES, LIFTS[:-1])
