@@ -11,7 +11,6 @@ not yet done), so the test cannot pass by killing too early or too late.
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
