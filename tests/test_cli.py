@@ -12,7 +12,6 @@ import os
 import re
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -236,11 +235,9 @@ def test_bad_set_values_are_refused_before_any_solve(tmp_path, capsys, monkeypat
         raise AssertionError("a solve ran")
 
     monkeypatch.setattr(ForwardModel, "solve", no_solve)
-    start = time.perf_counter()
     line = run_error(
         capsys, "simulate", "--cam-rpm", "1000", "--set", item, "-o", str(tmp_path / "x.csv")
     )
-    assert time.perf_counter() - start < 1.0
     assert "alpha" in line
     assert not (tmp_path / "x.csv").exists()
 

@@ -5,8 +5,10 @@ the damping coefficients and the tappet blend coefficients; contact stiffnesses 
 over 0.3x to 3x their default; spring preload 150 to 600 N) with a seeded generator, and
 solved in batches with :meth:`ForwardModel.solve_vectors` under a step cap at camshaft speeds
 from 500 to 4500 rev/min. Each set must come back with a status code of
-:mod:`valveid.dynamics.solvers.compiled` (finite states where it says OK), each batch within a
-generous wall-time cap. The failure rate (MAX_STEPS, STEP_UNDERFLOW, NONFINITE) is printed.
+:mod:`valveid.dynamics.solvers.compiled` (finite states where it says OK), under a step cap
+that ends a hopeless solve in MAX_STEPS rather than a hang (the wall time is printed, not
+asserted: the machines are shared). The failure rate (MAX_STEPS, STEP_UNDERFLOW, NONFINITE)
+is printed.
 The MCMC target must answer ``-inf``, never raise, for every kind of failed solve.
 
 The default run draws 360 sets; ``pytest -m slow`` runs the 2,700-set study.
@@ -32,8 +34,6 @@ PRELOAD_N = (150.0, 600.0)
 SPEEDS = (500.0, 1000.0, 1500.0, 2000.0, 2500.0, 3000.0, 3500.0, 4000.0, 4500.0)
 #: Step cap per revolution: a stiff corner of the box fails in well under a second.
 CAP = SolverSettings(max_steps=20_000)
-#: Wall-time cap per batch of sets (generous: the machine may be loaded by other work).
-BATCH_WALL_CAP_S = 120.0
 STATUS_NAMES = {
     compiled.OK: "OK",
     compiled.NOT_SETTLED: "NOT_SETTLED",
@@ -84,9 +84,7 @@ def run_study(vt, n_sets: int, batch: int, seed: int, settings: SolverSettings =
         states, status, revs = fm.solve_vectors(
             speed, np.array(pvecs), angle_rad=angles, settings=settings
         )
-        wall = time.perf_counter() - t0
-        walls.append(wall)
-        assert wall < BATCH_WALL_CAP_S, f"batch of {len(pvecs)} at {speed} rpm took {wall:.0f} s"
+        walls.append(time.perf_counter() - t0)
         assert status.shape == (len(pvecs),) and states.shape[0] == len(pvecs)
         for st, y, rv in zip(status.tolist(), states, revs.tolist(), strict=True):
             assert st in STATUS_NAMES, f"unknown status {st}"
@@ -121,8 +119,9 @@ def _report(label: str, study: dict) -> None:
 def test_every_set_ends_with_a_status(default_vt):
     study = run_study(default_vt, n_sets=360, batch=40, seed=11)
     _report("solver robustness (default run)", study)
-    assert sum(v for k, v in study["counts"].items()) == study["n"]
     assert study["rate"] < 0.5, "most of the prior box fails to solve"
+    for speed, counts in study["by_speed"].items():
+        assert counts.get("OK", 0) > 0, f"no set of the box solves at {speed} rpm"
 
 
 @pytest.mark.slow
@@ -134,22 +133,19 @@ def test_robustness_study_over_the_prior_box(default_vt, which):
     t0 = time.perf_counter()
     study = run_study(default_vt, n_sets=2700, batch=60, seed=12, settings=settings)
     _report(f"solver robustness study, {which} ({time.perf_counter() - t0:.0f} s in all)", study)
-    assert sum(v for k, v in study["counts"].items()) == study["n"]
+    assert study["rate"] < 0.5, "most of the prior box fails to solve"
 
 
 def test_step_cap_turns_a_hopeless_solve_into_a_status(default_vt):
-    """A tiny step cap must end in MAX_STEPS quickly, not loop."""
+    """A tiny step cap ends the default set in MAX_STEPS, not a loop; the same set under the
+    default cap settles (so the cap, not the parameters, ended it)."""
     fm = default_vt.forward_model
     pvec = fm.vector(fm.params, 3000.0)[None, :]
-    t0 = time.perf_counter()
-    _, status, _ = fm.solve_vectors(
-        3000.0,
-        pvec,
-        angle_rad=default_vt.output_angles_rad(None, 2),
-        settings=SolverSettings(max_steps=10),
-    )
-    assert status.tolist() == [compiled.MAX_STEPS]
-    assert time.perf_counter() - t0 < 10.0
+    angles = default_vt.output_angles_rad(None, 2)
+    capped = fm.solve_vectors(3000.0, pvec, angle_rad=angles, settings=SolverSettings(max_steps=10))
+    assert capped[1].tolist() == [compiled.MAX_STEPS]
+    free = fm.solve_vectors(3000.0, pvec, angle_rad=angles, settings=SolverSettings())
+    assert free[1].tolist() == [compiled.OK]
 
 
 # --------------------------------------------------------------------------------------------
