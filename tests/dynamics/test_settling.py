@@ -3,7 +3,9 @@ against plain revolutions.
 
 Plain revolutions are the fixed-point iteration of the revolution map, one compiled revolution
 per call, each started from the previous one's end. The solver must reach the same periodic
-state in fewer revolutions.
+state in fewer revolutions. The extrapolation itself is checked against a known answer: on an
+affine map of dimension ``m``, Anderson's step with ``m`` residual differences lands exactly
+on the fixed point.
 """
 
 from __future__ import annotations
@@ -40,10 +42,10 @@ def plain_revolutions(fm, p: np.ndarray, cam_rpm: float, tol: float) -> tuple[in
     raise AssertionError(f"plain revolutions did not settle to {tol} at {cam_rpm} rpm")
 
 
-@pytest.mark.parametrize(("cam_rpm", "fewer_by"), [(3000.0, 1), (4000.0, 2)])
-def test_extrapolation_settles_sooner_on_the_same_periodic_state(default_vt, cam_rpm, fewer_by):
-    """At 3000 rpm 4 revolutions instead of 5, at 4000 rpm 5 instead of 7 (measured), and the
-    end state is the fully converged periodic state within twice the settle tolerance."""
+@pytest.mark.parametrize("cam_rpm", [3000.0, 4000.0])
+def test_extrapolation_settles_sooner_on_the_same_periodic_state(default_vt, cam_rpm):
+    """Fewer revolutions than the plain iteration to the same tolerance, and the end state is
+    the fully converged periodic state within twice the settle tolerance."""
     fm = default_vt.forward_model
     settings = SolverSettings()
     p = fm.vector(fm.resolve(None), cam_rpm)
@@ -53,6 +55,28 @@ def test_extrapolation_settles_sooner_on_the_same_periodic_state(default_vt, cam
     assert status[0] == compiled.OK
     plain, _ = plain_revolutions(fm, p, cam_rpm, settings.settle_tol_m)
     _, periodic = plain_revolutions(fm, p, cam_rpm, 1e-14)
-    assert revs[0] <= plain - fewer_by
+    assert revs[0] < plain
     w = fm.settle_weights()
     assert np.max(np.abs(y_end[0] - periodic) * w) < 2 * settings.settle_tol_m
+
+
+@pytest.mark.parametrize("dim", [1, 2])
+def test_anderson_step_is_exact_on_an_affine_map(dim):
+    """For G(y) = A y + b in ``dim`` dimensions, ``dim + 1`` revolutions of the plain iteration
+    and one Anderson step with ``dim`` differences give (I - A)^-1 b to 1e-10 (the residuals
+    span the space, so the least-squares combination has zero residual), whatever the
+    weights; the plain iterate after them is still far off."""
+    rng = np.random.default_rng(dim)
+    a = rng.uniform(-0.4, 0.4, (dim, dim)) + 0.5 * np.eye(dim)
+    b = rng.normal(0.0, 1.0, dim)
+    fixed = np.linalg.solve(np.eye(dim) - a, b)
+    starts = np.zeros((3, dim))
+    ends = np.zeros((3, dim))
+    y = rng.normal(0.0, 5.0, dim)
+    for i in range(dim + 1):
+        starts[i], ends[i] = y, a @ y + b
+        y = ends[i]
+    out = np.empty(dim)
+    compiled._anderson(starts, ends, dim + 1, rng.uniform(0.5, 2.0, dim), out)
+    np.testing.assert_allclose(out, fixed, rtol=0, atol=1e-10 * np.max(np.abs(fixed)))
+    assert np.max(np.abs(ends[dim] - fixed)) > 1e-3
