@@ -200,13 +200,27 @@ def test_simulate_writes_the_frame_and_summary(tmp_path, capsys, sim_1000):
         "--events-json",
         str(tmp_path / "e.json"),
     )
-    assert re.search(
+    found = re.search(
         r"camshaft 1000 rev/min \(engine 2000 rev/min\).*peak valve lift "
-        r"7\.9\d* mm.*seating velocity -0\.0\d+ m/s.*jump no.*separations: none",
+        r"([\d.]+) mm.*seating velocity (-[\d.]+) m/s.*jump no.*separations: none",
         out,
     )
+    assert found, out
+    peak_mm, seat_m_s = float(found.group(1)), float(found.group(2))
     events = json.loads((tmp_path / "e.json").read_text())
-    assert events["jump"] is False and events["seating_velocity_m_s"] < 0.0
+    assert events["jump"] is False
+    # the summary renders the frame and the events (to the digits it prints) ...
+    assert peak_mm == pytest.approx(sim_1000["valve_lift_mm"].max(), abs=5e-4)
+    assert seat_m_s == pytest.approx(events["seating_velocity_m_s"], abs=5e-5)
+    # ... and at 1000 rev/min the valve follows the cam: its peak is the kinematic peak less
+    # the train's static compression (under 1 %), and it lands at the kinematic valve
+    # velocity at the seating angle (the lift table's slope times the cam speed, within 3 %)
+    kin = sim_1000["kinematic_valve_lift_mm"].to_numpy() * 1e-3
+    angle = np.radians(sim_1000["cam_angle_deg"].to_numpy())
+    assert peak_mm == pytest.approx(kin.max() * 1e3, rel=0.01) and peak_mm < kin.max() * 1e3
+    slope = np.gradient(kin, angle)
+    at_seat = np.interp(np.radians(events["seating_angle_deg"]), angle, slope)
+    assert seat_m_s == pytest.approx(at_seat * 2 * np.pi * 1000.0 / 60.0, rel=0.03)
 
 
 def test_engine_speed_is_twice_camshaft_speed(tmp_path, capsys, sim_1000):
