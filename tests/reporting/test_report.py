@@ -38,7 +38,6 @@ from valveid.reporting.report import (
     write_report,
 )
 
-pdfium = pytest.importorskip("pypdfium2")
 MM = 72 / 25.4  # PDF points per millimetre
 
 
@@ -63,6 +62,8 @@ def document(data):
 
 @pytest.fixture(scope="module")
 def pdf(demo):
+    """The demo's PDF, opened with pypdfium2 (the tests that read it skip without it)."""
+    pdfium = pytest.importorskip("pypdfium2")
     document = pdfium.PdfDocument(str(demo["pdf"]))
     yield document
     document.close()

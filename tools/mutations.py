@@ -1,0 +1,279 @@
+"""Mutation check: do the tests catch a wrong line?
+
+Each mutation below is one meaningful change to one line of the source (a factor lost, a
+sign, an axis off by a grid step, a guard switched off). For each, the script copies ``src/``,
+``tests/`` and ``pyproject.toml`` to a temporary directory, applies the mutation there (the
+line must occur exactly once, else the mutation is reported ``stale``), and runs the tests
+chosen to catch it with that copy first on ``PYTHONPATH`` and an empty ``NUMBA_CACHE_DIR``, so
+no compiled code of the unmutated source is reused. A mutation is *killed* when a test fails,
+*survived* when they all pass, and *error* when pytest could not run them (collection error,
+timeout). First the chosen tests run once on an unmutated copy (the baseline): a failing
+baseline makes every verdict meaningless, and the script stops.
+
+Usage (from the repository root; see tests/README.md)::
+
+    python tools/mutations.py [--only ID ...] [--list] [--no-baseline] [--out build/mutations.json]
+
+It prints a table and writes the verdicts as JSON. The exit status is 0 when every mutation
+was killed, 1 otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+TIMEOUT_S = 900
+
+
+@dataclass(frozen=True)
+class Mutation:
+    """One line of ``path`` (under ``src/valveid``) changed from ``old`` to ``new``."""
+
+    id: str
+    stage: str
+    path: str
+    old: str
+    new: str
+    tests: tuple[str, ...]
+    what: str
+
+
+MUTATIONS = [
+    Mutation(
+        "spring-chain-damping",
+        "dynamics",
+        "dynamics/spring.py",
+        "c = 2.0 * zeta / omega0 * k",
+        "c = zeta / omega0 * k",
+        ("tests/dynamics/test_spring.py",),
+        "n-mass spring damping 2 zeta / omega -> zeta / omega (SpringChain.uniform)",
+    ),
+    Mutation(
+        "seat-pulls",
+        "dynamics",
+        "dynamics/model.py",
+        "fs = _compression_force(on_s, el_s, d_s)",
+        "fs = el_s + d_s",
+        ("tests/dynamics/test_contact_law.py",),
+        "the valve seat pulls the valve when it lifts off (no compression-only law)",
+    ),
+    Mutation(
+        "critical-damping-halved",
+        "dynamics",
+        "dynamics/derive.py",
+        "return 2.0 * np.sqrt(stiffness * reduced)",
+        "return np.sqrt(stiffness * reduced)",
+        ("tests/dynamics/test_hertz.py",),
+        "every contact's critical damping halved",
+    ),
+    Mutation(
+        "anderson-difference",
+        "dynamics",
+        "dynamics/solvers/compiled.py",
+        "d2 = r - (ends[1, i] - starts[1, i]) * w[i] if m == 2 else 0.0",
+        "d2 = r - (ends[0, i] - starts[0, i]) * w[i] if m == 2 else 0.0",
+        ("tests/dynamics/test_settling.py",),
+        "the settling extrapolation's second residual difference taken from the wrong pair",
+    ),
+    Mutation(
+        "cache-guard-off",
+        "dynamics",
+        "dynamics/solvers/compiled.py",
+        "drop_stale_cache(globals())",
+        "pass",
+        ("tests/dynamics/test_compiled_rhs.py::test_an_edit_to_the_model_renews_a_warm_cache",),
+        "the numba cache guard switched off (an edit to model.py meets a stale cache)",
+    ),
+    Mutation(
+        "valve-arm-offset",
+        "kinematics",
+        "kinematics/table.py",
+        "valve_arm = ex - px",
+        "valve_arm = ex",
+        ("tests/kinematics",),
+        "the rocker's valve arm measured from the origin instead of the pivot",
+    ),
+    Mutation(
+        "record-angle-late",
+        "io",
+        "io/rig/importer.py",
+        "record = make_record(result.grid_deg, step.cam_rpm, means, meta)",
+        "record = make_record(result.grid_deg + result.channel_map.grid_step_deg, step.cam_rpm, "
+        "means, meta)",
+        ("tests/io/rig/test_import.py",),
+        "imported record angles one grid step late",
+    ),
+    Mutation(
+        "record-csv-rounded",
+        "io",
+        "io/records.py",
+        'lines.extend(",".join(map(repr, row)) for row in rows)',
+        'lines.extend(",".join(f"{v:.6g}" for v in row) for row in rows)',
+        ("tests/io/test_records.py",),
+        "records written to CSV with 6 significant digits instead of exactly",
+    ),
+    Mutation(
+        "write-not-atomic",
+        "io",
+        "io/atomic.py",
+        "handle = _temporary(target, mode, encoding)",
+        'handle = open(target, mode, encoding=None if "b" in mode else encoding)  # noqa: SIM115',
+        ("tests/reliability/test_atomic_kill.py",),
+        "atomic_write writes straight into the target",
+    ),
+    Mutation(
+        "discrepancy-covariance",
+        "identification",
+        "identification/discrepancy.py",
+        "i11 = lam * (a10 * a10 + k * k * a11 * a11)",
+        "i11 = lam * (a10 * a10 + a11 * a11)",
+        ("tests/identification/test_discrepancy.py::test_filter_is_the_dense_gaussian_likelihood",),
+        "the Matern-3/2 filter's process noise loses the slope variance's k^2",
+    ),
+]
+
+
+def _copy_tree(dest: Path) -> None:
+    """``src/``, ``tests/`` and ``pyproject.toml`` of the repository, without caches."""
+    skip = shutil.ignore_patterns("__pycache__", "*.egg-info", ".pytest_cache")
+    shutil.copytree(ROOT / "src", dest / "src", ignore=skip)
+    shutil.copytree(ROOT / "tests", dest / "tests", ignore=skip)
+    shutil.copy2(ROOT / "pyproject.toml", dest / "pyproject.toml")
+
+
+def _apply(mutation: Mutation, tree: Path) -> bool:
+    """Apply ``mutation`` in ``tree``; False if its line does not occur exactly once."""
+    path = tree / "src" / "valveid" / mutation.path
+    text = path.read_text()
+    if text.count(mutation.old) != 1:
+        return False
+    path.write_text(text.replace(mutation.old, mutation.new))
+    return True
+
+
+def _pytest(tree: Path, tests: list[str]) -> tuple[int, list[str], float]:
+    """Run ``tests`` on the copy ``tree`` with an empty numba cache: exit status, the
+    failing tests, wall time."""
+    env = {
+        **os.environ,
+        "PYTHONPATH": str(tree / "src"),
+        "NUMBA_CACHE_DIR": str(tree / "numba-cache"),
+        "VALVEID_NO_PROGRESS": "1",
+    }
+    env.pop("NUMBA_DISABLE_JIT", None)
+    where = subprocess.run(
+        [sys.executable, "-c", "import valveid; print(valveid.__file__)"],
+        cwd=tree,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    if not Path(where.stdout.strip()).is_relative_to(tree):
+        raise RuntimeError(f"the copy is not the valveid imported: {where.stdout.strip()}")
+    command = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", *tests]
+    start = time.perf_counter()
+    try:
+        done = subprocess.run(
+            command, cwd=tree, env=env, capture_output=True, text=True, timeout=TIMEOUT_S
+        )
+    except subprocess.TimeoutExpired:
+        return -1, [], time.perf_counter() - start
+    failed = re.findall(r"^(?:FAILED|ERROR) (\S+)", done.stdout, flags=re.MULTILINE)
+    return done.returncode, failed, time.perf_counter() - start
+
+
+def _verdict(rc: int) -> str:
+    return {0: "survived", 1: "killed"}.get(rc, "error")
+
+
+def run(mutations: list[Mutation], baseline: bool) -> dict:
+    """Baseline, then every mutation on its own fresh copy; the verdicts as a dict."""
+    results = []
+    base = None
+    if baseline:
+        tests = sorted({t for m in mutations for t in m.tests})
+        with tempfile.TemporaryDirectory(prefix="valveid-mutation-") as tmp:
+            _copy_tree(Path(tmp))
+            rc, failed, wall = _pytest(Path(tmp), tests)
+        base = {"tests": tests, "returncode": rc, "failed": failed, "wall_s": round(wall, 1)}
+        print(f"baseline: exit {rc} in {wall:.0f} s", flush=True)
+        if rc != 0:
+            return {"baseline": base, "mutations": []}
+    for m in mutations:
+        with tempfile.TemporaryDirectory(prefix="valveid-mutation-") as tmp:
+            tree = Path(tmp)
+            _copy_tree(tree)
+            if not _apply(m, tree):
+                row = {**asdict(m), "verdict": "stale", "failed": [], "wall_s": 0.0}
+            else:
+                rc, failed, wall = _pytest(tree, list(m.tests))
+                row = {
+                    **asdict(m),
+                    "verdict": _verdict(rc),
+                    "returncode": rc,
+                    "failed": failed,
+                    "wall_s": round(wall, 1),
+                }
+        results.append(row)
+        print(f"{m.id}: {row['verdict']} ({row['wall_s']:.0f} s)", flush=True)
+    return {"baseline": base, "mutations": results}
+
+
+def table(report: dict) -> str:
+    """The verdicts as a markdown table."""
+    lines = [
+        "| mutation | stage | file | tests run | verdict | first failing test |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in report["mutations"]:
+        first = r["failed"][0].split("::")[-1] if r["failed"] else ""
+        tests = ", ".join(t.removeprefix("tests/") for t in r["tests"])
+        lines.append(
+            f"| {r['what']} | {r['stage']} | {r['path']} | {tests} | {r['verdict']} | {first} |"
+        )
+    counts = {v: sum(r["verdict"] == v for r in report["mutations"]) for v in ("killed",)}
+    lines.append("")
+    lines.append(f"{counts['killed']} of {len(report['mutations'])} mutations killed")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--only", nargs="+", metavar="ID", help="run only these mutations")
+    parser.add_argument("--list", action="store_true", help="list the mutations and exit")
+    parser.add_argument("--no-baseline", action="store_true", help="skip the unmutated run")
+    parser.add_argument("--out", type=Path, default=ROOT / "build" / "mutations.json")
+    args = parser.parse_args(argv)
+    known = {m.id: m for m in MUTATIONS}
+    if args.list:
+        for m in MUTATIONS:
+            print(f"{m.id:26s} {m.stage:15s} {m.path}: {m.what}")
+        return 0
+    unknown = sorted(set(args.only or ()) - set(known))
+    if unknown:
+        parser.error(f"unknown mutation(s) {', '.join(unknown)}; valid: {', '.join(known)}")
+    chosen = [known[i] for i in args.only] if args.only else MUTATIONS
+    report = run(chosen, baseline=not args.no_baseline)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(report, indent=2) + "\n")
+    print()
+    print(table(report))
+    print(f"\nJSON: {args.out}")
+    verdicts = [r["verdict"] for r in report["mutations"]]
+    return 0 if verdicts and all(v == "killed" for v in verdicts) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
