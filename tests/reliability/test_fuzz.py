@@ -249,39 +249,8 @@ def _write(folder: Path, name: str, data: bytes) -> Path:
     return path
 
 
-#: Bugs this suite found in code outside tests/reliability, tolerated here (and counted) so the
-#: fuzzing goes on past them: (exception type, file, function of the innermost frame) ->
-#: the regression test below that pins the bug. Remove an entry when its bug is fixed (its
-#: strict xfail test then starts failing as a reminder).
-KNOWN_BUGS: dict[tuple[str, str, str], str] = {}
-
-
-#: Geometry errors raised while a valve-train file is turned into a model do not say which file
-#: they come from (kinematics/follower.py, kinematics/contact.py, kinematics/cam.py,
-#: dynamics/model.py); see
-#: test_known_geometry_error_names_the_file.
-UNNAMED_GEOMETRY: tuple[str, ...] = ()  # all fixed: geometry errors now name the file
-
-
-def _known_bug(exc: BaseException) -> str | None:
-    import traceback
-
-    frames = [
-        f
-        for f in traceback.extract_tb(exc.__traceback__)
-        if "valveid" in Path(f.filename).parts and "tests" not in Path(f.filename).parts
-    ]
-    if not frames:
-        return None
-    last = frames[-1]  # the innermost frame in valveid
-    return KNOWN_BUGS.get((type(exc).__name__, Path(last.filename).name, last.name))
-
-
 def _refused(exc: BaseException, path: Path, what: str) -> None:
     """A refusal must be a valveid error with a message naming the file."""
-    if not isinstance(exc, ValveidError) and (bug := _known_bug(exc)):
-        COUNTS[f"{what}: known bug ({bug})"] += 1
-        return
     assert isinstance(exc, ValveidError), f"{type(exc).__name__} escaped: {exc!r}"
     assert str(exc).strip(), "empty error message"
     assert str(path) in str(exc), f"message does not name the file: {exc}"
@@ -443,22 +412,14 @@ def _run_cli(argv: list[str], stdout: list[str] | None = None) -> tuple[int, str
     from valveid.cli import main
 
     err, out = io.StringIO(), io.StringIO()
-    try:
-        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
-            rc = main(argv)
-    except Exception as exc:  # noqa: BLE001 - an exception out of main() is a bug
-        if (bug := _known_bug(exc)) is None:
-            raise
-        return -1, bug
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
+        rc = main(argv)
     if stdout is not None:
         stdout.append(out.getvalue())
     return rc, err.getvalue()
 
 
 def _check_cli(rc: int, err: str, path: Path, what: str) -> None:
-    if rc == -1:
-        COUNTS[f"{what}: known bug ({err})"] += 1
-        return
     assert "Traceback" not in err
     if rc == 0:
         COUNTS[f"{what}: accepted"] += 1
@@ -467,9 +428,6 @@ def _check_cli(rc: int, err: str, path: Path, what: str) -> None:
     assert rc == 2, f"exit status {rc}: {err}"
     assert len(lines) == 1, f"expected one error line, got {lines}"
     assert lines[0].startswith("valveid: error: ") and len(lines[0]) > len("valveid: error: ")
-    if path.name not in lines[0] and any(m in lines[0] for m in UNNAMED_GEOMETRY):
-        COUNTS[f"{what}: known bug (geometry error without the file name)"] += 1
-        return
     # the fuzzed file, or a file it names (a lift table relative to a valve-train file)
     assert path.name in lines[0] or str(path.parent) in lines[0], (
         f"the error does not name {path.name}: {lines[0]}"
@@ -493,9 +451,7 @@ def test_cli_valvetrain_file(folder, data):
         for entry in json.loads(out[0]).values():
             v = entry["value"]
             inside = math.isfinite(v) and entry["lower"] <= v <= entry["upper"]
-            if not inside:
-                COUNTS["CLI --valvetrain: known bug (derived value outside its bounds)"] += 1
-                return
+            assert inside, f"accepted file {path} derives {entry} outside its bounds"
 
 
 @settings(FUZZ, max_examples=200)
@@ -714,7 +670,7 @@ def test_inside_bounds_reaches_the_solver(default_vt, no_solver):
 
 
 # --------------------------------------------------------------------------------------------
-# regression tests of the bugs the fuzzing found (all fixed; KNOWN_BUGS is kept for new ones)
+# regression tests of the bugs the fuzzing found (all fixed)
 # --------------------------------------------------------------------------------------------
 
 
@@ -772,12 +728,10 @@ def template_with(old: str, new: str) -> str:
 
 
 def test_zz_print_fuzz_counts():
-    """Print the fuzz counts (run with ``-s``); the suite must really have fuzzed."""
+    """Print the fuzz counts (run with ``-s``); a report, not a check."""
     width = max(map(len, COUNTS), default=0)
     print("\nfuzz cases by reader and outcome:")
     for key in sorted(COUNTS):
         print(f"  {key:<{width}}  {COUNTS[key]}")
     cases = sum(v for k, v in COUNTS.items() if k.endswith(": cases"))
     print(f"  total cases: {cases}")
-    if COUNTS:
-        assert cases > 0
