@@ -70,9 +70,9 @@ def main(argv: list[str] | None = None) -> int:
 
     post = Posterior.load(POSTERIOR)
     problem = post.problem()
-    noise = post.fit_result().noise_sigma
+    noise = post.fit_result().channel_sigma()
     k = len(post.names)
-    theta = post.samples.reshape(-1, post.walkers, k)[-(draws // post.walkers or 1) :]
+    theta = post.samples.reshape(-1, post.chains, k)[-(draws // post.chains or 1) :]
     theta = theta.reshape(-1, k)[:draws]
     replicate_records(problem, theta[:2], noise=noise, rng=0)  # compile / load the cache
 

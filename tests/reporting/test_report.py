@@ -145,8 +145,13 @@ def test_every_figure_is_whole_with_a_white_margin(demo):
 
 def test_verdict_first_in_both_with_not_assessed_where_absent(demo, pdf):
     summary = json.loads(demo["summary"].read_text())
-    speeds = np.array([v for v in summary["no_follow_cam_rpm"] if v is not None])
-    median = f"{np.median(speeds):.0f} camshaft rpm"
+    brackets = summary["no_follow_cam_rpm"]  # each draw's (follows, jumps] speeds
+    lower = np.array([np.inf if b["from"] is None else b["from"] for b in brackets])
+    upper = np.array([np.inf if b["to"] is None else b["to"] for b in brackets])
+    assert np.all(upper - lower <= 10.0)  # bisected to the resolution
+    # the median's bracket: from the middle draw's lower end to its upper end
+    ends = [np.quantile(e, 0.5, method="inverted_cdf") for e in (lower, upper)]
+    median = f"{np.mean(ends):.0f} camshaft rpm"
     html = demo["html"].read_text(encoding="utf-8")
     verdict = html[html.index('id="verdict"') : html.index('id="summary"')]
     first = _page_text(pdf[0])
@@ -176,7 +181,8 @@ def test_pdf_parameter_table_holds_the_posterior_and_fit_numbers(demo, pdf):
     for j, name in enumerate(post.names):
         assert name in tokens
         expected = [f"{q:.4g}" for q in quantiles[:, j]]
-        expected += [f"{fit['parameters'][name][k]:.4g}" for k in ("value", "stderr")]
+        ls = fit["parameters"][name]  # no standard error at a bound of the box
+        expected += [f"{ls[k]:.4g}" for k in ("value", "stderr") if ls[k] is not None]
         missing = [e for e in expected if e not in tokens]
         assert not missing, f"{name}: {missing} not in the PDF's parameter table"
 
@@ -383,9 +389,10 @@ def test_cli_report_takes_the_margin_to_a_stated_speed(demo, tmp_path):
 def test_cli_summary_and_predict(demo, tmp_path, capsys):
     assert main(["summary", str(demo["posterior"]), "--json"]) == 0
     parsed = json.loads(capsys.readouterr().out)
-    assert {"median", "q025", "q05", "q95", "q975", "ess", "rhat"} <= set(
+    assert {"median", "q025", "q05", "q95", "q975", "ess_bulk", "ess_tail", "rhat"} <= set(
         parsed["parameters"]["alpha"]
     )
+    assert {"profile_q05", "profile_q95", "bound", "mcse_q05"} <= set(parsed["parameters"]["alpha"])
     bands = tmp_path / "bands.csv"
     assert (
         main(
@@ -414,7 +421,9 @@ def test_cli_summary_and_predict(demo, tmp_path, capsys):
         assert (frame[f"{q}_median"] <= frame[f"{q}_q95"] + 1e-12).all()
     noisy = (frame["valve_lift_mm_noisy_q95"] - frame["valve_lift_mm_noisy_q05"]).mean()
     clean = (frame["valve_lift_mm_q95"] - frame["valve_lift_mm_q05"]).mean()
+    record = (frame["valve_lift_mm_record_q95"] - frame["valve_lift_mm_record_q05"]).mean()
     assert noisy > clean, "measurement noise must widen the predictive band"
+    assert record > noisy, "a new mounting's offset and phase widen it further"
 
 
 def test_cli_export_arviz_with_posterior_predictive(demo, tmp_path):
@@ -449,22 +458,29 @@ def test_cli_export_arviz_with_posterior_predictive(demo, tmp_path):
 def test_replicated_records_are_the_per_draw_solves_batched(demo):
     """The ArviZ export's posterior predictive (one batched solve per speed for all draws) is,
     value for value, what one solve per record and draw gives with the noise drawn in the same
-    order (record, step, walker, channel)."""
+    order (the sigmas given each draw's residuals, then record, step, walker, channel)."""
     from valveid.identification.posterior import Posterior
     from valveid.identification.predict import replicate_walkers
 
     post = Posterior.load(demo["posterior"])
-    problem, sigma = post.problem(), post.fit_result().noise_sigma
-    predictive, observed = replicate_walkers(post, 2 * post.walkers, rng=5)
-    chain = post.samples.reshape(-1, post.walkers, len(post.names))[-2:]
+    problem = post.problem()
+    predictive, observed = replicate_walkers(post, 2 * post.chains, rng=5)
+    chain = post.samples.reshape(-1, post.chains, len(post.names))[-2:]
+    rows = chain.reshape(-1, len(post.names))
     rng = np.random.default_rng(5)
+    raw = np.vstack([problem.raw_residuals_batch(theta[None, :]) for theta in rows])
+    ss = np.add.reduceat(raw * raw, [g.start for g in problem.noise_groups], axis=1)
+    n = np.array([g.n for g in problem.noise_groups])
+    sigma = np.sqrt(ss / rng.chisquare(n, size=ss.shape))  # sigma^2 | theta ~ SS / chi2_n
+    group = {(g.record, g.channel): j for j, g in enumerate(problem.noise_groups)}
     for i, rec in enumerate(problem.records):
-        expected = {c: np.empty((2, post.walkers, v.size)) for c, v in rec.channels.items()}
+        expected = {c: np.empty((2, post.chains, v.size)) for c, v in rec.channels.items()}
         for s in range(2):
-            for w in range(post.walkers):
+            for w in range(post.chains):
                 model = problem.predict(chain[s, w], i)
                 for c in rec.channels:
-                    expected[c][s, w] = model[c] + rng.normal(0.0, sigma[c], model[c].size)
+                    scale = sigma[s * post.chains + w, group[(i, c)]]
+                    expected[c][s, w] = model[c] + scale * rng.standard_normal(model[c].size)
         for c, values in expected.items():
             assert np.array_equal(predictive[f"{c}_r{i}"], values), (i, c)
             assert np.array_equal(observed[f"{c}_r{i}"], rec.channels[c])

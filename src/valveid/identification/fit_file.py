@@ -6,9 +6,11 @@ Sections (all optional; unknown sections and keys are refused with the valid one
     [fixed]          c_seat = 600.0                      # registry values held fixed (SI)
     [bounds]         c_cam = [50.0, 800.0]               # search / prior box per free name
     [priors.alpha]   dist = "normal", mu = 0.6, sigma = 0.1
-    [noise]          valve_lift_mm = 0.003               # given sigma; others are estimated
+    [noise]          valve_lift_mm = 0.003, kind = "white"   # given sigmas; others estimated
+                     # kind = "student_t" (robust to outliers), nu = 4: its degrees of freedom
     [nuisance]       phase = true, offset = true, shared = true
-    [sample]         walkers = 32, max_steps = 20000, check_every = 200, seed = 1, moves = "de"
+    [sample]         walkers = 12, ensembles = 4, max_steps = 20000, check_every = 200,
+                     seed = 1, moves = "de"                  # walkers: of each ensemble
     [models]         spring_masses = [2, 4, 8], discrepancy = "gp", select = "loso"
     [known]          spring_rate = 0.02                  # a measured input: relative sd
     [holdout]        speeds = [3000.0]                   # or auto = true: each speed in turn
@@ -45,7 +47,7 @@ _KEYS: dict[str, tuple[str, ...] | None] = {
     "priors": None,
     "noise": None,
     "nuisance": None,
-    "sample": ("walkers", "max_steps", "check_every", "seed", "moves"),
+    "sample": ("walkers", "ensembles", "max_steps", "check_every", "seed", "moves"),
     "models": ("spring_masses", "discrepancy", "select"),
     "known": None,
     "holdout": ("speeds", "auto"),
@@ -72,6 +74,7 @@ class SampleConfig:
     """The ``[sample]`` section: MCMC settings (``None`` where the file does not set them)."""
 
     walkers: int | None = None
+    ensembles: int | None = None
     max_steps: int | None = None
     check_every: int | None = None
     seed: int | None = None
@@ -110,7 +113,7 @@ class FitConfig:
     fixed: dict[str, float] = field(default_factory=dict)
     bounds: dict[str, list[float]] = field(default_factory=dict)
     priors: dict[str, dict[str, Any]] = field(default_factory=dict)
-    noise: dict[str, float] = field(default_factory=dict)
+    noise: dict[str, Any] = field(default_factory=dict)
     nuisance: dict[str, Any] | bool = False
     sample: SampleConfig = field(default_factory=SampleConfig)
     models: ModelsConfig = field(default_factory=ModelsConfig)

@@ -9,7 +9,7 @@ phase, so that they sit on the valve train's own model.
 The report opens with a verdict: the identified parameters with their intervals and
 identifiability (:attr:`ReportData.parameter_table`), the model's adequacy
 (:attr:`ReportData.adequacy`), the coverage of held-out records (:attr:`ReportData.held_out`)
-and the no-follow speed with its margin to a stated speed (:class:`NoFollow`). The fields that
+and the no-follow speed with its margin to a stated speed (:class:`NoFollowMargin`). The fields that
 the identification does not compute yet are optional: ``None`` means "not assessed", and the
 report says so.
 """
@@ -30,8 +30,15 @@ import pandas as pd
 import valveid
 from valveid import defaults, seeding
 from valveid.identification import checkpoint
+from valveid.identification import diagnostics as diag
 from valveid.identification.posterior import Posterior
-from valveid.identification.predict import Prediction, predict, predict_sweep
+from valveid.identification.predict import (
+    NoFollow,
+    Prediction,
+    predict,
+    predict_sweep,
+    record_scatter,
+)
 from valveid.parameters import REGISTRY
 
 
@@ -48,89 +55,113 @@ class RecordView:
 
 
 @dataclass(frozen=True)
-class NoFollow:
-    """The no-follow (jump) camshaft speed over the posterior draws of the report's sweep.
+class NoFollowMargin:
+    """The no-follow (jump) camshaft speed over the posterior draws of the report's sweep, and
+    its margin to a stated speed.
+
+    Each draw's speed is a bisection bracket censored by the sweep
+    (:class:`~valveid.identification.predict.NoFollow`): a draw that follows over the whole
+    sweep is above it, one that jumps at its first speed below it; no draw is moved to a sweep
+    end. The median is the middle of its bracket; the 90 % interval runs from the lower end of
+    the 5 % quantile's bracket to the upper end of the 95 % one, and an end outside the sweep
+    is None (censored), never a number.
 
     Attributes
     ----------
-    draws : numpy.ndarray
-        Per draw, the lowest camshaft speed found to jump, rev/min, refined by bisection
-        (:func:`~valveid.identification.predict.predict_sweep`); NaN where the draw follows the
-        cam up to the highest speed of the sweep.
-    sweep_cam_rpm : tuple of float
-        Lowest and highest camshaft speed of the sweep.
-    resolution_rpm : float
-        Bisection resolution: a draw's jump begins up to this far below its value.
-    median, q05, q95 : float or None
-        Median and 90 % interval of the no-follow speed; None where no draw jumps inside the
-        sweep.
-    method : str
-        How ``median``, ``q05`` and ``q95`` were computed, as the report states it.
+    speeds : NoFollow
+        Each draw's bracket.
     reference_cam_rpm : float
         The stated camshaft speed that the margin is taken to.
     reference : str
         What that speed is, e.g. "the highest measured speed".
     """
 
-    draws: np.ndarray
-    sweep_cam_rpm: tuple[float, float]
-    resolution_rpm: float
-    median: float | None
-    q05: float | None
-    q95: float | None
-    method: str
+    speeds: NoFollow
     reference_cam_rpm: float
     reference: str
+
+    method = (
+        "median: the middle of its bisection bracket; 90 % interval: from the lower end of the "
+        "5 % quantile's bracket to the upper end of the 95 % one, draws outside the sweep "
+        "counted as censored"
+    )
+
+    @property
+    def _summary(self) -> dict:
+        return self.speeds.summary(0.9)
+
+    @property
+    def draws(self) -> np.ndarray:
+        """Each draw's speed, rev/min: the middle of its bracket, ``+inf`` above the sweep,
+        ``-inf`` below it."""
+        return self.speeds.speed
+
+    @property
+    def sweep_cam_rpm(self) -> tuple[float, float]:
+        """Lowest and highest camshaft speed of the sweep."""
+        return self.speeds.sweep_cam_rpm
+
+    @property
+    def resolution_rpm(self) -> float:
+        """The bisection's resolution (included in the interval)."""
+        return self.speeds.resolution_rpm
 
     @property
     def n_draws(self) -> int:
         """Draws in the sweep."""
-        return int(self.draws.size)
+        return int(self.speeds.lower.size)
 
     @property
     def n_above_sweep(self) -> int:
-        """Draws that follow the cam up to the highest sweep speed (their speed is above it)."""
-        return int(np.sum(~np.isfinite(self.draws)))
+        """Draws that follow the cam up to the highest sweep speed."""
+        return self.speeds.above
 
     @property
     def n_at_lowest_speed(self) -> int:
-        """Draws that jump already at the lowest sweep speed (their speed is at or below it)."""
-        return int(np.sum(self.draws <= self.sweep_cam_rpm[0]))
+        """Draws that jump already at the lowest sweep speed."""
+        return self.speeds.below
 
     @property
-    def margin(self) -> tuple[float, float, float] | None:
-        """Median, 5 % and 95 % quantiles of the no-follow speed minus the reference speed,
-        rev/min; None where no draw jumps inside the sweep."""
-        if self.median is None:
-            return None
+    def median(self) -> float | None:
+        """Median no-follow speed; None where it lies outside the sweep."""
+        return self._summary["median"]
+
+    @property
+    def q05(self) -> float | None:
+        """Lower end of the 90 % interval; None where it lies below the sweep."""
+        return self._summary["lower"]
+
+    @property
+    def q95(self) -> float | None:
+        """Upper end of the 90 % interval; None where it lies above the sweep."""
+        return self._summary["upper"]
+
+    @property
+    def median_above_sweep(self) -> bool:
+        """Whether more than half of the draws follow over the whole sweep."""
+        return self.median is None and bool(np.isinf(self.speeds.quantile(0.5)[1]))
+
+    @property
+    def margin(self) -> tuple[float | None, float | None, float | None]:
+        """Median and 90 % interval of the no-follow speed minus the reference speed, rev/min;
+        None for an end outside the sweep."""
         ref = self.reference_cam_rpm
-        return self.median - ref, self.q05 - ref, self.q95 - ref
+        return tuple(None if v is None else v - ref for v in (self.median, self.q05, self.q95))
 
-
-def no_follow_summary(
-    draws: np.ndarray,
-    sweep_cam_rpm: tuple[float, float],
-    resolution_rpm: float,
-    reference_cam_rpm: float,
-    reference: str,
-) -> NoFollow:
-    """:class:`NoFollow` from each draw's no-follow speed: quantiles of the draws that jump
-    inside the sweep."""
-    draws = np.asarray(draws, dtype=float)
-    finite = draws[np.isfinite(draws)]
-    quantiles = np.quantile(finite, [0.5, 0.05, 0.95]) if finite.size else [None] * 3
-    median, q05, q95 = (None if q is None else float(q) for q in quantiles)
-    return NoFollow(
-        draws=draws,
-        sweep_cam_rpm=(float(sweep_cam_rpm[0]), float(sweep_cam_rpm[1])),
-        resolution_rpm=float(resolution_rpm),
-        median=median,
-        q05=q05,
-        q95=q95,
-        method="quantiles of the draws that jump inside the sweep (draws above it left out)",
-        reference_cam_rpm=float(reference_cam_rpm),
-        reference=reference,
-    )
+    def to_dict(self) -> dict:
+        """The summary as ``summary.json`` holds it."""
+        margin = self.margin
+        return {
+            **self._summary,
+            "q05": self.q05,
+            "q95": self.q95,
+            "method": self.method,
+            "above_sweep": self.n_above_sweep,
+            "below_sweep": self.n_at_lowest_speed,
+            "reference_cam_rpm": self.reference_cam_rpm,
+            "reference": self.reference,
+            "margin_rpm": dict(zip(("median", "q05", "q95"), margin, strict=True)),
+        }
 
 
 @dataclass(frozen=True)
@@ -204,7 +235,7 @@ class ReportData:
     parameter_table : pandas.DataFrame
         Per free parameter: least-squares value and standard error, posterior median and 90 %
         interval (``q05``, ``q95``), prior, identifiability verdict, ESS and R-hat.
-    no_follow : NoFollow
+    no_follow : NoFollowMargin
         The no-follow speed over the sweep's draws, with its margin to a stated speed.
     adequacy : tuple of ChannelAdequacy, optional
         Per record and channel; None: not assessed.
@@ -225,7 +256,7 @@ class ReportData:
     kinematics: pd.DataFrame
     predictions: dict[float, Prediction]
     sweep: pd.DataFrame
-    no_follow: NoFollow
+    no_follow: NoFollowMargin
     parameter_table: pd.DataFrame
     diagnostics_table: pd.DataFrame
     provenance: dict = field(default_factory=dict)
@@ -261,6 +292,10 @@ def _nuisance_unit(name: str) -> str:
     return "1"
 
 
+def _nan(v: float | None) -> float:
+    return np.nan if v is None else float(v)
+
+
 def _parameter_table(fit: dict, summary: dict, problem_dict: dict) -> pd.DataFrame:
     rows = []
     verdicts = fit.get("identifiability", {})
@@ -283,8 +318,11 @@ def _parameter_table(fit: dict, summary: dict, problem_dict: dict) -> pd.DataFra
                     problem_dict.get("priors", {}).get(name), problem_dict["bounds"][name]
                 ),
                 "identifiability": verdict or "n/a",
-                "ess": post.get("ess", np.nan),
-                "rhat": post.get("rhat", np.nan),
+                "profile_q05": _nan(post.get("profile_q05")),
+                "profile_q95": _nan(post.get("profile_q95")),
+                "box_limits": post.get("bound") or "",
+                "ess_bulk": _nan(post.get("ess_bulk")),
+                "rhat": _nan(post.get("rhat")),
             }
         )
     return pd.DataFrame(rows)
@@ -312,7 +350,7 @@ def build_report_data(
         Speed grid of the no-follow sweep; default from half the lowest measured speed to 1.4
         times the highest, in 250 rpm steps.
     sweep_draws : int
-        Draws used for the sweep (each needs a bisection).
+        Draws used for the sweep and the no-follow speed (each needs a bisection).
     reference_cam_rpm : float, optional
         The camshaft speed the no-follow margin is taken to (e.g. the rated speed); default the
         highest measured speed.
@@ -332,11 +370,11 @@ def build_report_data(
     median = np.median(post.samples, axis=0)
     vt = problem.valvetrain
     fixed = dict(problem.fixed)
-    noise = fit.get("noise_sigma", {})
     speeds = sorted({float(r.cam_rpm) for r in problem.records})
     predictions = {}
     for speed in speeds:
-        predictions[speed] = predict(vt, names, draws, speed, fixed=fixed, noise=noise, rng=rng)
+        scatter = record_scatter(problem, draws, speed, rng=rng)
+        predictions[speed] = predict(vt, names, draws, speed, fixed=fixed, noise=scatter, rng=rng)
         if progress:
             progress(f"bands at {speed:.0f} camshaft rpm")
     resid = problem.raw_residuals(median)
@@ -364,25 +402,26 @@ def build_report_data(
             250.0 * np.floor(speeds[0] / 500.0), 1.4 * speeds[-1] + 1.0, 250.0
         )[1:]
     resolution = defaults.RESOLUTION_RPM
-    sweep, no_follow_draws = predict_sweep(
+    sweep, speeds_no_follow = predict_sweep(
         vt, names, draws[:sweep_draws], sweep_speeds_cam_rpm, fixed=fixed, resolution_rpm=resolution
     )
     if progress:
         progress("speed sweep")
-    no_follow = no_follow_summary(
-        no_follow_draws,
-        (float(np.min(sweep_speeds_cam_rpm)), float(np.max(sweep_speeds_cam_rpm))),
-        resolution,
+    no_follow = NoFollowMargin(
+        speeds_no_follow,
         speeds[-1] if reference_cam_rpm is None else reference_cam_rpm,
         "the highest measured speed" if reference_cam_rpm is None else "the stated speed",
     )
     summary = post.to_dict()
+    d = post.diagnostics
     diagnostics = pd.DataFrame(
         {
             "parameter": names,
-            "tau": post.tau,
-            "ess": post.ess,
-            "rhat": post.rhat,
+            "rhat": d.rhat,
+            "ess_bulk": d.ess_bulk,
+            "ess_tail": d.ess_tail,
+            "mcse_q05": d.mcse["q05"],
+            "tau": d.tau,
         }
     )
     here = path.resolve().parent
@@ -406,11 +445,18 @@ def build_report_data(
         "solver_settings": fit["problem"].get("settings"),
         "mcmc": {
             "walkers": post.walkers,
+            "ensembles": post.ensembles,
             "steps": post.steps,
             "burn_in": post.burn_in,
             "thin": post.thin,
             "converged": post.converged,
             "message": post.message,
+            "stopping_rule": {
+                "rhat_max": diag.RHAT_MAX,
+                "ess_bulk_and_tail_min": diag.ESS_MIN,
+                "quantile_mcse_max_sd": diag.MCSE_SD,
+                "burn_in_fraction": diag.BURN_FRACTION,
+            },
         },
         "draws": {"bands": int(len(draws)), "sweep": int(min(sweep_draws, len(draws)))},
     }

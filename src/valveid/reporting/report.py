@@ -80,22 +80,11 @@ def _summary_json(data: ReportData) -> str:
     nf = data.no_follow
     summary = {  # valveid summary --json's layout, and what the report derives
         **data.summary,
-        "no_follow_cam_rpm": [None if not np.isfinite(v) else float(v) for v in nf.draws],
-        "no_follow": {
-            "median": nf.median,
-            "q05": nf.q05,
-            "q95": nf.q95,
-            "method": nf.method,
-            "resolution_rpm": nf.resolution_rpm,
-            "draws": nf.n_draws,
-            "above_sweep": nf.n_above_sweep,
-            "sweep_cam_rpm": list(nf.sweep_cam_rpm),
-            "reference_cam_rpm": nf.reference_cam_rpm,
-            "reference": nf.reference,
-            "margin_rpm": None
-            if nf.margin is None
-            else dict(zip(("median", "q05", "q95"), nf.margin, strict=True)),
-        },
+        "no_follow_cam_rpm": [
+            {"from": None if np.isinf(lo) else float(lo), "to": None if np.isinf(hi) else float(hi)}
+            for lo, hi in zip(nf.speeds.lower, nf.speeds.upper, strict=True)
+        ],
+        "no_follow": nf.to_dict(),
         "provenance": data.provenance,
     }
     return json.dumps(summary, indent=2, default=float) + "\n"
