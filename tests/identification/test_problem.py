@@ -176,6 +176,41 @@ def test_priors_normal_lognormal_and_uniform(default_vt, records):
     assert lp[0] == pytest.approx(expected)
 
 
+def test_log_posterior_is_log_likelihood_plus_the_stated_prior(default_vt, records):
+    """Under a normal prior on alpha, the box-flat defaults on beta (uniform) and c_cam
+    (log-uniform on its log scale): log_posterior - log_likelihood is scipy's log density of
+    those distributions, to 1e-9, at points spread over the box."""
+    from scipy import stats
+
+    from valveid.parameters import REGISTRY
+
+    prob = Problem(
+        records,
+        default_vt,
+        free=["alpha", "beta", "c_cam"],
+        noise=NOISE,
+        priors={"alpha": {"dist": "normal", "mu": 0.55, "sigma": 0.1}},
+    )
+    (b_lo, b_hi), (c_lo, c_hi) = REGISTRY["beta"].fit_bounds, REGISTRY["c_cam"].fit_bounds
+    assert prob.scales.kinds[2] == "log"
+    rng = np.random.default_rng(3)
+    theta = np.column_stack(
+        [
+            rng.uniform(0.35, 0.75, 4),
+            rng.uniform(b_lo, b_hi, 4),
+            np.exp(rng.uniform(np.log(c_lo), np.log(c_hi), 4)),
+        ]
+    )
+    expected = (
+        stats.norm(0.55, 0.1).logpdf(theta[:, 0])
+        + stats.uniform(b_lo, b_hi - b_lo).logpdf(theta[:, 1])
+        + stats.loguniform(c_lo, c_hi).logpdf(theta[:, 2])
+    )
+    difference = prob.log_posterior(theta) - prob.log_likelihood(theta)
+    np.testing.assert_allclose(difference, expected, rtol=1e-9)
+    assert np.ptp(expected) > 1.0  # the prior varies over these points
+
+
 def test_failed_solves_give_minus_inf_and_are_counted(problem, monkeypatch):
     theta = truth_theta(problem)
     original = ForwardModel.solve_vectors
