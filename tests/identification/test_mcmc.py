@@ -1,4 +1,5 @@
-"""Tests of the MCMC machinery on analytic targets: a correlated 3-D Gaussian posterior.
+"""Tests of the MCMC machinery on analytic targets: a correlated 3-D Gaussian posterior, and
+a real Problem whose likelihood is flat, so its posterior is its prior.
 
 The sampler must recover the known marginals (KS test, with a negative control that must
 fail), reproduce its chain from a seed, resume an interrupted chain (in-process and after a
@@ -585,3 +586,81 @@ def test_unbounded_chain_resumes_exactly(tmp_path):
         assert np.array_equal(a, b)
     values = checkpoint.read(tmp_path / "p.h5").values
     assert np.all((values[..., 0] > 0.0) & (values[..., 0] < 3.0))
+
+
+# ------------------------------------------------------------------------------------------
+# A flat likelihood: the sampler must give back the prior
+# ------------------------------------------------------------------------------------------
+
+PRIOR_MU, PRIOR_SD = 0.55, 0.08
+
+
+class _FlatLikelihood:
+    """The same log-likelihood wherever the solve succeeded: the posterior is the prior."""
+
+    def log_likelihood(self, raw: np.ndarray) -> np.ndarray:
+        return np.where(np.all(np.isfinite(raw), axis=1), 0.0, -np.inf)
+
+
+@pytest.fixture(scope="module")
+def prior_draws(tmp_path_factory):
+    """A real Problem (on the surrogate train of surrogate.py) with a normal prior on alpha
+    and the default log-uniform one on c_cam (log scale), sampled under a flat likelihood;
+    post-burn-in draws thinned by twice the largest tau, and the box."""
+    from surrogate import surrogate_valvetrain
+
+    from valveid.identification.problem import Problem
+    from valveid.io.records import make_record
+
+    angles = np.arange(-180.0, 180.0, 6.0)
+    zeros = {c: np.zeros(angles.size) for c in ("valve_lift_mm", "tappet_disp_mm")}
+    problem = Problem(
+        [make_record(angles, 1500.0, zeros)],
+        surrogate_valvetrain(),
+        free=["alpha", "c_cam"],
+        noise={"valve_lift_mm": 0.002, "tappet_disp_mm": 0.002},
+        priors={"alpha": {"dist": "normal", "mu": PRIOR_MU, "sigma": PRIOR_SD}},
+    ).with_likelihood(_FlatLikelihood())
+    start = np.array([PRIOR_MU, np.sqrt(np.prod(problem.bounds[1]))])
+    path = tmp_path_factory.mktemp("prior") / "chain.h5"
+    run_mcmc(
+        problem,
+        start,
+        0.2 * (problem.bounds[:, 1] - problem.bounds[:, 0]),
+        path=path,
+        walkers=8,
+        ensembles=4,
+        max_steps=8000,
+        check_every=100,
+        rng=2026,
+    )
+    post = Posterior.load(path)
+    assert post.converged
+    values = checkpoint.read(path).values  # the chain holds log c_cam: back to values
+    chain = values[post.burn_in :: 2 * int(np.ceil(post.tau.max()))]
+    return chain.reshape(-1, 2), problem.bounds
+
+
+def test_flat_likelihood_gives_back_the_prior(prior_draws):
+    """KS against the normal prior on alpha (truncated to the box) and the log-uniform prior on
+    c_cam pass; the same tests against the prior shifted by half a sd, and against a uniform
+    c_cam, fail (the negative controls: the test can see a wrong distribution)."""
+    x, box = prior_draws
+    assert len(x) > 300
+    (a_lo, a_hi), (c_lo, c_hi) = box
+
+    def truncated(mu):
+        lo, hi = (a_lo - mu) / PRIOR_SD, (a_hi - mu) / PRIOR_SD
+        return stats.truncnorm(lo, hi, loc=mu, scale=PRIOR_SD)
+
+    p_alpha = stats.kstest(x[:, 0], truncated(PRIOR_MU).cdf).pvalue
+    p_shift = stats.kstest(x[:, 0], truncated(PRIOR_MU + 0.5 * PRIOR_SD).cdf).pvalue
+    p_c = stats.kstest(x[:, 1], stats.loguniform(c_lo, c_hi).cdf).pvalue
+    p_c_uniform = stats.kstest(x[:, 1], stats.uniform(c_lo, c_hi - c_lo).cdf).pvalue
+    print(
+        f"\nprior recovery: n={len(x)} alpha p={p_alpha:.3f} (shifted {p_shift:.1e}), "
+        f"c_cam p={p_c:.3f} (uniform {p_c_uniform:.1e})"
+    )
+    # near-independent draws: each pass fails by chance once in a thousand seeds
+    assert p_alpha > 1e-3 and p_c > 1e-3
+    assert p_shift < 1e-3 and p_c_uniform < 1e-3
