@@ -138,10 +138,16 @@ def test_gaussian_converges_with_sane_diagnostics(gaussian):
     assert res.n_failures == 0 and res.n_evaluations > 32 * res.steps * 0.99
     assert res.seed == 2024
     assert not Path(str(res.path) + ".snapshot").exists()
-    # the reader computes the same diagnostics from the file
-    np.testing.assert_allclose(post.tau, res.tau)
-    np.testing.assert_allclose(post.rhat, res.rhat)
-    np.testing.assert_allclose(post.diagnostics.ess_bulk, res.ess_bulk)
+    # the reader's diagnostics are ArviZ's on the file's chain after the sampler's burn-in:
+    # R-hat across the ensembles, ESS across the walkers
+    az = pytest.importorskip("arviz")
+    kept = _chain(res.path)[0][res.burn_in :]
+    per_ensemble = kept.reshape(len(kept), 4, 8, 3).transpose(1, 0, 2, 3).reshape(4, -1, 3)
+    for j in range(3):
+        ess = float(az.ess(kept[:, :, j].T, method="bulk"))
+        rhat = float(az.rhat(per_ensemble[:, :, j], method="rank"))
+        assert post.diagnostics.ess_bulk[j] == pytest.approx(ess, rel=1e-9)
+        assert post.rhat[j] == pytest.approx(rhat, rel=1e-9)
     assert post.converged and post.steps == res.steps and post.definition == '{"kind": "test"}'
 
 
