@@ -106,7 +106,10 @@ def test_starts_statistics_and_diagnostics(fitted):
     assert len(groups) == 6 and n == result.ndata
     assert result.aic == pytest.approx(2 * k - 2 * ll, rel=1e-9)
     assert result.bic == pytest.approx(k * np.log(n) - 2 * ll, rel=1e-9)
-    assert result.n_evaluations > 0 and result.n_failures >= 0
+    # every solve of the least squares succeeded near the truth, and each function evaluation
+    # of every start solved at least one parameter set
+    assert result.n_failures == 0
+    assert result.n_evaluations >= sum(s["nfev"] for s in result.starts)
     for name in ("alpha", "beta"):
         assert result.verdicts[name] == "identifiable", result.identifiability[name]
     assert result.verdicts["c_tappet"] != "identifiable"
