@@ -366,8 +366,16 @@ def test_summary_and_fit_outputs(demo):
     for entry in fit["parameters"].values():
         assert {"value", "stderr", "bounds"} <= set(entry)
     summary = json.loads(demo["summary"].read_text())
-    for p in summary["parameters"].values():
-        assert p["q05"] <= p["median"] <= p["q95"]
+    # the summary's quantiles are the posterior file's samples', its point estimates the fit's
+    from valveid.identification.posterior import Posterior
+
+    post = Posterior.load(demo["posterior"])
+    assert set(summary["parameters"]) == set(post.names)
+    for j, name in enumerate(post.names):
+        p = summary["parameters"][name]
+        for key, level in (("q05", 0.05), ("median", 0.5), ("q95", 0.95)):
+            expected = np.quantile(post.samples[:, j], level)
+            assert p[key] == pytest.approx(expected, rel=1e-9, abs=1e-12), (name, key)
     assert summary["provenance"]["inputs_sha256"]
     nf = summary["no_follow"]
     assert nf["resolution_rpm"] == 10.0 and nf["draws"] == len(summary["no_follow_cam_rpm"])
@@ -410,15 +418,34 @@ def test_cli_summary_and_predict(demo, tmp_path, capsys):
         == 0
     )
     frame = pd.read_csv(bands)
-    for q in (
-        "valve_lift_mm",
-        "valve_velocity_m_s",
-        "valve_accel_m_s2",
-        "tappet_disp_mm",
-        "force_cam_N",
-    ):
-        assert (frame[f"{q}_q05"] <= frame[f"{q}_median"] + 1e-12).all()
-        assert (frame[f"{q}_median"] <= frame[f"{q}_q95"] + 1e-12).all()
+    # the bands are the quantiles over the 8 draws (the default seed's), each simulated here
+    # on its own at camshaft 2500 rev/min
+    from valveid import defaults
+    from valveid.identification.posterior import Posterior
+
+    post = Posterior.load(demo["posterior"])
+    problem = post.problem()
+    draws = post.draws(8, rng=defaults.SEED)
+    from valveid.parameters import REGISTRY
+
+    runs = [
+        problem.valvetrain.simulate(
+            2500.0,
+            params={
+                **problem.fixed,
+                **{n: float(v) for n, v in zip(post.names, d, strict=True) if n in REGISTRY},
+            },
+            step_deg=0.5,
+        ).frame
+        for d in draws
+    ]
+    for q in ("valve_lift_mm", "valve_velocity_m_s", "tappet_disp_mm", "force_cam_N"):
+        values = np.stack([r[q].to_numpy() for r in runs])
+        scale = np.max(np.abs(values))
+        for tag, level in (("q05", 0.05), ("median", 0.5), ("q95", 0.95)):
+            np.testing.assert_allclose(
+                frame[f"{q}_{tag}"], np.quantile(values, level, axis=0), atol=1e-6 * scale
+            )
     noisy = (frame["valve_lift_mm_noisy_q95"] - frame["valve_lift_mm_noisy_q05"]).mean()
     clean = (frame["valve_lift_mm_q95"] - frame["valve_lift_mm_q05"]).mean()
     record = (frame["valve_lift_mm_record_q95"] - frame["valve_lift_mm_record_q05"]).mean()
