@@ -3,9 +3,10 @@
 The chain of a run that was killed three times (once very early, before or while the file is
 created) and resumed each time must be bit-for-bit the chain of an uninterrupted run with the
 same seed; after every kill the checkpoint must read back (directly, or from the snapshot of
-the last check) and no step counted after a kill may be lost by the resume. Output files of
-the other commands cannot be killed mid-write reliably, so their atomicity is tested at the
-function level: a writer that fails half-way leaves the old file intact and no temporary file.
+the last check) and no step counted after a kill may be lost by the resume. The kills are
+placed by polling the checkpoint, not by timing. Here the writers of the other commands are
+also made to fail half-way (a full disk, Ctrl-C): the old file stays intact and no temporary
+file is left; test_atomic_kill.py SIGKILLs a process inside a large write.
 """
 
 from __future__ import annotations
@@ -167,15 +168,9 @@ def _kill_at_step(proc: subprocess.Popen, path: Path, step: int, timeout: float)
         proc.wait(timeout=30)
 
 
-def test_killed_and_resumed_chain_equals_uninterrupted_run(fit_json, reference):
-    ref_chain, ref_log_prob, ref_wall = reference
-    out = fit_json.parent / "killed.h5"
-    rng = np.random.default_rng(KILL_SEED)
-    # the first kill comes at a random early time (before or while the file is created); the
-    # others as soon as the chain reaches a random step: in the middle of sampling, whatever
-    # the share of start-up in the process's wall time
-    early = rng.uniform(0.01, 0.08) * ref_wall
-    steps = np.sort(rng.integers(5, MAX_STEPS - 5, size=2))
+def _kill_sequence(fit_json: Path, out: Path, early: float, steps: np.ndarray) -> tuple[int, int]:
+    """Start a new chain in ``out``, SIGKILL it after ``early`` seconds, then resume and kill
+    it at each of ``steps``; the steps kept, and how many kills left a chain part-way."""
     seen, mid_run = 0, 0
     for kill in (None, *steps):
         resume = seen > 0
@@ -194,8 +189,8 @@ def test_killed_and_resumed_chain_equals_uninterrupted_run(fit_json, reference):
                 proc.wait(timeout=30)
         else:
             _kill_at_step(proc, out, int(kill), timeout=300)
-        if proc.returncode == 0:  # finished before the kill came
-            break
+        if proc.returncode == 0:  # finished before the kill came (a stalled parent)
+            return MAX_STEPS, mid_run
         assert proc.returncode == -signal.SIGKILL
         it = _iteration_after_kill(out)
         assert it >= seen, f"resume lost steps: {it} after the kill, {seen} before"
@@ -203,12 +198,31 @@ def test_killed_and_resumed_chain_equals_uninterrupted_run(fit_json, reference):
         when = f"{early:.2f} s" if kill is None else f"step {kill}"
         print(f"SIGKILL at {when}: {it} of {MAX_STEPS} steps kept")
         seen = it
+    return seen, mid_run
+
+
+def test_killed_and_resumed_chain_equals_uninterrupted_run(fit_json, reference):
+    """Kills polled on the checkpoint's state, not timed; should every kill of a sequence come
+    too late (the parent stalled on a loaded machine), the sequence is tried again, up to three
+    times, before the test gives up."""
+    ref_chain, ref_log_prob, ref_wall = reference
+    out = fit_json.parent / "killed.h5"
+    rng = np.random.default_rng(KILL_SEED)
+    for _ in range(3):
+        # the first kill comes at a random early time (before or while the file is created);
+        # the others as soon as the chain reaches a random step in its first half, so the
+        # process still has half its steps to go when the kill comes
+        early = rng.uniform(0.01, 0.08) * ref_wall
+        steps = np.sort(rng.integers(5, MAX_STEPS // 2, size=2))
+        seen, mid_run = _kill_sequence(fit_json, out, early, steps)
+        if mid_run:
+            break
+    assert mid_run >= 1, "no kill landed while the chain was being sampled"
     resume = ("--resume",) if seen > 0 else (*NEW, "--overwrite")
     done = subprocess.run(
         _sample_cmd(fit_json, out, *resume), env=_env(), capture_output=True, text=True, timeout=300
     )
     assert done.returncode == 0, done.stderr
-    assert mid_run >= 1, "no kill landed while the chain was being sampled"
     chain, log_prob = checkpoint.read_chain(out)
     assert checkpoint.iteration(out) == MAX_STEPS >= seen
     assert np.array_equal(chain, ref_chain)
