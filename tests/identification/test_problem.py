@@ -133,8 +133,14 @@ def test_log_likelihood_peaks_at_the_truth_and_batches(problem):
     assert ll[0] > ll[1] and ll[0] > ll[2]
     single = problem.log_likelihood(theta[None, :])[0]
     assert single == pytest.approx(ll[0], rel=1e-12, abs=1e-9)
-    # chi-square of noise-free data at the truth is tiny (interpolation error only)
-    assert problem.chi_square(theta[None, :])[0] < 1.0
+    # chi-square of noise-free data at the truth is tiny (interpolation error only), so the
+    # Gaussian log-likelihood with the given sigmas is its normalisation, -sum log(sigma
+    # sqrt(2 pi)) over every sample, within half that chi-square
+    chi2 = problem.chi_square(theta[None, :])[0]
+    assert chi2 < 1.0
+    n_per_channel = sum(r.cam_angle_deg.size for r in problem.records)
+    norm = -n_per_channel * sum(np.log(s * np.sqrt(2 * np.pi)) for s in NOISE.values())  # mm
+    assert abs(ll[0] - norm) <= 0.5 * chi2 + 1e-6
     assert problem.evaluations == 5  # parameter sets, each through both speeds
 
 
