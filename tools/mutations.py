@@ -133,6 +133,31 @@ MUTATIONS = [
         "atomic_write writes straight into the target",
     ),
     Mutation(
+        "log-posterior-no-prior",
+        "identification",
+        "identification/problem.py",
+        "lp[good] = lp[good] + self.log_likelihood(theta[good])",
+        "lp[good] = self.log_likelihood(theta[good])",
+        (
+            "tests/identification/test_problem.py::"
+            "test_log_posterior_is_log_likelihood_plus_the_stated_prior",
+            "tests/identification/test_mcmc.py::test_flat_likelihood_gives_back_the_prior",
+        ),
+        "log_posterior ignores the prior",
+    ),
+    Mutation(
+        "gaussian-normalisation",
+        "identification",
+        "identification/likelihood.py",
+        "fixed = -0.5 * n * np.log(2 * math.pi * self.sigma**2) - 0.5 * ss / self.sigma**2",
+        "fixed = -0.5 * n * np.log(2 * math.pi * self.sigma) - 0.5 * ss / self.sigma**2",
+        (
+            "tests/identification/test_problem.py::"
+            "test_log_likelihood_peaks_at_the_truth_and_batches",
+        ),
+        "the Gaussian log-likelihood of a given sigma normalised by sigma, not sigma^2",
+    ),
+    Mutation(
         "discrepancy-covariance",
         "identification",
         "identification/discrepancy.py",
@@ -140,6 +165,18 @@ MUTATIONS = [
         "i11 = lam * (a10 * a10 + a11 * a11)",
         ("tests/identification/test_discrepancy.py::test_filter_is_the_dense_gaussian_likelihood",),
         "the Matern-3/2 filter's process noise loses the slope variance's k^2",
+    ),
+    Mutation(
+        "report-wrong-quantile",
+        "reporting",
+        "identification/report_data.py",
+        '"q05": post["q05"],',
+        '"q05": post["q025"],',
+        (
+            "tests/reporting/test_report.py::"
+            "test_pdf_parameter_table_holds_the_posterior_and_fit_numbers",
+        ),
+        "the report's parameter table shows the 2.5 % quantile as the 5 % one",
     ),
 ]
 
