@@ -95,15 +95,21 @@ def test_compiled_rhs_is_the_python_rhs(forward, cam_rpm):
 
 
 def test_the_guard_hashes_every_module_the_compiled_code_calls():
-    """The compiled path calls into model.py (the right-hand side); both it and compiled.py
-    are hashed, and nothing outside valveid is."""
+    """The modules the guard finds by walking the compiled functions' calls are compiled.py and
+    every valveid module whose source defines a ``register_jitable`` function (found here by
+    reading the sources): today model.py, the right-hand side."""
     from numba.core.registry import CPUDispatcher
 
+    package = Path(valveid.__file__).parent
     cached = [v for v in vars(compiled).values() if isinstance(v, CPUDispatcher)]
-    names = {
-        p.relative_to(Path(valveid.__file__).parent).as_posix() for p in inlined_sources(cached)
+    found = {p.relative_to(package).as_posix() for p in inlined_sources(cached)}
+    jitable = {
+        p.relative_to(package).as_posix()
+        for p in package.rglob("*.py")
+        if "@register_jitable" in p.read_text()
     }
-    assert names == {"dynamics/model.py", "dynamics/solvers/compiled.py"}
+    assert "dynamics/model.py" in jitable
+    assert found == jitable | {"dynamics/solvers/compiled.py"}
 
 
 PROBE = textwrap.dedent(
