@@ -62,11 +62,11 @@ def main() -> None:
         t = row["truth"]
         dist = f"{(row['value'] - t) / row['stderr']:+.1f} se" if t is not None else ""
         print(f"  {name:28s} {row['value']:12.6g} +- {row['stderr']:.3g}  truth {t}  {dist}")
-    print(f"  noise {result.noise_sigma}")
+    print(f"  noise {result.channel_sigma()}")
     if args.out:
         args.out.write_text(
             json.dumps(
-                {"data": str(args.data), "rows": rows, "noise": result.noise_sigma}, indent=2
+                {"data": str(args.data), "rows": rows, "noise": result.channel_sigma()}, indent=2
             )
             + "\n"
         )

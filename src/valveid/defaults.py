@@ -10,6 +10,9 @@ from __future__ import annotations
 
 #: Free parameters of a fit when neither the caller nor the config names them.
 FREE = ("alpha", "beta", "c_cam", "c_tappet", "c_valve")
+#: The same with the hydraulic lash adjuster (``[tappet] hla``), whose own physical parameters
+#: replace the paper's blend coefficients.
+FREE_HYDRAULIC = ("hla_air_fraction", "hla_clearance", "c_cam", "c_tappet", "c_valve")
 #: Least-squares starts: the valve train's own values, then Latin-hypercube points.
 STARTS = 8
 #: Seed of a fit, a chain and the draws of a prediction when the user gives none on the command
@@ -56,4 +59,7 @@ RESOLUTION_RPM = 10.0
 IDENTIFY_SPRING_MASSES = (2, 4, 8)
 IDENTIFY_NUISANCE = {"phase": True, "offset": True, "shared": True}
 IDENTIFY_SELECT = "loso"
+#: The likelihood's model discrepancy in ``valveid identify`` (``[models] discrepancy``):
+#: ``"none"`` (white noise) or ``"gp"`` (a Matern-3/2 process per record and channel).
+IDENTIFY_DISCREPANCY = "none"
 IDENTIFY_STARTS = 2

@@ -99,6 +99,28 @@ class Valvetrain:
         """The same valve train on another cam lift table (CSV)."""
         return Valvetrain(self.config, self._cam_from_table(Path(lift_table)))
 
+    @property
+    def hla(self) -> str:
+        """The lash-adjuster variant, ``[tappet] hla``: ``"paper"`` or ``"hydraulic"``."""
+        return str(self.config.get("tappet", "hla"))
+
+    def with_hla(self, variant: str) -> Valvetrain:
+        """The same valve train (and cam) with another lash-adjuster variant.
+
+        Parameters
+        ----------
+        variant : {"paper", "hydraulic"}
+            The paper's blend of its two limits (``alpha``, ``beta``, ``tappet_ke``,
+            ``tappet_ct``) or the chamber with a pressure state (the ``hla_*`` parameters,
+            :data:`valveid.parameters.HLA_PARAMETERS`).
+
+        Raises
+        ------
+        ConfigError
+            If the variant is not one of those.
+        """
+        return self.variant({"tappet.hla": variant})
+
     def variant(self, changes: Mapping[str, Any]) -> Valvetrain:
         """The same valve train (its cam too) with some file keys set anew, in the file's units,
         e.g. ``{"spring.masses": 8}``: a candidate model. ``config.changes`` keeps them."""
@@ -170,6 +192,7 @@ class Valvetrain:
                 params,
                 start,
                 spring_masses=int(self.config.get("spring", "masses")),
+                hla_variant=self.hla,
                 thresholds=thresholds,
             )
 

@@ -3,10 +3,11 @@
 :mod:`valveid.dynamics.model` is written once in plain Python and compiled by numba into
 :mod:`valveid.dynamics.solvers.compiled`. The compiled functions are compared here with the
 same source run as Python, at random states (contacts open and closed, the valve off and on its
-seat) and cam angles between the table's knots, for the paper's two-mass spring and for a
-richer chain. numba's cache stamps only ``compiled.py``; :mod:`valveid.dynamics.numba_cache`
-must renew it when ``model.py`` changes, which is checked on a copy of the package in a
-subprocess: an edit to ``model.py`` under a warm cache must show in the compiled result.
+seat) and cam angles between the table's knots, for the paper's two-mass spring, a richer chain
+and the hydraulic lash adjuster. numba's cache stamps only ``compiled.py``;
+:mod:`valveid.dynamics.numba_cache` must renew it when ``model.py`` changes, which is checked
+on a copy of the package in a subprocess: an edit to ``model.py`` under a warm cache must show
+in the compiled result.
 """
 
 from __future__ import annotations
@@ -31,16 +32,22 @@ from valveid.dynamics.solvers import compiled
 N_STATES = 400
 
 
-@pytest.fixture(scope="module", params=[2, 5], ids=["two-mass", "five-mass"])
-def forward(request, default_vt) -> ForwardModel:
-    base = default_vt.forward_model
+@pytest.fixture(
+    scope="module",
+    params=[(2, "paper"), (5, "paper"), (2, "hydraulic")],
+    ids=["two-mass", "five-mass", "hydraulic-lash-adjuster"],
+)
+def forward(request, default_vt, hydraulic_vt) -> ForwardModel:
+    masses, variant = request.param
+    base = (hydraulic_vt if variant == "hydraulic" else default_vt).forward_model
     return ForwardModel(
         base.kinematics,
         base.cam,
         base.geometry,
         base.params,
         base.theta_start,
-        spring_masses=request.param,
+        spring_masses=masses,
+        hla_variant=variant,
     )
 
 
@@ -65,6 +72,9 @@ def random_states(fm: ForwardModel, cam_rpm: float, seed: int):
     y[:, 0] += lift
     y[:, 3] = phi + rng.normal(0.0, 2e-3, N_STATES)
     y[:, nq:] = rng.normal(0.0, 2.0, (N_STATES, nq))
+    if fm.hla_variant == "hydraulic":  # chamber gauge pressure and check-valve opening
+        y[:, nq - 1] = fm.params["hla_supply_pressure"] * rng.uniform(0.0, 5.0, N_STATES)
+        y[:, -1] = rng.uniform(0.0, 1.0, N_STATES)
     return t, y, p
 
 
@@ -72,18 +82,20 @@ def random_states(fm: ForwardModel, cam_rpm: float, seed: int):
 def test_compiled_rhs_is_the_python_rhs(forward, cam_rpm):
     """``rhs_compiled`` and ``along`` agree with ``model.rhs`` / ``model.rhs_into`` run as
     Python to 1e-12 of each component's scale, states and forces alike; the states cover open
-    and closed contacts, so both branches of the contact law are compared."""
+    and closed contacts, so both branches of the contact law are compared (with the hydraulic
+    lash adjuster also chamber pressures up to five times the supply, the check valve shut to
+    open)."""
     t, y, p = random_states(forward, cam_rpm, seed=int(cam_rpm) + forward.n_state)
-    tab = forward.tab
+    tab, hyd = forward.tab, m.hydraulic_block(p)
     u = (p[m.THETA0] + p[m.OMEGA] * t - p[m.GRID0]) / p[m.DGRID]
     assert np.all(np.abs(u - np.round(u)) > 0.01)  # off the knots
     nf = m.n_force(p)
     python_dydt = np.empty_like(y)
     python_f = np.empty((t.size, nf))
     for j in range(t.size):
-        m.rhs_into(t[j], y[j], p, tab, python_f[j], python_dydt[j])
-    compiled_f, compiled_dydt = compiled.along(t, y, p, tab)
-    single = np.array([compiled.rhs_compiled(t[j], y[j], p, tab) for j in range(t.size)])
+        m.rhs_into(t[j], y[j], p, tab, python_f[j], python_dydt[j], True, hyd)
+    compiled_f, compiled_dydt = compiled.along(t, y, p, tab, hyd)
+    single = np.array([compiled.rhs_compiled(t[j], y[j], p, tab, hyd) for j in range(t.size)])
     scale = np.max(np.abs(python_dydt), axis=0) + 1e-300
     for got in (compiled_dydt, single):
         assert np.all(np.abs(got - python_dydt) <= 1e-12 * scale)

@@ -56,11 +56,19 @@ from valveid.dynamics import model as m
 from valveid.dynamics.simulate import SolverSettings
 from valveid.dynamics.solvers.compiled import MAX_STEPS, NOT_SETTLED, OK, STEP_UNDERFLOW
 from valveid.errors import ConfigError, ParameterError, SolverError, ValveidError
+from valveid.identification.discrepancy import DiscrepancyLikelihood
 from valveid.identification.fit_config import BOX_PRIORS, NuisanceSettings, Prior, check_box
 from valveid.identification.likelihood import Likelihood, NoiseGroup, NoiseModel
 from valveid.identification.scales import Scales
 from valveid.io.records import Record, make_record, read_record
-from valveid.parameters import REGISTRY, check_values, degenerate_pairs, spec
+from valveid.parameters import (
+    HLA_PARAMETERS,
+    REGISTRY,
+    check_values,
+    degenerate_pairs,
+    spec,
+    unused_parameters,
+)
 from valveid.valvetrain import Valvetrain
 
 logger = logging.getLogger(__name__)
@@ -109,7 +117,10 @@ class Problem:
     valvetrain : Valvetrain
         The model (its parameters are the defaults of everything not free).
     free : list of str, optional
-        Free registry parameters; default :data:`valveid.defaults.FREE`.
+        Free registry parameters; default :data:`valveid.defaults.FREE`, or
+        :data:`valveid.defaults.FREE_HYDRAULIC` for a valve train with the hydraulic lash
+        adjuster. Parameters of the other lash-adjuster variant
+        (:data:`valveid.parameters.HLA_PARAMETERS`) are refused.
     fixed : dict, optional
         Registry overrides applied to every solve (SI); may not name a free parameter.
     noise : dict or NoiseModel, optional
@@ -167,7 +178,8 @@ class Problem:
         self.valvetrain = valvetrain
         self.settings = settings or FIT_SETTINGS
         self.fixed = check_values(dict(fixed or {}), context="fixed")
-        self.names_physical = self._check_free(list(defaults.FREE if free is None else free))
+        default = defaults.FREE if valvetrain.hla == "paper" else defaults.FREE_HYDRAULIC
+        self.names_physical = self._check_free(list(default if free is None else free))
         self.nuisance = NuisanceSettings.from_arg(nuisance)
         self.names_nuisance, self._nuis_index = self._nuisance_names()
         self.names: list[str] = [*self.names_physical, *self.names_nuisance]
@@ -195,6 +207,13 @@ class Problem:
                 raise ParameterError(
                     f"unknown free parameter '{name}'; valid: {', '.join(REGISTRY)}"
                 )
+        unused = [n for n in free if n in unused_parameters(self.valvetrain.hla)]
+        if unused:
+            raise ParameterError(
+                f"free parameter(s) {', '.join(unused)} do not enter the model with the "
+                f"'{self.valvetrain.hla}' lash adjuster ([tappet] hla); its own: "
+                f"{', '.join(HLA_PARAMETERS[self.valvetrain.hla])}"
+            )
         dup = sorted({n for n in free if free.count(n) > 1})
         if dup:
             raise ParameterError(f"free parameter(s) listed twice: {', '.join(dup)}")
@@ -460,7 +479,7 @@ class Problem:
         return values
 
     def _solve(self, phys: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
-        """Dense solutions per speed ``(n, n_grid, 12)`` and a success flag per set."""
+        """Dense solutions per speed ``(n, n_grid, n_state)`` and a success flag per set."""
         n = phys.shape[0]
         ok = np.ones(n, dtype=bool)
         speed0 = self.speeds[0]
@@ -800,6 +819,11 @@ class Problem:
             "scales": self._scale_dict(),
             "fixed": dict(self.fixed),
             "settings": dataclasses.asdict(self.settings),
+            **(
+                {"discrepancy": self.likelihood.to_dict()}
+                if isinstance(self.likelihood, DiscrepancyLikelihood)
+                else {}
+            ),
         }
 
     @classmethod
@@ -848,7 +872,11 @@ class Problem:
                 scales=d.get("scales"),  # definitions before scales: the registry's
                 settings=SolverSettings(**d.get("settings", {})),
             )
-            return problem.with_noise(NoiseModel.from_dict(problem.noise_groups, noise_d))
+            problem = problem.with_noise(NoiseModel.from_dict(problem.noise_groups, noise_d))
+            if "discrepancy" in d:
+                term = DiscrepancyLikelihood.from_dict(problem, d["discrepancy"])
+                problem = problem.with_likelihood(term)
+            return problem
         except KeyError as exc:
             raise ConfigError(f"problem definition: missing key '{exc.args[0]}'") from None
 

@@ -31,6 +31,7 @@ from numba import njit, prange
 from valveid.dynamics.model import (
     DEL_CAM,
     EL_CAM,
+    HLA,
     N_CONTACTS,
     ON_CAM,
     ON_SEAT,
@@ -43,6 +44,7 @@ from valveid.dynamics.numba_cache import drop_stale_cache
 OK, NOT_SETTLED, MAX_STEPS, STEP_UNDERFLOW, NONFINITE = 0, 1, 2, 3, 4
 SWITCH_TOL_S = 1e-10  # a step ends at most this long after a contact switch within it
 ANDERSON_DEPTH = 2  # residual differences in the settling extrapolation (_anderson: 1 or 2)
+ANDERSON_TRUST = 10.0  # largest extrapolation step, in units of the last revolution's change
 # The event log of a revolution: per contact (cam, tappet, valve, seat) up to MAX_EVENTS
 # intervals where it carried no force, each a row of EV_* columns: when it opened and closed
 # (s into the revolution), its smallest elastic force (N; negative: the surfaces were apart by
@@ -111,7 +113,7 @@ def _dense(y, k, h, x, out, w):
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
-def _switch(y, k, t, h, p, tab, on0, f, ytmp, scratch, w, counts):
+def _switch(y, k, t, h, p, tab, on0, f, ytmp, scratch, w, counts, hyd):
     """Earliest contact switch within a step, as a fraction of the step.
 
     A contact switches where its indicator (``f[ON_CAM:ON_SEAT + 1]``, see
@@ -135,7 +137,7 @@ def _switch(y, k, t, h, p, tab, on0, f, ytmp, scratch, w, counts):
             x = (a * fb - b * fa) / (fb - fa)
             x = min(max(x, a + 0.01 * (b - a)), b - 0.01 * (b - a))  # stay inside the bracket
             _dense(y, k, h, x, ytmp, w)
-            rhs_into(t + x * h, ytmp, p, tab, scratch, k[7], False)
+            rhs_into(t + x * h, ytmp, p, tab, scratch, k[7], False, hyd)
             counts[1] += 1
             fx = scratch[c]
             if (fx > 0.0) == closed:
@@ -204,7 +206,7 @@ def _log_close(evlog, evn, c, t, valve_v, flags):
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
 def _revolution(
-    y, t0, t1, p, tab, out_t, out, rtol, atol, h, max_step, max_steps, counts, evlog, evn
+    y, t0, t1, p, tab, out_t, out, rtol, atol, h, max_step, max_steps, counts, evlog, evn, hyd
 ):
     """Integrate one revolution from ``t0`` to ``t1`` in place; return (status, last step).
 
@@ -227,7 +229,7 @@ def _revolution(
     on0 = np.empty(N_CONTACTS)  # contact indicators at the step's start
     el0 = np.empty(N_CONTACTS)  # elastic forces at the step's start
     del0 = np.empty(N_CONTACTS)  # and their rates
-    rhs_into(t0, y, p, tab, f, k[0], False)
+    rhs_into(t0, y, p, tab, f, k[0], False, hyd)
     for c in range(N_CONTACTS):
         on0[c] = f[ON_CAM + c]
         el0[c] = f[EL_CAM + c]
@@ -254,13 +256,13 @@ def _revolution(
                 for m in range(s):
                     acc += _A[s, m] * k[m, i]
                 ytmp[i] = y[i] + h * acc
-            rhs_into(t + _C[s] * h, ytmp, p, tab, f, k[s], False)
+            rhs_into(t + _C[s] * h, ytmp, p, tab, f, k[s], False, hyd)
         for i in range(n):
             acc = 0.0
             for m in range(6):
                 acc += _B[m] * k[m, i]
             ynew[i] = y[i] + h * acc
-        rhs_into(t + h, ynew, p, tab, f, k[6], False)
+        rhs_into(t + h, ynew, p, tab, f, k[6], False, hyd)
         counts[1] += 6
         err = 0.0
         for i in range(n):
@@ -277,7 +279,7 @@ def _revolution(
         x_switch = 2.0
         for c in range(N_CONTACTS):  # the search only when a sign changed: calls cost
             if (f[ON_CAM + c] > 0.0) != (on0[c] > 0.0):
-                x_switch = _switch(y, k, t, h, p, tab, on0, f, ytmp, scratch, w, counts)
+                x_switch = _switch(y, k, t, h, p, tab, on0, f, ytmp, scratch, w, counts, hyd)
                 break
         if x_switch < 1.0 and (1.0 - x_switch) * h > SWITCH_TOL_S:
             if h_resume == 0.0:
@@ -340,12 +342,17 @@ def _anderson(starts, ends, kept, w, y):
     "Anderson acceleration for fixed-point iterations", SIAM J. Numer. Anal. 49, eq. 1.1, in
     difference form). The one or two normal equations are summed and solved in closed form,
     without ``np.linalg`` or ``np.dot``, which make the first compile much slower for a 2 x 2
-    system.
+    system. The step beyond ``ends[-1]`` is cut back to at most :data:`ANDERSON_TRUST` times
+    the last residual (weighted, largest component): a geometric series with a contraction of
+    0.9 per revolution needs 9 times, and a drift that is not geometric (a lash adjuster pumping
+    up towards a saturation) is not thrown far past where it saturates.
     """
     m = kept - 1
     a11 = a12 = a22 = b1 = b2 = 0.0  # the normal equations
+    residual = 0.0
     for i in range(y.size):
         r = (ends[m, i] - starts[m, i]) * w[i]
+        residual = max(residual, abs(r))
         d1 = ((ends[1, i] - starts[1, i]) - (ends[0, i] - starts[0, i])) * w[i]
         d2 = r - (ends[1, i] - starts[1, i]) * w[i] if m == 2 else 0.0
         a11 += d1 * d1
@@ -360,10 +367,16 @@ def _anderson(starts, ends, kept, w, y):
     else:
         det = a11 * a22 - a12 * a12
         g1, g2 = (b1 * a22 - b2 * a12) / det, (a11 * b2 - a12 * b1) / det
+    step = 0.0
     for i in range(y.size):
         y[i] = ends[m, i] - g1 * (ends[1, i] - ends[0, i])
         if m == 2:
             y[i] -= g2 * (ends[2, i] - ends[1, i])
+        step = max(step, abs(y[i] - ends[m, i]) * w[i])
+    reach = ANDERSON_TRUST * residual
+    if step > reach:  # a trust region: a drift that is not linear is not extrapolated far
+        for i in range(y.size):
+            y[i] = ends[m, i] + (y[i] - ends[m, i]) * (reach / step)
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
@@ -383,6 +396,7 @@ def solve_periodic(
     out,
     evlog,
     evn,
+    hyd=None,
 ):
     """Integrate revolutions until periodic; fill ``out`` and the event log for the last one.
 
@@ -392,8 +406,12 @@ def solve_periodic(
     removes it in fewer revolutions (docs/model.md, section 6). A revolution whose change grew
     starts the extrapolation afresh. Settling is judged, as without it, on a whole revolution
     integrated from its start state, and the last revolution is never followed by an
-    extrapolation, so ``y_end`` is always an integrated state. ``evlog`` and ``evn`` receive
-    the event log of the last revolution (:data:`EV_OPEN_T` ...).
+    extrapolation, so ``y_end`` is always an integrated state. The hydraulic lash adjuster's
+    slow modes (a pump-up leaking away through the clearance, a drift towards pump-up) are
+    handled by the same extrapolation, bounded by its trust region (docs/model.md, section 6).
+    ``evlog`` and ``evn`` receive the event log of the last revolution (:data:`EV_OPEN_T` ...).
+    ``hyd`` is the hydraulic lash adjuster's block of ``p`` (``model.hydraulic_block``), None
+    for the paper's variant; a hydraulic vector without it is refused.
 
     Returns
     -------
@@ -405,6 +423,8 @@ def solve_periodic(
     y_end : numpy.ndarray
         State at the end of the last revolution.
     """
+    if hyd is None and p[HLA] != 0.0:
+        raise ValueError("a hydraulic lash adjuster's vector needs its block (hyd)")
     n = y0.size
     y = y0.copy()
     counts = np.zeros(2, dtype=np.int64)
@@ -438,6 +458,7 @@ def solve_periodic(
             counts,
             evlog,
             evn,
+            hyd,
         )
         if status != 0:
             return status, rev + 1, counts, y
@@ -460,15 +481,15 @@ def solve_periodic(
 
 
 @njit(cache=True, error_model="numpy")
-def rhs_compiled(t, y, p, tab):
+def rhs_compiled(t, y, p, tab, hyd=None):
     """Compiled :func:`valveid.dynamics.model.rhs`, for scipy's integrators."""
-    return rhs(t, y, p, tab)
+    return rhs(t, y, p, tab, hyd)
 
 
 @njit(cache=True, error_model="numpy")
-def along(t, y, p, tab):
+def along(t, y, p, tab, hyd=None):
     """Internal forces (columns as ``model.rhs_into`` writes them) and state derivatives at
-    each time ``t[j]`` and state ``y[j]``.
+    each time ``t[j]`` and state ``y[j]`` (``hyd`` as for :func:`solve_periodic`).
 
     Returns
     -------
@@ -480,7 +501,7 @@ def along(t, y, p, tab):
     forces = np.empty((t.size, n_force(p)))
     dydt = np.empty((t.size, y.shape[1]))
     for j in range(t.size):
-        rhs_into(t[j], y[j], p, tab, forces[j], dydt[j])
+        rhs_into(t[j], y[j], p, tab, forces[j], dydt[j], True, hyd)
     return forces, dydt
 
 
@@ -502,39 +523,40 @@ def solve_periodic_batch(
     y_end,
     evlog,
     evn,
+    hyds=None,
 ):
     """:func:`solve_periodic` for each row of ``pvecs`` from the start state ``y0s[s]``, in
     parallel; ``out``, ``evlog`` and ``evn`` have a leading set axis and ``y_end`` receives
-    each set's final state."""
+    each set's final state. ``hyds``: the sets' hydraulic blocks, or None (paper variant)."""
     n_sets = pvecs.shape[0]
     status = np.empty(n_sets, dtype=np.int64)
     revs = np.empty(n_sets, dtype=np.int64)
     counts = np.empty((n_sets, 2), dtype=np.int64)
-    for s in prange(n_sets):
-        st, rv, ct, ye = solve_periodic(
-            y0s[s],
-            pvecs[s],
-            tab,
-            period,
-            out_t,
-            rtol,
-            atol,
-            max_step,
-            max_steps,
-            max_revs,
-            settle_tol,
-            settle_w,
-            out[s],
-            evlog[s],
-            evn[s],
-        )
-        status[s] = st
-        revs[s] = rv
-        counts[s, 0] = ct[0]
-        counts[s, 1] = ct[1]
-        for i in range(ye.size):
-            y_end[s, i] = ye[i]
+    settings = (period, out_t, rtol, atol, max_step, max_steps, max_revs, settle_tol, settle_w)
+    if hyds is None:
+        for s in prange(n_sets):
+            st, rv, ct, ye = solve_periodic(
+                y0s[s], pvecs[s], tab, *settings, out[s], evlog[s], evn[s]
+            )
+            _store(s, st, rv, ct, ye, status, revs, counts, y_end)
+    else:
+        for s in prange(n_sets):
+            st, rv, ct, ye = solve_periodic(
+                y0s[s], pvecs[s], tab, *settings, out[s], evlog[s], evn[s], hyds[s]
+            )
+            _store(s, st, rv, ct, ye, status, revs, counts, y_end)
     return status, revs, counts
+
+
+@njit(cache=True)
+def _store(s, st, rv, ct, ye, status, revs, counts, y_end):
+    """One set's results into the batch's arrays."""
+    status[s] = st
+    revs[s] = rv
+    counts[s, 0] = ct[0]
+    counts[s, 1] = ct[1]
+    for i in range(ye.size):
+        y_end[s, i] = ye[i]
 
 
 # numba watches only this file; the model it inlines must renew the cache too
