@@ -89,4 +89,5 @@ def surrogate_valvetrain() -> SimpleNamespace:
         output_angles_rad=output_angles_rad,
         config=SimpleNamespace(source="surrogate", changes={}),
         cam_replaced=False,
+        hla="paper",
     )
