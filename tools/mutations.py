@@ -69,6 +69,18 @@ MUTATIONS = [
         "the valve seat pulls the valve when it lifts off (no compression-only law)",
     ),
     Mutation(
+        "cam-damper-halved",
+        "dynamics",
+        "dynamics/model.py",
+        "d_c = p[CC] * rate_c",
+        "d_c = 0.5 * p[CC] * rate_c",
+        (
+            "tests/dynamics/test_contact_law.py::"
+            "test_dampers_act_with_their_coefficient_on_the_geometric_compression_rate",
+        ),
+        "the cam contact's damper acts with half its coefficient in the equations of motion",
+    ),
+    Mutation(
         "critical-damping-halved",
         "dynamics",
         "dynamics/derive.py",

@@ -2,7 +2,7 @@
 compression's true rate.
 
 Each follower contact is a preloaded Kelvin-Voigt spring-damper acting on its compression
-(docs/model.md). Two properties are checked on states built here, not simulated:
+(docs/model.md). The properties are checked on states built here, not simulated:
 
 * it never pulls, and it carries nothing while the surfaces are apart (the cam's compression
   computed here as the pad radius less the pad centre's distance from the cam profile, by brute
@@ -10,7 +10,10 @@ Each follower contact is a preloaded Kelvin-Voigt spring-damper acting on its co
 * its damper acts on the compression's rate. Along the exact kinematic motion of the train
   (the follower turning with the contact search's angle about a fixed pivot, the valve at the
   kinematic lift) every compression is identically zero, so every follower contact keeps its
-  preload at any speed: a rigid motion stretches no damper.
+  preload at any speed: a rigid motion stretches no damper. Near that motion, with the bodies
+  moving, the damper's force is its coefficient times the compression rate found here by
+  central differences of the geometric compression (a damper of the wrong strength, which the
+  energy balance cannot see, fails this).
 """
 
 from __future__ import annotations
@@ -121,3 +124,59 @@ def test_elastic_force_rates_are_the_elastic_forces_time_derivatives(default_vt,
         el, rate = forces[:, m.EL_CAM + c], forces[:, m.DEL_CAM + c]
         central = (el[2:] - el[:-2]) / (2.0 * dt)
         assert np.max(np.abs(central - rate[1:-1])) < 2e-2 * np.max(np.abs(rate)), c
+
+
+def _compressions(vt, fm, t: np.ndarray, y: np.ndarray) -> dict[str, np.ndarray]:
+    """Each follower contact's compression (up to a constant), from the geometry and the
+    states alone: the cam's from the brute-force nearest point of the profile to the pad
+    centre, the valve's from the follower's valve end, the tappet's from the pivot travel."""
+    g = vt.geometry
+    pad = g.pad_center_base(vt.cam.base_circle_radius_m)
+    cx, cy = g.rotate(pad, y[:, 3])
+    theta = fm.theta_start + 2 * np.pi * t * CAM_RPM / 60.0
+    dist = nearest_point(vt.cam, theta, cx, cy + y[:, 2])[3]
+    _, ey = g.rotate(np.array([g.valve_end_x_m, g.valve_end_y_m]), y[:, 3])
+    return {
+        "cam": -dist,
+        "tappet": y[:, 2] - y[:, 1],
+        "valve": y[:, 2] + ey - g.valve_end_y_m - y[:, 0],
+    }
+
+
+CAM_RPM = 3000.0
+
+
+def test_dampers_act_with_their_coefficient_on_the_geometric_compression_rate(default_vt):
+    """Near the kinematic motion, with the bodies moving at random velocities: the damper part
+    of each follower contact's force (the force less its elastic part, where the contact
+    carries force) is the contact's coefficient (c_cam, c_tappet, c_valve) times its
+    compression rate, the rate found here by central differences of the geometric compression
+    along the state's motion and the cam's rotation, within 1e-4 of the largest damper
+    force."""
+    fm = default_vt.forward_model
+    t, y, p = kinematic_motion(default_vt, fm, CAM_RPM, n=400)
+    rng = np.random.default_rng(21)
+    nq = fm.n_state // 2
+    y[:, :nq] += rng.normal(0.0, 2e-7, (len(t), nq))  # within the preloads' compressions
+    y[:, 3] += rng.normal(0.0, 5e-6, len(t))
+    y[:, nq:] += rng.normal(0.0, 0.1, (len(t), nq))
+    f = compiled.along(t, y, p, fm.tab)[0]
+    h = 1e-6
+    step = np.zeros_like(y)
+    step[:, :nq] = h * y[:, nq:]
+    ahead = _compressions(default_vt, fm, t + h, y + step)
+    behind = _compressions(default_vt, fm, t - h, y - step)
+    columns = {
+        "cam": (m.F_CAM, m.EL_CAM, m.ON_CAM, m.CC),
+        "tappet": (m.F_TAPPET, m.EL_TAPPET, m.ON_TAPPET, m.CT),
+        "valve": (m.F_VALVE, m.EL_VALVE, m.ON_VALVE, m.CV),
+    }
+    for name, (force, elastic, on, coefficient) in columns.items():
+        rate = (ahead[name] - behind[name]) / (2 * h)
+        expected = p[coefficient] * rate
+        carried = f[:, on] > 0.0
+        assert carried.mean() > 0.8, name
+        damper = f[carried, force] - f[carried, elastic]
+        scale = np.max(np.abs(expected))
+        assert scale > 1.0, name  # newtons: the dampers are in play
+        np.testing.assert_allclose(damper, expected[carried], rtol=0, atol=1e-4 * scale)
