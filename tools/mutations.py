@@ -292,9 +292,9 @@ def table(report: dict) -> str:
         lines.append(
             f"| {r['what']} | {r['stage']} | {r['path']} | {tests} | {r['verdict']} | {first} |"
         )
-    counts = {v: sum(r["verdict"] == v for r in report["mutations"]) for v in ("killed",)}
+    killed = sum(r["verdict"] == "killed" for r in report["mutations"])
     lines.append("")
-    lines.append(f"{counts['killed']} of {len(report['mutations'])} mutations killed")
+    lines.append(f"{killed} of {len(report['mutations'])} mutations killed")
     return "\n".join(lines)
 
 
