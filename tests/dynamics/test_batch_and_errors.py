@@ -83,19 +83,6 @@ def test_bad_speed_is_refused(default_vt, speed):
         default_vt.simulate(speed)
 
 
-def test_numba_cache_guard_covers_every_inlined_module():
-    """Every dynamics module whose functions the compiled solver inlines (numba's
-    ``register_jitable``) is in the cache guard's list, so an edit there drops the stale
-    compiled cache."""
-    from pathlib import Path
-
-    from valveid.dynamics.solvers import compiled
-
-    dynamics = Path(compiled.__file__).parents[1]
-    inlined = {p.name for p in dynamics.glob("*.py") if "register_jitable" in p.read_text()}
-    assert inlined and inlined <= set(compiled.INLINED)
-
-
 def test_a_hydraulic_vector_without_its_block_is_refused(default_vt, hydraulic_vt):
     """The compiled solver is specialised on the hydraulic block's presence: handing it a
     hydraulic lash adjuster's vector without the block (which would integrate the paper's

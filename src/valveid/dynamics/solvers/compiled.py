@@ -25,9 +25,6 @@ the periodic steady state and is the one written to the output. Status codes: :d
 
 from __future__ import annotations
 
-import hashlib
-from pathlib import Path
-
 import numpy as np
 from numba import njit, prange
 
@@ -42,6 +39,7 @@ from valveid.dynamics.model import (
     rhs,
     rhs_into,
 )
+from valveid.dynamics.numba_cache import drop_stale_cache
 
 OK, NOT_SETTLED, MAX_STEPS, STEP_UNDERFLOW, NONFINITE = 0, 1, 2, 3, 4
 SWITCH_TOL_S = 1e-10  # a step ends at most this long after a contact switch within it
@@ -64,34 +62,6 @@ STATUS_TEXT = {
     NONFINITE: "the state became non-finite: the parameters are unphysical",
 }
 
-
-#: The modules whose ``register_jitable`` functions are compiled into this one.
-INLINED = ("model.py", "hla.py")
-
-
-def _drop_stale_cache() -> None:
-    """Delete this module's numba cache when the model source it inlines has changed.
-
-    numba keys a cached function on its own file only; the right-hand side compiled into these
-    functions lives in ``valveid/dynamics/`` (:data:`INLINED`), so an edit there must
-    invalidate them.
-    """
-    cache = Path(__file__).with_name("__pycache__")
-    sources = [Path(__file__).parents[1] / name for name in INLINED]
-    try:
-        digest = hashlib.sha256(b"".join(src.read_bytes() for src in sources)).hexdigest()
-        stamp = cache / "model.sha256"
-        if stamp.is_file() and stamp.read_text() == digest:
-            return
-        cache.mkdir(exist_ok=True)
-        for stale in (*cache.glob("compiled.*.nbi"), *cache.glob("compiled.*.nbc")):
-            stale.unlink()
-        stamp.write_text(digest)
-    except OSError:
-        return  # read-only install: numba falls back to its own cache directory
-
-
-_drop_stale_cache()
 
 # LLVM's fast-math flags for the integrator's hot loop (reciprocals, fused multiply-adds,
 # reassociated sums, approximate ``pow``); they change only rounding, far inside the tolerances.
@@ -587,3 +557,7 @@ def _store(s, st, rv, ct, ye, status, revs, counts, y_end):
     counts[s, 1] = ct[1]
     for i in range(ye.size):
         y_end[s, i] = ye[i]
+
+
+# numba watches only this file; the model it inlines must renew the cache too
+drop_stale_cache(globals())
