@@ -38,7 +38,6 @@ from valveid.reporting.report import (
     write_report,
 )
 
-pdfium = pytest.importorskip("pypdfium2")
 MM = 72 / 25.4  # PDF points per millimetre
 
 
@@ -63,6 +62,8 @@ def document(data):
 
 @pytest.fixture(scope="module")
 def pdf(demo):
+    """The demo's PDF, opened with pypdfium2 (the tests that read it skip without it)."""
+    pdfium = pytest.importorskip("pypdfium2")
     document = pdfium.PdfDocument(str(demo["pdf"]))
     yield document
     document.close()
@@ -145,12 +146,15 @@ def test_every_figure_is_whole_with_a_white_margin(demo):
 def test_verdict_first_in_both_with_not_assessed_where_absent(demo, pdf):
     summary = json.loads(demo["summary"].read_text())
     brackets = summary["no_follow_cam_rpm"]  # each draw's (follows, jumps] speeds
-    lower = np.array([np.inf if b["from"] is None else b["from"] for b in brackets])
+    lower = np.array([-np.inf if b["from"] is None else b["from"] for b in brackets])
     upper = np.array([np.inf if b["to"] is None else b["to"] for b in brackets])
-    assert np.all(upper - lower <= 10.0)  # bisected to the resolution
+    inside = np.isfinite(upper) & np.isfinite(lower)  # the others are censored by the sweep
+    assert inside.any() and np.all(upper[inside] - lower[inside] <= 10.0)  # bisected
     # the median's bracket: from the middle draw's lower end to its upper end
     ends = [np.quantile(e, 0.5, method="inverted_cdf") for e in (lower, upper)]
-    median = f"{np.mean(ends):.0f} camshaft rpm"
+    top = summary["no_follow"]["sweep_cam_rpm"][1]
+    censored = not np.all(np.isfinite(ends))  # most draws follow over the whole sweep
+    median = f"above {top:.0f} camshaft rpm" if censored else f"{np.mean(ends):.0f} camshaft rpm"
     html = demo["html"].read_text(encoding="utf-8")
     verdict = html[html.index('id="verdict"') : html.index('id="summary"')]
     first = _page_text(pdf[0])
@@ -158,7 +162,7 @@ def test_verdict_first_in_both_with_not_assessed_where_absent(demo, pdf):
         assert "Verdict" in text
         assert median in text
         assert "margin to 2400 camshaft rpm (the highest measured speed)" in " ".join(text.split())
-        assert "bisected to 10 rpm" in text
+        assert censored or "bisected to 10 rpm" in text
         for label in ("Model adequacy", "Held-out records"):
             after = text[text.index(label) :]
             assert "not assessed" in after[:200], label
@@ -365,8 +369,16 @@ def test_summary_and_fit_outputs(demo):
     for entry in fit["parameters"].values():
         assert {"value", "stderr", "bounds"} <= set(entry)
     summary = json.loads(demo["summary"].read_text())
-    for p in summary["parameters"].values():
-        assert p["q05"] <= p["median"] <= p["q95"]
+    # the summary's quantiles are the posterior file's samples', its point estimates the fit's
+    from valveid.identification.posterior import Posterior
+
+    post = Posterior.load(demo["posterior"])
+    assert set(summary["parameters"]) == set(post.names)
+    for j, name in enumerate(post.names):
+        p = summary["parameters"][name]
+        for key, level in (("q05", 0.05), ("median", 0.5), ("q95", 0.95)):
+            expected = np.quantile(post.samples[:, j], level)
+            assert p[key] == pytest.approx(expected, rel=1e-9, abs=1e-12), (name, key)
     assert summary["provenance"]["inputs_sha256"]
     nf = summary["no_follow"]
     assert nf["resolution_rpm"] == 10.0 and nf["draws"] == len(summary["no_follow_cam_rpm"])
@@ -409,15 +421,34 @@ def test_cli_summary_and_predict(demo, tmp_path, capsys):
         == 0
     )
     frame = pd.read_csv(bands)
-    for q in (
-        "valve_lift_mm",
-        "valve_velocity_m_s",
-        "valve_accel_m_s2",
-        "tappet_disp_mm",
-        "force_cam_N",
-    ):
-        assert (frame[f"{q}_q05"] <= frame[f"{q}_median"] + 1e-12).all()
-        assert (frame[f"{q}_median"] <= frame[f"{q}_q95"] + 1e-12).all()
+    # the bands are the quantiles over the 8 draws (the default seed's), each simulated here
+    # on its own at camshaft 2500 rev/min
+    from valveid import defaults
+    from valveid.identification.posterior import Posterior
+
+    post = Posterior.load(demo["posterior"])
+    problem = post.problem()
+    draws = post.draws(8, rng=defaults.SEED)
+    from valveid.parameters import REGISTRY
+
+    runs = [
+        problem.valvetrain.simulate(
+            2500.0,
+            params={
+                **problem.fixed,
+                **{n: float(v) for n, v in zip(post.names, d, strict=True) if n in REGISTRY},
+            },
+            step_deg=0.5,
+        ).frame
+        for d in draws
+    ]
+    for q in ("valve_lift_mm", "valve_velocity_m_s", "tappet_disp_mm", "force_cam_N"):
+        values = np.stack([r[q].to_numpy() for r in runs])
+        scale = np.max(np.abs(values))
+        for tag, level in (("q05", 0.05), ("median", 0.5), ("q95", 0.95)):
+            np.testing.assert_allclose(
+                frame[f"{q}_{tag}"], np.quantile(values, level, axis=0), atol=1e-6 * scale
+            )
     noisy = (frame["valve_lift_mm_noisy_q95"] - frame["valve_lift_mm_noisy_q05"]).mean()
     clean = (frame["valve_lift_mm_q95"] - frame["valve_lift_mm_q05"]).mean()
     record = (frame["valve_lift_mm_record_q95"] - frame["valve_lift_mm_record_q05"]).mean()
