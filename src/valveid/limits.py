@@ -30,6 +30,8 @@ MAX_JSON_DEPTH = 64
 
 # --- sizes inside inputs and options -------------------------------------------------------
 
+#: The largest lift of a cam lift table, mm (an engine cam lifts far less).
+MAX_CAM_LIFT_MM = 100.0
 #: Lumped masses of a valve spring (``[spring] masses``).
 MAX_SPRING_MASSES = 64
 #: The finest cam-angle step of an output table (``--step-deg``) or a rig import's grid

@@ -17,6 +17,7 @@ import numpy as np
 from valveid.errors import InputFileError, close_matches
 from valveid.io.atomic import atomic_write
 from valveid.io.file_checks import MAX_LIFT_TABLE_BYTES, read_input_bytes
+from valveid.limits import MAX_CAM_LIFT_MM
 
 ANGLE = "cam_angle_deg"
 LIFT = "cam_lift_mm"
@@ -161,6 +162,10 @@ def _check_revolution(path: str, line: np.ndarray, angle: np.ndarray, lift: np.n
             "spacing to reach first + 360 deg within 1.5 spacings"
         )
         raise InputFileError(path, msg)
+    high = int(np.argmax(lift))
+    if lift[high] > MAX_CAM_LIFT_MM:
+        msg = f"column {LIFT}: lift {lift[high]:g} mm is above the limit of {MAX_CAM_LIFT_MM:g} mm"
+        raise InputFileError(path, msg, row=int(line[high]))
     low = int(np.argmin(lift))
     if lift[low] > BASE_CIRCLE_TOL_MM:
         msg = (
