@@ -290,9 +290,8 @@ def test_result_json_refers_to_record_files_relative_to_itself(default_vt, tmp_p
     )
     result = minimize(problem, starts=1, rng=0)
     result.to_json(work / "out" / "fit.json")
-    assert json.loads((work / "out" / "fit.json").read_text())["problem"]["records"] == [
-        {"path": "../data/r.csv"}
-    ]
+    stored = json.loads((work / "out" / "fit.json").read_text())["problem"]["records"]
+    assert [r["path"] for r in stored] == ["../data/r.csv"]
     moved = tmp_path / "moved"
     (work).rename(moved)
     again = FitResult.from_json(moved / "out" / "fit.json")

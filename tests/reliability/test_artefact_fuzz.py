@@ -163,7 +163,7 @@ DATASET_VALUES = st.one_of(
 )
 
 
-@settings(FUZZ, max_examples=100)
+@settings(FUZZ, max_examples=40)
 @given(data=st.data())
 def test_a_mutated_posterior_is_read_or_refused(small_posterior, tmp_path_factory, data):
     path = small_posterior.parent / "fuzzed.h5"

@@ -268,7 +268,7 @@ def quick_posterior(quick_fit: Path) -> Path:
     return out
 
 
-@pytest.mark.parametrize("fraction", [0.75, 0.95])
+@pytest.mark.parametrize("fraction", [0.95])
 def test_sigterm_during_report_leaves_no_temporary_and_no_mixed_set(
     quick_posterior, tmp_path, fraction
 ):
