@@ -89,6 +89,7 @@ def _package_files(site: Path) -> dict[str, int]:
     }
 
 
+@pytest.mark.slow
 def test_the_installed_wheel_runs_the_demo_into_the_current_directory(wheel, tmp_path):
     env_dir = tmp_path / "venv"
     venv.create(env_dir, with_pip=True)
