@@ -220,5 +220,5 @@ def test_counts(capsys):
         print(f"\nartefact fuzz: {dict(COUNTS)}")
     for what in ("fit.json", "posterior.h5"):
         tried = COUNTS[f"{what}: tried"]
-        assert tried >= 100
+        assert tried >= 40  # the CI budget of the slower posterior fuzz
         assert tried == COUNTS[f"{what}: clean error"] + COUNTS[f"{what}: read"]
