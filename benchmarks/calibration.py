@@ -3,7 +3,7 @@
 Run from the repository root (long: each replicate is a least-squares fit and an MCMC run to
 convergence; run it with ``nice``)::
 
-    python benchmarks/calibration.py [--replicates 100] [--workers 2] [--out FILE.json]
+    python benchmarks/calibration.py [--replicates 100] [--workers 2] [--out FILE.json] [--resume]
 
 Data from the fitted model: the default valve train (``Valvetrain.default()``), one record at
 3000 camshaft rpm (valve lift and tappet displacement every 2 cam degrees), free alpha and
@@ -19,12 +19,15 @@ Prints per parameter and pooled: the rank-uniformity p-value (10 bins of the ran
 posterior draws) and the hits of the 50 and 90 % central intervals against the binomial band a
 calibrated method stays within with probability 0.99, with the band's power against 85 % and
 95 % true coverage; writes every replicate and the table as JSON atomically. Nothing is
-asserted (``tests/identification/test_calibration.py`` holds the tests).
+asserted (``tests/identification/test_calibration.py`` holds the tests). The JSON is rewritten
+after every replicate; ``--resume`` keeps the replicates an earlier run of the same design wrote
+there (each replicate's seed is its index) and runs the others.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -70,16 +73,22 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--replicates", type=int, default=100)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--resume", action="store_true", help="keep the replicates in --out")
     add_out_option(parser, "calibration")
     args = parser.parse_args()
     t0 = time.perf_counter()
-    from valveid.pipeline.calibration import format_table, table
+    from valveid.pipeline.calibration import Replicate, format_table, table
 
-    reps, rows, walls = [], {}, []
+    done = _done(args.out) if args.resume else {}
+    reps = [Replicate.from_dict(d) for d in done.values()]
+    indices, walls = list(done), [d["wall_s"] for d in done.values()]
+    rows = table(reps) if reps else {}
+    todo = [i for i in range(args.replicates) if i not in done]
     with ProcessPoolExecutor(args.workers) as pool:
-        for out in pool.map(_one, range(args.replicates)):
+        for out in pool.map(_one, todo):
             rep = out["replicate"]
             reps.append(rep)
+            indices.append(out["index"])
             walls.append(out["wall_s"])
             print(
                 f"replicate {out['index']:3d}: converged {rep.converged}, {rep.steps} steps, "
@@ -87,7 +96,7 @@ def main() -> None:
                 flush=True,
             )
             rows = table(reps)
-            _write(args, reps, rows, walls, time.perf_counter() - t0)  # partial results
+            _write(args, reps, indices, rows, walls, time.perf_counter() - t0)  # partial
     print()
     print(format_table(rows))
     converged = sum(r.converged for r in reps)
@@ -95,26 +104,45 @@ def main() -> None:
     print(f"{converged} of {len(reps)} chains converged; {wall:.0f} s, {args.workers} workers")
 
 
-def _write(args, reps, rows, walls, wall) -> None:
+def _design() -> dict:
+    return {
+        "free": FREE,
+        "box": BOX,
+        "speed_cam_rpm": SPEED,
+        "step_deg": STEP_DEG,
+        "sigma_range_mm": SIGMA_RANGE,
+        "seed": SEED,
+    }
+
+
+def _done(path) -> dict[int, dict]:
+    """Index -> replicate (with its ``wall_s``) of an earlier run of this design in ``path``."""
+    try:
+        earlier = json.loads(path.read_text())
+    except FileNotFoundError:
+        return {}
+    design = {k: earlier.get("design", {}).get(k) for k in _design()}
+    if json.loads(json.dumps(_design())) != design or any(
+        "index" not in r for r in earlier.get("replicates", [])
+    ):
+        sys.exit(f"{path}: another design or a run without replicate indices; no --resume")
+    return {int(r["index"]): r for r in earlier["replicates"]}
+
+
+def _write(args, reps, indices, rows, walls, wall) -> None:
     write_results(
         args.out,
         {
-            "design": {
-                "free": FREE,
-                "box": BOX,
-                "speed_cam_rpm": SPEED,
-                "step_deg": STEP_DEG,
-                "sigma_range_mm": SIGMA_RANGE,
-                "seed": SEED,
-                "replicates_planned": args.replicates,
-                "workers": args.workers,
-            },
+            "design": {**_design(), "replicates_planned": args.replicates},
+            "workers": args.workers,
             "replicates_done": len(reps),
             "converged": int(sum(r.converged for r in reps)),
             "table": rows,
             "wall_s": wall,
-            "replicate_wall_s": walls,
-            "replicates": [r.to_dict() for r in reps],
+            "replicates": [
+                {**r.to_dict(), "index": i, "wall_s": w}
+                for r, i, w in zip(reps, indices, walls, strict=True)
+            ],
         },
     )
 

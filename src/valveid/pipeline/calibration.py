@@ -158,6 +158,21 @@ class Replicate:
             "width_90": self.width.tolist(),
         }
 
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Replicate:
+        """The replicate :meth:`to_dict` wrote."""
+        return cls(
+            names=list(d["names"]),
+            truth=np.asarray(d["truth"], dtype=float),
+            rank=np.asarray(d["rank"], dtype=int),
+            covered={float(lv): np.asarray(v, dtype=bool) for lv, v in d["covered"].items()},
+            converged=bool(d["converged"]),
+            steps=int(d["steps"]),
+            sigma_truth=np.asarray(d["sigma_truth"], dtype=float),
+            sigma_fit=np.asarray(d["sigma_fit"], dtype=float),
+            width=np.asarray(d["width_90"], dtype=float),
+        )
+
 
 def replicate(
     template: Problem,
