@@ -48,6 +48,9 @@ def test_identify_writes_every_file_with_the_comparison(identified):
     assert all(len(r["held_out_coverage"]) == 2 for r in rows.values())
     assert {c["cam_rpm"] for c in fit["assessment"]["adequacy"]["channels"]} == {1600.0, 3000.0}
     assert len(fit["assessment"]["held_out"]) == 2
+    steps = table["cam_error_test"]  # "auto" by default: the score test ran, proposing nothing
+    assert steps and not any(s["proposed"] for s in steps)
+    assert all(r["cam_error_harmonics"] == [] for r in rows.values())
     summary = json.loads((identified / "summary.json").read_text())
     for name in ("alpha", "beta"):
         entry = summary["parameters"][name]

@@ -62,4 +62,8 @@ IDENTIFY_SELECT = "loso"
 #: The likelihood's model discrepancy in ``valveid identify`` (``[models] discrepancy``):
 #: ``"none"`` (white noise) or ``"gp"`` (a Matern-3/2 process per record and channel).
 IDENTIFY_DISCREPANCY = "gp"
+#: The cam-profile error terms ``valveid identify`` tries (``[models] cam_error``): ``"auto"``,
+#: the harmonics a score test on the selected candidate's residuals proposes
+#: (:mod:`valveid.identification.cam_error`), ``"none"``, or a tuple of harmonics.
+IDENTIFY_CAM_ERROR = "auto"
 IDENTIFY_STARTS = 2

@@ -72,6 +72,51 @@ _TABLE2_ZETA = (
     "critical, Eq. 1 with the equivalent masses (paper 2.1)"
 )
 
+#: Harmonics of the cam-profile error the registry carries: ``cam_error_sin_<k>`` and
+#: ``cam_error_cos_<k>`` for k = 1 to this.
+CAM_ERROR_HARMONICS = 12
+#: Half-width of a cam-error amplitude's identification box, m.
+CAM_ERROR_FIT_BOUND_M = 2e-5
+
+
+def cam_error_names(harmonics: int | list[int] | tuple[int, ...]) -> list[str]:
+    """The registry names of the cam-profile error's sine and cosine amplitudes of
+    ``harmonics`` (one harmonic or several), in that order.
+
+    Raises
+    ------
+    ParameterError
+        A harmonic outside 1 to :data:`CAM_ERROR_HARMONICS`.
+    """
+    ks = [harmonics] if isinstance(harmonics, int) else list(harmonics)
+    for k in ks:
+        if not isinstance(k, int) or isinstance(k, bool) or not 1 <= k <= CAM_ERROR_HARMONICS:
+            raise ParameterError(
+                f"cam-error harmonic {k!r}: must be a whole number from 1 to "
+                f"{CAM_ERROR_HARMONICS} (per camshaft revolution)"
+            )
+    return [f"cam_error_{kind}_{k}" for k in ks for kind in ("sin", "cos")]
+
+
+def _cam_error_specs() -> list[ParameterSpec]:
+    return [
+        ParameterSpec(
+            name,
+            "m",
+            -1e-4,
+            1e-4,
+            f"cam-profile error: {name.split('_')[2]}e amplitude of harmonic "
+            f"{name.split('_')[3]} of the lift error (per camshaft revolution, in the lift "
+            "table's cam angle), weighted by lift / peak lift (zero on the base circle)",
+            "choice: 0 (the lift table is exact); free it to identify a grinding or measuring "
+            "error of the cam ([models] cam_error)",
+            fit_lower=-CAM_ERROR_FIT_BOUND_M,
+            fit_upper=CAM_ERROR_FIT_BOUND_M,
+        )
+        for name in cam_error_names(list(range(1, CAM_ERROR_HARMONICS + 1)))
+    ]
+
+
 REGISTRY: dict[str, ParameterSpec] = {
     p.name: p
     for p in (
@@ -430,6 +475,7 @@ REGISTRY: dict[str, ParameterSpec] = {
             "choice: 0.2 ms, a ball of a few milligrams on a light spring",
             scale="log",
         ),
+        *_cam_error_specs(),
     )
 }
 

@@ -124,9 +124,15 @@ def test_the_hydraulic_candidate_wins_on_records_it_made(default_vt, records):
         for r in records
     ]
     config = parse_fit_config(
-        {"models": {"spring_masses": [2], "lash_adjuster": ["paper", "hydraulic"]}}
+        {
+            "models": {
+                "spring_masses": [2],
+                "lash_adjuster": ["paper", "hydraulic"],
+                "cam_error": "none",
+            }
+        }
     )
-    cands = fit_candidates(
+    cands, _ = fit_candidates(
         noisy, default_vt, config, free=["alpha", "beta"], nuisance=False, starts=1, rng=1
     )
     by_variant = {c.changes["tappet.hla"]: c for c in cands}

@@ -15,8 +15,9 @@ import numpy as np
 import pytest
 
 from valveid import datasets
+from valveid.errors import ConfigError
 from valveid.identification.criteria import criteria, likelihood_ratio
-from valveid.identification.fit_file import FitConfig, ModelsConfig
+from valveid.identification.fit_file import FitConfig, ModelsConfig, parse_fit_config
 from valveid.io.records import make_record, read_record
 from valveid.pipeline.identify import fit_candidates, select
 from valveid.valvetrain import Valvetrain
@@ -26,12 +27,16 @@ SHARED = {"phase": True, "offset": True, "shared": True}
 
 
 def fitted(dataset: str) -> dict:
+    """Candidates by spring masses (``"cam"``: the cam-error candidate, if any; ``"steps"``:
+    the score test's steps); the cam-error terms are the default, ``"auto"``."""
     records = [read_record(p) for p in datasets.records(dataset)[1:]]
     config = FitConfig(free=list(FREE), models=ModelsConfig(spring_masses=(2, 8)))
-    cands = fit_candidates(
+    cands, steps = fit_candidates(
         records, Valvetrain.default(), config, free=FREE, nuisance=SHARED, starts=1, rng=1
     )
-    return {c.changes["spring.masses"]: c for c in cands}
+    out = {c.changes["spring.masses"]: c for c in cands if not c.cam_error}
+    cam = [c for c in cands if c.cam_error]
+    return {**out, "cam": cam[0] if cam else None, "steps": steps}
 
 
 @pytest.fixture(scope="module")
@@ -50,13 +55,42 @@ def test_the_richer_spring_wins_on_data_it_made(on_a):
     found, apart), the lower AIC and BIC, the better held-out score at every speed, and
     selection by either rule picks it; its estimate of beta is closer to the truth 0.45."""
     two, eight = on_a[2], on_a[8]
-    hyper = {m: 2 * sum(d.lam > 0 for d in c.discrepancies.values()) for m, c in on_a.items()}
+    hyper = {m: 2 * sum(d.lam > 0 for d in on_a[m].discrepancies.values()) for m in (2, 8)}
     assert two.criteria.k - hyper[2] == eight.criteria.k - hyper[8]
     assert eight.criteria.log_likelihood > two.criteria.log_likelihood + 20
     assert eight.criteria.bic < two.criteria.bic and eight.criteria.aic < two.criteria.aic
     assert all(e.log_score > t.log_score for e, t in zip(eight.held_out, two.held_out, strict=True))
     assert select([two, eight], "loso") is eight and select([two, eight], "bic") is eight
     assert abs(eight.fit.values["beta"] - 0.45) < abs(two.fit.values["beta"] - 0.45)
+
+
+def test_the_cam_error_of_a_is_found_and_measured(on_a):
+    """A's truth carries a 2 um cam grinding error at 7 per revolution (a sine, weighted by
+    lift over peak lift, as the terms are). The score test on the selected 8-mass candidate
+    proposes harmonic 7 and nothing else; the candidate with its two amplitudes estimates
+    the sine amplitude within 3 standard errors of 2 um and the cosine one within 3 of zero,
+    has the higher log likelihood by more than the test's threshold, the lower BIC and the
+    better held-out score, and is selected by either rule."""
+    steps, cam, eight = on_a["steps"], on_a["cam"], on_a[8]
+    assert [s.harmonic for s in steps if s.proposed] == [7]
+    assert cam is not None and cam.cam_error == (7,) and cam.changes == eight.changes
+    v, se = cam.fit.values, cam.fit.stderr
+    assert abs(v["cam_error_sin_7"] - 2e-6) < 3 * se["cam_error_sin_7"] < 1e-6
+    assert abs(v["cam_error_cos_7"]) < 3 * se["cam_error_cos_7"] < 1e-6
+    gain = cam.criteria.log_likelihood - eight.criteria.log_likelihood
+    assert gain > steps[0].threshold / 2
+    assert cam.criteria.bic < eight.criteria.bic
+    assert cam.held_out_score > eight.held_out_score
+    every = [on_a[2], eight, cam]
+    assert select(every, "loso") is cam and select(every, "bic") is cam
+
+
+def test_no_cam_error_is_proposed_on_model_data(on_b):
+    """Negative control: B has no cam error; the score test proposes no harmonic, and no
+    cam-error candidate is fitted."""
+    steps = on_b["steps"]
+    assert steps and not any(s.proposed for s in steps)
+    assert steps[0].drop < steps[0].threshold and on_b["cam"] is None
 
 
 def test_the_fitted_model_wins_on_its_own_data(on_b):
@@ -119,3 +153,22 @@ def test_likelihood_ratio_rejects_a_wrong_fixed_value_and_keeps_a_right_one(defa
         p_values[beta] = likelihood_ratio(crit[1], crit[2])[2]
     assert p_values[0.45] < 1e-6
     assert p_values[0.3] > 0.01
+
+
+@pytest.mark.parametrize(
+    ("value", "message"),
+    [
+        ([0], "harmonic 0"),
+        ([3, 13], "harmonic 13"),
+        ([2.0], "harmonic 2.0"),
+        ([], "none"),
+        ("sometimes", "valid: auto, none"),
+    ],
+)
+def test_a_bad_cam_error_setting_is_refused_by_its_key(value, message):
+    """``[models] cam_error``: "auto", "none" or whole harmonics from 1 to 12, else an error
+    that names the key."""
+    with pytest.raises(ConfigError, match="models.cam_error") as err:
+        parse_fit_config({"models": {"cam_error": value}}, "fit.toml")
+    assert message in str(err.value)
+    assert parse_fit_config({"models": {"cam_error": [7, 3, 7]}}).models.cam_error == (3, 7)

@@ -56,6 +56,7 @@ from valveid.errors import GeometryError, ParameterError
 from valveid.kinematics.cam import CamProfile
 from valveid.kinematics.follower import FollowerGeometry
 from valveid.kinematics.table import KinematicsTable
+from valveid.parameters import CAM_ERROR_HARMONICS, cam_error_names
 
 (
     MV,
@@ -110,7 +111,11 @@ from valveid.kinematics.table import KinematicsTable
 # hla.N_HYD entries starts at HYD. The valve-spring chain follows the fixed part of p: n masses,
 # n + 1 stiffnesses, n + 1 dampers, then the n masses' reciprocals.
 HYD = 44
-SPRING = HYD + hla.N_HYD
+# The cam-profile error's block follows the hydraulic one: the number of harmonics the
+# right-hand side sums (the highest with a nonzero amplitude), the reciprocal of the peak lift,
+# then the sine and cosine amplitudes of harmonics 1 to CAM_ERROR_HARMONICS (m).
+CAMERR = HYD + hla.N_HYD
+SPRING = CAMERR + 2 + 2 * CAM_ERROR_HARMONICS
 #: The lash-adjuster variants: the paper's blend of its two limits, and the chamber with a
 #: pressure state (:mod:`valveid.dynamics.hla`).
 HLA_VARIANTS = ("paper", "hydraulic")
@@ -173,6 +178,34 @@ def _contact_indicator(elastic, damping):
 def _compression_force(indicator, elastic, damping):
     """Compression-only contact, given its indicator: no force while open, never a pull."""
     return elastic + damping if indicator > 0.0 else 0.0
+
+
+@register_jitable
+def cam_error(p, psi, lift, d1, d2, d3):
+    """The cam-profile error and its first three derivatives in cam angle at ``psi`` (rad):
+    ``w(psi) E(psi)`` with the lift's weight ``w = S / S_peak`` (zero on the base circle, where
+    the lash adjuster takes up any runout) and the Fourier series ``E = sum_k a_k sin(k psi) +
+    b_k cos(k psi)`` of the block at :data:`CAMERR`; ``lift`` and ``d1``-``d3`` are ``S`` and its
+    derivatives there."""
+    s1, c1 = math.sin(psi), math.cos(psi)
+    sk, ck = s1, c1
+    e0 = e1 = e2 = e3 = 0.0
+    for k in range(1, int(p[CAMERR]) + 1):
+        a, b = p[CAMERR + 2 * k], p[CAMERR + 2 * k + 1]
+        even = a * sk + b * ck  # the term, and its odd derivatives' part over k
+        odd = a * ck - b * sk
+        e0 += even
+        e1 += k * odd
+        e2 -= k * k * even
+        e3 -= k * k * k * odd
+        sk, ck = sk * c1 + ck * s1, ck * c1 - sk * s1
+    inv_peak = p[CAMERR + 1]
+    return (
+        inv_peak * lift * e0,
+        inv_peak * (d1 * e0 + lift * e1),
+        inv_peak * (d2 * e0 + 2.0 * d1 * e1 + lift * e2),
+        inv_peak * (d3 * e0 + 3.0 * d2 * e1 + 3.0 * d1 * e2 + lift * e3),
+    )
 
 
 @register_jitable
@@ -252,6 +285,12 @@ def rhs_into(t, y, p, tab, f, dydt, full=True, hyd=None):
     slope = c[T_H1] + x * (2.0 * c[T_H2] + 3.0 * x * c[T_H3])
     curv = 2.0 * c[T_H2] + 6.0 * x * c[T_H3]
     jerk = 6.0 * c[T_H3]
+    if p[CAMERR] > 0.0:
+        e0, e1, e2, e3 = cam_error(p, theta + alf, hc - p[RBASE], slope, curv, jerk)
+        hc += e0
+        slope += e1
+        curv += e2
+        jerk += e3
     # Taylor series of f(alpha) = C . n(alpha) - h(theta + alpha) at the first guess, through
     # the lift's cubic piece: one Newton step, then f, the normal and h' there.
     f0 = cy * ca - cx * sa - hc
@@ -503,6 +542,7 @@ def build_vector(
     ngrid: int,
     spring_masses: int = 2,
     hla_variant: str = "paper",
+    peak_lift_m: float = 1.0,
 ) -> np.ndarray:
     """The solver's parameter vector from registry values (SI).
 
@@ -529,6 +569,8 @@ def build_vector(
     hla_variant : {"paper", "hydraulic"}
         The lash adjuster: the paper's blend (``alpha``, ``beta``) or the chamber with a
         pressure state (the ``hla_*`` parameters).
+    peak_lift_m : float
+        The cam's peak lift, the scale of the cam-profile error's weight (:func:`cam_error`).
     """
     rate, f0, zeta = params["spring_rate"], params["spring_f0"], params["spring_zeta"]
     spring = (
@@ -579,6 +621,13 @@ def build_vector(
     p[HYD : HYD + hla.N_HYD] = 0.0
     if hla_variant == "hydraulic":
         hla.fill_block(params, p[HYD : HYD + hla.N_HYD])
+    amplitudes = [
+        params.get(n, 0.0) for n in cam_error_names(list(range(1, CAM_ERROR_HARMONICS + 1)))
+    ]
+    nonzero = [i // 2 + 1 for i, a in enumerate(amplitudes) if a != 0.0]
+    p[CAMERR] = max(nonzero, default=0)
+    p[CAMERR + 1] = 1.0 / peak_lift_m
+    p[CAMERR + 2 : SPRING] = amplitudes
     p[NSPRING] = spring.n
     ns = spring.n
     p[SPRING : SPRING + 3 * ns + 2] = np.concatenate(

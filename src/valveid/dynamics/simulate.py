@@ -247,6 +247,7 @@ class ForwardModel:
             ngrid=self.tab.shape[0],
             spring_masses=self.spring_masses,
             hla_variant=self.hla_variant,
+            peak_lift_m=self.cam.peak_lift_m,
         )
 
     def output_times(self, angle_rad: np.ndarray, cam_rpm: float) -> tuple[np.ndarray, np.ndarray]:

@@ -13,14 +13,16 @@ Sections (all optional; unknown sections and keys are refused with the valid one
                      seed = 1, moves = "de"                  # walkers: of each ensemble
     [models]         spring_masses = [2, 4, 8], discrepancy = "gp", select = "loso"
                      lash_adjuster = ["paper", "hydraulic"]   # [tappet] hla of the candidates
+                     cam_error = "auto"      # or "none", or harmonics such as [3, 7]
     [known]          spring_rate = 0.02                  # a measured input: relative sd
     [holdout]        speeds = [3000.0]                   # or auto = true: each speed in turn
 
 ``[models]``, ``[known]`` and ``[holdout]`` are read by ``valveid identify``
 (:mod:`valveid.pipeline.identify`): the candidate models compared (every combination of the
-listed valve-train settings), the discrepancy of the likelihood, the rule that selects a
-candidate, measured inputs freed with a normal prior of the stated relative standard deviation,
-and the speeds held out to check predictions.
+listed valve-train settings, and the cam-profile error terms tried on the one they select),
+the discrepancy of the likelihood, the rule that selects a candidate, measured inputs freed
+with a normal prior of the stated relative standard deviation, and the speeds held out to
+check predictions.
 
 ``[fit]`` is read by ``valveid fit`` (and :func:`valveid.fit`), ``[sample]`` by ``valveid
 sample --config`` (and :func:`valveid.sample`); the problem sections are applied by the fit
@@ -36,10 +38,10 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from valveid import defaults
-from valveid.errors import ConfigError, did_you_mean
+from valveid.errors import ConfigError, ParameterError, did_you_mean
 from valveid.io.toml_file import read_toml
 from valveid.limits import COUNTS
-from valveid.parameters import HLA_PARAMETERS
+from valveid.parameters import HLA_PARAMETERS, cam_error_names
 
 _T = TypeVar("_T")
 
@@ -51,11 +53,12 @@ _KEYS: dict[str, tuple[str, ...] | None] = {
     "noise": None,
     "nuisance": None,
     "sample": ("walkers", "ensembles", "max_steps", "check_every", "seed", "moves"),
-    "models": ("spring_masses", "lash_adjuster", "discrepancy", "select"),
+    "models": ("spring_masses", "lash_adjuster", "discrepancy", "select", "cam_error"),
     "known": None,
     "holdout": ("speeds", "auto"),
 }
 DISCREPANCIES = ("gp", "none")
+CAM_ERROR_MODES = ("auto", "none")
 SELECTIONS = ("loso", "bic")
 
 
@@ -92,6 +95,8 @@ class ModelsConfig:
     discrepancy: str | None = None
     select: str | None = None
     lash_adjuster: tuple[str, ...] | None = None
+    #: ``"auto"`` (harmonics the residuals ask for), ``"none"``, or the harmonics themselves.
+    cam_error: str | tuple[int, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -195,6 +200,20 @@ def parse_fit_config(data: dict[str, Any], source: str = "<config>") -> FitConfi
                 f"({', '.join(HLA_PARAMETERS)}), got {variants!r}"
             )
         variants = tuple(dict.fromkeys(variants))
+    cam_error = models.get("cam_error")
+    if isinstance(cam_error, list):
+        try:
+            cam_error_names(cam_error)
+        except ParameterError as exc:
+            raise ConfigError(f"{source}: 'models.cam_error': {exc}") from None
+        if not cam_error:
+            raise ConfigError(f"{source}: 'models.cam_error' = []; say \"none\" for no terms")
+        cam_error = tuple(sorted(set(cam_error)))
+    elif cam_error is not None and cam_error not in CAM_ERROR_MODES:
+        raise ConfigError(
+            f"{source}: 'models.cam_error' = {cam_error!r}; valid: "
+            f"{', '.join(CAM_ERROR_MODES)}, or a list of harmonics"
+        )
     for key, valid in (("discrepancy", DISCREPANCIES), ("select", SELECTIONS)):
         if key in models and models[key] not in valid:
             raise ConfigError(
@@ -232,7 +251,11 @@ def parse_fit_config(data: dict[str, Any], source: str = "<config>") -> FitConfi
             },
         ),
         models=ModelsConfig(
-            masses, models.get("discrepancy"), models.get("select"), lash_adjuster=variants
+            masses,
+            models.get("discrepancy"),
+            models.get("select"),
+            lash_adjuster=variants,
+            cam_error=cam_error,
         ),
         known=known,
         holdout=HoldoutConfig(

@@ -5,7 +5,10 @@
    masses, :data:`valveid.defaults.IDENTIFY_SPRING_MASSES`; ``lash_adjuster = ["paper",
    "hydraulic"]`` adds the hydraulic lash adjuster, whose chamber parameters replace alpha and
    beta) is fitted by least squares, with the measured inputs of ``[known]`` freed under
-   normal priors of their stated uncertainty.
+   normal priors of their stated uncertainty. Then the cam-profile error terms (``[models]
+   cam_error``): by default a score test on the residuals of the candidate the rule selects
+   proposes harmonics (:mod:`valveid.identification.cam_error`), and that candidate with
+   their amplitudes free is one more candidate.
 2. **Comparison.** For each candidate: comparable criteria (log likelihood of the records,
    AIC, AICc, BIC; :mod:`valveid.identification.criteria`), the leave-one-speed-out predictive
    score and coverage (:mod:`valveid.identification.holdout`), and the residual diagnostics
@@ -30,7 +33,7 @@ import numpy as np
 
 from valveid import defaults
 from valveid.errors import ConfigError
-from valveid.identification import adequacy, criteria, holdout
+from valveid.identification import adequacy, cam_error, criteria, holdout
 from valveid.identification.discrepancy import (
     Discrepancy,
     discrepancy_definition,
@@ -44,7 +47,13 @@ from valveid.identification.predict import replicate_records
 from valveid.identification.problem import Problem
 from valveid.identification.results import FitResult
 from valveid.io.records import Record, read_record
-from valveid.parameters import HLA_PARAMETERS, REGISTRY, unused_parameters
+from valveid.parameters import (
+    CAM_ERROR_HARMONICS,
+    HLA_PARAMETERS,
+    REGISTRY,
+    cam_error_names,
+    unused_parameters,
+)
 from valveid.pipeline.steps import build_problem, report, sample
 from valveid.valvetrain import Valvetrain
 
@@ -73,6 +82,10 @@ class Candidate:
     adequacy : valveid.identification.adequacy.Adequacy
     discrepancies : dict
         ``(record index, channel) -> Discrepancy`` at the fit's optimum; empty without one.
+    free : list of str
+        Its free registry parameters (the measured inputs and cam-error amplitudes included).
+    cam_error : tuple of int
+        The harmonics of its cam-profile error terms (empty: none).
     """
 
     name: str
@@ -82,6 +95,8 @@ class Candidate:
     held_out: list[holdout.HeldOut] = field(default_factory=list)
     adequacy: adequacy.Adequacy | None = None
     discrepancies: dict[tuple[int, str], Discrepancy] = field(default_factory=dict)
+    free: list[str] = field(default_factory=list)
+    cam_error: tuple[int, ...] = ()
 
     def discrepancy_variance(self) -> dict[str, float]:
         """Per channel, the discrepancy's mean variance relative to the noise (empty: none)."""
@@ -99,6 +114,7 @@ class Candidate:
         return {
             "candidate": self.name,
             "changes": dict(self.changes),
+            "cam_error_harmonics": list(self.cam_error),
             **self.criteria.to_dict(),
             "held_out_score": self.held_out_score,
             "held_out_coverage": [h.coverage for h in self.held_out],
@@ -161,8 +177,9 @@ def known_inputs(
 
 def _problem_builder(
     valvetrain: Valvetrain, config: FitConfig, free: Sequence[str], nuisance: Any
-) -> Callable[..., Problem]:
-    """``build(records, noise=None)``: the candidate's problem for some of the records."""
+) -> tuple[list[str], Callable[..., Problem]]:
+    """The free names with the measured inputs of ``[known]``, and ``build(records,
+    noise=None)``: the candidate's problem for some of the records."""
     extra, priors, boxes = known_inputs(config, valvetrain)
     cfg = replace(
         config,
@@ -175,7 +192,70 @@ def _problem_builder(
         problem = build_problem(list(records), valvetrain, cfg, free=names, nuisance=nuisance)
         return problem if noise is None else problem.with_noise(noise)
 
-    return build
+    return names, build
+
+
+def _assess(
+    records: Sequence[Record],
+    vt: Valvetrain,
+    config: FitConfig,
+    changes: dict[str, Any],
+    free: Sequence[str],
+    *,
+    nuisance: Any,
+    starts: int,
+    rng: int,
+    cam_error: tuple[int, ...] = (),
+) -> Candidate:
+    """Fit one candidate and compute its criteria, discrepancies, adequacy and held-out score."""
+    names, build = _problem_builder(vt, config, [*free, *cam_error_names(cam_error)], nuisance)
+    fit = minimize(build(records), starts=starts, rng=rng)
+    final = build(records, fit.channel_sigma())
+    theta = [fit.values[n] for n in final.names]
+    gp = resolve(None, config.models.discrepancy, defaults.IDENTIFY_DISCREPANCY) == "gp"
+    table = {k: h.discrepancy for k, h in fit_discrepancies(final, theta).items()} if gp else {}
+    crit = criteria.criteria(final, theta, table)
+    name = ", ".join(
+        [f"{k}={v}" for k, v in changes.items()]
+        + ([f"cam_error={'+'.join(map(str, cam_error))}"] if cam_error else [])
+    )
+    cand = Candidate(
+        name, changes, fit, crit, [], adequacy.assess(final, theta), table, names, cam_error
+    )
+    if len(holdout.speed_groups(records)) > 1:
+        cand.held_out = holdout.leave_one_speed_out(build, records, fit, rng=rng)
+    return cand
+
+
+def _say_candidate(cand: Candidate, say: Callable[[str], None]) -> None:
+    crit = cand.criteria
+    say(
+        f"candidate {cand.name}: log likelihood {crit.log_likelihood:.1f}, BIC {crit.bic:.1f}, "
+        f"held-out score {cand.held_out_score:.4f}; {cand.adequacy.verdict}"
+    )
+
+
+def cam_error_harmonics(
+    records: Sequence[Record],
+    base: Valvetrain,
+    config: FitConfig,
+    cand: Candidate,
+    nuisance: Any,
+) -> tuple[tuple[int, ...], list[cam_error.HarmonicStep]]:
+    """The cam-error harmonics to try on ``cand``: those of ``[models] cam_error``, or with
+    ``"auto"`` the ones :func:`valveid.identification.cam_error.propose_harmonics` proposes at
+    its estimate (with its steps)."""
+    setting = resolve(None, config.models.cam_error, defaults.IDENTIFY_CAM_ERROR)
+    if setting == "none":
+        return (), []
+    if setting != "auto":
+        return tuple(setting), []
+    every = cam_error_names(list(range(1, CAM_ERROR_HARMONICS + 1)))
+    _, build = _problem_builder(base.variant(cand.changes), config, [*cand.free, *every], nuisance)
+    problem = build(records, cand.fit.channel_sigma())
+    theta = [cand.fit.values.get(n, 0.0) for n in problem.names]
+    steps = cam_error.propose_harmonics(problem, theta)
+    return tuple(sorted(s.harmonic for s in steps if s.proposed)), steps
 
 
 def fit_candidates(
@@ -187,31 +267,62 @@ def fit_candidates(
     nuisance: Any,
     starts: int,
     rng: int,
+    rule: str = defaults.IDENTIFY_SELECT,
     say: Callable[[str], None] = logger.info,
-) -> list[Candidate]:
-    """Fit and assess every candidate of the config on the records."""
+) -> tuple[list[Candidate], list[cam_error.HarmonicStep]]:
+    """Fit and assess every candidate of the config on the records; then the cam-error terms
+    (``[models] cam_error``) on the one ``rule`` selects, as one more candidate.
+
+    Returns
+    -------
+    candidates : list of Candidate
+    steps : list of valveid.identification.cam_error.HarmonicStep
+        The score test's steps (empty unless ``cam_error = "auto"``).
+    """
     out = []
-    several_speeds = len(holdout.speed_groups(records)) > 1
-    gp = resolve(None, config.models.discrepancy, defaults.IDENTIFY_DISCREPANCY) == "gp"
     for changes in candidate_changes(config, base):
         vt = base.variant(changes)
-        build = _problem_builder(vt, config, candidate_free(free, vt), nuisance)
-        problem = build(records)
-        fit = minimize(problem, starts=starts, rng=rng)
-        final = build(records, fit.channel_sigma())
-        theta = [fit.values[n] for n in final.names]
-        table = {k: h.discrepancy for k, h in fit_discrepancies(final, theta).items()} if gp else {}
-        crit = criteria.criteria(final, theta, table)
-        name = ", ".join(f"{k}={v}" for k, v in changes.items())
-        cand = Candidate(name, changes, fit, crit, [], adequacy.assess(final, theta), table)
-        if several_speeds:
-            cand.held_out = holdout.leave_one_speed_out(build, records, fit, rng=rng)
-        say(
-            f"candidate {name}: log likelihood {crit.log_likelihood:.1f}, BIC {crit.bic:.1f}, "
-            f"held-out score {cand.held_out_score:.4f}; {cand.adequacy.verdict}"
+        cand = _assess(
+            records,
+            vt,
+            config,
+            changes,
+            candidate_free(free, vt),
+            nuisance=nuisance,
+            starts=starts,
+            rng=rng,
         )
+        _say_candidate(cand, say)
         out.append(cand)
-    return out
+    best = select(out, rule)
+    harmonics, steps = cam_error_harmonics(records, base, config, best, nuisance)
+    if steps:
+        say(
+            "cam-error score test on "
+            + best.name
+            + ": "
+            + "; ".join(
+                f"harmonic {s.harmonic}: drop {s.drop:.1f} against {s.threshold:.1f} "
+                f"({s.amplitude_um:.2f} um)"
+                for s in steps
+            )
+        )
+    if harmonics:
+        vt = base.variant(best.changes)
+        cand = _assess(
+            records,
+            vt,
+            config,
+            dict(best.changes),
+            candidate_free(free, vt),
+            nuisance=nuisance,
+            starts=starts,
+            rng=rng,
+            cam_error=harmonics,
+        )
+        _say_candidate(cand, say)
+        out.append(cand)
+    return out, steps
 
 
 def select(candidates: Sequence[Candidate], rule: str) -> Candidate:
@@ -344,12 +455,23 @@ def identify(
         f"{', '.join(f'{s:g}' for s in sorted({r.cam_rpm for r in train}))} camshaft rpm"
         + (f", holding out {', '.join(f'{s:g}' for s in held_speeds)}" if held else "")
     )
-    cands = fit_candidates(
-        train, base, config, free=free, nuisance=nuisance, starts=starts, rng=rng, say=say
+    cands, steps = fit_candidates(
+        train,
+        base,
+        config,
+        free=free,
+        nuisance=nuisance,
+        starts=starts,
+        rng=rng,
+        rule=rule,
+        say=say,
     )
     chosen = select(cands, rule)
     say(f"selected {chosen.name} ({rule})")
-    table = _selection_table(cands, chosen, rule)
+    table = {
+        **_selection_table(cands, chosen, rule),
+        "cam_error_test": [s.to_dict() for s in steps],
+    }
     assessment = {
         **chosen.fit.assessment,
         "model_selection": table,
@@ -379,8 +501,7 @@ def identify(
     say(f"MCMC: {result.message}")
     posterior = Posterior.load(post_path)
     if held:
-        vt = base.variant(chosen.changes)
-        build = _problem_builder(vt, config, candidate_free(free, vt), nuisance)
+        _, build = _problem_builder(base.variant(chosen.changes), config, chosen.free, nuisance)
         held_problem = build(held, fit.channel_sigma())
         coverage = held_out_from_posterior(posterior, held_problem, rng=rng)
         say(
