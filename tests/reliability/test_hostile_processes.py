@@ -268,34 +268,68 @@ def quick_posterior(quick_fit: Path) -> Path:
     return out
 
 
-@pytest.mark.parametrize("fraction", [0.95])
-def test_sigterm_during_report_leaves_no_temporary_and_no_mixed_set(
-    quick_posterior, tmp_path, fraction
-):
+def _first_change(folder: Path, proc: subprocess.Popen) -> None:
+    """Return as soon as an entry of ``folder`` appears, goes or changes (the first write)."""
+
+    def listing() -> dict[str, tuple[int, int]]:
+        out = {}
+        for p in folder.iterdir():
+            try:
+                st = p.stat()
+            except FileNotFoundError:  # renamed away while listed: a change
+                return {}
+            out[p.name] = (st.st_mtime_ns, st.st_size)
+        return out
+
+    before = listing()
+    deadline = time.monotonic() + TIMEOUT_S
+    while listing() == before:
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline
+        time.sleep(0.002)
+
+
+def test_sigterm_at_the_reports_first_write_keeps_the_old_set_whole(quick_posterior, tmp_path):
+    """SIGTERM the moment ``report`` starts writing into a folder holding a complete report:
+    one line, exit 130 or 143, no temporary file, and the folder is either the old set or
+    marked incomplete, never a new page beside an old PDF passed off as a set."""
     folder = tmp_path / "rep"
-    start = time.monotonic()
     first = _valveid(tmp_path, "report", str(quick_posterior), "--draws", "2", "-o", str(folder))
-    full = time.monotonic() - start
     assert first.returncode == 0, first.stderr
     old = {p.name: p.read_bytes() for p in folder.iterdir()}
     proc = _start(
         tmp_path, "report", str(quick_posterior), "--draws", "2", "--seed", "9", "-o", str(folder)
     )
-    time.sleep(full * fraction)
+    _first_change(folder, proc)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=TIMEOUT_S)
-    assert proc.returncode in (0, 143, -signal.SIGTERM), err
-    if proc.returncode == 143:  # stopped while working: one line
-        assert len(err.strip().splitlines()) == 1 and "interrupted" in err
-    if proc.returncode == -signal.SIGTERM:  # before the handler is in place or after it is
-        assert report_is_complete(folder)  # gone (start-up, exit): no work was cut short
+    assert proc.returncode in (130, 143), err
+    assert len(err.strip().splitlines()) == 1 and "interrupted" in err
     assert not [p.name for p in folder.iterdir() if p.name.endswith(".tmp")]
     manifest = json.loads((folder / MANIFEST).read_text())
+    now = {p.name: p.read_bytes() for p in folder.iterdir()}
     if manifest["complete"]:
-        assert report_is_complete(folder)
-    else:  # marked incomplete: the set on disk is not passed off as whole
+        assert report_is_complete(folder) and now == old
+    else:
         assert not report_is_complete(folder)
-    assert old  # the first complete set existed
+
+
+def test_a_record_named_like_mathtext_is_reported(quick_fit, tmp_path):
+    """A record named ``$\\frac{$.csv`` (mathtext to matplotlib) is fitted, sampled and reported
+    from the command line: exit 0, and the page shows the name as it is."""
+    name = r"$\frac{$.csv"
+    (tmp_path / name).write_bytes((quick_fit.parent / "rec.csv").read_bytes())
+    fit = _valveid(
+        tmp_path, "fit", name, "--free", "alpha", "--starts", "1", "--no-profile", "-o", "f.json"
+    )
+    assert fit.returncode == 0, fit.stderr
+    post = _valveid(
+        tmp_path, *_sample_args(tmp_path / "f.json", tmp_path / "p.h5", "--max-steps", "20")
+    )
+    assert post.returncode == 0, post.stderr
+    rep = _valveid(tmp_path, "report", "p.h5", "--draws", "2", "-o", "rep")
+    assert rep.returncode == 0, rep.stderr
+    assert name in (tmp_path / "rep" / "report.html").read_text()
 
 
 # --------------------------------------------------------------------------------------------
@@ -313,6 +347,52 @@ def test_a_second_sampler_on_one_posterior_is_refused(quick_fit, tmp_path):
     first.send_signal(signal.SIGINT)
     first.communicate(timeout=TIMEOUT_S)
     assert first.returncode == 130
+
+
+SLOW_SAMPLER = """
+import sys, time
+import numpy as np
+from valveid.identification.mcmc import run_mcmc
+
+class Slow:
+    names = ["x", "y"]
+    bounds = np.array([[-10.0, 10.0], [-10.0, 10.0]])
+    def log_posterior(self, theta):
+        time.sleep(0.01)
+        return -0.5 * np.sum(theta**2, axis=1)
+
+run_mcmc(Slow(), np.zeros(2), np.ones(2), path=sys.argv[1], walkers=4, max_steps=100000, rng=1)
+"""
+
+
+def test_run_mcmc_from_python_takes_the_same_lock(tmp_path):
+    """The lock is the sampler's own, not the command line's: a second ``run_mcmc`` on a
+    chain another process is writing is refused, by name, with that process's id."""
+    import numpy as np
+
+    from valveid.errors import InputFileError
+    from valveid.identification.mcmc import run_mcmc
+
+    path = tmp_path / "chain.h5"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", SLOW_SAMPLER, str(path)], env=_env(), stderr=subprocess.PIPE
+    )
+    _STARTED.append(proc)
+    deadline = time.monotonic() + TIMEOUT_S
+    while not (lock_path(path).exists() and path.exists()) and time.monotonic() < deadline:
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.05)
+
+    class Normal:
+        names = ["x", "y"]
+        bounds = np.array([[-10.0, 10.0], [-10.0, 10.0]])
+
+        def log_posterior(self, theta):
+            return -0.5 * np.sum(theta**2, axis=1)
+
+    with pytest.raises(InputFileError, match="another valveid process") as err:
+        run_mcmc(Normal(), path=path, max_steps=10, resume=True)
+    assert str(proc.pid) in str(err.value) and "chain.h5" in str(err.value)
 
 
 def test_a_killed_sampler_leaves_no_lock_behind(quick_fit, tmp_path):
@@ -415,3 +495,49 @@ def test_a_full_disk_gives_one_line_and_leaves_no_temporary(workspace, full_disk
     assert "No space" in line or "too large" in line or "needs about" in line, line
     assert out.read_bytes() == b"old"
     assert not [p.name for p in folder.iterdir() if p.name.endswith(".tmp")]
+
+
+@pytest.fixture
+def filling_disk(tmp_path: Path):
+    """A 3 MiB tmpfs with 1.2 MiB left: a chain starts on it and fills it within steps (root
+    only; skipped elsewhere)."""
+    folder = tmp_path / "filling"
+    folder.mkdir()
+    if (
+        os.geteuid() != 0
+        or subprocess.run(
+            ["mount", "-t", "tmpfs", "-o", "size=3072k", "tmpfs", str(folder)], capture_output=True
+        ).returncode
+    ):
+        pytest.skip("needs root to mount a small tmpfs")
+    with open(folder / "filler", "wb") as f:
+        f.write(b"\0" * (1800 * 1024))
+    try:
+        yield folder
+    finally:
+        subprocess.run(["umount", str(folder)], check=False)
+
+
+def test_a_disk_that_fills_while_sampling_stops_the_chain_whole(quick_fit, full_disk, filling_disk):
+    """``sample`` on a full disk is refused before it writes anything; on a disk that fills
+    while it samples it stops before the HDF5 write that would fail (which used to end in a
+    traceback and a segmentation fault): one line naming the chain, exit 2, no temporary file,
+    the chain readable up to its last step; with room again, ``--resume`` continues it."""
+    if full_disk is not None:
+        out = full_disk / "post.h5"
+        line = _one_error_line(_valveid(quick_fit.parent, *_sample_args(quick_fit, out)), "post.h5")
+        assert "needs about" in line and not out.exists()
+    out = filling_disk / "post.h5"
+    result = _valveid(quick_fit.parent, *_sample_args(quick_fit, out))
+    line = _one_error_line(result, "post.h5")
+    assert "needs about" in line and "free" in line
+    assert not [p.name for p in filling_disk.iterdir() if p.name.endswith(".tmp")]
+    stopped = checkpoint.iteration(out)
+    assert stopped > 0 and not lock_path(out).exists()
+    (filling_disk / "filler").unlink()
+    resumed = _valveid(
+        quick_fit.parent,
+        *_sample_args(quick_fit, out, "--resume", "--max-steps", str(stopped + 5)),
+    )
+    assert resumed.returncode == 0, resumed.stderr
+    assert checkpoint.iteration(out) == stopped + 5

@@ -55,7 +55,7 @@ from valveid.errors import InputFileError, MissingFileError
 from valveid.identification.checkpoint_layout import check_layout, stored_names
 from valveid.identification.scales import Coordinates, Scales
 from valveid.io.atomic import atomic_path
-from valveid.io.file_checks import MAX_POSTERIOR_BYTES, check_input
+from valveid.io.file_checks import MAX_POSTERIOR_BYTES, check_free_space, check_input
 
 __all__ = [
     "ChainBackend",
@@ -84,6 +84,9 @@ META_GROUP = "valveid"
 FORMAT_VERSION = 1
 #: Seconds to wait for another process that holds a lock on the checkpoint file.
 LOCK_WAIT_S = 30.0
+#: Room a step needs beyond its walkers' coordinates: the log densities, the acceptance counts,
+#: the random state's attributes (which HDF5 appends rather than rewrites) and metadata.
+STEP_ROOM_BYTES = 64 * 1024
 #: Seconds between two tries to read a file that a sampler is writing.
 RETRY_S = 0.02
 #: Tries of the main file before :func:`read` falls back to the snapshot.
@@ -485,6 +488,9 @@ class ChainBackend(emcee.backends.HDFBackend):
         """
         if state.blobs is not None:
             raise ValueError("valveid's checkpoint does not store blobs")
+        # HDF5 fails half-way through a write (and can crash the process) on a full disk:
+        # stop before it, with the chain whole up to the step before
+        check_free_space(self.filename, STEP_ROOM_BYTES + state.coords.nbytes * 2, "MCMC step")
         with self.open("a") as f:
             g = f[self.name]
             it = int(g.attrs["iteration"])
@@ -566,7 +572,9 @@ def recount_accepted(f: h5py.File, iteration: int) -> None:
 
 
 def write_snapshot(path: str | os.PathLike[str]) -> None:
-    """Copy the checkpoint to its snapshot, atomically."""
+    """Copy the checkpoint to its snapshot, atomically (refused first when the file system has
+    no room for the copy)."""
+    check_free_space(path, os.path.getsize(path), "MCMC chain's snapshot")
     with atomic_path(snapshot_path(path)) as tmp:
         shutil.copyfile(path, tmp)
 

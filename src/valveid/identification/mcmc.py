@@ -39,6 +39,7 @@ the counts since the last check, never steps.
 from __future__ import annotations
 
 import logging
+import os
 import sys
 import time
 from dataclasses import dataclass, field, replace
@@ -66,6 +67,8 @@ from valveid.identification.target import (
     target_scales,
 )
 from valveid.interrupts import deferred_each
+from valveid.io.file_checks import check_free_space
+from valveid.io.file_lock import exclusive
 
 __all__ = [
     "Chain",
@@ -602,7 +605,9 @@ def run_mcmc(
         be placed where the posterior is finite, an existing chain without ``resume`` or
         ``overwrite``, or a resumed file that does not match the target.
     InputFileError
-        When resuming from a file (and snapshot) that cannot be read.
+        When resuming from a file (and snapshot) that cannot be read, or when another
+        process is sampling into ``path`` (:func:`valveid.io.file_lock.exclusive`: the lock
+        is held for the whole run, and a killed process leaves none behind).
     ValueError
         If ``log_posterior`` returns ``nan`` or a wrongly shaped array.
 
@@ -622,6 +627,46 @@ def run_mcmc(
     """
     if isinstance(max_steps, bool) or not isinstance(max_steps, int | np.integer) or max_steps < 1:
         raise ConfigError(f"max_steps must be >= 1, got {max_steps!r}")
+    with exclusive(path, "MCMC chain"):  # one sampler per chain; a kill leaves no lock
+        return _run_mcmc(
+            target,
+            start,
+            scale,
+            path=path,
+            walkers=walkers,
+            ensembles=ensembles,
+            max_steps=max_steps,
+            check_every=check_every,
+            moves=moves,
+            unbounded=unbounded,
+            rng=rng,
+            resume=resume,
+            overwrite=overwrite,
+            definition=definition,
+            progress=progress,
+        )
+
+
+def _run_mcmc(
+    target: SamplingTarget,
+    start: np.ndarray | None,
+    scale: np.ndarray | None,
+    *,
+    path: str | Path,
+    walkers: int | None,
+    ensembles: int | None,
+    max_steps: int,
+    check_every: int,
+    moves: str | None,
+    unbounded: bool,
+    rng: int | np.random.Generator | None,
+    resume: bool,
+    overwrite: bool,
+    definition: str | None,
+    progress: bool,
+) -> SamplingResult:
+    existing = os.path.getsize(path) if os.path.isfile(path) else 0
+    check_free_space(path, 2 * existing + checkpoint.STEP_ROOM_BYTES, "MCMC chain")
     if resume:
         chain = reopen_chain(
             target,

@@ -28,7 +28,7 @@ from valveid.identification.posterior import Posterior
 from valveid.identification.problem import Problem
 from valveid.identification.results import FitResult, SamplingResult
 from valveid.io.file_checks import check_outputs, same_file
-from valveid.io.file_lock import exclusive, lock_path
+from valveid.io.file_lock import lock_path
 from valveid.io.records import Record, read_record
 from valveid.valvetrain import Valvetrain
 
@@ -324,7 +324,8 @@ def sample(
     OutputFileError
         If ``path`` (or its snapshot or lock file) is the fit result, the config or a record.
     InputFileError
-        If another process is sampling into ``path`` (:func:`valveid.io.file_lock.exclusive`).
+        If another process is sampling into ``path`` (:func:`~valveid.identification.mcmc.
+        run_mcmc` holds its lock).
     """
     settings = read_fit_config(config).sample
     fit_file = None if isinstance(fit, FitResult) else Path(fit)
@@ -347,25 +348,24 @@ def sample(
     problem, start, scale = sampling_start(fit, fitted, n_ens)
     definition: dict[str, Any] = fit.to_dict()
     definition["problem"] = problem.to_dict(Path(path).resolve().parent)
-    with exclusive(path, "MCMC chain"):  # one sampler per chain; a kill leaves no lock
-        return run_mcmc(
-            problem,
-            None if resume else start,
-            None if resume else scale,
-            path=Path(path),
-            walkers=resolve(walkers, settings.walkers, None if resume else defaults.WALKERS),
-            ensembles=resolve(
-                ensembles, settings.ensembles, None if resume else defaults.ENSEMBLES
-            ),
-            max_steps=resolve(max_steps, settings.max_steps, defaults.MAX_STEPS),
-            check_every=resolve(check_every, settings.check_every, defaults.CHECK_EVERY),
-            moves=resolve(moves, settings.moves, None if resume else defaults.MOVES),
-            rng=resolve(rng, settings.seed, defaults.SEED),
-            resume=resume,
-            overwrite=overwrite,
-            definition=json.dumps(definition),
-            progress=progress,
-        )
+    return run_mcmc(
+        problem,
+        None if resume else start,
+        None if resume else scale,
+        path=Path(path),
+        walkers=resolve(walkers, settings.walkers, None if resume else defaults.WALKERS),
+        ensembles=resolve(
+            ensembles, settings.ensembles, None if resume else defaults.ENSEMBLES
+        ),
+        max_steps=resolve(max_steps, settings.max_steps, defaults.MAX_STEPS),
+        check_every=resolve(check_every, settings.check_every, defaults.CHECK_EVERY),
+        moves=resolve(moves, settings.moves, None if resume else defaults.MOVES),
+        rng=resolve(rng, settings.seed, defaults.SEED),
+        resume=resume,
+        overwrite=overwrite,
+        definition=json.dumps(definition),
+        progress=progress,
+    )
 
 
 def report(
