@@ -19,10 +19,12 @@ sampling, probe offsets, white noise, a 0.3 deg encoder phase error; records at 
   as a measured input (``[known] spring_rate = 0.03``);
 * ``rate2-unknown``: the same records with the rate held at its nominal value (a control).
 
-For each case: the selected candidate; alpha's and beta's posterior median, standard deviation
-and 90 % interval against the truth; the truth train's no-follow speed (a sweep of the truth
-itself, bisected to 10 rpm) against the predicted distribution; the held-out coverages. A table
-is printed and everything is written as JSON.
+For each case: the selected candidate (and the cam-error score test's steps, with the
+amplitudes' posteriors where a cam-error candidate was selected); alpha's and beta's posterior
+median, standard deviation and 90 % interval against the truth; the truth train's no-follow
+speed (a sweep of the truth itself, bisected to 10 rpm) against the predicted distribution; the
+held-out coverages. A table is printed and everything is written as JSON; the rows of cases
+not run keep their earlier results, each with its date.
 """
 
 from __future__ import annotations
@@ -143,6 +145,13 @@ def run_case(case: str, workdir: Path) -> dict:
         row["held_out_posterior"] = fit["assessment"]["held_out_posterior"]["coverage"]
     row["adequacy"] = fit["assessment"]["adequacy"]["verdict"]
     row["converged"] = summary.get("converged")
+    row["cam_error_test"] = fit["assessment"]["model_selection"].get("cam_error_test", [])
+    row["cam_error"] = {
+        n: {k: p[k] for k in ("median", "std", "q05", "q95")}
+        for n, p in summary["parameters"].items()
+        if n.startswith("cam_error_")
+    }
+    row["date"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     return row
 
 
@@ -156,8 +165,11 @@ def main() -> None:
     ap.add_argument("--workdir", type=Path, default=Path("benchmarks/results/honest_work"))
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/honest_uncertainty.json"))
     args = ap.parse_args()
-    rows = []
-    for case in args.cases.split(","):
+    # the cases not run now keep their rows (each row has its date)
+    earlier = json.loads(args.out.read_text())["cases"] if args.out.exists() else []
+    cases = args.cases.split(",")
+    rows = [r for r in earlier if r["case"] not in cases]
+    for case in cases:
         row = run_case(case, args.workdir)
         rows.append(row)
         a, b, nf = row["alpha"], row["beta"], row["no_follow"]

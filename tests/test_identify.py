@@ -48,6 +48,10 @@ def test_identify_writes_every_file_with_the_comparison(identified):
     assert all(len(r["held_out_coverage"]) == 2 for r in rows.values())
     assert {c["cam_rpm"] for c in fit["assessment"]["adequacy"]["channels"]} == {1600.0, 3000.0}
     assert len(fit["assessment"]["held_out"]) == 2
+    page = (identified / "report.html").read_text()  # the report shows what fit.json holds
+    for table_id in ("table-model-selection", "table-adequacy", "table-held-out"):
+        assert f'id="{table_id}"' in page or table_id in page, table_id
+    assert "not assessed" not in page
     steps = table["cam_error_test"]  # "auto" by default: the score test ran, proposing nothing
     assert steps and not any(s["proposed"] for s in steps)
     assert all(r["cam_error_harmonics"] == [] for r in rows.values())

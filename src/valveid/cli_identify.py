@@ -407,6 +407,12 @@ def _print_assessment(assessment: dict) -> None:
                 rows,
             )
         )
+        for step in table.get("cam_error_test") or []:
+            print(
+                f"cam-error score test: harmonic {step['harmonic']}: drop {step['drop']:.1f} "
+                f"against {step['threshold']:.1f} ({step['amplitude_um']:.2f} um): "
+                + ("proposed" if step["proposed"] else "not proposed")
+            )
     if assessment.get("adequacy"):
         print(f"adequacy: {assessment['adequacy']['verdict']}")
     held = assessment.get("held_out_posterior")
@@ -601,9 +607,19 @@ def _add_identify(parser: argparse.ArgumentParser) -> None:
 
 
 def _say(args: argparse.Namespace):
+    """Progress lines on stderr, each after the minutes and seconds since the start."""
     import sys
+    import time
 
-    return (lambda text: None) if args.quiet else (lambda text: print(text, file=sys.stderr))
+    if args.quiet:
+        return lambda text: None
+    start = time.monotonic()
+
+    def say(text: str) -> None:
+        minutes, seconds = divmod(int(time.monotonic() - start), 60)
+        print(f"[{minutes}:{seconds:02d}] {text}", file=sys.stderr)
+
+    return say
 
 
 def _run_identify(args: argparse.Namespace) -> int:

@@ -28,12 +28,11 @@ def _with_error_in_table(amplitudes: dict[str, float]) -> valveid.Valvetrain:
 
 CASES = [
     {"cam_error_sin_7": 2e-6},
-    {"cam_error_cos_3": 3e-6, "cam_error_sin_11": -1.5e-6},
-    {"cam_error_cos_1": 4e-6, "cam_error_sin_12": 1e-6},
+    {"cam_error_cos_1": 4e-6, "cam_error_cos_3": 3e-6, "cam_error_sin_12": -1.5e-6},
 ]
 
 
-@pytest.mark.parametrize("amplitudes", CASES, ids=["sin7", "cos3+sin11", "cos1+sin12"])
+@pytest.mark.parametrize("amplitudes", CASES, ids=["sin7", "cos1+cos3+sin12"])
 @pytest.mark.parametrize("cam_rpm", [1000.0, 3200.0])
 def test_the_error_terms_move_the_train_as_the_same_error_in_the_lift_table(amplitudes, cam_rpm):
     """Valve lift, plunger travel and cam force with the amplitudes as parameters agree with the

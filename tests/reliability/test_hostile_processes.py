@@ -139,9 +139,15 @@ def test_an_endless_device_as_input_is_refused_unread(fifo_ws, argv):
 # --------------------------------------------------------------------------------------------
 
 
+#: The quick fit's record: a name matplotlib would read as mathtext, which used to break
+#: ``report`` (every signal test below carries it through fit, sample and report).
+MATHTEXT_RECORD = r"$\frac{$.csv"
+
+
 @pytest.fixture(scope="module")
 def quick_fit(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A fit of alpha and beta to one small synthetic record: a chain whose steps are quick."""
+    """A fit of alpha and beta to one small synthetic record (named :data:`MATHTEXT_RECORD`):
+    a chain whose steps are quick."""
     d = tmp_path_factory.mktemp("signals")
     sim = _valveid(
         d,
@@ -149,7 +155,7 @@ def quick_fit(tmp_path_factory: pytest.TempPathFactory) -> Path:
         "--cam-rpm",
         "1500",
         "--record",
-        "rec.csv",
+        MATHTEXT_RECORD,
         "--noise-mm",
         "0.003",
         "--seed",
@@ -163,7 +169,7 @@ def quick_fit(tmp_path_factory: pytest.TempPathFactory) -> Path:
     fit = _valveid(
         d,
         "fit",
-        "rec.csv",
+        MATHTEXT_RECORD,
         "--free",
         "alpha,beta",
         "--starts",
@@ -234,7 +240,7 @@ def test_a_signal_during_sample_gives_one_line_and_the_chain_resumes(
 
 
 def test_ctrl_c_during_fit_gives_one_line_and_keeps_the_finished_starts(quick_fit, tmp_path):
-    rec = quick_fit.parent / "rec.csv"
+    rec = quick_fit.parent / MATHTEXT_RECORD
     proc = _start(
         tmp_path,
         "fit",
@@ -314,22 +320,12 @@ def test_sigterm_at_the_reports_first_write_keeps_the_old_set_whole(quick_poster
         assert not report_is_complete(folder)
 
 
-def test_a_record_named_like_mathtext_is_reported(quick_fit, tmp_path):
-    """A record named ``$\\frac{$.csv`` (mathtext to matplotlib) is fitted, sampled and reported
-    from the command line: exit 0, and the page shows the name as it is."""
-    name = r"$\frac{$.csv"
-    (tmp_path / name).write_bytes((quick_fit.parent / "rec.csv").read_bytes())
-    fit = _valveid(
-        tmp_path, "fit", name, "--free", "alpha", "--starts", "1", "--no-profile", "-o", "f.json"
-    )
-    assert fit.returncode == 0, fit.stderr
-    post = _valveid(
-        tmp_path, *_sample_args(tmp_path / "f.json", tmp_path / "p.h5", "--max-steps", "20")
-    )
-    assert post.returncode == 0, post.stderr
-    rep = _valveid(tmp_path, "report", "p.h5", "--draws", "2", "-o", "rep")
+def test_a_record_named_like_mathtext_is_reported(quick_posterior, tmp_path):
+    """``report`` on a chain whose record is named :data:`MATHTEXT_RECORD`: exit 0, and the
+    page shows the name as it is (matplotlib used to fail on it as mathtext)."""
+    rep = _valveid(tmp_path, "report", str(quick_posterior), "--draws", "2", "-o", "rep")
     assert rep.returncode == 0, rep.stderr
-    assert name in (tmp_path / "rep" / "report.html").read_text()
+    assert MATHTEXT_RECORD in (tmp_path / "rep" / "report.html").read_text()
 
 
 # --------------------------------------------------------------------------------------------

@@ -143,7 +143,10 @@ def test_every_figure_is_whole_with_a_white_margin(demo):
         assert frame.min() > 240, "a figure's ink reaches the edge of its image (cropped)"
 
 
-def test_verdict_first_in_both_with_not_assessed_where_absent(demo, pdf):
+def test_verdict_first_in_both_with_the_identifications_assessment(demo, pdf):
+    """The verdict opens the page and the PDF; the demo is ``valveid identify``, whose
+    adequacy and held-out (leave-one-speed-out) assessment the verdict reports, never "not
+    assessed"."""
     summary = json.loads(demo["summary"].read_text())
     brackets = summary["no_follow_cam_rpm"]  # each draw's (follows, jumps] speeds
     lower = np.array([-np.inf if b["from"] is None else b["from"] for b in brackets])
@@ -165,7 +168,7 @@ def test_verdict_first_in_both_with_not_assessed_where_absent(demo, pdf):
         assert censored or "bisected to 10 rpm" in text
         for label in ("Model adequacy", "Held-out records"):
             after = text[text.index(label) :]
-            assert "not assessed" in after[:200], label
+            assert "not assessed" not in after[:200], label
     assert html.index('id="verdict"') < html.index('id="summary"')
 
 
@@ -253,16 +256,17 @@ def _boxes(fig, texts):
     return [t.get_window_extent(renderer) for t in texts]
 
 
-def test_corner_and_trace_labels_do_not_overlap(document):
+def test_corner_and_trace_labels_do_not_overlap(document, data):
     figs = {f.id: f.figure for f in document.figures}
     corner = figs["fig-corner"]
     labels = [a.xaxis.label for a in corner.axes if a.xaxis.label.get_text()]
     labels += [a.yaxis.label for a in corner.axes if a.yaxis.label.get_text()]
-    assert len(labels) == 2 * 5 - 1  # 5 physical parameters: the bottom row, the left column
+    physical = len(data.fit["problem"]["free"])
+    assert len(labels) == 2 * physical - 1  # the bottom row and the left column
     assert all(t.get_fontsize() >= 9 for t in labels)
     traces = figs["fig-traces"]
     names = [t for a in traces.axes for t in a.texts]
-    assert len(names) == 8
+    assert len(names) == len(data.names)  # every parameter, nuisance terms included
     for fig, texts in ((corner, labels), (traces, names)):
         boxes = _boxes(fig, texts)
         for i, a in enumerate(boxes):

@@ -19,10 +19,11 @@ from __future__ import annotations
 import hashlib
 import os
 import platform
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -32,6 +33,7 @@ from valveid import defaults, seeding
 from valveid.errors import ParameterError
 from valveid.identification import checkpoint
 from valveid.identification import diagnostics as diag
+from valveid.identification.criteria import selection_frame
 from valveid.identification.posterior import Posterior
 from valveid.identification.predict import (
     NoFollow,
@@ -339,6 +341,7 @@ def build_report_data(
     reference_cam_rpm: float | None = None,
     rng: int | np.random.Generator | None = defaults.SEED,
     progress: Callable[[str], None] | None = None,
+    assessment: Mapping[str, Any] | None = None,
 ) -> ReportData:
     """Compute the content of the report for a posterior file.
 
@@ -361,6 +364,10 @@ def build_report_data(
         provenance).
     progress : callable, optional
         ``progress(text)`` after each long step.
+    assessment : mapping, optional
+        The fit's assessment (:func:`assessed`) when it holds more than the one stored with
+        the chain: ``valveid identify`` adds the held-out records' coverage by the posterior
+        after sampling.
     """
     low, high = COUNTS["draws"]
     for key, value in (("n_draws", n_draws), ("sweep_draws", sweep_draws)):
@@ -469,6 +476,7 @@ def build_report_data(
     synthetic = all(
         str(r.metadata.get("synthetic", "false")).lower() == "true" for r in problem.records
     )
+    assessment = (fit.get("assessment") or {}) if assessment is None else assessment
     return ReportData(
         title="valveid identification report",
         fit=fit,
@@ -486,4 +494,60 @@ def build_report_data(
         diagnostics_table=diagnostics,
         provenance=provenance,
         synthetic=synthetic,
+        **assessed(assessment),
     )
+
+
+def _misfit_text(channel: Mapping[str, Any]) -> str:
+    reasons = "; ".join(channel.get("reasons") or [])
+    ranges = ", ".join(f"{a:.0f} to {b:.0f} deg" for a, b in channel.get("misfit_ranges_deg") or [])
+    return "; ".join(t for t in (reasons, f"at {ranges}" if ranges else "") if t)
+
+
+def assessed(assessment: Mapping[str, Any]) -> dict[str, Any]:
+    """The report's ``adequacy``, ``held_out`` and ``model_selection`` from a fit's assessment
+    (``fit.json``'s ``assessment``, as ``valveid identify`` writes it); those it lacks are left
+    out (the report then says "not assessed").
+
+    The held-out records are those of ``--holdout`` predicted from the posterior, else the
+    leave-one-speed-out refits of the selected candidate (per speed and channel).
+    """
+    out: dict[str, Any] = {}
+    if assessment.get("adequacy"):
+        out["adequacy"] = tuple(
+            ChannelAdequacy(
+                record=c["record"],
+                cam_rpm=float(c["cam_rpm"]),
+                channel=c["channel"],
+                residual_rms=float(c["residual_rms"]),
+                noise=None if c.get("noise_estimate") is None else float(c["noise_estimate"]),
+                noise_source=c.get("noise_source") or "",
+                adequate=c.get("verdict") == "adequate",
+                misfit=_misfit_text(c),
+            )
+            for c in assessment["adequacy"]["channels"]
+        )
+    posterior_held = assessment.get("held_out_posterior")
+    if posterior_held:
+        level = float(posterior_held["level"])
+        out["held_out"] = tuple(
+            HeldOutCoverage(r["record"], float(r["cam_rpm"]), level, float(v), channel)
+            for r in posterior_held["records"]
+            for channel, v in r.items()
+            if channel not in ("record", "cam_rpm")
+        )
+    elif assessment.get("held_out"):
+        out["held_out"] = tuple(
+            HeldOutCoverage(
+                ", ".join(h["records"]) + " (left out in turn)",
+                float(h["cam_rpm"]),
+                float(h["level"]),
+                float(v),
+                channel,
+            )
+            for h in assessment["held_out"]
+            for channel, v in h["coverage_by_channel"].items()
+        )
+    if assessment.get("model_selection"):
+        out["model_selection"] = selection_frame(assessment["model_selection"])
+    return out

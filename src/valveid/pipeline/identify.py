@@ -518,6 +518,7 @@ def identify(
         sweep_draws=4 if quick else defaults.REPORT_SWEEP_DRAWS,
         sweep_speeds_cam_rpm=np.array([2500.0, 3500.0]) if quick else None,
         rng=rng,
+        assessment=fit.assessment,
     )
     say(f"report written to {paths['html']} and {paths['pdf']}")
     return {"fit": fit_path, "posterior": post_path, **paths}

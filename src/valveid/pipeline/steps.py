@@ -354,9 +354,7 @@ def sample(
         None if resume else scale,
         path=Path(path),
         walkers=resolve(walkers, settings.walkers, None if resume else defaults.WALKERS),
-        ensembles=resolve(
-            ensembles, settings.ensembles, None if resume else defaults.ENSEMBLES
-        ),
+        ensembles=resolve(ensembles, settings.ensembles, None if resume else defaults.ENSEMBLES),
         max_steps=resolve(max_steps, settings.max_steps, defaults.MAX_STEPS),
         check_every=resolve(check_every, settings.check_every, defaults.CHECK_EVERY),
         moves=resolve(moves, settings.moves, None if resume else defaults.MOVES),
@@ -378,6 +376,7 @@ def report(
     reference_cam_rpm: float | None = None,
     rng: int | np.random.Generator | None = defaults.SEED,
     progress: Callable[[str], None] | None = None,
+    assessment: Mapping[str, Any] | None = None,
 ) -> dict[str, Path]:
     """The identification report of a posterior: ``report.html``, ``report.pdf``,
     ``summary.json`` (and their manifest) in ``out_dir`` (like ``valveid report``).
@@ -388,7 +387,7 @@ def report(
         The MCMC checkpoint.
     out_dir : path
         Created if missing.
-    draws, sweep_draws, sweep_speeds_cam_rpm, reference_cam_rpm, rng, progress
+    draws, sweep_draws, sweep_speeds_cam_rpm, reference_cam_rpm, rng, progress, assessment
         As :func:`valveid.identification.report_data.build_report_data`.
 
     Returns
@@ -412,6 +411,7 @@ def report(
         reference_cam_rpm=reference_cam_rpm,
         rng=rng,
         progress=progress,
+        assessment=assessment,
     )
     return write_report(data, out_dir)
 
