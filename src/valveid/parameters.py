@@ -98,6 +98,10 @@ def cam_error_names(harmonics: int | list[int] | tuple[int, ...]) -> list[str]:
     return [f"cam_error_{kind}_{k}" for k in ks for kind in ("sin", "cos")]
 
 
+#: Every cam-error amplitude's name, harmonic by harmonic (sine, then cosine).
+CAM_ERROR_NAMES: tuple[str, ...] = tuple(cam_error_names(list(range(1, CAM_ERROR_HARMONICS + 1))))
+
+
 def _cam_error_specs() -> list[ParameterSpec]:
     return [
         ParameterSpec(
@@ -113,7 +117,7 @@ def _cam_error_specs() -> list[ParameterSpec]:
             fit_lower=-CAM_ERROR_FIT_BOUND_M,
             fit_upper=CAM_ERROR_FIT_BOUND_M,
         )
-        for name in cam_error_names(list(range(1, CAM_ERROR_HARMONICS + 1)))
+        for name in CAM_ERROR_NAMES
     ]
 
 

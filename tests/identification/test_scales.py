@@ -186,12 +186,15 @@ def test_mcmc_on_a_log_scale_samples_the_log_normal(log_chain, tmp_path):
     x = _independent(post)
     assert len(x) > 500
     truth = stats.lognorm(S, scale=np.exp(MU))
-    assert stats.kstest(x[:, 0], truth.cdf).pvalue > 0.01
-    assert stats.kstest(x[:, 1], stats.norm.cdf).pvalue > 0.01
+    # draws thinned by tau are still correlated across one ensemble's walkers, so the KS
+    # p-value is only approximate: the right sampler must pass at 1e-3, the wrong one below
+    # fail at 1e-6
+    assert stats.kstest(x[:, 0], truth.cdf).pvalue > 1e-3
+    assert stats.kstest(x[:, 1], stats.norm.cdf).pvalue > 1e-3
     # negative control: moving log(k) without the Jacobian term samples another distribution
     _sample(tmp_path / "wrong.h5", LogNormal(jacobian_cancelled=True))
     wrong = _independent(Posterior.load(tmp_path / "wrong.h5"))
-    assert stats.kstest(wrong[:, 0], truth.cdf).pvalue < 1e-3
+    assert stats.kstest(wrong[:, 0], truth.cdf).pvalue < 1e-6
     assert np.median(np.log(wrong[:, 0])) == pytest.approx(MU - S**2, abs=0.1)
 
 

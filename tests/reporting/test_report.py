@@ -28,6 +28,7 @@ from valveid.identification.report_data import (
     HeldOutCoverage,
     build_report_data,
 )
+from valveid.parameters import CAM_ERROR_NAMES
 from valveid.reporting import report as report_module
 from valveid.reporting.html import render_html
 from valveid.reporting.report import (
@@ -261,7 +262,7 @@ def test_corner_and_trace_labels_do_not_overlap(document, data):
     corner = figs["fig-corner"]
     labels = [a.xaxis.label for a in corner.axes if a.xaxis.label.get_text()]
     labels += [a.yaxis.label for a in corner.axes if a.yaxis.label.get_text()]
-    physical = len(data.fit["problem"]["free"])
+    physical = len([n for n in data.fit["problem"]["free"] if n not in CAM_ERROR_NAMES])
     assert len(labels) == 2 * physical - 1  # the bottom row and the left column
     assert all(t.get_fontsize() >= 9 for t in labels)
     traces = figs["fig-traces"]

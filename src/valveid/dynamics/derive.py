@@ -28,7 +28,7 @@ from valveid.config import ValvetrainConfig
 from valveid.dynamics import hertz
 from valveid.dynamics.model import BasePose
 from valveid.kinematics.cam import CamProfile
-from valveid.parameters import CAM_ERROR_HARMONICS, cam_error_names
+from valveid.parameters import CAM_ERROR_NAMES
 
 #: The paper's Table 2 contact values (N/m, N s/m), as stated; the exponents lost in the OCR are
 #: those that give the stated damping ratio with the stated masses (docs/model.md, section 5).
@@ -206,5 +206,5 @@ def derive_parameters(
         "tappet_preload": g("tappet", "supply_pressure_Pa") * area
         + g("tappet", "plunger_spring_preload_N"),
         **_hydraulic(config),
-        **dict.fromkeys(cam_error_names(list(range(1, CAM_ERROR_HARMONICS + 1))), 0.0),
+        **dict.fromkeys(CAM_ERROR_NAMES, 0.0),
     }

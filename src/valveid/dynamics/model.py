@@ -56,7 +56,7 @@ from valveid.errors import GeometryError, ParameterError
 from valveid.kinematics.cam import CamProfile
 from valveid.kinematics.follower import FollowerGeometry
 from valveid.kinematics.table import KinematicsTable
-from valveid.parameters import CAM_ERROR_HARMONICS, cam_error_names
+from valveid.parameters import CAM_ERROR_HARMONICS, CAM_ERROR_NAMES
 
 (
     MV,
@@ -621,9 +621,7 @@ def build_vector(
     p[HYD : HYD + hla.N_HYD] = 0.0
     if hla_variant == "hydraulic":
         hla.fill_block(params, p[HYD : HYD + hla.N_HYD])
-    amplitudes = [
-        params.get(n, 0.0) for n in cam_error_names(list(range(1, CAM_ERROR_HARMONICS + 1)))
-    ]
+    amplitudes = [params.get(n, 0.0) for n in CAM_ERROR_NAMES]
     nonzero = [i // 2 + 1 for i, a in enumerate(amplitudes) if a != 0.0]
     p[CAMERR] = max(nonzero, default=0)
     p[CAMERR + 1] = 1.0 / peak_lift_m

@@ -43,7 +43,7 @@ from valveid.identification.predict import (
     record_scatter,
 )
 from valveid.limits import COUNTS
-from valveid.parameters import REGISTRY
+from valveid.parameters import CAM_ERROR_NAMES, REGISTRY
 
 
 @dataclass(frozen=True)
@@ -312,7 +312,7 @@ def _parameter_table(fit: dict, summary: dict, problem_dict: dict) -> pd.DataFra
             {
                 "parameter": name,
                 "unit": REGISTRY[name].unit if name in REGISTRY else _nuisance_unit(name),
-                "nuisance": name not in REGISTRY,
+                "nuisance": name not in REGISTRY or name in CAM_ERROR_NAMES,
                 "least_squares": ls.get("value", np.nan),
                 "stderr": ls.get("stderr", np.nan),
                 "posterior_median": post["median"],

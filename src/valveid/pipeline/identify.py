@@ -48,7 +48,7 @@ from valveid.identification.problem import Problem
 from valveid.identification.results import FitResult
 from valveid.io.records import Record, read_record
 from valveid.parameters import (
-    CAM_ERROR_HARMONICS,
+    CAM_ERROR_NAMES,
     HLA_PARAMETERS,
     REGISTRY,
     cam_error_names,
@@ -250,8 +250,9 @@ def cam_error_harmonics(
         return (), []
     if setting != "auto":
         return tuple(setting), []
-    every = cam_error_names(list(range(1, CAM_ERROR_HARMONICS + 1)))
-    _, build = _problem_builder(base.variant(cand.changes), config, [*cand.free, *every], nuisance)
+    _, build = _problem_builder(
+        base.variant(cand.changes), config, [*cand.free, *CAM_ERROR_NAMES], nuisance
+    )
     problem = build(records, cand.fit.channel_sigma())
     theta = [cand.fit.values.get(n, 0.0) for n in problem.names]
     steps = cam_error.propose_harmonics(problem, theta)

@@ -13,6 +13,7 @@ import json
 import pandas as pd
 
 from valveid.identification.report_data import ReportData
+from valveid.parameters import CAM_ERROR_NAMES
 from valveid.reporting import figures
 from valveid.reporting.document import Figure, Section, Table
 from valveid.reporting.tables import grouped
@@ -167,8 +168,11 @@ def parameters(data: ReportData) -> Section:
 
 def _short_label(name: str, unit: str, nuisance: bool) -> str:
     """An axis label: the name and unit; a nuisance term's name shortened
-    (``offset_valve_lift_mm_shared`` -> ``valve lift offset``, ``phase_r1`` -> ``phase r1``)."""
-    if nuisance:
+    (``offset_valve_lift_mm_shared`` -> ``valve lift offset``, ``phase_r1`` -> ``phase r1``,
+    ``cam_error_sin_7`` -> ``cam error sin 7``)."""
+    if name in CAM_ERROR_NAMES:
+        name = name.replace("_", " ")
+    elif nuisance:
         kind, _, rest = name.partition("_")
         channel, _, tag = rest.rpartition("_")
         for suffix in ("_mm", "_m_s"):
