@@ -298,10 +298,13 @@ def _first_change(folder: Path, proc: subprocess.Popen) -> None:
 def test_sigterm_at_the_reports_first_write_keeps_the_old_set_whole(quick_posterior, tmp_path):
     """SIGTERM the moment ``report`` starts writing into a folder holding a complete report:
     one line, exit 130 or 143, no temporary file, and the folder is either the old set or
-    marked incomplete, never a new page beside an old PDF passed off as a set."""
+    marked incomplete, never a new page beside an old PDF passed off as a set. The first,
+    complete report is of a record named :data:`MATHTEXT_RECORD` (matplotlib used to fail on it
+    as mathtext): its page shows the name as it is."""
     folder = tmp_path / "rep"
     first = _valveid(tmp_path, "report", str(quick_posterior), "--draws", "2", "-o", str(folder))
     assert first.returncode == 0, first.stderr
+    assert MATHTEXT_RECORD in (folder / "report.html").read_text()
     old = {p.name: p.read_bytes() for p in folder.iterdir()}
     proc = _start(
         tmp_path, "report", str(quick_posterior), "--draws", "2", "--seed", "9", "-o", str(folder)
@@ -318,14 +321,6 @@ def test_sigterm_at_the_reports_first_write_keeps_the_old_set_whole(quick_poster
         assert report_is_complete(folder) and now == old
     else:
         assert not report_is_complete(folder)
-
-
-def test_a_record_named_like_mathtext_is_reported(quick_posterior, tmp_path):
-    """``report`` on a chain whose record is named :data:`MATHTEXT_RECORD`: exit 0, and the
-    page shows the name as it is (matplotlib used to fail on it as mathtext)."""
-    rep = _valveid(tmp_path, "report", str(quick_posterior), "--draws", "2", "-o", "rep")
-    assert rep.returncode == 0, rep.stderr
-    assert MATHTEXT_RECORD in (tmp_path / "rep" / "report.html").read_text()
 
 
 # --------------------------------------------------------------------------------------------
