@@ -204,6 +204,7 @@ class _LinearRegression:
         return self.noise.log_likelihood(raw)
 
 
+@pytest.mark.slow  # CI budget; the calibration tests sample with the sigmas integrated out
 def test_mcmc_with_sigma_integrated_out_recovers_the_analytic_student_t(tmp_path):
     """Few points (n = 5), so the t tails are heavy: a plug-in sigma (normal marginals) is a
     negative control that must fail."""
