@@ -628,69 +628,32 @@ def run_mcmc(
     if isinstance(max_steps, bool) or not isinstance(max_steps, int | np.integer) or max_steps < 1:
         raise ConfigError(f"max_steps must be >= 1, got {max_steps!r}")
     with exclusive(path, "MCMC chain"):  # one sampler per chain; a kill leaves no lock
-        return _run_mcmc(
-            target,
-            start,
-            scale,
-            path=path,
-            walkers=walkers,
-            ensembles=ensembles,
-            max_steps=max_steps,
-            check_every=check_every,
-            moves=moves,
-            unbounded=unbounded,
-            rng=rng,
-            resume=resume,
-            overwrite=overwrite,
-            definition=definition,
-            progress=progress,
-        )
-
-
-def _run_mcmc(
-    target: SamplingTarget,
-    start: np.ndarray | None,
-    scale: np.ndarray | None,
-    *,
-    path: str | Path,
-    walkers: int | None,
-    ensembles: int | None,
-    max_steps: int,
-    check_every: int,
-    moves: str | None,
-    unbounded: bool,
-    rng: int | np.random.Generator | None,
-    resume: bool,
-    overwrite: bool,
-    definition: str | None,
-    progress: bool,
-) -> SamplingResult:
-    existing = os.path.getsize(path) if os.path.isfile(path) else 0
-    check_free_space(path, 2 * existing + checkpoint.STEP_ROOM_BYTES, "MCMC chain")
-    if resume:
-        chain = reopen_chain(
-            target,
-            path=path,
-            walkers=walkers,
-            ensembles=ensembles,
-            moves=moves,
-            definition=definition,
-        )
-    else:
-        if start is None or scale is None:
-            raise ConfigError("start and scale are needed to start a new chain")
-        chain = start_chain(
-            target,
-            path=path,
-            start=start,
-            scale=scale,
-            walkers=walkers,
-            ensembles=defaults.ENSEMBLES if ensembles is None else ensembles,
-            check_every=check_every,
-            moves=defaults.MOVES if moves is None else moves,
-            unbounded=unbounded,
-            rng=rng,
-            overwrite=overwrite,
-            definition=definition,
-        )
-    return run_until_converged(chain, max_steps=max_steps, progress=progress)
+        existing = os.path.getsize(path) if os.path.isfile(path) else 0
+        check_free_space(path, 2 * existing + checkpoint.STEP_ROOM_BYTES, "MCMC chain")
+        if resume:
+            chain = reopen_chain(
+                target,
+                path=path,
+                walkers=walkers,
+                ensembles=ensembles,
+                moves=moves,
+                definition=definition,
+            )
+        else:
+            if start is None or scale is None:
+                raise ConfigError("start and scale are needed to start a new chain")
+            chain = start_chain(
+                target,
+                path=path,
+                start=start,
+                scale=scale,
+                walkers=walkers,
+                ensembles=defaults.ENSEMBLES if ensembles is None else ensembles,
+                check_every=check_every,
+                moves=defaults.MOVES if moves is None else moves,
+                unbounded=unbounded,
+                rng=rng,
+                overwrite=overwrite,
+                definition=definition,
+            )
+        return run_until_converged(chain, max_steps=max_steps, progress=progress)
