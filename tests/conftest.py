@@ -1,10 +1,34 @@
-"""Shared fixtures: the default valve train is built once per test session."""
+"""Shared fixtures: the default valve train is built once per test session.
+
+The suite runs on one pytest-xdist worker per CPU, a test file at a time on one worker
+(``--dist loadfile``, pyproject.toml). A session fixture is built once per worker that uses it,
+so the folders whose files share an expensive one (:data:`ONE_WORKER`) go to one worker whole.
+"""
 
 from __future__ import annotations
 
 import pytest
 
 from valveid.valvetrain import Valvetrain
+
+#: Test folders run on one worker whole: ``tests/reporting`` shares the quick demo
+#: (``tests/reporting/conftest.py``) between its files.
+ONE_WORKER = ("tests/reporting/",)
+
+
+@pytest.hookimpl(optionalhook=True, tryfirst=True)
+def pytest_xdist_make_scheduler(config, log):
+    """``--dist loadfile`` with the folders of :data:`ONE_WORKER` each one unit of work."""
+    if config.getvalue("dist") != "loadfile":
+        return None
+    from xdist.scheduler import LoadFileScheduling
+
+    class Scheduling(LoadFileScheduling):
+        def _split_scope(self, nodeid: str) -> str:
+            folder = next((f for f in ONE_WORKER if nodeid.startswith(f)), None)
+            return folder or super()._split_scope(nodeid)
+
+    return Scheduling(config, log)
 
 
 @pytest.fixture(scope="session")

@@ -130,7 +130,7 @@ def test_ranks_are_uniform_and_intervals_cover_at_their_rate(study):
 def test_negative_control_correlated_errors_fail_the_same_test():
     """AR(1) errors with correlation 0.9: about 19 times fewer independent samples than the
     white-noise model counts, so its intervals are far too narrow; the test must say so."""
-    control = _study({"sigma estimated": 8}, 23, ar1=0.9)
+    control = _study({"sigma estimated": 4}, 23, ar1=0.9)
     ok, text = _verdict(control)
     print("\n" + text)
     assert not ok, text

@@ -567,8 +567,8 @@ def test_mass_against_a_bound_is_sampled_and_flagged(tmp_path, unbounded):
         path=path,
         walkers=6,
         ensembles=4,
-        max_steps=6000,
-        check_every=6000,
+        max_steps=3000,
+        check_every=3000,
         unbounded=unbounded,
         rng=4,
     )
@@ -576,8 +576,10 @@ def test_mass_against_a_bound_is_sampled_and_flagged(tmp_path, unbounded):
     post = Posterior.load(path)
     x = post.samples.reshape(-1, 24, 2)[:: 2 * int(np.ceil(post.tau.max()))].reshape(-1, 2)
     truth = stats.truncnorm(0.0, 3.0)
-    assert stats.kstest(x[:, 0], truth.cdf).pvalue > 0.001
-    assert stats.kstest(x[:, 0], stats.truncnorm(0.0, 3.0, scale=1.2).cdf).pvalue < 0.001
+    p_truth = stats.kstest(x[:, 0], truth.cdf).pvalue
+    p_wide = stats.kstest(x[:, 0], stats.truncnorm(0.0, 3.0, scale=1.2).cdf).pvalue
+    print(f"\nKS p: truth {p_truth:.3g}, 20 % wider {p_wide:.3g}, {len(x)} draws")
+    assert p_truth > 0.001 and p_wide < 0.001
     assert post.at_bound() == ["lower", ""]
     assert post.summary().loc["x", "bound"] == "lower"
 

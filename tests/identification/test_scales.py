@@ -14,6 +14,8 @@ the values stays what it is.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 from scipy import stats
@@ -52,6 +54,16 @@ def test_coordinates_round_trip_and_jacobian():
     assert np.array_equal(
         s.spread(np.array([0.5, 1e6, 2.0]), np.array([0.1, 1e5, 1.0])), np.array([0.1, 0.1, 0.5])
     )
+
+
+def test_a_proposal_beyond_the_box_maps_to_infinity_without_a_warning():
+    """The sampler's proposals can land far outside the box in log coordinates; their values
+    are inf (which the prior rejects), not an overflow warning on the user's terminal."""
+    s = Scales(("linear", "log"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        x = s.to_physical(np.array([[1e4, 1e4], [1.0, -1e4]]))
+    assert np.array_equal(x, [[1e4, np.inf], [1.0, 0.0]])
 
 
 def test_linear_scales_are_the_identity():

@@ -147,7 +147,7 @@ def test_every_figure_is_whole_with_a_white_margin(demo):
 def test_verdict_first_in_both_with_the_identifications_assessment(demo, pdf):
     """The verdict opens the page and the PDF; the demo is ``valveid identify``, whose
     adequacy and held-out (leave-one-speed-out) assessment the verdict reports, never "not
-    assessed"."""
+    assessed", and whose quick chain the verdict calls unconverged."""
     summary = json.loads(demo["summary"].read_text())
     brackets = summary["no_follow_cam_rpm"]  # each draw's (follows, jumps] speeds
     lower = np.array([-np.inf if b["from"] is None else b["from"] for b in brackets])
@@ -170,6 +170,10 @@ def test_verdict_first_in_both_with_the_identifications_assessment(demo, pdf):
         for label in ("Model adequacy", "Held-out records"):
             after = text[text.index(label) :]
             assert "not assessed" not in after[:200], label
+        # the quick chain stops short of the rule: said once, with what to do
+        flat = " ".join(text.split())
+        assert "NOT converged after 100 steps of 2 ensembles" in flat
+        assert "Sample longer: valveid sample --resume" in flat and "not converged" not in flat
     assert html.index('id="verdict"') < html.index('id="summary"')
 
 

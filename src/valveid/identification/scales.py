@@ -107,7 +107,9 @@ class Scales:
         if not self.any_log:
             return u
         x = u.copy()
-        x[..., self.log] = np.exp(u[..., self.log])
+        # a proposal far beyond the box maps to inf, which the prior's box rejects
+        with np.errstate(over="ignore"):
+            x[..., self.log] = np.exp(u[..., self.log])
         return x
 
     def log_jacobian(self, u: np.ndarray) -> np.ndarray:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import pandas as pd
 
+from valveid.identification.diagnostics import ESS_MIN, RHAT_MAX
 from valveid.identification.report_data import NoFollowMargin, ReportData
 from valveid.reporting.document import Finding, Table, Verdict
 from valveid.reporting.tables import grouped
@@ -59,15 +60,25 @@ def _identified(table: pd.DataFrame) -> Finding:
 
 def _sampling(data: ReportData) -> Finding:
     mcmc = data.provenance["mcmc"]
-    table = data.diagnostics_table
-    text = (
+    table = data.diagnostics_table.set_index("parameter")
+    ess = table[["ess_bulk", "ess_tail"]].min(axis=1)
+    head = (
         f"{'converged' if mcmc['converged'] else 'NOT converged'} after {mcmc['steps']} steps of "
-        f"{mcmc['ensembles']} ensembles of {mcmc['walkers']} walkers (R-hat at most "
-        f"{table['rhat'].max():.4g}, bulk and tail effective sample size at least "
-        f"{min(table['ess_bulk'].min(), table['ess_tail'].min()):.0f})"
+        f"{mcmc['ensembles']} ensembles of {mcmc['walkers']} walkers"
     )
-    text += "." if mcmc["converged"] else f": {mcmc['message']}."
-    return Finding("Sampling", text, "good" if mcmc["converged"] else "warning")
+    if mcmc["converged"]:
+        text = (
+            f"{head} (R-hat at most {table['rhat'].max():.4g}, bulk and tail effective sample "
+            f"size at least {ess.min():.0f})."
+        )
+        return Finding("Sampling", text, "good")
+    text = (
+        f"{head}: R-hat up to {table['rhat'].max():.4g} ({table['rhat'].idxmax()}; the "
+        f"stopping rule asks below {RHAT_MAX:g}), effective sample size down to {ess.min():.0f} "
+        f"({ess.idxmin()}; it asks {ESS_MIN:g}). Sample longer: valveid sample --resume with a "
+        "larger --max-steps."
+    )
+    return Finding("Sampling", text, "warning")
 
 
 def _not_assessed(label: str, why: str) -> Finding:
