@@ -231,7 +231,9 @@ def _pytest(tree: Path, tests: list[str]) -> tuple[int, list[str], float]:
     )
     if not Path(where.stdout.strip()).is_relative_to(tree):
         raise RuntimeError(f"the copy is not the valveid imported: {where.stdout.strip()}")
-    command = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", *tests]
+    # -n0: in one process, so that -x stops at the first failure with exit status 1 (under
+    # pytest-xdist a stop by -x is an interrupted session, status 2)
+    command = [sys.executable, "-m", "pytest", "-q", "-x", "-n0", "-p", "no:cacheprovider", *tests]
     start = time.perf_counter()
     try:
         done = subprocess.run(
