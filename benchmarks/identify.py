@@ -12,7 +12,7 @@ c_valve), in one run:
 
 1. forward solves per second inside the likelihood (batches of 32 parameter sets, as emcee's
    walkers are evaluated): for least squares (static-equilibrium starts, the fit tolerances)
-   and for MCMC (``Problem.for_sampling``: warm starts at the estimate, the simulator's
+   and for MCMC (``Problem.for_sampling``: start states predicted around the estimate, the simulator's
    tolerances);
 2. wall time of the multistart least-squares fit (``valveid fit``'s path);
 3. wall time of MCMC to convergence (``valveid sample``'s path: 4 independent ensembles of
@@ -112,7 +112,7 @@ def main() -> None:
     result = minimize(problem, starts=2 if args.quick else 8, rng=1, profile=False)
     fit_s = time.perf_counter() - start
     theta = np.array([result.values[n] for n in problem.names])
-    sampling = problem.for_sampling(theta)
+    sampling = problem.for_sampling(theta, [result.stderr.get(n, np.nan) for n in problem.names])
     near = np.clip(theta + 0.02 * (hi - lo) * rng.uniform(-1, 1, (32, problem.k)), lo, hi)
     like_sampling_s = _likelihood_s(sampling, near, repeats)
     work = Path(tempfile.mkdtemp(prefix="valveid-bench-"))

@@ -332,18 +332,38 @@ def test_shared_nuisance_is_one_phase_and_one_offset_per_channel_for_all_records
     assert rebuilt.names == shared.names
 
 
-def test_sampling_problem_warm_starts_from_the_estimate_and_agrees_with_cold_starts(
-    problem, monkeypatch
+def test_sampling_problem_predicts_start_states_that_settle_sooner_and_agree_with_cold_starts(
+    default_vt, monkeypatch
 ):
+    """The sampler's start states (the periodic state at the estimate, or the quadratic model
+    of it given standard errors) save revolutions on posterior-like sets, are a pure function
+    of the set, and leave the likelihood where cold starts put it."""
     from valveid.identification.problem import SAMPLE_SETTINGS
+    from valveid.identification.scales import Scales
 
+    problem = Problem(
+        [synthetic(default_vt, 2400.0), synthetic(default_vt, 3000.0)], default_vt, noise=NOISE
+    )
     theta = truth_theta(problem)
-    warm = problem.for_sampling(theta)
+    _, jac = problem.jacobian(theta)
+    se = np.sqrt(np.diag(np.linalg.pinv(jac.T @ jac)))  # the Wald standard errors
+    warm = problem.for_sampling(theta, se)
     assert warm.settings == SAMPLE_SETTINGS and warm.names == problem.names
-    again = problem.for_sampling(theta)
-    for speed in problem.speeds:  # a pure function of theta: the same start states each time
-        np.testing.assert_array_equal(warm._starts[speed], again._starts[speed])
+    constant = problem.for_sampling(theta)
     cold = problem._replace(settings=SAMPLE_SETTINGS)
+    rng = np.random.default_rng(5)
+    lo, hi = problem.bounds[:, 0], problem.bounds[:, 1]
+    # posterior-like: normal within the standard errors, log-uniform over the box where the
+    # records do not identify the parameter (a damping coefficient)
+    scales = Scales(problem.scales.kinds)
+    box = scales.box(problem.bounds)
+    wide = se > hi - lo
+    u = scales.to_internal(np.clip(theta + se * rng.standard_normal((16, problem.k)), lo, hi))
+    u[:, wide] = rng.uniform(box[wide, 0], box[wide, 1], (16, int(wide.sum())))
+    batch = scales.to_physical(u)
+    again = problem.for_sampling(theta, se)
+    for speed in problem.speeds:  # a pure function of the set: the same start states each time
+        np.testing.assert_array_equal(warm._starts.states(speed, u), again._starts.states(speed, u))
     revolutions = []
     original = ForwardModel.solve_vectors
 
@@ -353,22 +373,18 @@ def test_sampling_problem_warm_starts_from_the_estimate_and_agrees_with_cold_sta
         return states, status, revs
 
     monkeypatch.setattr(ForwardModel, "solve_vectors", counting)
-    rng = np.random.default_rng(5)
-    lo, hi = problem.bounds[:, 0], problem.bounds[:, 1]
-    batch = np.clip(theta + 0.02 * (hi - lo) * rng.uniform(-1, 1, (8, problem.k)), lo, hi)
-    ll_cold = cold.log_likelihood(batch)
-    revs_cold = sum(revolutions)
-    revolutions.clear()
-    ll_warm = warm.log_likelihood(batch)
-    revs_warm = sum(revolutions)
+    ll, revs = {}, {}
+    for name, prob in (("cold", cold), ("constant", constant), ("model", warm)):
+        revolutions.clear()
+        ll[name] = prob.log_likelihood(batch)
+        revs[name] = sum(revolutions)
     # the same periodic state within the settling tolerance: the log-likelihoods agree far
     # inside the posterior's scale (a 1-sigma step changes them by 0.5)
-    print(
-        f"\nrevolutions cold {revs_cold} warm {revs_warm}; max |dlogL| "
-        f"{np.max(np.abs(ll_warm - ll_cold)):.2e}"
-    )
-    np.testing.assert_allclose(ll_warm, ll_cold, atol=0.02, rtol=0)
-    assert revs_warm < 0.8 * revs_cold, (revs_warm, revs_cold)
+    gaps = {n: float(np.max(np.abs(ll[n] - ll["cold"]))) for n in ("constant", "model")}
+    print(f"\nrevolutions {revs}; max |dlogL| against cold starts {gaps}")
+    assert max(gaps.values()) < 0.02, gaps
+    assert revs["constant"] < 0.8 * revs["cold"], revs
+    assert revs["model"] < 0.85 * revs["constant"], revs
 
 
 @pytest.mark.parametrize(("a", "b"), [("alpha", "tappet_ke"), ("beta", "tappet_ct")])

@@ -342,8 +342,9 @@ def test_names_from_the_inputs_are_escaped_in_figures_and_html(data):
 
 def test_an_interrupted_write_leaves_the_report_marked_incomplete(data, tmp_path, monkeypatch):
     # the rendering is tested above; here only the order of the writes matters
-    monkeypatch.setattr(report_module, "render_html", lambda doc: "<html></html>")
-    monkeypatch.setattr(report_module, "render_pdf", lambda doc: b"%PDF-1.7")
+    monkeypatch.setattr(report_module, "render_figures", lambda doc: {})
+    monkeypatch.setattr(report_module, "render_html", lambda doc, images: "<html></html>")
+    monkeypatch.setattr(report_module, "render_pdf", lambda doc, images: b"%PDF-1.7")
     original = report_module.atomic_write_bytes
     written = []
 

@@ -11,6 +11,7 @@ speed.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
@@ -42,9 +43,18 @@ SWEEP_COLUMNS = (
 )
 
 
+def _extreme(values: np.ndarray, *, largest: bool) -> float:
+    """The largest or smallest value, NaN ignored as pandas ignores it; NaN when none is left."""
+    values = values[~np.isnan(values)]
+    if not values.size:
+        return math.nan
+    return float(values.max() if largest else values.min())
+
+
 def summarize(result: SimulationResult) -> dict[str, float]:
     """One sweep row from a simulation result."""
     f, e = result.frame, result.events
+    col = dict(zip(f.columns, f.to_numpy().T, strict=True))  # one float block: no copies
     lift = result.lift_event_mask()
     span = {k: sum(i.span_deg for i in v) for k, v in e.separation.items()}
     return {
@@ -52,12 +62,12 @@ def summarize(result: SimulationResult) -> dict[str, float]:
         "engine_rpm": 2.0 * result.cam_rpm,
         "success": result.success,
         "revolutions": result.revolutions,
-        "peak_valve_lift_mm": float(f["valve_lift_mm"].max()),
-        "max_tappet_disp_mm": float(f["tappet_disp_mm"].abs().max()),
-        "min_force_cam_N": float(f["force_cam_N"].min()),
-        "min_force_cam_lift_N": float(f["force_cam_N"][lift].min()) if lift.any() else np.nan,
-        "min_force_tappet_N": float(f["force_tappet_N"].min()),
-        "min_force_valve_N": float(f["force_valve_N"].min()),
+        "peak_valve_lift_mm": _extreme(col["valve_lift_mm"], largest=True),
+        "max_tappet_disp_mm": _extreme(np.abs(col["tappet_disp_mm"]), largest=True),
+        "min_force_cam_N": _extreme(col["force_cam_N"], largest=False),
+        "min_force_cam_lift_N": _extreme(col["force_cam_N"][lift], largest=False),
+        "min_force_tappet_N": _extreme(col["force_tappet_N"], largest=False),
+        "min_force_valve_N": _extreme(col["force_valve_N"], largest=False),
         "separation_cam_deg": span["cam"],
         "separation_tappet_deg": span["tappet"],
         "separation_valve_deg": span["valve"],

@@ -167,20 +167,33 @@ class RecordScatter:
         return scale * rng.standard_t(self.nu, size=(scale.shape[0], size))
 
 
+def posterior_sigmas(problem: Problem, draws: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Every noise group's sigma for each draw, drawn from its posterior given that draw's
+    theta (the raw residuals at the records, one batched solve per measured speed); the
+    plug-in sigma where the draw's solve failed. ``(n, groups)``."""
+    draws = np.atleast_2d(np.asarray(draws, dtype=float))
+    noise = problem.noise
+    raw = problem.raw_residuals_batch(draws)
+    plug_in = np.broadcast_to(noise.sigma, (draws.shape[0], len(noise.groups)))
+    sigma_all = noise.sample_sigma(np.nan_to_num(raw), rng)
+    return np.where(np.all(np.isfinite(raw), axis=1)[:, None], sigma_all, plug_in)
+
+
 def record_scatter(
     problem: Problem,
     draws: np.ndarray,
     cam_rpm: float,
     *,
     rng: int | np.random.Generator | None = None,
+    sigmas: np.ndarray | None = None,
 ) -> RecordScatter:
     """Noise and new-mounting terms for posterior draws at a camshaft speed.
 
     * **Noise**: for each draw, every record's channel sigma is drawn from its posterior given
-      that draw's theta (the raw residuals at the records, one batched solve per measured
-      speed). At a measured speed the band takes the sigma of the record there; at another
-      speed that of a record chosen at random per draw (a mixture over the measured records,
-      whose noise may differ from speed to speed).
+      that draw's theta (:func:`posterior_sigmas`, or ``sigmas`` when they are drawn already,
+      for bands at several speeds). At a measured speed the band takes the sigma of the
+      record there; at another speed that of a record chosen at random per draw (a mixture
+      over the measured records, whose noise may differ from speed to speed).
     * **New mounting**: a new record has its own probe offsets and encoder phase. Per draw
       they are drawn from zero-mean normals whose variances are the mean squares, over the
       fitted records, of that draw's offsets and phases: a new mounting is as far from zero
@@ -195,6 +208,8 @@ def record_scatter(
         ``(n, k)`` posterior draws in ``problem.names`` order.
     cam_rpm : float
     rng : int, numpy.random.Generator or None
+    sigmas : numpy.ndarray, optional
+        ``(n, groups)`` from :func:`posterior_sigmas` for these draws.
 
     Returns
     -------
@@ -204,10 +219,7 @@ def record_scatter(
     draws = np.atleast_2d(np.asarray(draws, dtype=float))
     n = draws.shape[0]
     noise = problem.noise
-    raw = problem.raw_residuals_batch(draws)
-    plug_in = np.broadcast_to(noise.sigma, (n, len(noise.groups)))
-    sigma_all = noise.sample_sigma(np.nan_to_num(raw), rng)
-    sigma_all = np.where(np.all(np.isfinite(raw), axis=1)[:, None], sigma_all, plug_in)
+    sigma_all = posterior_sigmas(problem, draws, rng) if sigmas is None else sigmas
     sigma: dict[str, np.ndarray] = {}
     for c in problem.channels:
         groups = [i for i, g in enumerate(noise.groups) if g.channel == c]

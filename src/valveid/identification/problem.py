@@ -61,6 +61,7 @@ from valveid.identification.discrepancy import DiscrepancyLikelihood
 from valveid.identification.fit_config import BOX_PRIORS, NuisanceSettings, Prior, check_box
 from valveid.identification.likelihood import Likelihood, NoiseGroup, NoiseModel
 from valveid.identification.scales import Scales
+from valveid.identification.warm_start import BOX_FRACTION, NODE_SE, StartStates
 from valveid.io.file_checks import MAX_RECORD_BYTES, read_input_bytes
 from valveid.io.records import Record, make_record, read_record
 from valveid.parameters import (
@@ -194,7 +195,7 @@ class Problem:
         self.failures = 0
         self.evaluations = 0
         self.retries = 0  # solves repeated with FALLBACK_SETTINGS
-        self._starts: dict[float, np.ndarray] = {}  # camshaft rpm -> start state (for_sampling)
+        self._starts: StartStates | None = None  # predicted start states (for_sampling)
         self._setup_model()
         self.noise = NoiseModel.build(self.noise_groups, noise)
         #: What the MCMC log-likelihood is computed by: the noise model, or a term wrapping it
@@ -430,26 +431,52 @@ class Problem:
         """The same problem with another noise model of its groups (new sigmas or weights)."""
         return self._replace(noise=NoiseModel.build(self.noise_groups, noise))
 
-    def for_sampling(self, theta: Sequence[float]) -> Problem:
+    def for_sampling(
+        self, theta: Sequence[float], stderr: Sequence[float] | None = None
+    ) -> Problem:
         """The same problem set up for MCMC around ``theta`` (the least-squares estimate).
 
-        Solves use :data:`SAMPLE_SETTINGS`, and at each camshaft speed they start from the
-        periodic state at ``theta`` instead of the static equilibrium. Every walker sits close
-        to that state, so a solve settles in fewer revolutions (``benchmarks/settings.py``
-        counts them; ``tests/identification/test_problem.py`` checks it), and the result is the
-        same periodic state within the settling tolerance. The start states depend on
-        ``theta`` alone, never on the chain's history, so the likelihood stays a pure function
-        of the walker's position and a resumed chain continues exactly.
+        Solves use :data:`SAMPLE_SETTINGS`, and at each camshaft speed they start from a
+        predicted periodic state instead of the static equilibrium
+        (:class:`~valveid.identification.warm_start.StartStates`): with ``stderr`` (the
+        estimate's standard errors, NaN where there is none), a separable quadratic in the
+        parameters fitted to solves at nodes :data:`~valveid.identification.warm_start.NODE_SE`
+        standard errors away; without, the periodic state at ``theta`` for every set. Every
+        walker sits close to the estimate, so a solve settles in fewer revolutions
+        (``tests/identification/test_problem.py`` counts them), and the result is the same
+        periodic state within the settling tolerance. The start states depend on the walker's
+        position alone, never on the chain's history, so the likelihood stays a pure function
+        of it and a resumed chain continues exactly.
         """
         new = self._replace(settings=SAMPLE_SETTINGS)
-        values = self._physical_values(np.asarray(theta, dtype=float))
-        for speed in self.speeds:
-            p = self._fm.vector(values, speed)[None, :]
+        kp = len(self.names_physical)
+        theta = np.asarray(theta, dtype=float)
+        physical = Scales(self.scales.kinds[:kp])
+        centre = physical.to_internal(theta[:kp])
+        box = physical.box(self.bounds[:kp])
+        step = None
+        if stderr is not None:
+            se = physical.spread(theta[:kp], np.asarray(stderr, dtype=float)[:kp])
+            width = box[:, 1] - box[:, 0]
+            usable = np.isfinite(se) & (se > 0.0) & (se < width)
+            step = np.where(usable, NODE_SE * se, BOX_FRACTION * width)
+        nodes = dataclasses.replace(
+            SAMPLE_SETTINGS,
+            settle_tol_m=0.1 * SAMPLE_SETTINGS.settle_tol_m,
+            max_revs=2 * SAMPLE_SETTINGS.max_revs,
+        )
+
+        def solve(speed: float, du: np.ndarray, y0: np.ndarray | None) -> tuple[np.ndarray, ...]:
+            phys = physical.to_physical(centre + du)
+            p = np.array([self._fm.vector(self._physical_values(x), speed) for x in phys])
+            starts = None if y0 is None else np.tile(y0, (len(p), 1))
             _, status, _, y_end = self._fm.solve_vectors(
-                speed, p, angle_rad=self._grid, settings=new.settings, return_end=True
+                speed, p, angle_rad=self._grid, settings=nodes, y0=starts, return_end=True
             )
-            if status[0] == OK:
-                new._starts[speed] = y_end[0]
+            ok = ((status == OK) | (status == NOT_SETTLED)) & np.all(np.isfinite(y_end), axis=1)
+            return ok, y_end
+
+        new._starts = StartStates.build(solve, list(self.speeds), centre, box, step)
         return new
 
     def _as_batch(self, theta: np.ndarray) -> np.ndarray:
@@ -485,6 +512,8 @@ class Problem:
         n = phys.shape[0]
         ok = np.ones(n, dtype=bool)
         speed0 = self.speeds[0]
+        physical = Scales(self.scales.kinds[: phys.shape[1]])
+        u = None if self._starts is None else physical.to_internal(phys)
         base_vec = self._fm.vector(self._base, speed0)
         pvecs = np.empty((n, base_vec.size))
         for s in range(n):
@@ -497,8 +526,7 @@ class Problem:
         for speed in self.speeds:
             pv = pvecs.copy()
             pv[:, m.OMEGA] = 2 * math.pi * speed / 60.0
-            start = self._starts.get(speed)
-            y0 = None if start is None else np.tile(start, (n, 1))
+            y0 = None if self._starts is None else self._starts.states(speed, u)
             states, status, _ = self._fm.solve_vectors(
                 speed, pv, angle_rad=self._grid, settings=self.settings, y0=y0
             )

@@ -38,6 +38,7 @@ from valveid.identification.posterior import Posterior
 from valveid.identification.predict import (
     NoFollow,
     Prediction,
+    posterior_sigmas,
     predict,
     predict_sweep,
     record_scatter,
@@ -385,8 +386,9 @@ def build_report_data(
     fixed = dict(problem.fixed)
     speeds = sorted({float(r.cam_rpm) for r in problem.records})
     predictions = {}
+    sigmas = posterior_sigmas(problem, draws, rng)
     for speed in speeds:
-        scatter = record_scatter(problem, draws, speed, rng=rng)
+        scatter = record_scatter(problem, draws, speed, rng=rng, sigmas=sigmas)
         predictions[speed] = predict(vt, names, draws, speed, fixed=fixed, noise=scatter, rng=rng)
         if progress:
             progress(f"bands at {speed:.0f} camshaft rpm")

@@ -267,9 +267,11 @@ def sampling_start(
     fit: FitResult, fitted: Problem, ensembles: int = defaults.ENSEMBLES
 ) -> tuple[Problem, np.ndarray, np.ndarray]:
     """What a chain of a fit samples and where its walkers start: :meth:`Problem.for_sampling`
-    of the fitted problem at the best estimate (warm starts), and :func:`start_and_scale`."""
+    of the fitted problem at the best estimate and its standard errors (warm starts), and
+    :func:`start_and_scale`."""
     start, scale = start_and_scale(fit, fitted, ensembles)
-    return fitted.for_sampling(start[0]), start, scale
+    stderr = [fit.stderr.get(n, np.nan) for n in fitted.names]
+    return fitted.for_sampling(start[0], stderr), start, scale
 
 
 def sample(

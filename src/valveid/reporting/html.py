@@ -23,8 +23,9 @@ from valveid.reporting.tables import render_table
 
 Medium = Literal["screen", "print"]
 
-#: Resolution of the embedded figures, dots per inch, by medium.
-DPI = {"screen": 120, "print": 200}
+#: Resolution of the embedded figures, dots per inch: print quality, and sharp on a
+#: high-density screen. Both media embed the same image, drawn once (:func:`render_figures`).
+DPI = 200
 #: Screen pixels per inch of figure (a figure shows a little above its print size).
 SCREEN_PX_PER_IN = 118
 #: Largest size of a printed figure, inches: the text area of an A4 page with the report's
@@ -102,8 +103,17 @@ def _png(fig, dpi: int) -> tuple[str, float, float]:
     return base64.b64encode(png).decode("ascii"), width / dpi, height / dpi
 
 
-def _figure(figure: Figure, number: int, medium: Medium) -> str:
-    data, w, h = _png(figure.figure, DPI[medium])
+#: A drawn figure: base64 PNG and its width and height in inches, by figure id.
+Images = dict[str, tuple[str, float, float]]
+
+
+def render_figures(doc: Document) -> Images:
+    """Every figure of ``doc`` drawn once, at :data:`DPI`, for :func:`render_html`."""
+    return {f.id: _png(f.figure, DPI) for f in doc.figures}
+
+
+def _figure(figure: Figure, number: int, medium: Medium, image: tuple[str, float, float]) -> str:
+    data, w, h = image
     if medium == "screen":
         size = f"width:{w * SCREEN_PX_PER_IN:.0f}px"
     else:
@@ -129,8 +139,10 @@ def _verdict(verdict: Verdict, numbers: dict[str, int], medium: Medium) -> str:
     )
 
 
-def render_html(doc: Document, *, medium: Medium = "screen") -> str:
-    """The report as one HTML string, for ``"screen"`` or for ``"print"`` (the PDF's source)."""
+def render_html(doc: Document, *, medium: Medium = "screen", images: Images | None = None) -> str:
+    """The report as one HTML string, for ``"screen"`` or for ``"print"`` (the PDF's source);
+    ``images`` from :func:`render_figures` (drawn here when not given)."""
+    images = render_figures(doc) if images is None else images
     css = _COMMON + (_SCREEN if medium == "screen" else _PRINT)
     numbers = doc.numbers
     contents = "".join(
@@ -158,7 +170,7 @@ def render_html(doc: Document, *, medium: Medium = "screen") -> str:
         out.append(f'<section id="{s.id}"><h2>{html.escape(s.title)}</h2>')
         out += [f"<p>{html.escape(p)}</p>" for p in s.paragraphs]
         out += [render_table(t, numbers[t.id], medium=medium) for t in s.tables]
-        out += [_figure(f, numbers[f.id], medium) for f in s.figures]
+        out += [_figure(f, numbers[f.id], medium, images[f.id]) for f in s.figures]
         out.append("</section>")
     out.append("</body></html>")
     return "\n".join(out)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from valveid.errors import ConfigError
 from valveid.reporting.document import Document
-from valveid.reporting.html import render_html
+from valveid.reporting.html import Images, render_html
 
 PANGO_HINT = (
     "the PDF report needs WeasyPrint and the Pango library: pip install weasyprint, and on "
@@ -18,8 +18,9 @@ PANGO_HINT = (
 )
 
 
-def render_pdf(doc: Document) -> bytes:
-    """The report as PDF bytes (the caller writes them atomically).
+def render_pdf(doc: Document, images: Images | None = None) -> bytes:
+    """The report as PDF bytes (the caller writes them atomically); ``images`` as for
+    :func:`~valveid.reporting.html.render_html`.
 
     Raises
     ------
@@ -30,4 +31,4 @@ def render_pdf(doc: Document) -> bytes:
         import weasyprint
     except (ImportError, OSError) as exc:
         raise ConfigError(f"{PANGO_HINT} ({exc})") from exc
-    return weasyprint.HTML(string=render_html(doc, medium="print")).write_pdf()
+    return weasyprint.HTML(string=render_html(doc, medium="print", images=images)).write_pdf()

@@ -28,7 +28,7 @@ from valveid.io.atomic import atomic_write_bytes, atomic_write_text
 from valveid.io.json_file import dumps
 from valveid.reporting import figures, sections
 from valveid.reporting.document import Document
-from valveid.reporting.html import render_html
+from valveid.reporting.html import render_figures, render_html
 from valveid.reporting.pdf import render_pdf
 from valveid.reporting.sections import SECTION_IDS
 from valveid.reporting.verdict import build_verdict
@@ -111,9 +111,10 @@ def write_report(data: ReportData, out_dir: str | Path) -> dict[str, Path]:
     out.mkdir(parents=True, exist_ok=True)
     doc = render_document(data)
     try:
+        images = render_figures(doc)
         contents = {
-            "report.html": render_html(doc).encode("utf-8"),
-            "report.pdf": render_pdf(doc),
+            "report.html": render_html(doc, images=images).encode("utf-8"),
+            "report.pdf": render_pdf(doc, images),
             "summary.json": _summary_json(data).encode("utf-8"),
         }
     finally:

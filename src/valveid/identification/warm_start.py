@@ -1,0 +1,189 @@
+"""Start states for the sampler's solves: the periodic state predicted at each parameter set.
+
+A periodic solve (:func:`valveid.dynamics.solvers.compiled.solve_periodic`) integrates
+revolutions until one ends where it began, so the closer its start state is to the periodic
+state, the fewer revolutions it takes; one whole revolution is always integrated. During
+sampling every set lies within a few standard deviations of the least-squares estimate, where
+the periodic state is a smooth function of the parameters. :class:`StartStates` models it, per
+camshaft speed, as a separable quadratic in the sampler's coordinates (the log of a log-scale
+parameter): the periodic state at the estimate, and for each physical parameter the parabola
+through it and the periodic states at two nodes along that parameter (:func:`node_offsets`),
+solved to a tenth of the sampler's settling tolerance so that their differences are clean.
+Each parameter's move is clipped to one node spacing (the shortest distance between the estimate
+and its nodes) beyond its outer node, so a walker far out (an overdispersed first walker) is not
+given a state extrapolated far.
+
+The prediction depends on the parameter set alone (the model is made once, before the first
+step, from the estimate and its standard errors), so the log-likelihood stays a pure function
+of the walker's position and a resumed chain continues exactly. The solve still settles to the
+periodic state within ``settle_tol_m`` from whatever start, so the start moves the likelihood
+only within the settling tolerance (``tests/identification/test_problem.py`` checks both).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["BOX_FRACTION", "NODE_SE", "SpeedStart", "StartStates", "node_offsets"]
+
+#: Nodes sit this many standard errors from the estimate, in the sampler's coordinates.
+NODE_SE = 1.5
+#: Node step of a parameter without a usable standard error (at a bound, or wider than its
+#: box): this fraction of its box.
+BOX_FRACTION = 1.0 / 3.0
+
+#: ``solve(speed, du, y0) -> (ok, y_end)``: the periodic states at the estimate moved by the
+#: rows of ``du`` (``(n, k)``, the sampler's coordinates), from the start state ``y0``
+#: (``(n_state,)``, or None for the static equilibrium); ``ok`` marks the usable solves.
+PeriodicSolve = Callable[[float, np.ndarray, np.ndarray | None], tuple[np.ndarray, np.ndarray]]
+
+
+def node_offsets(
+    centre: np.ndarray, box: np.ndarray, step: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The two nodes of each parameter, as offsets from the estimate in its coordinate.
+
+    ``-step`` and ``+step`` where both lie in the box; otherwise both on the side with more
+    room, at ``step`` and ``2 step`` (shortened to fit, as half and all of that room). A
+    parameter with no room on either side gets NaN nodes (it is left out of the model).
+
+    Parameters
+    ----------
+    centre : numpy.ndarray
+        The estimate in the sampler's coordinates, ``(k,)``.
+    box : numpy.ndarray
+        The box in those coordinates, ``(k, 2)``.
+    step : numpy.ndarray
+        Node step per parameter, ``(k,)``, positive.
+
+    Returns
+    -------
+    a, b : numpy.ndarray
+        ``(k,)`` each, distinct and non-zero where finite.
+    """
+    below = np.maximum(centre - box[:, 0], 0.0)
+    above = np.maximum(box[:, 1] - centre, 0.0)
+    both = (below >= step) & (above >= step)
+    room = np.maximum(below, above)
+    sign = np.where(above >= below, 1.0, -1.0)
+    far = np.minimum(2.0 * step, room)
+    a = np.where(both, -step, sign * np.minimum(step, 0.5 * far))
+    b = np.where(both, step, sign * far)
+    usable = np.isfinite(step) & (step > 0.0) & (room > 0.0)
+    return np.where(usable, a, np.nan), np.where(usable, b, np.nan)
+
+
+@dataclass(frozen=True, eq=False)
+class SpeedStart:
+    """The separable quadratic model of the periodic state at one camshaft speed.
+
+    Attributes
+    ----------
+    state : numpy.ndarray
+        Periodic state at the estimate, ``(n_state,)``.
+    slope, curvature : numpy.ndarray
+        ``(k, n_state)``: first and second derivative of the state along each coordinate
+        (of the parabola through the estimate and the two nodes); zero rows for a parameter
+        left out.
+    lower, upper : numpy.ndarray
+        ``(k,)``: the moves beyond which a coordinate's offset is clipped.
+    """
+
+    state: np.ndarray
+    slope: np.ndarray
+    curvature: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+
+    def predict(self, du: np.ndarray) -> np.ndarray:
+        """Predicted periodic states ``(n, n_state)`` at offsets ``du`` (``(n, k)``) from the
+        estimate; a non-finite offset counts as none."""
+        x = np.clip(np.where(np.isfinite(du), du, 0.0), self.lower, self.upper)
+        return self.state + x @ self.slope + 0.5 * (x * x) @ self.curvature
+
+
+def _parabola(
+    a: float, b: float, y0: np.ndarray, ya: np.ndarray, yb: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Slope and curvature at 0 of the parabola through ``(0, y0)``, ``(a, ya)``, ``(b, yb)``."""
+    da, db = ya - y0, yb - y0
+    det = 0.5 * a * b * (b - a)
+    return (0.5 * b * b * da - 0.5 * a * a * db) / det, (a * db - b * da) / det
+
+
+@dataclass(frozen=True, eq=False)
+class StartStates:
+    """Predicted periodic start states per camshaft speed (:class:`SpeedStart`).
+
+    Attributes
+    ----------
+    centre : numpy.ndarray
+        The estimate in the sampler's coordinates, ``(k,)``.
+    speeds : dict of float to SpeedStart
+        Per camshaft speed (rpm) whose solve at the estimate succeeded.
+    """
+
+    centre: np.ndarray
+    speeds: dict[float, SpeedStart]
+
+    @classmethod
+    def build(
+        cls,
+        solve: PeriodicSolve,
+        speeds: list[float],
+        centre: np.ndarray,
+        box: np.ndarray,
+        step: np.ndarray | None,
+    ) -> StartStates:
+        """Solve the estimate and, with ``step``, each parameter's two nodes at every speed.
+
+        Parameters
+        ----------
+        solve : callable
+            :data:`PeriodicSolve`.
+        speeds : list of float
+            Camshaft speeds, rpm.
+        centre, box : numpy.ndarray
+            As for :func:`node_offsets`.
+        step : numpy.ndarray, optional
+            Node steps (:func:`node_offsets`); None models the state as constant, the
+            periodic state at the estimate.
+        """
+        k = centre.size
+        a, b = node_offsets(centre, box, step) if step is not None else (np.full(k, np.nan),) * 2
+        used = np.flatnonzero(np.isfinite(a))
+        du = np.zeros((2 * used.size, k))
+        du[2 * np.arange(used.size), used] = a[used]
+        du[2 * np.arange(used.size) + 1, used] = b[used]
+        out = {}
+        for speed in speeds:
+            ok, y = solve(speed, np.zeros((1, k)), None)
+            if not ok[0]:
+                continue
+            state = y[0]
+            slope = np.zeros((k, state.size))
+            curvature = np.zeros((k, state.size))
+            lower, upper = np.zeros(k), np.zeros(k)
+            if used.size:
+                ok, ends = solve(speed, du, state)
+                for n, j in enumerate(used):
+                    if ok[2 * n] and ok[2 * n + 1]:
+                        aj, bj = a[j], b[j]
+                        slope[j], curvature[j] = _parabola(
+                            aj, bj, state, ends[2 * n], ends[2 * n + 1]
+                        )
+                        spacing = min(abs(aj), abs(bj), abs(bj - aj))
+                        lower[j] = min(aj, bj, 0.0) - spacing
+                        upper[j] = max(aj, bj, 0.0) + spacing
+            out[float(speed)] = SpeedStart(state, slope, curvature, lower, upper)
+        return cls(np.asarray(centre, dtype=float), out)
+
+    def states(self, speed: float, u: np.ndarray) -> np.ndarray | None:
+        """Start states ``(n, n_state)`` for parameter sets at coordinates ``u`` (``(n, k)``),
+        or None at a speed without a model (the solve then starts from the static
+        equilibrium)."""
+        model = self.speeds.get(float(speed))
+        return None if model is None else model.predict(u - self.centre)

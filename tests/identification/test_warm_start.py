@@ -1,0 +1,98 @@
+"""Tests of the sampler's predicted start states, against a known state function.
+
+The fake solver returns an exact separable quadratic (plus a fixed state) of the offsets, so
+the model built from its nodes must reproduce it wherever no offset is clipped, and the node
+placement must stay inside the box however close the estimate is to a bound.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from valveid.identification.warm_start import StartStates, node_offsets
+
+BOX = np.array([[-1.0, 1.0], [0.0, 4.0], [10.0, 20.0]])
+CENTRE = np.array([0.0, 4.0, 12.0])  # the second at its upper bound
+STEP = np.array([0.2, 0.5, 1.0])
+Y0 = np.array([1.0, -2.0, 0.5, 3.0])
+SLOPE = np.array([[0.3, 0.0, -1.0, 2.0], [0.1, 0.2, 0.0, -0.5], [0.0, -0.4, 0.2, 0.1]])
+CURV = np.array([[1.0, -2.0, 0.0, 0.5], [0.0, 0.3, -0.6, 0.0], [0.2, 0.0, 0.0, -1.0]])
+
+
+def exact(du):
+    return Y0 + du @ SLOPE + 0.5 * (du * du) @ CURV
+
+
+def fake_solver(fail_speed=None, fail_row=None):
+    calls = []
+
+    def solve(speed, du, y0):
+        calls.append((speed, du.copy(), None if y0 is None else y0.copy()))
+        ok = np.full(du.shape[0], speed != fail_speed)
+        if fail_row is not None and du.shape[0] > 1:
+            ok[fail_row] = False
+        return ok, exact(du)
+
+    return solve, calls
+
+
+def test_nodes_lie_in_the_box_distinct_and_one_sided_at_a_bound():
+    a, b = node_offsets(CENTRE, BOX, STEP)
+    np.testing.assert_allclose(a, [-0.2, -0.5, -1.0])
+    np.testing.assert_allclose(b, [0.2, -1.0, 1.0])  # second: both below the upper bound
+    for lo_hi, c, x, y in zip(BOX, CENTRE, a, b, strict=True):
+        assert lo_hi[0] <= c + x <= lo_hi[1] and lo_hi[0] <= c + y <= lo_hi[1]
+        assert x != 0.0 and y != 0.0 and x != y
+    # a step longer than the room: shortened to half and all of the larger side
+    a, b = node_offsets(np.array([0.9]), np.array([[-1.0, 1.0]]), np.array([5.0]))
+    np.testing.assert_allclose([a[0], b[0]], [-0.95, -1.9])
+    # no room at all, or no step: left out
+    a, b = node_offsets(
+        np.array([1.0, 0.0]), np.array([[1.0, 1.0], [-1.0, 1.0]]), np.array([0.1, 0.0])
+    )
+    assert np.all(np.isnan(a)) and np.all(np.isnan(b))
+
+
+def test_the_model_reproduces_a_separable_quadratic_and_clips_far_offsets():
+    solve, calls = fake_solver()
+    starts = StartStates.build(solve, [1000.0, 2000.0], CENTRE, BOX, STEP)
+    assert sorted(starts.speeds) == [1000.0, 2000.0]
+    assert calls[0][2] is None  # the estimate from the static equilibrium
+    np.testing.assert_array_equal(calls[1][2], Y0)  # the nodes from the estimate's state
+    rng = np.random.default_rng(3)
+    du = rng.uniform(-1, 1, (50, 3)) * STEP  # within one step: inside every clip range
+    np.testing.assert_allclose(starts.states(1000.0, CENTRE + du), exact(du), atol=1e-12)
+    model = starts.speeds[1000.0]
+    np.testing.assert_allclose(model.lower, [-0.4, -1.5, -2.0])
+    np.testing.assert_allclose(model.upper, [0.4, 0.5, 2.0])
+    far = np.array([[5.0, -9.0, 0.0]])
+    np.testing.assert_allclose(
+        starts.states(1000.0, CENTRE + far), exact(np.array([[0.4, -1.5, 0.0]])), atol=1e-12
+    )
+    assert np.all(np.isfinite(starts.states(1000.0, np.array([[np.nan, np.inf, 12.0]]))))
+
+
+def test_failed_solves_leave_a_speed_or_a_parameter_out():
+    solve, _ = fake_solver(fail_speed=2000.0, fail_row=2)  # row 2: the second parameter's a
+    starts = StartStates.build(solve, [1000.0, 2000.0], CENTRE, BOX, STEP)
+    assert starts.states(2000.0, CENTRE[None, :]) is None
+    model = starts.speeds[1000.0]
+    assert not np.any(model.slope[1]) and not np.any(model.curvature[1])
+    np.testing.assert_allclose(model.slope[[0, 2]], SLOPE[[0, 2]], atol=1e-12)
+
+
+def test_without_steps_every_set_starts_at_the_estimates_state():
+    solve, calls = fake_solver()
+    starts = StartStates.build(solve, [1000.0], CENTRE, BOX, None)
+    assert len(calls) == 1
+    du = np.array([[0.1, -0.2, 0.5]])
+    np.testing.assert_array_equal(starts.states(1000.0, CENTRE + du), Y0[None, :])
+
+
+@pytest.mark.parametrize("centre", [BOX[:, 0], BOX[:, 1]])
+def test_an_estimate_at_any_bound_still_gets_a_full_model(centre):
+    solve, _ = fake_solver()
+    model = StartStates.build(solve, [1000.0], centre, BOX, STEP).speeds[1000.0]
+    np.testing.assert_allclose(model.slope, SLOPE, atol=1e-12)
+    np.testing.assert_allclose(model.curvature, CURV, atol=1e-12)
