@@ -12,8 +12,8 @@ c_valve), in one run:
 
 1. forward solves per second inside the likelihood (batches of 32 parameter sets, as emcee's
    walkers are evaluated): for least squares (static-equilibrium starts, the fit tolerances)
-   and for MCMC (``Problem.for_sampling``: start states predicted around the estimate, the simulator's
-   tolerances);
+   and for MCMC (``Problem.for_sampling``: start states predicted around the estimate, the
+   simulator's tolerances);
 2. wall time of the multistart least-squares fit (``valveid fit``'s path);
 3. wall time of MCMC to convergence (``valveid sample``'s path: 4 independent ensembles of
    ``2k + 2`` walkers, the stopping rule of :mod:`valveid.identification.diagnostics`, or the

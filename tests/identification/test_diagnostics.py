@@ -66,7 +66,8 @@ def test_bulk_ess_of_ar1_matches_theory():
 def test_chain_diagnostics_splits_ensembles_and_walkers():
     """R-hat compares the ensembles (each its walkers' draws, step by step), ESS the walkers."""
     chain = _ar1(0.6, 600, 12, 2, seed=6)  # 3 ensembles of 4 walkers
-    d = diag.chain_diagnostics(chain, 3)
+    d = diag.chain_diagnostics(chain, 3, burn=300)
+    assert diag.chain_diagnostics(chain, 3).burn_in == diag.burn_in(600) == 150
     kept = chain[300:]
     assert d.burn_in == 300 and d.ensembles == 3 and d.walkers == 12
     per_ensemble = kept.reshape(300, 3, 4, 2).transpose(1, 0, 2, 3).reshape(3, 1200, 2)

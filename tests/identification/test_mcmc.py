@@ -122,8 +122,9 @@ def test_gaussian_converges_with_sane_diagnostics(gaussian):
     assert res.converged and res.success
     assert res.message.startswith("converged after")
     assert res.steps < 10000 and res.steps % 100 == 0
-    # the stopping rule held on the second half of the chain
-    assert res.burn_in == res.steps // 2 and res.ensembles == 4 and res.walkers == 8
+    # the stopping rule held on the chain after its burn-in
+    assert res.burn_in == int(diagnostics.BURN_FRACTION * res.steps)
+    assert res.ensembles == 4 and res.walkers == 8
     assert np.all(res.rhat < 1.01)
     assert np.all(res.ess_bulk >= 400) and np.all(res.ess_tail >= 400)
     sd = np.sqrt(np.diag(COV))
@@ -131,7 +132,8 @@ def test_gaussian_converges_with_sane_diagnostics(gaussian):
         assert np.all(mcse <= 0.15 * 1.3 * sd), q  # the rule's 0.15 of the sample sd
     assert np.all((res.tau > 2) & (res.tau < 100))
     # and not long before: the rule is checked every 100 steps and failed at the last check
-    earlier = diagnostics.chain_diagnostics(checkpoint.read(res.path).values[: res.steps - 100], 4)
+    values = checkpoint.read(res.path).values[: res.steps - 100]
+    earlier = diagnostics.chain_diagnostics(values, 4)
     assert not diagnostics.convergence(earlier, list(res.names))[0]
     assert 0.15 < res.acceptance_fraction < 0.8
     assert res.acceptance_per_walker.shape == (32,)
@@ -224,7 +226,7 @@ def test_posterior_tables_and_draws(gaussian):
     assert post.draws(len(post.samples) + 1, rng=0, replace=True).shape[0] == len(post.samples) + 1
     chain, log_prob = checkpoint.read_chain(post.path)
     assert chain.shape == (post.steps, 32, 3) and log_prob.shape == (post.steps, 32)
-    assert post.thin == 1 and post.burn_in == post.steps // 2
+    assert post.thin == 1 and post.burn_in == int(post.burn_fraction * post.steps)
     np.testing.assert_array_equal(chain[post.burn_in :].reshape(-1, 3), post.samples)
     fixed = Posterior.load(post.path, burn_in=10, thin=2)
     assert fixed.samples.shape == ((post.steps - 10 + 1) // 2 * 32, 3)
@@ -594,6 +596,31 @@ def test_unbounded_chain_resumes_exactly(tmp_path):
         assert np.array_equal(a, b)
     values = checkpoint.read(tmp_path / "p.h5").values
     assert np.all((values[..., 0] > 0.0) & (values[..., 0] < 3.0))
+
+
+def test_the_burn_in_fraction_travels_with_the_chain(tmp_path, monkeypatch):
+    """A chain keeps the burn-in fraction it was started with, through a resume under another
+    default; a file from before the fraction was stored reads with the old half; a damaged
+    value is refused by name."""
+    path = tmp_path / "c.h5"
+    first = _run(path, max_steps=100)
+    fraction = diagnostics.BURN_FRACTION
+    assert checkpoint.read_header(path).burn_fraction == fraction
+    assert first.burn_in == int(fraction * 100)
+    monkeypatch.setattr(diagnostics, "BURN_FRACTION", 0.6)  # a later default: not this chain's
+    resumed = run_mcmc(GaussianTarget(), path=path, max_steps=200, resume=True)
+    post = Posterior.load(path)
+    assert resumed.burn_in == post.burn_in == int(fraction * 200)
+    assert post.burn_fraction == fraction
+    with h5py.File(path, "a") as f:  # as a file written before the fraction was stored
+        del f[checkpoint.META_GROUP].attrs["burn_fraction"]
+    old = Posterior.load(path)
+    assert old.burn_fraction == diagnostics.LEGACY_BURN_FRACTION == 0.5
+    assert old.burn_in == 100
+    with h5py.File(path, "a") as f:
+        f[checkpoint.META_GROUP].attrs["burn_fraction"] = 1.5
+    with pytest.raises(InputFileError, match="burn_fraction"):
+        Posterior.load(path)
 
 
 # ------------------------------------------------------------------------------------------

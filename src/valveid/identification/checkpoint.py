@@ -20,7 +20,8 @@ Layout
 * group ``valveid``: the parameter names, bounds (of the values) and ``scales``, the walkers'
   start positions (``initial_coords``), the seed, ``check_every``, the moves, the number of
   independent ``ensembles`` (consecutive blocks of walkers; 1 in files before them),
-  ``unbounded`` (false in files before it), the
+  ``unbounded`` (false in files before it), ``burn_fraction`` (the stopping rule's burn-in;
+  :data:`~valveid.identification.diagnostics.LEGACY_BURN_FRACTION` in files before it), the
   ``definition`` text (a scalar string dataset rather than an attribute, because the fit
   result JSON can exceed HDF5's 64 KiB attribute limit) and the run state at the last
   convergence check (:class:`RunState`: ``converged``, ``message``, cumulative
@@ -53,6 +54,7 @@ import numpy as np
 
 from valveid.errors import InputFileError, MissingFileError
 from valveid.identification.checkpoint_layout import check_layout, stored_names
+from valveid.identification.diagnostics import LEGACY_BURN_FRACTION
 from valveid.identification.scales import Coordinates, Scales
 from valveid.io.atomic import atomic_path
 from valveid.io.file_checks import MAX_POSTERIOR_BYTES, check_free_space, check_input
@@ -155,6 +157,10 @@ class ChainHeader:
     seed : int or None
     check_every : int
     moves : str
+    burn_fraction : float
+        Fraction of the chain its stopping rule discards
+        (:data:`~valveid.identification.diagnostics.LEGACY_BURN_FRACTION` for files before it
+        was stored).
     definition : str or None
         The text stored with the chain (the fit result JSON).
     run : RunState
@@ -173,6 +179,7 @@ class ChainHeader:
     seed: int | None
     check_every: int
     moves: str
+    burn_fraction: float
     definition: str | None = field(repr=False)
     run: RunState
 
@@ -271,6 +278,7 @@ def _header(f: h5py.File, path: Path, fallback: str | None) -> ChainHeader:
         seed=int(meta.attrs["seed"]) if "seed" in meta.attrs else None,
         check_every=int(meta.attrs["check_every"]),
         moves=str(attrs.get("moves", "stretch")),  # files before moves: stretch
+        burn_fraction=float(attrs.get("burn_fraction", LEGACY_BURN_FRACTION)),
         definition=meta["definition"][()].decode() if "definition" in meta else None,
         run=RunState(
             converged=bool(attrs.get("converged", False)),
@@ -513,6 +521,7 @@ def write_header(
     moves: str,
     ensembles: int,
     unbounded: bool,
+    burn_fraction: float,
     definition: str | None,
     initial_coords: np.ndarray,
 ) -> None:
@@ -527,6 +536,7 @@ def write_header(
     meta.attrs["moves"] = moves
     meta.attrs["ensembles"] = int(ensembles)
     meta.attrs["unbounded"] = bool(unbounded)
+    meta.attrs["burn_fraction"] = float(burn_fraction)
     if seed is not None:
         meta.attrs["seed"] = int(seed)
     meta.create_dataset("bounds", data=np.asarray(bounds, dtype=float))

@@ -208,6 +208,12 @@ def check_layout(f: h5py.File, path: Path, chain_group: str, meta_group: str) ->
         _integer(path, f"/{meta_group} ensembles", meta.attrs["ensembles"], 1, walkers)
     if "unbounded" in meta.attrs and not isinstance(meta.attrs["unbounded"], (bool, np.bool_)):
         raise InputFileError(str(path), f"/{meta_group} unbounded: expected true or false")
+    if "burn_fraction" in meta.attrs:
+        value = meta.attrs["burn_fraction"]
+        if not isinstance(value, (float, np.floating)) or not 0.0 <= float(value) < 1.0:
+            raise InputFileError(
+                str(path), f"/{meta_group} burn_fraction is {value!r}; expected a number in [0, 1)"
+            )
     if "names" not in meta.attrs:
         raise InputFileError(str(path), f"/{meta_group} has no attribute 'names'")
     stored_names(path, meta.attrs, "names", ndim)

@@ -6,7 +6,8 @@ A chain has shape ``(steps, walkers, k)``, the layout of emcee's ``get_chain()``
 are ``ensembles`` independent emcee ensembles of equal size, in consecutive blocks
 (:func:`valveid.identification.mcmc.start_chain`).
 
-What is computed, on the steps after burn-in (the first :data:`BURN_FRACTION` of the chain):
+What is computed, on the steps after burn-in (the first :data:`BURN_FRACTION` of the chain,
+or the fraction stored with it):
 
 * ``tau``: emcee's integrated autocorrelation time per parameter, averaged over walkers
   (:func:`emcee.autocorr.integrated_time`, ``tol=0``);
@@ -55,8 +56,13 @@ __all__ = [
 
 #: Quantiles reported for every parameter (``valveid summary``), keyed by their name there.
 QUANTILES = {"q025": 0.025, "q05": 0.05, "median": 0.5, "q95": 0.95, "q975": 0.975}
-#: Fraction of the chain discarded as burn-in.
-BURN_FRACTION = 0.5
+#: Fraction of the chain discarded as burn-in. The walkers start overdispersed; what is kept
+#: must show no trace of the start, which the split R-hat across the ensembles tests (a
+#: transient left in the kept steps makes their two halves differ). ``docs/statistics.md``
+#: gives the evidence for a quarter; the simulation-based calibration is run with it.
+BURN_FRACTION = 0.25
+#: The burn-in fraction of chains written before the fraction was stored with the chain.
+LEGACY_BURN_FRACTION = 0.5
 #: Largest rank-normalised split R-hat of a converged chain (Vehtari et al. 2021).
 RHAT_MAX = 1.01
 #: Smallest bulk and tail effective sample size of a converged chain (Vehtari et al. 2021).
@@ -251,9 +257,10 @@ def mcse_quantile(x: np.ndarray, prob: float) -> float:
 # --------------------------------------------------------------------------------------------
 
 
-def burn_in(steps: int) -> int:
-    """Steps discarded at the start of a chain of ``steps``: :data:`BURN_FRACTION` of it."""
-    return int(BURN_FRACTION * steps)
+def burn_in(steps: int, fraction: float = BURN_FRACTION) -> int:
+    """Steps discarded at the start of a chain of ``steps``: ``fraction`` of it (by default
+    :data:`BURN_FRACTION`)."""
+    return int(fraction * steps)
 
 
 @dataclass(frozen=True, eq=False)

@@ -108,12 +108,10 @@ def _same_random_state(a: Any, b: Any) -> bool:
     )
 
 
-def _verdict(
-    chain: np.ndarray, ensembles: int, names: list[str], max_steps: int
-) -> tuple[bool, str]:
+def _verdict(chain: Chain, max_steps: int) -> tuple[bool, str]:
     """The stopping rule on the chain so far, and the message saying why."""
-    d = diag.chain_diagnostics(chain, ensembles)
-    converged, facts = diag.convergence(d, names)
+    d = chain.diagnostics()
+    converged, facts = diag.convergence(d, chain.names)
     if converged:
         return True, f"converged after {d.steps} steps: {facts}"
     return False, (
@@ -144,6 +142,8 @@ class Chain:
     check_every : int
     moves : str
     seed : int or None
+    burn_fraction : float
+        Fraction of the chain the stopping rule discards (stored with the chain).
     fresh : bool
         Whether the chain has no step yet (emcee then checks the start positions).
     """
@@ -158,6 +158,7 @@ class Chain:
     check_every: int
     moves: str
     seed: int | None
+    burn_fraction: float
     fresh: bool
     log_density: LogDensity = field(repr=False)
     before: checkpoint.RunState = field(repr=False)
@@ -168,6 +169,13 @@ class Chain:
     def iteration(self) -> int:
         """Steps in the chain."""
         return int(self.sampler.iteration)
+
+    def diagnostics(self) -> diag.ChainDiagnostics:
+        """The stopping rule's diagnostics of the chain so far (its stored burn-in)."""
+        values = self.coordinates.to_physical(self.sampler.get_chain())
+        return diag.chain_diagnostics(
+            values, self.ensembles, burn=diag.burn_in(len(values), self.burn_fraction)
+        )
 
     def totals(self) -> checkpoint.RunState:
         """The run state over all sessions (counters of earlier sessions plus this one's)."""
@@ -294,6 +302,7 @@ def start_chain(
             moves=moves,
             ensembles=int(ensembles),
             unbounded=coordinates.unbounded,
+            burn_fraction=diag.BURN_FRACTION,
             definition=definition,
             initial_coords=coords,
         )
@@ -308,6 +317,7 @@ def start_chain(
         check_every=int(check_every),
         moves=moves,
         seed=seed,
+        burn_fraction=diag.BURN_FRACTION,
         fresh=True,
         log_density=fn,
         before=checkpoint.RunState(n_failures=None if failures0 is None else 0),
@@ -420,6 +430,7 @@ def reopen_chain(
         check_every=stored.check_every,
         moves=stored.moves,
         seed=stored.seed,
+        burn_fraction=stored.burn_fraction,
         fresh=False,
         log_density=fn,
         before=stored.run,
@@ -458,9 +469,7 @@ def run_until_converged(
     converged = False
     message = ""
     if it > 0 and it % check_every == 0:  # a chain stopped at a check: the same verdict
-        converged, message = _verdict(
-            chain.coordinates.to_physical(sampler.get_chain()), ensembles, names, max_steps
-        )
+        converged, message = _verdict(chain, max_steps)
     checkpoint.write_snapshot(path)
 
     with tqdm(
@@ -482,9 +491,7 @@ def run_until_converged(
                 bar.update(1)
             chain.fresh = False
             it = sampler.iteration
-            converged, message = _verdict(
-                chain.coordinates.to_physical(sampler.get_chain()), ensembles, names, max_steps
-            )
+            converged, message = _verdict(chain, max_steps)
             if it % check_every:
                 converged = False  # only checks at multiples of check_every decide
             bar.set_postfix_str(message.split(": ", 1)[-1][:60])
@@ -496,13 +503,11 @@ def run_until_converged(
             checkpoint.write_snapshot(path)
 
     if not message:  # nothing left to sample (max_steps reached before this call)
-        message = _verdict(
-            chain.coordinates.to_physical(sampler.get_chain()), ensembles, names, max_steps
-        )[1]
+        message = _verdict(chain, max_steps)[1]
     checkpoint.snapshot_path(path).unlink(missing_ok=True)
     checkpoint.compact(path)
 
-    d = diag.chain_diagnostics(chain.coordinates.to_physical(sampler.get_chain()), ensembles)
+    d = chain.diagnostics()
     acc = np.asarray(sampler.acceptance_fraction, dtype=float)
     fail_now = failures(chain.target)
     return SamplingResult(

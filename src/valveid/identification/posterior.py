@@ -72,6 +72,8 @@ class Posterior:
         Independent ensembles.
     burn_in, thin : int
         Steps discarded and the thinning applied (1 unless asked for).
+    burn_fraction : float
+        The fraction of the chain its stopping rule discards (stored with the chain).
     diagnostics : ChainDiagnostics
         Of the kept steps: ``tau``, ``rhat``, ``ess_bulk``, ``ess_tail``, ``sd``, ``mcse``
         (:func:`valveid.identification.diagnostics.chain_diagnostics`).
@@ -102,6 +104,7 @@ class Posterior:
     ensembles: int
     burn_in: int
     thin: int
+    burn_fraction: float
     diagnostics: diag.ChainDiagnostics = field(repr=False)
     acceptance_fraction: float
     converged: bool
@@ -123,8 +126,8 @@ class Posterior:
             The HDF5 checkpoint written by :func:`valveid.identification.mcmc.run_mcmc`.
         burn_in : int, optional
             Steps to discard; by default :func:`~valveid.identification.diagnostics.burn_in`
-            (the first half), as the sampler's stopping rule does. The diagnostics are of the
-            steps kept.
+            with the fraction stored with the chain, as the sampler's stopping rule does. The
+            diagnostics are of the steps kept.
         thin : int, optional
             Keep every ``thin``-th step of the samples; by default every step (the diagnostics
             use every kept step).
@@ -148,7 +151,8 @@ class Posterior:
             )
         if header.iteration == 0:
             raise InputFileError(str(header.path), "the chain holds no finished step yet")
-        burn = diag.burn_in(header.iteration) if burn_in is None else int(burn_in)
+        burn = diag.burn_in(header.iteration, header.burn_fraction)
+        burn = burn if burn_in is None else int(burn_in)
         step = 1 if thin is None else int(thin)
         if not 0 <= burn < header.iteration or step < 1:
             raise ConfigError(
@@ -168,6 +172,7 @@ class Posterior:
             ensembles=header.ensembles,
             burn_in=burn,
             thin=step,
+            burn_fraction=header.burn_fraction,
             diagnostics=diag.chain_diagnostics(values, header.ensembles, burn=burn),
             acceptance_fraction=float(np.mean(stored.accepted / header.iteration)),
             converged=run.converged,

@@ -470,7 +470,7 @@ def build_report_data(
                 "rhat_max": diag.RHAT_MAX,
                 "ess_bulk_and_tail_min": diag.ESS_MIN,
                 "quantile_mcse_max_sd": diag.MCSE_SD,
-                "burn_in_fraction": diag.BURN_FRACTION,
+                "burn_in_fraction": post.burn_fraction,
             },
         },
         "draws": {"bands": int(len(draws)), "sweep": int(min(sweep_draws, len(draws)))},
