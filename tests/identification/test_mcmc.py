@@ -133,7 +133,8 @@ def test_gaussian_converges_with_sane_diagnostics(gaussian):
     assert np.all((res.tau > 2) & (res.tau < 100))
     # and not long before: the rule is checked every 100 steps and failed at the last check
     values = checkpoint.read(res.path).values[: res.steps - 100]
-    earlier = diagnostics.chain_diagnostics(values, 4)
+    burn = diagnostics.burn_in(len(values), post.burn_fraction)
+    earlier = diagnostics.chain_diagnostics(values, 4, burn=burn)
     assert not diagnostics.convergence(earlier, list(res.names))[0]
     assert 0.15 < res.acceptance_fraction < 0.8
     assert res.acceptance_per_walker.shape == (32,)
@@ -617,6 +618,9 @@ def test_the_burn_in_fraction_travels_with_the_chain(tmp_path, monkeypatch):
     old = Posterior.load(path)
     assert old.burn_fraction == diagnostics.LEGACY_BURN_FRACTION == 0.5
     assert old.burn_in == 100
+    legacy = run_mcmc(GaussianTarget(), path=path, max_steps=250, resume=True)
+    assert legacy.steps >= 200  # its rule burns the half, not this version's fraction
+    assert legacy.burn_in == Posterior.load(path).burn_in == legacy.steps // 2
     with h5py.File(path, "a") as f:
         f[checkpoint.META_GROUP].attrs["burn_fraction"] = 1.5
     with pytest.raises(InputFileError, match="burn_fraction"):

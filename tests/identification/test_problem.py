@@ -405,3 +405,20 @@ def test_exact_product_pairs_are_degenerate_and_refused(default_vt, a, b):
     rec = make_record(base["cam_angle_deg"], 3000.0, {"tappet_disp_mm": base["tappet_disp_mm"]})
     with pytest.raises(ParameterError, match=f"'{a}' and '{b}'"):
         Problem([rec], default_vt, free=[a, b], noise={"tappet_disp_mm": 0.001})
+
+
+def test_a_sets_likelihood_does_not_depend_on_its_batch(default_vt):
+    """The sampler's likelihood of a set is the same, bit for bit, alone or among others: the
+    predicted start states are summed elementwise, never by a product whose rounding depends
+    on the number of rows."""
+    problem = Problem([synthetic(default_vt, 2400.0)], default_vt, noise=NOISE)
+    theta = truth_theta(problem)
+    _, jac = problem.jacobian(theta)
+    warm = problem.for_sampling(theta, np.sqrt(np.diag(np.linalg.pinv(jac.T @ jac))))
+    rng = np.random.default_rng(9)
+    lo, hi = problem.bounds[:, 0], problem.bounds[:, 1]
+    batch = np.clip(theta * (1 + 0.01 * rng.standard_normal((9, problem.k))), lo, hi)
+    together = warm.log_likelihood(batch)
+    alone = np.array([warm.log_likelihood(row[None, :])[0] for row in batch[:3]])
+    np.testing.assert_array_equal(alone, together[:3])
+    np.testing.assert_array_equal(warm.log_likelihood(batch[:5]), together[:5])

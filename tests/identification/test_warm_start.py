@@ -42,11 +42,14 @@ def test_nodes_lie_in_the_box_distinct_and_one_sided_at_a_bound():
     np.testing.assert_allclose(a, [-0.2, -0.5, -1.0])
     np.testing.assert_allclose(b, [0.2, -1.0, 1.0])  # second: both below the upper bound
     for lo_hi, c, x, y in zip(BOX, CENTRE, a, b, strict=True):
-        assert lo_hi[0] <= c + x <= lo_hi[1] and lo_hi[0] <= c + y <= lo_hi[1]
+        assert lo_hi[0] < c + x < lo_hi[1] and lo_hi[0] < c + y < lo_hi[1]
         assert x != 0.0 and y != 0.0 and x != y
-    # a step longer than the room: shortened to half and all of the larger side
+    # a step longer than the room: one-sided, shortened to 0.45 and 0.9 of the larger side
     a, b = node_offsets(np.array([0.9]), np.array([[-1.0, 1.0]]), np.array([5.0]))
-    np.testing.assert_allclose([a[0], b[0]], [-0.95, -1.9])
+    np.testing.assert_allclose([a[0], b[0]], [-0.855, -1.71])
+    # less room than a step on both sides, but half a step: symmetric, inside the box
+    a, b = node_offsets(np.array([0.0]), np.array([[-0.3, 0.4]]), np.array([0.5]))
+    np.testing.assert_allclose([a[0], b[0]], [-0.27, 0.27])
     # no room at all, or no step: left out
     a, b = node_offsets(
         np.array([1.0, 0.0]), np.array([[1.0, 1.0], [-1.0, 1.0]]), np.array([0.1, 0.0])

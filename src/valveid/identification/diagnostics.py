@@ -257,10 +257,10 @@ def mcse_quantile(x: np.ndarray, prob: float) -> float:
 # --------------------------------------------------------------------------------------------
 
 
-def burn_in(steps: int, fraction: float = BURN_FRACTION) -> int:
+def burn_in(steps: int, fraction: float | None = None) -> int:
     """Steps discarded at the start of a chain of ``steps``: ``fraction`` of it (by default
-    :data:`BURN_FRACTION`)."""
-    return int(fraction * steps)
+    :data:`BURN_FRACTION`, a new chain's)."""
+    return int((BURN_FRACTION if fraction is None else fraction) * steps)
 
 
 @dataclass(frozen=True, eq=False)

@@ -445,8 +445,8 @@ class Problem:
         walker sits close to the estimate, so a solve settles in fewer revolutions
         (``tests/identification/test_problem.py`` counts them), and the result is the same
         periodic state within the settling tolerance. The start states depend on the walker's
-        position alone, never on the chain's history, so the likelihood stays a pure function
-        of it and a resumed chain continues exactly.
+        position alone, never on the chain's history or on the other sets of a batch, so the
+        likelihood stays a pure function of it and a resumed chain continues exactly.
         """
         new = self._replace(settings=SAMPLE_SETTINGS)
         kp = len(self.names_physical)
@@ -467,14 +467,12 @@ class Problem:
         )
 
         def solve(speed: float, du: np.ndarray, y0: np.ndarray | None) -> tuple[np.ndarray, ...]:
-            phys = physical.to_physical(centre + du)
-            p = np.array([self._fm.vector(self._physical_values(x), speed) for x in phys])
+            p, ok = self._vectors(physical.to_physical(centre + du), speed)
             starts = None if y0 is None else np.tile(y0, (len(p), 1))
             _, status, _, y_end = self._fm.solve_vectors(
                 speed, p, angle_rad=self._grid, settings=nodes, y0=starts, return_end=True
             )
-            ok = ((status == OK) | (status == NOT_SETTLED)) & np.all(np.isfinite(y_end), axis=1)
-            return ok, y_end
+            return ok & (status == OK) & np.all(np.isfinite(y_end), axis=1), y_end
 
         new._starts = StartStates.build(solve, list(self.speeds), centre, box, step)
         return new
@@ -507,21 +505,26 @@ class Problem:
         values.update(zip(self.names_physical, theta[:k].tolist(), strict=True))
         return values
 
+    def _vectors(self, phys: np.ndarray, speed: float) -> tuple[np.ndarray, np.ndarray]:
+        """Solver vectors of physical parameter sets ``(n, k_physical)`` at a speed, and which
+        could be built (a set without static equilibrium gets the base values' vector)."""
+        base = self._fm.vector(self._base, speed)
+        pvecs = np.tile(base, (phys.shape[0], 1))
+        ok = np.ones(phys.shape[0], dtype=bool)
+        for s, x in enumerate(phys):
+            try:
+                pvecs[s] = self._fm.vector(self._physical_values(x), speed)
+            except (ValveidError, ValueError, ZeroDivisionError, FloatingPointError):
+                ok[s] = False
+        return pvecs, ok
+
     def _solve(self, phys: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
         """Dense solutions per speed ``(n, n_grid, n_state)`` and a success flag per set."""
         n = phys.shape[0]
-        ok = np.ones(n, dtype=bool)
         speed0 = self.speeds[0]
         physical = Scales(self.scales.kinds[: phys.shape[1]])
         u = None if self._starts is None else physical.to_internal(phys)
-        base_vec = self._fm.vector(self._base, speed0)
-        pvecs = np.empty((n, base_vec.size))
-        for s in range(n):
-            try:
-                pvecs[s] = self._fm.vector(self._physical_values(phys[s]), speed0)
-            except (ValveidError, ValueError, ZeroDivisionError, FloatingPointError):
-                ok[s] = False
-                pvecs[s] = base_vec
+        pvecs, ok = self._vectors(phys, speed0)
         dense = []
         for speed in self.speeds:
             pv = pvecs.copy()

@@ -5,19 +5,23 @@ revolutions until one ends where it began, so the closer its start state is to t
 state, the fewer revolutions it takes; one whole revolution is always integrated. During
 sampling every set lies within a few standard deviations of the least-squares estimate, where
 the periodic state is a smooth function of the parameters. :class:`StartStates` models it, per
-camshaft speed, as a separable quadratic in the sampler's coordinates (the log of a log-scale
-parameter): the periodic state at the estimate, and for each physical parameter the parabola
-through it and the periodic states at two nodes along that parameter (:func:`node_offsets`),
-solved to a tenth of the sampler's settling tolerance so that their differences are clean.
-Each parameter's move is clipped to one node spacing (the shortest distance between the estimate
-and its nodes) beyond its outer node, so a walker far out (an overdispersed first walker) is not
-given a state extrapolated far.
+camshaft speed, as a separable quadratic in the scale coordinates (the log of a log-scale
+parameter, :mod:`~valveid.identification.scales`): the periodic state at the estimate, and for
+each physical parameter the parabola through it and the periodic states at two nodes along
+that parameter (:func:`node_offsets`), solved to a tenth of the sampler's settling tolerance
+(and settled: a node that is not is left out with its parameter) so that their differences are
+clean. Each parameter's move is clipped to one node spacing (the shortest distance between the
+estimate and its nodes) beyond its outer node, so a walker far out (an overdispersed first
+walker) is not given a state extrapolated far.
 
 The prediction depends on the parameter set alone (the model is made once, before the first
-step, from the estimate and its standard errors), so the log-likelihood stays a pure function
-of the walker's position and a resumed chain continues exactly. The solve still settles to the
-periodic state within ``settle_tol_m`` from whatever start, so the start moves the likelihood
-only within the settling tolerance (``tests/identification/test_problem.py`` checks both).
+step, from the estimate and its standard errors; summed elementwise, so not on the other sets
+of a batch either), so the log-likelihood stays a pure function of the walker's position and a
+resumed chain continues exactly (with the same code: another version may settle the same set
+to another state within the tolerance). The solve still settles to the periodic state within
+``settle_tol_m`` from whatever start, so the start moves the likelihood only within the
+settling tolerance (``tests/identification/test_problem.py`` checks both, and that a set's
+likelihood does not depend on its batch).
 """
 
 from __future__ import annotations
@@ -29,14 +33,14 @@ import numpy as np
 
 __all__ = ["BOX_FRACTION", "NODE_SE", "SpeedStart", "StartStates", "node_offsets"]
 
-#: Nodes sit this many standard errors from the estimate, in the sampler's coordinates.
+#: Nodes sit this many standard errors from the estimate, in the scale coordinates.
 NODE_SE = 1.5
 #: Node step of a parameter without a usable standard error (at a bound, or wider than its
 #: box): this fraction of its box.
 BOX_FRACTION = 1.0 / 3.0
 
 #: ``solve(speed, du, y0) -> (ok, y_end)``: the periodic states at the estimate moved by the
-#: rows of ``du`` (``(n, k)``, the sampler's coordinates), from the start state ``y0``
+#: rows of ``du`` (``(n, k)``, the scale coordinates), from the start state ``y0``
 #: (``(n_state,)``, or None for the static equilibrium); ``ok`` marks the usable solves.
 PeriodicSolve = Callable[[float, np.ndarray, np.ndarray | None], tuple[np.ndarray, np.ndarray]]
 
@@ -46,18 +50,20 @@ def node_offsets(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The two nodes of each parameter, as offsets from the estimate in its coordinate.
 
-    ``-step`` and ``+step`` where both lie in the box; otherwise both on the side with more
-    room, at ``step`` and ``2 step`` (shortened to fit, as half and all of that room). A
-    parameter with no room on either side gets NaN nodes (it is left out of the model).
+    Symmetric, at ``-h`` and ``+h`` with ``h`` the smaller of ``step`` and 0.9 of the room to
+    the nearer bound, where that room is at least half a step; otherwise both on the side with
+    more room, at ``step`` and ``2 step`` (shortened to 0.45 and 0.9 of that room). Nodes stay
+    strictly inside the box. A parameter with no room on either side, or no positive step, gets
+    NaN nodes (it is left out of the model).
 
     Parameters
     ----------
     centre : numpy.ndarray
-        The estimate in the sampler's coordinates, ``(k,)``.
+        The estimate in the scale coordinates, ``(k,)``.
     box : numpy.ndarray
         The box in those coordinates, ``(k, 2)``.
     step : numpy.ndarray
-        Node step per parameter, ``(k,)``, positive.
+        Node step per parameter, ``(k,)``.
 
     Returns
     -------
@@ -66,12 +72,12 @@ def node_offsets(
     """
     below = np.maximum(centre - box[:, 0], 0.0)
     above = np.maximum(box[:, 1] - centre, 0.0)
-    both = (below >= step) & (above >= step)
-    room = np.maximum(below, above)
+    near, room = np.minimum(below, above), np.maximum(below, above)
+    symmetric = near >= 0.5 * step
+    h = np.minimum(step, 0.9 * near)
     sign = np.where(above >= below, 1.0, -1.0)
-    far = np.minimum(2.0 * step, room)
-    a = np.where(both, -step, sign * np.minimum(step, 0.5 * far))
-    b = np.where(both, step, sign * far)
+    a = np.where(symmetric, -h, sign * np.minimum(step, 0.45 * room))
+    b = np.where(symmetric, h, sign * np.minimum(2.0 * step, 0.9 * room))
     usable = np.isfinite(step) & (step > 0.0) & (room > 0.0)
     return np.where(usable, a, np.nan), np.where(usable, b, np.nan)
 
@@ -100,9 +106,18 @@ class SpeedStart:
 
     def predict(self, du: np.ndarray) -> np.ndarray:
         """Predicted periodic states ``(n, n_state)`` at offsets ``du`` (``(n, k)``) from the
-        estimate; a non-finite offset counts as none."""
+        estimate; a non-finite offset counts as none.
+
+        Summed term by term, elementwise: a matrix product's rounding can depend on how many
+        rows it multiplies, and a set's start state must not depend on the batch it is in.
+        """
         x = np.clip(np.where(np.isfinite(du), du, 0.0), self.lower, self.upper)
-        return self.state + x @ self.slope + 0.5 * (x * x) @ self.curvature
+        out = np.broadcast_to(self.state, (x.shape[0], self.state.size)).copy()
+        for j in range(x.shape[1]):
+            out += (
+                x[:, j : j + 1] * self.slope[j] + (0.5 * x[:, j : j + 1] ** 2) * self.curvature[j]
+            )
+        return out
 
 
 def _parabola(
@@ -121,7 +136,7 @@ class StartStates:
     Attributes
     ----------
     centre : numpy.ndarray
-        The estimate in the sampler's coordinates, ``(k,)``.
+        The estimate in the scale coordinates, ``(k,)``.
     speeds : dict of float to SpeedStart
         Per camshaft speed (rpm) whose solve at the estimate succeeded.
     """

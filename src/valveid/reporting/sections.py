@@ -237,7 +237,8 @@ def convergence(data: ReportData) -> Section:
         "Convergence diagnostics",
         [
             f"Chain: {mcmc['ensembles']} independent ensembles of {mcmc['walkers']} walkers, "
-            f"{mcmc['steps']} steps, burn-in {data.burn_in} (the first half), thinning "
+            f"{mcmc['steps']} steps, burn-in {data.burn_in} (the first "
+            f"{100 * mcmc['stopping_rule']['burn_in_fraction']:g} %), thinning "
             f"{mcmc['thin']}. Stopping rule: rank-normalised split R-hat across the ensembles "
             f"< {rule['rhat_max']:g}, bulk and tail effective sample sizes >= "
             f"{rule['ess_min']:g}, Monte Carlo standard error of every reported quantile <= "
