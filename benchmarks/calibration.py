@@ -105,6 +105,8 @@ def main() -> None:
 
 
 def _design() -> dict:
+    from valveid.identification.diagnostics import BURN_FRACTION
+
     return {
         "free": FREE,
         "box": BOX,
@@ -112,6 +114,7 @@ def _design() -> dict:
         "step_deg": STEP_DEG,
         "sigma_range_mm": SIGMA_RANGE,
         "seed": SEED,
+        "burn_fraction": BURN_FRACTION,
     }
 
 
