@@ -422,3 +422,24 @@ def test_a_sets_likelihood_does_not_depend_on_its_batch(default_vt):
     alone = np.array([warm.log_likelihood(row[None, :])[0] for row in batch[:3]])
     np.testing.assert_array_equal(alone, together[:3])
     np.testing.assert_array_equal(warm.log_likelihood(batch[:5]), together[:5])
+
+
+def test_start_states_keep_an_estimate_that_settles_only_loosely(problem, monkeypatch):
+    """Where the estimate's solve does not reach the nodes' tolerance (a slowly settling
+    lash adjuster), its state still starts every set, as before the model; the nodes, which
+    must settle, are left out, and no speed falls back to the static equilibrium."""
+    from valveid.dynamics.solvers.compiled import NOT_SETTLED
+
+    original = ForwardModel.solve_vectors
+
+    def loose(self, *args, **kwargs):
+        out = original(self, *args, **kwargs)
+        return (out[0], np.full_like(out[1], NOT_SETTLED), *out[2:])
+
+    monkeypatch.setattr(ForwardModel, "solve_vectors", loose)
+    theta = truth_theta(problem)
+    warm = problem.for_sampling(theta, np.full(problem.k, 0.01))
+    assert sorted(warm._starts.speeds) == problem.speeds
+    for model in warm._starts.speeds.values():
+        assert np.all(np.isfinite(model.state)) and np.any(model.state)
+        assert not np.any(model.slope) and not np.any(model.curvature)

@@ -472,7 +472,10 @@ class Problem:
             _, status, _, y_end = self._fm.solve_vectors(
                 speed, p, angle_rad=self._grid, settings=nodes, y0=starts, return_end=True
             )
-            return ok & (status == OK) & np.all(np.isfinite(y_end), axis=1), y_end
+            # the nodes must settle to their tolerance; the estimate's state, after twice the
+            # sampler's revolutions, is a start at least as good as the sampler's own solve
+            settled = (status == OK) | ((status == NOT_SETTLED) & (y0 is None))
+            return ok & settled & np.all(np.isfinite(y_end), axis=1), y_end
 
         new._starts = StartStates.build(solve, list(self.speeds), centre, box, step)
         return new
