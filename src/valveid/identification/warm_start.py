@@ -39,9 +39,9 @@ NODE_SE = 1.5
 #: box): this fraction of its box.
 BOX_FRACTION = 1.0 / 3.0
 
-#: ``solve(speed, du, y0) -> (ok, y_end)``: the periodic states at the estimate moved by the
-#: rows of ``du`` (``(n, k)``, the scale coordinates), from the start state ``y0``
-#: (``(n_state,)``, or None for the static equilibrium); ``ok`` marks the usable solves.
+# ``solve(speed, du, y0) -> (ok, y_end)``: the periodic states at the estimate moved by the
+# rows of ``du`` (``(n, k)``, the scale coordinates), from the start state ``y0``
+# (``(n_state,)``, or None for the static equilibrium); ``ok`` marks the usable solves.
 PeriodicSolve = Callable[[float, np.ndarray, np.ndarray | None], tuple[np.ndarray, np.ndarray]]
 
 
@@ -158,7 +158,9 @@ class StartStates:
         Parameters
         ----------
         solve : callable
-            :data:`PeriodicSolve`.
+            ``solve(speed, du, y0) -> (ok, y_end)`` (``PeriodicSolve``): the periodic states
+            at the estimate moved by the rows of ``du``, from ``y0`` (None: the static
+            equilibrium), and which are usable.
         speeds : list of float
             Camshaft speeds, rpm.
         centre, box : numpy.ndarray

@@ -103,7 +103,7 @@ def _png(fig, dpi: int) -> tuple[str, float, float]:
     return base64.b64encode(png).decode("ascii"), width / dpi, height / dpi
 
 
-#: A drawn figure: base64 PNG and its width and height in inches, by figure id.
+# A drawn figure: base64 PNG and its width and height in inches, by figure id.
 Images = dict[str, tuple[str, float, float]]
 
 
