@@ -32,7 +32,9 @@ def first_converged(chain, ensembles: int, names: list[str], every: int, fractio
     burnt, and the rule's facts there (or at the chain's end when it never holds)."""
     facts = ""
     for steps in range(every, chain.shape[0] + 1, every):
-        d = diagnostics.chain_diagnostics(chain[:steps], ensembles, burn=int(fraction * steps))
+        d = diagnostics.chain_diagnostics(
+            chain[:steps], ensembles, burn=diagnostics.burn_in(steps, fraction)
+        )
         ok, facts = diagnostics.convergence(d, names)
         if ok:
             return steps, facts

@@ -451,7 +451,7 @@ class Problem:
         new = self._replace(settings=SAMPLE_SETTINGS)
         kp = len(self.names_physical)
         theta = np.asarray(theta, dtype=float)
-        physical = Scales(self.scales.kinds[:kp])
+        physical = self._physical_scales
         centre = physical.to_internal(theta[:kp])
         box = physical.box(self.bounds[:kp])
         step = None
@@ -508,6 +508,11 @@ class Problem:
         values.update(zip(self.names_physical, theta[:k].tolist(), strict=True))
         return values
 
+    @property
+    def _physical_scales(self) -> Scales:
+        """The scales of the physical parameters (the first of :attr:`names`)."""
+        return Scales(self.scales.kinds[: len(self.names_physical)])
+
     def _vectors(self, phys: np.ndarray, speed: float) -> tuple[np.ndarray, np.ndarray]:
         """Solver vectors of physical parameter sets ``(n, k_physical)`` at a speed, and which
         could be built (a set without static equilibrium gets the base values' vector)."""
@@ -525,8 +530,7 @@ class Problem:
         """Dense solutions per speed ``(n, n_grid, n_state)`` and a success flag per set."""
         n = phys.shape[0]
         speed0 = self.speeds[0]
-        physical = Scales(self.scales.kinds[: phys.shape[1]])
-        u = None if self._starts is None else physical.to_internal(phys)
+        u = None if self._starts is None else self._physical_scales.to_internal(phys)
         pvecs, ok = self._vectors(phys, speed0)
         dense = []
         for speed in self.speeds:
