@@ -3,7 +3,10 @@
 The data go to a temporary file in the destination's directory (so the final rename stays on
 one file system), are flushed and ``fsync``-ed, and the temporary file is then moved onto the
 destination with :func:`os.replace`, which is atomic on POSIX and Windows. If anything fails
-before the move, the temporary file is deleted and the destination is left untouched.
+before the move, the temporary file is deleted and the destination is left untouched. The
+temporary file is created inside :func:`~valveid.interrupts.deferred`, so that a Ctrl-C or
+SIGTERM arriving while it is being created (the file exists, its name not yet known) is raised
+only once its cleanup can find it.
 
 Examples
 --------
@@ -24,6 +27,8 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
+
+from valveid.interrupts import deferred
 
 __all__ = ["atomic_path", "atomic_write", "atomic_write_bytes", "atomic_write_text"]
 
@@ -62,15 +67,18 @@ def atomic_write(
     if mode not in _MODES:
         raise ValueError(f"atomic_write: mode {mode!r} is not supported; expected one of {_MODES}")
     target = Path(path)
-    handle = _temporary(target, mode, encoding)
+    handle = None
     try:
+        with deferred():
+            handle = _temporary(target, mode, encoding)
         with handle:
             yield handle
             handle.flush()
             os.fsync(handle.fileno())
         _move_into_place(Path(handle.name), target)
     except BaseException:
-        _discard(handle.name)
+        if handle is not None:
+            _discard(handle.name)
         raise
 
 
@@ -109,16 +117,19 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     'copied whole'
     """
     target = Path(path)
-    handle = _temporary(target, "wb", None)
-    handle.close()
-    temp = Path(handle.name)
+    temp = None
     try:
+        with deferred():
+            handle = _temporary(target, "wb", None)
+            handle.close()
+            temp = Path(handle.name)
         yield temp
         with open(temp, "rb+") as fh:
             os.fsync(fh.fileno())
         _move_into_place(temp, target)
     except BaseException:
-        _discard(temp)
+        if temp is not None:
+            _discard(temp)
         raise
 
 
