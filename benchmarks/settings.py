@@ -17,9 +17,9 @@ and a looser rtol of 1e-7:
 * *cost*: wall time of the batched chi-square of those 41 sets, per set, and the ratio to
   the MCMC settings measured in the same run;
 * *steps per revolution*: accepted steps of one settled solve at 3000 camshaft rpm divided by
-  its revolutions;
-* the revolutions to settle 8 walkers near the truth from the static equilibrium and from the
-  warm start of :meth:`Problem.for_sampling`.
+  its revolutions.
+
+What the sampler's start states save is measured by ``benchmarks/warm_start.py``.
 
 Prints a table and writes JSON atomically. Nothing is asserted.
 """
@@ -34,7 +34,7 @@ from common import add_out_option, write_results
 
 import valveid
 from valveid import datasets
-from valveid.dynamics.simulate import ForwardModel, SolverSettings
+from valveid.dynamics.simulate import SolverSettings
 from valveid.identification.problem import FIT_SETTINGS, SAMPLE_SETTINGS, Problem
 
 SPEEDS = ("1600", "2400", "3000")
@@ -88,32 +88,6 @@ def _measure(name: str, settings: SolverSettings, repeats: int) -> dict:
     }
 
 
-def _warm_start_revolutions(walkers: int = 8) -> dict:
-    problem, truth = _problem(FIT_SETTINGS)
-    rng = np.random.default_rng(0)
-    near = truth + 0.01 * problem.width * rng.uniform(-1.0, 1.0, (walkers, len(truth)))
-    counted = []
-    original = ForwardModel.solve_vectors
-
-    def counting(self, *args, **kwargs):
-        out = original(self, *args, **kwargs)
-        counted.append(int(out[2].sum()))
-        return out
-
-    ForwardModel.solve_vectors = counting
-    try:
-        cold = problem._replace(settings=SAMPLE_SETTINGS)
-        cold.log_likelihood(near)
-        revs_cold = sum(counted)
-        warm = problem.for_sampling(truth)
-        counted.clear()
-        warm.log_likelihood(near)
-        revs_warm = sum(counted)
-    finally:
-        ForwardModel.solve_vectors = original
-    return {"walkers": walkers, "revolutions_cold": revs_cold, "revolutions_warm": revs_warm}
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="one timing each (smoke test)")
@@ -126,7 +100,6 @@ def main(argv: list[str] | None = None) -> int:
         row["steps_vs_sample"] = (
             row["steps_per_revolution_3000"] / base["steps_per_revolution_3000"]
         )
-    warm = _warm_start_revolutions()
 
     print(f"{'settings':20s} {'roughness':>10s} {'ms/set':>8s} {'cost':>6s} {'steps/rev':>10s}")
     for r in rows:
@@ -134,15 +107,10 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['settings']:20s} {r['roughness_chi2']:10.3g} {r['ms_per_set']:8.2f} "
             f"{r['cost_vs_sample']:6.2f} {r['steps_per_revolution_3000']:10.0f}"
         )
-    print(
-        f"revolutions to settle {warm['walkers']} walkers near the truth (3 speeds): "
-        f"{warm['revolutions_cold']} from equilibrium, {warm['revolutions_warm']} warm-started"
-    )
     write_results(
         args.out,
         {
             "results": rows,
-            "warm_start": warm,
             "quick": args.quick,
             "records": [f"src/valveid/datasets/model_synthetic_B/rec_{s}.csv" for s in SPEEDS],
             "free": FREE,
