@@ -11,6 +11,7 @@ for the last steps of every walker in two ways, alternately in one run:
 
 * *per draw*: what ``valveid export`` did before, one :meth:`Problem.predict` call per record
   and per draw (each solves every speed for one parameter set), noise added draw by draw;
+  both ways add noise of the fit's sigmas, so that they can be compared value for value;
 * *batched*: :func:`valveid.identification.predict.replicate_records`, one
   :meth:`Problem.predict_batch` (one parallel solve per speed for all draws).
 
@@ -34,23 +35,30 @@ from valveid.identification.predict import replicate_records
 POSTERIOR = ROOT / "reports" / "demo" / "posterior.h5"
 
 
-def per_draw(problem, theta: np.ndarray, noise: dict, seed: int) -> list[dict[str, np.ndarray]]:
-    """The former ``valveid export`` loop: one forward solve per record and per draw."""
+def per_draw(
+    problem, theta: np.ndarray, sigma: np.ndarray, seed: int
+) -> list[dict[str, np.ndarray]]:
+    """The former ``valveid export`` loop: one forward solve per record and per draw, the
+    errors drawn in :func:`replicate_records`' order (record, row, channel)."""
     rng = np.random.default_rng(seed)
+    index = {(g.record, g.channel): j for j, g in enumerate(problem.noise_groups)}
     out = []
     for i, rec in enumerate(problem.records):
         channels = {c: np.empty((len(theta), v.size)) for c, v in rec.channels.items()}
         for row, t in enumerate(theta):
             model = problem.predict(t, i)
-            for c in rec.channels:
-                channels[c][row] = model[c] + rng.normal(0.0, noise.get(c, 0.0), model[c].size)
+            for c, values in model.items():
+                scale = np.array([sigma[row, index[(i, c)]]])
+                channels[c][row] = values + problem.noise.sample_errors(scale, values.size, rng)[0]
         out.append(channels)
     return out
 
 
-def batched(problem, theta: np.ndarray, noise: dict, seed: int) -> list[dict[str, np.ndarray]]:
+def batched(
+    problem, theta: np.ndarray, sigma: np.ndarray, seed: int
+) -> list[dict[str, np.ndarray]]:
     """What ``valveid export`` does now."""
-    return replicate_records(problem, theta, noise=noise, rng=seed)
+    return replicate_records(problem, theta, sigma=sigma, rng=seed)
 
 
 def _timed(fn, *args) -> tuple[float, list[dict[str, np.ndarray]]]:
@@ -70,16 +78,17 @@ def main(argv: list[str] | None = None) -> int:
 
     post = Posterior.load(POSTERIOR)
     problem = post.problem()
-    noise = post.fit_result().channel_sigma()
     k = len(post.names)
     theta = post.samples.reshape(-1, post.chains, k)[-(draws // post.chains or 1) :]
     theta = theta.reshape(-1, k)[:draws]
-    replicate_records(problem, theta[:2], noise=noise, rng=0)  # compile / load the cache
+    # the fit's sigma of every record channel, the same for both ways and every draw
+    sigma = np.tile(problem.noise.sigma, (len(theta), 1))
+    replicate_records(problem, theta[:2], sigma=sigma[:2], rng=0)  # compile / load the cache
 
     rows = []
     for pair in range(pairs):
-        old_s, old = _timed(per_draw, problem, theta, noise, pair)
-        new_s, new = _timed(batched, problem, theta, noise, pair)
+        old_s, old = _timed(per_draw, problem, theta, sigma, pair)
+        new_s, new = _timed(batched, problem, theta, sigma, pair)
         for a, b in zip(old, new, strict=True):
             for c in a:
                 assert np.array_equal(b[c], a[c]), "the two ways must give the same records"
