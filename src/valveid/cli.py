@@ -53,6 +53,7 @@ from valveid.cli_util import (
 )
 from valveid.errors import ParameterError, SolverError, Terminated, ValveidError
 from valveid.interrupts import EXIT_STATUS, handle_signals
+from valveid.io.atomic import discard_unfinished
 
 DEFAULT_CHANNELS = "valve_lift_mm,tappet_disp_mm"
 
@@ -471,3 +472,5 @@ def main(argv: list[str] | None = None) -> int:
         hint = f"; {args.on_interrupt}" if args.on_interrupt else ""
         print(f"valveid: interrupted ({name}){hint}", file=sys.stderr)
         return EXIT_STATUS.get(signum, 128 + signum)
+    finally:
+        discard_unfinished()

@@ -1,38 +1,34 @@
-"""A signal that arrives while an atomic write creates its temporary file leaves no file behind.
+"""A signal at any point of an atomic write leaves the old file or the whole new one, and no
+temporary file.
 
-The command line's SIGTERM lands wherever Python happens to be. The narrowest window is inside
-:func:`tempfile.NamedTemporaryFile`: the file exists on disk, but its name has not yet reached
-the writer that would delete it. The tests send the signal at exactly that point, by wrapping
-the standard library's file creation so that it raises the signal right after the file exists.
+The command line's SIGTERM lands wherever Python happens to be. The tests deliver a real
+SIGTERM, through the command line's handler, at each line that an atomic write executes in
+turn, in :mod:`valveid.io.atomic` and in the standard library's :mod:`tempfile` (where the
+file exists on disk before its name is returned to the writer that would delete it), one run
+per line. After each run, and :func:`~valveid.io.atomic.discard_unfinished` (which the
+command line calls as it exits), the folder must hold the destination alone, with its old or
+its new contents, and the signal must have been raised, not lost.
 """
 
 from __future__ import annotations
 
+import gc
 import signal
+import sys
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
+import valveid.io.atomic as atomic
+import valveid.io.file_lock as file_lock
 from valveid.errors import Terminated
 from valveid.interrupts import handle_signals
-from valveid.io.atomic import atomic_path, atomic_write_text
+from valveid.io.atomic import atomic_path, atomic_write, atomic_write_text, discard_unfinished
+from valveid.io.file_lock import exclusive, lock_path
 
-
-@pytest.fixture
-def signal_at_creation(monkeypatch):
-    """Deliver SIGTERM the moment a temporary file has been created, before it is returned."""
-    create = tempfile._mkstemp_inner
-    fired = []
-
-    def create_then_signal(*args):
-        made = create(*args)
-        fired.append(made[1])
-        signal.raise_signal(signal.SIGTERM)
-        return made
-
-    monkeypatch.setattr(tempfile, "_mkstemp_inner", create_then_signal)
-    return fired
+TRACED = (atomic.__file__, tempfile.__file__)
 
 
 def _write_text(target: Path) -> None:
@@ -44,14 +40,115 @@ def _write_path(target: Path) -> None:
         temp.write_text("new\n")
 
 
-@pytest.mark.parametrize("write", [_write_text, _write_path], ids=["atomic_write", "atomic_path"])
-def test_a_signal_while_the_temporary_file_is_created_leaves_nothing_behind(
-    write, signal_at_creation, tmp_path
+def _write_failing(target: Path) -> None:
+    """A writer that fails with an ordinary error half-way: the signal may land in the
+    cleanup of that error."""
+    with atomic_write(target) as handle:
+        handle.write("ne")
+        raise ValueError("the writer failed")
+
+
+def _run(
+    write: Callable[[Path], None], target: Path, at: int | None, traced: tuple[str, ...] = TRACED
+) -> tuple[int, str]:
+    """Run ``write`` with SIGTERM raised before the ``at``-th traced line (None: count them),
+    then exit as the command line does.
+
+    Returns the number of traced lines and the outcome: ``"done"``, the exception's name, or
+    ``"not reached"`` when the write ended before line ``at``.
+    """
+    seen = 0
+    fired = False
+
+    def local(frame, event, arg):
+        nonlocal seen, fired
+        if event == "line":
+            seen += 1
+            if seen - 1 == at:
+                fired = True
+                signal.raise_signal(signal.SIGTERM)
+        return local
+
+    def calls(frame, event, arg):
+        return local if frame.f_code.co_filename in traced else None
+
+    outcome = "done"
+    try:
+        with handle_signals():
+            sys.settrace(calls)
+            try:
+                write(target)
+            finally:
+                sys.settrace(None)
+    except (Terminated, ValueError) as exc:
+        outcome = type(exc).__name__
+    finally:
+        discard_unfinished()
+    gc.collect()  # a generator left suspended by the exception is finished here
+    if at is not None and not fired:
+        outcome = "not reached"
+    return seen, outcome
+
+
+@pytest.mark.parametrize(
+    ("write", "exists"),
+    [
+        (_write_text, True),
+        (_write_text, False),
+        (_write_path, True),
+        (_write_path, False),
+        (_write_failing, True),
+    ],
+    ids=["write-over", "write-new", "path-over", "path-new", "failing-writer"],
+)
+def test_a_signal_at_any_line_of_an_atomic_write_leaves_old_or_new_and_no_temporary_file(
+    write, exists, tmp_path
 ):
     target = tmp_path / "out.json"
-    target.write_text("old\n")
-    with handle_signals(), pytest.raises(Terminated):
-        write(target)
-    assert len(signal_at_creation) == 1  # the signal did land after the file existed
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.json"]
-    assert target.read_text() == "old\n"
+    old = "old\n" if exists else None
+    if exists:
+        target.write_text(old)
+    _run(write, target, None)  # tempfile's first call sets up its name sequence
+    target.unlink()
+    if exists:
+        target.write_text(old)
+    lines, outcome = _run(write, target, None)
+    assert outcome == ("ValueError" if write is _write_failing else "done")
+    assert lines > 20  # the write was traced, tempfile's creation included
+    for at in range(lines):
+        if exists:
+            target.write_text(old)
+        else:
+            target.unlink(missing_ok=True)
+        _, outcome = _run(write, target, at)
+        assert outcome in ("Terminated", "ValueError"), f"signal at line {at}: {outcome}"
+        left = sorted(p.name for p in tmp_path.iterdir())
+        assert left in (["out.json"], [] if old is None else ["out.json"]), f"line {at}: {left}"
+        contents = target.read_text() if target.exists() else None
+        assert contents in (old, "new\n"), f"signal at line {at}: {contents!r}"
+        if write is _write_failing:
+            assert contents == old
+
+
+def test_a_signal_while_the_write_lock_is_taken_leaves_no_lock_file(tmp_path):
+    """SIGTERM at each line that :func:`~valveid.io.file_lock.exclusive` executes before its
+    block starts (the lock file is created, locked, checked): the lock file is removed. A lock
+    file left by a signal in the release is harmless (the kernel drops the lock with the
+    process) and is not probed."""
+    target = tmp_path / "chain.h5"
+    started = []
+
+    def lock(target: Path) -> None:
+        with exclusive(target, "chain"):
+            started.append(True)
+            target.write_text("new\n")
+
+    lines, outcome = _run(lock, target, None, (file_lock.__file__,))
+    assert outcome == "done" and lines > 10
+    for at in range(lines):
+        started.clear()
+        _, outcome = _run(lock, target, at, (file_lock.__file__,))
+        if started:  # the signal landed after the block had started: the release
+            break
+        assert outcome == "Terminated", f"signal at line {at}: {outcome}"
+        assert not lock_path(target).exists(), f"signal at line {at}: the lock file is left"

@@ -6,7 +6,9 @@ destination with :func:`os.replace`, which is atomic on POSIX and Windows. If an
 before the move, the temporary file is deleted and the destination is left untouched. The
 temporary file is created inside :func:`~valveid.interrupts.deferred`, so that a Ctrl-C or
 SIGTERM arriving while it is being created (the file exists, its name not yet known) is raised
-only once its cleanup can find it.
+only once its cleanup can find it. A signal that lands where no cleanup runs any more (inside
+the cleanup after another error) leaves the file to :func:`discard_unfinished`, which the
+command line calls as it exits.
 
 Examples
 --------
@@ -30,9 +32,18 @@ from typing import IO, Any
 
 from valveid.interrupts import deferred
 
-__all__ = ["atomic_path", "atomic_write", "atomic_write_bytes", "atomic_write_text"]
+__all__ = [
+    "atomic_path",
+    "atomic_write",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "discard_unfinished",
+]
 
 _MODES = ("w", "wt", "wb")
+
+# Temporary files of this process that are neither moved into place nor deleted yet.
+_unfinished: set[Path] = set()
 
 
 @contextlib.contextmanager
@@ -67,18 +78,18 @@ def atomic_write(
     if mode not in _MODES:
         raise ValueError(f"atomic_write: mode {mode!r} is not supported; expected one of {_MODES}")
     target = Path(path)
-    handle = None
+    temp = None
     try:
         with deferred():
-            handle = _temporary(target, mode, encoding)
+            fd, temp = _temporary(target)
+            handle = _open(fd, mode, encoding)
         with handle:
             yield handle
             handle.flush()
             os.fsync(handle.fileno())
-        _move_into_place(Path(handle.name), target)
+        _move_into_place(temp, target)
     except BaseException:
-        if handle is not None:
-            _discard(handle.name)
+        _discard(temp)
         raise
 
 
@@ -120,16 +131,14 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     temp = None
     try:
         with deferred():
-            handle = _temporary(target, "wb", None)
-            handle.close()
-            temp = Path(handle.name)
+            fd, temp = _temporary(target)
+            os.close(fd)
         yield temp
         with open(temp, "rb+") as fh:
             os.fsync(fh.fileno())
         _move_into_place(temp, target)
     except BaseException:
-        if temp is not None:
-            _discard(temp)
+        _discard(temp)
         raise
 
 
@@ -163,42 +172,68 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
         handle.write(data)
 
 
-def _temporary(target: Path, mode: str, encoding: str | None) -> IO[Any]:
-    """An open, named temporary file next to ``target`` (kept after closing)."""
-    # Closed by the caller; the name must outlive it for os.replace.
-    return tempfile.NamedTemporaryFile(  # noqa: SIM115
-        mode=mode,
-        encoding=None if "b" in mode else encoding,
-        dir=target.parent,
-        prefix=f".{target.name}.",
-        suffix=".tmp",
-        delete=False,
-    )
+def _temporary(target: Path) -> tuple[int, Path]:
+    """A new, empty temporary file next to ``target``: its descriptor and its path.
+
+    Called inside :func:`~valveid.interrupts.deferred`, so that the file is known to
+    :func:`discard_unfinished` from the moment it exists.
+    """
+    fd, name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    _unfinished.add(Path(name))
+    return fd, Path(name)
+
+
+def _open(fd: int, mode: str, encoding: str | None) -> IO[Any]:
+    """The file object of descriptor ``fd``; the descriptor is closed if that fails."""
+    try:
+        return os.fdopen(fd, mode, encoding=None if "b" in mode else encoding)
+    except BaseException:
+        os.close(fd)
+        raise
 
 
 def _move_into_place(temp: Path, target: Path) -> None:
     """Give the finished temporary file the target's permissions and rename it onto it."""
     os.chmod(temp, _permissions_for(target))
     os.replace(temp, target)
+    _unfinished.discard(temp)
     _fsync_directory(target.parent)
 
 
-def _discard(temp: str | os.PathLike[str]) -> None:
-    with contextlib.suppress(FileNotFoundError):
-        os.unlink(temp)
+def _discard(temp: Path | None) -> None:
+    """Delete the temporary file, if there is one; a signal waits until it is gone."""
+    if temp is None:
+        return
+    with deferred():
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(temp)
+        _unfinished.discard(temp)
+
+
+def discard_unfinished() -> None:
+    """Delete every temporary file of this process that a write has left behind.
+
+    A signal can land between any two steps of a write, also in the cleanup after another
+    error, before the cleanup has started. The command line calls this as it exits, so that no
+    temporary file outlives the command, however it was stopped. Call it only when no write of
+    this process is in progress.
+    """
+    for temp in list(_unfinished):
+        _discard(temp)
 
 
 def _permissions_for(target: Path) -> int:
     """Permission bits for the new file: the old file's, or ``0o666`` less the umask.
 
-    ``NamedTemporaryFile`` creates files readable by the owner only, which would otherwise
+    :func:`tempfile.mkstemp` creates files readable by the owner only, which would otherwise
     leak into the destination.
     """
     try:
         return stat.S_IMODE(target.stat().st_mode)
     except OSError:
-        umask = os.umask(0)
-        os.umask(umask)
+        with deferred():  # a signal in between would leave the process's umask at 0
+            umask = os.umask(0)
+            os.umask(umask)
         return 0o666 & ~umask
 
 

@@ -25,6 +25,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from valveid.errors import InputFileError
+from valveid.interrupts import deferred
 
 __all__ = ["exclusive", "lock_path"]
 
@@ -60,6 +61,22 @@ def exclusive(path: str | os.PathLike[str], what: str) -> Iterator[None]:
         If another living process holds the lock: the message names the file and the process.
     """
     lock = lock_path(path)
+    fd = None
+    try:
+        with deferred():  # a signal waits until the lock file is known to be ours to remove
+            fd = _acquire(lock, path, what)
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        yield
+    finally:
+        if fd is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(lock)
+            os.close(fd)
+
+
+def _acquire(lock: Path, path: str | os.PathLike[str], what: str) -> int:
+    """Lock ``lock`` (created if missing) and return its descriptor; see :func:`exclusive`."""
     while True:
         fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
         try:
@@ -78,13 +95,5 @@ def exclusive(path: str | os.PathLike[str], what: str) -> Iterator[None]:
         except FileNotFoundError:
             same = False
         if same:
-            break
+            return fd
         os.close(fd)  # the lock file was removed by its last owner meanwhile: lock the new one
-    try:
-        os.ftruncate(fd, 0)
-        os.write(fd, f"{os.getpid()}\n".encode())
-        yield
-    finally:
-        with contextlib.suppress(OSError):
-            os.unlink(lock)
-        os.close(fd)
