@@ -7,7 +7,8 @@ turn, in :mod:`valveid.io.atomic` and in the standard library's :mod:`tempfile` 
 file exists on disk before its name is returned to the writer that would delete it), one run
 per line. After each run, and :func:`~valveid.io.atomic.discard_unfinished` (which the
 command line calls as it exits), the folder must hold the destination alone, with its old or
-its new contents, and the signal must have been raised, not lost.
+its new contents, and the signal must have been raised, not lost. The same holds for a write
+inside a job as a pool worker runs it, where the terminal's Ctrl-C arrives as SIGINT.
 """
 
 from __future__ import annotations
@@ -23,10 +24,10 @@ import pytest
 
 import valveid.io.atomic as atomic
 import valveid.io.file_lock as file_lock
-from valveid.errors import Terminated
 from valveid.interrupts import handle_signals
 from valveid.io.atomic import atomic_path, atomic_write, atomic_write_text, discard_unfinished
 from valveid.io.file_lock import exclusive, lock_path
+from valveid.scaleout.executor import _run_limited
 
 TRACED = (atomic.__file__, tempfile.__file__)
 
@@ -49,16 +50,25 @@ def _write_failing(target: Path) -> None:
 
 
 def _run(
-    write: Callable[[Path], None], target: Path, at: int | None, traced: tuple[str, ...] = TRACED
+    write: Callable[[Path], None],
+    target: Path,
+    at: int | None,
+    traced: tuple[str, ...] = TRACED,
+    *,
+    worker: bool = False,
 ) -> tuple[int, str]:
-    """Run ``write`` with SIGTERM raised before the ``at``-th traced line (None: count them),
-    then exit as the command line does.
+    """Run ``write`` with a signal raised before the ``at``-th traced line (None: count them).
+
+    As the command line does (SIGTERM, its handler installed, :func:`discard_unfinished` as it
+    exits), or with ``worker`` as a pool worker runs a job (SIGINT, the terminal's Ctrl-C,
+    through ``scaleout.executor._run_limited`` alone).
 
     Returns the number of traced lines and the outcome: ``"done"``, the exception's name, or
     ``"not reached"`` when the write ended before line ``at``.
     """
     seen = 0
     fired = False
+    signum = signal.SIGINT if worker else signal.SIGTERM
 
     def local(frame, event, arg):
         nonlocal seen, fired
@@ -66,24 +76,31 @@ def _run(
             seen += 1
             if seen - 1 == at:
                 fired = True
-                signal.raise_signal(signal.SIGTERM)
+                signal.raise_signal(signum)
         return local
 
     def calls(frame, event, arg):
         return local if frame.f_code.co_filename in traced else None
 
+    def traced_write(target: Path) -> None:
+        sys.settrace(calls)
+        try:
+            write(target)
+        finally:
+            sys.settrace(None)
+
     outcome = "done"
     try:
-        with handle_signals():
-            sys.settrace(calls)
-            try:
-                write(target)
-            finally:
-                sys.settrace(None)
-    except (Terminated, ValueError) as exc:
+        if worker:
+            _run_limited(1, traced_write, target)
+        else:
+            with handle_signals():
+                traced_write(target)
+    except (KeyboardInterrupt, ValueError) as exc:
         outcome = type(exc).__name__
     finally:
-        discard_unfinished()
+        if not worker:
+            discard_unfinished()
     gc.collect()  # a generator left suspended by the exception is finished here
     if at is not None and not fired:
         outcome = "not reached"
@@ -91,28 +108,38 @@ def _run(
 
 
 @pytest.mark.parametrize(
-    ("write", "exists"),
+    ("write", "exists", "worker"),
     [
-        (_write_text, True),
-        (_write_text, False),
-        (_write_path, True),
-        (_write_path, False),
-        (_write_failing, True),
+        (_write_text, True, False),
+        (_write_text, False, False),
+        (_write_path, True, False),
+        (_write_path, False, False),
+        (_write_failing, True, False),
+        (_write_text, True, True),
+        (_write_failing, True, True),
     ],
-    ids=["write-over", "write-new", "path-over", "path-new", "failing-writer"],
+    ids=[
+        "write-over",
+        "write-new",
+        "path-over",
+        "path-new",
+        "failing-writer",
+        "worker-write-over",
+        "worker-failing-writer",
+    ],
 )
 def test_a_signal_at_any_line_of_an_atomic_write_leaves_old_or_new_and_no_temporary_file(
-    write, exists, tmp_path
+    write, exists, worker, tmp_path
 ):
     target = tmp_path / "out.json"
     old = "old\n" if exists else None
     if exists:
         target.write_text(old)
-    _run(write, target, None)  # tempfile's first call sets up its name sequence
+    _run(write, target, None, worker=worker)  # tempfile's first call sets up its name sequence
     target.unlink()
     if exists:
         target.write_text(old)
-    lines, outcome = _run(write, target, None)
+    lines, outcome = _run(write, target, None, worker=worker)
     assert outcome == ("ValueError" if write is _write_failing else "done")
     assert lines > 20  # the write was traced, tempfile's creation included
     for at in range(lines):
@@ -120,8 +147,9 @@ def test_a_signal_at_any_line_of_an_atomic_write_leaves_old_or_new_and_no_tempor
             target.write_text(old)
         else:
             target.unlink(missing_ok=True)
-        _, outcome = _run(write, target, at)
-        assert outcome in ("Terminated", "ValueError"), f"signal at line {at}: {outcome}"
+        _, outcome = _run(write, target, at, worker=worker)
+        signalled = "KeyboardInterrupt" if worker else "Terminated"
+        assert outcome in (signalled, "ValueError"), f"signal at line {at}: {outcome}"
         left = sorted(p.name for p in tmp_path.iterdir())
         assert left in (["out.json"], [] if old is None else ["out.json"]), f"line {at}: {left}"
         contents = target.read_text() if target.exists() else None

@@ -26,6 +26,7 @@ import contextlib
 import os
 import stat
 import tempfile
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
@@ -42,8 +43,9 @@ __all__ = [
 
 _MODES = ("w", "wt", "wb")
 
-# Temporary files of this process that are neither moved into place nor deleted yet.
-_unfinished: set[Path] = set()
+# Temporary files that are neither moved into place nor deleted yet, with the thread (its
+# ``threading.get_ident``) whose write made them.
+_unfinished: dict[Path, int] = {}
 
 
 @contextlib.contextmanager
@@ -179,7 +181,7 @@ def _temporary(target: Path) -> tuple[int, Path]:
     :func:`discard_unfinished` from the moment it exists.
     """
     fd, name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-    _unfinished.add(Path(name))
+    _unfinished[Path(name)] = threading.get_ident()
     return fd, Path(name)
 
 
@@ -196,7 +198,7 @@ def _move_into_place(temp: Path, target: Path) -> None:
     """Give the finished temporary file the target's permissions and rename it onto it."""
     os.chmod(temp, _permissions_for(target))
     os.replace(temp, target)
-    _unfinished.discard(temp)
+    _unfinished.pop(temp, None)
     _fsync_directory(target.parent)
 
 
@@ -207,18 +209,20 @@ def _discard(temp: Path | None) -> None:
     with deferred():
         with contextlib.suppress(FileNotFoundError):
             os.unlink(temp)
-        _unfinished.discard(temp)
+        _unfinished.pop(temp, None)
 
 
 def discard_unfinished() -> None:
-    """Delete every temporary file of this process that a write has left behind.
+    """Delete every temporary file that a write of the calling thread has left behind.
 
     A signal can land between any two steps of a write, also in the cleanup after another
-    error, before the cleanup has started. The command line calls this as it exits, so that no
-    temporary file outlives the command, however it was stopped. Call it only when no write of
-    this process is in progress.
+    error, before the cleanup has started. The command line calls this as it exits, and a
+    worker process after each job, so that no temporary file outlives the command or the job,
+    however it was stopped. Call it only where no write of the calling thread is in progress;
+    the writes of other threads are left alone.
     """
-    for temp in list(_unfinished):
+    me = threading.get_ident()
+    for temp in [t for t, thread in list(_unfinished.items()) if thread == me]:
         _discard(temp)
 
 

@@ -39,6 +39,8 @@ from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
 from valveid.errors import ConfigError
+from valveid.interrupts import handle_signals
+from valveid.io.atomic import discard_unfinished
 
 __all__ = ["EXECUTOR_KINDS", "Executor", "make_executor"]
 
@@ -63,8 +65,15 @@ def limit_numba_threads(threads: int) -> None:
 
 
 def _run_limited(threads: int, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Any:
+    """A job as a worker runs it: its numba threads limited, Ctrl-C and SIGTERM handled as by
+    the command line (:mod:`valveid.interrupts`; in a worker's main thread), and no temporary
+    file of an interrupted write left behind."""
     limit_numba_threads(threads)
-    return fn(*args, **kwargs)
+    with handle_signals():
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            discard_unfinished()
 
 
 class _DoneFuture(cf.Future):
