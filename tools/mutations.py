@@ -139,8 +139,9 @@ MUTATIONS = [
         "write-not-atomic",
         "io",
         "io/atomic.py",
-        "handle = _temporary(target, mode, encoding)",
-        'handle = open(target, mode, encoding=None if "b" in mode else encoding)  # noqa: SIM115',
+        "fd, temp = _temporary(target)\n            handle = _open(",
+        "fd, temp = os.open(target, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666), target\n"
+        "            handle = _open(",
         ("tests/reliability/test_atomic_kill.py",),
         "atomic_write writes straight into the target",
     ),

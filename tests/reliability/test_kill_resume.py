@@ -273,7 +273,6 @@ class _FailingHandle:
     def __init__(self, real, budget: int) -> None:
         self._real = real
         self._budget = budget
-        self.name = real.name
 
     def write(self, data):
         if len(data) >= self._budget:
@@ -294,21 +293,31 @@ class _FailingHandle:
         return self._real.__exit__(*exc)
 
 
+def _fail_writes(monkeypatch, budget: int) -> list[str]:
+    """Make every atomic write fail after ``budget`` bytes have reached its temporary file;
+    returns the list that collects the temporary files' names."""
+    import valveid.io.atomic as atomic
+
+    real_temporary, real_open = atomic._temporary, atomic._open
+    names = []
+
+    def temporary(target):
+        fd, temp = real_temporary(target)
+        names.append(str(temp))
+        return fd, temp
+
+    def failing_open(fd, mode, encoding):
+        return _FailingHandle(real_open(fd, mode, encoding), budget=budget)
+
+    monkeypatch.setattr(atomic, "_temporary", temporary)
+    monkeypatch.setattr(atomic, "_open", failing_open)
+    return names
+
+
 @pytest.fixture
 def failing_writes(monkeypatch):
     """Make every atomic write fail after 64 bytes have reached the temporary file."""
-    import valveid.io.atomic as atomic
-
-    real = atomic.tempfile.NamedTemporaryFile
-    calls = []
-
-    def failing(*args, **kwargs):
-        handle = _FailingHandle(real(*args, **kwargs), budget=64)
-        calls.append(handle.name)
-        return handle
-
-    monkeypatch.setattr(atomic.tempfile, "NamedTemporaryFile", failing)
-    return calls
+    return _fail_writes(monkeypatch, budget=64)
 
 
 def _assert_untouched(path: Path, before: bytes, temp_names: list[str]) -> None:
@@ -348,17 +357,7 @@ def test_failed_write_keeps_old_fit_result(fit_json, tmp_path, monkeypatch):
     target = tmp_path / "fit.json"
     shutil.copyfile(fit_json, target)
     before = target.read_bytes()
-    import valveid.io.atomic as atomic
-
-    real = atomic.tempfile.NamedTemporaryFile
-    names = []
-
-    def failing(*args, **kwargs):
-        handle = _FailingHandle(real(*args, **kwargs), budget=100)
-        names.append(handle.name)
-        return handle
-
-    monkeypatch.setattr(atomic.tempfile, "NamedTemporaryFile", failing)
+    names = _fail_writes(monkeypatch, budget=100)
     with pytest.raises(OSError):
         result.to_json(target)
     _assert_untouched(target, before, names)
