@@ -17,7 +17,9 @@ sampling, probe offsets, white noise, a 0.3 deg encoder phase error; records at 
   rev, on the lift;
 * ``rate2``: the 8-mass spring with a rate 2 % above the nominal one, identified with the rate
   as a measured input (``[known] spring_rate = 0.03``);
-* ``rate2-unknown``: the same records with the rate held at its nominal value (a control).
+* ``rate2-unknown``: the same records with the rate held at its nominal value (a control);
+* ``A-noise-K`` (K = 1, 2, ...): A's truth again, with other noise (seed ``200 + K``): whether
+  A's own distances from the truth are its noise draw or a bias that every draw shares.
 
 For each case: the selected candidate (and the cam-error score test's steps, with the
 amplitudes' posteriors where a cam-error candidate was selected); alpha's and beta's posterior
@@ -78,16 +80,26 @@ def truth_train(case: str) -> tuple[valveid.Valvetrain, dict]:
     return valveid.Valvetrain(base.config, cam_with_error(harmonics)), params
 
 
+def case_seed(case: str) -> int:
+    """The noise seed of a case's generated records (``A-noise-K``: ``200 + K``)."""
+    if case.startswith("A-noise-"):
+        return 200 + int(case.removeprefix("A-noise-"))
+    return CASE_SEEDS[case.removesuffix("-unknown")]
+
+
 def records_of(case: str, workdir: Path) -> list[Path]:
-    if case.startswith("A"):
+    if case in ("A", "A-holdout"):
         folder = datasets.path("rig_synthetic_A")
     else:
-        folder = workdir / "data" / case.split("-unknown")[0]
+        folder = workdir / "data" / case.removesuffix("-unknown")
         if not folder.is_dir():
             vt, params = truth_train(case)
-            seed = CASE_SEEDS[case.split("-unknown")[0]]
             md.write_rig_records(
-                folder, vt, params, np.random.default_rng(seed), speeds=(1600.0, 2400.0, 3000.0)
+                folder,
+                vt,
+                params,
+                np.random.default_rng(case_seed(case)),
+                speeds=(1600.0, 2400.0, 3000.0),
             )
     return [folder / f"rec_{s}.csv" for s in SPEEDS]
 
