@@ -86,7 +86,9 @@ def handle_signals() -> Iterator[None]:
     """Install the handler for SIGINT, SIGTERM and SIGHUP for the duration of a command.
 
     A signal that the parent process set to be ignored (``nohup``, a background job) stays
-    ignored. The previous handlers are restored afterwards.
+    ignored. The previous handlers are restored afterwards. Outside the main thread (a job in
+    a threaded worker) nothing is installed, and a signal that the main thread's handler noted
+    is left for its :func:`deferred` block to raise.
     """
     global _pending
     previous = {}
@@ -99,6 +101,7 @@ def handle_signals() -> Iterator[None]:
     try:
         yield
     finally:
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
-        _pending = None
+        if previous:  # only the handler installed here notes signals for this block
+            for signum, handler in previous.items():
+                signal.signal(signum, handler)
+            _pending = None
