@@ -27,6 +27,10 @@ median, standard deviation and 90 % interval against the truth; the truth train'
 speed (a sweep of the truth itself, bisected to 10 rpm) against the predicted distribution; the
 held-out coverages. A table is printed and everything is written as JSON; the rows of cases
 not run keep their earlier results, each with its date.
+
+``--selection-only`` runs the model choice alone (the candidates' least squares, criteria and
+held-out scores, no MCMC) and writes its rows under ``"selection"``: which candidate each case
+selects, with every candidate's alpha and beta and held-out difference.
 """
 
 from __future__ import annotations
@@ -40,10 +44,11 @@ from pathlib import Path
 import numpy as np
 
 import valveid
-from valveid import datasets
+from valveid import datasets, defaults
 from valveid.identification.fit_file import FitConfig, HoldoutConfig
+from valveid.io.records import read_record
 from valveid.kinematics.cam import CamProfile
-from valveid.pipeline.identify import identify
+from valveid.pipeline.identify import fit_candidates, identify, select, selection_table
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "datasets"))
@@ -167,6 +172,35 @@ def run_case(case: str, workdir: Path) -> dict:
     return row
 
 
+def select_case(case: str, workdir: Path) -> dict:
+    """The model choice of ``valveid identify`` on a case's records, without the posterior."""
+    records = [read_record(p) for p in records_of(case, workdir)]
+    config = config_of(case)
+    train = [r for r in records if float(r.cam_rpm) not in config.holdout.speeds]
+    start = time.perf_counter()
+    cands, steps = fit_candidates(
+        train,
+        valveid.Valvetrain.default(),
+        config,
+        free=FREE,
+        nuisance=dict(defaults.IDENTIFY_NUISANCE),
+        starts=defaults.IDENTIFY_STARTS,
+        rng=1,
+    )
+    chosen = select(cands, defaults.IDENTIFY_SELECT)
+    keep = ("candidate", "alpha", "beta", "log_likelihood", "held_out_score")
+    keep += ("held_out_diff", "held_out_diff_se", "adequacy")
+    rows = selection_table(cands, chosen, defaults.IDENTIFY_SELECT)["candidates"]
+    return {
+        "case": case,
+        "wall_s": time.perf_counter() - start,
+        "selected": chosen.name,
+        "cam_error_test": [s.to_dict() for s in steps],
+        "candidates": [{k: r[k] for k in keep} for r in rows],
+        "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+
+
 def _rpm(value: float | None) -> str:
     return "censored" if value is None else f"{value:.0f}"
 
@@ -176,10 +210,33 @@ def main() -> None:
     ap.add_argument("--cases", default="A,A-holdout,spring12,cam-3-11,rate2,rate2-unknown")
     ap.add_argument("--workdir", type=Path, default=Path("benchmarks/results/honest_work"))
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/honest_uncertainty.json"))
+    ap.add_argument("--selection-only", action="store_true", help="the model choice alone")
     args = ap.parse_args()
     # the cases not run now keep their rows (each row has its date)
-    earlier = json.loads(args.out.read_text())["cases"] if args.out.exists() else []
+    stored = json.loads(args.out.read_text()) if args.out.exists() else {}
     cases = args.cases.split(",")
+    if args.selection_only:
+        picks = [r for r in stored.get("selection", []) if r["case"] not in cases]
+        for case in cases:
+            row = select_case(case, args.workdir)
+            picks.append(row)
+            print(f"{case:14s} selected {row['selected']}  {row['wall_s']:.0f} s", flush=True)
+            for c in row["candidates"]:
+                behind = c["held_out_diff"]
+                print(
+                    f"    {c['candidate']:32s} alpha {c['alpha']:.5f} beta {c['beta']:.5f} "
+                    f"held-out {c['held_out_score']:.5f}"
+                    + (
+                        ""
+                        if behind is None
+                        else f" ({behind:.1f} +- {c['held_out_diff_se']:.1f} behind)"
+                    )
+                    + f"; {c['adequacy']}",
+                    flush=True,
+                )
+            _write(args.out, {**stored, "selection": picks})
+        return
+    earlier = stored.get("cases", [])
     rows = [r for r in earlier if r["case"] not in cases]
     for case in cases:
         row = run_case(case, args.workdir)
@@ -194,10 +251,14 @@ def main() -> None:
             f"{row.get('held_out_posterior', '')}  {row['wall_s']:.0f} s",
             flush=True,
         )
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = args.out.with_suffix(".tmp")
-        tmp.write_text(json.dumps({"cases": rows}, indent=2, default=float) + "\n")
-        tmp.replace(args.out)
+        _write(args.out, {**stored, "cases": rows})
+
+
+def _write(path: Path, results: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(results, indent=2, default=float) + "\n")
+    tmp.replace(path)
 
 
 if __name__ == "__main__":

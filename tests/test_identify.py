@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from valveid import datasets
@@ -46,6 +47,10 @@ def test_identify_writes_every_file_with_the_comparison(identified):
     chosen = rows[table["selected"]]
     assert chosen["selected"] and chosen["bic"] == min(r["bic"] for r in rows.values())
     assert all(len(r["held_out_coverage"]) == 2 for r in rows.values())
+    # how far behind the selected one each predicts the held-out samples, with its error
+    assert chosen["held_out_diff"] == 0.0 and chosen["held_out_diff_se"] == 0.0
+    other = next(r for r in rows.values() if not r["selected"])
+    assert other["held_out_diff_se"] > 0.0 and np.isfinite(other["held_out_diff"])
     assert {c["cam_rpm"] for c in fit["assessment"]["adequacy"]["channels"]} == {1600.0, 3000.0}
     assert len(fit["assessment"]["held_out"]) == 2
     page = (identified / "report.html").read_text()  # the report shows what fit.json holds

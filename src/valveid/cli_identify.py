@@ -7,6 +7,7 @@ Heavy modules are imported inside the ``_run_`` functions so ``valveid --help`` 
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 import numpy as np
@@ -369,6 +370,13 @@ def _run_summary(args: argparse.Namespace) -> int:
     return 0
 
 
+def _difference(diff: float | None, se: float | None) -> str:
+    """A held-out difference and its standard error, ``-`` where the table has none."""
+    if diff is None or se is None or not (math.isfinite(diff) and math.isfinite(se)):
+        return "-"
+    return f"{diff:.1f} +- {se:.1f}"
+
+
 def _print_assessment(assessment: dict) -> None:
     """The model comparison, the adequacy verdict and the held-out coverage, where assessed."""
     from valveid.identification.criteria import selection_frame
@@ -384,6 +392,7 @@ def _print_assessment(assessment: dict) -> None:
                 f"{r.bic:.1f}",
                 f"{r.delta_bic:.1f}",
                 f"{r.held_out_score:.4f}",
+                _difference(r.held_out_diff, r.held_out_diff_se),
                 f"{r.held_out_coverage:.1%}",
                 "yes" if r.adequate else "no",
                 "<-" if r.selected else "",
@@ -400,6 +409,7 @@ def _print_assessment(assessment: dict) -> None:
                     "BIC",
                     "dBIC",
                     "held-out score",
+                    "behind selected",
                     "coverage",
                     "adequate",
                     "selected",

@@ -72,3 +72,45 @@ def test_a_stated_noise_replaces_the_base_circle_estimate():
     c = channel(res, stated_noise=0.5)
     assert c.noise_estimate == 0.5 and "import" in c.noise_source
     assert c.rms_ratio == pytest.approx(2.0, rel=0.1) and c.verdict == "misfit"
+
+
+def test_a_correct_model_is_called_a_misfit_at_most_at_the_family_level():
+    """The verdict is one test of the whole fit: on residuals that are the records' own white
+    noise (a correct model), in the six record channels of rig A's three records (their cam
+    angles, 400 to 750 samples each), ``assess`` calls the fit a misfit in at most ALPHA of
+    1000 replicates (with three binomial standard errors). Each channel tested at a level of
+    its own (0.01 a test) said misfit in about 18 % of them."""
+    from types import SimpleNamespace
+
+    from valveid import datasets
+    from valveid.identification.adequacy import ALPHA, assess
+    from valveid.io.records import read_record
+    from valveid.valvetrain import Valvetrain
+
+    records = [read_record(p) for p in datasets.records("rig_synthetic_A")[1:]]
+    sigma = {"valve_lift_mm": 0.003, "tappet_disp_mm": 0.001}
+    rng = np.random.default_rng(11)
+    vt = Valvetrain.default()
+    reps, misfits = 1000, 0
+    for _ in range(reps):
+        noise = [
+            {c: rng.normal(0.0, s, r.cam_angle_deg.size) for c, s in sigma.items()} for r in records
+        ]
+        problem = SimpleNamespace(
+            records=[
+                SimpleNamespace(
+                    path=r.path,
+                    cam_rpm=r.cam_rpm,
+                    cam_angle_deg=r.cam_angle_deg,
+                    channels=e,
+                    metadata={},
+                )
+                for r, e in zip(records, noise, strict=True)
+            ],
+            raw_residuals=lambda theta, noise=noise: [{c: -v for c, v in e.items()} for e in noise],
+            values=lambda theta: dict.fromkeys(range(16), 0.0),
+            valvetrain=vt,
+            nuisance_columns=lambda i: {},
+        )
+        misfits += not assess(problem, []).adequate
+    assert misfits / reps <= ALPHA + 3.0 * np.sqrt(ALPHA * (1.0 - ALPHA) / reps)

@@ -230,3 +230,19 @@ def test_mcmc_with_sigma_integrated_out_recovers_the_analytic_student_t(tmp_path
         assert stats.kstest(x[:, j], t.cdf).pvalue > 0.01
         plug_in = stats.norm(loc=target.mean[j], scale=target.scale[j])
         assert stats.kstest(x[:, j], plug_in.cdf).pvalue < 0.01
+
+
+def test_a_guess_moves_only_the_estimated_sigmas():
+    """with_guess starts the estimated groups from a related fit's sigmas by channel; a given
+    sigma, a channel the guess lacks and the Student-t weights stay as they were."""
+    groups = [
+        NoiseGroup(0, "valve_lift_mm", 0, 3),
+        NoiseGroup(0, "tappet_disp_mm", 3, 5),
+        NoiseGroup(1, "valve_lift_mm", 5, 8),
+    ]
+    noise = NoiseModel.build(groups, {"tappet_disp_mm": 0.001})
+    guessed = noise.with_guess({"valve_lift_mm": 0.004, "tappet_disp_mm": 0.5})
+    assert guessed.sigma.tolist() == [0.004, 0.001, 0.004]
+    assert guessed.given.tolist() == noise.given.tolist()
+    kept = NoiseModel.build(groups).with_guess({"tappet_disp_mm": 0.002})
+    assert kept.sigma.tolist() == [noise.sigma[0], 0.002, noise.sigma[2]]

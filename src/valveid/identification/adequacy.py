@@ -11,14 +11,17 @@ median):
   of the squares follows an F distribution; the RMS ratio and its p-value are reported.
 * **residual autocorrelation** at lags 1 to :data:`LAGS`, with its null band ``+-1.96/sqrt(n)``
   and the Ljung-Box statistic and p-value (white residuals under an adequate model).
-* **where the misfit is**: windows of about :data:`WINDOW_DEG` cam degrees whose mean square
-  residual exceeds the noise estimate beyond chance (an F test per window, the estimate's own
-  degrees of freedom counted, at a Bonferroni-corrected level), merged into cam-angle ranges.
+* **where the misfit is**: windows of about :data:`WINDOW_DEG` cam degrees, one starting every
+  half window, whose mean square residual exceeds the noise estimate beyond chance (an F test
+  per window, the estimate's own degrees of freedom counted, at the test's level shared by the
+  record's windows: Bonferroni), merged into cam-angle ranges.
 
 A record and channel is a *misfit* when the residual RMS exceeds the noise by more than
-:data:`RMS_RATIO_RELEVANT` with p < :data:`ALPHA`, when the residuals are autocorrelated
-(Ljung-Box p < :data:`ALPHA`), or when a window is flagged; the verdict names the speed, the
-channel and the cam-angle ranges.
+:data:`RMS_RATIO_RELEVANT` beyond chance, when the residuals are autocorrelated (Ljung-Box), or
+when a window is flagged; the verdict names the speed, the channel and the cam-angle ranges.
+The verdict is one test of the whole fit: :func:`assess` shares :data:`ALPHA`, the probability
+that it calls a correct model a misfit, among the three tests of every record channel
+(Bonferroni), so that a fit of many records is not called a misfit by chance alone.
 """
 
 from __future__ import annotations
@@ -31,7 +34,11 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-ALPHA = 0.01
+#: Family-wise level of the verdict: the largest probability that it calls a correct model
+#: (white residuals at the noise level) a misfit, over every record channel and test.
+ALPHA = 0.05
+#: The tests of a record channel that share the level (RMS, Ljung-Box, windows).
+TESTS = 3
 LAGS = 10
 WINDOW_DEG = 10.0
 RMS_RATIO_RELEVANT = 1.1
@@ -168,29 +175,27 @@ def autocorrelation(r: np.ndarray, lags: int) -> np.ndarray:
 
 
 def _misfit_ranges(
-    angle_deg: np.ndarray, r: np.ndarray, sigma: float, dof: float
+    angle_deg: np.ndarray, r: np.ndarray, sigma: float, dof: float, level: float
 ) -> list[tuple[float, float]]:
     """Cam-angle ranges whose windowed mean square exceeds ``sigma^2`` beyond chance: an F test
-    per window (``sigma`` is itself an estimate with ``dof`` degrees of freedom) at the level
-    :data:`ALPHA` shared by the record's windows."""
+    per window (``sigma`` is itself an estimate with ``dof`` degrees of freedom), the windows
+    of ``w`` samples starting every ``w // 2``, at ``level`` shared by all of them (Bonferroni:
+    valid however the overlapping windows depend on each other); overlapping flagged windows
+    are merged."""
     spacing = float(np.median(np.diff(angle_deg)))
     w = max(5, int(round(WINDOW_DEG / spacing)))
     if r.size < 2 * w:
         return []
-    ms = np.convolve(r * r, np.ones(w) / w, mode="valid")
-    windows = r.size / w
-    limit = stats.f.ppf(1.0 - ALPHA / windows, w, dof) * sigma * sigma
-    flagged = ms > limit
-    ranges: list[tuple[float, float]] = []
-    start = None
-    for i, bad in enumerate(flagged):
-        if bad and start is None:
-            start = i
-        if (not bad or i == flagged.size - 1) and start is not None:
-            end = i if bad else i - 1
-            ranges.append((float(angle_deg[start]), float(angle_deg[end + w - 1])))
-            start = None
-    return ranges
+    starts = np.arange(0, r.size - w + 1, w // 2)
+    ms = np.convolve(r * r, np.ones(w) / w, mode="valid")[starts]
+    limit = stats.f.ppf(1.0 - level / starts.size, w, dof) * sigma * sigma
+    ranges: list[list[int]] = []
+    for i in starts[ms > limit]:
+        if ranges and i <= ranges[-1][1] + 1:
+            ranges[-1][1] = i + w - 1
+        else:
+            ranges.append([int(i), int(i + w - 1)])
+    return [(float(angle_deg[a]), float(angle_deg[b])) for a, b in ranges]
 
 
 def assess_channel(
@@ -204,6 +209,7 @@ def assess_channel(
     *,
     stated_noise: float | None = None,
     dof: int = 0,
+    level: float = ALPHA / TESTS,
 ) -> ChannelAdequacy:
     """Diagnostics of one record's channel.
 
@@ -218,6 +224,9 @@ def assess_channel(
         cycle-to-cycle standard error); it replaces the base-circle estimate.
     dof : int
         Free parameters of the fit, taken from the residuals' degrees of freedom.
+    level : float
+        The level of each of the channel's three tests (:func:`assess` shares :data:`ALPHA`
+        among the tests of every record channel).
     """
     n = residuals.size
     rms = float(np.sqrt(np.mean(residuals * residuals)))
@@ -237,10 +246,10 @@ def assess_channel(
         ratio = rms / sigma
         nu1 = max(n - dof, 1)
         p_rms = float(stats.f.sf(ratio * ratio, nu1, nu2))
-        ranges = _misfit_ranges(angle_deg, residuals - residuals.mean(), sigma, nu2)
-        if p_rms < ALPHA and ratio > RMS_RATIO_RELEVANT:
+        ranges = _misfit_ranges(angle_deg, residuals - residuals.mean(), sigma, nu2, level)
+        if p_rms < level and ratio > RMS_RATIO_RELEVANT:
             reasons.append(f"residual rms {ratio:.2f} x the noise")
-        if lb_p < ALPHA:
+        if lb_p < level:
             reasons.append(f"correlated residuals (lag-1 {acf[0]:.2f})")
         if ranges:
             reasons.append("local misfit")
@@ -293,6 +302,7 @@ def assess(problem, theta: Sequence[float]) -> Adequacy:
     grid = np.append(kin.cam_angle_rad, kin.cam_angle_rad[0] + 2 * np.pi)
     lift = np.append(kin.valve_lift_m, kin.valve_lift_m[0])
     out = []
+    level = ALPHA / (TESTS * sum(len(res) for res in raw))
     for i, (rec, res) in enumerate(zip(problem.records, raw, strict=True)):
         name = rec.path.rsplit("/", 1)[-1] if rec.path else f"record {i}"
         cols = problem.nuisance_columns(i)
@@ -313,6 +323,7 @@ def assess(problem, theta: Sequence[float]) -> Adequacy:
                     rest,
                     stated_noise=float(stated) if stated is not None else None,
                     dof=len(values),
+                    level=level,
                 )
             )
     return Adequacy(out)

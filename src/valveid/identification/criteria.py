@@ -126,6 +126,8 @@ SELECTION_COLUMNS = (
     "bic",
     "delta_bic",
     "held_out_score",
+    "held_out_diff",
+    "held_out_diff_se",
     "held_out_coverage",
     "adequate",
     "selected",

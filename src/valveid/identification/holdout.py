@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 from scipy import stats
@@ -52,6 +52,9 @@ class HeldOut:
         Mean log predictive density per held-out sample.
     values : dict
         The refit's free parameters.
+    log_density : numpy.ndarray
+        The log predictive density of each held-out sample, channel by channel in the order of
+        the held-out problem's noise groups (not written to JSON).
     """
 
     cam_rpm: float
@@ -62,10 +65,11 @@ class HeldOut:
     rms_by_channel: dict[str, float]
     log_score: float
     values: dict[str, float]
+    log_density: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False, compare=False)
 
     def to_dict(self) -> dict:
-        """JSON form."""
-        return asdict(self)
+        """JSON form (without the pointwise densities)."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "log_density"}
 
 
 def _record_name(rec: Record, i: int) -> str:
@@ -121,6 +125,9 @@ def hold_out(
     if not train:
         raise ConfigError("holding out every record leaves nothing to fit on")
     problem = build(train)
+    # the full fit's sigmas as the first guess of the estimated ones, so that the first solve is
+    # weighted as the last; the estimate is still the training records' own
+    problem = problem.with_noise(problem.noise.with_guess(full.channel_sigma()))
     if problem.nuisance.enabled and not problem.nuisance.shared:
         raise ConfigError(
             "held-out speeds need nuisance terms shared by the records (nuisance.shared = true)"
@@ -145,6 +152,7 @@ def hold_out(
         errors.setdefault(c, []).append(err)
         log_density.append(-0.5 * (np.log(2.0 * math.pi * var) + err * err / var))
     flags = np.concatenate([np.concatenate(v) for v in inside.values()])
+    pointwise = np.concatenate(log_density)
     return HeldOut(
         cam_rpm=float(records[held[0]].cam_rpm),
         records=[_record_name(records[i], i) for i in held],
@@ -154,8 +162,9 @@ def hold_out(
         rms_by_channel={
             c: float(np.sqrt(np.mean(np.concatenate(v) ** 2))) for c, v in errors.items()
         },
-        log_score=float(np.concatenate(log_density).mean()),
+        log_score=float(pointwise.mean()),
         values={n: float(refit.values[n]) for n in refit.names},
+        log_density=pointwise,
     )
 
 
@@ -204,3 +213,23 @@ def leave_one_speed_out(
         )
         for s in chosen
     ]
+
+
+def score_difference(better: Sequence[HeldOut], other: Sequence[HeldOut]) -> tuple[float, float]:
+    """How much better ``better`` predicts the held-out samples than ``other``: the difference of
+    their summed log predictive densities and its standard error from the paired pointwise
+    differences (``sqrt(n var(d))``), as ``loo_compare`` reports ``elpd_diff`` and ``se_diff``
+    (Vehtari, Gelman and Gabry 2017). Both must hold out the same speeds of the same records.
+
+    Raises
+    ------
+    ValueError
+        If the two did not predict the same held-out samples.
+    """
+    a = np.concatenate([h.log_density for h in better]) if better else np.empty(0)
+    b = np.concatenate([h.log_density for h in other]) if other else np.empty(0)
+    speeds_a, speeds_b = [h.cam_rpm for h in better], [h.cam_rpm for h in other]
+    if a.size == 0 or a.size != b.size or speeds_a != speeds_b:
+        raise ValueError("the two candidates did not predict the same held-out samples")
+    d = a - b
+    return float(d.sum()), float(np.sqrt(d.size * d.var(ddof=1))) if d.size > 1 else 0.0

@@ -253,6 +253,17 @@ class NoiseModel:
         sigma = np.where(self.given, self.sigma, np.asarray(sigma, dtype=float))
         return replace(self, sigma=sigma, weights=weights)
 
+    def with_guess(self, sigma: Mapping[str, float]) -> NoiseModel:
+        """The same model with its estimated groups' sigmas starting from ``sigma`` (channel ->
+        value, e.g. a related fit's estimate) instead of the rough guess; channels not in it and
+        given groups are kept."""
+        return self.with_sigma(
+            np.array(
+                [sigma.get(g.channel, s) for g, s in zip(self.groups, self.sigma, strict=True)]
+            ),
+            self.weights,
+        )
+
     # ------------------------------------------------------------------ layout
     @property
     def ndata(self) -> int:

@@ -8,7 +8,9 @@
    normal priors of their stated uncertainty. Then the cam-profile error terms (``[models]
    cam_error``): by default a score test on the residuals of the candidate the rule selects
    proposes harmonics (:mod:`valveid.identification.cam_error`), and that candidate with
-   their amplitudes free is one more candidate.
+   their amplitudes free is one more candidate; so is every other candidate the rule cannot
+   tell from it (:func:`indistinguishable`), since the cam's error does not depend on the spring
+   model and the terms can reorder candidates the records barely separate.
 2. **Comparison.** For each candidate: comparable criteria (log likelihood of the records,
    AIC, AICc, BIC; :mod:`valveid.identification.criteria`), the leave-one-speed-out predictive
    score and coverage (:mod:`valveid.identification.holdout`), and the residual diagnostics
@@ -57,13 +59,28 @@ from valveid.parameters import (
 from valveid.pipeline.steps import build_problem, report, sample
 from valveid.valvetrain import Valvetrain
 
-__all__ = ["Candidate", "identify", "fit_candidates", "select"]
+__all__ = [
+    "Candidate",
+    "identify",
+    "fit_candidates",
+    "indistinguishable",
+    "select",
+    "selection_table",
+]
 
 logger = logging.getLogger(__name__)
 
 #: The spread of a known input's box around its nominal value, in its standard deviations.
 KNOWN_BOX_SDS = 5.0
 HELD_OUT_DRAWS = 200
+#: Two candidates whose summed held-out log predictive densities differ by less than this
+#: predict alike (Sivula, Magnusson and Vehtari 2020, for ``elpd_diff``) ...
+TIE_SCORE = 4.0
+#: ... or by less than this many standard errors of the paired difference.
+TIE_SE = 2.0
+#: Under the BIC rule: a BIC within this of the best's ("not worth more than a bare mention",
+#: Kass and Raftery 1995).
+TIE_BIC = 2.0
 
 
 @dataclass
@@ -206,10 +223,18 @@ def _assess(
     starts: int,
     rng: int,
     cam_error: tuple[int, ...] = (),
+    start: FitResult | None = None,
 ) -> Candidate:
-    """Fit one candidate and compute its criteria, discrepancies, adequacy and held-out score."""
+    """Fit one candidate and compute its criteria, discrepancies, adequacy and held-out score;
+    a related fit ``start`` gives the first start (its values by name, 0 for the others) and
+    the noise's first guess."""
     names, build = _problem_builder(vt, config, [*free, *cam_error_names(cam_error)], nuisance)
-    fit = minimize(build(records), starts=starts, rng=rng)
+    problem = build(records)
+    x0 = None
+    if start is not None:
+        x0 = [start.values.get(n, 0.0) for n in problem.names]
+        problem = problem.with_noise(problem.noise.with_guess(start.channel_sigma()))
+    fit = minimize(problem, starts=starts, rng=rng, start=x0)
     final = build(records, fit.channel_sigma())
     theta = [fit.values[n] for n in final.names]
     gp = resolve(None, config.models.discrepancy, defaults.IDENTIFY_DISCREPANCY) == "gp"
@@ -309,37 +334,82 @@ def fit_candidates(
             )
         )
     if harmonics:
-        vt = base.variant(best.changes)
-        cand = _assess(
-            records,
-            vt,
-            config,
-            dict(best.changes),
-            candidate_free(free, vt),
-            nuisance=nuisance,
-            starts=starts,
-            rng=rng,
-            cam_error=harmonics,
-        )
-        _say_candidate(cand, say)
-        out.append(cand)
+        alike = indistinguishable(out, best, rule)
+        if alike:
+            say(
+                f"cam-error terms also on {', '.join(c.name for c in alike)}: "
+                f"the {rule} rule cannot tell {'it' if len(alike) == 1 else 'them'} "
+                f"from {best.name}"
+            )
+        for spring in [best, *alike]:
+            # from the candidate's own optimum, where the score test linearised: one start
+            vt = base.variant(spring.changes)
+            cand = _assess(
+                records,
+                vt,
+                config,
+                dict(spring.changes),
+                candidate_free(free, vt),
+                nuisance=nuisance,
+                starts=1,
+                rng=rng,
+                cam_error=harmonics,
+                start=spring.fit,
+            )
+            _say_candidate(cand, say)
+            out.append(cand)
     return out, steps
+
+
+def _by_held_out(candidates: Sequence[Candidate], rule: str) -> bool:
+    return rule == "loso" and all(c.held_out for c in candidates)
+
+
+def indistinguishable(
+    candidates: Sequence[Candidate], best: Candidate, rule: str
+) -> list[Candidate]:
+    """The candidates other than ``best`` that ``rule`` cannot tell from it: under ``"loso"``
+    a summed held-out log predictive density short of the best's by less than
+    :data:`TIE_SCORE` or than :data:`TIE_SE` standard errors of the paired difference
+    (:func:`valveid.identification.holdout.score_difference`); else a BIC within
+    :data:`TIE_BIC` of the best's."""
+    out = []
+    for c in candidates:
+        if c is best:
+            continue
+        if _by_held_out([best, c], rule):
+            diff, se = holdout.score_difference(best.held_out, c.held_out)
+            if diff < max(TIE_SCORE, TIE_SE * se):
+                out.append(c)
+        elif c.criteria.bic - best.criteria.bic < TIE_BIC:
+            out.append(c)
+    return out
 
 
 def select(candidates: Sequence[Candidate], rule: str) -> Candidate:
     """The candidate ``rule`` (``"loso"``: best held-out score; ``"bic"``: lowest BIC) picks;
     without held-out speeds, the lowest BIC."""
-    if rule == "loso" and all(c.held_out for c in candidates):
+    if _by_held_out(candidates, rule):
         return max(candidates, key=lambda c: c.held_out_score)
     return min(candidates, key=lambda c: c.criteria.bic)
 
 
-def _selection_table(candidates: Sequence[Candidate], chosen: Candidate, rule: str) -> dict:
+def selection_table(candidates: Sequence[Candidate], chosen: Candidate, rule: str) -> dict:
+    """``fit.json``'s ``assessment.model_selection`` (without the score test's steps): the rule,
+    the selected candidate's name and one row per candidate (:meth:`Candidate.row`, with its
+    BIC's difference to the lowest, its held-out difference to the selected one and whether it
+    was selected)."""
     best_bic = min(c.criteria.bic for c in candidates)
     rows = []
     for c in candidates:
         row = c.row()
         row["delta_bic"] = c.criteria.bic - best_bic
+        diff, se = (
+            holdout.score_difference(chosen.held_out, c.held_out)
+            if _by_held_out([chosen, c], "loso")
+            else (None, None)
+        )
+        row["held_out_diff"], row["held_out_diff_se"] = diff, se
         row["selected"] = c is chosen
         rows.append(row)
     return {"rule": rule, "selected": chosen.name, "candidates": rows}
@@ -470,7 +540,7 @@ def identify(
     chosen = select(cands, rule)
     say(f"selected {chosen.name} ({rule})")
     table = {
-        **_selection_table(cands, chosen, rule),
+        **selection_table(cands, chosen, rule),
         "cam_error_test": [s.to_dict() for s in steps],
     }
     assessment = {

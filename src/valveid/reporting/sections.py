@@ -19,6 +19,10 @@ from valveid.reporting.document import Figure, Section, Table
 from valveid.reporting.tables import grouped
 from valveid.reporting.verdict import no_follow_text, parameter_frame
 
+#: Samples drawn in a corner plot at most: every k-th of the chain's kept samples, which are
+#: correlated over tens of steps, so the thinned set shows the same posterior.
+CORNER_SAMPLES = 10_000
+
 SECTION_IDS = (
     "summary",
     "records",
@@ -204,6 +208,9 @@ def correlation(data: ReportData) -> Section:
         ("fig-corner", "physical parameters", [n for n in data.names if not p.loc[n, "nuisance"]]),
         ("fig-corner-nuisance", "nuisance terms", [n for n in data.names if p.loc[n, "nuisance"]]),
     )
+    every = -(-len(data.samples) // CORNER_SAMPLES)
+    shown = data.samples[::every]
+    drawn = f"{len(data.samples)} samples" + (f", one in {every} drawn" if every > 1 else "")
     for fid, what, names in groups:
         if not names:
             continue
@@ -212,9 +219,9 @@ def correlation(data: ReportData) -> Section:
         sec.figures.append(
             Figure(
                 fid,
-                f"posterior corner plot of the {what} ({len(data.samples)} samples): pairwise "
+                f"posterior corner plot of the {what} ({drawn}): pairwise "
                 "marginals, the 5, 50 and 95 % quantiles dashed",
-                figures.corner_plot(data.samples[:, cols], names, labels=labels),
+                figures.corner_plot(shown[:, cols], names, labels=labels),
             )
         )
     return sec
