@@ -44,11 +44,11 @@ from pathlib import Path
 import numpy as np
 
 import valveid
-from valveid import datasets, defaults
+from valveid import datasets
 from valveid.identification.fit_file import FitConfig, HoldoutConfig
 from valveid.io.records import read_record
 from valveid.kinematics.cam import CamProfile
-from valveid.pipeline.identify import fit_candidates, identify, select, selection_table
+from valveid.pipeline.identify import choose_model, identify
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "datasets"))
@@ -56,6 +56,17 @@ import make_datasets as md  # noqa: E402
 
 SPEEDS = ("1600", "2400", "3000")
 FREE = ("alpha", "beta", "c_cam", "c_tappet", "c_valve")
+#: What ``--selection-only`` keeps of each candidate's row of the selection table.
+SELECTION_KEYS = (
+    "candidate",
+    "alpha",
+    "beta",
+    "log_likelihood",
+    "held_out_score",
+    "held_out_diff",
+    "held_out_diff_se",
+    "adequacy",
+)
 CASE_SEEDS = {"spring12": 101, "cam-3-11": 102, "rate2": 103}
 
 
@@ -178,25 +189,13 @@ def select_case(case: str, workdir: Path) -> dict:
     config = config_of(case)
     train = [r for r in records if float(r.cam_rpm) not in config.holdout.speeds]
     start = time.perf_counter()
-    cands, steps = fit_candidates(
-        train,
-        valveid.Valvetrain.default(),
-        config,
-        free=FREE,
-        nuisance=dict(defaults.IDENTIFY_NUISANCE),
-        starts=defaults.IDENTIFY_STARTS,
-        rng=1,
-    )
-    chosen = select(cands, defaults.IDENTIFY_SELECT)
-    keep = ("candidate", "alpha", "beta", "log_likelihood", "held_out_score")
-    keep += ("held_out_diff", "held_out_diff_se", "adequacy")
-    rows = selection_table(cands, chosen, defaults.IDENTIFY_SELECT)["candidates"]
+    _, _, table = choose_model(train, valveid.Valvetrain.default(), config, rng=1)
     return {
         "case": case,
         "wall_s": time.perf_counter() - start,
-        "selected": chosen.name,
-        "cam_error_test": [s.to_dict() for s in steps],
-        "candidates": [{k: r[k] for k in keep} for r in rows],
+        "selected": table["selected"],
+        "cam_error_test": table["cam_error_test"],
+        "candidates": [{k: r[k] for k in SELECTION_KEYS} for r in table["candidates"]],
         "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
 

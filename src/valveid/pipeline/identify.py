@@ -61,6 +61,7 @@ from valveid.valvetrain import Valvetrain
 
 __all__ = [
     "Candidate",
+    "choose_model",
     "identify",
     "fit_candidates",
     "indistinguishable",
@@ -406,13 +407,61 @@ def selection_table(candidates: Sequence[Candidate], chosen: Candidate, rule: st
         row["delta_bic"] = c.criteria.bic - best_bic
         diff, se = (
             holdout.score_difference(chosen.held_out, c.held_out)
-            if _by_held_out([chosen, c], "loso")
+            if chosen.held_out and c.held_out
             else (None, None)
         )
         row["held_out_diff"], row["held_out_diff_se"] = diff, se
         row["selected"] = c is chosen
         rows.append(row)
     return {"rule": rule, "selected": chosen.name, "candidates": rows}
+
+
+def _nuisance(config: FitConfig) -> Any:
+    """The nuisance settings of ``valveid identify``: the config's, else
+    :data:`valveid.defaults.IDENTIFY_NUISANCE`."""
+    return resolve(None, config.nuisance or None, dict(defaults.IDENTIFY_NUISANCE))
+
+
+def choose_model(
+    records: Sequence[Record],
+    base: Valvetrain,
+    config: FitConfig,
+    *,
+    rng: int,
+    quick: bool = False,
+    say: Callable[[str], None] = logger.info,
+) -> tuple[list[Candidate], Candidate, dict]:
+    """Steps 1 and 2 of ``valveid identify`` on ``records``: every candidate of the config fitted
+    and assessed with its settings or the defaults (:func:`fit_candidates`), and the one its
+    rule selects.
+
+    Returns
+    -------
+    candidates : list of Candidate
+    chosen : Candidate
+    table : dict
+        ``fit.json``'s ``assessment.model_selection``: :func:`selection_table` and the
+        cam-error score test's steps (``cam_error_test``).
+    """
+    rule = resolve(None, config.models.select, defaults.IDENTIFY_SELECT)
+    cands, steps = fit_candidates(
+        records,
+        base,
+        config,
+        free=resolve(None, config.free, defaults.FREE),
+        nuisance=_nuisance(config),
+        starts=resolve(None, config.starts, 1 if quick else defaults.IDENTIFY_STARTS),
+        rng=rng,
+        rule=rule,
+        say=say,
+    )
+    chosen = select(cands, rule)
+    say(f"selected {chosen.name} ({rule})")
+    table = {
+        **selection_table(cands, chosen, rule),
+        "cam_error_test": [s.to_dict() for s in steps],
+    }
+    return cands, chosen, table
 
 
 def held_out_from_posterior(
@@ -517,32 +566,12 @@ def identify(
     train = [r for r in recs if float(r.cam_rpm) not in held_speeds]
     if not train:
         raise ConfigError("every record is held out: nothing left to fit on")
-    free = resolve(None, config.free, defaults.FREE)
-    nuisance = resolve(None, config.nuisance or None, dict(defaults.IDENTIFY_NUISANCE))
-    rule = resolve(None, config.models.select, defaults.IDENTIFY_SELECT)
-    starts = resolve(None, config.starts, 1 if quick else defaults.IDENTIFY_STARTS)
     say(
         f"identifying from {len(train)} records at "
         f"{', '.join(f'{s:g}' for s in sorted({r.cam_rpm for r in train}))} camshaft rpm"
         + (f", holding out {', '.join(f'{s:g}' for s in held_speeds)}" if held else "")
     )
-    cands, steps = fit_candidates(
-        train,
-        base,
-        config,
-        free=free,
-        nuisance=nuisance,
-        starts=starts,
-        rng=rng,
-        rule=rule,
-        say=say,
-    )
-    chosen = select(cands, rule)
-    say(f"selected {chosen.name} ({rule})")
-    table = {
-        **selection_table(cands, chosen, rule),
-        "cam_error_test": [s.to_dict() for s in steps],
-    }
+    _, chosen, table = choose_model(train, base, config, rng=rng, quick=quick, say=say)
     assessment = {
         **chosen.fit.assessment,
         "model_selection": table,
@@ -572,7 +601,9 @@ def identify(
     say(f"MCMC: {result.message}")
     posterior = Posterior.load(post_path)
     if held:
-        _, build = _problem_builder(base.variant(chosen.changes), config, chosen.free, nuisance)
+        _, build = _problem_builder(
+            base.variant(chosen.changes), config, chosen.free, _nuisance(config)
+        )
         held_problem = build(held, fit.channel_sigma())
         coverage = held_out_from_posterior(posterior, held_problem, rng=rng)
         say(
