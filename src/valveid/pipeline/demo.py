@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from dataclasses import replace
 from pathlib import Path
 
 from valveid import datasets, defaults
@@ -22,7 +21,6 @@ from valveid.pipeline.identify import identify
 
 __all__ = [
     "DEMO_DATASET",
-    "DEMO_FREE",
     "DEMO_OUTPUT",
     "check_demo_folder",
     "demo_dataset_dir",
@@ -32,7 +30,6 @@ __all__ = [
 logger = logging.getLogger(__name__)
 
 DEMO_DATASET = "rig_synthetic_A"
-DEMO_FREE = ("alpha", "beta", "c_cam", "c_tappet", "c_valve")
 #: Default folder of ``valveid demo``, relative to the current directory.
 DEMO_OUTPUT = Path(defaults.DEMO_OUTPUT)
 
@@ -83,7 +80,8 @@ def run_demo(
     """``valveid identify`` on the bundled synthetic rig dataset, into ``out_dir``.
 
     The records at 1600, 2400 and 3000 camshaft rpm (two of them with ``quick``, and one
-    candidate model), the default candidates and the demo's free parameters (:data:`DEMO_FREE`).
+    candidate model), with ``valveid identify``'s defaults: its candidates and its free
+    parameters (:data:`valveid.defaults.FREE`).
 
     Parameters
     ----------
@@ -118,8 +116,6 @@ def run_demo(
     for source in bundled:
         records.append(out / "records" / source.name)
         atomic_write_bytes(records[-1], source.read_bytes())
-    config = FitConfig(free=list(DEMO_FREE))
-    if quick:
-        config = replace(config, models=ModelsConfig(spring_masses=(2,)))
+    config = FitConfig(models=ModelsConfig(spring_masses=(2,))) if quick else FitConfig()
     say(f"identifying from {len(records)} records of {DEMO_DATASET}")
     return identify(records, out, config=config, rng=1, quick=quick, progress=progress, say=say)
