@@ -59,8 +59,7 @@ FREE = ("alpha", "beta", "c_cam", "c_tappet", "c_valve")
 #: What ``--selection-only`` keeps of each candidate's row of the selection table.
 SELECTION_KEYS = (
     "candidate",
-    "alpha",
-    "beta",
+    "tied",
     "log_likelihood",
     "held_out_score",
     "held_out_diff",
@@ -195,7 +194,14 @@ def select_case(case: str, workdir: Path) -> dict:
         "wall_s": time.perf_counter() - start,
         "selected": table["selected"],
         "cam_error_test": table["cam_error_test"],
-        "candidates": [{k: r[k] for k in SELECTION_KEYS} for r in table["candidates"]],
+        "candidates": [
+            {
+                **{k: r[k] for k in SELECTION_KEYS},
+                "alpha": r["estimates"]["alpha"],
+                "beta": r["estimates"]["beta"],
+            }
+            for r in table["candidates"]
+        ],
         "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
 

@@ -395,7 +395,7 @@ def _print_assessment(assessment: dict) -> None:
                 _difference(r.held_out_diff, r.held_out_diff_se),
                 f"{r.held_out_coverage:.1%}",
                 "yes" if r.adequate else "no",
-                "<-" if r.selected else "",
+                "<-" if r.selected else "tied" if r.tied else "",
             ]
             for r in frame.itertuples()
         ]

@@ -26,6 +26,7 @@ from valveid.pipeline.identify import (
     Candidate,
     indistinguishable,
     select,
+    selection_table,
 )
 from valveid.valvetrain import Valvetrain
 
@@ -87,6 +88,24 @@ def test_a_tie_is_a_small_difference_or_one_within_two_standard_errors():
     by_bic = [candidate("a", [base], bic=0.0), candidate("b", [base], bic=0.5 * TIE_BIC)]
     by_bic.append(candidate("c", [base], bic=2.0 * TIE_BIC))
     assert indistinguishable(by_bic, by_bic[0], "bic") == [by_bic[1]]
+
+
+def test_the_selection_table_says_which_candidates_are_tied_with_the_selected_one():
+    """fit.json's table marks the candidates the rule cannot tell from the selected one (the
+    report's model choice reads it), and gives each candidate's estimates of its free names."""
+    base = np.zeros(400)
+    best = candidate("best", [base, base])
+    close = candidate("close", [base - 0.5 * TIE_SCORE / 800, base - 0.5 * TIE_SCORE / 800])
+    clear = candidate("clear", [base - 0.05, base - 0.05])
+    for c in (best, close, clear):
+        c.free = ["alpha", "beta"]
+    rows = selection_table([best, close, clear], best, "loso")["candidates"]
+    assert [(r["candidate"], r["tied"], r["selected"]) for r in rows] == [
+        ("best", False, True),
+        ("close", True, False),
+        ("clear", False, False),
+    ]
+    assert all(r["estimates"] == {"alpha": 0.6, "beta": 0.4} for r in rows)
 
 
 def test_the_cam_error_terms_go_on_every_candidate_tied_with_the_best(monkeypatch):

@@ -130,6 +130,7 @@ SELECTION_COLUMNS = (
     "held_out_diff_se",
     "held_out_coverage",
     "adequate",
+    "tied",
     "selected",
 )
 

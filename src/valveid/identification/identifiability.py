@@ -47,6 +47,8 @@ logger = logging.getLogger(__name__)
 SENSITIVITY_FLOOR = 1e-6
 RSE_NOT_IDENTIFIABLE = 1.0
 RSE_POOR = 0.25
+#: The verdicts of a parameter that the records hardly constrain.
+WEAK = ("poorly identified", "not identifiable")
 
 
 def fisher_summary(jac_scaled: np.ndarray, names: list[str]) -> dict[str, Any]:

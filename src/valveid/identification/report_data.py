@@ -34,6 +34,7 @@ from valveid.errors import ParameterError
 from valveid.identification import checkpoint
 from valveid.identification import diagnostics as diag
 from valveid.identification.criteria import selection_frame
+from valveid.identification.identifiability import WEAK
 from valveid.identification.posterior import Posterior
 from valveid.identification.predict import (
     NoFollow,
@@ -228,6 +229,104 @@ class HeldOutCoverage:
     channel: str | None = None
 
 
+#: A candidate that the selection rule cannot tell from the selected one, whose least-squares
+#: estimate of an identified parameter lies this many posterior standard deviations or more from
+#: the selected model's, makes the model choice a warning: the intervals leave that spread out.
+MODEL_CHOICE_SD = 1.0
+
+
+@dataclass(frozen=True)
+class TiedCandidate:
+    """A candidate model that the selection rule could not tell from the selected one.
+
+    Attributes
+    ----------
+    candidate : str
+        Its name (``"spring.masses=4, cam_error=7"``).
+    held_out_diff, held_out_diff_se : float or None
+        How far its summed held-out log predictive density lies behind the selected one's,
+        and the standard error of that difference; None without held-out speeds.
+    delta_bic : float
+        Its BIC minus the selected one's.
+    shift_sd : dict of str to float
+        Per identified physical parameter: its least-squares estimate minus the selected
+        model's, in posterior standard deviations of the selected model.
+    """
+
+    candidate: str
+    held_out_diff: float | None
+    held_out_diff_se: float | None
+    delta_bic: float
+    shift_sd: dict[str, float]
+
+    @property
+    def largest_shift(self) -> tuple[str, float] | None:
+        """The parameter whose estimate it moves most, and by how many sd (None: none)."""
+        if not self.shift_sd:
+            return None
+        name = max(self.shift_sd, key=lambda n: abs(self.shift_sd[n]))
+        return name, self.shift_sd[name]
+
+
+@dataclass(frozen=True)
+class ModelChoice:
+    """Which candidate model was selected, by what rule, and the candidates the rule could not
+    tell from it (:class:`TiedCandidate`)."""
+
+    selected: str
+    rule: str
+    candidates: int
+    tied: tuple[TiedCandidate, ...]
+
+    @property
+    def matters(self) -> bool:
+        """Whether a tied candidate moves an identified parameter by :data:`MODEL_CHOICE_SD`
+        posterior sd or more."""
+        return any(abs(v) >= MODEL_CHOICE_SD for t in self.tied for v in t.shift_sd.values())
+
+
+def model_choice(
+    selection: Mapping[str, Any], parameter_table: pd.DataFrame, summary: Mapping[str, Any]
+) -> ModelChoice | None:
+    """The model choice of ``fit.json``'s ``assessment.model_selection``, each tied candidate's
+    estimates compared with the selected one's on the physical parameters the fit identifies
+    (or all of them where it did not assess identifiability), in posterior standard
+    deviations. None where no candidate was selected, or the table does not say which are
+    tied (a fit of an earlier version)."""
+    rows = selection.get("candidates") or []
+    chosen = next((r for r in rows if r.get("selected")), None)
+    if chosen is None or not all("tied" in r for r in rows):
+        return None
+    table = parameter_table.set_index("parameter")
+    names = [
+        n
+        for n in table.index
+        if not table.at[n, "nuisance"] and table.at[n, "identifiability"] not in WEAK
+    ]
+    mine = chosen.get("estimates") or {}
+    tied = []
+    for row in rows:
+        if not row.get("tied"):
+            continue
+        theirs = row.get("estimates") or {}
+        shift = {}
+        for n in names:
+            sd = summary["parameters"][n]["std"]
+            if n in theirs and n in mine and sd and sd > 0.0:
+                shift[n] = (float(theirs[n]) - float(mine[n])) / float(sd)
+        diff, se = row.get("held_out_diff"), row.get("held_out_diff_se")
+        tied.append(
+            TiedCandidate(
+                row["candidate"],
+                None if diff is None else float(diff),
+                None if se is None else float(se),
+                float(row["bic"]) - float(chosen["bic"]),
+                shift,
+            )
+        )
+    return ModelChoice(chosen["candidate"], str(selection.get("rule", "")), len(rows), tuple(tied))
+
+
 @dataclass(frozen=True)
 class ReportData:
     """Computed content of an identification report.
@@ -248,6 +347,9 @@ class ReportData:
         Per held-out record (and channel); None: no record was held out.
     model_selection : pandas.DataFrame, optional
         One row per candidate model (name, criteria, whether chosen); None: one model fitted.
+    model_choice : ModelChoice, optional
+        The selected candidate and those the rule could not tell from it; None: one model
+        fitted.
     """
 
     title: str
@@ -269,6 +371,7 @@ class ReportData:
     adequacy: tuple[ChannelAdequacy, ...] | None = None
     held_out: tuple[HeldOutCoverage, ...] | None = None
     model_selection: pd.DataFrame | None = None
+    model_choice: ModelChoice | None = None
 
 
 def _relative(path: str | Path, base: Path) -> str:
@@ -479,6 +582,7 @@ def build_report_data(
         str(r.metadata.get("synthetic", "false")).lower() == "true" for r in problem.records
     )
     assessment = (fit.get("assessment") or {}) if assessment is None else assessment
+    table = _parameter_table(fit, summary, fit["problem"])
     return ReportData(
         title="valveid identification report",
         fit=fit,
@@ -492,10 +596,11 @@ def build_report_data(
         predictions=predictions,
         sweep=sweep,
         no_follow=no_follow,
-        parameter_table=_parameter_table(fit, summary, fit["problem"]),
+        parameter_table=table,
         diagnostics_table=diagnostics,
         provenance=provenance,
         synthetic=synthetic,
+        model_choice=model_choice(assessment.get("model_selection") or {}, table, summary),
         **assessed(assessment),
     )
 

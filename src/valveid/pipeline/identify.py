@@ -140,8 +140,7 @@ class Candidate:
             "adequacy": None if self.adequacy is None else self.adequacy.verdict,
             "discrepancy_variance": self.discrepancy_variance(),
             "discrepancy_groups": sum(d.lam > 0.0 for d in self.discrepancies.values()),
-            "alpha": self.fit.values.get("alpha"),
-            "beta": self.fit.values.get("beta"),
+            "estimates": {n: self.fit.values[n] for n in self.free if n in self.fit.values},
         }
 
 
@@ -398,9 +397,11 @@ def select(candidates: Sequence[Candidate], rule: str) -> Candidate:
 def selection_table(candidates: Sequence[Candidate], chosen: Candidate, rule: str) -> dict:
     """``fit.json``'s ``assessment.model_selection`` (without the score test's steps): the rule,
     the selected candidate's name and one row per candidate (:meth:`Candidate.row`, with its
-    BIC's difference to the lowest, its held-out difference to the selected one and whether it
+    BIC's difference to the lowest, its held-out difference to the selected one, whether the
+    rule can tell it from the selected one (``tied``: :func:`indistinguishable`) and whether it
     was selected)."""
     best_bic = min(c.criteria.bic for c in candidates)
+    ties = indistinguishable(candidates, chosen, rule)
     rows = []
     for c in candidates:
         row = c.row()
@@ -411,6 +412,7 @@ def selection_table(candidates: Sequence[Candidate], chosen: Candidate, rule: st
             else (None, None)
         )
         row["held_out_diff"], row["held_out_diff_se"] = diff, se
+        row["tied"] = any(c is t for t in ties)
         row["selected"] = c is chosen
         rows.append(row)
     return {"rule": rule, "selected": chosen.name, "candidates": rows}

@@ -8,6 +8,10 @@ findings of one line each, with a status that the page marks:
 * sampling: "good" when the chain converged;
 * model adequacy, per record and channel: "good" when every channel is adequate; "not
   assessed" when the identification gives no diagnostics;
+* model choice: "good" when no candidate that the selection rule cannot tell from the selected
+  one moves an identified parameter's estimate by
+  :data:`~valveid.identification.report_data.MODEL_CHOICE_SD` posterior sd or more; "not
+  assessed" when the fit compares no candidates;
 * held-out records: "good" when the coverage of every held-out record is within 10 points
   below the band's level or above it; "not assessed" when no record was held out;
 * no-follow speed: "good" when the 5 % quantile of the margin to the stated speed is positive.
@@ -18,12 +22,10 @@ from __future__ import annotations
 import pandas as pd
 
 from valveid.identification.diagnostics import ESS_MIN, RHAT_MAX
+from valveid.identification.identifiability import WEAK
 from valveid.identification.report_data import NoFollowMargin, ReportData
 from valveid.reporting.document import Finding, Table, Verdict
 from valveid.reporting.tables import grouped
-
-#: Identifiability verdicts (valveid.identification.identifiability) that are not "identifiable".
-WEAK = ("poorly identified", "not identifiable")
 
 
 def _join(names: list[str]) -> str:
@@ -126,6 +128,44 @@ def _held_out(data: ReportData) -> Finding:
     return Finding("Held-out records", "; ".join(parts) + ".", "warning" if low else "good")
 
 
+_RULES = {"loso": "the best leave-one-speed-out score", "bic": "the lowest BIC"}
+
+
+def _model_choice(data: ReportData) -> Finding:
+    choice = data.model_choice
+    if choice is None:
+        return _not_assessed(
+            "Model choice",
+            "the fit compares no candidate models, or does not say which the rule could not "
+            "tell apart (valveid identify compares them)",
+        )
+    head = (
+        f"{choice.selected} selected from {choice.candidates} candidates "
+        f"({_RULES.get(choice.rule, choice.rule)})."
+    )
+    if not choice.tied:
+        return Finding("Model choice", f"{head} The rule tells every other one from it.", "good")
+    parts = []
+    for t in choice.tied:
+        how = (
+            f"{t.held_out_diff:.1f} ± {t.held_out_diff_se:.1f} behind in held-out log density"
+            if t.held_out_diff is not None and t.held_out_diff_se is not None
+            else f"BIC {t.delta_bic:+.1f}"
+        )
+        shifts = ", ".join(f"{n} {v:+.1f} sd" for n, v in t.shift_sd.items())
+        parts.append(f"{t.candidate} ({how})" + (f": {shifts}" if shifts else ""))
+    text = (
+        f"{head} The records cannot tell it from {'; '.join(parts)} (each least-squares "
+        "estimate against the selected model's, in its posterior standard deviations)."
+    )
+    if choice.matters:
+        text += (
+            " The intervals are the selected model's alone: they leave this spread from the "
+            "model choice out."
+        )
+    return Finding("Model choice", text, "warning" if choice.matters else "good")
+
+
 def no_follow_text(nf: NoFollowMargin) -> str:
     """The no-follow speed, its interval and its margin to the stated speed, in one sentence
     or two; also the draws, the bisection's resolution and the draws outside the sweep."""
@@ -200,6 +240,7 @@ def build_verdict(data: ReportData) -> Verdict:
         _identified(data.parameter_table),
         _sampling(data),
         _adequacy(data),
+        _model_choice(data),
         _held_out(data),
         _no_follow(data.no_follow),
     ]
