@@ -3,7 +3,7 @@
 Run from the repository root::
 
     python docs/model_numbers.py            # rewrite the generated blocks of docs/model.md
-    python docs/model_numbers.py --check    # exit 1 if any block is out of date
+    python docs/model_numbers.py --check    # exit 1 if any block is out of date, naming it
 
 Each block sits between ``<!-- numbers:NAME -->`` and ``<!-- /numbers:NAME -->`` in the
 document and is produced by the function ``block_NAME`` below from ``Valvetrain.default()``
@@ -12,6 +12,12 @@ solver-agreement blocks run scipy's Radau reference and take a minute or two; th
 seconds. Three blocks render the JSON that the studies in ``benchmarks/`` write
 (``hla_bridge.py``, ``hla_identifiability.py``, ``forward.py``): rerun those first when the
 model changes.
+
+The blocks in :data:`ROUNDING` hold differences between two solvers at the level of their
+tolerances, and the compiled solver's fast-math rounds by the CPU's instruction set: on another
+machine their last digits move. ``--check`` takes such a block as current when its text is the
+same apart from numbers that agree within :data:`ROUNDING_REL` of the larger or
+:data:`ROUNDING_UNITS` units of the last digit printed.
 """
 
 from __future__ import annotations
@@ -538,6 +544,43 @@ def block_hla_speed(vt) -> str:
 
 
 BLOCKS = {name[len("block_") :]: fn for name, fn in globals().items() if name.startswith("block_")}
+#: Blocks whose last digits depend on the CPU (see the module docstring).
+ROUNDING = ("agreement", "hla_agreement", "hla_settling")
+ROUNDING_REL = 0.25
+ROUNDING_UNITS = 2
+_NUMBER = re.compile(r"-?\d+(?:\.\d+)?")
+
+
+def _pattern(name: str) -> re.Pattern:
+    return re.compile(rf"(<!-- numbers:{name} -->\n).*?(\n<!-- /numbers:{name} -->)", re.S)
+
+
+def _close(a: str, b: str) -> bool:
+    """Whether two printed numbers agree within the rounding tolerance."""
+    unit = 10.0 ** -max(len(x.partition(".")[2]) for x in (a, b))
+    x, y = float(a), float(b)
+    return abs(x - y) <= max(ROUNDING_REL * max(abs(x), abs(y)), ROUNDING_UNITS * unit)
+
+
+def same_block(name: str, old: str, new: str) -> bool:
+    """Whether a block's text ``old`` is current against ``new`` (equal, or for a block in
+    :data:`ROUNDING` equal apart from numbers that agree within its tolerance)."""
+    if old == new:
+        return True
+    if name not in ROUNDING or _NUMBER.split(old) != _NUMBER.split(new):
+        return False
+    pairs = zip(_NUMBER.findall(old), _NUMBER.findall(new), strict=True)
+    return all(_close(a, b) for a, b in pairs)
+
+
+def stale_blocks(old: str, new: str) -> list[str]:
+    """The names of the blocks that differ between two versions of the document."""
+    out = []
+    for name in BLOCKS:
+        a, b = _pattern(name).search(old), _pattern(name).search(new)
+        if a is None or b is None or not same_block(name, a.group(0), b.group(0)):
+            out.append(name)
+    return out
 
 
 def render(text: str, vt, only: set[str] | None = None) -> str:
@@ -545,7 +588,7 @@ def render(text: str, vt, only: set[str] | None = None) -> str:
     for name, fn in BLOCKS.items():
         if only and name not in only:
             continue
-        pattern = re.compile(rf"(<!-- numbers:{name} -->\n).*?(\n<!-- /numbers:{name} -->)", re.S)
+        pattern = _pattern(name)
         if not pattern.search(text):
             raise SystemExit(f"docs/model.md has no block '{name}'")
         body = fn(vt)
@@ -562,8 +605,13 @@ def main() -> int:
     old = DOC.read_text()
     new = render(old, vt, set(args.only) if args.only else None)
     if args.check:
-        if new != old:
-            print("docs/model.md is out of date: run python docs/model_numbers.py", file=sys.stderr)
+        stale = stale_blocks(old, new)
+        if stale:
+            print(
+                f"docs/model.md is out of date in {', '.join(stale)}: run python "
+                "docs/model_numbers.py",
+                file=sys.stderr,
+            )
             return 1
         return 0
     tmp = DOC.with_suffix(".md.tmp")
