@@ -89,7 +89,7 @@ def test_the_verdict_warns_when_the_model_choice_moves_an_estimate_by_a_posterio
     assert "4 (8.7 ± 5.3 behind in held-out log density): alpha -0.2 sd, beta -1.9 sd" in (
         found.text
     )
-    assert "leave this spread from the model choice out" in found.text
+    assert "The intervals are the selected model's and leave this spread out." in found.text
     near_beta = 0.4440 - 0.5 * MODEL_CHOICE_SD * 0.004
     near = selection(
         row("8", alpha=0.6520, beta=0.4440, selected=True, diff=0.0, se=0.0),

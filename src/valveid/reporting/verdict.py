@@ -14,7 +14,9 @@ findings of one line each, with a status that the page marks:
   assessed" when the fit compares no candidates;
 * held-out records: "good" when the coverage of every held-out record is within 10 points
   below the band's level or above it; "not assessed" when no record was held out;
-* no-follow speed: "good" when the 5 % quantile of the margin to the stated speed is positive.
+* no-follow speed: "good" when the 5 % quantile of the margin to the stated speed is positive;
+  the line names the parameters its spread follows over the draws, and says where the records
+  hardly constrain them.
 """
 
 from __future__ import annotations
@@ -155,14 +157,11 @@ def _model_choice(data: ReportData) -> Finding:
         shifts = ", ".join(f"{n} {v:+.1f} sd" for n, v in t.shift_sd.items())
         parts.append(f"{t.candidate} ({how})" + (f": {shifts}" if shifts else ""))
     text = (
-        f"{head} The records cannot tell it from {'; '.join(parts)} (each least-squares "
-        "estimate against the selected model's, in its posterior standard deviations)."
+        f"{head} The records cannot tell it from {'; '.join(parts)} (least-squares estimates "
+        "against the selected model's, in posterior sd)."
     )
     if choice.matters:
-        text += (
-            " The intervals are the selected model's alone: they leave this spread from the "
-            "model choice out."
-        )
+        text += " The intervals are the selected model's and leave this spread out."
     return Finding("Model choice", text, "warning" if choice.matters else "good")
 
 
@@ -204,11 +203,32 @@ def no_follow_text(nf: NoFollowMargin) -> str:
     return text + "."
 
 
-def _no_follow(nf: NoFollowMargin) -> Finding:
+def _drivers_text(nf: NoFollowMargin, table: pd.DataFrame) -> str:
+    """What the no-follow interval's spread follows over the draws (the parameters of
+    :meth:`NoFollowMargin.drivers`), and whether the records constrain them; empty when no
+    parameter's rank correlation reaches the threshold."""
+    found = nf.drivers()
+    if not found:
+        return ""
+    verdicts = table.set_index("parameter")["identifiability"]
+    named = ", ".join(
+        f"{n} ({'rank correlation ' if i == 0 else ''}{r:+.2f})" for i, (n, r) in enumerate(found)
+    )
+    weak = [n for n, _ in found if verdicts.get(n) in WEAK]
+    if not weak:
+        return f" It follows {named}."
+    return (
+        f" It follows {named}; the records hardly constrain {_join(weak)}: the interval leans "
+        f"on {'its' if len(weak) == 1 else 'their'} prior box."
+    )
+
+
+def _no_follow(data: ReportData) -> Finding:
+    nf = data.no_follow
     lowest = nf.speeds.quantile(0.05)[0]  # the 90 % interval's lower end; -inf below the sweep
     return Finding(
         "No-follow (jump) speed",
-        no_follow_text(nf),
+        no_follow_text(nf) + _drivers_text(nf, data.parameter_table),
         "good" if lowest > nf.reference_cam_rpm else "warning",
     )
 
@@ -242,7 +262,7 @@ def build_verdict(data: ReportData) -> Verdict:
         _adequacy(data),
         _model_choice(data),
         _held_out(data),
-        _no_follow(data.no_follow),
+        _no_follow(data),
     ]
     caption = "identified parameters: posterior median and 90 % interval"
     return Verdict(findings, Table("table-verdict", caption, parameter_frame(data.parameter_table)))
