@@ -66,7 +66,6 @@ def test_a_tied_candidate_is_measured_in_posterior_sd_of_the_identified_paramete
     assert tied.candidate == "4" and set(tied.shift_sd) == {"alpha", "beta"}
     assert tied.shift_sd["alpha"] == pytest.approx(-0.2)
     assert tied.shift_sd["beta"] == pytest.approx(-1.9)
-    assert tied.largest_shift == ("beta", pytest.approx(-1.9))
     assert (tied.held_out_diff, tied.held_out_diff_se, tied.delta_bic) == (8.7, 5.3, 30.0)
     assert choice.matters
     assert model_choice({}, TABLE, SUMMARY) is None  # one model fitted: no table

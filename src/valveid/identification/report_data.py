@@ -199,11 +199,10 @@ def rank_correlations(
     out = {}
     if np.unique(speed).size < 2:
         return out
-    ranks = stats.rankdata(speed)
     for j, name in enumerate(names):
         column = draws[:, j]
         if np.ptp(column) > 0.0:
-            out[name] = float(stats.spearmanr(column, ranks).statistic)
+            out[name] = float(stats.spearmanr(column, speed).statistic)
     return out
 
 
@@ -295,14 +294,6 @@ class TiedCandidate:
     held_out_diff_se: float | None
     delta_bic: float
     shift_sd: dict[str, float]
-
-    @property
-    def largest_shift(self) -> tuple[str, float] | None:
-        """The parameter whose estimate it moves most, and by how many sd (None: none)."""
-        if not self.shift_sd:
-            return None
-        name = max(self.shift_sd, key=lambda n: abs(self.shift_sd[n]))
-        return name, self.shift_sd[name]
 
 
 @dataclass(frozen=True)
