@@ -146,6 +146,29 @@ MUTATIONS = [
         "atomic_write writes straight into the target",
     ),
     Mutation(
+        "dense-output-columns",
+        "dynamics",
+        "dynamics/solvers/compiled.py",
+        "out[c] = y[i] + acc",
+        "out[c] = y[c] + acc",
+        (
+            "tests/dynamics/test_batch_and_errors.py::test_chosen_columns_are_the_full_solves_columns",
+        ),
+        "a chosen output column takes the step's value of the column at its own position",
+    ),
+    Mutation(
+        "hermite-slope-node",
+        "identification",
+        "identification/dense_grid.py",
+        "d1 = states[r, i1, dcol] * slope",
+        "d1 = states[r, i0, dcol] * slope",
+        (
+            "tests/identification/test_dense_grid.py::"
+            "test_interpolation_is_fourth_order_for_displacements_and_velocities",
+        ),
+        "the Hermite interpolation takes both slopes at the left grid node",
+    ),
+    Mutation(
         "log-posterior-no-prior",
         "identification",
         "identification/problem.py",

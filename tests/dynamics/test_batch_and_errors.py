@@ -38,6 +38,26 @@ def test_batch_equals_one_by_one(default_vt):
     assert np.ptp(tappet.max(axis=1)) > 1e-5  # alpha and beta change the plunger travel
 
 
+def test_chosen_columns_are_the_full_solves_columns(default_vt):
+    """``solve_vectors(columns=...)`` interpolates only the columns asked for, in their order:
+    each is the full solve's column to the bit, and the same periodic state is reached."""
+    from valveid.dynamics.simulate import SolverSettings
+
+    fm = default_vt.forward_model
+    pvecs = np.array([fm.vector(fm.resolve(s), BATCH_RPM) for s in SETS[:3]])
+    angles = default_vt.output_angles_rad(None, 0.5)
+    nq = fm.n_state // 2
+    cols = np.array([nq + 1, 0, 3, nq])
+    kwargs = dict(angle_rad=angles, settings=SolverSettings(), return_end=True)
+    full, status, revs, end = fm.solve_vectors(BATCH_RPM, pvecs, **kwargs)
+    part, status2, revs2, end2 = fm.solve_vectors(BATCH_RPM, pvecs, columns=cols, **kwargs)
+    assert part.shape == (3, angles.size, cols.size)
+    np.testing.assert_array_equal(part, full[:, :, cols])
+    np.testing.assert_array_equal(status2, status)
+    np.testing.assert_array_equal(revs2, revs)
+    np.testing.assert_array_equal(end2, end)
+
+
 def test_unknown_parameter_lists_valid_names(default_vt):
     with pytest.raises(ParameterError, match="unknown parameter 'nope'") as info:
         default_vt.simulate(1000.0, params={"nope": 1.0})
@@ -102,6 +122,7 @@ def test_a_hydraulic_vector_without_its_block_is_refused(default_vt, hydraulic_v
             np.empty(0),
             *fm._compiled_options(max_step, w, SolverSettings()),
             np.empty((0, fm.n_state)),
+            fm.all_columns,
             *fm._event_arrays(()),
         )
     paper = default_vt.forward_model.vector(default_vt.forward_model.resolve(None), 1000.0)

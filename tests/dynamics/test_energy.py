@@ -169,6 +169,7 @@ def free_vibration(fm, overrides):
         np.inf,
         fm.settle_weights(),
         out,
+        fm.all_columns,
         *fm._event_arrays(()),
         m.hydraulic_block(p),
     )
@@ -270,7 +271,17 @@ def test_cam_input_work_equals_dissipation_over_a_settled_revolution(trains, hla
         out = np.empty((t.size, fm.n_state))
         evlog, evn = fm._event_arrays(())
         status, _, _, _ = compiled.solve_periodic(
-            np.zeros(fm.n_state), p, fm.tab, period, t, *options, out, evlog, evn, hyd
+            np.zeros(fm.n_state),
+            p,
+            fm.tab,
+            period,
+            t,
+            *options,
+            out,
+            fm.all_columns,
+            evlog,
+            evn,
+            hyd,
         )
         assert status == compiled.OK
         return out, evlog, evn

@@ -67,10 +67,14 @@ class SurrogateModel:
         out[m.OMEGA] = 2 * math.pi * cam_rpm / 60.0
         return out
 
-    def solve_vectors(self, cam_rpm, pvecs, *, angle_rad, settings, y0=None, return_end=False):
+    def solve_vectors(
+        self, cam_rpm, pvecs, *, angle_rad, settings, y0=None, columns=None, return_end=False
+    ):
         valve, dvalve, tappet, dtappet = _shapes(pvecs, np.asarray(angle_rad))
         omega = pvecs[:, m.OMEGA][:, None]
         states = np.stack([valve, tappet, dvalve * omega, dtappet * omega], axis=2) * 1e-3
+        if columns is not None:
+            states = states[:, :, columns]
         status = np.full(len(pvecs), OK)
         revs = np.ones(len(pvecs), dtype=int)
         if return_end:

@@ -222,9 +222,9 @@ def test_failed_solves_give_minus_inf_and_are_counted(problem, monkeypatch):
     theta = truth_theta(problem)
     original = ForwardModel.solve_vectors
 
-    def failing(self, cam_rpm, pvecs, *, angle_rad, settings, y0=None):
+    def failing(self, cam_rpm, pvecs, *, angle_rad, settings, y0=None, columns=None):
         states, status, revs = original(
-            self, cam_rpm, pvecs, angle_rad=angle_rad, settings=settings, y0=y0
+            self, cam_rpm, pvecs, angle_rad=angle_rad, settings=settings, y0=y0, columns=columns
         )
         status = status.copy()
         status[0] = NONFINITE  # the first set of every batch fails

@@ -213,6 +213,7 @@ class ForwardModel:
         self.spring_masses = int(spring_masses)
         self.hla_variant = hla_variant
         self.n_state = m.n_state(self.spring_masses, hla_variant)
+        self.all_columns = np.arange(self.n_state)
         self.params = dict(params)
         self.theta_start = float(theta_start)
         self.thresholds = thresholds or EventThresholds()
@@ -346,6 +347,7 @@ class ForwardModel:
                     sorted_t,
                     *self._compiled_options(max_step, w, settings),
                     out,
+                    self.all_columns,
                     evlog,
                     evn,
                     m.hydraulic_block(p),
@@ -407,6 +409,7 @@ class ForwardModel:
             np.empty(0),
             *self._compiled_options(max_step, w, one),
             np.empty((0, self.n_state)),
+            self.all_columns,
             *self._event_arrays(()),
             m.hydraulic_block(p),
         )
@@ -503,6 +506,7 @@ class ForwardModel:
         angle_rad: np.ndarray,
         settings: SolverSettings,
         y0: np.ndarray | None = None,
+        columns: np.ndarray | None = None,
         return_end: bool = False,
         return_events: bool = False,
     ) -> tuple[np.ndarray, ...]:
@@ -514,6 +518,9 @@ class ForwardModel:
             ``(n_sets, n_state)`` start states at the start angle; default the static
             equilibrium. A periodic state of nearby parameters (a warm start) settles in fewer
             revolutions; the result is the same periodic state within ``settle_tol_m``.
+        columns : numpy.ndarray, optional
+            The state columns returned, in this order (default all): the output's
+            interpolation costs by the columns, and a fit reads a few.
         return_end : bool
             Also return each set's final state (to warm-start the next call).
         return_events : bool
@@ -522,7 +529,8 @@ class ForwardModel:
         period, max_step, w = self._limits(cam_rpm, settings)
         t_out, order = self.output_times(angle_rad, cam_rpm)
         n = pvecs.shape[0]
-        out = np.empty((n, t_out.size, self.n_state))
+        cols = self.all_columns if columns is None else np.asarray(columns, dtype=np.int64)
+        out = np.empty((n, t_out.size, cols.size))
         y_end = np.empty((n, self.n_state))
         starts = (
             np.zeros((n, self.n_state)) if y0 is None else np.ascontiguousarray(y0, dtype=float)
@@ -537,13 +545,17 @@ class ForwardModel:
                 t_out[order],
                 *self._compiled_options(max_step, w, settings),
                 out,
+                cols,
                 y_end,
                 evlog,
                 evn,
                 m.hydraulic_block(pvecs),
             )
-        states = np.empty_like(out)
-        states[:, order] = out
+        if np.all(order[1:] > order[:-1]):  # the angles were in time order: nothing to sort
+            states = out
+        else:
+            states = np.empty_like(out)
+            states[:, order] = out
         result = (states, status, revs) + ((y_end,) if return_end else ())
         return result + ((evlog, evn) if return_events else ())
 

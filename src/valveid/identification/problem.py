@@ -12,10 +12,12 @@ How a batch of ``n`` parameter sets is evaluated:
    vectors for the other camshaft speeds differ only in the angular speed entry;
 2. records are grouped by camshaft speed, and for each speed :meth:`ForwardModel.solve_vectors`
    is called *once* for all ``n`` sets (compiled, parallel over sets) on a uniform dense grid of
-   0.25 cam degrees over one revolution;
-3. the dense solution is interpolated to each record's angles shifted by its phase nuisance:
-   cubic Hermite for displacements (the solver's velocities give the slopes, so the error is
-   O(h^4)), four-point cubic Lagrange for the valve velocity; an offset nuisance is then added.
+   0.25 cam degrees over one revolution, for the state columns the channels read (the valve's
+   and the tappet's displacements and velocities);
+3. the dense solution is interpolated to each record's angles shifted by its phase nuisance
+   (:func:`~valveid.identification.dense_grid.interpolate_rows`): cubic Hermite for
+   displacements (the solver's velocities give the slopes, so the error is O(h^4)), four-point
+   cubic Lagrange for the valve velocity; an offset nuisance is then added.
 
 A set whose solve fails (status other than ``OK`` / ``NOT_SETTLED``, a non-finite state, or a
 parameter combination without static equilibrium) gets ``-inf`` log-likelihood and is counted
@@ -57,6 +59,7 @@ from valveid.dynamics import model as m
 from valveid.dynamics.simulate import SolverSettings
 from valveid.dynamics.solvers.compiled import MAX_STEPS, NOT_SETTLED, OK, STEP_UNDERFLOW
 from valveid.errors import ConfigError, ParameterError, SolverError, ValveidError
+from valveid.identification.dense_grid import interpolate_rows
 from valveid.identification.discrepancy import DiscrepancyLikelihood
 from valveid.identification.fit_config import BOX_PRIORS, NuisanceSettings, Prior, check_box
 from valveid.identification.likelihood import Likelihood, NoiseGroup, NoiseModel
@@ -323,6 +326,10 @@ class Problem:
     def _setup_model(self) -> None:
         fm = self.valvetrain.forward_model
         self._fm = fm
+        half = fm.n_state // 2
+        # the state columns the channels read (_CHANNEL), in the dense solutions' order: the
+        # displacements of the valve and the tappet, then their velocities
+        self._columns = np.array([0, 1, half, half + 1])
         self._grid = self.valvetrain.output_angles_rad(None, DENSE_STEP_DEG)
         self._g0 = float(self._grid[0])
         self._h = math.radians(DENSE_STEP_DEG)
@@ -527,7 +534,8 @@ class Problem:
         return pvecs, ok
 
     def _solve(self, phys: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
-        """Dense solutions per speed ``(n, n_grid, n_state)`` and a success flag per set."""
+        """Dense solutions per speed, ``(n, n_grid, 4)`` (the state columns the channels read),
+        and a success flag per set."""
         n = phys.shape[0]
         speed0 = self.speeds[0]
         u = None if self._starts is None else self._physical_scales.to_internal(phys)
@@ -538,7 +546,12 @@ class Problem:
             pv[:, m.OMEGA] = 2 * math.pi * speed / 60.0
             y0 = None if self._starts is None else self._starts.states(speed, u)
             states, status, _ = self._fm.solve_vectors(
-                speed, pv, angle_rad=self._grid, settings=self.settings, y0=y0
+                speed,
+                pv,
+                angle_rad=self._grid,
+                settings=self.settings,
+                y0=y0,
+                columns=self._columns,
             )
             retry = np.flatnonzero(((status == MAX_STEPS) | (status == STEP_UNDERFLOW)) & ok)
             if retry.size and self.settings != FALLBACK_SETTINGS:
@@ -548,12 +561,12 @@ class Problem:
                     angle_rad=self._grid,
                     settings=FALLBACK_SETTINGS,
                     y0=None if y0 is None else y0[retry],
+                    columns=self._columns,
                 )
                 states[retry], status[retry] = st2, status2
                 self.retries += int(retry.size)
             ok &= (status == OK) | (status == NOT_SETTLED)
-            half = states.shape[2] // 2
-            ok &= np.all(np.isfinite(states[:, :, [0, 1, half, half + 1]]), axis=(1, 2))
+            ok &= np.all(np.isfinite(states), axis=(1, 2))
             dense.append(states)
         self.evaluations += n
         self.failures += int(np.count_nonzero(~ok))
@@ -570,35 +583,18 @@ class Problem:
     ) -> np.ndarray:
         """Interpolate one channel of ``states[rows]`` to ``angles + phase``: ``(n, m)``."""
         col, is_velocity, factor = _CHANNEL[channel]
-        ngrid, half = states.shape[1], states.shape[2] // 2
-        u = (np.mod(angles[None, :] + phase_rad[:, None] - self._g0, 2 * math.pi)) / self._h
-        fl = np.floor(u)
-        s = u - fl
-        i0 = fl.astype(np.int64) % ngrid
-        i1 = (i0 + 1) % ngrid
-        r = rows[:, None]
-        if not is_velocity:
-            dcol = col + half
-            v0, v1 = states[r, i0, col], states[r, i1, col]
-            d0 = states[r, i0, dcol] * (self._h / omega)
-            d1 = states[r, i1, dcol] * (self._h / omega)
-            s2, s3 = s * s, s * s * s
-            value = (
-                (2 * s3 - 3 * s2 + 1) * v0
-                + (s3 - 2 * s2 + s) * d0
-                + (3 * s2 - 2 * s3) * v1
-                + (s3 - s2) * d1
-            )
-        else:
-            col = col + half
-            im, i2 = (i0 - 1) % ngrid, (i0 + 2) % ngrid
-            value = (
-                -s * (s - 1) * (s - 2) / 6 * states[r, im, col]
-                + (s + 1) * (s - 1) * (s - 2) / 2 * states[r, i0, col]
-                - (s + 1) * s * (s - 2) / 2 * states[r, i1, col]
-                + (s + 1) * s * (s - 1) / 6 * states[r, i2, col]
-            )
-        return value * factor
+        return interpolate_rows(
+            states,
+            rows,
+            angles,
+            phase_rad,
+            g0=self._g0,
+            h=self._h,
+            col=col,
+            velocity=is_velocity,
+            omega=omega,
+            factor=factor,
+        )
 
     def _model(
         self, dense: list[np.ndarray], rows: np.ndarray, theta: np.ndarray, record_index: int

@@ -99,17 +99,36 @@ _P = np.array(
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
-def _dense(y, k, h, x, out, w):
-    """The step's quartic interpolant at fraction ``x`` of the step, written into ``out``
-    (``w``: work space for the 7 stage weights)."""
+def _dense_weights(h, x, w):
+    """The 7 stage weights of the step's quartic interpolant at fraction ``x``, into ``w``."""
     x2 = x * x
     for m in range(7):
         w[m] = h * x * (_P[m, 0] + _P[m, 1] * x + _P[m, 2] * x2 + _P[m, 3] * x2 * x)
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def _dense(y, k, h, x, out, w):
+    """The step's quartic interpolant at fraction ``x`` of the step, written into ``out``
+    (``w``: work space for the 7 stage weights)."""
+    _dense_weights(h, x, w)
     for i in range(y.size):
         acc = 0.0
         for m in range(7):
             acc += w[m] * k[m, i]
         out[i] = y[i] + acc
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def _dense_columns(y, k, h, x, cols, out, w):
+    """:func:`_dense` of the state columns ``cols`` only, ``out[c]`` receiving column
+    ``cols[c]``: the output grid's interpolation costs by the columns a caller reads."""
+    _dense_weights(h, x, w)
+    for c in range(cols.size):
+        i = cols[c]
+        acc = 0.0
+        for m in range(7):
+            acc += w[m] * k[m, i]
+        out[c] = y[i] + acc
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
@@ -206,7 +225,23 @@ def _log_close(evlog, evn, c, t, valve_v, flags):
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
 def _revolution(
-    y, t0, t1, p, tab, out_t, out, rtol, atol, h, max_step, max_steps, counts, evlog, evn, hyd
+    y,
+    t0,
+    t1,
+    p,
+    tab,
+    out_t,
+    out,
+    out_cols,
+    rtol,
+    atol,
+    h,
+    max_step,
+    max_steps,
+    counts,
+    evlog,
+    evn,
+    hyd,
 ):
     """Integrate one revolution from ``t0`` to ``t1`` in place; return (status, last step).
 
@@ -216,7 +251,7 @@ def _revolution(
     controller had before it. The switches are the revolution's events: each contact's open
     intervals are written to ``evlog`` (``evn`` counts them), with the smallest elastic force
     of each, found on the cubic through each step's end values and rates, so that events do not
-    depend on any output grid.
+    depend on any output grid. ``out[j]`` receives the state columns ``out_cols`` at ``out_t[j]``.
     """
     n = y.size
     nq = n // 2
@@ -290,7 +325,7 @@ def _revolution(
         if err <= 1.0:
             t_new = t + h
             while j < n_out and t0 + out_t[j] <= t_new:
-                _dense(y, k, h, (t0 + out_t[j] - t) / h, out[j], w)
+                _dense_columns(y, k, h, (t0 + out_t[j] - t) / h, out_cols, out[j], w)
                 j += 1
             for c in range(N_CONTACTS):
                 on1 = f[ON_CAM + c]
@@ -394,6 +429,7 @@ def solve_periodic(
     settle_tol,
     settle_w,
     out,
+    out_cols,
     evlog,
     evn,
     hyd=None,
@@ -409,7 +445,9 @@ def solve_periodic(
     extrapolation, so ``y_end`` is always an integrated state. The hydraulic lash adjuster's
     slow modes (a pump-up leaking away through the clearance, a drift towards pump-up) are
     handled by the same extrapolation, bounded by its trust region (docs/model.md, section 6).
-    ``evlog`` and ``evn`` receive the event log of the last revolution (:data:`EV_OPEN_T` ...).
+    ``out[j]`` receives the state columns ``out_cols`` (all: ``np.arange(y0.size)``) at
+    ``out_t[j]``; ``evlog`` and ``evn`` the event log of the last revolution
+    (:data:`EV_OPEN_T` ...).
     ``hyd`` is the hydraulic lash adjuster's block of ``p`` (``model.hydraulic_block``), None
     for the paper's variant; a hydraulic vector without it is refused.
 
@@ -450,6 +488,7 @@ def solve_periodic(
             tab,
             out_t,
             out,
+            out_cols,
             rtol,
             atol,
             h,
@@ -520,13 +559,15 @@ def solve_periodic_batch(
     settle_tol,
     settle_w,
     out,
+    out_cols,
     y_end,
     evlog,
     evn,
     hyds=None,
 ):
     """:func:`solve_periodic` for each row of ``pvecs`` from the start state ``y0s[s]``, in
-    parallel; ``out``, ``evlog`` and ``evn`` have a leading set axis and ``y_end`` receives
+    parallel, every set's output of the columns ``out_cols``; ``out``, ``evlog`` and ``evn``
+    have a leading set axis and ``y_end`` receives
     each set's final state. ``hyds``: the sets' hydraulic blocks, or None (paper variant)."""
     n_sets = pvecs.shape[0]
     status = np.empty(n_sets, dtype=np.int64)
@@ -536,13 +577,13 @@ def solve_periodic_batch(
     if hyds is None:
         for s in prange(n_sets):
             st, rv, ct, ye = solve_periodic(
-                y0s[s], pvecs[s], tab, *settings, out[s], evlog[s], evn[s]
+                y0s[s], pvecs[s], tab, *settings, out[s], out_cols, evlog[s], evn[s]
             )
             _store(s, st, rv, ct, ye, status, revs, counts, y_end)
     else:
         for s in prange(n_sets):
             st, rv, ct, ye = solve_periodic(
-                y0s[s], pvecs[s], tab, *settings, out[s], evlog[s], evn[s], hyds[s]
+                y0s[s], pvecs[s], tab, *settings, out[s], out_cols, evlog[s], evn[s], hyds[s]
             )
             _store(s, st, rv, ct, ye, status, revs, counts, y_end)
     return status, revs, counts
