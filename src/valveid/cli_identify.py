@@ -476,7 +476,8 @@ def _add_predict(parser: argparse.ArgumentParser) -> None:
 
 def _run_predict(args: argparse.Namespace) -> int:
     from valveid.identification.posterior import Posterior
-    from valveid.identification.predict import predict, predict_sweep, record_scatter
+    from valveid.identification.predict import drivers, predict, predict_sweep, record_scatter
+    from valveid.reporting.verdict import drivers_sentence
     from valveid.valvetrain import camshaft_rpm
 
     post = Posterior.load(args.posterior)
@@ -504,6 +505,9 @@ def _run_predict(args: argparse.Namespace) -> int:
             )
         write_csv(args.output, table, "prediction table")
         print(f"{no_follow.text()} -> {args.output}")
+        found = drivers(no_follow.rank_correlations(post.names, draws), len(draws))
+        if found:
+            print(drivers_sentence(found, post.fit_result().verdicts))
         return 0
     speed = camshaft_rpm(args.cam_rpm, args.engine_rpm)
     pred = predict(

@@ -12,25 +12,33 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from valveid.identification.predict import NoFollow
-from valveid.identification.report_data import DRIVER_RHO, NoFollowMargin, rank_correlations
+from valveid.identification.predict import DRIVER_RHO, NoFollow
+from valveid.identification.report_data import NoFollowMargin
 from valveid.reporting.verdict import _drivers_text
+
+
+def brackets(speed: np.ndarray, last: float = 4200.0) -> NoFollow:
+    """Brackets 10 rev/min wide around ``speed``; ``+inf``: follows over the whole sweep."""
+    above = np.isinf(speed)
+    lower = np.where(above, last, speed - 5.0)
+    return NoFollow(lower, np.where(above, np.inf, speed + 5.0), (1000.0, last), 10.0)
 
 
 def test_rank_correlations_are_spearmans_with_censored_draws_at_the_ends():
     """Known answers: a column rising with the speed +1, one falling -1, an independent one near
-    0; draws above the sweep (+inf) rank at the top; a constant column and speeds without
-    spread are left out."""
+    0; draws above the sweep (+inf) rank at the top; a constant column, a name outside the
+    registry (a nuisance term) and speeds without spread are left out."""
     rng = np.random.default_rng(5)
     speed = rng.uniform(3300.0, 3500.0, 400)
     speed[:20] = np.inf  # follow over the whole sweep
     rising = np.where(np.isinf(speed), 5000.0, speed) / 1000.0
-    draws = np.column_stack([rising, -rising, rng.normal(size=400), np.full(400, 0.65)])
-    rho = rank_correlations(["a", "b", "c", "d"], draws, speed)
-    assert rho["a"] == pytest.approx(1.0) and rho["b"] == pytest.approx(-1.0)
-    assert abs(rho["c"]) < 3.0 / np.sqrt(399)  # three standard errors of zero correlation
-    assert "d" not in rho
-    assert rank_correlations(["a"], draws[:, :1], np.full(400, np.inf)) == {}
+    draws = np.column_stack([rising, -rising, rng.normal(size=400), np.full(400, 0.65), rising])
+    names = ["c_cam", "c_valve", "c_tappet", "alpha", "phase_shared"]
+    rho = brackets(speed).rank_correlations(names, draws)
+    assert rho["c_cam"] == pytest.approx(1.0) and rho["c_valve"] == pytest.approx(-1.0)
+    assert abs(rho["c_tappet"]) < 3.0 / np.sqrt(399)  # three standard errors of none
+    assert set(rho) == {"c_cam", "c_valve", "c_tappet"}
+    assert brackets(np.full(400, np.inf)).rank_correlations(names[:1], draws[:, :1]) == {}
 
 
 def margin(rank_correlation: dict[str, float], draws: int = 200) -> NoFollowMargin:
@@ -62,3 +70,33 @@ def test_the_verdict_names_what_the_no_follow_speed_follows_and_whether_it_is_co
     # from 4 draws a rank correlation of 0.8 is within three standard errors of none
     assert _drivers_text(margin({"c_valve": 0.8}, draws=4), TABLE) == ""
     assert margin({"c_valve": 0.8}).to_dict()["rank_correlation"] == {"c_valve": 0.8}
+
+
+def test_predict_sweep_names_what_the_no_follow_speed_follows(demo, monkeypatch, capsys, tmp_path):
+    """``valveid predict --sweep`` prints the verdict's sentence under the interval, from its
+    own draws and the fit's identifiability verdicts (the sweep stood in for by speeds that
+    rise with c_valve's draws, so the known answer is +1), and nothing where no parameter's
+    correlation reaches the threshold."""
+    from valveid import cli
+    from valveid.identification import predict
+    from valveid.identification.posterior import Posterior
+
+    post = Posterior.load(demo["posterior"])
+    column = post.names.index("c_valve")
+    follows = {"c_valve": True}
+
+    def sweep(valvetrain, names, draws, speeds, *, fixed=None):
+        speed = 3000.0 + draws[:, column] if follows["c_valve"] else np.full(len(draws), 3400.0)
+        return pd.DataFrame({"cam_rpm": speeds}), brackets(speed)
+
+    monkeypatch.setattr(predict, "predict_sweep", sweep)
+    argv = ["predict", str(demo["posterior"]), "--sweep", "2000:3000:500", "--draws", "150"]
+    assert cli.main([*argv, "-o", str(tmp_path / "a.csv")]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    weak = post.fit_result().verdicts["c_valve"] in ("poorly identified", "not identifiable")
+    assert lines[-1].startswith("It follows c_valve (rank correlation +1.00)")
+    assert ("the records hardly constrain c_valve" in lines[-1]) == weak
+    follows["c_valve"] = False
+    assert cli.main([*argv, "-o", str(tmp_path / "b.csv")]) == 0
+    out = capsys.readouterr().out
+    assert "no-follow camshaft speed" in out and "It follows" not in out

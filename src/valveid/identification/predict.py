@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
+from scipy import stats
 
 from valveid import defaults, seeding
 from valveid.dynamics.simulate import SimulationResult
@@ -495,6 +496,21 @@ class NoFollow:
             "resolution_rpm": self.resolution_rpm,
         }
 
+    def rank_correlations(self, names: Sequence[str], draws: np.ndarray) -> dict[str, float]:
+        """Per registry parameter among ``names`` (the columns of ``draws``, one row per draw
+        in this object's order), the Spearman rank correlation of its draws with the draws'
+        no-follow speeds (:attr:`speed`: a censored draw ranks at its end of the sweep); a
+        column or speed without spread is left out."""
+        speed = self.speed
+        out: dict[str, float] = {}
+        if np.unique(speed).size < 2:
+            return out
+        for j, name in enumerate(names):
+            column = draws[:, j]
+            if name in REGISTRY and np.ptp(column) > 0.0:
+                out[name] = float(stats.spearmanr(column, speed).statistic)
+        return out
+
     def text(self, level: float = 0.9) -> str:
         """One line: the median and interval in camshaft rev/min, what is censored, the
         resolution."""
@@ -513,6 +529,22 @@ class NoFollow:
             f"{d['below']} jump at its first speed; bisection resolution "
             f"{self.resolution_rpm:g} rev/min, included in the interval)"
         )
+
+
+#: A parameter whose draws' rank correlation with the draws' no-follow speeds is at least this
+#: in size (and three standard errors of a zero correlation) is named as one that the no-follow
+#: interval follows (:func:`drivers`).
+DRIVER_RHO = 0.3
+
+
+def drivers(rank_correlation: Mapping[str, float], n_draws: int) -> list[tuple[str, float]]:
+    """The parameters whose rank correlation with the no-follow speed
+    (:meth:`NoFollow.rank_correlations`) is at least :data:`DRIVER_RHO` in size and three
+    standard errors of a zero correlation from ``n_draws`` draws (``3 / sqrt(n - 1)``), the
+    strongest first."""
+    threshold = max(DRIVER_RHO, 3.0 / np.sqrt(max(n_draws - 1, 1)))
+    found = [(n, r) for n, r in rank_correlation.items() if abs(r) >= threshold]
+    return sorted(found, key=lambda item: -abs(item[1]))
 
 
 def predict_sweep(

@@ -19,7 +19,7 @@ from __future__ import annotations
 import hashlib
 import os
 import platform
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -27,7 +27,6 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from scipy import stats
 
 import valveid
 from valveid import defaults, seeding
@@ -40,6 +39,7 @@ from valveid.identification.posterior import Posterior
 from valveid.identification.predict import (
     NoFollow,
     Prediction,
+    drivers,
     posterior_sigmas,
     predict,
     predict_sweep,
@@ -59,12 +59,6 @@ class RecordView:
     measured: dict[str, np.ndarray]
     residuals: dict[str, np.ndarray]
     bands: pd.DataFrame
-
-
-#: A parameter whose draws' rank correlation with the draws' no-follow speeds is at least this
-#: in size (and three standard errors of a zero correlation) is named as one that the no-follow
-#: interval follows.
-DRIVER_RHO = 0.3
 
 
 @dataclass(frozen=True)
@@ -89,7 +83,9 @@ class NoFollowMargin:
         What that speed is, e.g. "the highest measured speed".
     rank_correlation : dict of str to float
         Per physical parameter, the Spearman rank correlation of its draws with the draws'
-        no-follow speeds (:func:`rank_correlations`): what the interval's spread follows.
+        no-follow speeds (:meth:`NoFollow.rank_correlations
+        <valveid.identification.predict.NoFollow.rank_correlations>`): what the interval's
+        spread follows.
     """
 
     speeds: NoFollow
@@ -182,28 +178,9 @@ class NoFollowMargin:
         }
 
     def drivers(self) -> list[tuple[str, float]]:
-        """The parameters whose rank correlation with the no-follow speed is at least
-        :data:`DRIVER_RHO` in size and three standard errors of a zero correlation from the
-        draws at hand (``3 / sqrt(n - 1)``), the strongest first."""
-        threshold = max(DRIVER_RHO, 3.0 / np.sqrt(max(self.n_draws - 1, 1)))
-        found = [(n, r) for n, r in self.rank_correlation.items() if abs(r) >= threshold]
-        return sorted(found, key=lambda item: -abs(item[1]))
-
-
-def rank_correlations(
-    names: Sequence[str], draws: np.ndarray, speed: np.ndarray
-) -> dict[str, float]:
-    """The Spearman rank correlation of each named column of ``draws`` with ``speed`` (one
-    no-follow speed per draw, ``-inf``/``+inf`` where censored below/above the sweep, which
-    ranks them at the ends); a column or speed without spread is left out."""
-    out = {}
-    if np.unique(speed).size < 2:
-        return out
-    for j, name in enumerate(names):
-        column = draws[:, j]
-        if np.ptp(column) > 0.0:
-            out[name] = float(stats.spearmanr(column, speed).statistic)
-    return out
+        """What the interval's spread follows (:func:`~valveid.identification.predict.drivers`
+        of :attr:`rank_correlation` over the report's draws), the strongest first."""
+        return drivers(self.rank_correlation, self.n_draws)
 
 
 @dataclass(frozen=True)
@@ -553,14 +530,11 @@ def build_report_data(
     )
     if progress:
         progress("speed sweep")
-    physical = [j for j, n in enumerate(names) if n in REGISTRY]
     no_follow = NoFollowMargin(
         speeds_no_follow,
         speeds[-1] if reference_cam_rpm is None else reference_cam_rpm,
         "the highest measured speed" if reference_cam_rpm is None else "the stated speed",
-        rank_correlations(
-            [names[j] for j in physical], draws[:sweep_draws, physical], speeds_no_follow.speed
-        ),
+        speeds_no_follow.rank_correlations(names, draws[:sweep_draws]),
     )
     summary = post.to_dict()
     d = post.diagnostics

@@ -21,6 +21,8 @@ findings of one line each, with a status that the page marks:
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
+
 import pandas as pd
 
 from valveid.identification.diagnostics import ESS_MIN, RHAT_MAX
@@ -203,24 +205,36 @@ def no_follow_text(nf: NoFollowMargin) -> str:
     return text + "."
 
 
-def _drivers_text(nf: NoFollowMargin, table: pd.DataFrame) -> str:
-    """What the no-follow interval's spread follows over the draws (the parameters of
-    :meth:`NoFollowMargin.drivers`), and whether the records constrain them; empty when no
-    parameter's rank correlation reaches the threshold."""
-    found = nf.drivers()
+def drivers_sentence(found: Sequence[tuple[str, float]], verdicts: Mapping[str, str]) -> str:
+    """What the no-follow interval's spread follows (``found``: the parameters and their rank
+    correlations, :func:`valveid.identification.predict.drivers`), and which of them the
+    records hardly constrain (their identifiability ``verdicts``); empty when ``found`` is.
+
+    Examples
+    --------
+    >>> drivers_sentence([("alpha", 0.41), ("c_cam", -0.35)], {"alpha": "identifiable"})
+    'It follows alpha (rank correlation +0.41), c_cam (-0.35).'
+    """
     if not found:
         return ""
-    verdicts = table.set_index("parameter")["identifiability"]
     named = ", ".join(
         f"{n} ({'rank correlation ' if i == 0 else ''}{r:+.2f})" for i, (n, r) in enumerate(found)
     )
     weak = [n for n, _ in found if verdicts.get(n) in WEAK]
     if not weak:
-        return f" It follows {named}."
+        return f"It follows {named}."
     return (
-        f" It follows {named}; the records hardly constrain {_join(weak)}: the interval leans "
+        f"It follows {named}; the records hardly constrain {_join(weak)}: the interval leans "
         f"on {'its' if len(weak) == 1 else 'their'} prior box."
     )
+
+
+def _drivers_text(nf: NoFollowMargin, table: pd.DataFrame) -> str:
+    """:func:`drivers_sentence` of the report's draws, after a space; empty when no parameter's
+    rank correlation reaches the threshold."""
+    verdicts = table.set_index("parameter")["identifiability"].to_dict()
+    sentence = drivers_sentence(nf.drivers(), verdicts)
+    return f" {sentence}" if sentence else ""
 
 
 def _no_follow(data: ReportData) -> Finding:
