@@ -56,6 +56,8 @@ def test_chosen_columns_are_the_full_solves_columns(default_vt):
     np.testing.assert_array_equal(status2, status)
     np.testing.assert_array_equal(revs2, revs)
     np.testing.assert_array_equal(end2, end)
+    with pytest.raises(ValueError, match="state columns 0 to"):
+        fm.solve_vectors(BATCH_RPM, pvecs, columns=[0, fm.n_state], **kwargs)
 
 
 def test_unknown_parameter_lists_valid_names(default_vt):

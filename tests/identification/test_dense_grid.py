@@ -72,3 +72,17 @@ def test_rows_columns_factor_and_phase():
     for a, ph in enumerate(phase):
         np.testing.assert_allclose(z[a], 1e3 * _exact(1.0, angles + ph)["z"], atol=1e-6)
     assert not np.allclose(z[0], z[1])  # the phase moved it
+    bad = interpolate_rows(
+        states,
+        rows,
+        angles,
+        np.array([0.0, np.nan, 0.5]),
+        g0=g0,
+        h=h,
+        col=1,
+        velocity=False,
+        omega=OMEGA,
+        factor=1e3,
+    )
+    assert np.all(np.isnan(bad[1]))  # a phase without a grid cell gives NaN, not a stray read
+    np.testing.assert_array_equal(bad[[0, 2]], z[[0, 2]])

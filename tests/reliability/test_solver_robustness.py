@@ -173,8 +173,8 @@ def test_log_posterior_is_minus_inf_for_failed_solves(problem, monkeypatch, code
 
     def failing(starts, pvecs, *args):
         status, revs, extra = real(starts, pvecs, *args)
-        out, y_end = args[-6], args[-4]  # the output's columns, the event log and its counts,
-        # and the hydraulic blocks follow
+        # the arguments end with: out, out_cols, y_end, evlog, evn, hyds
+        out, y_end = args[-6], args[-4]
         # every other set of the batch fails with this code, and so does every set of the
         # Problem's retry with its fallback settings (MAX_STEPS and STEP_UNDERFLOW)
         bad = slice(1, None, 2) if pvecs.shape[0] == 4 else slice(None)

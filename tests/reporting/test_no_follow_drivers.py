@@ -12,6 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from valveid.identification.identifiability import WEAK
 from valveid.identification.predict import DRIVER_RHO, NoFollow
 from valveid.identification.report_data import NoFollowMargin
 from valveid.reporting.verdict import _drivers_text
@@ -93,7 +94,7 @@ def test_predict_sweep_names_what_the_no_follow_speed_follows(demo, monkeypatch,
     argv = ["predict", str(demo["posterior"]), "--sweep", "2000:3000:500", "--draws", "150"]
     assert cli.main([*argv, "-o", str(tmp_path / "a.csv")]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
-    weak = post.fit_result().verdicts["c_valve"] in ("poorly identified", "not identifiable")
+    weak = post.fit_result().verdicts["c_valve"] in WEAK
     assert lines[-1].startswith("It follows c_valve (rank correlation +1.00)")
     assert ("the records hardly constrain c_valve" in lines[-1]) == weak
     follows["c_valve"] = False

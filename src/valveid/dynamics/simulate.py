@@ -530,6 +530,8 @@ class ForwardModel:
         t_out, order = self.output_times(angle_rad, cam_rpm)
         n = pvecs.shape[0]
         cols = self.all_columns if columns is None else np.asarray(columns, dtype=np.int64)
+        if cols.ndim != 1 or np.any((cols < 0) | (cols >= self.n_state)):
+            raise ValueError(f"columns must be state columns 0 to {self.n_state - 1}, got {cols}")
         out = np.empty((n, t_out.size, cols.size))
         y_end = np.empty((n, self.n_state))
         starts = (

@@ -29,6 +29,9 @@ def _fill(states, rows, angles, phase, g0, h, col, dcol, slope, velocity, factor
         r = rows[a]
         for j in range(angles.size):
             u = np.mod(angles[j] + phase[a] - g0, two_pi) / h
+            if not np.isfinite(u):  # a non-finite angle or phase has no grid cell
+                out[a, j] = np.nan
+                continue
             fl = np.floor(u)
             s = u - fl
             i0 = np.int64(fl) % ngrid
@@ -99,7 +102,7 @@ def interpolate_rows(
     Returns
     -------
     numpy.ndarray
-        ``(n, m)``.
+        ``(n, m)``; NaN where an angle or phase is not finite.
 
     Examples
     --------

@@ -104,13 +104,15 @@ FAILED_RESIDUAL = 1e3
 #: shorter, before the derivative is reported as unavailable (NaN).
 JACOBIAN_RETRIES = 2
 JACOBIAN_SHRINK = 0.25
-# channel -> (state column, is a velocity, factor to channel units); velocities follow the
-# displacements in the state, so the valve velocity is column n_state // 2.
+# channel -> (displacement's state column, is its velocity, factor to channel units); the
+# velocities follow the displacements in the state (the valve's at n_state // 2). The dense
+# solutions hold these displacement columns and then their velocities (Problem._columns).
 _CHANNEL = {
     "valve_lift_mm": (0, False, 1e3),
     "tappet_disp_mm": (1, False, 1e3),
     "valve_velocity_m_s": (0, True, 1.0),
 }
+_DISPLACEMENTS = sorted({col for col, _, _ in _CHANNEL.values()})
 
 
 class Problem:
@@ -328,8 +330,8 @@ class Problem:
         self._fm = fm
         half = fm.n_state // 2
         # the state columns the channels read (_CHANNEL), in the dense solutions' order: the
-        # displacements of the valve and the tappet, then their velocities
-        self._columns = np.array([0, 1, half, half + 1])
+        # displacements, then their velocities
+        self._columns = np.array([*_DISPLACEMENTS, *(c + half for c in _DISPLACEMENTS)])
         self._grid = self.valvetrain.output_angles_rad(None, DENSE_STEP_DEG)
         self._g0 = float(self._grid[0])
         self._h = math.radians(DENSE_STEP_DEG)
@@ -477,7 +479,13 @@ class Problem:
             p, ok = self._vectors(physical.to_physical(centre + du), speed)
             starts = None if y0 is None else np.tile(y0, (len(p), 1))
             _, status, _, y_end = self._fm.solve_vectors(
-                speed, p, angle_rad=self._grid, settings=nodes, y0=starts, return_end=True
+                speed,
+                p,
+                angle_rad=self._grid,
+                settings=nodes,
+                y0=starts,
+                columns=self._columns,
+                return_end=True,
             )
             # the nodes must settle to their tolerance; the estimate's state, after twice the
             # sampler's revolutions, is a start at least as good as the sampler's own solve
@@ -590,7 +598,7 @@ class Problem:
             phase_rad,
             g0=self._g0,
             h=self._h,
-            col=col,
+            col=_DISPLACEMENTS.index(col),
             velocity=is_velocity,
             omega=omega,
             factor=factor,
