@@ -80,6 +80,19 @@ def measure(posterior: Path, draws: int, repeats: int = 3) -> dict[str, float]:
     }
 
 
+def _named(path: Path) -> str:
+    """A path as the results name it: within the repository, relative to it."""
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else path.name
+
+
+def _commit(tree: Path) -> str:
+    """The commit a source tree is checked out at (its folder's name where git cannot say)."""
+    done = subprocess.run(
+        ["git", "-C", str(tree), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
+    )
+    return done.stdout.strip() if done.returncode == 0 else tree.name
+
+
 def _worker(tree: Path, posterior: Path, draws: int) -> dict[str, float]:
     env = {**os.environ, "PYTHONPATH": str(tree / "src")}
     command = [sys.executable, __file__, str(posterior), "--draws", str(draws), "--worker"]
@@ -135,13 +148,13 @@ def main(argv: list[str] | None = None) -> int:
         args.out,
         {
             "benchmark": "likelihood",
-            "posterior": str(posterior),
+            "posterior": _named(posterior),
             "draws": args.draws,
             "rounds": args.rounds,
             "batch": first["batch"],
             "parameters": first["parameters"],
             "speeds": first["speeds"],
-            "base": str(trees["base"]) if "base" in trees else None,
+            "base": _commit(trees["base"]) if "base" in trees else None,
             "results": rows,
             "runs": runs,
         },

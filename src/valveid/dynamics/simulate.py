@@ -168,6 +168,19 @@ class SimulationResult:
         return self.events.seating_velocity_m_s
 
 
+def _in_angle_order(out: np.ndarray, order: np.ndarray, axis: int) -> np.ndarray:
+    """Solver output in time order along ``axis`` put back in the order of the requested
+    angles (:meth:`ForwardModel.output_times`'s ``order``); ``out`` itself where the angles
+    were in time order already, as a revolution's grid from its start angle is."""
+    if np.all(order[1:] > order[:-1]):
+        return out
+    states = np.empty_like(out)
+    index = [slice(None)] * out.ndim
+    index[axis] = order
+    states[tuple(index)] = out
+    return states
+
+
 class ForwardModel:
     """Everything a solve needs that does not depend on the parameters or the speed.
 
@@ -371,8 +384,7 @@ class ForwardModel:
             )
             nsteps = -1
         wall = time.perf_counter() - start
-        states = np.empty_like(out)
-        states[order] = out
+        states = _in_angle_order(out, order, axis=0)
         return self.result(
             cam_rpm,
             values,
@@ -553,11 +565,7 @@ class ForwardModel:
                 evn,
                 m.hydraulic_block(pvecs),
             )
-        if np.all(order[1:] > order[:-1]):  # the angles were in time order: nothing to sort
-            states = out
-        else:
-            states = np.empty_like(out)
-            states[:, order] = out
+        states = _in_angle_order(out, order, axis=1)
         result = (states, status, revs) + ((y_end,) if return_end else ())
         return result + ((evlog, evn) if return_events else ())
 
