@@ -169,6 +169,18 @@ MUTATIONS = [
         "the Hermite interpolation takes both slopes at the left grid node",
     ),
     Mutation(
+        "held-out-se-independent",
+        "identification",
+        "identification/holdout.py",
+        "variance += d.size**2 * float(d.var(ddof=1)) / ess",
+        "variance += d.size * float(d.var(ddof=1))",
+        (
+            "tests/identification/test_ties.py::"
+            "test_the_standard_error_holds_the_spread_of_correlated_differences",
+        ),
+        "the held-out score difference's error treats correlated samples as independent",
+    ),
+    Mutation(
         "log-posterior-no-prior",
         "identification",
         "identification/problem.py",

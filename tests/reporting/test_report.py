@@ -237,7 +237,10 @@ def test_pdf_is_typeset_text_with_page_numbers_and_captions(pdf):
     every = "\n".join(pages)
     assert re.search(r"Figure 1\. record and model", every)
     assert "Table 1. identified parameters" in every
-    assert "Contents" in pages[0]
+    # the title pages (verdict, then contents) come before the first section's figure
+    contents = next(i for i, text in enumerate(pages) if "Contents" in text)
+    first_figure = next(i for i, text in enumerate(pages) if "Figure 1." in text)
+    assert contents <= 1 and contents < first_figure
 
 
 def test_every_figure_prints_at_its_own_size_with_8_pt_text(document):

@@ -48,6 +48,7 @@ __all__ = [
     "convergence",
     "ess_bulk",
     "ess_quantile",
+    "ess_series",
     "ess_tail",
     "integrated_autocorr_time",
     "mcse_quantile",
@@ -219,6 +220,35 @@ def ess_bulk(x: np.ndarray) -> float:
     """Bulk effective sample size: of the rank-normalised split chains ``(chains, draws)``."""
     x = np.asarray(x, dtype=float)
     return _ess(_z_scale(_split(x))) if _valid(x, 1) else math.nan
+
+
+def ess_series(x: np.ndarray) -> float:
+    """Effective sample size of one autocorrelated series for its mean: ``n / tau`` with
+    ``tau`` its integrated autocorrelation time by Geyer's initial monotone sequence (the
+    estimator of :func:`ess_bulk` on the raw values, the series neither split nor ranked).
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        ``(n,)``, at least 4 values, all finite.
+
+    Returns
+    -------
+    float
+        NaN for too short or non-finite a series.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(2)
+    >>> e = np.empty(20000)
+    >>> e[0] = 0.0
+    >>> for t in range(1, e.size):  # AR(1) with rho 0.8: n (1 - rho) / (1 + rho)
+    ...     e[t] = 0.8 * e[t - 1] + rng.normal()
+    >>> bool(abs(ess_series(e) / (e.size / 9.0) - 1.0) < 0.2)
+    True
+    """
+    x = np.asarray(x, dtype=float)[None, :]
+    return _ess(x) if _valid(x, 1) else math.nan
 
 
 def ess_quantile(x: np.ndarray, prob: float) -> float:
