@@ -12,7 +12,10 @@ periodic solves:
   (``Problem.for_sampling(theta)``);
 * ``model``: the separable quadratic of :mod:`valveid.identification.warm_start` built from the
   estimate and its standard errors (``Problem.for_sampling(theta, stderr)``, what
-  ``valveid sample`` uses).
+  ``valveid sample`` starts with);
+* ``refit``: that model refitted to the walkers of the chain's first kept step
+  (``Problem.adapt``, what ``valveid sample`` does at every convergence check); the draws
+  are taken from the later steps.
 
 Prints, per kind, the revolutions per solve at each speed, the wall time (median over
 ``--rounds``, the kinds interleaved in each round), its ratio to ``constant``, and the largest
@@ -53,13 +56,19 @@ def main(argv: list[str] | None = None) -> int:
     start = time.perf_counter()
     model, centres, _ = sampling_start(fit, fitted, post.ensembles)
     build_s = time.perf_counter() - start
+    refit, _, _ = sampling_start(fit, fitted, post.ensembles)
+    start = time.perf_counter()
+    refit.adapt(post.samples[: post.chains])
+    refit_s = time.perf_counter() - start
     problems = {
         "cold": fitted._replace(settings=SAMPLE_SETTINGS),
         "constant": fitted.for_sampling(centres[0]),
         "model": model,
+        "refit": refit,
     }
     rng = np.random.default_rng(0)
-    draws = post.samples[rng.choice(len(post.samples), args.draws, replace=False)]
+    later = post.samples[post.chains :]
+    draws = later[rng.choice(len(later), args.draws, replace=False)]
     batch = post.chains // 2
     revolutions: dict[str, list[np.ndarray]] = {name: [] for name in problems}
     original = ForwardModel.solve_vectors
@@ -117,6 +126,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{row['max_abs_dlogp_vs_cold']:10.2g}"
         )
     print(f"building the model (the estimate and its nodes at every speed): {build_s:.2f} s")
+    print(f"refitting it to the {post.chains} walkers of one step: {refit_s:.2f} s")
     write_results(
         args.out,
         {
@@ -127,6 +137,7 @@ def main(argv: list[str] | None = None) -> int:
             "batch": batch,
             "rounds": args.rounds,
             "build_s": build_s,
+            "refit_s": refit_s,
             "rows": rows,
         },
     )

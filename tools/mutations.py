@@ -181,6 +181,30 @@ MUTATIONS = [
         "the held-out score difference's error treats correlated samples as independent",
     ),
     Mutation(
+        "adapt-not-replayed-on-resume",
+        "identification",
+        "identification/mcmc.py",
+        "_adapt(chain, (it // check_every) * check_every)  # a resumed chain: at its last check",
+        "pass",
+        (
+            "tests/identification/test_mcmc.py::"
+            "test_a_target_that_adapts_sees_the_walkers_of_every_check_and_resumes_exactly",
+        ),
+        "a resumed chain does not show an adapting target the walkers of its last check",
+    ),
+    Mutation(
+        "refit-start-from-current-model",
+        "identification",
+        "identification/problem.py",
+        "starts = self._node_starts.states(speed, u)",
+        "starts = self._starts.states(speed, u)",
+        (
+            "tests/identification/test_problem.py::"
+            "test_start_states_refitted_to_the_walkers_settle_sooner_and_depend_on_them_alone",
+        ),
+        "the refit solves the walkers from the last refit's start states (history-dependent)",
+    ),
+    Mutation(
         "log-posterior-no-prior",
         "identification",
         "identification/problem.py",

@@ -283,6 +283,38 @@ def test_resume_in_process_equals_uninterrupted(tmp_path, stop):
     assert np.array_equal(_chain(path)[0], _chain(tmp_path / "whole.h5")[0])
 
 
+class AdaptingTarget(GaussianTarget):
+    """A target whose density moves with the walkers it was last shown (``adapt``): its
+    mean is shifted by a tenth of their mean's offset, so a chain depends on every adaptation,
+    and a resume that showed it other walkers (or none) would go elsewhere."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.shown: list[np.ndarray] = []
+
+    def adapt(self, theta: np.ndarray) -> None:
+        self.shown.append(theta.copy())
+        self.mean = MEAN + 0.1 * (theta.mean(axis=0) - MEAN)
+
+
+@pytest.mark.parametrize("stop", [150, 130])
+def test_a_target_that_adapts_sees_the_walkers_of_every_check_and_resumes_exactly(tmp_path, stop):
+    """The sampler shows an adapting target its walkers after every check that more steps
+    follow; a resumed chain shows it those of its last check before its next step, so it
+    continues as the uninterrupted one did."""
+    whole_target = AdaptingTarget()
+    _run(tmp_path / "whole.h5", target=whole_target)
+    chain = _chain(tmp_path / "whole.h5")[0]
+    assert len(whole_target.shown) == 5  # after steps 50 ... 250 (300 is the last)
+    for i, shown in enumerate(whole_target.shown):
+        np.testing.assert_array_equal(shown, chain[50 * (i + 1) - 1])
+    path = tmp_path / "part.h5"
+    _run(path, target=AdaptingTarget(), max_steps=stop)
+    _run(path, target=AdaptingTarget(), max_steps=300, resume=True)
+    for x, y in zip(_chain(tmp_path / "whole.h5"), _chain(path), strict=True):
+        assert np.array_equal(x, y)
+
+
 def test_a_finished_chain_file_is_compact_and_still_resumes_exactly(tmp_path):
     """Each step rewrites the random state, and HDF5 keeps the old space; a finished run
     rewrites its file to hold only the data."""

@@ -45,6 +45,22 @@ def problem(default_vt, records):
     return Problem(records, default_vt, noise=NOISE)
 
 
+@pytest.fixture
+def revolutions(monkeypatch):
+    """The revolutions of every batch solve from now on (summed over its sets), one entry per
+    ``ForwardModel.solve_vectors`` call."""
+    counts = []
+    original = ForwardModel.solve_vectors
+
+    def counting(self, *args, **kwargs):
+        out = original(self, *args, **kwargs)
+        counts.append(int(out[2].sum()))
+        return out
+
+    monkeypatch.setattr(ForwardModel, "solve_vectors", counting)
+    return counts
+
+
 def truth_theta(prob):
     return np.array([TRUTH.get(n, 0.0) for n in prob.names])
 
@@ -222,10 +238,8 @@ def test_failed_solves_give_minus_inf_and_are_counted(problem, monkeypatch):
     theta = truth_theta(problem)
     original = ForwardModel.solve_vectors
 
-    def failing(self, cam_rpm, pvecs, *, angle_rad, settings, y0=None, columns=None):
-        states, status, revs = original(
-            self, cam_rpm, pvecs, angle_rad=angle_rad, settings=settings, y0=y0, columns=columns
-        )
+    def failing(self, *args, **kwargs):
+        states, status, revs = original(self, *args, **kwargs)
         status = status.copy()
         status[0] = NONFINITE  # the first set of every batch fails
         return states, status, revs
@@ -333,7 +347,7 @@ def test_shared_nuisance_is_one_phase_and_one_offset_per_channel_for_all_records
 
 
 def test_sampling_problem_predicts_start_states_that_settle_sooner_and_agree_with_cold_starts(
-    default_vt, monkeypatch
+    default_vt, revolutions
 ):
     """The sampler's start states (the periodic state at the estimate, or the quadratic model
     of it given standard errors) save revolutions on posterior-like sets, are a pure function
@@ -364,15 +378,6 @@ def test_sampling_problem_predicts_start_states_that_settle_sooner_and_agree_wit
     again = problem.for_sampling(theta, se)
     for speed in problem.speeds:  # a pure function of the set: the same start states each time
         np.testing.assert_array_equal(warm._starts.states(speed, u), again._starts.states(speed, u))
-    revolutions = []
-    original = ForwardModel.solve_vectors
-
-    def counting(self, *args, **kwargs):
-        states, status, revs = original(self, *args, **kwargs)
-        revolutions.append(int(revs.sum()))
-        return states, status, revs
-
-    monkeypatch.setattr(ForwardModel, "solve_vectors", counting)
     ll, revs = {}, {}
     for name, prob in (("cold", cold), ("constant", constant), ("model", warm)):
         revolutions.clear()
@@ -385,6 +390,61 @@ def test_sampling_problem_predicts_start_states_that_settle_sooner_and_agree_wit
     assert max(gaps.values()) < 0.02, gaps
     assert revs["constant"] < 0.8 * revs["cold"], revs
     assert revs["model"] < 0.85 * revs["constant"], revs
+
+
+def posterior_like(problem, theta, se, n, rng):
+    """Sets around ``theta``: normal within the standard errors, log-uniform over the box where
+    the records do not identify a parameter (its error wider than the box)."""
+    from valveid.identification.scales import Scales
+
+    lo, hi = problem.bounds[:, 0], problem.bounds[:, 1]
+    scales = Scales(problem.scales.kinds)
+    box = scales.box(problem.bounds)
+    wide = se > hi - lo
+    u = scales.to_internal(np.clip(theta + se * rng.standard_normal((n, problem.k)), lo, hi))
+    u[:, wide] = rng.uniform(box[wide, 0], box[wide, 1], (n, int(wide.sum())))
+    return scales.to_physical(u)
+
+
+def test_start_states_refitted_to_the_walkers_settle_sooner_and_depend_on_them_alone(
+    default_vt, revolutions
+):
+    """Refitted to a cloud of walkers (:meth:`Problem.adapt`), the start states save
+    revolutions on other sets from the same cloud against the node model, leave the
+    likelihood where cold starts put it, depend on the last cloud alone (not on an earlier
+    refit) and not on a set's batch; a problem not set up for sampling is not changed."""
+    from valveid.identification.problem import SAMPLE_SETTINGS
+    from valveid.identification.warm_start import QuadraticStart
+
+    problem = Problem(
+        [synthetic(default_vt, 2400.0), synthetic(default_vt, 3000.0)], default_vt, noise=NOISE
+    )
+    theta = truth_theta(problem)
+    _, jac = problem.jacobian(theta)
+    se = np.sqrt(np.diag(np.linalg.pinv(jac.T @ jac)))
+    rng = np.random.default_rng(8)
+    walkers, other, batch = (posterior_like(problem, theta, se, n, rng) for n in (64, 64, 16))
+    node = problem.for_sampling(theta, se)
+    refit = problem.for_sampling(theta, se)
+    refit.adapt(walkers)
+    assert all(isinstance(v, QuadraticStart) for v in refit._starts.speeds.values())
+    again = problem.for_sampling(theta, se)
+    again.adapt(other)
+    again.adapt(walkers)
+    cold = problem._replace(settings=SAMPLE_SETTINGS)
+    ll, revs = {}, {}
+    for name, prob in (("cold", cold), ("node", node), ("refit", refit), ("again", again)):
+        revolutions.clear()
+        ll[name] = prob.log_likelihood(batch)
+        revs[name] = sum(revolutions)
+    print(f"\nrevolutions {revs}")
+    assert float(np.max(np.abs(ll["refit"] - ll["cold"]))) < 0.02
+    assert revs["refit"] < 0.9 * revs["node"], revs
+    np.testing.assert_array_equal(ll["again"], ll["refit"])
+    alone = np.array([refit.log_likelihood(row[None, :])[0] for row in batch[:3]])
+    np.testing.assert_array_equal(alone, ll["refit"][:3])
+    problem.adapt(walkers)
+    assert problem._starts is None
 
 
 @pytest.mark.parametrize(("a", "b"), [("alpha", "tappet_ke"), ("beta", "tappet_ct")])

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from valveid.identification.warm_start import StartStates, node_offsets
+from valveid.identification.warm_start import QuadraticStart, StartStates, node_offsets
 
 BOX = np.array([[-1.0, 1.0], [0.0, 4.0], [10.0, 20.0]])
 CENTRE = np.array([0.0, 4.0, 12.0])  # the second at its upper bound
@@ -99,3 +99,70 @@ def test_an_estimate_at_any_bound_still_gets_a_full_model(centre):
     model = StartStates.build(solve, [1000.0], centre, BOX, STEP).speeds[1000.0]
     np.testing.assert_allclose(model.slope, SLOPE, atol=1e-12)
     np.testing.assert_allclose(model.curvature, CURV, atol=1e-12)
+
+
+CROSS = np.array([[0.7, 0.0, -0.3, 0.0], [0.0, 0.5, 0.0, 0.2], [-0.4, 0.0, 0.1, 0.0]])
+
+
+def coupled(du):
+    """A state function with products of two coordinates, which no separable model holds."""
+    pairs = np.column_stack([du[:, 0] * du[:, 1], du[:, 1] * du[:, 2], du[:, 0] * du[:, 2]])
+    return exact(du) + pairs @ CROSS
+
+
+def test_the_refit_holds_products_of_coordinates_where_the_nodes_cannot():
+    """Known answer: the full quadratic fitted to states at scattered sets reproduces a state
+    function with cross terms inside the sets' range (to rounding), where the separable node
+    model is off by the cross terms; it is clipped at half the sets' span beyond their range,
+    and a set with a non-finite coordinate gets a finite state."""
+    solve, _ = fake_solver()
+    starts = StartStates.build(solve, [1000.0, 2000.0], CENTRE, BOX, STEP)
+    rng = np.random.default_rng(4)
+    walkers = rng.normal(0.0, 1.0, (60, 3)) * STEP
+    ends = {1000.0: (np.ones(60, bool), coupled(walkers))}
+    refit = starts.refit(CENTRE + walkers, ends)
+    assert isinstance(refit.speeds[1000.0], QuadraticStart)
+    assert refit.speeds[2000.0] is starts.speeds[2000.0]  # no states given: kept
+    du = rng.uniform(-1, 1, (40, 3)) * STEP
+    np.testing.assert_allclose(refit.states(1000.0, CENTRE + du), coupled(du), atol=1e-10)
+    gap = np.abs(starts.states(1000.0, CENTRE + du) - coupled(du)).max()
+    assert gap > 0.01
+    quad = refit.speeds[1000.0]
+    z = (walkers - quad.mean) / quad.spread
+    span = z.max(axis=0) - z.min(axis=0)
+    np.testing.assert_allclose(quad.upper, z.max(axis=0) + 0.5 * span)
+    far = np.array([[50.0, -90.0, 0.0]])
+    edge = (np.clip((far - quad.mean) / quad.spread, quad.lower, quad.upper)) * quad.spread
+    np.testing.assert_allclose(
+        refit.states(1000.0, CENTRE + far), coupled(edge + quad.mean), atol=1e-9
+    )
+    assert np.all(np.isfinite(refit.states(1000.0, np.array([[np.nan, np.inf, 12.0]]))))
+
+
+def test_the_refit_keeps_the_node_model_without_enough_settled_sets_or_a_better_fit():
+    """Fewer settled sets than twice the quadratic's terms, or states the node model predicts
+    better than the quadratic does with each set left out of its fit, keep the node model; a
+    coordinate that does not vary among the sets gets no terms."""
+    solve, _ = fake_solver()
+    starts = StartStates.build(solve, [1000.0], CENTRE, BOX, STEP)
+    rng = np.random.default_rng(5)
+    walkers = rng.normal(0.0, 1.0, (60, 3)) * STEP
+    ok = np.zeros(60, bool)
+    ok[:19] = True  # 10 terms need 20 sets
+    refit = starts.refit(CENTRE + walkers, {1000.0: (ok, coupled(walkers))})
+    assert refit.speeds[1000.0] is starts.speeds[1000.0]
+    ok[19] = True
+    assert isinstance(
+        starts.refit(CENTRE + walkers, {1000.0: (ok, coupled(walkers))}).speeds[1000.0],
+        QuadraticStart,
+    )
+    # states that scatter about the node model's: the quadratic would fit the scatter
+    inside = rng.uniform(-1.0, 1.0, (60, 3)) * STEP  # where no node offset is clipped
+    noisy = exact(inside) + rng.normal(0.0, 0.1, (60, Y0.size))
+    refit = starts.refit(CENTRE + inside, {1000.0: (np.ones(60, bool), noisy)})
+    assert refit.speeds[1000.0] is starts.speeds[1000.0]
+    flat = walkers.copy()
+    flat[:, 2] = 0.0
+    quad, loo = QuadraticStart.fit(flat, coupled(flat))
+    assert len(quad.pairs) == 6 and loo < 1e-20  # 1 + 2 linear + 3 products of the two that vary
+    np.testing.assert_allclose(quad.predict(flat), coupled(flat), atol=1e-10)

@@ -33,7 +33,9 @@ chain alone, so a resumed run makes the same decisions at the same iterations as
 uninterrupted one. The acceptance counts are recounted
 from the chain first, so a step that a kill interrupted and the resume redid is not counted
 twice. Counters (evaluations, failures, wall time) are saved at each check, so a kill loses
-the counts since the last check, never steps.
+the counts since the last check, never steps. A target that adapts to its walkers (``adapt``:
+:meth:`valveid.identification.problem.Problem.adapt` refits its start states) sees them at
+every check; a resumed chain shows it the walkers of its last check before its next step.
 """
 
 from __future__ import annotations
@@ -439,6 +441,18 @@ def reopen_chain(
     )
 
 
+def _adapt(chain: Chain, iteration: int) -> None:
+    """Let a target that adapts (``adapt(theta)``, optional in the target protocol) see its
+    walkers at a convergence check ``iteration`` (their values after that step). Called at
+    every check and, for a resumed chain, at its last check, so the target is what an
+    uninterrupted run made of it."""
+    adapt = getattr(chain.target, "adapt", None)
+    if adapt is None or iteration < 1:
+        return
+    coords = chain.sampler.get_chain(discard=iteration - 1, thin=1)[0]
+    adapt(chain.coordinates.to_physical(coords))
+
+
 def run_until_converged(
     chain: Chain, *, max_steps: int = defaults.MAX_STEPS, progress: bool = False
 ) -> SamplingResult:
@@ -468,6 +482,7 @@ def run_until_converged(
     it = chain.iteration
     converged = False
     message = ""
+    _adapt(chain, (it // check_every) * check_every)  # a resumed chain: at its last check
     if it > 0 and it % check_every == 0:  # a chain stopped at a check: the same verdict
         converged, message = _verdict(chain, max_steps)
     checkpoint.write_snapshot(path)
@@ -496,6 +511,8 @@ def run_until_converged(
                 converged = False  # only checks at multiples of check_every decide
             bar.set_postfix_str(message.split(": ", 1)[-1][:60])
             logger.info("step %d: %s", it, message)
+            if it % check_every == 0 and not converged and it < max_steps:
+                _adapt(chain, it)
             with chain.sampler.backend.open("a") as f:
                 checkpoint.write_run_state(
                     f, replace(chain.totals(), converged=converged, message=message)

@@ -201,6 +201,7 @@ class Problem:
         self.evaluations = 0
         self.retries = 0  # solves repeated with FALLBACK_SETTINGS
         self._starts: StartStates | None = None  # predicted start states (for_sampling)
+        self._node_starts: StartStates | None = None  # the model before any refit (adapt)
         self._setup_model()
         self.noise = NoiseModel.build(self.noise_groups, noise)
         #: What the MCMC log-likelihood is computed by: the noise model, or a term wrapping it
@@ -478,22 +479,45 @@ class Problem:
         def solve(speed: float, du: np.ndarray, y0: np.ndarray | None) -> tuple[np.ndarray, ...]:
             p, ok = self._vectors(physical.to_physical(centre + du), speed)
             starts = None if y0 is None else np.tile(y0, (len(p), 1))
-            _, status, _, y_end = self._fm.solve_vectors(
-                speed,
-                p,
-                angle_rad=self._grid,
-                settings=nodes,
-                y0=starts,
-                columns=self._columns,
-                return_end=True,
-            )
+            _, status, _, y_end = self._at_speed(p, speed, starts, nodes, return_end=True)
             # the nodes must settle to their tolerance; the estimate's state, after twice the
             # sampler's revolutions, is a start at least as good as the sampler's own solve
             settled = (status == OK) | ((status == NOT_SETTLED) & (y0 is None))
             return ok & settled & np.all(np.isfinite(y_end), axis=1), y_end
 
         new._starts = StartStates.build(solve, list(self.speeds), centre, box, step)
+        new._node_starts = new._starts
         return new
+
+    def adapt(self, theta: np.ndarray) -> None:
+        """Refit the sampler's start states to the periodic states at ``theta`` (``(n, k)``:
+        the walkers at a convergence check; :meth:`StartStates.refit
+        <valveid.identification.warm_start.StartStates.refit>`).
+
+        The states are solved from the model :meth:`for_sampling` built, with the sampler's
+        settings, so the refitted model depends on ``theta`` alone, never on an earlier refit:
+        a resumed chain that refits to the walkers of its last check continues exactly. A
+        problem not set up for sampling is left as it is.
+        """
+        if self._node_starts is None:
+            return
+        theta = self._as_batch(theta)
+        phys = theta[:, : len(self.names_physical)]
+        u = self._physical_scales.to_internal(phys)
+        pvecs, built = self._vectors(phys, self.speeds[0])
+        ends = {}
+        for speed in self.speeds:
+            starts = self._node_starts.states(speed, u)
+            if starts is None:
+                continue
+            _, status, _, y_end = self._at_speed(
+                pvecs, speed, starts, self.settings, return_end=True
+            )
+            ends[float(speed)] = (
+                built & (status == OK) & np.all(np.isfinite(y_end), axis=1),
+                y_end,
+            )
+        self._starts = self._node_starts.refit(u, ends)
 
     def _as_batch(self, theta: np.ndarray) -> np.ndarray:
         theta = np.atleast_2d(np.asarray(theta, dtype=float))
@@ -541,6 +565,30 @@ class Problem:
                 ok[s] = False
         return pvecs, ok
 
+    def _at_speed(
+        self,
+        pvecs: np.ndarray,
+        speed: float,
+        y0: np.ndarray | None,
+        settings: SolverSettings,
+        *,
+        return_end: bool = False,
+    ) -> tuple[np.ndarray, ...]:
+        """Periodic solves (``ForwardModel.solve_vectors``) of solver vectors ``pvecs`` (built
+        at any speed) at ``speed``, on the records' grid, for the state columns the channels
+        read."""
+        pv = pvecs.copy()
+        pv[:, m.OMEGA] = 2 * math.pi * speed / 60.0
+        return self._fm.solve_vectors(
+            speed,
+            pv,
+            angle_rad=self._grid,
+            settings=settings,
+            y0=y0,
+            columns=self._columns,
+            return_end=return_end,
+        )
+
     def _solve(self, phys: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
         """Dense solutions per speed, ``(n, n_grid, 4)`` (the state columns the channels read),
         and a success flag per set."""
@@ -550,26 +598,12 @@ class Problem:
         pvecs, ok = self._vectors(phys, speed0)
         dense = []
         for speed in self.speeds:
-            pv = pvecs.copy()
-            pv[:, m.OMEGA] = 2 * math.pi * speed / 60.0
             y0 = None if self._starts is None else self._starts.states(speed, u)
-            states, status, _ = self._fm.solve_vectors(
-                speed,
-                pv,
-                angle_rad=self._grid,
-                settings=self.settings,
-                y0=y0,
-                columns=self._columns,
-            )
+            states, status, _ = self._at_speed(pvecs, speed, y0, self.settings)
             retry = np.flatnonzero(((status == MAX_STEPS) | (status == STEP_UNDERFLOW)) & ok)
             if retry.size and self.settings != FALLBACK_SETTINGS:
-                st2, status2, _ = self._fm.solve_vectors(
-                    speed,
-                    pv[retry],
-                    angle_rad=self._grid,
-                    settings=FALLBACK_SETTINGS,
-                    y0=None if y0 is None else y0[retry],
-                    columns=self._columns,
+                st2, status2, _ = self._at_speed(
+                    pvecs[retry], speed, None if y0 is None else y0[retry], FALLBACK_SETTINGS
                 )
                 states[retry], status[retry] = st2, status2
                 self.retries += int(retry.size)

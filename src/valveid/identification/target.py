@@ -14,6 +14,10 @@ Target protocol
     The coordinates the walkers move in; default every parameter linear.
 ``failures : int`` and ``evaluations : int`` (optional)
     Running counters; if ``failures`` exists, the failed solves during sampling are reported.
+``adapt(theta)`` (optional)
+    Called with the walkers' values ``(n, k)`` at every convergence check (and, on resume,
+    with those of the last check). What it changes must depend on ``theta`` alone, never on
+    an earlier call, so that a resumed chain continues exactly.
 """
 
 from __future__ import annotations

@@ -14,11 +14,20 @@ clean. Each parameter's move is clipped to one node spacing (the shortest distan
 estimate and its nodes) beyond its outer node, so a walker far out (an overdispersed first
 walker) is not given a state extrapolated far.
 
-The prediction depends on the parameter set alone (the model is made once, before the first
-step, from the estimate and its standard errors; summed elementwise, so not on the other sets
-of a batch either), so the log-likelihood stays a pure function of the walker's position and a
-resumed chain continues exactly (with the same code: another version may settle the same set
-to another state within the tolerance). The solve still settles to the periodic state within
+The separable model misses how two parameters act together, which the posterior's
+correlations make matter. At every convergence check the sampler refits it to where its
+walkers are (:meth:`StartStates.refit`, :class:`QuadraticStart`): the full quadratic in the
+scale coordinates (each coordinate standardised by the walkers' spread), fitted by least
+squares to the periodic states at the walkers' positions, solved from the node model's
+starts; it replaces the node model at a speed where it predicts those states better (left
+out in turn, so that a fit to the noise of the settling does not count), and is clipped to
+half the walkers' span beyond their range.
+
+The prediction depends on the parameter set alone and, after a refit, on the positions it was
+fitted to (summed elementwise, so not on the other sets of a batch either): the walkers at the
+last convergence check, which the chain stores, so a resumed chain refits to them and
+continues exactly (with the same code: another version may settle the same set to another
+state within the tolerance). The solve still settles to the periodic state within
 ``settle_tol_m`` from whatever start, so the start moves the likelihood only within the
 settling tolerance (``tests/identification/test_problem.py`` checks both, and that a set's
 likelihood does not depend on its batch).
@@ -31,7 +40,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["BOX_FRACTION", "NODE_SE", "SpeedStart", "StartStates", "node_offsets"]
+__all__ = [
+    "BOX_FRACTION",
+    "NODE_SE",
+    "QuadraticStart",
+    "SpeedStart",
+    "StartStates",
+    "node_offsets",
+]
 
 #: Nodes sit this many standard errors from the estimate, in the scale coordinates.
 NODE_SE = 1.5
@@ -120,6 +136,84 @@ class SpeedStart:
         return out
 
 
+@dataclass(frozen=True, eq=False)
+class QuadraticStart:
+    """The full quadratic model of the periodic state at one camshaft speed, fitted to states
+    at scattered parameter sets (:meth:`StartStates.refit`).
+
+    Attributes
+    ----------
+    mean, spread : numpy.ndarray
+        ``(k,)``: the offsets' centre and scale; a term's variable is
+        ``z = (du - mean) / spread``.
+    pairs : numpy.ndarray
+        ``(n_terms, 2)`` integer: the coordinates of each term, ``-1`` for none (the constant
+        ``(-1, -1)``, a linear term ``(i, -1)``, a product ``(i, j)``).
+    coef : numpy.ndarray
+        ``(n_terms, n_state)``.
+    lower, upper : numpy.ndarray
+        ``(k,)``: the range of ``z`` beyond which it is clipped.
+    """
+
+    mean: np.ndarray
+    spread: np.ndarray
+    pairs: np.ndarray
+    coef: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+
+    @staticmethod
+    def terms(k: int) -> np.ndarray:
+        """The constant, ``k`` linear terms and the ``k (k + 1) / 2`` products."""
+        out = [(-1, -1)] + [(i, -1) for i in range(k)]
+        out += [(i, j) for i in range(k) for j in range(i, k)]
+        return np.array(out, dtype=int)
+
+    @staticmethod
+    def design(z: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+        """The terms' values at ``z`` (``(n, k)``): ``(n, n_terms)``."""
+        one = np.ones((z.shape[0], 1))
+        zz = np.concatenate([z, one], axis=1)  # index -1 reads the column of ones
+        return zz[:, pairs[:, 0]] * zz[:, pairs[:, 1]]
+
+    def predict(self, du: np.ndarray) -> np.ndarray:
+        """Predicted periodic states ``(n, n_state)`` at offsets ``du`` (``(n, k)``) from the
+        estimate; a non-finite offset counts as the walkers' centre. Summed term by term,
+        elementwise (as :meth:`SpeedStart.predict`)."""
+        z = np.where(np.isfinite(du), (du - self.mean) / self.spread, 0.0)
+        x = self.design(np.clip(z, self.lower, self.upper), self.pairs)
+        out = np.zeros((x.shape[0], self.coef.shape[1]))
+        for t in range(x.shape[1]):
+            out += x[:, t : t + 1] * self.coef[t]
+        return out
+
+    @classmethod
+    def fit(cls, du: np.ndarray, states: np.ndarray) -> tuple[QuadraticStart, float] | None:
+        """Least squares of ``states`` (``(n, n_state)``) on the quadratic terms of ``du``
+        (``(n, k)``), and its leave-one-out mean squared error (each set predicted by the fit
+        to the others, from the hat matrix's diagonal); None with fewer than twice as many
+        sets as terms. A coordinate that does not vary among the sets has no terms."""
+        n, k = du.shape
+        mean = du.mean(axis=0)
+        spread = du.std(axis=0)
+        varies = spread > 1e-12 * np.maximum(1.0, np.abs(mean))
+        pairs = cls.terms(k)
+        pairs = pairs[np.all((pairs < 0) | varies[np.maximum(pairs, 0)], axis=1)]
+        if n < 2 * len(pairs):
+            return None
+        spread = np.where(varies, spread, 1.0)
+        z = (du - mean) / spread
+        x = cls.design(z, pairs)
+        q, r = np.linalg.qr(x)
+        coef = np.linalg.lstsq(r, q.T @ states, rcond=None)[0]
+        leverage = np.minimum(np.sum(q * q, axis=1), 1.0 - 1e-12)
+        loo = (states - x @ coef) / (1.0 - leverage)[:, None]
+        span = z.max(axis=0) - z.min(axis=0)
+        lower = np.where(varies, z.min(axis=0) - 0.5 * span, 0.0)
+        upper = np.where(varies, z.max(axis=0) + 0.5 * span, 0.0)
+        return cls(mean, spread, pairs, coef, lower, upper), float(np.mean(loo * loo))
+
+
 def _parabola(
     a: float, b: float, y0: np.ndarray, ya: np.ndarray, yb: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -137,12 +231,12 @@ class StartStates:
     ----------
     centre : numpy.ndarray
         The estimate in the scale coordinates, ``(k,)``.
-    speeds : dict of float to SpeedStart
+    speeds : dict of float to SpeedStart or QuadraticStart
         Per camshaft speed (rpm) whose solve at the estimate succeeded.
     """
 
     centre: np.ndarray
-    speeds: dict[float, SpeedStart]
+    speeds: dict[float, SpeedStart | QuadraticStart]
 
     @classmethod
     def build(
@@ -197,6 +291,36 @@ class StartStates:
                         upper[j] = max(aj, bj, 0.0) + spacing
             out[float(speed)] = SpeedStart(state, slope, curvature, lower, upper)
         return cls(np.asarray(centre, dtype=float), out)
+
+    def refit(self, u: np.ndarray, ends: dict[float, tuple[np.ndarray, np.ndarray]]) -> StartStates:
+        """The model refitted to periodic states at scattered parameter sets (the walkers).
+
+        Parameters
+        ----------
+        u : numpy.ndarray
+            The sets' scale coordinates, ``(n, k)``.
+        ends : dict
+            Per camshaft speed, ``(ok, y_end)``: which sets settled, and their periodic
+            states ``(n, n_state)``, solved from this model's start states.
+
+        Returns
+        -------
+        StartStates
+            At each speed, the :class:`QuadraticStart` fitted to the settled sets where it
+            predicts their states better than this model does: its leave-one-out error (each
+            set predicted from the others) against this model's, mean squares over the sets;
+            this model's own where not, or where too few settled.
+        """
+        out = dict(self.speeds)
+        for speed, (ok, y_end) in ends.items():
+            own = self.states(speed, u)
+            if own is None or np.count_nonzero(ok) == 0:
+                continue
+            du = u[ok] - self.centre
+            fitted = QuadraticStart.fit(du, y_end[ok])
+            if fitted is not None and fitted[1] < np.mean((own[ok] - y_end[ok]) ** 2):
+                out[float(speed)] = fitted[0]
+        return StartStates(self.centre, out)
 
     def states(self, speed: float, u: np.ndarray) -> np.ndarray | None:
         """Start states ``(n, n_state)`` for parameter sets at coordinates ``u`` (``(n, k)``),
