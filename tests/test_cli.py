@@ -106,6 +106,16 @@ def test_usage_error_returns_2_in_process(capsys):
     assert main(["--version"]) == 0
 
 
+def test_a_fit_result_given_for_a_posterior_is_named_in_one_line(tmp_path, capsys):
+    """Operator error: ``valveid summary`` (or ``predict``, ``report``) given ``fit.json``
+    instead of the posterior says which file, and that it is not a posterior."""
+    fit = tmp_path / "fit.json"
+    fit.write_text('{"format": "valveid-fit"}', encoding="utf-8")
+    for command in (["summary"], ["predict", "--cam-rpm", "2000", "-o", str(tmp_path / "b.csv")]):
+        line = run_error(capsys, *command, str(fit))
+        assert f"{fit}: unreadable as a posterior: it is not an HDF5 file" in line
+
+
 # --- params and init -------------------------------------------------------------------------
 
 

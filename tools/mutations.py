@@ -169,22 +169,10 @@ MUTATIONS = [
         "the Hermite interpolation takes both slopes at the left grid node",
     ),
     Mutation(
-        "held-out-se-independent",
-        "identification",
-        "identification/holdout.py",
-        "variance += d.size**2 * float(d.var(ddof=1)) / ess",
-        "variance += d.size * float(d.var(ddof=1))",
-        (
-            "tests/identification/test_ties.py::"
-            "test_the_standard_error_holds_the_spread_of_correlated_differences",
-        ),
-        "the held-out score difference's error treats correlated samples as independent",
-    ),
-    Mutation(
         "adapt-not-replayed-on-resume",
         "identification",
         "identification/mcmc.py",
-        "_adapt(chain, (it // check_every) * check_every)  # a resumed chain: at its last check",
+        "_adapt(chain, (it // check_every) * check_every)",
         "pass",
         (
             "tests/identification/test_mcmc.py::"

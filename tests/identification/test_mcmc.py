@@ -557,8 +557,12 @@ def test_resume_checks_the_file(tmp_path):
     with pytest.raises(ConfigError, match="definition"):
         _run(path, resume=True, definition='{"other": 1}')
     (tmp_path / "junk.h5").write_bytes(b"not hdf5")
-    with pytest.raises(InputFileError, match="unreadable"):
+    with pytest.raises(InputFileError, match="junk.h5: unreadable as a posterior: it is not an"):
         _run(tmp_path / "junk.h5", resume=True)
+    with h5py.File(tmp_path / "empty.h5", "w"):
+        pass  # HDF5, but no chain in it
+    with pytest.raises(InputFileError, match="empty.h5: not a valveid MCMC checkpoint"):
+        _run(tmp_path / "empty.h5", resume=True)
 
 
 def test_progress_bar_goes_to_stderr(tmp_path, capsys):

@@ -33,25 +33,13 @@ from valveid.valvetrain import Valvetrain
 identify_module = importlib.import_module("valveid.pipeline.identify")
 
 
-def held_out(*folds, speeds=(1600.0, 2400.0, 3000.0)) -> list[HeldOut]:
-    """Held-out predictions with the given pointwise log densities per speed (the first speeds
-    of ``speeds``): an array (one record channel) or a tuple of arrays (one per channel)."""
-    out = []
-    for s, d in zip(speeds[: len(folds)], folds, strict=True):
-        channels = d if isinstance(d, tuple) else (d,)
-        score = float(np.concatenate(channels).mean())
-        out.append(HeldOut(s, [f"rec_{s:04.0f}.csv"], 0.9, 0.9, {}, {}, score, {}, channels))
-    return out
-
-
-def ar1(rng: np.random.Generator, rho: float, size: tuple[int, ...]) -> np.ndarray:
-    """Stationary AR(1) series of unit variance along the last axis."""
-    e = rng.normal(size=size)
-    x = np.empty(size)
-    x[..., 0] = e[..., 0]
-    for t in range(1, size[-1]):
-        x[..., t] = rho * x[..., t - 1] + np.sqrt(1.0 - rho * rho) * e[..., t]
-    return x
+def held_out(*folds: np.ndarray, speeds=(1600.0, 2400.0, 3000.0)) -> list[HeldOut]:
+    """Held-out predictions with the given pointwise log densities, one array per speed (the
+    first speeds of ``speeds``)."""
+    return [
+        HeldOut(s, [f"rec_{s:04.0f}.csv"], 0.9, 0.9, {}, {}, float(d.mean()), {}, d)
+        for s, d in zip(speeds[: len(folds)], folds, strict=True)
+    ]
 
 
 def candidate(
@@ -67,49 +55,22 @@ def candidate(
 
 
 def test_the_score_difference_is_the_paired_sum_and_its_standard_error():
-    """Known answer: the difference of the summed densities over every held-out sample; with
-    independent pointwise differences its standard error is ``loo_compare``'s
-    ``sqrt(n var(d))`` (within the estimator's scatter, never below it); a constant shift has
-    no error; candidates that held out other speeds, other channels or other samples cannot be
-    compared."""
+    """Known answer: the difference of the summed densities over every held-out sample, and
+    ``sqrt(n var(d))`` of the pointwise differences; a constant shift has no error; candidates
+    that held out other speeds or other samples cannot be compared."""
     rng = np.random.default_rng(3)
-    a = [rng.normal(size=2000), (rng.normal(size=1500), rng.normal(size=1000))]
-    b = [x - rng.normal(0.2, 0.5, x.size) for x in (a[0],)]
-    b.append(tuple(x - rng.normal(0.2, 0.5, x.size) for x in a[1]))
-    d = np.concatenate([a[0] - b[0], *(x - y for x, y in zip(a[1], b[1], strict=True))])
+    a = [rng.normal(size=50), rng.normal(size=30)]
+    b = [x - rng.normal(0.2, 0.5, x.size) for x in a]
+    d = np.concatenate(a) - np.concatenate(b)
     diff, se = score_difference(held_out(*a), held_out(*b))
     assert diff == pytest.approx(d.sum(), rel=1e-12)
-    naive = np.sqrt(d.size * np.var(d, ddof=1))
-    assert naive * (1.0 - 1e-12) <= se <= 1.1 * naive
-    shifted = [a[0] - 0.1, tuple(x - 0.1 for x in a[1])]
-    diff, se = score_difference(held_out(*a), held_out(*shifted))
-    assert diff == pytest.approx(450.0) and se == pytest.approx(0.0, abs=1e-9)
+    assert se == pytest.approx(np.sqrt(80 * np.var(d, ddof=1)), rel=1e-12)
+    diff, se = score_difference(held_out(*a), held_out(*[x - 0.1 for x in a]))
+    assert diff == pytest.approx(8.0) and se == pytest.approx(0.0, abs=1e-12)
     with pytest.raises(ValueError, match="same held-out samples"):
         score_difference(held_out(*a), held_out(*a, speeds=(1600.0, 3000.0)))
     with pytest.raises(ValueError, match="same held-out samples"):
-        score_difference(held_out(*a), held_out(a[0], a[1][0]))
-    with pytest.raises(ValueError, match="same held-out samples"):
-        score_difference(held_out(*a), held_out(a[0][:-1], a[1]))
-
-
-def test_the_standard_error_holds_the_spread_of_correlated_differences():
-    """Brute-force reference: pointwise differences correlated along the cam angle (AR(1),
-    lag-1 correlation 0.9, as a misfit is), 300 replicates of two record channels. The
-    standard error is the spread of the summed difference over the replicates (within 15 %),
-    where the independent-samples one, ``sqrt(n var(d))``, is under a quarter of it
-    (``sqrt((1 - rho) / (1 + rho))``: 0.23)."""
-    rng = np.random.default_rng(11)
-    n, reps = 1200, 300
-    d = 0.01 + 0.05 * ar1(rng, 0.9, (reps, 2, n))
-    sums = d.sum(axis=(1, 2))
-    truth = np.std(sums, ddof=1)
-    zero = (np.zeros(n), np.zeros(n))
-    se = np.array([score_difference(held_out((r[0], r[1])), held_out(zero))[1] for r in d])
-    naive = np.sqrt(2 * n * d.reshape(reps, -1).var(axis=1, ddof=1))
-    assert np.mean(se) == pytest.approx(truth, rel=0.15)
-    assert np.mean(naive) < 0.25 * truth
-    z = (sums - 0.01 * 2 * n) / se
-    assert 0.8 < np.mean(np.abs(z) < 2.0) / 0.954 < 1.05
+        score_difference(held_out(*a), held_out(a[0], a[1][:-1]))
 
 
 def test_a_tie_is_a_small_difference_or_one_within_two_standard_errors():

@@ -140,22 +140,30 @@ def test_the_refit_holds_products_of_coordinates_where_the_nodes_cannot():
 
 
 def test_the_refit_keeps_the_node_model_without_enough_settled_sets_or_a_better_fit():
-    """Fewer settled sets than twice the quadratic's terms, or states the node model predicts
-    better than the quadratic does with each set left out of its fit, keep the node model; a
+    """Fewer settled sets than twice the full quadratic's terms leave out the products of two
+    coordinates; fewer than twice those that remain, or states the node model predicts better
+    than the quadratic does with each set left out of its fit, keep the node model; a
     coordinate that does not vary among the sets gets no terms."""
     solve, _ = fake_solver()
     starts = StartStates.build(solve, [1000.0], CENTRE, BOX, STEP)
     rng = np.random.default_rng(5)
     walkers = rng.normal(0.0, 1.0, (60, 3)) * STEP
     ok = np.zeros(60, bool)
-    ok[:19] = True  # 10 terms need 20 sets
-    refit = starts.refit(CENTRE + walkers, {1000.0: (ok, coupled(walkers))})
+    ok[:13] = True  # the 7 terms without products need 14 sets
+    refit = starts.refit(CENTRE + walkers, {1000.0: (ok, exact(walkers))})
     assert refit.speeds[1000.0] is starts.speeds[1000.0]
-    ok[19] = True
-    assert isinstance(
-        starts.refit(CENTRE + walkers, {1000.0: (ok, coupled(walkers))}).speeds[1000.0],
-        QuadraticStart,
-    )
+    for settled, terms in ((14, 7), (19, 7), (20, 10)):  # all 10 terms need 20 sets
+        quad, _ = QuadraticStart.fit(walkers[:settled], exact(walkers[:settled]))
+        assert len(quad.pairs) == terms
+    # without products, fitted to the sets together: where the walkers went beyond the node
+    # model's clip range, it holds the separable state function there exactly
+    far = (3.0 + 0.3 * rng.standard_normal((60, 3))) * STEP
+    ok[13] = True
+    refit = starts.refit(CENTRE + far, {1000.0: (ok, exact(far))})
+    assert isinstance(refit.speeds[1000.0], QuadraticStart)
+    assert len(refit.speeds[1000.0].pairs) == 7
+    np.testing.assert_allclose(refit.states(1000.0, CENTRE + far[:5]), exact(far[:5]), atol=1e-9)
+    assert np.abs(starts.states(1000.0, CENTRE + far[:5]) - exact(far[:5])).max() > 0.1
     # states that scatter about the node model's: the quadratic would fit the scatter
     inside = rng.uniform(-1.0, 1.0, (60, 3)) * STEP  # where no node offset is clipped
     noisy = exact(inside) + rng.normal(0.0, 0.1, (60, Y0.size))
@@ -166,3 +174,32 @@ def test_the_refit_keeps_the_node_model_without_enough_settled_sets_or_a_better_
     quad, loo = QuadraticStart.fit(flat, coupled(flat))
     assert len(quad.pairs) == 6 and loo < 1e-20  # 1 + 2 linear + 3 products of the two that vary
     np.testing.assert_allclose(quad.predict(flat), coupled(flat), atol=1e-10)
+
+
+def brute_force_loo(x, y):
+    """Each row predicted by the least-squares fit to the others (numpy's lstsq)."""
+    out = np.empty_like(y)
+    for i in range(len(x)):
+        others = np.arange(len(x)) != i
+        coef = np.linalg.lstsq(x[others], y[others], rcond=None)[0]
+        out[i] = y[i] - x[i] @ coef
+    return out
+
+
+def test_the_refits_least_squares_match_lapack_and_a_brute_force_leave_one_out():
+    """Brute-force reference: the compiled fit's coefficients equal numpy's lstsq and its
+    leave-one-out residuals refitting without each row, also when a column repeats another
+    (left out: the same fitted values and leave-one-out residuals as the fit without it)."""
+    from valveid.identification.warm_start import _least_squares
+
+    rng = np.random.default_rng(6)
+    x = np.column_stack([np.ones(40), rng.normal(size=(40, 4))])
+    y = x @ rng.normal(size=(5, 3)) + 0.1 * rng.normal(size=(40, 3))
+    coef, loo = _least_squares(x, y)
+    np.testing.assert_allclose(coef, np.linalg.lstsq(x, y, rcond=None)[0], rtol=1e-9)
+    np.testing.assert_allclose(loo, brute_force_loo(x, y), rtol=1e-8)
+    twice = np.column_stack([x, 2.0 * x[:, 2]])  # dependent on the earlier columns
+    coef2, loo2 = _least_squares(twice, y)
+    assert not np.any(coef2[-1])
+    np.testing.assert_allclose(coef2[:-1], coef, rtol=1e-9)
+    np.testing.assert_allclose(loo2, loo, rtol=1e-8)

@@ -332,6 +332,13 @@ def _with_fallback(
     if not snap.exists():
         if isinstance(main_error, InputFileError):
             raise main_error
+        if path.is_file() and not h5py.is_hdf5(path):
+            raise InputFileError(
+                str(path),
+                "unreadable as a posterior: it is not an HDF5 file (valveid sample and valveid "
+                "identify write the posterior, POSTERIOR.h5; a fit result such as fit.json is "
+                "not one)",
+            ) from main_error
         raise InputFileError(
             str(path), f"checkpoint is unreadable ({main_error}) and it has no snapshot"
         ) from main_error

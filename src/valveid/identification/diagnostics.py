@@ -48,7 +48,6 @@ __all__ = [
     "convergence",
     "ess_bulk",
     "ess_quantile",
-    "ess_series",
     "ess_tail",
     "integrated_autocorr_time",
     "mcse_quantile",
@@ -222,35 +221,6 @@ def ess_bulk(x: np.ndarray) -> float:
     return _ess(_z_scale(_split(x))) if _valid(x, 1) else math.nan
 
 
-def ess_series(x: np.ndarray) -> float:
-    """Effective sample size of one autocorrelated series for its mean: ``n / tau`` with
-    ``tau`` its integrated autocorrelation time by Geyer's initial monotone sequence (the
-    estimator of :func:`ess_bulk` on the raw values, the series neither split nor ranked).
-
-    Parameters
-    ----------
-    x : numpy.ndarray
-        ``(n,)``, at least 4 values, all finite.
-
-    Returns
-    -------
-    float
-        NaN for too short or non-finite a series.
-
-    Examples
-    --------
-    >>> rng = np.random.default_rng(2)
-    >>> e = np.empty(20000)
-    >>> e[0] = 0.0
-    >>> for t in range(1, e.size):  # AR(1) with rho 0.8: n (1 - rho) / (1 + rho)
-    ...     e[t] = 0.8 * e[t - 1] + rng.normal()
-    >>> bool(abs(ess_series(e) / (e.size / 9.0) - 1.0) < 0.2)
-    True
-    """
-    x = np.asarray(x, dtype=float)[None, :]
-    return _ess(x) if _valid(x, 1) else math.nan
-
-
 def ess_quantile(x: np.ndarray, prob: float) -> float:
     """Effective sample size of the ``prob`` quantile: of the split chains' indicator
     ``x <= quantile``."""
@@ -265,14 +235,15 @@ def ess_tail(x: np.ndarray) -> float:
     return min(ess_quantile(x, 0.05), ess_quantile(x, 0.95))
 
 
-def mcse_quantile(x: np.ndarray, prob: float) -> float:
+def mcse_quantile(x: np.ndarray, prob: float, *, ess: float | None = None) -> float:
     """Monte Carlo standard error of the ``prob`` quantile of ``(chains, draws)``: half the
     distance between the draws whose ranks the beta distribution of the quantile's rank puts
-    one standard deviation either side (ArviZ's ``mcse(method="quantile")``)."""
+    one standard deviation either side (ArviZ's ``mcse(method="quantile")``); ``ess``, the
+    quantile's :func:`ess_quantile` where already computed."""
     x = np.asarray(x, dtype=float)
     if not _valid(x, 1):
         return math.nan
-    ess = ess_quantile(x, prob)
+    ess = ess_quantile(x, prob) if ess is None else ess
     with np.errstate(invalid="ignore"):
         ppf = stats.beta.ppf([0.1586553, 0.8413447], ess * prob + 1, ess * (1 - prob) + 1)
     ordered = np.sort(x.ravel())
@@ -368,10 +339,11 @@ def chain_diagnostics(
     for j in range(k):
         x = per_walker[:, :, j]
         rhat[j] = rank_rhat(per_ensemble[:, :, j]) if ensembles > 1 else math.nan
-        bulk[j], tail[j] = ess_bulk(x), ess_tail(x)
+        ess_q = {p: ess_quantile(x, p) for p in {0.05, 0.95, *QUANTILES.values()}}
+        bulk[j], tail[j] = ess_bulk(x), min(ess_q[0.05], ess_q[0.95])  # ess_tail
         sd[j] = float(np.std(x, ddof=1)) if x.size > 1 else math.nan
         for name, p in QUANTILES.items():
-            mcse[name][j] = mcse_quantile(x, p)
+            mcse[name][j] = mcse_quantile(x, p, ess=ess_q[p])
     return ChainDiagnostics(
         steps=steps,
         walkers=walkers,

@@ -26,7 +26,6 @@ import numpy as np
 from scipy import stats
 
 from valveid.errors import ConfigError
-from valveid.identification.diagnostics import ess_series
 from valveid.identification.least_squares import minimize
 from valveid.identification.results import FitResult
 from valveid.io.records import Record
@@ -53,9 +52,9 @@ class HeldOut:
         Mean log predictive density per held-out sample.
     values : dict
         The refit's free parameters.
-    log_density : tuple of numpy.ndarray
-        The log predictive density of each held-out sample: one array per record channel, in
-        the order of the held-out problem's noise groups (not written to JSON).
+    log_density : numpy.ndarray
+        The log predictive density of each held-out sample, channel by channel in the order of
+        the held-out problem's noise groups (not written to JSON).
     """
 
     cam_rpm: float
@@ -66,7 +65,7 @@ class HeldOut:
     rms_by_channel: dict[str, float]
     log_score: float
     values: dict[str, float]
-    log_density: tuple[np.ndarray, ...] = field(default=(), repr=False, compare=False)
+    log_density: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False, compare=False)
 
     def to_dict(self) -> dict:
         """JSON form (without the pointwise densities)."""
@@ -153,6 +152,7 @@ def hold_out(
         errors.setdefault(c, []).append(err)
         log_density.append(-0.5 * (np.log(2.0 * math.pi * var) + err * err / var))
     flags = np.concatenate([np.concatenate(v) for v in inside.values()])
+    pointwise = np.concatenate(log_density)
     return HeldOut(
         cam_rpm=float(records[held[0]].cam_rpm),
         records=[_record_name(records[i], i) for i in held],
@@ -162,9 +162,9 @@ def hold_out(
         rms_by_channel={
             c: float(np.sqrt(np.mean(np.concatenate(v) ** 2))) for c, v in errors.items()
         },
-        log_score=float(np.concatenate(log_density).mean()),
+        log_score=float(pointwise.mean()),
         values={n: float(refit.values[n]) for n in refit.names},
-        log_density=tuple(log_density),
+        log_density=pointwise,
     )
 
 
@@ -217,33 +217,19 @@ def leave_one_speed_out(
 
 def score_difference(better: Sequence[HeldOut], other: Sequence[HeldOut]) -> tuple[float, float]:
     """How much better ``better`` predicts the held-out samples than ``other``: the difference of
-    their summed log predictive densities, as ``loo_compare`` reports ``elpd_diff`` (Vehtari,
-    Gelman and Gabry 2017), and its standard error.
-
-    The paired pointwise differences ``d`` of one record channel follow each other in cam angle
-    and are correlated, as a model's misfit is: the variance of their sum is
-    ``n^2 var(d) / ess``, with ``ess`` their effective sample size
-    (:func:`~valveid.identification.diagnostics.ess_series`), at most ``n`` (never less
-    variance than independent samples would have). Record channels count as independent of
-    each other. With independent samples this is ``loo_compare``'s ``se_diff``,
-    ``sqrt(n var(d))``. Both must hold out the same speeds of the same records.
+    their summed log predictive densities and its standard error from the paired pointwise
+    differences (``sqrt(n var(d))``), as ``loo_compare`` reports ``elpd_diff`` and ``se_diff``
+    (Vehtari, Gelman and Gabry 2017). Both must hold out the same speeds of the same records.
 
     Raises
     ------
     ValueError
         If the two did not predict the same held-out samples.
     """
-    a = [d for h in better for d in h.log_density]
-    b = [d for h in other for d in h.log_density]
+    a = np.concatenate([h.log_density for h in better]) if better else np.empty(0)
+    b = np.concatenate([h.log_density for h in other]) if other else np.empty(0)
     speeds_a, speeds_b = [h.cam_rpm for h in better], [h.cam_rpm for h in other]
-    if not a or speeds_a != speeds_b or [x.size for x in a] != [x.size for x in b]:
+    if a.size == 0 or a.size != b.size or speeds_a != speeds_b:
         raise ValueError("the two candidates did not predict the same held-out samples")
-    total, variance = 0.0, 0.0
-    for x, y in zip(a, b, strict=True):
-        d = x - y
-        total += float(d.sum())
-        if d.size > 1:
-            ess = ess_series(d)
-            ess = d.size if not math.isfinite(ess) else min(ess, d.size)
-            variance += d.size**2 * float(d.var(ddof=1)) / ess
-    return total, math.sqrt(variance)
+    d = a - b
+    return float(d.sum()), float(np.sqrt(d.size * d.var(ddof=1))) if d.size > 1 else 0.0

@@ -482,9 +482,10 @@ def run_until_converged(
     it = chain.iteration
     converged = False
     message = ""
-    _adapt(chain, (it // check_every) * check_every)  # a resumed chain: at its last check
     if it > 0 and it % check_every == 0:  # a chain stopped at a check: the same verdict
         converged, message = _verdict(chain, max_steps)
+    if not converged and it < max_steps:  # a resumed chain: as after its last check
+        _adapt(chain, (it // check_every) * check_every)
     checkpoint.write_snapshot(path)
 
     with tqdm(

@@ -17,8 +17,9 @@ walker) is not given a state extrapolated far.
 The separable model misses how two parameters act together, which the posterior's
 correlations make matter. At every convergence check the sampler refits it to where its
 walkers are (:meth:`StartStates.refit`, :class:`QuadraticStart`): the full quadratic in the
-scale coordinates (each coordinate standardised by the walkers' spread), fitted by least
-squares to the periodic states at the walkers' positions, solved from the node model's
+scale coordinates (each coordinate standardised by the walkers' spread; without the products
+of two coordinates where there are fewer than twice as many walkers as its terms), fitted by
+least squares to the periodic states at the walkers' positions, solved from the node model's
 starts; it replaces the node model at a speed where it predicts those states better (left
 out in turn, so that a fit to the noise of the settling does not count), and is clipped to
 half the walkers' span beyond their range.
@@ -35,10 +36,12 @@ likelihood does not depend on its batch).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 __all__ = [
     "BOX_FRACTION",
@@ -163,10 +166,11 @@ class QuadraticStart:
     upper: np.ndarray
 
     @staticmethod
-    def terms(k: int) -> np.ndarray:
-        """The constant, ``k`` linear terms and the ``k (k + 1) / 2`` products."""
+    def terms(k: int, *, cross: bool = True) -> np.ndarray:
+        """The constant, ``k`` linear terms and the ``k (k + 1) / 2`` products (with
+        ``cross``), or only the ``k`` squares among them."""
         out = [(-1, -1)] + [(i, -1) for i in range(k)]
-        out += [(i, j) for i in range(k) for j in range(i, k)]
+        out += [(i, j) for i in range(k) for j in range(i, k) if cross or i == j]
         return np.array(out, dtype=int)
 
     @staticmethod
@@ -191,27 +195,103 @@ class QuadraticStart:
     def fit(cls, du: np.ndarray, states: np.ndarray) -> tuple[QuadraticStart, float] | None:
         """Least squares of ``states`` (``(n, n_state)``) on the quadratic terms of ``du``
         (``(n, k)``), and its leave-one-out mean squared error (each set predicted by the fit
-        to the others, from the hat matrix's diagonal); None with fewer than twice as many
-        sets as terms. A coordinate that does not vary among the sets has no terms."""
+        to the others, from the hat matrix's diagonal). With fewer than twice as many sets as
+        terms, the products of two coordinates are left out (a quadratic without them, still
+        fitted to the sets together); with fewer than twice as many as those, None. A
+        coordinate that does not vary among the sets has no terms."""
         n, k = du.shape
         mean = du.mean(axis=0)
         spread = du.std(axis=0)
         varies = spread > 1e-12 * np.maximum(1.0, np.abs(mean))
-        pairs = cls.terms(k)
-        pairs = pairs[np.all((pairs < 0) | varies[np.maximum(pairs, 0)], axis=1)]
-        if n < 2 * len(pairs):
+        for cross in (True, False):
+            pairs = cls.terms(k, cross=cross)
+            pairs = pairs[np.all((pairs < 0) | varies[np.maximum(pairs, 0)], axis=1)]
+            if n >= 2 * len(pairs):
+                break
+        else:
             return None
         spread = np.where(varies, spread, 1.0)
         z = (du - mean) / spread
-        x = cls.design(z, pairs)
-        q, r = np.linalg.qr(x)
-        coef = np.linalg.lstsq(r, q.T @ states, rcond=None)[0]
-        leverage = np.minimum(np.sum(q * q, axis=1), 1.0 - 1e-12)
-        loo = (states - x @ coef) / (1.0 - leverage)[:, None]
+        coef, loo = _least_squares(cls.design(z, pairs), np.ascontiguousarray(states, float))
         span = z.max(axis=0) - z.min(axis=0)
         lower = np.where(varies, z.min(axis=0) - 0.5 * span, 0.0)
         upper = np.where(varies, z.max(axis=0) + 0.5 * span, 0.0)
         return cls(mean, spread, pairs, coef, lower, upper), float(np.mean(loo * loo))
+
+
+#: A term whose column keeps less than this fraction of its squared norm once the earlier
+#: terms' columns are projected out depends on them, and is left out of the fit.
+DEPENDENT = 1e-10
+
+
+@njit(cache=True)
+def _least_squares(
+    x: np.ndarray, y: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """Least squares of ``y`` (``(n, m)``) on ``x`` (``(n, p)``) and the leave-one-out
+    residuals, in loops of fixed order: a Cholesky factor of ``x'x`` that leaves out a column
+    dependent on the earlier ones (:data:`DEPENDENT`; its coefficient 0), and the residuals
+    divided by one minus each row's leverage. No BLAS call, so the result does not depend on
+    the number of threads (a resumed chain must refit to the same bits)."""
+    n, p = x.shape
+    m = y.shape[1]
+    a = np.zeros((p, p))
+    b = np.zeros((p, m))
+    for i in range(n):
+        for j in range(p):
+            for k in range(p):
+                a[j, k] += x[i, j] * x[i, k]
+            for c in range(m):
+                b[j, c] += x[i, j] * y[i, c]
+    low = np.zeros((p, p))
+    keep = np.zeros(p, dtype=np.bool_)
+    for j in range(p):
+        s = a[j, j]
+        for k in range(j):
+            s -= low[j, k] * low[j, k]
+        if not s > DEPENDENT * a[j, j]:
+            continue
+        keep[j] = True
+        low[j, j] = math.sqrt(s)
+        for i in range(j + 1, p):
+            t = a[i, j]
+            for k in range(j):
+                t -= low[i, k] * low[j, k]
+            low[i, j] = t / low[j, j]
+    w = np.zeros((p, m))  # low w = b, then low' coef = w, over the kept columns
+    for j in range(p):
+        if keep[j]:
+            for c in range(m):
+                t = b[j, c]
+                for k in range(j):
+                    t -= low[j, k] * w[k, c]
+                w[j, c] = t / low[j, j]
+    coef = np.zeros((p, m))
+    for j in range(p - 1, -1, -1):
+        if keep[j]:
+            for c in range(m):
+                t = w[j, c]
+                for k in range(j + 1, p):
+                    t -= low[k, j] * coef[k, c]
+                coef[j, c] = t / low[j, j]
+    loo = np.empty((n, m))
+    v = np.zeros(p)
+    for i in range(n):
+        h = 0.0  # the leverage x_i' (x'x)^-1 x_i = |v|^2 with low v = x_i
+        for j in range(p):
+            if keep[j]:
+                t = x[i, j]
+                for k in range(j):
+                    t -= low[j, k] * v[k]
+                v[j] = t / low[j, j]
+                h += v[j] * v[j]
+        h = min(h, 1.0 - 1e-12)
+        for c in range(m):
+            r = y[i, c]
+            for j in range(p):
+                r -= x[i, j] * coef[j, c]
+            loo[i, c] = r / (1.0 - h)
+    return coef, loo
 
 
 def _parabola(
