@@ -346,6 +346,28 @@ def test_shared_nuisance_is_one_phase_and_one_offset_per_channel_for_all_records
     assert rebuilt.names == shared.names
 
 
+def wald_problem(vt):
+    """A problem at 2400 and 3000 camshaft rpm, its truth and the Wald standard errors there."""
+    problem = Problem([synthetic(vt, 2400.0), synthetic(vt, 3000.0)], vt, noise=NOISE)
+    theta = truth_theta(problem)
+    _, jac = problem.jacobian(theta)
+    return problem, theta, np.sqrt(np.diag(np.linalg.pinv(jac.T @ jac)))
+
+
+def posterior_like(problem, theta, se, n, rng):
+    """Sets around ``theta``: normal within the standard errors, log-uniform over the box where
+    the records do not identify a parameter (its error wider than the box)."""
+    from valveid.identification.scales import Scales
+
+    lo, hi = problem.bounds[:, 0], problem.bounds[:, 1]
+    scales = Scales(problem.scales.kinds)
+    box = scales.box(problem.bounds)
+    wide = se > hi - lo
+    u = scales.to_internal(np.clip(theta + se * rng.standard_normal((n, problem.k)), lo, hi))
+    u[:, wide] = rng.uniform(box[wide, 0], box[wide, 1], (n, int(wide.sum())))
+    return scales.to_physical(u)
+
+
 def test_sampling_problem_predicts_start_states_that_settle_sooner_and_agree_with_cold_starts(
     default_vt, revolutions
 ):
@@ -355,26 +377,13 @@ def test_sampling_problem_predicts_start_states_that_settle_sooner_and_agree_wit
     from valveid.identification.problem import SAMPLE_SETTINGS
     from valveid.identification.scales import Scales
 
-    problem = Problem(
-        [synthetic(default_vt, 2400.0), synthetic(default_vt, 3000.0)], default_vt, noise=NOISE
-    )
-    theta = truth_theta(problem)
-    _, jac = problem.jacobian(theta)
-    se = np.sqrt(np.diag(np.linalg.pinv(jac.T @ jac)))  # the Wald standard errors
+    problem, theta, se = wald_problem(default_vt)
     warm = problem.for_sampling(theta, se)
     assert warm.settings == SAMPLE_SETTINGS and warm.names == problem.names
     constant = problem.for_sampling(theta)
     cold = problem._replace(settings=SAMPLE_SETTINGS)
-    rng = np.random.default_rng(5)
-    lo, hi = problem.bounds[:, 0], problem.bounds[:, 1]
-    # posterior-like: normal within the standard errors, log-uniform over the box where the
-    # records do not identify the parameter (a damping coefficient)
-    scales = Scales(problem.scales.kinds)
-    box = scales.box(problem.bounds)
-    wide = se > hi - lo
-    u = scales.to_internal(np.clip(theta + se * rng.standard_normal((16, problem.k)), lo, hi))
-    u[:, wide] = rng.uniform(box[wide, 0], box[wide, 1], (16, int(wide.sum())))
-    batch = scales.to_physical(u)
+    batch = posterior_like(problem, theta, se, 16, np.random.default_rng(5))
+    u = Scales(problem.scales.kinds).to_internal(batch)
     again = problem.for_sampling(theta, se)
     for speed in problem.speeds:  # a pure function of the set: the same start states each time
         np.testing.assert_array_equal(warm._starts.states(speed, u), again._starts.states(speed, u))
@@ -392,20 +401,6 @@ def test_sampling_problem_predicts_start_states_that_settle_sooner_and_agree_wit
     assert revs["model"] < 0.85 * revs["constant"], revs
 
 
-def posterior_like(problem, theta, se, n, rng):
-    """Sets around ``theta``: normal within the standard errors, log-uniform over the box where
-    the records do not identify a parameter (its error wider than the box)."""
-    from valveid.identification.scales import Scales
-
-    lo, hi = problem.bounds[:, 0], problem.bounds[:, 1]
-    scales = Scales(problem.scales.kinds)
-    box = scales.box(problem.bounds)
-    wide = se > hi - lo
-    u = scales.to_internal(np.clip(theta + se * rng.standard_normal((n, problem.k)), lo, hi))
-    u[:, wide] = rng.uniform(box[wide, 0], box[wide, 1], (n, int(wide.sum())))
-    return scales.to_physical(u)
-
-
 def test_start_states_refitted_to_the_walkers_settle_sooner_and_depend_on_them_alone(
     default_vt, revolutions
 ):
@@ -416,12 +411,7 @@ def test_start_states_refitted_to_the_walkers_settle_sooner_and_depend_on_them_a
     from valveid.identification.problem import SAMPLE_SETTINGS
     from valveid.identification.warm_start import QuadraticStart
 
-    problem = Problem(
-        [synthetic(default_vt, 2400.0), synthetic(default_vt, 3000.0)], default_vt, noise=NOISE
-    )
-    theta = truth_theta(problem)
-    _, jac = problem.jacobian(theta)
-    se = np.sqrt(np.diag(np.linalg.pinv(jac.T @ jac)))
+    problem, theta, se = wald_problem(default_vt)
     rng = np.random.default_rng(8)
     walkers, other, batch = (posterior_like(problem, theta, se, n, rng) for n in (64, 64, 16))
     node = problem.for_sampling(theta, se)

@@ -35,6 +35,7 @@ standard error of at most :data:`MCSE_SD` posterior standard deviations.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import emcee
@@ -230,9 +231,16 @@ def ess_quantile(x: np.ndarray, prob: float) -> float:
     return _ess(_split((x <= np.quantile(x, prob)).astype(float)))
 
 
-def ess_tail(x: np.ndarray) -> float:
-    """Tail effective sample size: the smaller of the 5 % and 95 % quantiles' ESS."""
-    return min(ess_quantile(x, 0.05), ess_quantile(x, 0.95))
+#: The quantiles whose effective sample sizes make the tail ESS.
+TAIL = (0.05, 0.95)
+
+
+def ess_tail(x: np.ndarray, *, quantile_ess: Mapping[float, float] | None = None) -> float:
+    """Tail effective sample size: the smaller of the :data:`TAIL` quantiles' ESS (from
+    ``quantile_ess``, :func:`ess_quantile` by probability, where already computed)."""
+    if quantile_ess is None:
+        quantile_ess = {p: ess_quantile(x, p) for p in TAIL}
+    return min(quantile_ess[p] for p in TAIL)
 
 
 def mcse_quantile(x: np.ndarray, prob: float, *, ess: float | None = None) -> float:
@@ -339,8 +347,8 @@ def chain_diagnostics(
     for j in range(k):
         x = per_walker[:, :, j]
         rhat[j] = rank_rhat(per_ensemble[:, :, j]) if ensembles > 1 else math.nan
-        ess_q = {p: ess_quantile(x, p) for p in {0.05, 0.95, *QUANTILES.values()}}
-        bulk[j], tail[j] = ess_bulk(x), min(ess_q[0.05], ess_q[0.95])  # ess_tail
+        ess_q = {p: ess_quantile(x, p) for p in {*TAIL, *QUANTILES.values()}}
+        bulk[j], tail[j] = ess_bulk(x), ess_tail(x, quantile_ess=ess_q)
         sd[j] = float(np.std(x, ddof=1)) if x.size > 1 else math.nan
         for name, p in QUANTILES.items():
             mcse[name][j] = mcse_quantile(x, p, ess=ess_q[p])
