@@ -30,7 +30,7 @@ import argparse
 import json
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Iterator
 
 import numpy as np
 from common import ROOT, add_out_option, write_results
@@ -69,6 +69,19 @@ def _one(index: int) -> dict:
     return {"replicate": rep, "index": index, "wall_s": time.perf_counter() - t0}
 
 
+def _replicates(todo: list[int], workers: int) -> Iterator[dict]:
+    """The replicates ``todo`` in order: in this process with one worker (numba's threads on
+    every core), else on a process pool (one numba thread per worker, so that the workers do
+    not oversubscribe the cores)."""
+    if workers == 1:
+        yield from map(_one, todo)
+        return
+    from valveid.scaleout.executor import make_executor
+
+    with make_executor("process", workers=workers) as pool:
+        yield from pool.map(_one, todo)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--replicates", type=int, default=100)
@@ -84,19 +97,18 @@ def main() -> None:
     indices, walls = list(done), [d["wall_s"] for d in done.values()]
     rows = table(reps) if reps else {}
     todo = [i for i in range(args.replicates) if i not in done]
-    with ProcessPoolExecutor(args.workers) as pool:
-        for out in pool.map(_one, todo):
-            rep = out["replicate"]
-            reps.append(rep)
-            indices.append(out["index"])
-            walls.append(out["wall_s"])
-            print(
-                f"replicate {out['index']:3d}: converged {rep.converged}, {rep.steps} steps, "
-                f"ranks {rep.rank.tolist()}, {out['wall_s']:.0f} s",
-                flush=True,
-            )
-            rows = table(reps)
-            _write(args, reps, indices, rows, walls, time.perf_counter() - t0)  # partial
+    for out in _replicates(todo, args.workers):
+        rep = out["replicate"]
+        reps.append(rep)
+        indices.append(out["index"])
+        walls.append(out["wall_s"])
+        print(
+            f"replicate {out['index']:3d}: converged {rep.converged}, {rep.steps} steps, "
+            f"ranks {rep.rank.tolist()}, {out['wall_s']:.0f} s",
+            flush=True,
+        )
+        rows = table(reps)
+        _write(args, reps, indices, rows, walls, time.perf_counter() - t0)  # partial
     print()
     print(format_table(rows))
     converged = sum(r.converged for r in reps)
