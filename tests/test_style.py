@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PATHS = ["src", "tests", "benchmarks", "datasets", "notebooks/tutorial.py"]
+PATHS = ["src", "tests", "benchmarks", "datasets", "docs", "tools", "notebooks/tutorial.py"]
 
 
 @pytest.mark.parametrize(

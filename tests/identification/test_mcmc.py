@@ -561,8 +561,9 @@ def test_resume_checks_the_file(tmp_path):
         _run(tmp_path / "junk.h5", resume=True)
     with h5py.File(tmp_path / "empty.h5", "w"):
         pass  # HDF5, but no chain in it
-    with pytest.raises(InputFileError, match="empty.h5: not a valveid MCMC checkpoint"):
+    with pytest.raises(InputFileError, match="empty.h5: not a valveid MCMC checkpoint") as info:
         _run(tmp_path / "empty.h5", resume=True)
+    assert "valveid sample and valveid identify write the posterior" in str(info.value)
 
 
 def test_progress_bar_goes_to_stderr(tmp_path, capsys):

@@ -225,6 +225,9 @@ class StoredChain:
         return self.log_prob - coordinates.log_jacobian(flat).reshape(self.log_prob.shape)
 
 
+_WRITTEN_BY = "valveid sample and valveid identify write the posterior, POSTERIOR.h5"
+
+
 def _plain(v: Any) -> Any:
     if isinstance(v, bytes):
         return v.decode()
@@ -239,7 +242,7 @@ def _header(f: h5py.File, path: Path, fallback: str | None) -> ChainHeader:
         raise InputFileError(
             str(path),
             f"not a valveid MCMC checkpoint (needs groups {CHAIN_GROUP!r} and "
-            f"{META_GROUP!r}, found {sorted(f)})",
+            f"{META_GROUP!r}, found {sorted(f)}; {_WRITTEN_BY})",
         )
     check_layout(f, path, CHAIN_GROUP, META_GROUP)
     g = f[CHAIN_GROUP]
@@ -335,9 +338,8 @@ def _with_fallback(
         if path.is_file() and not h5py.is_hdf5(path):
             raise InputFileError(
                 str(path),
-                "unreadable as a posterior: it is not an HDF5 file (valveid sample and valveid "
-                "identify write the posterior, POSTERIOR.h5; a fit result such as fit.json is "
-                "not one)",
+                f"unreadable as a posterior: it is not an HDF5 file ({_WRITTEN_BY}; a fit result "
+                "such as fit.json is not one)",
             ) from main_error
         raise InputFileError(
             str(path), f"checkpoint is unreadable ({main_error}) and it has no snapshot"
