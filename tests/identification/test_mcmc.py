@@ -29,6 +29,7 @@ from valveid.identification import checkpoint, diagnostics
 from valveid.identification.mcmc import run_mcmc
 from valveid.identification.posterior import Posterior
 from valveid.identification.results import SamplingResult
+from valveid.identification.target import check_start
 
 MEAN = np.array([1.0, -2.0, 0.5])
 SD = np.array([1.0, 0.5, 2.0])
@@ -519,6 +520,24 @@ def test_bad_start_and_scale_are_rejected(tmp_path):
         run_mcmc(t, MEAN, 0 * SD, path=tmp_path / "x.h5")
     with pytest.raises(ConfigError, match="log_posterior"):
         run_mcmc(object(), MEAN, SD, path=tmp_path / "x.h5")
+
+
+def test_a_covariance_is_judged_positive_definite_whatever_the_parameters_units():
+    # a cam-error amplitude in m beside a damping in N s/m: variances over 22 decades, where
+    # the eigenvalues of the covariance itself drown in rounding (some come out negative)
+    rng = np.random.default_rng(0)
+    k = 10
+    names, bounds = [f"p{i}" for i in range(k)], np.array([[-1.0, 1.0]] * k)
+    indefinite = np.eye(k)
+    indefinite[:3, :3] = [[1.0, 0.9, -0.9], [0.9, 1.0, 0.9], [-0.9, 0.9, 1.0]]
+    for _ in range(50):
+        a = rng.standard_normal((k, 2 * k))
+        corr = a @ a.T / np.sqrt(np.outer(np.sum(a * a, axis=1), np.sum(a * a, axis=1)))
+        sd = 10.0 ** rng.uniform(-7.0, 4.0, k)
+        _, cov = check_start(names, bounds, np.zeros(k), corr * np.outer(sd, sd), 2)
+        assert np.array_equal(cov, 0.5 * (cov + cov.T))
+        with pytest.raises(ConfigError, match="positive definite"):
+            check_start(names, bounds, np.zeros(k), indefinite * np.outer(sd, sd), 2)
 
 
 def test_bad_log_posterior_output_is_an_error(tmp_path):

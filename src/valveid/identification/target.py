@@ -180,6 +180,23 @@ def check_target(target: Any) -> tuple[list[str], np.ndarray]:
     return names, bounds
 
 
+def _positive_definite(cov: np.ndarray) -> bool:
+    """Whether a symmetric ``cov`` is a positive definite covariance, judged on its correlation
+    form: the parameters' units make its variances span many decades (a cam-error amplitude in
+    m beside a damping in N s/m), where the eigenvalues of ``cov`` itself are lost to rounding
+    and the smallest can come out negative, while a Cholesky factor is indifferent to the
+    scaling."""
+    var = np.diag(cov)
+    if not (np.all(np.isfinite(cov)) and np.all(var > 0)):
+        return False
+    sd = np.sqrt(var)
+    try:
+        np.linalg.cholesky(cov / np.outer(sd, sd))
+    except np.linalg.LinAlgError:
+        return False
+    return True
+
+
 def check_start(
     names: list[str], bounds: np.ndarray, start: Any, scale: Any, ensembles: int
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -223,7 +240,7 @@ def check_start(
         cov = np.diag(scale**2)
     else:
         cov = 0.5 * (scale + scale.T)
-        if not np.all(np.isfinite(cov)) or np.min(np.linalg.eigvalsh(cov)) <= 0:
+        if not _positive_definite(cov):
             raise ConfigError("scale must be a positive definite covariance")
     inside = (centres >= bounds[:, 0]) & (centres <= bounds[:, 1]) & np.isfinite(centres)
     outside = [n for n, ok in zip(names, np.all(inside, axis=0), strict=True) if not ok]
