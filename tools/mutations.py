@@ -193,6 +193,18 @@ MUTATIONS = [
         "the refit solves the walkers from the last refit's start states (history-dependent)",
     ),
     Mutation(
+        "start-covariance-in-units",
+        "identification",
+        "identification/target.py",
+        "np.linalg.cholesky(cov / np.outer(sd, sd))",
+        "np.linalg.cholesky(cov if np.min(np.linalg.eigvalsh(cov)) > 0 else -cov)",
+        (
+            "tests/identification/test_mcmc.py::"
+            "test_a_covariance_is_judged_positive_definite_whatever_the_parameters_units",
+        ),
+        "the start covariance judged on its eigenvalues in the parameters' units (rounding)",
+    ),
+    Mutation(
         "log-posterior-no-prior",
         "identification",
         "identification/problem.py",
