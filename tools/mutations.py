@@ -184,13 +184,13 @@ MUTATIONS = [
         "refit-start-from-current-model",
         "identification",
         "identification/problem.py",
-        "starts = self._node_starts.states(speed, u)",
-        "starts = self._starts.states(speed, u)",
+        "self._starts = self._node_starts.refit(u, solve)",
+        "self._starts = self._starts.refit(u, solve)",
         (
             "tests/identification/test_problem.py::"
             "test_start_states_refitted_to_the_walkers_settle_sooner_and_depend_on_them_alone",
         ),
-        "the refit solves the walkers from the last refit's start states (history-dependent)",
+        "the refit starts from the last refit instead of the node model (history-dependent)",
     ),
     Mutation(
         "start-covariance-in-units",

@@ -110,6 +110,20 @@ def coupled(du):
     return exact(du) + pairs @ CROSS
 
 
+def solved(model, u, states, ok=None):
+    """A refit's solver that gives ``states`` (those of ``ok``, default all, settled) at 1000
+    camshaft rpm and nothing settled at any other speed; it checks that it is asked to start
+    from ``model``'s own start states."""
+
+    def solve(speed, y0):
+        np.testing.assert_array_equal(y0, model.states(speed, u))
+        if speed != 1000.0:
+            return np.zeros(len(u), bool), np.full((len(u), Y0.size), np.nan)
+        return (np.ones(len(u), bool) if ok is None else ok), states
+
+    return solve
+
+
 def test_the_refit_holds_products_of_coordinates_where_the_nodes_cannot():
     """Known answer: the full quadratic fitted to states at scattered sets reproduces a state
     function with cross terms inside the sets' range (to rounding), where the separable node
@@ -119,10 +133,9 @@ def test_the_refit_holds_products_of_coordinates_where_the_nodes_cannot():
     starts = StartStates.build(solve, [1000.0, 2000.0], CENTRE, BOX, STEP)
     rng = np.random.default_rng(4)
     walkers = rng.normal(0.0, 1.0, (60, 3)) * STEP
-    ends = {1000.0: (np.ones(60, bool), coupled(walkers))}
-    refit = starts.refit(CENTRE + walkers, ends)
+    refit = starts.refit(CENTRE + walkers, solved(starts, CENTRE + walkers, coupled(walkers)))
     assert isinstance(refit.speeds[1000.0], QuadraticStart)
-    assert refit.speeds[2000.0] is starts.speeds[2000.0]  # no states given: kept
+    assert refit.speeds[2000.0] is starts.speeds[2000.0]  # none settled: kept
     du = rng.uniform(-1, 1, (40, 3)) * STEP
     np.testing.assert_allclose(refit.states(1000.0, CENTRE + du), coupled(du), atol=1e-10)
     gap = np.abs(starts.states(1000.0, CENTRE + du) - coupled(du)).max()
@@ -150,7 +163,7 @@ def test_the_refit_keeps_the_node_model_without_enough_settled_sets_or_a_better_
     walkers = rng.normal(0.0, 1.0, (60, 3)) * STEP
     ok = np.zeros(60, bool)
     ok[:13] = True  # the 7 terms without products need 14 sets
-    refit = starts.refit(CENTRE + walkers, {1000.0: (ok, exact(walkers))})
+    refit = starts.refit(CENTRE + walkers, solved(starts, CENTRE + walkers, exact(walkers), ok))
     assert refit.speeds[1000.0] is starts.speeds[1000.0]
     for settled, terms in ((14, 7), (19, 7), (20, 10)):  # all 10 terms need 20 sets
         quad, _ = QuadraticStart.fit(walkers[:settled], exact(walkers[:settled]))
@@ -159,7 +172,7 @@ def test_the_refit_keeps_the_node_model_without_enough_settled_sets_or_a_better_
     # model's clip range, it holds the separable state function there exactly
     far = (3.0 + 0.3 * rng.standard_normal((60, 3))) * STEP
     ok[13] = True
-    refit = starts.refit(CENTRE + far, {1000.0: (ok, exact(far))})
+    refit = starts.refit(CENTRE + far, solved(starts, CENTRE + far, exact(far), ok))
     assert isinstance(refit.speeds[1000.0], QuadraticStart)
     assert len(refit.speeds[1000.0].pairs) == 7
     np.testing.assert_allclose(refit.states(1000.0, CENTRE + far[:5]), exact(far[:5]), atol=1e-9)
@@ -167,7 +180,7 @@ def test_the_refit_keeps_the_node_model_without_enough_settled_sets_or_a_better_
     # states that scatter about the node model's: the quadratic would fit the scatter
     inside = rng.uniform(-1.0, 1.0, (60, 3)) * STEP  # where no node offset is clipped
     noisy = exact(inside) + rng.normal(0.0, 0.1, (60, Y0.size))
-    refit = starts.refit(CENTRE + inside, {1000.0: (np.ones(60, bool), noisy)})
+    refit = starts.refit(CENTRE + inside, solved(starts, CENTRE + inside, noisy))
     assert refit.speeds[1000.0] is starts.speeds[1000.0]
     flat = walkers.copy()
     flat[:, 2] = 0.0

@@ -505,19 +505,12 @@ class Problem:
         phys = theta[:, : len(self.names_physical)]
         u = self._physical_scales.to_internal(phys)
         pvecs, built = self._vectors(phys, self.speeds[0])
-        ends = {}
-        for speed in self.speeds:
-            starts = self._node_starts.states(speed, u)
-            if starts is None:
-                continue
-            _, status, _, y_end = self._at_speed(
-                pvecs, speed, starts, self.settings, return_end=True
-            )
-            ends[float(speed)] = (
-                built & (status == OK) & np.all(np.isfinite(y_end), axis=1),
-                y_end,
-            )
-        self._starts = self._node_starts.refit(u, ends)
+
+        def solve(speed: float, y0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            _, status, _, y_end = self._at_speed(pvecs, speed, y0, self.settings, return_end=True)
+            return built & (status == OK) & np.all(np.isfinite(y_end), axis=1), y_end
+
+        self._starts = self._node_starts.refit(u, solve)
 
     def _as_batch(self, theta: np.ndarray) -> np.ndarray:
         theta = np.atleast_2d(np.asarray(theta, dtype=float))

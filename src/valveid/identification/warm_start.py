@@ -372,16 +372,19 @@ class StartStates:
             out[float(speed)] = SpeedStart(state, slope, curvature, lower, upper)
         return cls(np.asarray(centre, dtype=float), out)
 
-    def refit(self, u: np.ndarray, ends: dict[float, tuple[np.ndarray, np.ndarray]]) -> StartStates:
+    def refit(
+        self, u: np.ndarray, solve: Callable[[float, np.ndarray], tuple[np.ndarray, np.ndarray]]
+    ) -> StartStates:
         """The model refitted to periodic states at scattered parameter sets (the walkers).
 
         Parameters
         ----------
         u : numpy.ndarray
             The sets' scale coordinates, ``(n, k)``.
-        ends : dict
-            Per camshaft speed, ``(ok, y_end)``: which sets settled, and their periodic
-            states ``(n, n_state)``, solved from this model's start states.
+        solve : callable
+            ``solve(speed, y0) -> (ok, y_end)``: the sets' periodic solves at ``speed`` from
+            start states ``y0`` (``(n, n_state)``, this model's), which settled and their
+            periodic states ``(n, n_state)``. Called once per speed of this model.
 
         Returns
         -------
@@ -389,17 +392,18 @@ class StartStates:
             At each speed, the :class:`QuadraticStart` fitted to the settled sets where it
             predicts their states better than this model does: its leave-one-out error (each
             set predicted from the others) against this model's, mean squares over the sets;
-            this model's own where not, or where too few settled.
+            this model's own where not, or where none settled.
         """
         out = dict(self.speeds)
-        for speed, (ok, y_end) in ends.items():
+        for speed in self.speeds:
             own = self.states(speed, u)
-            if own is None or np.count_nonzero(ok) == 0:
+            ok, y_end = solve(speed, own)
+            if np.count_nonzero(ok) == 0:
                 continue
             du = u[ok] - self.centre
             fitted = QuadraticStart.fit(du, y_end[ok])
             if fitted is not None and fitted[1] < np.mean((own[ok] - y_end[ok]) ** 2):
-                out[float(speed)] = fitted[0]
+                out[speed] = fitted[0]
         return StartStates(self.centre, out)
 
     def states(self, speed: float, u: np.ndarray) -> np.ndarray | None:
