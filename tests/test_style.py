@@ -12,7 +12,16 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PATHS = ["src", "tests", "benchmarks", "datasets", "docs", "tools", "notebooks/tutorial.py"]
+PATHS = [
+    "src",
+    "tests",
+    "benchmarks",
+    "datasets",
+    "docs",
+    "tools",
+    "notebooks/tutorial.py",
+    "README.md",
+]
 
 
 @pytest.mark.parametrize(
