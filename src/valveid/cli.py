@@ -54,6 +54,7 @@ from valveid.cli_util import (
 from valveid.errors import ParameterError, SolverError, Terminated, ValveidError
 from valveid.interrupts import EXIT_STATUS, handle_signals
 from valveid.io.atomic import discard_unfinished
+from valveid.limits import MIN_STEP_DEG
 
 DEFAULT_CHANNELS = "valve_lift_mm,tappet_disp_mm"
 
@@ -198,7 +199,7 @@ def _add_simulate(parser: argparse.ArgumentParser) -> None:
     add_set_option(parser)
     add_valvetrain_options(parser)
     add_solver_option(parser)
-    add_step_option(parser, "output cam-angle step, in (0, 10]")
+    add_step_option(parser, f"output cam-angle step, in [{MIN_STEP_DEG:g}, 10]")
     add_output_option(parser, "FILE.csv", "per-angle simulation table (CSV)")
     parser.add_argument(
         "--events-json",

@@ -29,7 +29,7 @@ optional extra, and the sampler computes these at every check.
 
 The stopping rule (:func:`convergence`): every parameter has ``rhat`` below :data:`RHAT_MAX`,
 bulk and tail ESS of at least :data:`ESS_MIN`, and every reported quantile a Monte Carlo
-standard error of at most :data:`MCSE_SD` posterior standard deviations.
+standard error below :data:`MCSE_SD` posterior standard deviations.
 """
 
 from __future__ import annotations
