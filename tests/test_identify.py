@@ -70,8 +70,8 @@ def test_identify_writes_every_file_with_the_comparison(identified):
 def test_the_chosen_discrepancy_is_what_the_chain_sampled(identified):
     """[models] discrepancy = "gp": fit.json's problem carries one discrepancy per record and
     channel, the posterior's problem samples with it, and every candidate's criteria count its
-    hyperparameters (two per group where lam > 0) beside the free parameters, the nuisance
-    terms and one noise scale per group."""
+    hyperparameters (two per group, also where lam is 0) beside the free parameters, the
+    nuisance terms and one noise scale per group."""
     from valveid.identification.discrepancy import DiscrepancyLikelihood
     from valveid.identification.posterior import Posterior
 
@@ -87,7 +87,7 @@ def test_the_chosen_discrepancy_is_what_the_chain_sampled(identified):
         lam[(g.record, g.channel)] for g in problem.noise_groups
     ]
     for cand in fit["assessment"]["model_selection"]["candidates"]:
-        assert cand["k"] == len(problem.names) + 4 + 2 * cand["discrepancy_groups"]
+        assert cand["k"] == len(problem.names) + 4 + 2 * 4
 
 
 def test_a_held_out_speed_is_left_out_and_predicted(tmp_path):
@@ -116,6 +116,25 @@ def test_a_held_out_speed_is_left_out_and_predicted(tmp_path):
     held = fit["assessment"]["held_out_posterior"]
     assert [r["record"] for r in held["records"]] == ["rec_3000.csv"]
     assert 0.0 <= held["coverage"] <= 1.0 and held["level"] == 0.9
+
+
+def test_a_held_out_speed_with_per_record_nuisance_terms_is_refused_before_fitting(
+    tmp_path, capsys
+):
+    """A held-out record's own phase and offsets cannot be known from the others (they were
+    taken by name, from the training record of the same index): refused in one line, before a
+    candidate is fitted."""
+    config = tmp_path / "fit.toml"
+    config.write_text("[nuisance]\nphase = true\noffset = true\nshared = false\n")
+    out = tmp_path / "o"
+    rc = main(
+        ["identify", *records("1600", "3000"), "--config", str(config), "--holdout", "3000"]
+        + ["--quick", "-o", str(out)]
+    )
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1
+    assert "nuisance.shared = true" in err[0]
+    assert not (out / "fit.json").exists()
 
 
 def test_a_held_out_speed_without_records_is_refused(tmp_path, capsys):

@@ -12,6 +12,7 @@ from scipy import stats
 from surrogate import surrogate_valvetrain
 
 from valveid import datasets
+from valveid.identification.criteria import criteria
 from valveid.identification.discrepancy import (
     Discrepancy,
     DiscrepancyLikelihood,
@@ -83,6 +84,21 @@ def _surrogate_problem(noise=None) -> Problem:
     zeros = {c: np.zeros(angles.size) for c in ("valve_lift_mm", "tappet_disp_mm")}
     records = [make_record(angles, rpm, zeros) for rpm in (1600.0, 3000.0)]
     return Problem(records, surrogate_valvetrain(), free=["alpha", "beta"], noise=noise)
+
+
+def test_the_criteria_count_every_group_s_hyperparameters_whatever_their_estimate():
+    """Two hyperparameters per record channel that carries a discrepancy, also where lam was
+    estimated at 0: on white residuals type-II maximum likelihood finds a small lam by chance
+    in many groups, and a count that followed the estimates would move BIC by about log n per
+    group with the noise alone; without a discrepancy, none."""
+    problem = _surrogate_problem()
+    theta = problem.default_theta()
+    groups = [(g.record, g.channel) for g in problem.noise_groups]
+    white = {g: Discrepancy() for g in groups}
+    found = {**white, groups[0]: Discrepancy(0.1, 5.0)}
+    counted = {criteria(problem, theta, table).k for table in (white, found)}
+    assert counted == {problem.k + 3 * len(groups)}
+    assert criteria(problem, theta).k == problem.k + len(groups)
 
 
 @pytest.mark.parametrize("given", [False, True])

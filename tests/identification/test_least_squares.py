@@ -176,6 +176,37 @@ def test_parameter_without_effect_is_not_identifiable(default_vt):
     assert hi == pytest.approx(value + 1.96 * se, abs=0.1 * se)
 
 
+def test_a_gaussian_prior_counts_as_a_measurement_of_its_parameter(default_vt):
+    """A normal prior (a measured input of ``[known]`` is one) is one more residual of the fit.
+    With its sd the records' standard error of alpha and its mean 1.5 of those above their
+    estimate, the estimate is the precision-weighted mean, 0.75 standard errors above, with
+    1/sqrt(2) of the records' standard error (the product of two Gaussians, exact for the
+    linearised problem); beta follows through its correlation, 0.75 rho of its standard error;
+    the profile holds the prior too (its interval is the new Wald interval), and the reported
+    chi-square is the records' alone."""
+    records = noisy_records(default_vt, (1000.0,), 2.0, seed=3)
+    fixed = {k: v for k, v in TRUTH.items() if k not in ("alpha", "beta")}
+    kw = {"free": ["alpha", "beta"], "fixed": fixed, "noise": SIGMA}
+    data = minimize(Problem(records, default_vt, **kw), starts=1, rng=0)
+    x, s = data.values["alpha"], data.stderr["alpha"]
+    rho = data.correlation[0][1]
+    prior = {"alpha": {"dist": "normal", "mu": x + 1.5 * s, "sigma": s}}
+    problem = Problem(records, default_vt, priors=prior, **kw)
+    result = minimize(problem, starts=1, rng=0, profile=True)
+    assert result.values["alpha"] == pytest.approx(x + 0.75 * s, abs=0.1 * s)
+    assert result.stderr["alpha"] == pytest.approx(s / np.sqrt(2.0), rel=0.05)
+    shift = 0.75 * rho * data.stderr["beta"]
+    assert result.values["beta"] - data.values["beta"] == pytest.approx(
+        shift, abs=0.1 * data.stderr["beta"]
+    )
+    lo, hi = result.identifiability["alpha"]["profile"]["interval"]["95"]
+    value, se = result.values["alpha"], result.stderr["alpha"]
+    assert lo == pytest.approx(value - 1.96 * se, abs=0.1 * se)
+    assert hi == pytest.approx(value + 1.96 * se, abs=0.1 * se)
+    theta = np.array([[result.values["alpha"], result.values["beta"]]])
+    assert result.chi_square == pytest.approx(problem.chi_square(theta)[0], rel=1e-9)
+
+
 def test_profiles_converge_to_their_threshold_with_sigma_estimated(default_vt):
     """Sigmas estimated: the threshold is the F-calibrated one (above 3.84); the profile walks
     in adaptive steps, every re-fit converges, and the statistic at the interval's ends is the

@@ -51,12 +51,11 @@ def on_b():
 
 def test_the_richer_spring_wins_on_data_it_made(on_a):
     """On A (8-mass truth) the 8-mass candidate has the higher log likelihood by far (the same
-    parameters; the discrepancies' hyperparameters, two per record channel where one is
-    found, apart), the lower AIC and BIC, the better held-out score at every speed, and
+    parameters, the discrepancies' two hyperparameters per record channel among them, whatever
+    their estimates), the lower AIC and BIC, the better held-out score at every speed, and
     selection by either rule picks it; its estimate of beta is closer to the truth 0.45."""
     two, eight = on_a[2], on_a[8]
-    hyper = {m: 2 * sum(d.lam > 0 for d in on_a[m].discrepancies.values()) for m in (2, 8)}
-    assert two.criteria.k - hyper[2] == eight.criteria.k - hyper[8]
+    assert two.criteria.k == eight.criteria.k
     assert eight.criteria.log_likelihood > two.criteria.log_likelihood + 20
     assert eight.criteria.bic < two.criteria.bic and eight.criteria.aic < two.criteria.aic
     assert all(e.log_score > t.log_score for e, t in zip(eight.held_out, two.held_out, strict=True))
@@ -172,3 +171,39 @@ def test_a_bad_cam_error_setting_is_refused_by_its_key(value, message):
         parse_fit_config({"models": {"cam_error": value}}, "fit.toml")
     assert message in str(err.value)
     assert parse_fit_config({"models": {"cam_error": [7, 3, 7]}}).models.cam_error == (3, 7)
+
+
+def test_the_score_test_weighs_each_record_by_its_own_noise(monkeypatch):
+    """The cam-error score test's residuals are in noise units record by record: a sigma that
+    grows with speed (a rig's tappet probe at 3000 camshaft rpm) is the fit's own sigma of that
+    record and channel, not the records' pooled one, under which the drop is no longer
+    chi-square with 2 degrees of freedom."""
+    from types import SimpleNamespace
+
+    from valveid.identification import cam_error
+    from valveid.identification.problem import Problem
+    from valveid.pipeline.identify import cam_error_harmonics
+
+    vt = Valvetrain.default()
+    angles = np.arange(-180.0, 180.0, 3.0)
+    zeros = {c: np.zeros(angles.size) for c in ("valve_lift_mm", "tappet_disp_mm")}
+    records = [make_record(angles, rpm, zeros) for rpm in (1600.0, 3000.0)]
+    fitted_problem = Problem(records, vt, free=["alpha", "beta"])
+    sigma = np.array([0.002, 0.0005, 0.006, 0.002])  # by group: record, then channel
+    noise = fitted_problem.noise.with_sigma(sigma).to_dict()
+    assert [(g.record, g.channel) for g in fitted_problem.noise_groups] == [
+        (0, "valve_lift_mm"),
+        (0, "tappet_disp_mm"),
+        (1, "valve_lift_mm"),
+        (1, "tappet_disp_mm"),
+    ]
+    fit = SimpleNamespace(noise=noise, values={"alpha": 0.65, "beta": 0.45})
+    fit.channel_sigma = lambda: {"valve_lift_mm": 0.0045, "tappet_disp_mm": 0.0015}
+    cand = SimpleNamespace(changes={}, free=["alpha", "beta"], fit=fit)
+    seen = []
+    monkeypatch.setattr(
+        cam_error, "propose_harmonics", lambda problem, theta: seen.append(problem) or []
+    )
+    cam_error_harmonics(records, vt, FitConfig(), cand, nuisance=False)
+    (problem,) = seen
+    np.testing.assert_array_equal(problem.noise.sigma, sigma)

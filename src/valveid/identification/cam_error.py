@@ -100,8 +100,9 @@ def propose_harmonics(
     ----------
     problem : Problem
         The candidate's problem with the two amplitudes of every harmonic in ``harmonics`` free
-        as well, its noise sigmas given (the fit's), so that its weighted residuals are in
-        noise units.
+        as well, with the fit's noise sigma of each record and channel, so that its weighted
+        residuals are in noise units (also where the noise grows with speed). A Gaussian prior
+        (a measured input's) enters as one more residual, as in the fit.
     theta : sequence of float
         The candidate's estimate, with zero amplitudes.
     harmonics : sequence of int, optional
@@ -118,6 +119,8 @@ def propose_harmonics(
     """
     tried = list(range(1, CAM_ERROR_HARMONICS + 1)) if harmonics is None else list(harmonics)
     r, jac = problem.jacobian(theta)
+    z, dz = problem.prior_residuals(theta)  # a measured input's prior, as its measurement
+    r, jac = np.concatenate([r, z]), np.vstack([jac, dz])
     columns = {k: [problem.names.index(n) for n in cam_error_names(k)] for k in tried}
     cam = {c for cols in columns.values() for c in cols}
     base = [j for j in range(problem.k) if j not in cam and np.all(np.isfinite(jac[:, j]))]

@@ -91,7 +91,9 @@ def criteria(
         The fit's optimum.
     discrepancies : mapping, optional
         ``(record index, channel) -> Discrepancy`` where the likelihood carries one; each adds
-        its two hyperparameters to ``k``.
+        its two hyperparameters to ``k``, also where ``lam`` was estimated at 0 (they were
+        estimated all the same, and a count that followed the estimate would move the
+        criteria with the noise).
     """
     discrepancies = discrepancies or {}
     raw = problem.raw_residuals(theta)
@@ -102,7 +104,7 @@ def criteria(
             ll += group_log_likelihood(r, rec.cam_angle_deg, d)
             n += r.size
             groups += 1
-            hyper += 2 if d is not None and d.lam > 0.0 else 0
+            hyper += 2 if d is not None else 0
     return Criteria(float(ll), int(problem.k + groups + hyper), int(n))
 
 

@@ -118,6 +118,34 @@ class Prior:
             out = -0.5 * z * z - lx - math.log(self.b * math.sqrt(2 * math.pi))
         return np.where(x > 0, out, -np.inf)
 
+    def variance(self) -> float:
+        """The variance of the value under the prior (a Gaussian prior's without its box)."""
+        a, b = self.a, self.b
+        if self.dist == "uniform":
+            return (b - a) ** 2 / 12.0
+        if self.dist == "loguniform":
+            w = math.log(b / a)
+            mean = (b - a) / w
+            return (b * b - a * a) / (2.0 * w) - mean * mean
+        if self.dist == "normal":
+            return b * b
+        return math.expm1(b * b) * math.exp(2.0 * a + b * b)
+
+    def deviation(self, x: float) -> tuple[float, float] | None:
+        """The standardised deviation ``z`` of a Gaussian prior at ``x`` and ``dz/dx``; None
+        for a prior flat on its box.
+
+        ``z = (x - mu) / sigma`` for a normal prior, ``(log x - mu) / sigma`` for a lognormal
+        one, so that ``-z**2 / 2`` is the log density's Gaussian kernel: least squares adds
+        ``z`` as one more residual (the prior as a measurement of the parameter, or of its
+        log).
+        """
+        if self.dist in BOX_PRIORS:
+            return None
+        if self.dist == "normal":
+            return (x - self.a) / self.b, 1.0 / self.b
+        return (math.log(x) - self.a) / self.b, 1.0 / (x * self.b)
+
 
 @dataclass(frozen=True)
 class NuisanceSettings:

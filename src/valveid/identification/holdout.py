@@ -6,7 +6,8 @@ what a valve-train model is for (jump, bounce and surge at speeds not measured).
 camshaft speed, the problem is refitted on the other records (least squares, warm-started from
 the fit on all of them), and the held-out records are predicted with the refit's parameters and
 shared nuisance terms. The predictive band at each held-out sample is Gaussian: the refit's
-parameter covariance carried through the prediction's Jacobian (a Laplace approximation), plus
+parameter covariance carried through the prediction's Jacobian (a Laplace approximation; a
+parameter the training records do not determine at all keeps its prior's variance), plus
 the noise of the channel as the refit's residuals give it (which holds any discrepancy's
 variance too: the residuals are misfit plus noise). The report is the fraction of held-out
 samples inside the band at its level (:data:`LEVEL`, 90 %) and the mean log predictive density
@@ -27,10 +28,16 @@ from scipy import stats
 
 from valveid.errors import ConfigError
 from valveid.identification.least_squares import minimize
+from valveid.identification.problem import Problem
 from valveid.identification.results import FitResult
 from valveid.io.records import Record
 
 LEVEL = 0.9
+#: Why a held-out speed cannot be predicted with per-record nuisance terms.
+HELD_OUT_NEEDS_SHARED = (
+    "held-out speeds need nuisance terms shared by the records (nuisance.shared = true): a "
+    "record's own phase and offsets cannot be known before it is measured"
+)
 
 
 @dataclass(frozen=True)
@@ -76,15 +83,25 @@ def _record_name(rec: Record, i: int) -> str:
     return rec.path.rsplit("/", 1)[-1] if rec.path else f"record {i}"
 
 
-def _covariance(fit: FitResult, names: Sequence[str]) -> np.ndarray:
-    """The fit's parameter covariance in the order ``names`` (0 where a standard error is not
-    finite: a parameter at a bound moves nothing)."""
+def _covariance(fit: FitResult, problem: Problem) -> np.ndarray:
+    """The fit's parameter covariance in the order of ``problem.names``.
+
+    A parameter at a bound of its box (no standard error) is held there and moves nothing. One
+    the records did not determine (an infinite standard error: no sensitivity, or a null
+    direction of the information) keeps its prior's variance, uncorrelated: its posterior is its
+    prior, and it may well matter at the speed held out.
+    """
+    names = problem.names
     order = [fit.names.index(n) for n in names]
     se = np.array([fit.stderr[n] for n in names], dtype=float)
+    unknown = np.isinf(se)
     se = np.where(np.isfinite(se), se, 0.0)
     corr = np.asarray(fit.correlation, dtype=float)[np.ix_(order, order)]
-    corr = np.where(np.isfinite(corr), corr, 0.0)
-    return corr * np.outer(se, se)
+    corr = np.where(np.isfinite(corr) & ~unknown[:, None] & ~unknown[None, :], corr, 0.0)
+    cov = corr * np.outer(se, se)
+    for j in np.flatnonzero(unknown):
+        cov[j, j] = problem.priors[names[j]].variance()
+    return cov
 
 
 def hold_out(
@@ -129,14 +146,12 @@ def hold_out(
     # weighted as the last; the estimate is still the training records' own
     problem = problem.with_noise(problem.noise.with_guess(full.channel_sigma()))
     if problem.nuisance.enabled and not problem.nuisance.shared:
-        raise ConfigError(
-            "held-out speeds need nuisance terms shared by the records (nuisance.shared = true)"
-        )
+        raise ConfigError(HELD_OUT_NEEDS_SHARED)
     start = [full.values[n] for n in problem.names]
     refit = minimize(problem, starts=1, rng=rng, start=start)
     test = build([records[i] for i in held], noise=refit.channel_sigma())
     theta = np.array([refit.values[n] for n in test.names])
-    cov = _covariance(refit, test.names)
+    cov = _covariance(refit, test)
     _, jac = test.jacobian(theta, central=True)
     preds = test.predict_batch(theta[None, :])
     z = stats.norm.ppf(0.5 + 0.5 * level)

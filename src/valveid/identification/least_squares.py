@@ -2,7 +2,11 @@
 
 :func:`minimize` minimises the chi-square of a :class:`~valveid.identification.problem.Problem`
 with lmfit's ``least_squares`` method (scipy's trust-region reflective algorithm, bounds
-handled natively) from several starts:
+handled natively) from several starts. A Gaussian prior (normal or lognormal: a measured input
+of ``[known]``, or one the user gave) adds its standardised deviation as one more residual
+(:meth:`Problem.prior_residuals <valveid.identification.problem.Problem.prior_residuals>`), so
+the optimum is the posterior mode under the flat priors of the others and the covariance holds
+the measurement; flat priors only set the box. The steps:
 
 1. the valve train's own values clipped into the box, then ``starts - 1`` Latin-hypercube
    points in the box (:class:`scipy.stats.qmc.LatinHypercube`, seeded from ``rng``);
@@ -22,8 +26,9 @@ handled natively) from several starts:
 4. at the optimum the Jacobian is recomputed with central differences; the covariance of the
    box-scaled parameters is the inverse Fisher information ``inv(Js^T Js)`` (the residuals
    are already divided by their sigmas; Student-t noise weights each sample by its expected
-   information ``(nu + 1) / ((nu + 3) sigma^2)``), giving standard errors, correlations and
-   the identifiability diagnostics of :mod:`valveid.identification.identifiability`. A
+   information ``(nu + 1) / ((nu + 3) sigma^2)``; the Gaussian priors add their rows), giving
+   standard errors and correlations; the identifiability diagnostics of
+   :mod:`valveid.identification.identifiability` are of the records' information alone. A
    parameter at a bound of its box gets no standard error (the Wald approximation needs an
    interior optimum): the others' covariance is that with it held at the bound, and its
    uncertainty is what the profile (:mod:`valveid.identification.profiles`) says. A
@@ -156,7 +161,7 @@ def minimize(
             best = {**best, "raw": problem.raw_residuals_batch(best["x"][None, :])[0]}
         final = problem.with_noise(problem.noise.estimate(best["raw"], k))
         # the new weights move the optimum: refit from the best few end points under them
-        ends = final.chi_square(np.array([r["x"] for r in runs]))
+        ends = _objective(final, [r["x"] for r in runs])
         starts_x = [runs[i]["x"] for i in np.argsort(ends)[:REFITS] if np.isfinite(ends[i])]
         for _ in range(NOISE_ROUNDS):
             logger.info(
@@ -181,8 +186,8 @@ def minimize(
                 NOISE_ROUNDS,
                 100 * change,
             )
-    # chi-square of every start's end point under the final noise, in one batch
-    chi2_ends = final.chi_square(np.array([r["x"] for r in runs]))
+    # the objective at every start's end point under the final noise, in one batch
+    chi2_ends = _objective(final, [r["x"] for r in runs])
     result = _summarise(
         final,
         best,
@@ -259,14 +264,17 @@ def _minimize(
         return scales.to_physical(np.array([p[_lmfit_name(j)].value for j in range(problem.k)]))
 
     def residual(p: lmfit.Parameters) -> np.ndarray:
-        return problem.residuals(vector(p))
+        x = vector(p)
+        return np.concatenate([problem.residuals(x), problem.prior_residuals(x)[0]])
 
     kws: dict[str, Any] = {}
     if method == "least_squares":
 
         def jac(p: lmfit.Parameters) -> np.ndarray:
             x = vector(p)
-            jx = problem.jacobian(x, rel_step=rel_step)[1]
+            jx = np.vstack(
+                [problem.jacobian(x, rel_step=rel_step)[1], problem.prior_residuals(x)[1]]
+            )
             failed = [problem.names[j] for j in vary if not np.all(np.isfinite(jx[:, j]))]
             if failed:
                 raise SolverError(
@@ -297,18 +305,27 @@ def _minimize(
         }
     x = vector(out.params)
     chi2 = float(out.chisqr) if out.residual is not None else math.inf
-    failed = out.residual is None or np.all(out.residual == FAILED_RESIDUAL)
+    n = problem.ndata
+    failed = out.residual is None or np.all(out.residual[:n] == FAILED_RESIDUAL)
     if not math.isfinite(chi2) or failed:
         chi2 = math.inf
     return {
         "x": x,
         "chi2": chi2,
-        "raw": np.full(problem.ndata, np.nan) if failed else out.residual * problem.noise.scale(),
+        "raw": np.full(n, np.nan) if failed else out.residual[:n] * problem.noise.scale(),
         "success": bool(out.success),
         "message": str(out.message),
         "nfev": int(out.nfev),
         "aborted": bool(out.aborted),
     }
+
+
+def _objective(problem: Problem, xs: Sequence[np.ndarray]) -> np.ndarray:
+    """What the runs minimise at each of ``xs``: the chi-square and the Gaussian priors' squared
+    deviations (:meth:`Problem.prior_residuals`); ``inf`` where a solve failed."""
+    xs = np.asarray(xs, dtype=float)
+    prior = [float(np.sum(problem.prior_residuals(x)[0] ** 2)) for x in xs]
+    return problem.chi_square(xs) + np.asarray(prior)
 
 
 def _lmfit_name(j: int) -> str:
@@ -364,9 +381,10 @@ def _summarise(
     # Wald covariance of the interior parameters, those at a bound held there
     inner = np.flatnonzero(derivative & ~at_bound)
     cov_s = np.full((k, k), np.nan)
-    if inner.size:
-        block = jac_scaled[:, inner]
-        sens = np.array([sensitivity[names[j]] for j in inner])
+    if inner.size:  # the records' information and the Gaussian priors', as a measurement's
+        informed = np.vstack([jac_scaled, problem.prior_residuals(x)[1] * problem.width])
+        block = informed[:, inner]
+        sens = np.linalg.norm(block, axis=0)
         cov_s[np.ix_(inner, inner)] = ident.covariance_scaled(block.T @ block, sens)
     var = np.diag(cov_s)
     stderr = np.sqrt(np.where(var >= 0, var, np.nan)) * problem.width

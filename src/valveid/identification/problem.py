@@ -531,6 +531,24 @@ class Problem:
             out += self.priors[name].log_density(np.where(inside, theta[:, j], self.bounds[j, 0]))
         return np.where(inside, out, -np.inf)
 
+    def prior_residuals(self, theta: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+        """The Gaussian priors (normal, lognormal; those of measured inputs among them) as
+        residuals of least squares: their standardised deviations ``z`` at ``theta``, ``(m,)``,
+        and ``dz / dtheta``, ``(m, k)`` (:meth:`Prior.deviation
+        <valveid.identification.fit_config.Prior.deviation>`). Adding ``z`` to the weighted
+        residuals makes the chi-square ``-2`` times the log posterior up to a constant (the
+        flat priors set the box and add nothing)."""
+        theta = np.asarray(theta, dtype=float)
+        z, dz = [], []
+        for j, name in enumerate(self.names):
+            dev = self.priors[name].deviation(float(theta[j]))
+            if dev is not None:
+                z.append(dev[0])
+                row = np.zeros(self.k)
+                row[j] = dev[1]
+                dz.append(row)
+        return np.asarray(z, dtype=float), np.asarray(dz, dtype=float).reshape(len(z), self.k)
+
     # ----------------------------------------------------------------- forward model
     def _physical_values(self, theta: np.ndarray) -> dict[str, float]:
         """Every registry value for one parameter vector (its physical part; nuisance terms

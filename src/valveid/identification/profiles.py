@@ -7,7 +7,9 @@ every estimated noise sigma with ``theta_j`` held fixed. Its statistic
 
 is computed with the sigmas profiled group by group
 (:meth:`~valveid.identification.likelihood.NoiseModel.profile_log_likelihood`), and the others
-re-fitted to convergence at each point.
+re-fitted to convergence at each point. A Gaussian prior (a measured input's) counts in ``l``
+as the measurement it stands for, ``-z**2 / 2`` (:meth:`Problem.prior_residuals
+<valveid.identification.problem.Problem.prior_residuals>`), as it does in the fit.
 
 Walk (in the parameter's coordinate, the log of a log-scale parameter, like pyPESTO's
 profiler): from the optimum outwards on each side; the first step is half the Wald standard
@@ -178,7 +180,14 @@ class _Walker:
         self.theta = np.asarray(theta, dtype=float)
         self.u0 = self.scales.to_internal(self.theta)
         raw0 = problem.raw_residuals_batch(self.theta[None, :])
-        self.ell0 = float(problem.noise.profile_log_likelihood(raw0)[0])
+        self.ell0 = self._objective(self.theta, raw0[0])
+
+    def _objective(self, x: np.ndarray, raw: np.ndarray) -> float:
+        """The profiled log likelihood at ``x`` (its raw residuals ``raw``) and the Gaussian
+        priors' log kernels (:meth:`Problem.prior_residuals`), which the refits also minimise."""
+        z = self.problem.prior_residuals(x)[0]
+        ell = float(self.problem.noise.profile_log_likelihood(raw[None, :])[0])
+        return ell - 0.5 * float(z @ z)
 
     def value(self, j: int, uj: float) -> float:
         """The value of parameter ``j`` at coordinate ``uj``."""
@@ -191,7 +200,7 @@ class _Walker:
         u = self.scales.to_internal(x_start)
         u[j] = uj
         x, raw, ok = self.refit(self.scales.to_physical(u), j)
-        d = 2.0 * (self.ell0 - float(self.problem.noise.profile_log_likelihood(raw[None, :])[0]))
+        d = 2.0 * (self.ell0 - self._objective(x, raw))
         return d, x, ok
 
     def side(

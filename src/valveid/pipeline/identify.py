@@ -42,8 +42,10 @@ from valveid.identification.discrepancy import (
     fit_discrepancies,
     variance_by_channel,
 )
+from valveid.identification.fit_config import NuisanceSettings
 from valveid.identification.fit_file import FitConfig, read_fit_config, resolve
 from valveid.identification.least_squares import minimize
+from valveid.identification.likelihood import NoiseModel
 from valveid.identification.posterior import Posterior
 from valveid.identification.predict import replicate_records
 from valveid.identification.problem import Problem
@@ -278,7 +280,8 @@ def cam_error_harmonics(
     _, build = _problem_builder(
         base.variant(cand.changes), config, [*cand.free, *CAM_ERROR_NAMES], nuisance
     )
-    problem = build(records, cand.fit.channel_sigma())
+    problem = build(records)
+    problem = problem.with_noise(NoiseModel.from_dict(problem.noise_groups, cand.fit.noise))
     theta = [cand.fit.values.get(n, 0.0) for n in problem.names]
     steps = cam_error.propose_harmonics(problem, theta)
     return tuple(sorted(s.harmonic for s in steps if s.proposed)), steps
@@ -568,6 +571,9 @@ def identify(
     train = [r for r in recs if float(r.cam_rpm) not in held_speeds]
     if not train:
         raise ConfigError("every record is held out: nothing left to fit on")
+    nuisance = NuisanceSettings.from_arg(_nuisance(config))
+    if held and nuisance.enabled and not nuisance.shared:
+        raise ConfigError(holdout.HELD_OUT_NEEDS_SHARED)
     say(
         f"identifying from {len(train)} records at "
         f"{', '.join(f'{s:g}' for s in sorted({r.cam_rpm for r in train}))} camshaft rpm"
