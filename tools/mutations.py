@@ -239,6 +239,53 @@ MUTATIONS = [
         "the Matern-3/2 filter's process noise loses the slope variance's k^2",
     ),
     Mutation(
+        "least-squares-without-priors",
+        "identification",
+        "identification/least_squares.py",
+        "return np.concatenate([problem.residuals(x), problem.prior_residuals(x)[0]])",
+        "return np.concatenate([problem.residuals(x), 0.0 * problem.prior_residuals(x)[0]])",
+        (
+            "tests/identification/test_least_squares.py::"
+            "test_a_gaussian_prior_counts_as_a_measurement_of_its_parameter",
+        ),
+        "least squares drops a measured input's prior (the chain alone holds it)",
+    ),
+    Mutation(
+        "criteria-count-found-discrepancies",
+        "identification",
+        "identification/criteria.py",
+        "hyper += 2 if d is not None else 0",
+        "hyper += 2 if d is not None and d.lam > 0.0 else 0",
+        (
+            "tests/identification/test_discrepancy.py::"
+            "test_the_criteria_count_every_group_s_hyperparameters_whatever_their_estimate",
+        ),
+        "the criteria count a discrepancy's hyperparameters only where lam came out above 0",
+    ),
+    Mutation(
+        "held-out-undetermined-fixed",
+        "identification",
+        "identification/holdout.py",
+        "cov[j, j] = problem.priors[names[j]].variance()",
+        "cov[j, j] = 0.0",
+        (
+            "tests/identification/test_holdout.py::"
+            "test_an_undetermined_parameter_keeps_its_prior_s_variance_and_a_bound_one_none",
+        ),
+        "a held-out band treats a parameter the training records do not determine as known",
+    ),
+    Mutation(
+        "sweep-jump-only",
+        "dynamics",
+        "dynamics/sweep.py",
+        "return bool(result.success) and reseats and not e.jump",
+        "return not e.jump",
+        (
+            "tests/dynamics/test_hla_valvetrain.py::test_the_sweep_stops_following_before_the_pump_up",
+        ),
+        "the sweep's no-follow test looks at the jump alone (a pumped-up valve follows)",
+    ),
+    Mutation(
         "report-wrong-quantile",
         "reporting",
         "identification/report_data.py",

@@ -177,3 +177,22 @@ def test_slow_mode_settles_to_the_periodic_state(hydraulic_vt):
     assert status[0] == compiled.OK
     assert revs[0] < plain
     assert np.max(np.abs(y_end[0] - y) * w) < 2 * settings.settle_tol_m
+
+
+def test_the_sweep_stops_following_before_the_pump_up(hydraulic_vt):
+    """At 3300 and 3400 camshaft rpm the hydraulic lash adjuster has pumped up and holds the
+    valve off its seat: the lift event never ends, so no jump is logged in it, and the
+    revolution does not settle. Those speeds do not follow the cam (a sweep that looked at the
+    jump alone called the train following up to 3400); the sweep bisects below them to the
+    speed where the follower first jumps, and each end of its bracket says so when simulated
+    on its own."""
+    result = hydraulic_vt.sweep([3000.0, 3300.0, 3400.0])
+    rows = result.table.set_index("cam_rpm")
+    for speed in (3300.0, 3400.0):
+        assert not rows.loc[speed, "follows"], speed
+        assert not rows.loc[speed, "success"] or math.isnan(rows.loc[speed, "seating_velocity_m_s"])
+    lo, hi = result.last_follow_cam_rpm, result.no_follow_cam_rpm
+    assert lo is not None and hi is not None and 3000.0 <= lo < hi < 3300.0 and hi - lo <= 10.0
+    following, lost = (hydraulic_vt.simulate(s).events for s in (lo, hi))
+    assert not following.jump and following.seating_angle_deg is not None
+    assert lost.jump or lost.seating_angle_deg is None

@@ -1,12 +1,15 @@
 """Speed sweeps: how the valve train behaves from idle to beyond its no-follow speed.
 
-The *no-follow (jump) speed* is the lowest camshaft speed at which the follower leaves the cam
-during the lift event: a cam separation (a gap above the separation threshold,
-:mod:`valveid.dynamics.events`) that starts between valve opening and first seating.
-Separations that start after the valve has seated are the rebound of the seat impact and are
-reported as bounce, not jump (Pisano and Freudenstein 1983 make the same distinction). The
-sweep runs the requested grid, then bisects between the last following and the first jumping
-speed.
+The *no-follow speed* is the lowest camshaft speed at which the train no longer follows the
+cam (:func:`follows`). Mostly that is the jump: the follower leaves the cam during the lift
+event, a cam separation (a gap above the separation threshold, :mod:`valveid.dynamics.events`)
+that starts between valve opening and first seating. Separations that start after the valve
+has seated are the rebound of the seat impact and are reported as bounce, not jump (Pisano and
+Freudenstein 1983 make the same distinction). A valve that does not reseat within the
+revolution (a pumped-up lash adjuster holding it open, valve float) or a revolution that does
+not settle to a periodic motion does not follow either, whether or not a jump is logged. The
+sweep runs the requested grid, then bisects between the last following speed and the first
+that does not follow.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ SWEEP_COLUMNS = (
     "cam_rpm",
     "engine_rpm",
     "success",
+    "follows",
     "revolutions",
     "peak_valve_lift_mm",
     "max_tappet_disp_mm",
@@ -51,6 +55,15 @@ def _extreme(values: np.ndarray, *, largest: bool) -> float:
     return float(values.max() if largest else values.min())
 
 
+def follows(result: SimulationResult) -> bool:
+    """Whether the train follows the cam in a simulated revolution: it settled to a periodic
+    motion (``success``), the valve reseats within the revolution (if it opened), and the
+    follower does not jump."""
+    e = result.events
+    reseats = e.valve_open is None or e.seating_angle_deg is not None
+    return bool(result.success) and reseats and not e.jump
+
+
 def summarize(result: SimulationResult) -> dict[str, float]:
     """One sweep row from a simulation result."""
     f, e = result.frame, result.events
@@ -61,6 +74,7 @@ def summarize(result: SimulationResult) -> dict[str, float]:
         "cam_rpm": result.cam_rpm,
         "engine_rpm": 2.0 * result.cam_rpm,
         "success": result.success,
+        "follows": follows(result),
         "revolutions": result.revolutions,
         "peak_valve_lift_mm": _extreme(col["valve_lift_mm"], largest=True),
         "max_tappet_disp_mm": _extreme(np.abs(col["tappet_disp_mm"]), largest=True),
@@ -92,7 +106,8 @@ class SweepResult:
         One row per simulated speed (:data:`SWEEP_COLUMNS`), sorted by speed, including the
         bisection speeds.
     no_follow_cam_rpm : float or None
-        Lowest camshaft speed with jump, to ``resolution_rpm``; None if none in the range.
+        Lowest camshaft speed that does not follow the cam (:func:`follows`), to
+        ``resolution_rpm``; None if none in the range.
     last_follow_cam_rpm : float or None
         Highest simulated speed below it that still follows the cam.
     resolution_rpm : float
@@ -218,12 +233,14 @@ def sweep(
     follow, jump, done = None, None, grid.size
     for k, speed in enumerate(grid):
         row = run(speed)
-        if row["jump"]:
+        if not row["follows"]:
             jump, done = speed, k + 1
             break
         follow = speed
     if jump is not None and follow is not None:
-        follow, jump = bisect_no_follow(lambda s: run(s)["jump"], follow, jump, resolution_rpm)
+        follow, jump = bisect_no_follow(
+            lambda s: not run(s)["follows"], follow, jump, resolution_rpm
+        )
     for speed in grid[done:]:
         run(speed)
     table = pd.DataFrame(rows, columns=list(SWEEP_COLUMNS)).sort_values("cam_rpm")

@@ -389,13 +389,14 @@ def sweep_row(cam_rpm: float, summaries: Sequence[Mapping[str, float]]) -> dict[
     return row
 
 
-def first_jumps(per_speed: Sequence[Sequence[Mapping[str, float]]]) -> np.ndarray:
-    """Per draw, the index of the first speed at which it jumps (-1: none), from the summaries
-    of every draw at every speed (``per_speed[k][i]``)."""
+def first_no_follow(per_speed: Sequence[Sequence[Mapping[str, float]]]) -> np.ndarray:
+    """Per draw, the index of the first speed at which it does not follow the cam (-1: none;
+    :func:`~valveid.dynamics.sweep.follows`), from the summaries of every draw at every speed
+    (``per_speed[k][i]``)."""
     first = np.full(len(per_speed[0]) if per_speed else 0, -1)
     for k, summaries in enumerate(per_speed):
-        jump = np.array([bool(s["jump"]) for s in summaries], dtype=bool)
-        first[(first < 0) & jump] = k
+        lost = np.array([not s["follows"] for s in summaries], dtype=bool)
+        first[(first < 0) & lost] = k
     return first
 
 
@@ -403,9 +404,10 @@ def first_jumps(per_speed: Sequence[Sequence[Mapping[str, float]]]) -> np.ndarra
 class NoFollow:
     """The no-follow camshaft speed of each posterior draw, as a bracket, censored by the sweep.
 
-    Draw ``i`` follows the cam at ``lower[i]`` and jumps at ``upper[i]``, so its no-follow
-    speed is in ``(lower[i], upper[i]]``: a bisection bracket no wider than
-    :attr:`resolution_rpm`, or a grid interval. A draw that jumps already at the sweep's first
+    Draw ``i`` follows the cam at ``lower[i]`` and does not at ``upper[i]`` (it jumps, or its
+    valve does not reseat: :func:`~valveid.dynamics.sweep.follows`), so its no-follow speed is
+    in ``(lower[i], upper[i]]``: a bisection bracket no wider than :attr:`resolution_rpm`, or a
+    grid interval. A draw that does not follow already at the sweep's first
     speed is left-censored (``lower = -inf``: below the sweep); one that follows over the whole
     sweep is right-censored (``upper = +inf``: above the sweep). No draw is moved to a sweep
     end.
@@ -578,7 +580,7 @@ def predict_sweep(
         if progress is not None:
             progress(rows[-1])
     return pd.DataFrame(rows), no_follow_by_bisection(
-        valvetrain, sets, speeds, first_jumps(per_speed), resolution_rpm
+        valvetrain, sets, speeds, first_no_follow(per_speed), resolution_rpm
     )
 
 
@@ -586,26 +588,27 @@ def no_follow_by_bisection(
     valvetrain,
     sets: Sequence[Mapping[str, float]],
     speeds: np.ndarray,
-    first_jump: np.ndarray,
+    first_lost: np.ndarray,
     resolution_rpm: float,
 ) -> NoFollow:
-    """No-follow camshaft speed of each parameter set, from the grid index of its first jump.
+    """No-follow camshaft speed of each parameter set, from the grid index of the first speed
+    where it does not follow the cam (:func:`~valveid.dynamics.sweep.follows`).
 
-    ``first_jump[i]`` is the index into ``speeds`` of the first speed where set ``i`` jumps,
-    or -1 if it never does (right-censored); a set that jumps at ``speeds[0]`` is
-    left-censored. Between the first jumping speed and the one below, every set is bisected
+    ``first_lost[i]`` is the index into ``speeds`` of the first speed where set ``i`` does not
+    follow, or -1 if it always does (right-censored); a set that does not follow at
+    ``speeds[0]`` is left-censored. Between that speed and the one below, every set is bisected
     to ``resolution_rpm`` (:func:`~valveid.dynamics.sweep.bisect_brackets`: the sets of one
     grid interval are solved together, one batched solve per speed).
     """
     speeds = np.asarray(speeds, dtype=float)
-    k = np.asarray(first_jump, dtype=np.int64)
+    k = np.asarray(first_lost, dtype=np.int64)
     lower = np.where(k > 0, speeds[np.maximum(k - 1, 0)], np.where(k == 0, -np.inf, speeds[-1]))
     upper = np.where(k >= 0, speeds[np.maximum(k, 0)], np.inf)
     inner = np.flatnonzero(k > 0)
 
     def jumps(speed: float, rows: np.ndarray) -> np.ndarray:
         summaries = summarize_draws(valvetrain, [sets[inner[r]] for r in rows], speed)
-        return np.array([bool(x["jump"]) for x in summaries])
+        return np.array([not x["follows"] for x in summaries])
 
     if inner.size:
         lower[inner], upper[inner] = bisect_brackets(

@@ -365,7 +365,7 @@ def _sweep_chunk(
     """Per-speed summaries and no-follow speeds of one chunk of a posterior's draws."""
     from valveid.identification.posterior import Posterior
     from valveid.identification.predict import (
-        first_jumps,
+        first_no_follow,
         no_follow_by_bisection,
         physical_sets,
         summarize_draws,
@@ -379,7 +379,7 @@ def _sweep_chunk(
     vt = problem.valvetrain
     speeds = np.asarray(speeds, dtype=float)
     rows = [summarize_draws(vt, sets, speed) if sets else [] for speed in speeds]
-    no_follow = no_follow_by_bisection(vt, sets, speeds, first_jumps(rows), resolution_rpm)
+    no_follow = no_follow_by_bisection(vt, sets, speeds, first_no_follow(rows), resolution_rpm)
     return rows, no_follow, len(draws)
 
 
