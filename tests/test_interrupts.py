@@ -27,3 +27,14 @@ def test_a_job_in_another_thread_leaves_the_main_threads_pending_signal_alone():
                 job = threading.Thread(target=_worker_job)
                 job.start()
                 job.join()
+
+
+def test_terminated_travels_between_processes_by_its_signal():
+    """A pool worker's job stopped by SIGTERM returns Terminated to the parent through pickle;
+    rebuilt from its message (the default) it raised inside the pool, which then counted
+    itself broken."""
+    import pickle
+
+    back = pickle.loads(pickle.dumps(Terminated(signal.SIGTERM)))
+    assert type(back) is Terminated and back.signal_number == signal.SIGTERM
+    assert str(back) == str(Terminated(signal.SIGTERM))

@@ -74,6 +74,11 @@ class Terminated(KeyboardInterrupt):
         self.signal_number = int(signal_number)
         super().__init__(f"interrupted by signal {self.signal_number}")
 
+    def __reduce__(self) -> tuple[type, tuple[int]]:
+        """Pickled by its signal number: a pool worker's stopped job returns it to the parent,
+        which could not rebuild it from the message."""
+        return (Terminated, (self.signal_number,))
+
 
 class ConfigError(ValveidError, ValueError):
     """A valve-train or identification configuration key is unknown, missing or invalid."""

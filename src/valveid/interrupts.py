@@ -9,6 +9,11 @@ is whole (a finished solve, a stored MCMC step). SIGINT raises :class:`KeyboardI
 SIGTERM and SIGHUP :class:`~valveid.errors.Terminated`; every ``finally`` and every temporary
 file's cleanup runs as for any exception.
 
+``handle_signals(once=True)`` (a pool worker's job) raises only the first signal; later ones,
+which would land in the cleanup it started, are dropped. :func:`absorbed` drops every signal
+for a block (a cleanup that already runs because of one: a second Ctrl-C or SIGTERM neither
+breaks it half-way nor starts it again).
+
 Examples
 --------
 >>> with deferred():
@@ -25,7 +30,7 @@ from typing import TypeVar
 
 from valveid.errors import Terminated
 
-__all__ = ["EXIT_STATUS", "deferred", "deferred_each", "handle_signals"]
+__all__ = ["EXIT_STATUS", "absorbed", "deferred", "deferred_each", "handle_signals"]
 
 _T = TypeVar("_T")
 
@@ -34,6 +39,8 @@ EXIT_STATUS = {signal.SIGINT: 130, signal.SIGTERM: 143, signal.SIGHUP: 129}
 
 _depth = 0
 _pending: int | None = None
+_once = False  # handle_signals(once=True): only the first signal counts
+_stopping = False  # a signal was raised or noted (with _once: later ones are dropped)
 
 
 def _raise(signum: int) -> None:
@@ -43,7 +50,10 @@ def _raise(signum: int) -> None:
 
 
 def _handler(signum: int, frame: FrameType | None) -> None:
-    global _pending
+    global _pending, _stopping
+    if _once and _stopping:
+        return
+    _stopping = True
     if _depth:
         _pending = signum
         return
@@ -82,15 +92,16 @@ def deferred_each(items: Iterable[_T]) -> Iterator[_T]:
 
 
 @contextlib.contextmanager
-def handle_signals() -> Iterator[None]:
+def handle_signals(*, once: bool = False) -> Iterator[None]:
     """Install the handler for SIGINT, SIGTERM and SIGHUP for the duration of a command.
 
-    A signal that the parent process set to be ignored (``nohup``, a background job) stays
-    ignored. The previous handlers are restored afterwards. Outside the main thread (a job in
-    a threaded worker) nothing is installed, and a signal that the main thread's handler noted
-    is left for its :func:`deferred` block to raise.
+    A signal that the parent process set to be ignored (``nohup``, a background job, a pool
+    worker's SIGINT) stays ignored. The previous handlers are restored afterwards. Outside the
+    main thread (a job in a threaded worker) nothing is installed, and a signal that the main
+    thread's handler noted is left for its :func:`deferred` block to raise. With ``once``, only
+    the first signal is raised (or noted); the ones after it are dropped until the block ends.
     """
-    global _pending
+    global _pending, _once, _stopping
     previous = {}
     for signum in EXIT_STATUS:
         current = signal.getsignal(signum)
@@ -98,6 +109,9 @@ def handle_signals() -> Iterator[None]:
             continue
         with contextlib.suppress(ValueError):  # not the main thread: leave signals alone
             previous[signum] = signal.signal(signum, _handler)
+    outer = (_once, _stopping)
+    if previous:
+        _once, _stopping = once, False
     try:
         yield
     finally:
@@ -105,3 +119,31 @@ def handle_signals() -> Iterator[None]:
             for signum, handler in previous.items():
                 signal.signal(signum, handler)
             _pending = None
+            _once, _stopping = outer
+
+
+def _drop(signum: int, frame: FrameType | None) -> None:
+    """The handler inside :func:`absorbed`: the signal is dropped."""
+
+
+@contextlib.contextmanager
+def absorbed() -> Iterator[None]:
+    """A block that SIGINT, SIGTERM and SIGHUP do not interrupt: they are dropped, not raised.
+
+    For a cleanup that runs because of a signal and must finish (stopping a pool's worker
+    processes): a second signal, which supervisors send right after the first (the process,
+    then its group), must neither break it half-way nor start it again. Ignored signals stay
+    ignored; outside the main thread nothing changes.
+    """
+    previous = {}
+    for signum in EXIT_STATUS:
+        current = signal.getsignal(signum)
+        if current is signal.SIG_IGN or current is None:  # None: not set from Python
+            continue
+        with contextlib.suppress(ValueError):  # not the main thread
+            previous[signum] = signal.signal(signum, _drop)
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)

@@ -9,6 +9,7 @@ a sampler killed with SIGKILL whose chain is then resumed by another process.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -321,6 +322,89 @@ def test_sigterm_at_the_reports_first_write_keeps_the_old_set_whole(quick_poster
         assert report_is_complete(folder) and now == old
     else:
         assert not report_is_complete(folder)
+
+
+def _children(pid: int) -> list[int]:
+    """The processes whose parent is ``pid`` (a pool's workers and resource tracker)."""
+    out = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit() and _stat(int(entry.name))[1] == pid:
+            out.append(int(entry.name))
+    return out
+
+
+def _stat(pid: int) -> tuple[str, int]:
+    """State letter and parent of ``pid`` (``("", 0)`` if it is gone)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return "", 0
+    return fields[0], int(fields[1])
+
+
+@pytest.fixture(scope="module")
+def two_groups(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A folder of two groups (subfolders), each one small synthetic record."""
+    d = tmp_path_factory.mktemp("fit_many_signals")
+    sim = _valveid(
+        d, "simulate", "--cam-rpm", "1500", "--step-deg", "2", "--record", "rec.csv", "-o", "s.csv"
+    )
+    assert sim.returncode == 0, sim.stderr
+    for group in ("a", "b"):
+        (d / "recs" / group).mkdir(parents=True)
+        (d / "recs" / group / "rec.csv").write_bytes((d / "rec.csv").read_bytes())
+    return d / "recs"
+
+
+@pytest.mark.parametrize(
+    ("signum", "status"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)], ids=["sigterm", "ctrl-c"]
+)
+def test_two_signals_to_the_group_stop_fit_many_and_its_workers(
+    two_groups, tmp_path, signum, status
+):
+    """``timeout`` and supervisors signal the process, then its group: two signals 10 ms
+    apart to every process of ``fit-many --workers 2`` while both workers fit. It used to
+    print its line and hang for ever (the second signal broke the pool's shutdown, a worker
+    took the pool's SIGTERM for a job's and stayed). Now: one line, 130 or 143 within
+    seconds, no worker left, no temporary file."""
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "valveid", "fit-many", str(two_groups), "--workers", "2"]
+        + ["--starts", "40", "--no-profile", "-o", str(out)],
+        cwd=tmp_path,
+        env=_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # its own process group, as under `timeout`
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    _STARTED.append(proc)
+    try:
+        journals = [out / "a.json.starts.jsonl", out / "b.json.starts.jsonl"]
+        deadline = time.monotonic() + TIMEOUT_S
+        while not all(j.exists() for j in journals):  # both workers are in a job
+            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+            time.sleep(0.05)
+        children = _children(proc.pid)
+        assert len(children) >= 2, children
+        os.killpg(proc.pid, signum)
+        time.sleep(0.01)
+        os.killpg(proc.pid, signum)
+        t0 = time.monotonic()
+        _, err = proc.communicate(timeout=30)
+        assert time.monotonic() - t0 < 30
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)  # whatever is left of a failed run
+    lines = err.strip().splitlines()
+    assert proc.returncode == status, err
+    assert len(lines) == 1 and lines[0].startswith("valveid: interrupted"), err
+    deadline = time.monotonic() + 10  # the resource tracker ends once its parent has
+    while [c for c in children if _stat(c)[0] not in ("", "Z")] and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not [c for c in children if _stat(c)[0] not in ("", "Z")], children
+    assert not [p.name for p in out.iterdir() if p.name.endswith(".tmp")]
 
 
 # --------------------------------------------------------------------------------------------

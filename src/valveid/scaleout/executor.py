@@ -25,21 +25,38 @@ that many threads and oversubscribe the cores, so every call run by a ``"process
 ``"dask"`` executor first sets ``numba.set_num_threads(numba_threads)`` (default 1) in the
 thread that runs it. The sets of a batch are independent, so the thread count changes speed
 only, never a result.
+
+Signals. Ctrl-C and SIGTERM go to a whole process group (a terminal, ``timeout``, a
+supervisor: often the process, then its group, back to back), but only the process that
+made a ``"process"`` pool decides how its work stops. Its workers start with SIGINT, SIGTERM
+and SIGHUP blocked, then ignore SIGINT and SIGHUP, and act on SIGTERM only inside a job,
+where it stops the job at a whole point (:mod:`valveid.interrupts`; once, however many
+arrive) and discards the job's unfinished temporary files. When a Ctrl-C or SIGTERM
+(a :class:`KeyboardInterrupt`) stops the ``with`` block or the wait in :meth:`Executor.close`,
+the pool is aborted rather than waited for: pending jobs are cancelled, the workers are sent
+SIGTERM (again every :data:`RESEND_S` seconds) and, if any is still alive after
+:data:`STOP_GRACE_S` seconds, killed; further signals during this are dropped. A worker never
+outlives the executor, and a second signal never leaves the process waiting on the pool.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import functools
 import logging
 import multiprocessing
+import multiprocessing.connection
 import os
+import signal
 import sys
+import threading
+import time
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
 from valveid.errors import ConfigError
-from valveid.interrupts import handle_signals
+from valveid.interrupts import EXIT_STATUS, absorbed, deferred, handle_signals
 from valveid.io.atomic import discard_unfinished
 
 __all__ = ["EXECUTOR_KINDS", "Executor", "make_executor"]
@@ -48,6 +65,15 @@ logger = logging.getLogger(__name__)
 
 EXECUTOR_KINDS = ("serial", "process", "dask")
 DASK_HINT = "pip install valveid[dask]"
+
+#: Seconds an aborted pool's workers get to stop their jobs before they are killed.
+STOP_GRACE_S = 5.0
+#: Seconds between two SIGTERMs to a worker that has not stopped yet.
+RESEND_S = 0.2
+#: Seconds to wait for killed workers and the pool's own thread to end.
+REAP_S = 5.0
+
+_STOP_SIGNALS = tuple(EXIT_STATUS)
 
 
 def limit_numba_threads(threads: int) -> None:
@@ -64,12 +90,43 @@ def limit_numba_threads(threads: int) -> None:
     numba.set_num_threads(min(int(threads), numba.config.NUMBA_NUM_THREADS))
 
 
+def _between_jobs(signum: int, frame: Any) -> None:
+    """A pool worker's SIGTERM handler outside a job: nothing to stop (the parent decides)."""
+
+
+def _init_worker() -> None:
+    """A pool worker's start (its initializer): SIGINT and SIGHUP ignored, SIGTERM acted on
+    inside a job only (:func:`_run_limited`), then the signals unblocked that the worker was
+    started with blocked (see :func:`_blocked`); any that came meanwhile are dropped."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _between_jobs)
+    if hasattr(signal, "pthread_sigmask"):  # POSIX
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
+
+
+@contextlib.contextmanager
+def _blocked() -> Iterator[None]:
+    """SIGINT, SIGTERM and SIGHUP blocked in this thread for the block. A worker process
+    started in it inherits the mask, so that a signal to the group cannot reach it before
+    :func:`_init_worker` (a Ctrl-C would print a traceback, a SIGTERM kill it); one for this
+    process is delivered when the block ends."""
+    if not hasattr(signal, "pthread_sigmask"):  # not POSIX
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 def _run_limited(threads: int, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Any:
-    """A job as a worker runs it: its numba threads limited, Ctrl-C and SIGTERM handled as by
-    the command line (:mod:`valveid.interrupts`; in a worker's main thread), and no temporary
-    file of an interrupted write left behind."""
+    """A job as a worker runs it: its numba threads limited, SIGTERM (the parent's request to
+    stop) handled as by the command line, once (:mod:`valveid.interrupts`; in a worker's main
+    thread), and no temporary file of an interrupted write left behind."""
     limit_numba_threads(threads)
-    with handle_signals():
+    with handle_signals(once=True):
         try:
             return fn(*args, **kwargs)
         finally:
@@ -147,7 +204,10 @@ class Executor:
         if self.kind == "serial":
             return _DoneFuture(fn, args, kwargs)
         if self.kind == "process":
-            return self._pool.submit(self._wrap(fn, kwargs), *args)
+            # the submit may start a worker: it must start with the signals blocked, and a
+            # signal for this process must not break the submit half-way (an unknown worker)
+            with deferred(), _blocked():
+                return self._pool.submit(self._wrap(fn, kwargs), *args)
         # pure=False: every submission runs (Dask would otherwise deduplicate equal calls)
         return self._client.submit(self._wrap(fn, kwargs), *args, pure=False)
 
@@ -161,16 +221,76 @@ class Executor:
         return (f.result() for f in futures)
 
     def close(self) -> None:
-        """Shut the pool or client (and a cluster it started) down; idempotent."""
+        """Shut the pool or client (and a cluster it started) down; idempotent.
+
+        Pending jobs are cancelled and running ones waited for, unless a Ctrl-C or SIGTERM
+        (a :class:`KeyboardInterrupt`) is on its way through the caller or comes during the
+        wait: then a process pool's workers are stopped at once (see the module docstring).
+        """
         if self._closed:
             return
         self._closed = True
         if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
+            _close_pool(self._pool, abort=isinstance(sys.exc_info()[1], KeyboardInterrupt))
         if self._client is not None:
             self._client.close()
         if self._cluster is not None:
             self._cluster.close()
+
+
+def _close_pool(pool: cf.ProcessPoolExecutor, *, abort: bool) -> None:
+    """Shut ``pool`` down: wait for its running jobs, or with ``abort`` (or a signal during the
+    wait) stop its workers (:func:`_stop_workers`) and re-raise that signal's exception."""
+    # shutdown() forgets them: kept for the abort
+    workers = list((getattr(pool, "_processes", None) or {}).values())
+    thread = getattr(pool, "_executor_manager_thread", None)
+    if not abort:
+        try:
+            pool.shutdown(wait=True, cancel_futures=True)
+            return
+        except KeyboardInterrupt:
+            _abort_pool(pool, workers, thread)
+            raise
+    _abort_pool(pool, workers, thread)
+
+
+def _abort_pool(
+    pool: cf.ProcessPoolExecutor,
+    workers: list[multiprocessing.process.BaseProcess],
+    thread: threading.Thread | None,
+) -> None:
+    """Cancel ``pool``'s pending jobs and stop its workers, with further signals dropped."""
+    with absorbed():
+        pool.shutdown(wait=False, cancel_futures=True)
+        _stop_workers(workers)
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(REAP_S)
+
+
+def _stop_workers(workers: list[multiprocessing.process.BaseProcess]) -> None:
+    """Send each worker SIGTERM (a job stops at a whole point; an idle worker ends on the
+    pool's shutdown) until it has ended, every :data:`RESEND_S` s; kill those alive after
+    :data:`STOP_GRACE_S` s. Never waits longer than that plus :data:`REAP_S`."""
+    alive = {}
+    for p in workers:
+        with contextlib.suppress(ValueError):  # a closed process object
+            alive[p.sentinel] = p
+    deadline = time.monotonic() + STOP_GRACE_S
+    while alive:
+        for p in alive.values():
+            with contextlib.suppress(OSError, ValueError, AttributeError):
+                p.terminate()
+        left = deadline - time.monotonic()
+        if left <= 0:
+            break
+        for ended in multiprocessing.connection.wait(list(alive), timeout=min(RESEND_S, left)):
+            alive.pop(ended)
+    if alive:
+        logger.warning("killing %d worker process(es) that did not stop", len(alive))
+        for p in alive.values():
+            with contextlib.suppress(OSError, ValueError, AttributeError):
+                p.kill()
+        multiprocessing.connection.wait(list(alive), timeout=REAP_S)
 
 
 def _dask() -> Any:
@@ -246,7 +366,9 @@ def make_executor(
     if kind == "process":
         n = workers or os.cpu_count() or 1
         pool = cf.ProcessPoolExecutor(
-            max_workers=n, mp_context=multiprocessing.get_context("spawn")
+            max_workers=n,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_init_worker,
         )
         return Executor("process", n, numba_threads=numba_threads, pool=pool)
     distributed = _dask()
