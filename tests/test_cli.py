@@ -355,6 +355,14 @@ def test_speed_range_parsing():
     assert parse_speed_range("1:2000:1").size == 2000
     with pytest.raises(ParameterError, match="2001 speeds"):
         parse_speed_range("1:2001:1")
+    with pytest.raises(ParameterError, match="above the highest camshaft speed 20000"):
+        parse_speed_range("1e16:1e16:1")  # np.arange of it would be empty
+    with pytest.raises(ParameterError, match="last speed 20005"):
+        parse_speed_range("19990:20000:15")
+    with pytest.raises(ParameterError, match="STEP 1e-14 is too small"):
+        parse_speed_range("1000:1000:1e-14")
+    with pytest.raises(ParameterError, match="^--sweep '0:1:1'"):
+        parse_speed_range("0:1:1", flag="--sweep")
 
 
 def test_progress_only_on_a_terminal_without_the_variable(monkeypatch):

@@ -135,6 +135,47 @@ def test_fit_errors_are_one_line(record, tmp_path, capsys):
         assert len(err) == 1 and err[0].startswith("valveid: error:"), (argv, err)
 
 
+BAD_KEYS = {
+    "phase bound a list": ("[nuisance]\nphase_bound_deg = [1]", "'nuisance.phase_bound_deg'"),
+    "phase bound infinite": ("[nuisance]\nphase_bound_deg = inf", "'nuisance.phase_bound_deg'"),
+    "offset bound a string": ('[nuisance]\noffset_bound = "abc"', "'nuisance.offset_bound'"),
+    "offset channels a number": ("[nuisance]\noffset_channels = 5", "'nuisance.offset_channels'"),
+    "offset channels a string": (
+        '[nuisance]\noffset_channels = "valve_lift_mm"',
+        "'nuisance.offset_channels'",
+    ),
+    "prior a number": ("[priors]\nalpha = 5", "'priors.alpha'"),
+    "prior bound a bool": (
+        '[priors.alpha]\ndist = "uniform"\nlower = true\nupper = 0.9',
+        "must be numbers",
+    ),
+    "profile a string": ('[fit]\nprofile = "false"', "'fit.profile' must be true or false"),
+    "holdout auto a string": ('[holdout]\nauto = "no"', "'holdout.auto' must be true or false"),
+    "nuisance phase a string": (
+        '[nuisance]\nphase = "false"',
+        "'nuisance.phase' must be true or false",
+    ),
+    "nuisance shared a number": ("[nuisance]\nshared = 1", "'nuisance.shared' must be true"),
+    "fixed a bool": ("[fixed]\nc_seat = true", "'fixed.c_seat' must be a number"),
+    "fixed a quoted number": ('[fixed]\nc_seat = "600"', "'fixed.c_seat' must be a number"),
+    "held-out speed beyond the limit": ("[holdout]\nspeeds = [1e6]", "'holdout.speeds'"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_KEYS))
+def test_a_malformed_config_key_is_one_line_naming_it(record, tmp_path, capsys, case):
+    text, needle = BAD_KEYS[case]
+    config = tmp_path / "bad.toml"
+    config.write_text(text + "\n")
+    argv = ["fit", str(record), "--free", "alpha", "--starts", "1", "--no-profile"]
+    argv += ["--config", str(config), "-o", str(tmp_path / "f.json")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("valveid: error:"), err
+    assert needle in err[0], err[0]
+    assert not (tmp_path / "f.json").exists()
+
+
 def test_fit_many_over_subfolders_with_a_process_pool(record, tmp_path, capsys):
     import shutil
 

@@ -158,6 +158,16 @@ BAD = {
         ConfigError,
         ["[parameters]", "k_cam", "not a number"],
     ),
+    "parameters a bool": (
+        lambda t: t + "alpha = true\n",
+        ConfigError,
+        ["[parameters]", "alpha", "True is not a number"],
+    ),
+    "parameters a quoted number": (
+        lambda t: t + 'alpha = "0.5"\n',
+        ConfigError,
+        ["[parameters]", "alpha", "'0.5' is not a number"],
+    ),
     "unknown lash-adjuster variant": (
         lambda t: set_line(t, "hla", '"hydro"'),
         ConfigError,

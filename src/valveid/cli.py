@@ -43,6 +43,7 @@ from valveid.cli_util import (
     parse_channels,
     parse_overrides,
     parse_speed_range,
+    seed_value,
     separations_text,
     session,
     sweep_progress,
@@ -227,7 +228,7 @@ def _add_simulate(parser: argparse.ArgumentParser) -> None:
     )
     record.add_argument(
         "--seed",
-        type=int,
+        type=seed_value,
         metavar="N",
         default=None,
         help=f"seed of numpy.random.default_rng for the noise; needs --record (default: "

@@ -20,6 +20,7 @@ from valveid.cli_util import (
     add_executor_options,
     add_number_option,
     add_output_option,
+    add_seed_option,
     add_set_option,
     add_step_option,
     add_valvetrain_options,
@@ -79,10 +80,8 @@ def _add_fit_options(parser: argparse.ArgumentParser, *, groups: bool = False) -
         from_config=True,
         count="starts",
     )
-    add_number_option(
+    add_seed_option(
         parser,
-        "--seed",
-        defaults.SEED,
         f"seed of the space-filling starts{derived}; [fit] seed of --config applies when not given",
         from_config=True,
     )
@@ -273,13 +272,14 @@ def _add_sample(parser: argparse.ArgumentParser) -> None:
         help="proposal moves: de (differential evolution with snooker updates) or stretch "
         "(emcee's own default)",
     )
-    add_number_option(chain, "--seed", defaults.SEED, "seed of the chain", from_config=True)
-    parser.add_argument(
+    add_seed_option(chain, "seed of the chain", from_config=True)
+    existing = parser.add_mutually_exclusive_group()
+    existing.add_argument(
         "--resume",
         action="store_true",
         help="continue the chain in the output file from its last finished step",
     )
-    parser.add_argument(
+    existing.add_argument(
         "--overwrite", action="store_true", help="replace an existing chain in the output file"
     )
     add_output_option(
@@ -461,7 +461,7 @@ def _add_predict(parser: argparse.ArgumentParser) -> None:
         help=f"camshaft speeds of a posterior-predictive sweep, rev/min, STOP included {one_of}",
     )
     add_number_option(parser, "--draws", defaults.PREDICT_DRAWS, "posterior draws", count="draws")
-    add_number_option(parser, "--seed", defaults.SEED, "seed of the draws")
+    add_seed_option(parser, "seed of the draws")
     add_step_option(parser, "cam-angle step of the bands")
     parser.add_argument(
         "--chunks",
@@ -485,7 +485,7 @@ def _run_predict(args: argparse.Namespace) -> int:
     problem = post.problem()
     draws = post.draws(min(args.draws, len(post.samples)), rng=args.seed)
     if args.sweep:
-        speeds = parse_speed_range(args.sweep)
+        speeds = parse_speed_range(args.sweep, flag="--sweep")
         if executor_requested(args):
             from valveid.scaleout import predict_sweep_many
 
@@ -542,7 +542,7 @@ def _add_report(parser: argparse.ArgumentParser) -> None:
         "posterior draws re-simulated for the bands and derived quantities",
         count="draws",
     )
-    add_number_option(parser, "--seed", defaults.SEED, "seed of the draws")
+    add_seed_option(parser, "seed of the draws")
     margin = parser.add_mutually_exclusive_group()
     margin.add_argument(
         "--margin-cam-rpm",
@@ -572,11 +572,12 @@ def _add_report(parser: argparse.ArgumentParser) -> None:
 def _run_report(args: argparse.Namespace) -> int:
     from valveid import pipeline
 
-    reference = args.margin_cam_rpm
+    flag, given, reference = "--margin-cam-rpm", args.margin_cam_rpm, args.margin_cam_rpm
     if args.margin_engine_rpm is not None:
-        reference = args.margin_engine_rpm / 2.0
-    if reference is not None and not reference > 0:
-        raise ParameterError(f"--margin-cam-rpm/--margin-engine-rpm: {reference} is not > 0")
+        flag, given = "--margin-engine-rpm", args.margin_engine_rpm
+        reference = given / 2.0
+    if given is not None and not (math.isfinite(given) and given > 0):
+        raise ParameterError(f"{flag} {given:g}: expected a positive, finite speed in rev/min")
     paths = pipeline.report(
         args.posterior, args.output, draws=args.draws, rng=args.seed, reference_cam_rpm=reference
     )
@@ -606,7 +607,7 @@ def _add_identify(parser: argparse.ArgumentParser) -> None:
         help="camshaft speed whose records are left out of the fit and predicted from the "
         "posterior; repeatable (default: [holdout] speeds of --config, else none)",
     )
-    add_number_option(parser, "--seed", defaults.SEED, "seed of every random step")
+    add_seed_option(parser, "seed of every random step")
     parser.add_argument("--quick", action="store_true", help="tiny budgets (a smoke test)")
     add_valvetrain_options(parser)
     parser.add_argument(
@@ -755,7 +756,7 @@ def _add_export(parser: argparse.ArgumentParser) -> None:
         "posterior-predictive group; 0: none",
         count="predictive_draws",
     )
-    add_number_option(parser, "--seed", defaults.SEED, "seed of the predictive noise")
+    add_seed_option(parser, "seed of the predictive noise")
 
 
 def _run_export(args: argparse.Namespace) -> int:

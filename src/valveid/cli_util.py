@@ -31,7 +31,7 @@ import numpy as np
 from valveid import defaults
 from valveid.errors import ParameterError
 from valveid.io.atomic import atomic_write_text
-from valveid.limits import COUNTS, MAX_SWEEP_SPEEDS
+from valveid.limits import COUNTS, MAX_CAM_RPM, MAX_SWEEP_SPEEDS
 from valveid.parameters import check_values
 
 if TYPE_CHECKING:
@@ -134,6 +134,17 @@ def counted(name: str) -> Callable[[str], int]:
     return check
 
 
+def seed_value(text: str) -> int:
+    """An argparse ``type``: a seed of :func:`numpy.random.default_rng`, an integer >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = None
+    if value is None or value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer seed, got {text!r}")
+    return value
+
+
 def given(args: argparse.Namespace, dest: str) -> Any:
     """The value of a :class:`StoreGiven` option if the user typed it, else ``None``."""
     return getattr(args, dest) if dest in getattr(args, "given", ()) else None
@@ -161,6 +172,19 @@ def add_number_option(
         metavar=metavar,
         help=help,
         action=StoreGiven if from_config else "store",
+    )
+
+
+def add_seed_option(
+    parser: argparse.ArgumentParser | argparse._ArgumentGroup,
+    help: str,
+    *,
+    from_config: bool = False,
+) -> None:
+    """``--seed N``, a non-negative integer (:func:`seed_value`), default
+    :data:`valveid.defaults.SEED`."""
+    add_number_option(
+        parser, "--seed", defaults.SEED, help, type=seed_value, from_config=from_config
     )
 
 
@@ -328,15 +352,20 @@ def parse_overrides(items: Sequence[str]) -> dict[str, float]:
     return check_values(raw, context="--set")
 
 
-def parse_speed_range(text: str, *, max_speeds: int = MAX_SWEEP_SPEEDS) -> np.ndarray:
-    """Camshaft speeds from ``START:STOP:STEP`` (rev/min), STOP included when on the grid.
+def parse_speed_range(
+    text: str, *, max_speeds: int = MAX_SWEEP_SPEEDS, flag: str = "--cam-rpm"
+) -> np.ndarray:
+    """Camshaft speeds from ``START:STOP:STEP`` (rev/min), STOP included when on the grid;
+    messages name the option ``flag``.
 
     Raises
     ------
     ParameterError
-        Not three numbers, non-positive start or step, stop below start, or too many speeds.
+        Not three numbers, non-positive start or step, stop below start, a speed above
+        :data:`~valveid.limits.MAX_CAM_RPM`, too many speeds, or a step too small to tell the
+        speeds apart.
     """
-    usage = f"--cam-rpm '{text}': expected START:STOP:STEP in camshaft rev/min, e.g. 500:3500:100"
+    usage = f"{flag} '{text}': expected START:STOP:STEP in camshaft rev/min, e.g. 500:3500:100"
     parts = text.split(":")
     try:
         start, stop, step = (float(p) for p in parts)
@@ -355,7 +384,20 @@ def parse_speed_range(text: str, *, max_speeds: int = MAX_SWEEP_SPEEDS) -> np.nd
         raise ParameterError(
             f"{usage}; that is {count} speeds, more than {max_speeds}: use a larger STEP"
         )
-    return np.arange(start, stop + step / 2.0, step)
+    if stop > MAX_CAM_RPM:
+        raise ParameterError(
+            f"{usage}; STOP {stop:g} is above the highest camshaft speed {MAX_CAM_RPM:g} "
+            "(valveid.limits)"
+        )
+    speeds = np.arange(start, stop + step / 2.0, step)
+    if speeds.size == 0 or np.any(np.diff(speeds) <= 0.0):  # STEP below the speeds' precision
+        raise ParameterError(f"{usage}; STEP {step:g} is too small for speeds near {stop:g}")
+    if speeds[-1] > MAX_CAM_RPM:  # STOP rounded up to the grid
+        raise ParameterError(
+            f"{usage}; its last speed {speeds[-1]:g} is above the highest camshaft speed "
+            f"{MAX_CAM_RPM:g} (valveid.limits)"
+        )
+    return speeds
 
 
 def parse_channels(text: str) -> list[str]:

@@ -356,9 +356,11 @@ def parse_config(data: dict[str, Any], source: str, base_dir: Path | None) -> Va
     overrides = data.get("parameters", {})
     if not isinstance(overrides, dict):
         raise ConfigError(f"{source}: [parameters] must be a table")
-    for name in overrides:
+    for name, raw in overrides.items():
         if name not in REGISTRY:
             raise ConfigError(f"{source}: [parameters] {unknown_parameter_message(name)}")
+        if isinstance(raw, bool) or not isinstance(raw, (int, float)):
+            raise ConfigError(f"{source}: [parameters] {name}: {raw!r} is not a number")
     try:
         params = check_values(overrides, context=f"{source}: [parameters]")
     except ValueError as exc:

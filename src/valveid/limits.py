@@ -37,6 +37,9 @@ MAX_SPRING_MASSES = 64
 #: The finest cam-angle step of an output table (``--step-deg``) or a rig import's grid
 #: (``grid_step_deg``), degrees.
 MIN_STEP_DEG = 0.01
+#: The highest camshaft speed of a record, a simulation, a sweep or a held-out speed, rev/min
+#: (twice that engine speed; an engine's camshaft turns far slower).
+MAX_CAM_RPM = 20_000.0
 #: Camshaft speeds of one sweep (``--cam-rpm START:STOP:STEP``, ``--sweep``).
 MAX_SWEEP_SPEEDS = 2000
 #: Posterior draws re-simulated by ``predict``, ``report`` and ``export --predictive-draws``.

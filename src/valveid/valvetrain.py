@@ -22,7 +22,7 @@ from valveid.kinematics.cam import CamProfile
 from valveid.kinematics.default_cam import default_lift_table
 from valveid.kinematics.follower import FollowerGeometry
 from valveid.kinematics.table import KinematicsTable, compute_kinematics
-from valveid.limits import MIN_STEP_DEG
+from valveid.limits import MAX_CAM_RPM, MIN_STEP_DEG
 from valveid.parameters import check_values
 
 DYNAMICS_GRID_DEG = 0.25
@@ -53,13 +53,18 @@ def camshaft_rpm(cam_rpm: float | None = None, engine_rpm: float | None = None) 
     Raises
     ------
     ParameterError
-        If neither or both are given, or the speed is not positive.
+        If neither or both are given, or the speed is not positive or above
+        :data:`valveid.limits.MAX_CAM_RPM`.
     """
     if (cam_rpm is None) == (engine_rpm is None):
         raise ParameterError("give exactly one of cam_rpm (camshaft) or engine_rpm (crankshaft)")
     speed = float(cam_rpm) if cam_rpm is not None else float(engine_rpm) / 2.0
     if not np.isfinite(speed) or speed <= 0.0:
         raise ParameterError(f"camshaft speed must be positive, got {speed} rev/min")
+    if speed > MAX_CAM_RPM:
+        raise ParameterError(
+            f"camshaft speed {speed:g} rev/min is above the limit {MAX_CAM_RPM:g} (valveid.limits)"
+        )
     return speed
 
 

@@ -14,6 +14,7 @@ import pytest
 from scipy import stats
 
 from valveid.errors import ConfigError
+from valveid.identification.identifiability import fisher_summary
 from valveid.identification.least_squares import minimize, start_points
 from valveid.identification.problem import Problem
 from valveid.identification.results import FitResult
@@ -283,6 +284,14 @@ def test_a_failed_perturbed_solve_is_retried_then_reported(default_vt, monkeypat
     assert np.all(np.isnan(jac[:, 0])) and np.all(np.isfinite(jac[:, 1]))
     assert "derivative of alpha" in caplog.text
     np.testing.assert_array_equal(problem.jacobian(theta)[0], res0)
+
+
+def test_fisher_summary_of_no_parameter_with_a_derivative_is_empty():
+    """Every perturbed solve failed: no column, so no eigenvalue and no weakest direction."""
+    summary = fisher_summary(np.zeros((12, 0)), [])
+    assert summary["eigenvalues"] == [] and summary["weakest_direction"] == {}
+    assert summary["sensitivity"] == {} and summary["condition_number"] == np.inf
+    assert summary["fisher"].shape == (0, 0)
 
 
 def test_start_points_are_seeded_and_inside_the_box(default_vt):

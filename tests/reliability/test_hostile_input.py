@@ -944,6 +944,127 @@ def test_a_record_of_another_valve_train_is_warned_about(ws, capsys, caplog):
 
 
 # --------------------------------------------------------------------------------------------
+# a record's sidecar, camshaft speeds, options that exclude each other, odd file names
+# --------------------------------------------------------------------------------------------
+
+SIDECAR = f"{REC}.meta.toml"
+SIDECAR_OUTPUTS: list[tuple[str, list[str]]] = [
+    ("fit -o sidecar", ["fit", REC, "--free", "alpha", "--starts", "1", "-o", SIDECAR]),
+    ("export --json sidecar", ["export", "posterior.h5", "--json", SIDECAR]),
+    ("export fit --csv sidecar", ["export", "fit.json", "--csv", SIDECAR]),
+    ("sample -o sidecar", ["sample", "fit.json", "-o", SIDECAR]),
+    ("predict -o sidecar", ["predict", "posterior.h5", "--cam-rpm", "2000", "-o", SIDECAR]),
+]
+
+
+@pytest.mark.parametrize(
+    "argv", [c[1] for c in SIDECAR_OUTPUTS], ids=[c[0] for c in SIDECAR_OUTPUTS]
+)
+def test_an_output_that_is_a_record_s_sidecar_is_refused(ws, capsys, argv):
+    """The sidecar ``PATH.meta.toml`` is read with its record: an input like the record."""
+    (ws / SIDECAR).write_text("cylinder = 1\n")
+    run_case(ws, capsys, argv, "error", "record's sidecar")
+
+
+SPEEDS: list[tuple[str, list[str], str]] = [
+    ("sweep 1e16:1e16:1", ["sweep", "--cam-rpm", "1e16:1e16:1", "-o", "out.csv"], "20000"),
+    (
+        "predict --sweep 1e16:1e16:1",
+        ["predict", "posterior.h5", "--sweep", "1e16:1e16:1", "-o", "out.csv"],
+        "--sweep",
+    ),
+    (
+        "sweep STEP below precision",
+        ["sweep", "--cam-rpm", "1000:1000:1e-14", "-o", "out.csv"],
+        "STEP",
+    ),
+    ("simulate --cam-rpm 1e6", ["simulate", "--cam-rpm", "1000000", "-o", "out.csv"], "limit"),
+    (
+        "predict --engine-rpm 1e6",
+        ["predict", "posterior.h5", "--engine-rpm", "1000000", "-o", "out.csv"],
+        "limit",
+    ),
+]
+
+
+@pytest.mark.parametrize(("argv", "needle"), [c[1:] for c in SPEEDS], ids=[c[0] for c in SPEEDS])
+def test_a_camshaft_speed_beyond_its_limit_is_refused_before_writing(ws, capsys, argv, needle):
+    run_case(ws, capsys, argv, "error", needle)
+    assert not (ws / "out.csv").exists()
+
+
+def test_a_record_faster_than_any_camshaft_is_refused(ws, capsys):
+    text = (ws / REC).read_text()
+    (ws / "fast.csv").write_text(text.replace("# cam_rpm: 1600.0", "# cam_rpm: 1000000", 1))
+    argv = ["fit", "fast.csv", "--free", "alpha", "--starts", "1", "--no-profile", "-o", "f.json"]
+    run_case(ws, capsys, argv, "error", "cam_rpm")
+
+
+def test_a_fit_no_start_of_which_solves_is_an_error_not_a_result(ws, capsys):
+    """A sigma whose weights overflow: every solve fails, and the fit says so in one line."""
+    (ws / "tiny.toml").write_text("[noise]\nvalve_lift_mm = 1e-320\n")
+    argv = ["fit", REC, "--free", "alpha", "--starts", "1", "--no-profile"]
+    argv += ["--config", "tiny.toml", "-o", "f.json"]
+    run_case(ws, capsys, argv, "error", "no least-squares start could be solved")
+    assert not (ws / "f.json").exists() and not (ws / "f.json.starts.jsonl").exists()
+    argv = ["identify", REC, "--config", "tiny.toml", "--quick", "-o", "id"]
+    run_case(ws, capsys, argv, "error", "no least-squares start could be solved")
+    assert not (ws / "id" / "fit.json").exists()
+
+
+OPTIONS: list[tuple[str, list[str], str]] = [
+    (
+        "sample --resume --overwrite",
+        ["sample", "fit.json", "--resume", "--overwrite", "-o", "p.h5"],
+        "--resume",
+    ),
+    ("sample onto an existing chain", ["sample", "fit.json", "-o", "posterior.h5"], "--resume"),
+    (
+        "report --margin-engine-rpm inf",
+        ["report", "posterior.h5", "--draws", "2", "--margin-engine-rpm", "inf", "-o", "rep"],
+        "--margin-engine-rpm",
+    ),
+    (
+        "report --margin-cam-rpm nan",
+        ["report", "posterior.h5", "--draws", "2", "--margin-cam-rpm", "nan", "-o", "rep"],
+        "--margin-cam-rpm",
+    ),
+    ("fit --seed -1", ["fit", REC, "--seed", "-1", "-o", "f.json"], "--seed"),
+    (
+        "predict --seed -1",
+        ["predict", "posterior.h5", "--cam-rpm", "2000", "--seed", "-1", "-o", "p.csv"],
+        "--seed",
+    ),
+    ("report --seed -1", ["report", "posterior.h5", "--seed", "-1", "-o", "rep"], "--seed"),
+]
+
+
+@pytest.mark.parametrize(("argv", "needle"), [c[1:] for c in OPTIONS], ids=[c[0] for c in OPTIONS])
+def test_an_option_is_refused_in_the_command_line_s_words(ws, capsys, argv, needle):
+    run_case(ws, capsys, argv, "error", needle)
+    assert not (ws / "rep").exists()
+
+
+def test_a_record_whose_file_name_is_not_utf8_is_reported(ws, capsys):
+    """A name of undecodable bytes is shown with U+FFFD in the figures, the HTML and the PDF."""
+    odd = os.fsdecode(b"rec_\xff.csv")
+    shutil.copyfile(ws / REC, ws / "records" / odd)
+
+    def rename(d):
+        for r in d["problem"]["records"]:
+            if r["path"] == REC:
+                r["path"] = f"records/{odd}"
+        for r in d["record_rms"]:
+            if r["path"] == Path(REC).name:
+                r["path"] = odd
+
+    with h5py.File(ws / "posterior.h5", "a") as f:
+        _fit_definition(rename)(f)
+    run_case(ws, capsys, ["report", "posterior.h5", "--draws", "2", "-o", "rep"], "worked")
+    assert "rec_\ufffd.csv" in (ws / "rep" / "report.html").read_text(encoding="utf-8")
+
+
+# --------------------------------------------------------------------------------------------
 # commands that must keep working
 # --------------------------------------------------------------------------------------------
 

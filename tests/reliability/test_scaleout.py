@@ -129,6 +129,10 @@ def test_fit_many_refuses_bad_batches(tmp_path):
         fit_many({"a": []}, out_dir=tmp_path)
     with pytest.raises(ConfigError, match="both give the output name"):
         fit_many({"a b": ["x.csv"], "a_b": ["y.csv"]}, out_dir=tmp_path)
+    for name in ("fit_many", "FIT_MANY", "fit many"):  # its file would be the index
+        with pytest.raises(ConfigError, match="fit_many.json, the index"):
+            fit_many({name: ["x.csv"], "eng2": ["y.csv"]}, out_dir=tmp_path / "out")
+    assert not (tmp_path / "out").exists()
 
 
 def test_make_executor_options():

@@ -48,6 +48,48 @@ NUISANCE_KEYS = ("phase", "offset", "phase_bound_deg", "offset_bound", "offset_c
 DISPLACEMENT_CHANNELS = ("valve_lift_mm", "tappet_disp_mm")
 
 
+def true_or_false(key: str, value: Any, source: str | None = None) -> bool:
+    """The value of a boolean key: ``true`` or ``false`` only, never a string or a number.
+
+    Every boolean key of an identification config is read here (a string ``"false"`` would
+    otherwise count as true).
+
+    Parameters
+    ----------
+    key : str
+        The key, as the message names it (e.g. ``"fit.profile"``).
+    value : object
+        What the file or caller gave.
+    source : str, optional
+        The file, to begin the message with.
+
+    Raises
+    ------
+    ConfigError
+        ``"'KEY' must be true or false, got VALUE"``.
+
+    Examples
+    --------
+    >>> true_or_false("fit.profile", False)
+    False
+    """
+    if not isinstance(value, bool):
+        where = f"{source}: " if source else ""
+        raise ConfigError(f"{where}'{key}' must be true or false, got {value!r}")
+    return value
+
+
+def _positive(key: str, value: Any) -> float:
+    """A positive, finite number (not a boolean)."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | float)
+        or not (math.isfinite(value) and value > 0)
+    ):
+        raise ConfigError(f"'{key}' must be a positive, finite number, got {value!r}")
+    return float(value)
+
+
 @dataclass(frozen=True)
 class Prior:
     """One parameter's prior: ``dist`` and its two numbers (see the module docstring)."""
@@ -81,12 +123,12 @@ class Prior:
                 f"prior for {name}: unknown key(s) {', '.join(extra)}; valid for "
                 f"{dist}: dist, {', '.join(keys)}"
             )
-        try:
-            a, b = (float(d[k]) for k in keys)
-        except KeyError as exc:
-            raise ConfigError(f"prior for {name}: missing '{exc.args[0]}' for {dist}") from None
-        except (TypeError, ValueError):
-            raise ConfigError(f"prior for {name}: {', '.join(keys)} must be numbers") from None
+        missing = [k for k in keys if k not in d]
+        if missing:
+            raise ConfigError(f"prior for {name}: missing '{missing[0]}' for {dist}")
+        if any(isinstance(d[k], bool) or not isinstance(d[k], int | float) for k in keys):
+            raise ConfigError(f"prior for {name}: {', '.join(keys)} must be numbers")
+        a, b = (float(d[k]) for k in keys)
         if not (math.isfinite(a) and math.isfinite(b)):
             raise ConfigError(f"prior for {name}: {', '.join(keys)} must be finite")
         if dist in BOX_PRIORS and not a < b:
@@ -173,7 +215,8 @@ class NuisanceSettings:
         Raises
         ------
         ConfigError
-            Unknown keys or channels, non-positive bounds.
+            Unknown keys or channels, a switch that is not true or false, bounds that are not
+            positive, finite numbers; the key is named.
         """
         if arg is None or arg is False:
             return cls()
@@ -186,23 +229,24 @@ class NuisanceSettings:
             raise ConfigError(
                 f"nuisance: unknown key(s) {', '.join(extra)}; valid: {', '.join(NUISANCE_KEYS)}"
             )
-        channels = tuple(arg.get("offset_channels", DISPLACEMENT_CHANNELS))
+        channels = arg.get("offset_channels", DISPLACEMENT_CHANNELS)
+        if not isinstance(channels, list | tuple) or not all(isinstance(c, str) for c in channels):
+            raise ConfigError(
+                f"'nuisance.offset_channels' must be a list of channel names, got {channels!r}"
+            )
         bad = [c for c in channels if c not in CHANNELS]
         if bad:
             raise ConfigError(
                 f"nuisance offset_channels: unknown {', '.join(bad)}; valid: {', '.join(CHANNELS)}"
             )
-        out = cls(
-            phase=bool(arg.get("phase", True)),
-            offset=bool(arg.get("offset", True)),
-            phase_bound_deg=float(arg.get("phase_bound_deg", 2.0)),
-            offset_bound=float(arg.get("offset_bound", 0.2)),
-            offset_channels=channels,
-            shared=bool(arg.get("shared", False)),
+        return cls(
+            phase=true_or_false("nuisance.phase", arg.get("phase", True)),
+            offset=true_or_false("nuisance.offset", arg.get("offset", True)),
+            phase_bound_deg=_positive("nuisance.phase_bound_deg", arg.get("phase_bound_deg", 2.0)),
+            offset_bound=_positive("nuisance.offset_bound", arg.get("offset_bound", 0.2)),
+            offset_channels=tuple(channels),
+            shared=true_or_false("nuisance.shared", arg.get("shared", False)),
         )
-        if not (out.phase_bound_deg > 0 and out.offset_bound > 0):
-            raise ConfigError("nuisance bounds must be positive")
-        return out
 
     @property
     def enabled(self) -> bool:

@@ -39,8 +39,9 @@ from typing import Any, TypeVar
 
 from valveid import defaults
 from valveid.errors import ConfigError, ParameterError, did_you_mean
+from valveid.identification.fit_config import NuisanceSettings, true_or_false
 from valveid.io.toml_file import read_toml
-from valveid.limits import COUNTS
+from valveid.limits import COUNTS, MAX_CAM_RPM
 from valveid.parameters import HLA_PARAMETERS, cam_error_names
 
 _T = TypeVar("_T")
@@ -176,7 +177,20 @@ def parse_fit_config(data: dict[str, Any], source: str = "<config>") -> FitConfi
             and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in box)
         ):
             raise ConfigError(f"{source}: 'bounds.{name}' must be [lower, upper]")
+    for name, value in tables["fixed"].items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{source}: 'fixed.{name}' must be a number, got {value!r}")
+    for name, prior in tables["priors"].items():
+        if not isinstance(prior, dict):
+            raise ConfigError(
+                f"{source}: 'priors.{name}' must be a table such as "
+                f'{{dist = "normal", mu = 0.6, sigma = 0.1}}, got {prior!r}'
+            )
     nuisance = tables["nuisance"] if tables["nuisance"] else False
+    try:
+        NuisanceSettings.from_arg(nuisance)
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
     moves = sample.get("moves")
     if moves is not None and moves not in defaults.MOVE_NAMES:
         raise ConfigError(
@@ -229,14 +243,18 @@ def parse_fit_config(data: dict[str, Any], source: str = "<config>") -> FitConfi
         known[name] = float(rel)
     speeds = holdout.get("speeds", [])
     if not isinstance(speeds, list) or not all(
-        isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 for v in speeds
+        isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v <= MAX_CAM_RPM
+        for v in speeds
     ):
-        raise ConfigError(f"{source}: 'holdout.speeds' must be a list of camshaft rpm")
+        raise ConfigError(
+            f"{source}: 'holdout.speeds' must be a list of camshaft rpm, each positive and at "
+            f"most {MAX_CAM_RPM:g} (valveid.limits)"
+        )
     return FitConfig(
         free=free,
         starts=_int(source, "fit.starts", fit["starts"], 1) if "starts" in fit else None,
         seed=_int(source, "fit.seed", fit["seed"], 0) if "seed" in fit else None,
-        profile=bool(fit["profile"]) if "profile" in fit else None,
+        profile=true_or_false("fit.profile", fit["profile"], source) if "profile" in fit else None,
         fixed=dict(tables["fixed"]),
         bounds={k: list(v) for k, v in tables["bounds"].items()},
         priors={k: dict(v) for k, v in tables["priors"].items()},
@@ -260,7 +278,7 @@ def parse_fit_config(data: dict[str, Any], source: str = "<config>") -> FitConfi
         known=known,
         holdout=HoldoutConfig(
             tuple(float(v) for v in speeds),
-            bool(holdout["auto"]) if "auto" in holdout else None,
+            true_or_false("holdout.auto", holdout["auto"], source) if "auto" in holdout else None,
         ),
     )
 

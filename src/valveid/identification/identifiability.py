@@ -74,8 +74,9 @@ def fisher_summary(jac_scaled: np.ndarray, names: list[str]) -> dict[str, Any]:
     lmax = float(eig[-1]) if eig.size else 0.0
     lmin = float(eig[0]) if eig.size else 0.0
     cond = lmax / lmin if lmin > 0.0 else float("inf")
-    weak = vec[:, 0]
-    weak = weak * np.sign(weak[np.argmax(np.abs(weak))])
+    weak = vec[:, 0] if eig.size else np.zeros(0)  # no parameter has a derivative
+    if weak.size:
+        weak = weak * np.sign(weak[np.argmax(np.abs(weak))])
     return {
         "fisher": fisher,
         "eigenvalues": [float(e) for e in eig],

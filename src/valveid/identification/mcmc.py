@@ -118,7 +118,7 @@ def _verdict(chain: Chain, max_steps: int) -> tuple[bool, str]:
         return True, f"converged after {d.steps} steps: {facts}"
     return False, (
         f"not converged after {d.steps} steps (max_steps={max_steps}): {facts}; run again "
-        "with resume=True and a larger max_steps"
+        "with resume=True and a larger max_steps (valveid sample --resume --max-steps)"
     )
 
 
@@ -268,8 +268,8 @@ def start_chain(
     snap = checkpoint.snapshot_path(path)
     if (path.exists() or snap.exists()) and not overwrite:
         raise ConfigError(
-            f"{path} already exists; pass resume=True to continue that chain or "
-            "overwrite=True to replace it"
+            f"{path} already exists; pass resume=True (valveid sample --resume) to continue "
+            "that chain or overwrite=True (--overwrite) to replace it"
         )
     scales = target_scales(target, names, bounds)
     walkers = default_walkers(k) if walkers is None else int(walkers)
@@ -610,7 +610,7 @@ def run_mcmc(
     resume : bool
         Continue the chain in ``path`` from its last finished step.
     overwrite : bool
-        Replace an existing chain at ``path`` when not resuming.
+        Replace an existing chain at ``path`` (not with ``resume``).
     definition : str, optional
         Opaque text stored with the chain (the fit result JSON); when resuming it must match
         the stored text, if any.
@@ -626,7 +626,7 @@ def run_mcmc(
     ConfigError
         For invalid options, a target that does not follow the protocol, walkers that cannot
         be placed where the posterior is finite, an existing chain without ``resume`` or
-        ``overwrite``, or a resumed file that does not match the target.
+        ``overwrite``, both of them, or a resumed file that does not match the target.
     InputFileError
         When resuming from a file (and snapshot) that cannot be read, or when another
         process is sampling into ``path`` (:func:`valveid.io.file_lock.exclusive`: the lock
@@ -650,6 +650,11 @@ def run_mcmc(
     """
     if isinstance(max_steps, bool) or not isinstance(max_steps, int | np.integer) or max_steps < 1:
         raise ConfigError(f"max_steps must be >= 1, got {max_steps!r}")
+    if resume and overwrite:
+        raise ConfigError(
+            "resume (--resume) continues the chain and overwrite (--overwrite) replaces it: "
+            "give one of them"
+        )
     with exclusive(path, "MCMC chain"):  # one sampler per chain; a kill leaves no lock
         existing = os.path.getsize(path) if os.path.isfile(path) else 0
         check_free_space(path, 2 * existing + checkpoint.STEP_ROOM_BYTES, "MCMC chain")

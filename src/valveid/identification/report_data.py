@@ -45,6 +45,7 @@ from valveid.identification.predict import (
     predict_sweep,
     record_scatter,
 )
+from valveid.io.file_checks import display_name
 from valveid.limits import COUNTS
 from valveid.parameters import CAM_ERROR_NAMES, REGISTRY
 
@@ -380,8 +381,22 @@ class ReportData:
 
 
 def _relative(path: str | Path, base: Path) -> str:
-    """``path`` relative to ``base`` (the posterior's folder), for provenance that travels."""
-    return os.path.relpath(Path(path).resolve(), base)
+    """``path`` relative to ``base`` (the posterior's folder), for provenance that travels, as
+    text that can be shown (:func:`~valveid.io.file_checks.display_name`)."""
+    return display_name(os.path.relpath(Path(path).resolve(), base))
+
+
+def _shown(value: Any) -> Any:
+    """A fit document (or part of it) with every string made displayable: file names in it
+    that were not UTF-8 (:func:`~valveid.io.file_checks.display_name`) would stop the figures,
+    the HTML and the PDF."""
+    if isinstance(value, str):
+        return display_name(value)
+    if isinstance(value, Mapping):
+        return {_shown(k): _shown(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return type(value)(_shown(v) for v in value)
+    return value
 
 
 def _sha256(path: str | Path) -> str:
@@ -484,7 +499,7 @@ def build_report_data(
             raise ParameterError(f"{key} = {value}: expected {low} to {high} posterior draws")
     path = Path(posterior_path)
     post = Posterior.load(path)
-    fit = post.fit_result().to_dict()
+    fit = _shown(post.fit_result().to_dict())
     problem = post.problem()
     names = list(post.names)
     rng, seed = seeding.generator(rng)
@@ -509,7 +524,7 @@ def build_report_data(
             ch: values - (median[cols[ch]] if ch in cols else 0.0)
             for ch, values in rec.channels.items()
         }
-        label = Path(rec.path).name if rec.path else f"record {i}"
+        label = display_name(Path(rec.path).name) if rec.path else f"record {i}"
         views.append(
             RecordView(
                 label,
@@ -587,7 +602,7 @@ def build_report_data(
     synthetic = all(
         str(r.metadata.get("synthetic", "false")).lower() == "true" for r in problem.records
     )
-    assessment = (fit.get("assessment") or {}) if assessment is None else assessment
+    assessment = (fit.get("assessment") or {}) if assessment is None else _shown(assessment)
     table = _parameter_table(fit, summary, fit["problem"])
     return ReportData(
         title="valveid identification report",

@@ -28,6 +28,7 @@ from valveid.identification.fit_schema import check_fit_document
 from valveid.io.atomic import atomic_write_text
 from valveid.io.file_checks import MAX_FIT_BYTES
 from valveid.io.json_file import dumps, read_json
+from valveid.io.records import record_files
 from valveid.io.schema import Where
 
 if TYPE_CHECKING:
@@ -244,11 +245,14 @@ class FitResult:
         return dataclasses.replace(cls.from_dict(d), base_dir=str(path.resolve().parent))
 
     def input_files(self, base_dir: str | os.PathLike[str] | None = None) -> list[tuple[Path, str]]:
-        """The files the fitted problem reads (records, valve-train file, lift table), each with
-        what it is, relative paths resolved as :meth:`problem` does; nothing is read."""
+        """The files the fitted problem reads (records and their sidecars, valve-train file,
+        lift table), each with what it is, relative paths resolved as :meth:`problem` does;
+        only the sidecars' existence is looked up."""
         base = Path(base_dir if base_dir is not None else self.base_dir or ".")
         d = self.problem_definition or {}
-        files = [(base / r["path"], "record") for r in d.get("records", []) if "path" in r]
+        files = [
+            f for r in d.get("records", []) if "path" in r for f in record_files(base / r["path"])
+        ]
         vt = d.get("valvetrain", {})
         if vt.get("file") not in (None, "default"):
             files.append((base / vt["file"], "valve-train file"))

@@ -226,6 +226,22 @@ def _round_bytes(size: int) -> str:
     return f"{size} bytes"
 
 
+def display_name(name: str | os.PathLike[str]) -> str:
+    r"""A file name or path as text that can be shown and written as UTF-8: bytes of the name
+    that were not UTF-8 (Python's surrogate escapes, :func:`os.fsdecode`) become U+FFFD.
+
+    Examples
+    --------
+    >>> display_name(os.fsdecode(b"rec_\xff.csv")) == "rec_\ufffd.csv"
+    True
+    """
+    text = os.fspath(name)
+    try:
+        return text.encode("utf-8", "surrogateescape").decode("utf-8", "replace")
+    except UnicodeEncodeError:  # a lone surrogate that no file system name gives
+        return text.encode("utf-8", "replace").decode("utf-8")
+
+
 def same_file(a: str | os.PathLike[str], b: str | os.PathLike[str]) -> bool:
     """Whether two paths name one file: the same inode if both exist, else the same resolved
     path (symbolic links and ``..`` resolved)."""

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from valveid.errors import InputFileError
+from valveid.limits import MAX_CAM_RPM
 
 ANGLE_COLUMN = "cam_angle_deg"
 TIME_COLUMN = "time_s"
@@ -203,11 +204,16 @@ def resolve_speed(meta: Metadata, given: float | None = None) -> float:
 
     Sets ``meta.values["cam_rpm"]`` to the exact speed when it was absent or only close.
     """
-    positive = "a positive, finite speed in rev/min"
-    cam = meta.number("cam_rpm", positive, lambda v: v > 0)
-    engine = meta.number("engine_rpm", positive, lambda v: v > 0)
+    positive = f"a positive, finite speed in rev/min, at most {MAX_CAM_RPM:g} (valveid.limits)"
+    cam = meta.number("cam_rpm", positive, lambda v: 0 < v <= MAX_CAM_RPM)
+    engine = meta.number(
+        "engine_rpm",
+        f"a positive, finite speed in rev/min, at most {2.0 * MAX_CAM_RPM:g} (twice the "
+        "camshaft's limit)",
+        lambda v: 0 < v <= 2.0 * MAX_CAM_RPM,
+    )
     if given is not None:
-        if not (math.isfinite(given) and given > 0):
+        if not (math.isfinite(given) and 0 < given <= MAX_CAM_RPM):
             raise InputFileError(meta.path, f"cam_rpm = {given!r}: expected {positive}")
         if cam is not None and abs(cam - given) > SPEED_RTOL * given:
             meta.fail("cam_rpm", f"{given!r}, the cam_rpm given")

@@ -63,6 +63,7 @@ __all__ = [
     "Record",
     "make_record",
     "read_record",
+    "record_files",
     "sidecar_path",
     "write_record",
 ]
@@ -121,6 +122,17 @@ class Record:
 def sidecar_path(path: str | os.PathLike[str]) -> Path:
     """The optional metadata sidecar of a record file: ``PATH.meta.toml``."""
     return Path(f"{os.fspath(path)}.meta.toml")
+
+
+def record_files(path: str | os.PathLike[str]) -> list[tuple[Path, str]]:
+    """The files reading a record reads: the record and, if it exists, its sidecar, each with
+    what it is (inputs that no output may replace, :func:`valveid.io.file_checks.check_outputs`).
+    """
+    files = [(Path(path), "record")]
+    side = sidecar_path(path)
+    if os.path.lexists(side):
+        files.append((side, "record's sidecar"))
+    return files
 
 
 def read_record(path: str | os.PathLike[str]) -> Record:

@@ -58,7 +58,7 @@ from valveid.parameters import (
     cam_error_names,
     unused_parameters,
 )
-from valveid.pipeline.steps import build_problem, report, sample
+from valveid.pipeline.steps import build_problem, check_solved, report, sample
 from valveid.valvetrain import Valvetrain
 
 __all__ = [
@@ -237,6 +237,7 @@ def _assess(
         x0 = [start.values.get(n, 0.0) for n in problem.names]
         problem = problem.with_noise(problem.noise.with_guess(start.channel_sigma()))
     fit = minimize(problem, starts=starts, rng=rng, start=x0)
+    check_solved(fit, problem, None)
     final = build(records, fit.channel_sigma())
     theta = [fit.values[n] for n in final.names]
     gp = resolve(None, config.models.discrepancy, defaults.IDENTIFY_DISCREPANCY) == "gp"

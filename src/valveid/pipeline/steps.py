@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -19,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from valveid import defaults
-from valveid.errors import ConfigError
+from valveid.errors import ConfigError, SolverError
 from valveid.identification.checkpoint import snapshot_path
 from valveid.identification.fit_file import FitConfig, read_fit_config, resolve
 from valveid.identification.least_squares import minimize
@@ -29,11 +30,12 @@ from valveid.identification.problem import Problem
 from valveid.identification.results import FitResult, SamplingResult
 from valveid.io.file_checks import check_outputs, same_file
 from valveid.io.file_lock import lock_path
-from valveid.io.records import Record, read_record
+from valveid.io.records import Record, read_record, record_files
 from valveid.valvetrain import Valvetrain
 
 __all__ = [
     "build_problem",
+    "check_solved",
     "export_arviz",
     "fit",
     "report",
@@ -189,7 +191,7 @@ def fit(
     check_outputs(
         [(output, "fit result"), (journal, "start journal")],
         [
-            *((r, "record") for r in records if not isinstance(r, Record)),
+            *(f for r in records if not isinstance(r, Record) for f in record_files(r)),
             (_config_file(config), "identification config"),
             *vt.input_files,
         ],
@@ -204,10 +206,33 @@ def fit(
         progress=progress,
         journal=journal,
     )
+    check_solved(result, problem, journal)
     if output is not None:
         result.to_json(output)
         journal.unlink(missing_ok=True)
     return result
+
+
+def check_solved(result: FitResult, problem: Problem, journal: Path | None) -> None:
+    """Refuse a fit none of whose starts could be solved: its numbers are a solver failure's,
+    not an estimate (the start journal, of failed starts only, is removed).
+
+    Raises
+    ------
+    SolverError
+        Naming the records' camshaft speeds and the first start's failure.
+    """
+    chi2 = [s["chi_square"] for s in result.starts]
+    if any(c is not None and math.isfinite(c) for c in chi2):
+        return
+    if journal is not None:
+        journal.unlink(missing_ok=True)
+    speeds = ", ".join(f"{r.cam_rpm:g}" for r in problem.records)
+    raise SolverError(
+        f"no least-squares start could be solved for the records at camshaft {speeds} rev/min "
+        f"({result.starts[0]['message']}); check the records' speeds and the [noise] sigmas",
+        "failed",
+    )
 
 
 def start_and_scale(

@@ -199,6 +199,11 @@ def _named_groups(
     for name, paths in items:
         if not paths:
             raise ConfigError(f"group {name!r} has no record files")
+        if f"{safe_name(name)}.json".casefold() == INDEX_FILE.casefold():
+            raise ConfigError(
+                f"group {name!r} would be written to {INDEX_FILE}, the index of all groups; "
+                "rename the group (its subfolder or metadata value)"
+            )
         other = seen.setdefault(safe_name(name), name)
         if other != name:
             raise ConfigError(
@@ -263,7 +268,8 @@ def fit_many(
     Raises
     ------
     ConfigError
-        No groups, an empty group, colliding group names, or invalid options.
+        No groups, an empty group, colliding group names, a group named after the index
+        (``fit_many``), or invalid options.
     """
     from valveid.identification.fit_file import read_fit_config, resolve
 
