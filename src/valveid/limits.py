@@ -59,7 +59,7 @@ MAX_WORKERS = 1024
 COUNTS: dict[str, tuple[int, int]] = {
     "starts": (1, MAX_STARTS),
     "walkers": (2, MAX_WALKERS),
-    "ensembles": (1, MAX_WALKERS),
+    "ensembles": (2, MAX_WALKERS),  # R-hat compares independent ensembles
     "max_steps": (1, MAX_CHAIN_STEPS),
     "check_every": (1, MAX_CHAIN_STEPS),
     "draws": (1, MAX_DRAWS),

@@ -499,7 +499,8 @@ def test_impossible_target_raises(tmp_path):
     [
         ({"walkers": 5}, "even"),
         ({"walkers": 4}, "at least"),
-        ({"ensembles": 0}, "ensembles must be an integer >= 1"),
+        ({"ensembles": 0}, "ensembles must be an integer >= 2"),
+        ({"ensembles": 1}, "R-hat compares independent ensembles"),
         ({"max_steps": 0}, "max_steps"),
         ({"rng": -1}, "seed"),
         ({"moves": "walk"}, "unknown moves 'walk'; valid: de, stretch"),

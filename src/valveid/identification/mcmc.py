@@ -85,8 +85,11 @@ logger = logging.getLogger(__name__)
 
 
 def _check_counts(k: int, walkers: int, ensembles: int, check_every: int) -> None:
-    if isinstance(ensembles, bool) or not isinstance(ensembles, int | np.integer) or ensembles < 1:
-        raise ConfigError(f"ensembles must be an integer >= 1, got {ensembles!r}")
+    if isinstance(ensembles, bool) or not isinstance(ensembles, int | np.integer) or ensembles < 2:
+        raise ConfigError(
+            f"ensembles must be an integer >= 2 (the stopping rule's R-hat compares independent "
+            f"ensembles), got {ensembles!r}"
+        )
     if walkers < 2 * k or walkers % 2:
         raise ConfigError(
             f"walkers (of each ensemble) must be even and at least 2k = {2 * k}, got {walkers}"

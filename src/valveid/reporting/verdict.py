@@ -78,10 +78,20 @@ def _sampling(data: ReportData) -> Finding:
             f"size at least {ess.min():.0f})."
         )
         return Finding("Sampling", text, "good")
+    rhat = table["rhat"].dropna()
+    worst_rhat = (
+        f"R-hat up to {rhat.max():.4g} ({rhat.idxmax()}; the stopping rule asks below {RHAT_MAX:g})"
+        if len(rhat)
+        else "no R-hat yet (too few kept steps)"
+    )
+    ess = ess.dropna()
+    worst_ess = (
+        f"effective sample size down to {ess.min():.0f} ({ess.idxmin()}; it asks {ESS_MIN:g})"
+        if len(ess)
+        else "no effective sample size yet"
+    )
     text = (
-        f"{head}: R-hat up to {table['rhat'].max():.4g} ({table['rhat'].idxmax()}; the "
-        f"stopping rule asks below {RHAT_MAX:g}), effective sample size down to {ess.min():.0f} "
-        f"({ess.idxmin()}; it asks {ESS_MIN:g}). Sample longer: valveid sample --resume with a "
+        f"{head}: {worst_rhat}, {worst_ess}. Sample longer: valveid sample --resume with a "
         "larger --max-steps."
     )
     return Finding("Sampling", text, "warning")
