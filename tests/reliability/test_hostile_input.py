@@ -450,12 +450,31 @@ BOUNDS: list[tuple[str, list[str], str]] = [
         ["predict", "posterior.h5", "--sweep", "1:1000000000:1", "-o", "s.csv"],
         "speeds",
     ),
+    ("sweep 1e16:1e16:1", ["sweep", "--cam-rpm", "1e16:1e16:1", "-o", "out.csv"], "20000"),
+    (
+        "predict --sweep 1e16:1e16:1",
+        ["predict", "posterior.h5", "--sweep", "1e16:1e16:1", "-o", "out.csv"],
+        "--sweep",
+    ),
+    (
+        "sweep STEP below precision",
+        ["sweep", "--cam-rpm", "1000:1000:1e-14", "-o", "out.csv"],
+        "STEP",
+    ),
+    ("simulate --cam-rpm 1e6", ["simulate", "--cam-rpm", "1000000", "-o", "out.csv"], "limit"),
+    (
+        "predict --engine-rpm 1e6",
+        ["predict", "posterior.h5", "--engine-rpm", "1000000", "-o", "out.csv"],
+        "limit",
+    ),
 ]
 
 
 @pytest.mark.parametrize(("argv", "needle"), [c[1:] for c in BOUNDS], ids=[c[0] for c in BOUNDS])
-def test_a_size_beyond_its_limit_is_refused(ws, capsys, argv, needle):
+def test_a_size_or_speed_beyond_its_limit_is_refused_before_writing(ws, capsys, argv, needle):
+    before = set(_snapshot(ws))
     run_case(ws, capsys, argv, "error", needle)
+    assert set(_snapshot(ws)) == before, f"{argv} wrote before refusing"
 
 
 FILE_BOUNDS: list[tuple[str, str, str, list[str], str]] = [
@@ -964,33 +983,6 @@ def test_an_output_that_is_a_record_s_sidecar_is_refused(ws, capsys, argv):
     """The sidecar ``PATH.meta.toml`` is read with its record: an input like the record."""
     (ws / SIDECAR).write_text("cylinder = 1\n")
     run_case(ws, capsys, argv, "error", "record's sidecar")
-
-
-SPEEDS: list[tuple[str, list[str], str]] = [
-    ("sweep 1e16:1e16:1", ["sweep", "--cam-rpm", "1e16:1e16:1", "-o", "out.csv"], "20000"),
-    (
-        "predict --sweep 1e16:1e16:1",
-        ["predict", "posterior.h5", "--sweep", "1e16:1e16:1", "-o", "out.csv"],
-        "--sweep",
-    ),
-    (
-        "sweep STEP below precision",
-        ["sweep", "--cam-rpm", "1000:1000:1e-14", "-o", "out.csv"],
-        "STEP",
-    ),
-    ("simulate --cam-rpm 1e6", ["simulate", "--cam-rpm", "1000000", "-o", "out.csv"], "limit"),
-    (
-        "predict --engine-rpm 1e6",
-        ["predict", "posterior.h5", "--engine-rpm", "1000000", "-o", "out.csv"],
-        "limit",
-    ),
-]
-
-
-@pytest.mark.parametrize(("argv", "needle"), [c[1:] for c in SPEEDS], ids=[c[0] for c in SPEEDS])
-def test_a_camshaft_speed_beyond_its_limit_is_refused_before_writing(ws, capsys, argv, needle):
-    run_case(ws, capsys, argv, "error", needle)
-    assert not (ws / "out.csv").exists()
 
 
 def test_a_record_faster_than_any_camshaft_is_refused(ws, capsys):
