@@ -124,23 +124,24 @@ class SweepResult:
 
 
 def bisect_no_follow(
-    jumps: Callable[[float], bool], follow: float, jump: float, resolution_rpm: float
+    lost: Callable[[float], bool], follow: float, no_follow: float, resolution_rpm: float
 ) -> tuple[float, float]:
     """Narrow a bracket of the no-follow speed by bisection.
 
     Parameters
     ----------
-    jumps : callable
-        ``jumps(cam_rpm)``: whether the follower jumps at that camshaft speed.
-    follow, jump : float
-        Camshaft speeds (rev/min) known to follow the cam and to jump, ``follow < jump``.
+    lost : callable
+        ``lost(cam_rpm)``: whether the train does not follow the cam at that camshaft speed
+        (:func:`follows` false).
+    follow, no_follow : float
+        Camshaft speeds (rev/min) known to follow the cam and not to, ``follow < no_follow``.
     resolution_rpm : float
         Stop when the bracket is this narrow.
 
     Returns
     -------
     tuple of float
-        The narrowed ``(follow, jump)`` bracket.
+        The narrowed ``(follow, no_follow)`` bracket.
 
     Examples
     --------
@@ -148,18 +149,18 @@ def bisect_no_follow(
     (3203.125, 3210.9375)
     """
     lo, hi = bisect_brackets(
-        lambda speed, rows: np.array([jumps(speed)]),
+        lambda speed, rows: np.array([lost(speed)]),
         np.array([follow]),
-        np.array([jump]),
+        np.array([no_follow]),
         resolution_rpm,
     )
     return float(lo[0]), float(hi[0])
 
 
 def bisect_brackets(
-    jumps: Callable[[float, np.ndarray], np.ndarray],
+    lost: Callable[[float, np.ndarray], np.ndarray],
     follow: np.ndarray,
-    jump: np.ndarray,
+    no_follow: np.ndarray,
     resolution_rpm: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Narrow many brackets of no-follow speeds at once (one per parameter set).
@@ -170,18 +171,19 @@ def bisect_brackets(
 
     Parameters
     ----------
-    jumps : callable
-        ``jumps(cam_rpm, rows) -> bool array``: whether the sets ``rows`` jump at that speed.
-    follow, jump : numpy.ndarray
-        Per set, a speed known to follow and one known to jump, ``follow < jump``.
+    lost : callable
+        ``lost(cam_rpm, rows) -> bool array``: whether the sets ``rows`` do not follow the cam
+        at that speed (:func:`follows` false).
+    follow, no_follow : numpy.ndarray
+        Per set, a speed known to follow and one known not to, ``follow < no_follow``.
     resolution_rpm : float
 
     Returns
     -------
     tuple of numpy.ndarray
-        The narrowed ``(follow, jump)`` brackets.
+        The narrowed ``(follow, no_follow)`` brackets.
     """
-    lo, hi = np.array(follow, dtype=float), np.array(jump, dtype=float)
+    lo, hi = np.array(follow, dtype=float), np.array(no_follow, dtype=float)
     while True:
         active = np.flatnonzero(hi - lo > resolution_rpm)
         if active.size == 0:
@@ -189,9 +191,9 @@ def bisect_brackets(
         mid = 0.5 * (lo + hi)
         for speed in np.unique(mid[active]):
             rows = active[mid[active] == speed]
-            jumped = np.asarray(jumps(float(speed), rows), dtype=bool)
-            hi[rows[jumped]] = speed
-            lo[rows[~jumped]] = speed
+            gone = np.asarray(lost(float(speed), rows), dtype=bool)
+            hi[rows[gone]] = speed
+            lo[rows[~gone]] = speed
 
 
 def sweep(
@@ -230,18 +232,18 @@ def sweep(
         return row
 
     grid = np.asarray(speeds_cam_rpm, dtype=float)
-    follow, jump, done = None, None, grid.size
+    follow, no_follow, done = None, None, grid.size
     for k, speed in enumerate(grid):
         row = run(speed)
         if not row["follows"]:
-            jump, done = speed, k + 1
+            no_follow, done = speed, k + 1
             break
         follow = speed
-    if jump is not None and follow is not None:
-        follow, jump = bisect_no_follow(
-            lambda s: not run(s)["follows"], follow, jump, resolution_rpm
+    if no_follow is not None and follow is not None:
+        follow, no_follow = bisect_no_follow(
+            lambda s: not run(s)["follows"], follow, no_follow, resolution_rpm
         )
     for speed in grid[done:]:
         run(speed)
     table = pd.DataFrame(rows, columns=list(SWEEP_COLUMNS)).sort_values("cam_rpm")
-    return SweepResult(table.reset_index(drop=True), jump, follow, resolution_rpm)
+    return SweepResult(table.reset_index(drop=True), no_follow, follow, resolution_rpm)

@@ -606,13 +606,13 @@ def no_follow_by_bisection(
     upper = np.where(k >= 0, speeds[np.maximum(k, 0)], np.inf)
     inner = np.flatnonzero(k > 0)
 
-    def jumps(speed: float, rows: np.ndarray) -> np.ndarray:
+    def lost(speed: float, rows: np.ndarray) -> np.ndarray:
         summaries = summarize_draws(valvetrain, [sets[inner[r]] for r in rows], speed)
         return np.array([not x["follows"] for x in summaries])
 
     if inner.size:
         lower[inner], upper[inner] = bisect_brackets(
-            jumps, lower[inner], upper[inner], resolution_rpm
+            lost, lower[inner], upper[inner], resolution_rpm
         )
     return NoFollow(lower, upper, (float(speeds[0]), float(speeds[-1])), float(resolution_rpm))
 
