@@ -8,7 +8,7 @@ import threading
 import pytest
 
 from valveid.errors import Terminated
-from valveid.interrupts import deferred, handle_signals
+from valveid.interrupts import absorbed, deferred, handle_signals
 
 
 def _worker_job() -> None:
@@ -38,3 +38,18 @@ def test_terminated_travels_between_processes_by_its_signal():
     back = pickle.loads(pickle.dumps(Terminated(signal.SIGTERM)))
     assert type(back) is Terminated and back.signal_number == signal.SIGTERM
     assert str(back) == str(Terminated(signal.SIGTERM))
+
+
+@pytest.mark.parametrize("block", [handle_signals, absorbed], ids=["handle_signals", "absorbed"])
+def test_a_handler_set_outside_python_is_left_alone(monkeypatch, block):
+    """``signal.getsignal`` gives None for a handler that C code installed: neither block
+    replaces it (handle_signals did, then failed to put None back when the block ended), and
+    the other signals are handled and restored as usual."""
+    real = signal.getsignal
+    monkeypatch.setattr(signal, "getsignal", lambda s: None if s == signal.SIGHUP else real(s))
+    before = {s: real(s) for s in (signal.SIGHUP, signal.SIGTERM)}
+    with block():
+        seen = {s: real(s) for s in before}
+    assert seen[signal.SIGHUP] is before[signal.SIGHUP]
+    assert seen[signal.SIGTERM] is not before[signal.SIGTERM]
+    assert {s: real(s) for s in before} == before

@@ -24,9 +24,9 @@ from __future__ import annotations
 
 import contextlib
 import signal
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from types import FrameType
-from typing import TypeVar
+from typing import Any, TypeVar
 
 from valveid.errors import Terminated
 
@@ -102,13 +102,7 @@ def handle_signals(*, once: bool = False) -> Iterator[None]:
     the first signal is raised (or noted); the ones after it are dropped until the block ends.
     """
     global _pending, _once, _stopping
-    previous = {}
-    for signum in EXIT_STATUS:
-        current = signal.getsignal(signum)
-        if current is signal.SIG_IGN:
-            continue
-        with contextlib.suppress(ValueError):  # not the main thread: leave signals alone
-            previous[signum] = signal.signal(signum, _handler)
+    previous = _install(_handler)
     outer = (_once, _stopping)
     if previous:
         _once, _stopping = once, False
@@ -116,10 +110,32 @@ def handle_signals(*, once: bool = False) -> Iterator[None]:
         yield
     finally:
         if previous:  # only the handler installed here notes signals for this block
-            for signum, handler in previous.items():
-                signal.signal(signum, handler)
+            _restore(previous)
             _pending = None
             _once, _stopping = outer
+
+
+def _install(handler: Callable[[int, FrameType | None], None]) -> dict[int, Any]:
+    """Install ``handler`` for SIGINT, SIGTERM and SIGHUP; return the handlers it replaced.
+
+    A signal that is ignored (``SIG_IGN``, set by the parent) or whose handler was not set from
+    Python (``None``, which could not be restored) is left alone, and so is every signal
+    outside the main thread.
+    """
+    previous = {}
+    for signum in EXIT_STATUS:
+        current = signal.getsignal(signum)
+        if current is signal.SIG_IGN or current is None:
+            continue
+        with contextlib.suppress(ValueError):  # not the main thread: leave signals alone
+            previous[signum] = signal.signal(signum, handler)
+    return previous
+
+
+def _restore(previous: dict[int, Any]) -> None:
+    """Put back the handlers :func:`_install` replaced."""
+    for signum, handler in previous.items():
+        signal.signal(signum, handler)
 
 
 def _drop(signum: int, frame: FrameType | None) -> None:
@@ -135,15 +151,8 @@ def absorbed() -> Iterator[None]:
     then its group), must neither break it half-way nor start it again. Ignored signals stay
     ignored; outside the main thread nothing changes.
     """
-    previous = {}
-    for signum in EXIT_STATUS:
-        current = signal.getsignal(signum)
-        if current is signal.SIG_IGN or current is None:  # None: not set from Python
-            continue
-        with contextlib.suppress(ValueError):  # not the main thread
-            previous[signum] = signal.signal(signum, _drop)
+    previous = _install(_drop)
     try:
         yield
     finally:
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
+        _restore(previous)
