@@ -27,17 +27,13 @@ import numpy as np
 from scipy import stats
 
 from valveid.errors import ConfigError
+from valveid.identification.fit_config import NuisanceSettings
 from valveid.identification.least_squares import minimize
 from valveid.identification.problem import Problem
 from valveid.identification.results import FitResult
 from valveid.io.records import Record
 
 LEVEL = 0.9
-#: Why a held-out speed cannot be predicted with per-record nuisance terms.
-HELD_OUT_NEEDS_SHARED = (
-    "held-out speeds need nuisance terms shared by the records (nuisance.shared = true): a "
-    "record's own phase and offsets cannot be known before it is measured"
-)
 
 
 @dataclass(frozen=True)
@@ -81,6 +77,22 @@ class HeldOut:
 
 def _record_name(rec: Record, i: int) -> str:
     return rec.path.rsplit("/", 1)[-1] if rec.path else f"record {i}"
+
+
+def check_nuisance(nuisance: NuisanceSettings) -> None:
+    """Refuse nuisance terms with which a held-out speed cannot be predicted.
+
+    Raises
+    ------
+    ConfigError
+        Per-record phase or offsets (``nuisance.shared = false``): a record's own terms cannot
+        be known before it is measured.
+    """
+    if nuisance.enabled and not nuisance.shared:
+        raise ConfigError(
+            "held-out speeds need nuisance terms shared by the records (nuisance.shared = "
+            "true): a record's own phase and offsets cannot be known before it is measured"
+        )
 
 
 def _covariance(fit: FitResult, problem: Problem) -> np.ndarray:
@@ -145,8 +157,7 @@ def hold_out(
     # the full fit's sigmas as the first guess of the estimated ones, so that the first solve is
     # weighted as the last; the estimate is still the training records' own
     problem = problem.with_noise(problem.noise.with_guess(full.channel_sigma()))
-    if problem.nuisance.enabled and not problem.nuisance.shared:
-        raise ConfigError(HELD_OUT_NEEDS_SHARED)
+    check_nuisance(problem.nuisance)
     start = [full.values[n] for n in problem.names]
     refit = minimize(problem, starts=1, rng=rng, start=start)
     test = build([records[i] for i in held], noise=refit.channel_sigma())

@@ -572,9 +572,8 @@ def identify(
     train = [r for r in recs if float(r.cam_rpm) not in held_speeds]
     if not train:
         raise ConfigError("every record is held out: nothing left to fit on")
-    nuisance = NuisanceSettings.from_arg(_nuisance(config))
-    if held and nuisance.enabled and not nuisance.shared:
-        raise ConfigError(holdout.HELD_OUT_NEEDS_SHARED)
+    if held:
+        holdout.check_nuisance(NuisanceSettings.from_arg(_nuisance(config)))
     say(
         f"identifying from {len(train)} records at "
         f"{', '.join(f'{s:g}' for s in sorted({r.cam_rpm for r in train}))} camshaft rpm"
