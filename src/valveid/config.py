@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from valveid.errors import ConfigError, did_you_mean
+from valveid.io.schema import is_number
 from valveid.io.toml_file import read_toml
 from valveid.limits import MAX_SPRING_MASSES
 from valveid.parameters import REGISTRY, check_values, unknown_parameter_message
@@ -302,7 +303,7 @@ def _check_value(where: str, name: str, key: Key, raw: Any) -> Any:
         if key.choices and raw not in key.choices:
             raise _unknown(f"value of '{name}'", raw, list(key.choices), where)
         return raw
-    if isinstance(raw, bool) or not isinstance(raw, (int, float)):
+    if not is_number(raw):
         raise ConfigError(f"{where}: key '{name}' must be a number, got {raw!r}")
     value = float(raw)
     si = value * key.to_si
@@ -359,7 +360,7 @@ def parse_config(data: dict[str, Any], source: str, base_dir: Path | None) -> Va
     for name, raw in overrides.items():
         if name not in REGISTRY:
             raise ConfigError(f"{source}: [parameters] {unknown_parameter_message(name)}")
-        if isinstance(raw, bool) or not isinstance(raw, (int, float)):
+        if not is_number(raw):
             raise ConfigError(f"{source}: [parameters] {name}: {raw!r} is not a number")
     try:
         params = check_values(overrides, context=f"{source}: [parameters]")

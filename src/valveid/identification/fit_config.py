@@ -35,6 +35,7 @@ import numpy as np
 
 from valveid.errors import ConfigError, ParameterError
 from valveid.io.records import CHANNELS
+from valveid.io.schema import is_number
 
 PRIOR_KEYS = {
     "uniform": ("lower", "upper"),
@@ -81,11 +82,7 @@ def true_or_false(key: str, value: Any, source: str | None = None) -> bool:
 
 def _positive(key: str, value: Any) -> float:
     """A positive, finite number (not a boolean)."""
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, int | float)
-        or not (math.isfinite(value) and value > 0)
-    ):
+    if not (is_number(value) and math.isfinite(value) and value > 0):
         raise ConfigError(f"'{key}' must be a positive, finite number, got {value!r}")
     return float(value)
 
@@ -126,7 +123,7 @@ class Prior:
         missing = [k for k in keys if k not in d]
         if missing:
             raise ConfigError(f"prior for {name}: missing '{missing[0]}' for {dist}")
-        if any(isinstance(d[k], bool) or not isinstance(d[k], int | float) for k in keys):
+        if not all(is_number(d[k]) for k in keys):
             raise ConfigError(f"prior for {name}: {', '.join(keys)} must be numbers")
         a, b = (float(d[k]) for k in keys)
         if not (math.isfinite(a) and math.isfinite(b)):

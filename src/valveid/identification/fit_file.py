@@ -40,6 +40,7 @@ from typing import Any, TypeVar
 from valveid import defaults
 from valveid.errors import ConfigError, ParameterError, did_you_mean
 from valveid.identification.fit_config import NuisanceSettings, true_or_false
+from valveid.io.schema import is_number
 from valveid.io.toml_file import read_toml
 from valveid.limits import COUNTS, MAX_CAM_RPM
 from valveid.parameters import HLA_PARAMETERS, cam_error_names
@@ -171,14 +172,10 @@ def parse_fit_config(data: dict[str, Any], source: str = "<config>") -> FitConfi
     ):
         raise ConfigError(f"{source}: 'fit.free' must be a list of parameter names")
     for name, box in tables["bounds"].items():
-        if not (
-            isinstance(box, list)
-            and len(box) == 2
-            and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in box)
-        ):
+        if not (isinstance(box, list) and len(box) == 2 and all(is_number(v) for v in box)):
             raise ConfigError(f"{source}: 'bounds.{name}' must be [lower, upper]")
     for name, value in tables["fixed"].items():
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
+        if not is_number(value):
             raise ConfigError(f"{source}: 'fixed.{name}' must be a number, got {value!r}")
     for name, prior in tables["priors"].items():
         if not isinstance(prior, dict):
@@ -235,7 +232,7 @@ def parse_fit_config(data: dict[str, Any], source: str = "<config>") -> FitConfi
             )
     known = {}
     for name, rel in tables["known"].items():
-        if isinstance(rel, bool) or not isinstance(rel, (int, float)) or not 0 < rel < 1:
+        if not (is_number(rel) and 0 < rel < 1):
             raise ConfigError(
                 f"{source}: 'known.{name}' must be a relative standard deviation in (0, 1), "
                 f"got {rel!r}"
@@ -243,8 +240,7 @@ def parse_fit_config(data: dict[str, Any], source: str = "<config>") -> FitConfi
         known[name] = float(rel)
     speeds = holdout.get("speeds", [])
     if not isinstance(speeds, list) or not all(
-        isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v <= MAX_CAM_RPM
-        for v in speeds
+        is_number(v) and 0 < v <= MAX_CAM_RPM for v in speeds
     ):
         raise ConfigError(
             f"{source}: 'holdout.speeds' must be a list of camshaft rpm, each positive and at "

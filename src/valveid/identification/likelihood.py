@@ -54,6 +54,7 @@ from scipy.special import gammaln
 
 from valveid.errors import ConfigError
 from valveid.io.records import CHANNELS
+from valveid.io.schema import is_number
 
 __all__ = [
     "DEFAULT_NU",
@@ -231,7 +232,7 @@ class NoiseModel:
         table = dict(noise or {})
         kind = str(table.pop("kind", "white"))
         nu = table.pop("nu", DEFAULT_NU)
-        if isinstance(nu, bool) or not isinstance(nu, int | float):
+        if not is_number(nu):
             raise ConfigError(f"noise nu must be a positive number, got {nu!r}")
         bad = [c for c in table if c not in CHANNELS]
         if bad:
@@ -240,7 +241,7 @@ class NoiseModel:
                 f"{', '.join((*NOISE_KEYS, *CHANNELS))}"
             )
         for c, value in table.items():
-            if isinstance(value, bool) or not isinstance(value, int | float):
+            if not is_number(value):
                 raise ConfigError(f"noise sigma for {c} must be a positive number, got {value!r}")
             if not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"noise sigma for {c} must be positive, got {value}")

@@ -31,6 +31,7 @@ __all__ = [
     "Where",
     "boolean",
     "integer",
+    "is_number",
     "mapping",
     "names",
     "number",
@@ -57,6 +58,18 @@ def kind(value: Any) -> str:
         if type(value) is t:
             return name
     return type(value).__name__
+
+
+def is_number(value: Any) -> bool:
+    """Whether a parsed value (TOML, JSON) is a number: an integer or a float, not a boolean
+    (Python's ``True`` is an ``int``).
+
+    Examples
+    --------
+    >>> [is_number(v) for v in (1, 2.5, float("inf"), True, "1", None)]
+    [True, True, True, False, False, False]
+    """
+    return isinstance(value, int | float) and not isinstance(value, bool)
 
 
 @dataclass(frozen=True)
@@ -107,7 +120,7 @@ def number(
     """A number (not a boolean); ``null`` gives NaN when ``nullable``."""
     if value is None and nullable:
         return math.nan
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+    if not is_number(value):
         null = " or null" if nullable else ""
         raise where.fail(f"expected a number{null}, got {kind(value)}")
     out = float(value)

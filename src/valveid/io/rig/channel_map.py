@@ -38,6 +38,7 @@ from typing import Any
 from valveid.errors import ConfigError, did_you_mean
 from valveid.io.record_checks import CHANNELS
 from valveid.io.rig.rigfile import normalise_unit
+from valveid.io.schema import is_number
 from valveid.io.toml_file import read_toml
 from valveid.limits import MIN_STEP_DEG
 
@@ -463,7 +464,7 @@ def _number(
     value = _get(table, key, source, where, default)
     if value is default and default is not _REQUIRED:
         return value
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+    if not (is_number(value) and math.isfinite(value)):
         raise ConfigError(
             f"{source}: {where} key '{key}' must be a finite number, got {value!r}".replace(
                 ":  ", ": "
