@@ -5,7 +5,7 @@
 It writes the package's data, ``src/valveid/datasets/`` (shipped in the wheel and read with
 :mod:`valveid.datasets`). Everything is seeded; running it again rewrites identical files on
 the same CPU (on another, the compiled solver's fast-math rounds the values differently, by
-about 1e-12 mm). Two datasets:
+up to about 1e-10 mm). Two datasets:
 
 * ``rig_synthetic_A``: SYNTHETIC rig records from a truth model richer than the fitted one (an
   8-mass valve spring instead of the paper's 2-mass one, and a 2 micrometre cam grinding
