@@ -470,13 +470,6 @@ BOUNDS: list[tuple[str, list[str], str]] = [
 ]
 
 
-@pytest.mark.parametrize(("argv", "needle"), [c[1:] for c in BOUNDS], ids=[c[0] for c in BOUNDS])
-def test_a_size_or_speed_beyond_its_limit_is_refused_before_writing(ws, capsys, argv, needle):
-    before = set(_snapshot(ws))
-    run_case(ws, capsys, argv, "error", needle)
-    assert set(_snapshot(ws)) == before, f"{argv} wrote before refusing"
-
-
 FILE_BOUNDS: list[tuple[str, str, str, list[str], str]] = [
     (
         "[spring] masses = 1e6",
@@ -1031,10 +1024,17 @@ OPTIONS: list[tuple[str, list[str], str]] = [
 ]
 
 
-@pytest.mark.parametrize(("argv", "needle"), [c[1:] for c in OPTIONS], ids=[c[0] for c in OPTIONS])
-def test_an_option_is_refused_in_the_command_line_s_words(ws, capsys, argv, needle):
+@pytest.mark.parametrize(
+    ("argv", "needle"), [c[1:] for c in BOUNDS + OPTIONS], ids=[c[0] for c in BOUNDS + OPTIONS]
+)
+def test_an_option_beyond_its_limit_or_misused_is_refused_in_its_words_before_writing(
+    ws, capsys, argv, needle
+):
+    """A size or camshaft speed beyond its limit, or an option given wrongly: one line that
+    names the option or the value, and nothing written."""
+    before = set(_snapshot(ws))
     run_case(ws, capsys, argv, "error", needle)
-    assert not (ws / "rep").exists()
+    assert set(_snapshot(ws)) == before, f"{argv} wrote before refusing"
 
 
 def test_a_record_whose_file_name_is_not_utf8_is_reported(ws, capsys):
